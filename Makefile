@@ -1,0 +1,23 @@
+# `make test` and `make demo` each bootstrap what they need (system libraries, .venv, the package).
+PYTHON ?= python3.11
+VENV_PY := .venv/bin/python
+
+.PHONY: setup test demo bench clean
+
+setup:
+	@PYTHON=$(PYTHON) bash scripts/bootstrap.sh
+
+test: setup
+	$(VENV_PY) -m pytest
+
+demo: setup
+	$(VENV_PY) cli.py stylize examples/vase.obj "a blue and yellow striped vase" \
+		--encoder demo --out outputs/demo
+
+bench: setup
+	$(VENV_PY) bench/render.py
+	$(VENV_PY) bench/encoder.py
+	$(VENV_PY) bench/iteration.py
+
+clean:
+	rm -rf outputs .pytest_cache

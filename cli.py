@@ -1,0 +1,76 @@
+"""Command-line front end: parses flags into configs and calls plain functions.
+
+    python cli.py info MESH              statistics and repair report of a mesh
+    python cli.py anchor MESH PROMPT     best view of MESH for PROMPT
+    python cli.py stylize MESH PROMPT    stylize MESH toward PROMPT
+    python cli.py view PATH              show a stylized result in an Open3D window
+
+User mistakes print one line (``error: ...``) and exit 1; nothing is written on failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from text2mesh.errors import Text2MeshError
+
+NOT_BUILT_EXIT = 2
+
+
+def _not_built(name: str):
+    def run(args: argparse.Namespace) -> int:
+        print(f"error: '{name}' is not available in this version yet", file=sys.stderr)
+        return NOT_BUILT_EXIT
+
+    return run
+
+
+# Each subcommand registers its flags and returns the function that runs it; the heavy imports
+# happen inside those functions so that `--help` stays fast.
+
+
+def _add_info(sub) -> None:
+    parser = sub.add_parser("info", help="print a mesh's statistics and repair report")
+    parser.set_defaults(run=_not_built("info"))
+
+
+def _add_anchor(sub) -> None:
+    parser = sub.add_parser("anchor", help="find the best view of a mesh for a prompt")
+    parser.set_defaults(run=_not_built("anchor"))
+
+
+def _add_stylize(sub) -> None:
+    parser = sub.add_parser("stylize", help="stylize a mesh toward a text prompt or image")
+    parser.set_defaults(run=_not_built("stylize"))
+
+
+def _add_view(sub) -> None:
+    parser = sub.add_parser("view", help="open a stylized result in an Open3D window")
+    parser.set_defaults(run=_not_built("view"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="text2mesh", description="Text-driven neural stylization of meshes.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_info, _add_anchor, _add_stylize, _add_view):
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the process exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except Text2MeshError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

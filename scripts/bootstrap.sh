@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Idempotent set-up: Open3D's system libraries, a Python 3.11 virtual environment, the package.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+missing=()
+for pkg in libusb-1.0-0 libgl1 libgomp1; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+    echo "installing system libraries for Open3D: ${missing[*]}"
+    apt-get install -y -q "${missing[@]}" >/dev/null 2>&1 || {
+      apt-get update -q >/dev/null && apt-get install -y -q "${missing[@]}" >/dev/null; }
+  else
+    echo "Open3D needs system libraries: run 'sudo apt-get install -y ${missing[*]}' and retry." >&2
+    exit 1
+  fi
+fi
+
+PYTHON=${PYTHON:-python3.11}
+if [ ! -x .venv/bin/python ]; then
+  command -v "$PYTHON" >/dev/null || { echo "need $PYTHON on PATH (or set PYTHON=...)" >&2; exit 1; }
+  "$PYTHON" -m venv .venv
+fi
+stamp=.venv/.installed
+if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ]; then
+  .venv/bin/pip install -q --upgrade pip
+  .venv/bin/pip install -q -e ".[dev]"
+  touch "$stamp"
+fi

@@ -1,0 +1,34 @@
+"""Packaging for text2mesh: text-driven neural stylization of triangle meshes."""
+
+from setuptools import find_packages, setup
+
+setup(
+    name="text2mesh",
+    version="0.1.0",
+    description="Text-driven neural stylization of 3D meshes (after Text2Mesh, CVPR 2022), CPU or GPU.",
+    long_description=open("README.md", encoding="utf-8").read(),
+    long_description_content_type="text/markdown",
+    python_requires=">=3.10",
+    packages=find_packages(include=["text2mesh", "text2mesh.*"]),
+    py_modules=["cli"],
+    include_package_data=True,
+    package_data={"text2mesh.encoders.demo": ["*.json", "*.safetensors", "*.md"]},
+    install_requires=[
+        "torch",
+        "torchvision",
+        "open_clip_torch",
+        "open3d",
+        "onnx",
+        "onnxruntime",
+        "trimesh",
+        "numpy",
+        "scipy",
+        "tqdm",
+        "matplotlib",
+        "imageio",
+        "pillow",
+        "safetensors",
+    ],
+    extras_require={"dev": ["pytest", "hypothesis", "pytest-timeout"]},
+    entry_points={"console_scripts": ["text2mesh=cli:main"]},
+)

@@ -1,0 +1,52 @@
+import argparse
+import dataclasses
+
+import pytest
+
+from text2mesh.configs import add_config_arguments, config_from_args, field_docs
+
+
+@dataclasses.dataclass
+class Inner:
+    sigma: float = 5.0
+    """Standard deviation of the Fourier feature matrix."""
+    crop: bool = True
+    """Use the local crop augmentation."""
+
+
+@dataclasses.dataclass
+class Outer:
+    inner: Inner = dataclasses.field(default_factory=Inner)
+    n_views: int = dataclasses.field(default=5, metadata={"flag": "--views"})
+    """Views rendered per iteration."""
+    anchor: tuple[float, float] | None = None
+    """Anchor view as azimuth and elevation in degrees."""
+    color_only: bool = False
+    """Optimise colours only."""
+    mode: str = dataclasses.field(default="a", metadata={"choices": ("a", "b")})
+    """A mode."""
+
+
+def _parse(argv):
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser, Outer)
+    return config_from_args(Outer, parser.parse_args(argv))
+
+
+def test_field_docstrings_become_help():
+    assert field_docs(Outer)["n_views"] == "Views rendered per iteration."
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser, Outer)
+    assert "Fourier feature" in parser.format_help()
+
+
+def test_defaults_and_flags_round_trip():
+    assert _parse([]) == Outer()
+    config = _parse(["--views", "3", "--no-crop", "--sigma", "2", "--anchor", "10", "20", "--color-only"])
+    assert config.n_views == 3 and config.inner.crop is False and config.inner.sigma == 2.0
+    assert config.anchor == (10.0, 20.0) and config.color_only is True
+
+
+def test_choices_are_enforced():
+    with pytest.raises(SystemExit):
+        _parse(["--mode", "c"])

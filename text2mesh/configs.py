@@ -1,0 +1,140 @@
+"""Dataclass configs as command-line flags; a field's docstring is its help text.
+
+A config is a dataclass whose fields each carry a string literal right below them (the field's
+docstring). :func:`add_config_arguments` turns the fields into ``argparse`` flags and
+:func:`config_from_args` builds the dataclass back from the parsed namespace. Nested dataclass
+fields are flattened, so every leaf field must have a unique name across the tree.
+
+Flag naming: ``n_views`` -> ``--n-views``; a ``bool`` defaulting to ``True`` becomes
+``--no-<name>``, one defaulting to ``False`` becomes ``--<name>``. ``metadata={"flag": "--views"}``
+overrides the name; ``metadata={"choices": (...)}`` restricts values; ``tuple[float, float]``
+fields take two values (``nargs=2``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import functools
+import inspect
+import textwrap
+import types
+import typing
+
+__all__ = ["field_docs", "add_config_arguments", "config_from_args", "config_to_dict"]
+
+
+@functools.cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Map each field of dataclass ``cls`` to the string literal written below it."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            source = textwrap.dedent(inspect.getsource(klass))
+        except (OSError, TypeError):
+            continue
+        body = ast.parse(source).body[0].body
+        for node, following in zip(body, body[1:]):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(following, ast.Expr)
+                and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)
+            ):
+                docs[node.target.id] = " ".join(following.value.value.split())
+    return docs
+
+
+def _leaf_fields(cls: type):
+    """Yield (field, resolved type, owner class) for every non-dataclass field, depth first."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind = hints[f.name]
+        if dataclasses.is_dataclass(kind):
+            yield from _leaf_fields(kind)
+        else:
+            yield f, kind, cls
+
+
+def _strip_optional(kind):
+    """``Optional[X]`` / ``X | None`` -> ``X``; anything else unchanged."""
+    args = typing.get_args(kind)
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        non_none = [a for a in args if a is not type(None)]
+        if len(non_none) == 1:
+            return non_none[0]
+    return kind
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
+    """Add one flag per leaf field of dataclass ``cls`` (nested dataclasses flattened).
+
+    Args:
+        parser: the parser (or argument group) to extend.
+        cls: a dataclass type whose fields are documented by string literals.
+        skip: field names that the caller handles itself (e.g. positional arguments).
+    """
+    for f, kind, owner in _leaf_fields(cls):
+        if f.name in skip:
+            continue
+        help_text = field_docs(owner).get(f.name, "")
+        default = _default(f)
+        kind = _strip_optional(kind)
+        flag = f.metadata.get("flag")
+        if kind is bool:
+            flag = flag or ("--no-" if default else "--") + f.name.replace("_", "-")
+            action = "store_false" if default else "store_true"
+            parser.add_argument(flag, dest=f.name, action=action, default=default, help=help_text)
+            continue
+        flag = flag or "--" + f.name.replace("_", "-")
+        options: dict = {"dest": f.name, "default": default}
+        if typing.get_origin(kind) is tuple:
+            item_types = typing.get_args(kind)
+            options.update(nargs=len(item_types), type=item_types[0])
+            if "metavar" in f.metadata:
+                options["metavar"] = f.metadata["metavar"]
+        else:
+            options["type"] = kind
+        if "choices" in f.metadata:
+            options["choices"] = f.metadata["choices"]
+        shown = "" if default is None else f" (default: {default})"
+        parser.add_argument(flag, help=help_text + shown, **options)
+
+
+def config_from_args(cls: type, namespace: argparse.Namespace, **overrides):
+    """Build dataclass ``cls`` (and its nested dataclasses) from parsed flags.
+
+    Args:
+        cls: the dataclass type given to :func:`add_config_arguments`.
+        namespace: the parsed arguments.
+        **overrides: values for fields that were not flags (e.g. positionals).
+    """
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        kind = hints[f.name]
+        if dataclasses.is_dataclass(kind):
+            values[f.name] = config_from_args(kind, namespace, **overrides)
+        elif f.name in overrides:
+            values[f.name] = overrides[f.name]
+        elif hasattr(namespace, f.name):
+            value = getattr(namespace, f.name)
+            values[f.name] = tuple(value) if isinstance(value, list) else value
+    return cls(**values)
+
+
+def config_to_dict(config) -> dict:
+    """A JSON-ready dict of a (nested) config dataclass; tuples become lists."""
+    return dataclasses.asdict(config)

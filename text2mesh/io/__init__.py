@@ -1,0 +1,1 @@
+"""Meshes in and out: loading, repair, normalization, subdivision and export."""

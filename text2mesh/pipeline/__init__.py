@@ -1,0 +1,1 @@
+"""Cameras, rendering, the neural style field, anchor-view search and the stylize loop."""
