@@ -1,0 +1,97 @@
+import pytest
+import torch
+
+from tests.common import DEVICES
+from text2mesh.errors import ConfigError
+from text2mesh.pipeline.augment import CROP_AREA, global_augment, local_augment
+
+AUGMENTS = [global_augment, local_augment]
+
+
+def _gen(seed=0, device="cpu"):
+    return torch.Generator(device=device).manual_seed(seed)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("augment", AUGMENTS)
+def test_smoke_shape_dtype_device(augment, device):
+    images = torch.rand(3, 3, 40, 48, device=device)
+    out = augment(images, _gen())
+    assert out.shape == images.shape and out.dtype == images.dtype and out.device == images.device
+    assert out.min() >= -1e-5 and out.max() <= 1 + 1e-5
+
+
+@pytest.mark.parametrize("augment", AUGMENTS)
+def test_seeded_and_per_image(augment):
+    images = torch.rand(1, 3, 32, 32).repeat(4, 1, 1, 1)
+    a = augment(images, _gen(1))
+    b = augment(images, _gen(1))
+    c = augment(images, _gen(2))
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+    # identical inputs in one batch get different draws
+    assert not torch.allclose(a[0], a[1])
+
+
+def test_zero_distortion_is_identity():
+    images = torch.rand(2, 3, 24, 30)
+    out = global_augment(images, _gen(), distortion=0.0)
+    torch.testing.assert_close(out, images, atol=1e-5, rtol=0)
+
+
+def test_perspective_fills_uncovered_area_white():
+    black = torch.zeros(8, 3, 64, 64)
+    out = global_augment(black, _gen(3))
+    # each corner moves inward by up to a quarter of the side: the image shrinks to a quad that
+    # covers at least a quarter of the frame, and the uncovered border turns white
+    white = (out > 0.99).all(dim=1).float().mean(dim=(1, 2))
+    black = (out < 0.01).all(dim=1).float().mean(dim=(1, 2))
+    assert (white > 0.01).all() and (white < 0.76).all()
+    assert (black > 0.2).all()
+
+
+def test_local_crop_keeps_a_tenth_of_the_area():
+    size = 120
+    ramp = torch.linspace(0, 1, size)
+    x_ramp = ramp.view(1, 1, 1, size).expand(1, 3, size, size)
+    y_ramp = ramp.view(1, 1, size, 1).expand(1, 3, size, size)
+    for seed in range(5):
+        # same seed -> same crop box for both ramps; no warp, so the output is an affine zoom
+        crop_x = local_augment(x_ramp.clone(), _gen(seed), distortion=0.0)[0, 0]
+        crop_y = local_augment(y_ramp.clone(), _gen(seed), distortion=0.0)[0, 0]
+        inner = slice(10, -10)  # away from the resize's edge effects
+        width_fraction = (crop_x[:, inner].diff(dim=1).mean() * (size - 1)).item()
+        height_fraction = (crop_y[inner, :].diff(dim=0).mean() * (size - 1)).item()
+        assert width_fraction * height_fraction == pytest.approx(CROP_AREA, rel=0.06)
+        assert 0.75 - 0.05 < width_fraction / height_fraction < 4 / 3 + 0.05
+
+
+def test_no_crop_is_a_perspective_only():
+    images = torch.rand(2, 3, 32, 32)
+    out = local_augment(images, _gen(), distortion=0.0, crop=False)
+    torch.testing.assert_close(out, images, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("augment", AUGMENTS)
+def test_gradient_reaches_images(augment):
+    images = torch.rand(2, 3, 32, 32, requires_grad=True)
+    augment(images, _gen()).sum().backward()
+    assert images.grad is not None and images.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("augment", AUGMENTS)
+def test_gradcheck(augment):
+    images = torch.rand(1, 3, 10, 10, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: augment(x, _gen(5)), (images,), eps=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("augment", AUGMENTS)
+@pytest.mark.parametrize("bad", [torch.rand(3, 8, 8), torch.rand(1, 4, 8, 8), torch.zeros(1, 3, 8, 8, dtype=torch.uint8)])
+def test_bad_images_raise(augment, bad):
+    with pytest.raises(ConfigError):
+        augment(bad, _gen())
+
+
+def test_bad_generator_raises():
+    with pytest.raises(ConfigError):
+        global_augment(torch.rand(1, 3, 8, 8), 0)
