@@ -1,1 +1,7 @@
 """Meshes in and out: loading, repair, normalization, subdivision and export."""
+
+from text2mesh.io.files import load_mesh, save_mesh
+from text2mesh.io.mesh import Mesh, Normalization, mesh_from_arrays, vertex_normals
+from text2mesh.io.repair import RepairReport
+
+__all__ = ["Mesh", "Normalization", "RepairReport", "load_mesh", "mesh_from_arrays", "save_mesh", "vertex_normals"]

@@ -1,0 +1,146 @@
+"""Loading meshes from files or streams and saving them atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from text2mesh.errors import MeshError
+from text2mesh.io.colors import colors_as_float
+from text2mesh.io.formats import FORMATS, READABLE, WRITABLE
+from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
+
+__all__ = ["load_mesh", "save_mesh"]
+
+# Malformed files surface as these inside the parsers; they become one-line MeshErrors.
+_PARSE_ERRORS = (ValueError, IndexError, KeyError, TypeError, OverflowError, struct.error, json.JSONDecodeError,
+                 UnicodeError, MemoryError)
+
+
+def _suffix(file_type: str | None, name: str, source: str) -> str:
+    suffix = (file_type if file_type is not None else Path(name).suffix).lower()
+    if suffix and not suffix.startswith("."):
+        suffix = "." + suffix
+    if suffix not in FORMATS:
+        shown = f"'{suffix}'" if suffix else "no extension"
+        raise MeshError(f"{source}: unknown mesh format ({shown}); use one of {', '.join(READABLE)} "
+                        "or pass the format explicitly")
+    return suffix
+
+
+def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DEFAULT_MAX_FACES,
+              normalize: bool = True) -> Mesh:
+    """Read, repair and normalize a triangle mesh.
+
+    Args:
+        path_or_file: a path (str or PathLike) or a binary file object.
+        file_type: the format as an extension (``"obj"``, ``".ply"``, ...); by default taken from
+            the file name.
+        max_faces: the largest number of triangles accepted (after triangulation).
+        normalize: move the mesh into the unit bounding box centred at the origin (the transform
+            is kept in ``mesh.normalization``).
+
+    Returns:
+        The repaired :class:`Mesh`; ``mesh.report`` counts every repair step.
+
+    Raises:
+        MeshError: one line naming the file and the fix, for any file that cannot be used.
+    """
+    directory = None
+    if isinstance(path_or_file, (str, os.PathLike)):
+        path = Path(path_or_file)
+        source = str(path)
+        if path.is_dir():
+            raise MeshError(f"{source} is a directory; pass a mesh file ({', '.join(READABLE)})")
+        if not path.exists():
+            raise MeshError(f"{source}: no such file; check the path")
+        suffix = _suffix(file_type, path.name, source)
+        try:
+            data = path.read_bytes()
+        except OSError as error:
+            raise MeshError(f"{source}: cannot be read ({error.strerror}); check its permissions") from None
+        directory = path.parent
+    elif hasattr(path_or_file, "read"):
+        name = str(getattr(path_or_file, "name", "") or "")
+        source = name or "<stream>"
+        suffix = _suffix(file_type, name, source)
+        data = path_or_file.read()
+        if isinstance(data, str):
+            data = data.encode("utf-8")
+    else:
+        raise MeshError(f"expected a path or a binary file object, got {type(path_or_file).__name__}")
+    if not data.strip():
+        raise MeshError(f"{source} is empty; pass a mesh file with vertices and faces")
+    fmt = FORMATS[suffix]
+    try:
+        raw = fmt.read(data, source, directory)
+    except MeshError:
+        raise
+    except _PARSE_ERRORS as error:
+        raise MeshError(f"{source}: not a readable {fmt.name} file ({type(error).__name__}: "
+                        f"{str(error)[:60]}); check the file or re-export it") from None
+    return build_mesh(raw, source, max_faces=max_faces, normalize=normalize)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(data)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> None:
+    """Write a mesh as PLY (binary), OBJ or GLB, chosen by the extension; atomically.
+
+    Args:
+        mesh: the mesh; ``mesh.vertices`` may be replaced (``dataclasses.replace``) by displaced
+            vertices, [V, 3] float (numpy or tensor).
+        path: the output file; missing parent directories are created.
+        colors: [V, 3] float in [0, 1] or uint8 vertex colours (numpy or tensor); by default
+            ``mesh.colors`` (which may be None: no colours written).
+        normalized: write the normalized vertices as they are instead of mapping them back to
+            the input file's frame.
+
+    Raises:
+        MeshError: unknown extension, shapes that do not match, NaN vertices or a failed write.
+            Nothing is written then.
+    """
+    if not isinstance(mesh, Mesh):
+        raise MeshError(f"save_mesh needs a Mesh, got {type(mesh).__name__}; build one with load_mesh or mesh_from_arrays")
+    target = Path(path)
+    suffix = target.suffix.lower()
+    if suffix not in WRITABLE:
+        raise MeshError(f"{target}: cannot write '{suffix}' files; use one of {', '.join(WRITABLE)}")
+    if target.is_dir():
+        raise MeshError(f"{target} is a directory; pass an output file name ending in {', '.join(WRITABLE)}")
+    vertices = as_numpy(mesh.vertices, "mesh.vertices").astype(np.float64)
+    faces = as_numpy(mesh.faces, "mesh.faces").astype(np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise MeshError(f"{target}: mesh.vertices must have shape [V, 3], got {list(vertices.shape)}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or (len(faces) and (faces.min() < 0 or faces.max() >= len(vertices))):
+        raise MeshError(f"{target}: mesh.faces must be [F, 3] indices into the {len(vertices)} vertices")
+    if not np.isfinite(vertices).all():
+        raise MeshError(f"{target}: the vertices contain NaN or infinite values; nothing was written")
+    chosen = mesh.colors if colors is None else colors
+    color_array = None if chosen is None else colors_as_float(chosen, len(vertices))
+    if not normalized:
+        vertices = mesh.normalization.to_original(vertices)
+    normals, _ = _normals_and_fallbacks(vertices, faces)
+    data = FORMATS[suffix].write(vertices, faces, color_array, normals)
+    try:
+        _atomic_write(target, data)
+    except OSError as error:
+        raise MeshError(f"{target}: cannot be written ({error.strerror}); check the directory and its permissions") from None

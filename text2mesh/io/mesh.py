@@ -1,0 +1,180 @@
+"""The repaired, normalized triangle mesh every stage works on, and how it is built."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from text2mesh.errors import MeshError
+from text2mesh.io.colors import colors_as_float
+from text2mesh.io.raw import RawMesh, polygons_from_rows
+from text2mesh.io.repair import RepairReport, repair
+
+__all__ = ["Normalization", "Mesh", "mesh_from_arrays", "vertex_normals", "build_mesh", "as_numpy"]
+
+DEFAULT_MAX_FACES = 2_000_000
+
+
+@dataclass
+class Normalization:
+    """The similarity that maps the file's frame into the unit box centred at the origin.
+
+    ``normalized = (original - center) / scale`` and ``original = normalized * scale + center``.
+
+    Attributes:
+        center: [3] float64, the centre of the original bounding box.
+        scale: the largest extent of the original bounding box (1.0 when not normalized).
+    """
+
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    scale: float = 1.0
+
+    def to_original(self, points: np.ndarray) -> np.ndarray:
+        """Map [N, 3] normalized points back into the file's frame (float64)."""
+        return np.asarray(points, dtype=np.float64) * self.scale + self.center
+
+    def to_normalized(self, points: np.ndarray) -> np.ndarray:
+        """Map [N, 3] points of the file's frame into the unit box (float64)."""
+        return (np.asarray(points, dtype=np.float64) - self.center) / self.scale
+
+
+@dataclass
+class Mesh:
+    """A repaired triangle mesh.
+
+    Attributes:
+        vertices: [V, 3] float32, inside the unit box centred at the origin when normalized.
+        faces: [F, 3] int64, counter-clockwise as in the file.
+        normals: [V, 3] float32, unit length, area-weighted, never NaN.
+        normalization: maps ``vertices`` back to the file's frame (identity when not normalized).
+        vertex_map: [V] int64, index of each vertex in the file's vertex list (-1 for vertices
+            made by subdivision).
+        report: counts of every repair step.
+        colors: [V, 3] float32 in [0, 1] from the file, or None when it has none.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    normalization: Normalization
+    vertex_map: np.ndarray
+    report: RepairReport
+    colors: np.ndarray | None = None
+
+
+def as_numpy(value, name: str) -> np.ndarray:
+    """``value`` (array-like or torch tensor on any device) as a numpy array."""
+    if hasattr(value, "detach"):
+        value = value.detach().cpu().numpy()
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as error:
+        raise MeshError(f"{name} is not an array ({error}); pass a numpy array or a tensor") from None
+
+
+def _normals_and_fallbacks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
+    v = vertices.astype(np.float64)
+    face_normals = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    # The unnormalized cross product is twice the face area times the unit normal: summing it is
+    # area weighting.
+    sums = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(sums, faces[:, k], face_normals)
+    lengths = np.linalg.norm(sums, axis=1)
+    scale = max(float(np.abs(v).max()) if len(v) else 1.0, 1e-30)
+    vanished = lengths <= 1e-12 * scale**2
+    fallbacks = int(vanished.sum())
+    if fallbacks:
+        # Opposite faces can cancel (folds, fins, zero-area fans): fall back to unweighted face
+        # directions, then to the direction away from the centroid, then to +z.
+        face_length = np.linalg.norm(face_normals, axis=1, keepdims=True)
+        unit = np.divide(face_normals, face_length, out=np.zeros_like(face_normals), where=face_length > 0)
+        unweighted = np.zeros_like(v)
+        for k in range(3):
+            np.add.at(unweighted, faces[:, k], unit)
+        radial = v - v.mean(0) if len(v) else v
+        for candidate in (unweighted, radial):
+            length = np.linalg.norm(candidate, axis=1)
+            use = vanished & (length > 1e-9)
+            sums[use], lengths[use] = candidate[use], length[use]
+            vanished &= ~use
+        sums[vanished], lengths[vanished] = (0.0, 0.0, 1.0), 1.0
+    return (sums / lengths[:, None]).astype(np.float32), fallbacks
+
+
+def _check_triangles(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise MeshError(f"vertices must have shape [V, 3], got {list(vertices.shape)}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        raise MeshError(f"faces must be an integer array of shape [F, 3], got {faces.dtype} {list(faces.shape)}")
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise MeshError(f"faces index outside the {len(vertices)} vertices; check the face array")
+    if not np.isfinite(vertices).all():
+        raise MeshError("vertices contain NaN or infinite values; check what produced them")
+    return vertices, faces.astype(np.int64)
+
+
+def vertex_normals(vertices, faces) -> np.ndarray:
+    """Area-weighted unit vertex normals that are never NaN.
+
+    A vertex whose weighted sum vanishes (opposite faces cancelling, only degenerate faces, or no
+    face at all) gets the sum of its faces' unit normals, else the direction away from the
+    centroid, else +z.
+
+    Args:
+        vertices: [V, 3] float array (numpy or tensor).
+        faces: [F, 3] integer array into ``vertices``.
+
+    Returns:
+        [V, 3] float32 unit vectors.
+    """
+    v, f = _check_triangles(as_numpy(vertices, "vertices"), as_numpy(faces, "faces"))
+    return _normals_and_fallbacks(v, f)[0]
+
+
+def _normalization_of(vertices: np.ndarray) -> Normalization:
+    low, high = vertices.min(0), vertices.max(0)
+    extent = float((high - low).max())
+    return Normalization(center=(low + high) / 2, scale=extent if extent > 0 else 1.0)
+
+
+def build_mesh(raw: RawMesh, source: str, *, max_faces: int, normalize: bool) -> Mesh:
+    """Repair ``raw``, optionally normalize it, and compute its normals."""
+    if not isinstance(max_faces, (int, np.integer)) or isinstance(max_faces, bool) or max_faces < 1:
+        raise MeshError(f"max_faces must be a positive integer, got {max_faces!r}")
+    repaired = repair(raw, source, int(max_faces))
+    normalization = _normalization_of(repaired.vertices) if normalize else Normalization()
+    vertices = normalization.to_normalized(repaired.vertices).astype(np.float32)
+    normals, fallbacks = _normals_and_fallbacks(vertices, repaired.faces)
+    repaired.report.normal_fallbacks = fallbacks
+    return Mesh(vertices, repaired.faces, normals, normalization, repaired.vertex_map, repaired.report,
+                repaired.colors)
+
+
+def mesh_from_arrays(vertices, faces, *, normalize: bool = True, colors=None,
+                     max_faces: int = DEFAULT_MAX_FACES) -> Mesh:
+    """Build a :class:`Mesh` from arrays with the same repair, normals and normalization as a file.
+
+    Args:
+        vertices: [V, 3] float array (numpy or tensor).
+        faces: [F, K] integer array, K >= 3 (polygons of K corners are triangulated).
+        normalize: move into the unit bounding box centred at the origin.
+        colors: optional [V, 3] float in [0, 1] or uint8 vertex colours.
+        max_faces: the largest triangle count accepted.
+
+    Returns:
+        The repaired mesh; ``report.source`` is ``"<arrays>"``.
+    """
+    v = as_numpy(vertices, "vertices")
+    f = as_numpy(faces, "faces")
+    if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.number):
+        raise MeshError(f"vertices must be a numeric array of shape [V, 3], got {v.dtype} {list(v.shape)}")
+    if f.ndim != 2 or f.shape[1] < 3 or not np.issubdtype(f.dtype, np.integer):
+        raise MeshError(f"faces must be an integer array of shape [F, K>=3], got {f.dtype} {list(f.shape)}")
+    color_array = None
+    if colors is not None:
+        color_array = colors_as_float(colors, len(v))
+    sizes, corners = polygons_from_rows(f)
+    raw = RawMesh(v.astype(np.float64), sizes, corners, color_array)
+    return build_mesh(raw, "<arrays>", max_faces=max_faces, normalize=normalize)
