@@ -1,0 +1,214 @@
+"""Automatic anchor-view search: the view of a mesh that best matches a prompt.
+
+Candidate cameras are spread uniformly over a band of the view sphere (a Fibonacci lattice),
+the mesh is rendered from each by Open3D raycasting (no display, no gradients) at the encoder's
+input size, and the ONNX export of the encoder scores every render against the prompt. The best
+view becomes the centre around which the stylize loop samples its training views.
+
+The cameras are the same :func:`text2mesh.pipeline.cameras.look_at_cameras` the torch rasterizer
+uses (distance 2, vertical field of view pi/3, +y up, azimuth 0 on +x), so an anchor found here is
+the view the stylize loop trains around.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from text2mesh.errors import ConfigError, MeshError
+
+if TYPE_CHECKING:
+    from text2mesh.encoders import Encoder
+    from text2mesh.io import Mesh
+    from text2mesh.pipeline.cameras import Cameras
+
+__all__ = ["AnchorConfig", "ViewScore", "AnchorResult", "candidate_views", "candidate_cameras", "search_anchor"]
+
+# Golden angle in degrees: successive lattice points turn by it, so no two share a meridian.
+_GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
+
+# A view whose render covers fewer pixels than this fraction shows (almost) nothing of the mesh.
+_MIN_COVERAGE = 1e-3
+
+
+@dataclasses.dataclass
+class AnchorConfig:
+    """How the anchor view is searched."""
+
+    n_views: int = dataclasses.field(default=64, metadata={"flag": "--views"})
+    """number of candidate views spread uniformly over the elevation band"""
+    elevation_band: tuple[float, float] = dataclasses.field(
+        default=(-60.0, 60.0), metadata={"metavar": ("LOW", "HIGH")}
+    )
+    """lowest and highest camera elevation of the candidates, in degrees (within -90..90)"""
+    views_per_batch: int = 16
+    """candidate views rendered and scored together (memory grows with it)"""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_views, int) or self.n_views < 1:
+            raise ConfigError(f"--views must be a positive number of candidate views, got {self.n_views}")
+        if not isinstance(self.views_per_batch, int) or self.views_per_batch < 1:
+            raise ConfigError(f"--views-per-batch must be at least 1, got {self.views_per_batch}")
+        if len(self.elevation_band) != 2:
+            raise ConfigError(f"--elevation-band takes two angles LOW HIGH, got {self.elevation_band}")
+        low, high = (float(x) for x in self.elevation_band)
+        if not (-90.0 <= low <= high <= 90.0):
+            raise ConfigError(
+                f"--elevation-band must satisfy -90 <= LOW <= HIGH <= 90 degrees, got {low} {high}"
+            )
+        self.elevation_band = (low, high)
+
+
+class ViewScore(NamedTuple):
+    """One scored candidate view (angles in degrees)."""
+
+    azimuth: float
+    elevation: float
+    score: float
+
+
+@dataclasses.dataclass
+class AnchorResult:
+    """The chosen anchor view and every candidate's score.
+
+    Attributes:
+        azimuth: the best view's azimuth in degrees, in [0, 360).
+        elevation: the best view's elevation in degrees.
+        score: the best view's cosine similarity with the prompt.
+        candidates: every candidate that sees the mesh, best first (ties keep lattice order).
+    """
+
+    azimuth: float
+    elevation: float
+    score: float
+    candidates: list[ViewScore]
+
+    def top(self, k: int) -> list[ViewScore]:
+        """The ``k`` best candidates (fewer when there are fewer)."""
+        if k < 0:
+            raise ConfigError(f"the number of top views must be non-negative, got {k}")
+        return self.candidates[:k]
+
+    def to_json(self, k: int) -> dict:
+        """``{"azimuth", "elevation", "score", "top": [{"azimuth", "elevation", "score"}, ...]}``."""
+        return {
+            "azimuth": self.azimuth,
+            "elevation": self.elevation,
+            "score": self.score,
+            "top": [view._asdict() for view in self.top(k)],
+        }
+
+
+def candidate_views(n_views: int, elevation_band: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Directions spread uniformly (equal area each) over a band of the unit sphere.
+
+    A Fibonacci lattice: the sine of the elevation steps uniformly through the band (equal-area
+    rings) while the azimuth turns by the golden angle from one point to the next.
+
+    Args:
+        n_views: number of directions, at least 1.
+        elevation_band: (low, high) elevation in degrees, -90 <= low <= high <= 90.
+
+    Returns:
+        (azimuth, elevation): two float64 arrays of shape [n_views], in degrees; azimuth in [0, 360).
+    """
+    config = AnchorConfig(n_views=n_views, elevation_band=elevation_band)
+    low, high = (math.radians(x) for x in config.elevation_band)
+    heights = math.sin(low) + (np.arange(n_views) + 0.5) / n_views * (math.sin(high) - math.sin(low))
+    elevation = np.degrees(np.arcsin(np.clip(heights, -1.0, 1.0)))
+    azimuth = np.mod(np.arange(n_views) * _GOLDEN_ANGLE_DEG, 360.0)
+    return azimuth, elevation
+
+
+def candidate_cameras(azimuth: np.ndarray, elevation: np.ndarray) -> Cameras:
+    """The stylize loop's cameras looking at the origin from the given directions.
+
+    Args:
+        azimuth: [N] float, degrees (0 on +x).
+        elevation: [N] float, degrees (+y up).
+
+    Returns:
+        Cameras for a batch of N views (CPU).
+    """
+    from text2mesh.pipeline.cameras import look_at_cameras
+
+    return look_at_cameras(np.radians(azimuth).tolist(), np.radians(elevation).tolist())
+
+
+def _check_colors(colors, n_vertices: int) -> np.ndarray | None:
+    if colors is None:
+        return None
+    colors = np.asarray(colors)
+    if colors.shape != (n_vertices, 3):
+        raise MeshError(f"vertex colours must have shape [{n_vertices}, 3], got {list(colors.shape)}")
+    if colors.dtype == np.uint8:
+        return colors.astype(np.float32) / 255.0
+    colors = colors.astype(np.float32)
+    if not np.isfinite(colors).all() or colors.min() < 0.0 or colors.max() > 1.0:
+        raise MeshError("vertex colours must be finite and within [0, 1] (or uint8)")
+    return colors
+
+
+def search_anchor(
+    mesh: Mesh, prompt: str, encoder: Encoder, config: AnchorConfig, *, colors: np.ndarray | None = None
+) -> AnchorResult:
+    """Render the mesh from every candidate view and return the one the encoder likes best.
+
+    Args:
+        mesh: the (normalized) mesh; vertices [V, 3] float32, faces [F, 3] int64.
+        prompt: the text prompt, non-empty.
+        encoder: the encoder whose ONNX export scores the renders; renders are made at its
+            ``image_size``.
+        config: candidate count, elevation band and batch size.
+        colors: optional [V, 3] vertex colours in [0, 1] (float) or uint8; None renders plain gray.
+
+    Returns:
+        The best view and all visible candidates, best first.
+
+    Raises:
+        ConfigError: an empty prompt.
+        MeshError: the mesh has no faces, colours of the wrong shape, or no candidate view sees it.
+    """
+    import torch
+
+    from text2mesh.encoders import onnx_scorer_for
+    from text2mesh.pipeline.open3d_renderer import raycast_render
+
+    if not isinstance(prompt, str) or not prompt.strip():
+        raise ConfigError("the prompt is empty: give a text describing the wanted style")
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        raise MeshError("the mesh has no faces, so no view can see it")
+    colors = _check_colors(colors, len(vertices))
+    scorer = onnx_scorer_for(encoder)
+    azimuth, elevation = candidate_views(config.n_views, config.elevation_band)
+
+    scores = np.full(config.n_views, -np.inf)
+    visible = np.zeros(config.n_views, dtype=bool)
+    for start in range(0, config.n_views, config.views_per_batch):
+        batch = slice(start, start + config.views_per_batch)
+        cameras = candidate_cameras(azimuth[batch], elevation[batch])
+        rendered = raycast_render(vertices, faces, cameras, encoder.image_size, colors=colors)
+        coverage = rendered.mask.reshape(len(rendered.mask), -1).float().mean(dim=1).numpy()
+        seen = coverage >= _MIN_COVERAGE
+        visible[batch] = seen
+        if not seen.any():
+            continue
+        images = rendered.image[torch.from_numpy(seen)].permute(0, 3, 1, 2).contiguous().numpy()
+        batch_scores = np.asarray(scorer.score(images, [prompt]), dtype=np.float64)[:, 0]
+        scores[np.arange(config.n_views)[batch][seen]] = batch_scores
+
+    if not visible.any():
+        raise MeshError(
+            f"no candidate view sees the mesh ({config.n_views} views): it is degenerate "
+            "(flat, empty or of zero area); repair it or give a mesh with visible surface"
+        )
+    order = [int(i) for i in np.argsort(-scores, kind="stable") if visible[i]]
+    candidates = [ViewScore(float(azimuth[i]), float(elevation[i]), float(scores[i])) for i in order]
+    best = candidates[0]
+    return AnchorResult(best.azimuth, best.elevation, best.score, candidates)
+

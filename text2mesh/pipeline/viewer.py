@@ -1,0 +1,295 @@
+"""Look at a stylized result: an Open3D window, or an offscreen screenshot without a display.
+
+``PATH`` is a stylize output folder (its ``mesh.ply``; the input mesh named by its
+``config.json``) or any mesh file. In the window, keys switch between the stylized colours and
+plain gray geometry (``C``) and show the original mesh beside the result (``O``). Without a
+display, a screenshot is rendered by Open3D raycasting, which needs no window system at all.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import dataclasses
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from text2mesh.errors import ConfigError, MeshError, Text2MeshError
+
+__all__ = [
+    "ViewTarget",
+    "ViewOptions",
+    "resolve_target",
+    "display_available",
+    "show",
+    "window_screenshot",
+    "offscreen_screenshot",
+]
+
+_GRAY = 0.5
+_KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, Q or Esc quit"
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewTarget:
+    """What to show.
+
+    Attributes:
+        mesh_path: the stylized (or any) mesh file.
+        original_path: the unstylized input mesh, when known and present; else None.
+    """
+
+    mesh_path: Path
+    original_path: Path | None
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewOptions:
+    """How to show it.
+
+    Attributes:
+        gray: start with plain gray geometry instead of the vertex colours.
+        show_original: start with the original mesh beside the result.
+        size: (width, height) of the window or screenshot in pixels.
+    """
+
+    gray: bool = False
+    show_original: bool = False
+    size: tuple[int, int] = (960, 720)
+
+    def __post_init__(self) -> None:
+        width, height = self.size
+        if not (16 <= width <= 8192 and 16 <= height <= 8192):
+            raise ConfigError(f"--size must be between 16 and 8192 pixels per side, got {width} {height}")
+
+
+def _original_from_config(folder: Path) -> Path | None:
+    config_file = folder / "config.json"
+    if not config_file.is_file():
+        return None
+    try:
+        config = json.loads(config_file.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"{config_file} is not readable JSON ({error}); remove or fix it") from None
+    mesh = config.get("mesh") if isinstance(config, dict) else None
+    if not isinstance(mesh, str) or not mesh:
+        return None
+    # A relative path was given relative to where stylize ran; try there and next to the folder.
+    for candidate in (Path(mesh), folder / mesh, folder.parent / mesh):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def resolve_target(path) -> ViewTarget:
+    """Find the mesh to show (and its original) from a folder or a mesh file path.
+
+    Args:
+        path: a stylize output folder holding ``mesh.ply`` or a mesh file.
+
+    Raises:
+        MeshError: the path does not exist or the folder holds no ``mesh.ply``.
+    """
+    path = Path(path)
+    if path.is_dir():
+        mesh_path = path / "mesh.ply"
+        if not mesh_path.is_file():
+            raise MeshError(f"{path} has no mesh.ply: give a stylize output folder or a mesh file")
+        return ViewTarget(mesh_path, _original_from_config(path))
+    if not path.is_file():
+        raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
+    return ViewTarget(path, None)
+
+
+def display_available() -> bool:
+    """Whether a window can be opened: on Linux an X server must answer on $DISPLAY."""
+    if not sys.platform.startswith("linux"):
+        return True
+    if not os.environ.get("DISPLAY"):
+        return False
+    library = ctypes.util.find_library("X11")
+    if library is None:
+        return True  # cannot ask without Xlib; let the window system decide
+    xlib = ctypes.CDLL(library)
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    connection = xlib.XOpenDisplay(None)
+    if not connection:
+        return False
+    xlib.XCloseDisplay(connection)
+    return True
+
+
+@dataclasses.dataclass
+class _Scene:
+    """The Open3D geometry of a view: the result, its colours, and the original beside it."""
+
+    result: object  # open3d.geometry.TriangleMesh
+    colors: np.ndarray  # [V, 3] float64, the result's own vertex colours (gray when it has none)
+    original: object | None  # open3d.geometry.TriangleMesh placed to the right of the result
+
+
+def _read_o3d_mesh(path: Path):
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    if len(mesh.triangles) == 0:
+        raise MeshError(f"{path} holds no triangles (or is not a mesh file Open3D can read)")
+    mesh.compute_vertex_normals()
+    return mesh
+
+
+def _load_scene(target: ViewTarget) -> _Scene:
+    result = _read_o3d_mesh(target.mesh_path)
+    if result.has_vertex_colors():
+        colors = np.asarray(result.vertex_colors).copy()
+    else:
+        colors = np.full((len(result.vertices), 3), _GRAY)
+    original = None
+    if target.original_path is not None:
+        original = _read_o3d_mesh(target.original_path)
+        original.paint_uniform_color([_GRAY] * 3)
+        low, high = result.get_min_bound(), result.get_max_bound()
+        gap = 0.15 * float(np.max(high - low))
+        shift = high[0] + gap - original.get_min_bound()[0]
+        original.translate([shift, low[1] - original.get_min_bound()[1], 0.0])
+    return _Scene(result, colors, original)
+
+
+def _paint(scene: _Scene, gray: bool) -> None:
+    import open3d as o3d
+
+    shown = np.full_like(scene.colors, _GRAY) if gray else scene.colors
+    scene.result.vertex_colors = o3d.utility.Vector3dVector(shown)
+
+
+def _open_window(scene: _Scene, options: ViewOptions, visible: bool):
+    import open3d as o3d
+
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    window = o3d.visualization.VisualizerWithKeyCallback()
+    width, height = options.size
+    if not window.create_window("text2mesh", width=width, height=height, visible=visible):
+        raise Text2MeshError("Open3D could not open a window on this display; use --screenshot FILE.png")
+    _paint(scene, options.gray)
+    window.add_geometry(scene.result)
+    if options.show_original and scene.original is not None:
+        window.add_geometry(scene.original)
+    return window
+
+
+def show(target: ViewTarget, options: ViewOptions) -> None:
+    """Open the interactive window and block until it is closed.
+
+    Args:
+        target: the meshes to show.
+        options: starting colour mode, original mesh on/off and window size.
+
+    Raises:
+        Text2MeshError: no display, or the window cannot be opened.
+    """
+    if not display_available():
+        raise Text2MeshError(
+            "no display available (DISPLAY is unset or unreachable): pass --screenshot FILE.png to render offscreen"
+        )
+    scene = _load_scene(target)
+    window = _open_window(scene, options, visible=True)
+    state = {"gray": options.gray, "original": options.show_original and scene.original is not None}
+
+    def toggle_colors(vis) -> bool:
+        state["gray"] = not state["gray"]
+        _paint(scene, state["gray"])
+        vis.update_geometry(scene.result)
+        return True
+
+    def toggle_original(vis) -> bool:
+        if scene.original is None:
+            print("no original mesh to show: view a stylize output folder whose config.json names it")
+            return False
+        state["original"] = not state["original"]
+        if state["original"]:
+            vis.add_geometry(scene.original, reset_bounding_box=True)
+        else:
+            vis.remove_geometry(scene.original, reset_bounding_box=True)
+        return True
+
+    window.register_key_callback(ord("C"), toggle_colors)
+    window.register_key_callback(ord("O"), toggle_original)
+    print(_KEY_HELP)
+    window.run()
+    window.destroy_window()
+
+
+def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
+    """Open the real window on the current display, draw one frame, save it as PNG and close.
+
+    Args:
+        target: the meshes to show.
+        options: colour mode, original mesh on/off, window size.
+        path: the .png file to write.
+    """
+    from text2mesh.pipeline.anchor_report import check_output_path, write_png
+
+    path = check_output_path(path, (".png",), "--screenshot")
+    if not display_available():
+        raise Text2MeshError("no display available for a window screenshot (DISPLAY is unset or unreachable)")
+    scene = _load_scene(target)
+    window = _open_window(scene, options, visible=True)
+    try:
+        window.poll_events()
+        window.update_renderer()
+        image = np.asarray(window.capture_screen_float_buffer(do_render=True))
+    finally:
+        window.destroy_window()
+    return write_png(image, path)
+
+
+def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azimuth: float = 90.0,
+                         elevation: float = 20.0) -> Path:
+    """Render the view without any window system (Open3D raycasting) and save it as PNG.
+
+    The result (and the original beside it, when asked) is fitted into the unit box and seen by
+    the stylize loop's camera from the given angles (degrees; azimuth 90 looks at the front).
+
+    Args:
+        target: the meshes to show.
+        options: colour mode, original mesh on/off, image size.
+        path: the .png file to write.
+        azimuth: camera azimuth in degrees.
+        elevation: camera elevation in degrees.
+    """
+    from text2mesh.pipeline.anchor import candidate_cameras
+    from text2mesh.pipeline.anchor_report import check_output_path, write_png
+    from text2mesh.pipeline.open3d_renderer import raycast_render
+
+    path = check_output_path(path, (".png",), "--screenshot")
+    scene = _load_scene(target)
+    _paint(scene, options.gray)
+    parts = [scene.result]
+    if options.show_original and scene.original is not None:
+        parts.append(scene.original)
+    vertices, faces, colors, offset = [], [], [], 0
+    for part in parts:
+        vertices.append(np.asarray(part.vertices))
+        faces.append(np.asarray(part.triangles) + offset)
+        colors.append(np.asarray(part.vertex_colors) if part.has_vertex_colors() else np.full_like(vertices[-1], _GRAY))
+        offset += len(vertices[-1])
+    vertices = np.concatenate(vertices)
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    vertices = (vertices - (low + high) / 2) / max(float(np.max(high - low)), 1e-12)
+    width, height = options.size
+    rendered = raycast_render(
+        vertices.astype(np.float32),
+        np.concatenate(faces).astype(np.int64),
+        candidate_cameras(np.array([azimuth]), np.array([elevation])),
+        max(width, height),
+        colors=np.concatenate(colors).astype(np.float32),
+    )
+    image = rendered.image[0].numpy()
+    top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2
+    return write_png(image[top : top + height, left : left + width], path)
