@@ -1,0 +1,306 @@
+"""A differentiable triangle rasterizer in plain torch (CPU and CUDA, same code).
+
+Rasterize-then-interpolate: visibility is decided discretely (a z-buffer over pixel centres, no
+autograd), then the barycentric coordinates of the visible face at every foreground pixel are
+recomputed differentiably from the vertex positions, so gradients reach vertex positions and any
+per-vertex attribute interpolated with them.
+
+The cost grows with the pixels the faces cover, not with faces x pixels: every face enumerates
+only the pixel centres inside its screen bounding box, the (face, pixel) candidates are tested
+with edge functions and the nearest one per pixel wins through a ``scatter_reduce`` minimum over
+an int64 key ``(float32 depth bits << 32) | face id`` (positive float32 values order like their
+bit patterns).
+
+Geometry: for the view-space ray ``d`` through a pixel centre (camera at the origin, ``d_z = -1``)
+and a triangle ``v0, v1, v2``, the triple products ``w0 = d . (v1 x v2)``, ``w1 = d . (v2 x v0)``
+and ``w2 = d . (v0 x v1)`` are the perspective-correct barycentric coordinates up to one common
+factor, the ray hits the triangle iff they all have the sign of ``det = v0 . (v1 x v2)``, and the
+hit lies at depth ``det / (w0 + w1 + w2)``. Shared edges give bitwise opposite edge values in the
+two faces, so a closed mesh leaves no cracks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from text2mesh.errors import ConfigError, MeshError
+from text2mesh.pipeline.cameras import Cameras
+
+__all__ = ["Fragments", "rasterize", "interpolate"]
+
+# Faces with a vertex closer to the camera plane than this (view-space depth) are not drawn.
+NEAR_PLANE = 1e-3
+# Upper bound on (face, pixel) candidates tested at once; bounds memory for big triangles.
+CANDIDATE_BUDGET = 1 << 22
+# Upper bound on (view, face) pairs set up at once; bounds memory for big meshes.
+FACE_BUDGET = 1 << 20
+_EMPTY = torch.iinfo(torch.int64).max
+_ID_MASK = 0xFFFFFFFF
+
+
+@dataclass
+class Fragments:
+    """What the rasterizer saw at every pixel of ``B`` square ``S x S`` images.
+
+    Attributes:
+        face_ids: ``[B, S, S]`` int64, index of the visible face, -1 for background.
+        depth: ``[B, S, S]`` float, view-space depth (distance along the optical axis) of the
+            visible surface, 0 for background; differentiable w.r.t. the vertices.
+        bary: ``[B, S, S, 3]`` float, perspective-correct barycentric coordinates of the pixel
+            centre in the visible face (zeros for background); differentiable w.r.t. the vertices.
+        mask: ``[B, S, S]`` bool, True where a face is visible.
+        foreground_pixels: ``[N]`` int64, flat indices (``b * S * S + row * S + col``) of the
+            foreground pixels, in increasing order.
+        foreground_bary: ``[N, 3]`` float, ``bary`` at those pixels (the tensor ``bary`` was made
+            from, so gradients through either reach the vertices).
+    """
+
+    face_ids: torch.Tensor
+    depth: torch.Tensor
+    bary: torch.Tensor
+    mask: torch.Tensor
+    foreground_pixels: torch.Tensor = field(repr=False)
+    foreground_bary: torch.Tensor = field(repr=False)
+
+    @property
+    def image_size(self) -> int:
+        return self.face_ids.shape[-1]
+
+
+def check_mesh(vertices: torch.Tensor, faces: torch.Tensor, views: int) -> None:
+    """Raise MeshError unless ``vertices`` ``[V,3]``/``[views,V,3]`` and ``faces`` ``[F,3]`` int64 fit."""
+    if not isinstance(vertices, torch.Tensor) or not vertices.is_floating_point():
+        raise MeshError("vertices must be a floating-point torch tensor of shape [V, 3] or [B, V, 3]")
+    if vertices.dim() not in (2, 3) or vertices.shape[-1] != 3:
+        raise MeshError(f"vertices must have shape [V, 3] or [B, V, 3], got {list(vertices.shape)}")
+    if vertices.dim() == 3 and vertices.shape[0] != views:
+        raise MeshError(f"vertices are batched for {vertices.shape[0]} views but there are {views} cameras")
+    if not isinstance(faces, torch.Tensor) or faces.dtype != torch.int64 or faces.dim() != 2 or faces.shape[1] != 3:
+        raise MeshError("faces must be an int64 torch tensor of shape [F, 3]")
+    if faces.device != vertices.device:
+        raise MeshError(f"faces are on {faces.device} but vertices on {vertices.device}; move both to one device")
+    if faces.numel() and (faces.min() < 0 or faces.max() >= vertices.shape[-2]):
+        raise MeshError(f"faces index vertices outside 0..{vertices.shape[-2] - 1}; fix the face list")
+    if not torch.isfinite(vertices).all():
+        raise MeshError("vertices contain NaN or infinite coordinates")
+
+
+def _check_image_size(image_size) -> None:
+    if isinstance(image_size, bool) or not isinstance(image_size, int) or not 1 <= image_size <= 8192:
+        raise ConfigError(f"image size must be an integer number of pixels in 1..8192, got {image_size!r}")
+
+
+def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Cross product over the last axis, exactly antisymmetric: ``cross(b, a) == -cross(a, b)``.
+
+    ``torch.linalg.cross`` may fuse a multiply-add and lose that bitwise symmetry, which would
+    let pixel centres on a shared edge fall through both faces.
+    """
+    ax, ay, az = a.unbind(-1)
+    bx, by, bz = b.unbind(-1)
+    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
+
+
+def _face_setup(tri: torch.Tensor, tan_half: torch.Tensor, size: int, cull_backfaces: bool):
+    """Per (view, face): edge-function coefficients, pixel bounding box and validity.
+
+    Args:
+        tri: ``[B, K, 3, 3]`` float32 view-space corners.
+        tan_half: ``[B]`` tangent of half the field of view.
+
+    Returns:
+        coefficients ``[B, K, 10]`` (A0..2, B0..2, C0..2 so that ``w_i = A_i col + B_i row + C_i``
+        has the sign of the hit test, then ``1 / |det|``), bounding box ints ``[B, K, 4]``
+        (col0, row0, ncols, nrows) and validity ``[B, K]``.
+    """
+    v0, v1, v2 = tri.unbind(2)
+    edges = torch.stack([cross(v1, v2), cross(v2, v0), cross(v0, v1)], 2)
+    det = (v0 * edges[:, :, 0]).sum(-1)
+    depth = -tri[..., 2]
+    valid = (depth.amin(-1) > NEAR_PLANE) & (det != 0)
+    if cull_backfaces:
+        valid &= det < 0  # the camera (origin) is on the side the CCW normal points to
+    scale = (size / 2) / tan_half[:, None, None]
+    inv_depth = 1 / depth.clamp(min=NEAR_PLANE)
+    sx = tri[..., 0] * inv_depth * scale + size / 2
+    sy = size / 2 - tri[..., 1] * inv_depth * scale
+    slack = 1e-3  # pixels; the exact test below decides, the box only has to contain the hits
+    col0 = torch.ceil(sx.amin(-1) - 0.5 - slack).clamp(0, size)
+    col1 = torch.floor(sx.amax(-1) - 0.5 + slack).clamp(-1, size - 1)
+    row0 = torch.ceil(sy.amin(-1) - 0.5 - slack).clamp(0, size)
+    row1 = torch.floor(sy.amax(-1) - 0.5 + slack).clamp(-1, size - 1)
+    ncols = (col1 - col0 + 1).clamp(min=0)
+    nrows = (row1 - row0 + 1).clamp(min=0)
+    valid &= (ncols > 0) & (nrows > 0)
+    # Ray through (col, row): d = (ax col + bx, ay row + by, -1); w_i = edge_i . d.
+    step = (2.0 / size) * tan_half[:, None, None]
+    ax, ay = step, -step
+    bx = (1.0 / size - 1.0) * tan_half[:, None, None]
+    by = -bx
+    sign = torch.where(det < 0, -1.0, 1.0)[..., None]
+    ex, ey, ez = (edges[..., i] * sign for i in range(3))
+    coefficients = torch.cat([ex * ax, ey * ay, ex * bx + ey * by - ez, 1 / det.abs()[..., None]], -1)
+    box = torch.stack([col0, row0, ncols, nrows], -1).long()
+    return coefficients, box, valid
+
+
+def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, size: int,
+             cull_backfaces: bool) -> torch.Tensor:
+    """Nearest (depth, face) key per pixel: ``[B * S * S]`` int64, ``_EMPTY`` for background."""
+    views, pixels = view.shape[0], size * size
+    zbuf = torch.full((views * pixels,), _EMPTY, dtype=torch.int64, device=view.device)
+    chunk = max(1, FACE_BUDGET // views)
+    for start in range(0, faces.shape[0], chunk):
+        face_chunk = faces[start:start + chunk]
+        coefficients, box, valid = _face_setup(view[:, face_chunk], tan_half, size, cull_backfaces)
+        keep = valid.reshape(-1).nonzero().squeeze(1)
+        if keep.numel() == 0:
+            continue
+        k = face_chunk.shape[0]
+        coefficients = coefficients.reshape(-1, 10)[keep]
+        box = box.reshape(-1, 4)[keep]
+        counts = box[:, 2] * box[:, 3]
+        # Per kept face: first candidate, cols per row, col0, row0, base pixel index, face id.
+        face_id = keep % k + start
+        base = (keep // k) * pixels
+        ends = counts.cumsum(0)
+        info = torch.stack([ends - counts, box[:, 2], box[:, 0], box[:, 1], base, face_id], 1)
+        lo = 0
+        while lo < len(counts):
+            # Largest run of faces whose candidates fit the budget (always at least one face).
+            first = ends[lo] - counts[lo]
+            hi = int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True))
+            hi = max(hi, lo + 1)
+            _scatter_candidates(zbuf, coefficients[lo:hi], info[lo:hi], counts[lo:hi], size)
+            lo = hi
+    return zbuf
+
+
+def _scatter_candidates(zbuf, coefficients, info, counts, size) -> None:
+    total = int(counts.sum())
+    if total == 0:
+        return
+    c = coefficients.repeat_interleave(counts, 0, output_size=total)
+    i = info.repeat_interleave(counts, 0, output_size=total)
+    local = torch.arange(total, device=zbuf.device) + (info[0, 0] - i[:, 0])
+    row_local = torch.div(local, i[:, 1], rounding_mode="floor")
+    col = i[:, 2] + local - row_local * i[:, 1]
+    row = i[:, 3] + row_local
+    colf, rowf = col.to(c.dtype)[:, None], row.to(c.dtype)[:, None]
+    w = torch.addcmul(torch.addcmul(c[:, 6:9], c[:, 0:3], colf), c[:, 3:6], rowf)
+    inside = w.amin(1) >= 0
+    depth = 1 / (w.sum(1) * c[:, 9])
+    key = (depth.view(torch.int32).to(torch.int64) << 32) | i[:, 5]
+    key = torch.where(inside & (depth > 0), key, _EMPTY)
+    zbuf.scatter_reduce_(0, i[:, 4] + row * size + col, key, "amin")
+
+
+def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dtype) -> torch.Tensor:
+    """View-space rays (z = -1) through the centres of flat pixel indices: ``[N]`` -> ``[N, 3]``."""
+    views = torch.div(pixels, size * size, rounding_mode="floor")
+    rest = pixels - views * size * size
+    row = torch.div(rest, size, rounding_mode="floor")
+    col = rest - row * size
+    t = tan_half.to(dtype)[views]
+    x = ((col.to(dtype) + 0.5) * (2.0 / size) - 1) * t
+    y = -((row.to(dtype) + 0.5) * (2.0 / size) - 1) * t
+    return torch.stack([x, y, -torch.ones_like(x)], -1)
+
+
+def visible_triangles(view: torch.Tensor, faces: torch.Tensor, pixels: torch.Tensor, face_ids: torch.Tensor,
+                      size: int) -> torch.Tensor:
+    """View-space corners ``[N, 3, 3]`` of the face seen at each foreground pixel (differentiable)."""
+    views, count = view.shape[0], view.shape[1]
+    batch = torch.div(pixels, size * size, rounding_mode="floor")
+    corner_ids = faces[face_ids] + (batch * count)[:, None]
+    return view.reshape(views * count, 3)[corner_ids]
+
+
+def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
+              cull_backfaces: bool = False) -> Fragments:
+    """Rasterize a triangle mesh into ``B`` square images, one per camera.
+
+    Args:
+        vertices: ``[V, 3]`` float (shared by all views) or ``[B, V, 3]`` float (one per view),
+            world space; float32 or float64 (the barycentrics follow this dtype).
+        faces: ``[F, 3]`` int64 vertex indices, counter-clockwise seen from outside.
+        cameras: ``B`` cameras (:func:`~text2mesh.pipeline.cameras.look_at_cameras`), on the
+            vertices' device.
+        image_size: side ``S`` of the square images in pixels.
+        cull_backfaces: skip faces whose counter-clockwise side faces away from the camera.
+
+    Returns:
+        :class:`Fragments` with ``[B, S, S]`` layouts. Only ``bary`` / ``foreground_bary`` and
+        ``depth`` carry gradients; visibility itself is discrete.
+
+    Raises:
+        MeshError: on malformed vertices or faces.
+        ConfigError: on an invalid image size.
+    """
+    if not isinstance(cameras, Cameras):
+        raise ConfigError("cameras must be a Cameras object; make one with look_at_cameras(...)")
+    check_mesh(vertices, faces, len(cameras))
+    _check_image_size(image_size)
+    if cameras.device != vertices.device:
+        raise ConfigError(f"cameras are on {cameras.device} but vertices on {vertices.device}; use cameras.to(...)")
+    size, views = image_size, len(cameras)
+    tan_half = torch.tan(cameras.fov.float() / 2)
+    view = cameras.world_to_view_points(vertices)  # [B, V, 3], differentiable
+    with torch.no_grad():
+        zbuf = _zbuffer(view.detach().float(), faces, tan_half, size, cull_backfaces)
+        pixels = (zbuf != _EMPTY).nonzero().squeeze(1)
+        visible = zbuf[pixels] & _ID_MASK
+        face_ids = torch.full((views * size * size,), -1, dtype=torch.int64, device=vertices.device)
+        face_ids[pixels] = visible
+        mask = face_ids >= 0
+    tri = visible_triangles(view, faces, pixels, visible, size)
+    direction = pixel_directions(pixels, size, tan_half, view.dtype)
+    v0, v1, v2 = tri.unbind(1)
+    edges = torch.stack([cross(v1, v2), cross(v2, v0), cross(v0, v1)], 1)
+    weights = (edges * direction[:, None]).sum(-1)
+    bary = weights / weights.sum(1, keepdim=True)
+    depth = -(bary * tri[..., 2]).sum(1)
+    full_bary = torch.zeros(views * size * size, 3, dtype=view.dtype, device=view.device).index_copy(0, pixels, bary)
+    full_depth = torch.zeros(views * size * size, dtype=view.dtype, device=view.device).index_copy(0, pixels, depth)
+    shape = (views, size, size)
+    return Fragments(face_ids.view(shape), full_depth.view(shape), full_bary.view(*shape, 3), mask.view(shape),
+                     pixels, bary)
+
+
+def interpolate(attributes: torch.Tensor, faces: torch.Tensor, fragments: Fragments) -> torch.Tensor:
+    """Interpolate per-vertex attributes to the pixels with the fragments' barycentrics.
+
+    Args:
+        attributes: ``[V, C]`` float (shared by all views) or ``[B, V, C]`` float (per view).
+        faces: ``[F, 3]`` int64, the faces the fragments were rasterized from.
+        fragments: from :func:`rasterize` (``B`` views of ``S x S`` pixels).
+
+    Returns:
+        ``[B, S, S, C]`` float, zeros on background pixels; differentiable w.r.t. ``attributes``
+        and, through the barycentrics, the vertex positions.
+
+    Raises:
+        MeshError: if the attributes do not fit the fragments.
+    """
+    views, size = fragments.face_ids.shape[0], fragments.image_size
+    if not isinstance(attributes, torch.Tensor) or not attributes.is_floating_point() or attributes.dim() not in (2, 3):
+        raise MeshError("attributes must be a floating-point tensor of shape [V, C] or [B, V, C]")
+    if attributes.dim() == 3 and attributes.shape[0] != views:
+        raise MeshError(f"attributes are batched for {attributes.shape[0]} views but the fragments have {views}")
+    if not isinstance(faces, torch.Tensor) or faces.dtype != torch.int64 or faces.dim() != 2 or faces.shape[1] != 3:
+        raise MeshError("faces must be an int64 torch tensor of shape [F, 3]")
+    count, channels = attributes.shape[-2], attributes.shape[-1]
+    pixels = fragments.foreground_pixels
+    if pixels.numel() and faces.numel() and faces.max() >= count:
+        raise MeshError(f"faces index vertex {int(faces.max())} but attributes have only {count} rows")
+    corner_ids = faces[fragments.face_ids.reshape(-1)[pixels]]
+    if attributes.dim() == 3:
+        batch = torch.div(pixels, size * size, rounding_mode="floor")
+        corner_ids = corner_ids + (batch * count)[:, None]
+    values = attributes.reshape(-1, channels)[corner_ids]  # [N, 3, C]
+    bary = fragments.foreground_bary.to(values.dtype)
+    mixed = torch.einsum("nk,nkc->nc", bary, values)
+    out = torch.zeros(views * size * size, channels, dtype=mixed.dtype, device=mixed.device)
+    return out.index_copy(0, pixels, mixed).view(views, size, size, channels)

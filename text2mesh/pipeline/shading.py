@@ -1,0 +1,153 @@
+"""Shading of rasterized fragments: albedo times spherical-harmonic lighting of per-pixel normals.
+
+The lighting is the reference code's: second-order spherical harmonics with coefficients
+``[1, 1, 1, 1, 0, 0, 0, 0, 0]`` on view-space normals, i.e. ``0.282 + 0.489 (nx + ny + nz)``,
+a light from the upper right front. Normals come from the current (displaced) vertex positions,
+so displacements change the shading and receive gradients. Faces are lit on the side facing the
+camera (two-sided), which keeps open and non-manifold surfaces visible from behind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from text2mesh.errors import ConfigError, MeshError
+from text2mesh.pipeline.cameras import Cameras
+from text2mesh.pipeline.rasterizer import Fragments, check_mesh, rasterize, visible_triangles
+
+__all__ = ["Render", "shade", "render", "GRAY"]
+
+GRAY = 0.5
+"""Albedo of the plain (uncoloured) mesh: the colour the style field starts from."""
+
+_SH_BAND0 = 0.28209479177387814  # 1 / (2 sqrt(pi))
+_SH_BAND1 = 0.4886025119029199  # sqrt(3) / (2 sqrt(pi))
+
+
+@dataclass
+class Render:
+    """Shaded images of ``B`` views.
+
+    Attributes:
+        image: ``[B, S, S, 3]`` float in [0, 1] (background colour where ``mask`` is False).
+        mask: ``[B, S, S]`` bool, True on the mesh.
+        face_ids: ``[B, S, S]`` int64, visible face per pixel, -1 for background.
+        depth: ``[B, S, S]`` float, view-space depth of the visible surface, 0 for background.
+    """
+
+    image: torch.Tensor
+    mask: torch.Tensor
+    face_ids: torch.Tensor
+    depth: torch.Tensor
+
+
+def _background(background, dtype, device) -> torch.Tensor:
+    try:
+        colour = torch.as_tensor(background, dtype=dtype, device=device).reshape(-1)
+    except (TypeError, ValueError, RuntimeError):
+        raise ConfigError(f"background must be three numbers in [0, 1], got {background!r}") from None
+    if colour.numel() != 3 or not torch.isfinite(colour).all() or colour.min() < 0 or colour.max() > 1:
+        raise ConfigError(f"background must be three numbers in [0, 1], got {background!r}")
+    return colour
+
+
+def _check_colors(colors, vertices: torch.Tensor, views: int) -> None:
+    if not isinstance(colors, torch.Tensor) or not colors.is_floating_point():
+        raise MeshError("colors must be a floating-point tensor of shape [V, 3] or [B, V, 3] with values in [0, 1]")
+    count = vertices.shape[-2]
+    if colors.shape not in ((count, 3), (views, count, 3)):
+        raise MeshError(f"colors must have shape [{count}, 3] or [{views}, {count}, 3], got {list(colors.shape)}")
+
+
+def _pixel_normals(tri: torch.Tensor, view: torch.Tensor, faces: torch.Tensor, fragments: Fragments,
+                   smooth: bool) -> torch.Tensor:
+    """Unit view-space normals ``[N, 3]`` at the foreground pixels, turned towards the camera."""
+    v0, v1, v2 = tri.unbind(1)
+    face_normal = torch.linalg.cross(v1 - v0, v2 - v0)
+    # The camera is the view-space origin: the face is seen from its CCW side iff v0 . n < 0.
+    towards = torch.where((v0 * face_normal).sum(-1, keepdim=True) > 0, -1.0, 1.0).to(tri.dtype)
+    if smooth:
+        views, count = view.shape[0], view.shape[1]
+        corners = view[:, faces]  # [B, F, 3, 3]
+        area_normals = torch.linalg.cross(corners[:, :, 1] - corners[:, :, 0], corners[:, :, 2] - corners[:, :, 0])
+        vertex_normals = torch.zeros_like(view).index_add_(1, faces.reshape(-1), area_normals.repeat_interleave(3, 1))
+        size = fragments.image_size
+        pixels = fragments.foreground_pixels
+        batch = torch.div(pixels, size * size, rounding_mode="floor")
+        ids = faces[fragments.face_ids.reshape(-1)[pixels]] + (batch * count)[:, None]
+        corner_normals = vertex_normals.reshape(views * count, 3)[ids]
+        normal = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype), corner_normals)
+    else:
+        normal = face_normal
+    return towards * normal / normal.norm(dim=-1, keepdim=True).clamp(min=1e-20)
+
+
+def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
+          colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False) -> Render:
+    """Shade rasterized fragments: ``clamp(albedo * (0.282 + 0.489 (nx + ny + nz)), 0, 1)``.
+
+    Args:
+        fragments: from :func:`~text2mesh.pipeline.rasterizer.rasterize` of these vertices/faces.
+        vertices: ``[V, 3]`` or ``[B, V, 3]`` float world-space positions (the displaced mesh).
+        faces: ``[F, 3]`` int64.
+        cameras: the ``B`` cameras the fragments were rasterized with.
+        colors: ``[V, 3]`` or ``[B, V, 3]`` float per-vertex albedo in [0, 1]; None for the plain
+            gray mesh (albedo :data:`GRAY`).
+        background: three floats in [0, 1], the colour of pixels outside the mesh.
+        smooth_normals: light with interpolated area-weighted vertex normals (of the current
+            positions) instead of flat face normals.
+
+    Returns:
+        :class:`Render`; ``image`` is differentiable w.r.t. ``colors`` and ``vertices``.
+
+    Raises:
+        MeshError: on malformed vertices, faces or colours.
+        ConfigError: on an invalid background colour.
+    """
+    check_mesh(vertices, faces, len(cameras))
+    if fragments.face_ids.shape[0] != len(cameras):
+        raise ConfigError(f"fragments have {fragments.face_ids.shape[0]} views but there are {len(cameras)} cameras")
+    if colors is not None:
+        _check_colors(colors, vertices, len(cameras))
+    dtype = vertices.dtype if colors is None else torch.promote_types(vertices.dtype, colors.dtype)
+    colour_bg = _background(background, dtype, vertices.device)
+    views, size = fragments.face_ids.shape[0], fragments.image_size
+    pixels = fragments.foreground_pixels
+    view = cameras.world_to_view_points(vertices)
+    tri = visible_triangles(view, faces, pixels, fragments.face_ids.reshape(-1)[pixels], size)
+    normal = _pixel_normals(tri, view, faces, fragments, smooth_normals)
+    light = (_SH_BAND0 + _SH_BAND1 * normal.sum(-1, keepdim=True)).to(dtype)
+    if colors is None:
+        rgb = (GRAY * light).expand(-1, 3)
+    else:
+        corner_ids = faces[fragments.face_ids.reshape(-1)[pixels]]
+        if colors.dim() == 3:
+            batch = torch.div(pixels, size * size, rounding_mode="floor")
+            corner_ids = corner_ids + (batch * colors.shape[1])[:, None]
+        albedo = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(dtype), colors.reshape(-1, 3)[corner_ids])
+        rgb = albedo * light
+    rgb = rgb.clamp(0, 1)
+    image = colour_bg.expand(views * size * size, 3).index_copy(0, pixels, rgb)
+    return Render(image.view(views, size, size, 3), fragments.mask, fragments.face_ids, fragments.depth)
+
+
+def render(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
+           colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False) -> Render:
+    """Rasterize and shade a mesh from ``B`` cameras (see :func:`rasterize` and :func:`shade`).
+
+    Args:
+        vertices: ``[V, 3]`` or ``[B, V, 3]`` float world-space positions.
+        faces: ``[F, 3]`` int64, counter-clockwise seen from outside.
+        cameras: ``B`` cameras on the vertices' device.
+        image_size: side ``S`` of the square images in pixels.
+        colors: ``[V, 3]`` or ``[B, V, 3]`` float albedo in [0, 1], or None for plain gray.
+        background: three floats in [0, 1].
+        smooth_normals: interpolated vertex normals instead of flat face normals.
+
+    Returns:
+        :class:`Render` with ``[B, S, S, ...]`` tensors, differentiable w.r.t. colours and vertices.
+    """
+    fragments = rasterize(vertices, faces, cameras, image_size)
+    return shade(fragments, vertices, faces, cameras, colors, background, smooth_normals=smooth_normals)
