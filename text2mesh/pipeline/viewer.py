@@ -25,6 +25,7 @@ __all__ = [
     "ViewOptions",
     "resolve_target",
     "display_available",
+    "ViewerWindow",
     "show",
     "window_screenshot",
     "offscreen_screenshot",
@@ -168,19 +169,75 @@ def _paint(scene: _Scene, gray: bool) -> None:
     scene.result.vertex_colors = o3d.utility.Vector3dVector(shown)
 
 
-def _open_window(scene: _Scene, options: ViewOptions, visible: bool):
-    import open3d as o3d
+class ViewerWindow:
+    """An Open3D window on a scene, with the colour and original-mesh toggles the keys drive.
 
-    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
-    window = o3d.visualization.VisualizerWithKeyCallback()
-    width, height = options.size
-    if not window.create_window("text2mesh", width=width, height=height, visible=visible):
-        raise Text2MeshError("Open3D could not open a window on this display; use --screenshot FILE.png")
-    _paint(scene, options.gray)
-    window.add_geometry(scene.result)
-    if options.show_original and scene.original is not None:
-        window.add_geometry(scene.original)
-    return window
+    Args:
+        target: the meshes to show.
+        options: starting colour mode, original mesh on/off, window size.
+
+    Raises:
+        Text2MeshError: no display, or Open3D cannot open a window on it.
+    """
+
+    def __init__(self, target: ViewTarget, options: ViewOptions) -> None:
+        import open3d as o3d
+
+        if not display_available():
+            raise Text2MeshError(
+                "no display available (DISPLAY is unset or unreachable): pass --screenshot FILE.png to render offscreen"
+            )
+        self._scene = _load_scene(target)
+        self.gray = options.gray
+        self.original_shown = False
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+        self._window = o3d.visualization.VisualizerWithKeyCallback()
+        width, height = options.size
+        if not self._window.create_window("text2mesh", width=width, height=height, visible=True):
+            raise Text2MeshError("Open3D could not open a window on this display; use --screenshot FILE.png")
+        _paint(self._scene, self.gray)
+        self._window.add_geometry(self._scene.result)
+        if options.show_original:
+            self.toggle_original()
+        self._window.register_key_callback(ord("C"), lambda _: self.toggle_colors())
+        self._window.register_key_callback(ord("O"), lambda _: self.toggle_original())
+
+    @property
+    def has_original(self) -> bool:
+        return self._scene.original is not None
+
+    def toggle_colors(self) -> bool:
+        """Switch between the vertex colours and plain gray geometry (key C)."""
+        self.gray = not self.gray
+        _paint(self._scene, self.gray)
+        self._window.update_geometry(self._scene.result)
+        return True
+
+    def toggle_original(self) -> bool:
+        """Show or hide the original mesh beside the result (key O); False when there is none."""
+        if self._scene.original is None:
+            print("no original mesh to show: view a stylize output folder whose config.json names it")
+            return False
+        self.original_shown = not self.original_shown
+        if self.original_shown:
+            self._window.add_geometry(self._scene.original, reset_bounding_box=True)
+        else:
+            self._window.remove_geometry(self._scene.original, reset_bounding_box=True)
+        return True
+
+    def capture(self) -> np.ndarray:
+        """Draw one frame and return it: [H, W, 3] float32 in [0, 1]."""
+        self._window.poll_events()
+        self._window.update_renderer()
+        return np.asarray(self._window.capture_screen_float_buffer(do_render=True), dtype=np.float32)
+
+    def run(self) -> None:
+        """Hand control to the user until the window is closed."""
+        print(_KEY_HELP, flush=True)
+        self._window.run()
+
+    def close(self) -> None:
+        self._window.destroy_window()
 
 
 def show(target: ViewTarget, options: ViewOptions) -> None:
@@ -193,36 +250,11 @@ def show(target: ViewTarget, options: ViewOptions) -> None:
     Raises:
         Text2MeshError: no display, or the window cannot be opened.
     """
-    if not display_available():
-        raise Text2MeshError(
-            "no display available (DISPLAY is unset or unreachable): pass --screenshot FILE.png to render offscreen"
-        )
-    scene = _load_scene(target)
-    window = _open_window(scene, options, visible=True)
-    state = {"gray": options.gray, "original": options.show_original and scene.original is not None}
-
-    def toggle_colors(vis) -> bool:
-        state["gray"] = not state["gray"]
-        _paint(scene, state["gray"])
-        vis.update_geometry(scene.result)
-        return True
-
-    def toggle_original(vis) -> bool:
-        if scene.original is None:
-            print("no original mesh to show: view a stylize output folder whose config.json names it")
-            return False
-        state["original"] = not state["original"]
-        if state["original"]:
-            vis.add_geometry(scene.original, reset_bounding_box=True)
-        else:
-            vis.remove_geometry(scene.original, reset_bounding_box=True)
-        return True
-
-    window.register_key_callback(ord("C"), toggle_colors)
-    window.register_key_callback(ord("O"), toggle_original)
-    print(_KEY_HELP)
-    window.run()
-    window.destroy_window()
+    window = ViewerWindow(target, options)
+    try:
+        window.run()
+    finally:
+        window.close()
 
 
 def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
@@ -236,16 +268,11 @@ def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
     from text2mesh.pipeline.anchor_report import check_output_path, write_png
 
     path = check_output_path(path, (".png",), "--screenshot")
-    if not display_available():
-        raise Text2MeshError("no display available for a window screenshot (DISPLAY is unset or unreachable)")
-    scene = _load_scene(target)
-    window = _open_window(scene, options, visible=True)
+    window = ViewerWindow(target, options)
     try:
-        window.poll_events()
-        window.update_renderer()
-        image = np.asarray(window.capture_screen_float_buffer(do_render=True))
+        image = window.capture()
     finally:
-        window.destroy_window()
+        window.close()
     return write_png(image, path)
 
 

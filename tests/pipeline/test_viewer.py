@@ -1,0 +1,105 @@
+"""The viewer without a display: finding what to show, offscreen screenshots, clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.pipeline.viewer_fixtures import (
+    foreground, gray_fraction, gray_pixels, load_rgb, make_output_folder, red_columns, red_fraction)
+from text2mesh.errors import ConfigError, MeshError, Text2MeshError
+from text2mesh.pipeline import viewer
+
+
+@pytest.fixture(scope="module")
+def output_folder(tmp_path_factory):
+    return make_output_folder(tmp_path_factory.mktemp("viewer"))
+
+
+@pytest.fixture
+def no_display(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+
+
+def test_resolve_output_folder_finds_mesh_and_original(output_folder):
+    target = viewer.resolve_target(output_folder)
+    assert target.mesh_path == output_folder / "mesh.ply"
+    assert target.original_path == output_folder.parent / "input.obj"
+
+
+def test_resolve_relative_original_and_plain_mesh_file(tmp_path, output_folder):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "mesh.ply").write_bytes((output_folder / "mesh.ply").read_bytes())
+    (folder / "base.obj").write_bytes((output_folder.parent / "input.obj").read_bytes())
+    (folder / "config.json").write_text(json.dumps({"mesh": "base.obj"}))
+    assert viewer.resolve_target(folder).original_path == folder / "base.obj"
+    (folder / "config.json").write_text(json.dumps({"mesh": "gone.obj"}))
+    assert viewer.resolve_target(folder).original_path is None  # a moved input is not an error
+    assert viewer.resolve_target(folder / "mesh.ply") == viewer.ViewTarget(folder / "mesh.ply", None)
+
+
+def test_resolve_errors(tmp_path):
+    with pytest.raises(MeshError, match="does not exist"):
+        viewer.resolve_target(tmp_path / "nothing")
+    with pytest.raises(MeshError, match="mesh.ply"):
+        viewer.resolve_target(tmp_path)
+    (tmp_path / "mesh.ply").write_text("ply\n")
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="config.json"):
+        viewer.resolve_target(tmp_path)
+
+
+def test_display_detection(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert viewer.display_available() is False
+    monkeypatch.setenv("DISPLAY", ":917")  # no X server answers there
+    assert viewer.display_available() is False
+
+
+def test_bad_size_raises():
+    with pytest.raises(ConfigError, match="--size"):
+        viewer.ViewOptions(size=(0, 100))
+
+
+def test_window_needs_a_display(no_display, output_folder):
+    with pytest.raises(Text2MeshError, match="--screenshot"):
+        viewer.show(viewer.resolve_target(output_folder), viewer.ViewOptions())
+
+
+def test_offscreen_screenshot_shows_the_colours(no_display, tmp_path, output_folder):
+    path = viewer.offscreen_screenshot(
+        viewer.resolve_target(output_folder), viewer.ViewOptions(size=(160, 120)), tmp_path / "shot.png"
+    )
+    image = load_rgb(path)
+    assert image.shape == (120, 160, 3)
+    assert foreground(image).mean() > 0.05
+    assert red_fraction(image) > 0.8 * foreground(image).mean()  # the rest: the shadowed rim
+
+
+def test_offscreen_screenshot_gray_and_original(no_display, tmp_path, output_folder):
+    target = viewer.resolve_target(output_folder)
+    gray = load_rgb(viewer.offscreen_screenshot(target, viewer.ViewOptions(gray=True, size=(160, 120)), tmp_path / "g.png"))
+    assert red_fraction(gray) == 0
+    assert gray_fraction(gray) > 0.95
+    both = load_rgb(
+        viewer.offscreen_screenshot(target, viewer.ViewOptions(show_original=True, size=(200, 120)), tmp_path / "o.png")
+    )
+    red = red_columns(both)
+    gray_columns = gray_pixels(both).any(axis=0)
+    assert red.any() and gray_columns.any()
+    assert np.flatnonzero(gray_columns).min() > np.flatnonzero(red).max()  # the original stands to the right
+
+
+def test_screenshot_path_is_checked_first(no_display, tmp_path, output_folder):
+    with pytest.raises(ConfigError, match="--screenshot"):
+        viewer.offscreen_screenshot(viewer.resolve_target(output_folder), viewer.ViewOptions(), tmp_path / "shot.jpg")
+    assert not list(tmp_path.iterdir())
+
+
+def test_file_without_triangles_raises(no_display, tmp_path):
+    cloud = tmp_path / "points.ply"
+    cloud.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                     "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
+    with pytest.raises(MeshError, match="no triangles"):
+        viewer.offscreen_screenshot(viewer.resolve_target(cloud), viewer.ViewOptions(), tmp_path / "shot.png")

@@ -1,0 +1,163 @@
+"""The real Open3D window, on a virtual X display (Xvfb)."""
+
+import ctypes
+import ctypes.util
+import os
+import select
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.pipeline.viewer_fixtures import (
+    foreground, gray_fraction, gray_pixels, load_rgb, make_output_folder, red_columns, red_fraction)
+from text2mesh.pipeline import viewer
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _xvfb_executable() -> str | None:
+    """Xvfb's path, installing the Debian package first where that is possible (root + apt-get)."""
+    found = shutil.which("Xvfb")
+    if found or os.geteuid() != 0 or not shutil.which("apt-get"):
+        return found
+    install = ["apt-get", "install", "-y", "-q", "xvfb"]
+    if subprocess.run(install, capture_output=True, timeout=600).returncode != 0:
+        subprocess.run(["apt-get", "update", "-q"], capture_output=True, timeout=600)
+        subprocess.run(install, capture_output=True, timeout=600)
+    return shutil.which("Xvfb")
+
+
+@pytest.fixture(scope="module")
+def display():
+    """A fresh Xvfb server on a display number it picks itself (-displayfd); yields ':N'."""
+    executable = _xvfb_executable()
+    if executable is None:
+        pytest.skip("Xvfb is not installed and cannot be installed here (needs root and apt-get; "
+                    "scripts/bootstrap.sh installs it)")
+    read_end, write_end = os.pipe()
+    server = subprocess.Popen(
+        [executable, "-displayfd", str(write_end), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+        pass_fds=(write_end,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    os.close(write_end)
+    try:
+        ready, _, _ = select.select([read_end], [], [], 30)
+        number = os.read(read_end, 64).decode().strip() if ready else ""
+        if not number.isdigit():
+            raise RuntimeError("Xvfb did not report a display number within 30 s")
+        yield f":{number}"
+    finally:
+        os.close(read_end)
+        server.terminate()
+        server.wait(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def output_folder(tmp_path_factory):
+    return make_output_folder(tmp_path_factory.mktemp("window"))
+
+
+@pytest.fixture
+def window_env(display, tmp_path, monkeypatch):
+    runtime = tmp_path / "runtime"
+    runtime.mkdir(mode=0o700)
+    monkeypatch.setenv("DISPLAY", display)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(runtime))
+    return dict(os.environ)
+
+
+def test_display_is_detected(window_env):
+    assert viewer.display_available() is True
+
+
+def test_cli_screenshot_of_the_real_window(window_env, tmp_path, output_folder):
+    shot = tmp_path / "window.png"
+    result = subprocess.run(
+        [sys.executable, "cli.py", "view", str(output_folder), "--screenshot", str(shot), "--original", "--size", "400", "300"],
+        cwd=ROOT, env=window_env, capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "no display" not in result.stdout  # the window, not the offscreen fallback
+    image = load_rgb(shot)
+    assert image.shape == (300, 400, 3)
+    assert foreground(image).mean() > 0.05  # not blank
+    assert red_fraction(image) > 0.03  # the stylized colours
+    red, gray = red_columns(image), gray_pixels(image).any(axis=0)
+    assert np.flatnonzero(gray).min() > np.flatnonzero(red).max()  # the original mesh on the right
+
+
+class _Keyboard:
+    """Real key presses on the X display through the XTest extension (as a user's would arrive)."""
+
+    def __init__(self):
+        x11_name, xtst_name = ctypes.util.find_library("X11"), ctypes.util.find_library("Xtst")
+        if not (x11_name and xtst_name):
+            pytest.skip("libX11/libXtst are missing (the xvfb package brings them)")
+        self.x11, self.xtst = ctypes.CDLL(x11_name), ctypes.CDLL(xtst_name)
+        self.x11.XOpenDisplay.restype = ctypes.c_void_p
+        self.x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+        self.x11.XKeysymToKeycode.argtypes = [ctypes.c_void_p, ctypes.c_ulong]
+        self.x11.XKeysymToKeycode.restype = ctypes.c_ubyte
+        self.x11.XFlush.argtypes = [ctypes.c_void_p]
+        self.x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+        self.xtst.XTestFakeKeyEvent.argtypes = [ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_ulong]
+        self.xtst.XTestFakeMotionEvent.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_ulong]
+        self.display = self.x11.XOpenDisplay(None)
+
+    def press(self, window, key: str, x: int, y: int) -> np.ndarray:
+        """Point at (x, y) (no window manager: focus follows the pointer), press ``key``, redraw."""
+        self.xtst.XTestFakeMotionEvent(self.display, -1, x, y, 0)
+        code = self.x11.XKeysymToKeycode(self.display, ord(key))
+        self.xtst.XTestFakeKeyEvent(self.display, code, 1, 0)
+        self.xtst.XTestFakeKeyEvent(self.display, code, 0, 0)
+        self.x11.XFlush(self.display)
+        for _ in range(10):  # let the event reach the window's queue
+            time.sleep(0.03)
+            image = window.capture()
+        return image
+
+    def close(self):
+        self.x11.XCloseDisplay(self.display)
+
+
+def test_keys_toggle_gray_geometry_and_original(window_env, output_folder):
+    window = viewer.ViewerWindow(viewer.resolve_target(output_folder), viewer.ViewOptions(size=(320, 240)))
+    keyboard = _Keyboard()
+    try:
+        coloured = window.capture()
+        assert red_fraction(coloured) > 0.05
+        gray = keyboard.press(window, "c", 160, 120)
+        assert window.gray
+        assert red_fraction(gray) == 0 and gray_fraction(gray) > 0.9
+        assert foreground(gray).sum() == pytest.approx(foreground(coloured).sum(), rel=0.05)  # same geometry
+        assert red_fraction(keyboard.press(window, "c", 160, 120)) > 0.05 and not window.gray
+        assert window.has_original
+        beside = keyboard.press(window, "o", 160, 120)
+        assert window.original_shown
+        assert gray_pixels(beside).sum() > 0.02 * beside.shape[0] * beside.shape[1]
+        assert red_fraction(beside) > 0.01
+        alone = keyboard.press(window, "o", 160, 120)
+        assert not window.original_shown and gray_pixels(alone).sum() == 0
+    finally:
+        keyboard.close()
+        window.close()
+
+
+def test_interactive_window_opens_and_waits(window_env, output_folder):
+    process = subprocess.Popen(
+        [sys.executable, "cli.py", "view", str(output_folder), "--size", "320", "240"],
+        cwd=ROOT, env=window_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        ready, _, _ = select.select([process.stdout], [], [], 60)
+        line = process.stdout.readline() if ready else ""
+        assert line.startswith("keys:"), (line, process.poll())
+        assert process.poll() is None  # the event loop is running
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
