@@ -1,0 +1,481 @@
+"""The stylize loop: optimise a neural style field so that renders of the mesh match a target.
+
+Each iteration (the paper's method):
+
+1. the field gives every vertex a colour and a displacement along its normal;
+2. ``n_views`` cameras are drawn around the anchor; the displaced mesh is rasterized once and
+   shaded twice, with the field's colours (full) and in plain gray (displ);
+3. per augmentation draw: global augmentation of the full render, local augmentation of the full
+   and of the gray render; all images go through the encoder in one batch;
+4. loss = -(sim_full + sim_local + sim_displ) summed over draws and targets (see ``losses``);
+   Adam steps, the learning rate decays by ``lr_decay`` every ``lr_step`` iterations.
+
+The gray render carries no colour, so its term reaches only the shared and displacement layers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import signal
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from text2mesh.errors import ConfigError
+from text2mesh.pipeline import outputs
+from text2mesh.pipeline.augment import global_augment, local_augment
+from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config
+from text2mesh.pipeline.field import FieldOutput, build_field, displace
+from text2mesh.pipeline.losses import Similarities, stylize_loss
+from text2mesh.pipeline.views import sample_views, turntable_views
+
+__all__ = ["StylizeConfig", "StylizeResult", "Scene", "stylize", "prepare_scene", "iteration_step",
+           "Stopwatch", "resolve_device", "apply_style", "DEFAULT_IMAGE_ANCHOR"]
+
+DEFAULT_IMAGE_ANCHOR = (90.0, 0.0)
+"""Anchor (degrees) of an image-only run without --anchor: the front view, camera on +z."""
+
+_FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
+
+
+@dataclass
+class StylizeResult:
+    """What a run did.
+
+    Attributes:
+        out_dir: the output directory.
+        iterations: optimisation steps done in total.
+        completed: False when a signal stopped the run (a resumable checkpoint was saved).
+        anchor: (azimuth, elevation) in degrees.
+        similarity: mean similarity of the last iteration (None when no iteration ran).
+        files: the files written.
+    """
+
+    out_dir: Path
+    iterations: int
+    completed: bool
+    anchor: tuple[float, float]
+    similarity: float | None
+    files: list[Path]
+
+
+@dataclass
+class Scene:
+    """Everything an iteration reads, prepared once per run.
+
+    Attributes:
+        mesh: the loaded, normalized mesh.
+        vertices: [V, 3] float32 normalized positions on the run's device.
+        normals: [V, 3] float32 unit vertex normals (the displacement directions).
+        faces: [F, 3] int64.
+        encoder: the frozen encoder.
+        targets: [T, D] float32 target embeddings (texts and/or images), computed once.
+        anchor: (azimuth, elevation) in degrees.
+        render_size: side of the renders in pixels.
+    """
+
+    mesh: object
+    vertices: torch.Tensor
+    normals: torch.Tensor
+    faces: torch.Tensor
+    encoder: object
+    targets: torch.Tensor
+    anchor: tuple[float, float]
+    render_size: int
+
+
+class Stopwatch:
+    """Accumulates wall time per named section (synchronising CUDA so the times are real)."""
+
+    def __init__(self, device: torch.device):
+        self.device = device
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str):
+        self._sync()
+        start = time.perf_counter()
+        yield
+        self._sync()
+        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+    def _sync(self) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+
+@contextmanager
+def _untimed(name: str):
+    yield
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> cuda when available, else cpu; anything else must name an available device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"--device {name!r} is not a device; use auto, cpu, cuda or cuda:N") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"--device {name}: CUDA is not available here; use --device cpu")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"--device {name}: only cpu and cuda devices are supported")
+    return device
+
+
+def _load_targets(encoder, prompt: str | None, image: str | None) -> torch.Tensor:
+    from text2mesh.encoders import encode_image_file
+
+    targets = []
+    if prompt is not None:
+        targets.append(encoder.encode_text([prompt]))
+    if image is not None:
+        targets.append(encode_image_file(encoder, image))
+    return torch.cat(targets).float()
+
+
+def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
+    """Load the mesh and the encoder, embed the targets and settle the anchor view.
+
+    Args:
+        config: validated settings; ``views.anchor`` None means: search it (text targets) or
+            :data:`DEFAULT_IMAGE_ANCHOR` (image-only targets).
+        device: where the run computes.
+        encoder: an already loaded encoder to use instead of loading ``config.clip``.
+    """
+    from text2mesh.encoders import load_encoder
+    from text2mesh.io import load_mesh
+
+    mesh = load_mesh(config.mesh)
+    if encoder is None:
+        pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
+        encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
+    targets = _load_targets(encoder, config.prompt, config.image).to(device)
+    anchor = config.views.anchor
+    if anchor is None:
+        anchor = _search_anchor(mesh, config.prompt, encoder) if config.prompt else DEFAULT_IMAGE_ANCHOR
+    return Scene(
+        mesh=mesh,
+        vertices=torch.as_tensor(mesh.vertices, dtype=torch.float32, device=device),
+        normals=torch.as_tensor(mesh.normals, dtype=torch.float32, device=device),
+        faces=torch.as_tensor(mesh.faces, dtype=torch.int64, device=device),
+        encoder=encoder,
+        targets=targets,
+        anchor=(float(anchor[0]), float(anchor[1])),
+        render_size=config.views.render_size or encoder.image_size,
+    )
+
+
+def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:
+    from text2mesh.pipeline.anchor import AnchorConfig, search_anchor
+
+    result = search_anchor(mesh, prompt, encoder, AnchorConfig())
+    return result.azimuth, result.elevation
+
+
+def _field_geometry(model, scene: Scene, color_only: bool) -> tuple[FieldOutput, torch.Tensor]:
+    out = model(scene.vertices)
+    displaced = scene.vertices if color_only else displace(scene.vertices, scene.normals, out.displacement)
+    return out, displaced
+
+
+def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
+                   watch=None) -> Similarities:
+    """Forward and backward of one iteration (the optimiser step is the caller's).
+
+    Args:
+        model: the style model (StyleField or VertexStyle) on the scene's device.
+        scene: the prepared scene.
+        config: the run's settings.
+        generator: CPU generator of the views and augmentations.
+        watch: optional :class:`Stopwatch` timing the sections field, render, augment, encoder, backward.
+
+    Returns:
+        The loss (already back-propagated) and its terms.
+    """
+    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.rasterizer import rasterize
+    from text2mesh.pipeline.shading import shade
+
+    watch = watch or _untimed
+    net, aug = config.network, config.augmentation
+    use_displ = aug.displ_loss and not net.color_only  # without displacement the gray render is constant
+    with watch("field"):
+        out, displaced = _field_geometry(model, scene, net.color_only)
+    with watch("render"):
+        views = sample_views(scene.anchor, config.views.n_views, config.views.view_sigma, generator)
+        cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance,
+                                  device=scene.vertices.device)
+        fragments = rasterize(displaced, scene.faces, cameras, scene.render_size)
+        colors = None if net.geometry_only else out.colors
+        full = shade(fragments, displaced, scene.faces, cameras, colors).image.permute(0, 3, 1, 2)
+        gray = None
+        if use_displ:
+            gray = full if net.geometry_only else shade(fragments, displaced, scene.faces, cameras).image.permute(0, 3, 1, 2)
+    with watch("augment"):
+        if aug.augment:
+            draws = aug.n_augs
+            batch = []
+            for _ in range(draws):
+                batch += [global_augment(full, generator), local_augment(full, generator, crop=aug.crop)]
+                if gray is not None:
+                    batch.append(local_augment(gray, generator, crop=aug.crop))
+        else:  # every draw would be the same images: encode them once
+            draws = 1
+            batch = [full] + ([gray] if gray is not None else [])
+        images = torch.cat(batch)
+    with watch("encoder"):
+        embeddings = scene.encoder.encode_image(images)
+    terms = len(batch) // draws
+    embeddings = embeddings.view(draws, terms, config.views.n_views, -1)
+    if aug.augment:
+        full_e, local_e, displ_e = embeddings[:, 0], embeddings[:, 1], embeddings[:, 2] if terms == 3 else None
+    else:
+        full_e, local_e, displ_e = embeddings[:, 0], embeddings[:, 0], embeddings[:, 1] if terms == 2 else None
+    similarities = stylize_loss(full_e, local_e, displ_e, scene.targets)
+    with watch("backward"):
+        similarities.loss.backward()
+    return similarities
+
+
+class _StopRequest:
+    """Turns SIGINT/SIGTERM into a flag checked between iterations; a second signal stops at once."""
+
+    def __init__(self):
+        self.signal: int | None = None
+        self._previous: dict = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _resolve(config: StylizeConfig) -> StylizeConfig:
+    """Merge --resume: the saved settings win, except where the output goes and on which device."""
+    if config.resume is None:
+        if not config.mesh:
+            raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
+        out = config.out or str(Path("outputs") / Path(config.mesh).stem)
+        return dataclasses.replace(config, mesh=str(Path(config.mesh).expanduser().absolute()), out=out)
+    saved = config_from_dict(outputs.load_checkpoint(config.resume).config)
+    if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
+        raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
+    if config.prompt is not None and config.prompt != saved.prompt:
+        raise ConfigError(f"--resume {config.resume} targets {saved.prompt!r}; drop the PROMPT to resume")
+    output = dataclasses.replace(saved.output, progress=config.output.progress)
+    return dataclasses.replace(saved, out=config.out or config.resume, resume=config.resume,
+                               device=config.device, output=output)
+
+
+def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device) -> dict:
+    settings = dataclasses.asdict(config)
+    settings["views"]["anchor"] = list(scene.anchor)
+    settings["views"]["render_size"] = scene.render_size
+    settings["resolved"] = {
+        "device": str(device),
+        "anchor_source": "given" if config.views.anchor is not None else (
+            "searched" if config.prompt else "default front view"),
+        "encoder": {**scene.encoder.describe(), "identity": scene.encoder.identity},
+        "mesh": {"vertices": int(len(scene.mesh.vertices)), "faces": int(len(scene.mesh.faces)),
+                 "center": [float(c) for c in scene.mesh.normalization.center],
+                 "scale": float(scene.mesh.normalization.scale)},
+    }
+    return settings
+
+
+def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path) -> list[Path]:
+    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.shading import render
+
+    with torch.no_grad():
+        out, displaced = _field_geometry(model, scene, config.network.color_only)
+
+        def frames(views, size):
+            images = []
+            for start in range(0, len(views.azimuth), _FRAMES_PER_BATCH):
+                part = slice(start, start + _FRAMES_PER_BATCH)
+                cameras = look_at_cameras(views.azimuth[part], views.elevation[part],
+                                          config.views.camera_distance, device=displaced.device)
+                images.append(render(displaced, scene.faces, cameras, size, out.colors).image.cpu())
+            return torch.cat(images)
+
+        written = []
+        preview = frames(turntable_views(scene.anchor, 1), config.output.preview_size)[0]
+        outputs.save_png(out_dir / outputs.FILE_NAMES["render"], preview)
+        written.append(out_dir / outputs.FILE_NAMES["render"])
+        if config.output.turntable_frames:
+            orbit = frames(turntable_views(scene.anchor, config.output.turntable_frames), config.output.turntable_size)
+            outputs.save_gif(out_dir / outputs.FILE_NAMES["turntable"], orbit)
+            written.append(out_dir / outputs.FILE_NAMES["turntable"])
+    return written
+
+
+def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir) -> list[Path]:
+    """The resumable checkpoint, the current mesh, the log and the settings."""
+    with torch.no_grad():
+        out, displaced = _field_geometry(model, scene, settings["network"]["color_only"])
+    files = outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
+    checkpoint = outputs.Checkpoint(
+        config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),
+        optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), generator=generator.get_state(),
+        log=log, n_vertices=int(len(scene.mesh.vertices)), encoder=scene.encoder.identity)
+    outputs.save_checkpoint(out_dir / outputs.FILE_NAMES["checkpoint"], checkpoint)
+    outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
+    outputs.write_json(out_dir / outputs.FILE_NAMES["config"], settings)
+    return files + [out_dir / outputs.FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
+
+
+def stylize(config: StylizeConfig, *, encoder=None) -> StylizeResult:
+    """Stylize ``config.mesh`` toward ``config.prompt`` and/or ``config.image``; write ``config.out``.
+
+    Args:
+        config: the run's settings (see :class:`StylizeConfig`).
+        encoder: an already loaded encoder to use instead of loading ``config.clip`` (e.g. for
+            several runs in one process); it must match ``config.clip``'s intent.
+
+    Returns:
+        :class:`StylizeResult`; ``completed`` is False when SIGINT/SIGTERM stopped the run, after
+        saving a checkpoint that ``--resume`` continues bit for bit.
+
+    Raises:
+        Text2MeshError: invalid settings, unreadable mesh or image, unknown or missing encoder,
+            unwritable output directory. Nothing is written then.
+    """
+    config = _resolve(config)
+    validate_config(config)
+    device = resolve_device(config.device)
+    created = outputs.claim_directory(config.out)
+    try:
+        state = _start(config, device, encoder)
+    except BaseException:
+        outputs.release_directory(created)  # a failed start leaves nothing behind
+        raise
+    return _run(config, state)
+
+
+@dataclass
+class _RunState:
+    scene: Scene
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LRScheduler
+    generator: torch.Generator
+    settings: dict
+    log: list[dict]
+    start: int
+
+
+def _start(config: StylizeConfig, device: torch.device, encoder) -> _RunState:
+    """Everything that can fail on user input, before anything is written."""
+    scene = prepare_scene(config, device, encoder)
+    model = build_field(config.network, len(scene.mesh.vertices), config.optimizer.seed).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
+    generator = torch.Generator().manual_seed(config.optimizer.seed)
+    settings = _resolved_settings(config, scene, device)
+    state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0)
+    if config.resume is not None:
+        saved = outputs.load_checkpoint(config.resume)
+        if saved.n_vertices != len(scene.mesh.vertices):
+            raise ConfigError(f"--resume {config.resume}: the mesh now has {len(scene.mesh.vertices)} vertices, "
+                              f"the run had {saved.n_vertices}; start a new run")
+        if saved.encoder != scene.encoder.identity:
+            raise ConfigError(f"--resume {config.resume} was made with other encoder weights; start a new run")
+        model.load_state_dict(saved.model)
+        optimizer.load_state_dict(saved.optimizer)
+        scheduler.load_state_dict(saved.scheduler)
+        generator.set_state(saved.generator)
+        settings["resolved"]["anchor_source"] = saved.config.get("resolved", {}).get("anchor_source", "given")
+        state.log, state.start = list(saved.log), saved.iteration
+    return state
+
+
+def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
+    scene, model, optimizer, scheduler, generator = (state.scene, state.model, state.optimizer,
+                                                     state.scheduler, state.generator)
+    settings, log, start = state.settings, state.log, state.start
+    out_dir = Path(config.out)
+    total = config.optimizer.iterations
+    outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
+    with _StopRequest() as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
+            _progress(config, start, total) as bar:
+        for iteration in range(start, total):
+            began = time.perf_counter()
+            lr = optimizer.param_groups[0]["lr"]
+            optimizer.zero_grad(set_to_none=True)
+            sims = iteration_step(model, scene, config, generator)
+            optimizer.step()
+            scheduler.step()
+            record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
+                      "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
+                      "seconds": time.perf_counter() - began}
+            log.append(record)
+            live_log.write(json.dumps(record, sort_keys=True) + "\n")
+            live_log.flush()
+            bar.update(1)
+            bar.set_postfix(sim=f"{sims.mean:.4f}")
+            if stop.signal is not None:
+                files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration + 1, out_dir)
+                return StylizeResult(out_dir, iteration + 1, False, scene.anchor, sims.mean, files)
+    files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir)
+    files += _render_outputs(model, scene, config, out_dir)
+    if log:
+        outputs.plot_log(out_dir / outputs.FILE_NAMES["plot"], log)
+        files.append(out_dir / outputs.FILE_NAMES["plot"])
+    return StylizeResult(out_dir, total, True, scene.anchor, log[-1]["similarity"] if log else None, files)
+
+
+@contextmanager
+def _progress(config: StylizeConfig, start: int, total: int):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=start, desc="stylize", unit="it", disable=not config.output.progress,
+               dynamic_ncols=True)
+    try:
+        yield bar
+    finally:
+        bar.close()
+
+
+def apply_style(checkpoint_path, mesh) -> FieldOutput:
+    """Re-apply a saved style field to a mesh (the same or another one).
+
+    Args:
+        checkpoint_path: a ``field.pt`` or the run directory holding it.
+        mesh: a normalized :class:`~text2mesh.io.Mesh`.
+
+    Returns:
+        FieldOutput with colors [V, 3] and displacement [V] for ``mesh``'s vertices; add
+        ``displacement[:, None] * mesh.normals`` to the vertices for the stylized shape.
+
+    Raises:
+        ConfigError: unreadable checkpoint, or a per-vertex style (``--no-field``) on another mesh.
+    """
+    saved = outputs.load_checkpoint(checkpoint_path)
+    settings = config_from_dict(saved.config)
+    model = build_field(settings.network, saved.n_vertices, settings.optimizer.seed)
+    model.load_state_dict(saved.model)
+    with torch.no_grad():
+        result = model(torch.as_tensor(np.asarray(mesh.vertices), dtype=torch.float32))
+    if not math.isfinite(float(result.colors.sum())):
+        raise ConfigError(f"{checkpoint_path}: the saved style produced non-finite values")
+    return result
