@@ -10,7 +10,7 @@ import numpy as np
 from text2mesh.errors import MeshError
 from text2mesh.io.raw import RawMesh, polygons_from_rows
 
-__all__ = ["read_stl"]
+__all__ = ["read_stl", "merge_identical_positions"]
 
 _VERTEX = re.compile(rb"vertex\s+(\S+)\s+(\S+)\s+(\S+)")
 _BINARY_TRIANGLE = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
@@ -46,10 +46,25 @@ def read_stl(data: bytes, source: str, directory: Path | None = None) -> RawMesh
     corners = _corners(data, source)
     if len(corners) == 0:
         return RawMesh(corners, np.zeros(0, np.int64), np.zeros(0, np.int64))
-    unique, first, inverse = np.unique(corners, axis=0, return_index=True, return_inverse=True)
+    vertices, triangles = merge_identical_positions(corners, np.arange(len(corners)).reshape(-1, 3))
+    sizes, flat = polygons_from_rows(triangles)
+    note = (f"STL has no shared vertices: merged {len(corners)} triangle corners at identical positions "
+            f"into {len(vertices)} vertices")
+    return RawMesh(vertices, sizes, flat, None, [note])
+
+
+def merge_identical_positions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge points at exactly the same position, numbered in order of first appearance.
+
+    Args:
+        points: [N, 3] float64.
+        faces: [F, 3] int64 into ``points``.
+
+    Returns:
+        ``(unique points [M, 3], faces [F, 3] into them)``.
+    """
+    unique, first, inverse = np.unique(points, axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    sizes, flat = polygons_from_rows(rank[inverse.reshape(-1)].reshape(-1, 3))
-    note = f"STL has no shared vertices: merged {len(corners)} triangle corners at identical positions into {len(unique)} vertices"
-    return RawMesh(unique[order], sizes, flat, None, [note])
+    return unique[order], rank[inverse.reshape(-1)][faces]

@@ -1,0 +1,94 @@
+"""Small file writers for tests: formats our code only reads, written independently of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+
+def open3d_mesh(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None):
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices.astype(np.float64)),
+                                     o3d.utility.Vector3iVector(faces.astype(np.int32)))
+    if colors is not None:
+        mesh.vertex_colors = o3d.utility.Vector3dVector(colors.astype(np.float64))
+    mesh.compute_vertex_normals()  # the STL writer insists on them
+    return mesh
+
+
+def write_with_open3d(path, vertices, faces, colors=None, ascii=False) -> None:
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        assert o3d.io.write_triangle_mesh(str(path), open3d_mesh(vertices, faces, colors), write_ascii=ascii)
+
+
+def ascii_stl(vertices: np.ndarray, faces: np.ndarray) -> str:
+    lines = ["solid test"]
+    for face in faces:
+        lines += ["  facet normal 0 0 0", "    outer loop"]
+        lines += [f"      vertex {x!r} {y!r} {z!r}" for x, y, z in vertices[face].astype(float).tolist()]
+        lines += ["    endloop", "  endfacet"]
+    return "\n".join(lines + ["endsolid test"]) + "\n"
+
+
+def polygon_obj(vertices, polygons) -> str:
+    return "".join(f"v {x} {y} {z}\n" for x, y, z in vertices) + "".join(
+        "f " + " ".join(str(i + 1) for i in p) + "\n" for p in polygons)
+
+
+def polygon_off(vertices, polygons) -> str:
+    return (f"OFF\n{len(vertices)} {len(polygons)} 0\n" + "".join(f"{x} {y} {z}\n" for x, y, z in vertices)
+            + "".join(f"{len(p)} " + " ".join(map(str, p)) + "\n" for p in polygons))
+
+
+def polygon_ply_ascii(vertices, polygons) -> str:
+    header = ["ply", "format ascii 1.0", f"element vertex {len(vertices)}", "property float x",
+              "property float y", "property float z", f"element face {len(polygons)}",
+              "property list uchar int vertex_indices", "end_header"]
+    return "\n".join(header) + "\n" + "".join(f"{x} {y} {z}\n" for x, y, z in vertices) + "".join(
+        f"{len(p)} " + " ".join(map(str, p)) + "\n" for p in polygons)
+
+
+def polygon_ply_binary(vertices, polygons, big_endian=False) -> bytes:
+    order = ">" if big_endian else "<"
+    header = ["ply", f"format binary_{'big' if big_endian else 'little'}_endian 1.0",
+              f"element vertex {len(vertices)}", "property double x", "property double y", "property double z",
+              f"element face {len(polygons)}", "property list uchar uint vertex_indices", "end_header"]
+    body = np.asarray(vertices, dtype=order + "f8").tobytes()
+    for p in polygons:
+        body += np.uint8(len(p)).tobytes() + np.asarray(p, dtype=order + "u4").tobytes()
+    return ("\n".join(header) + "\n").encode() + body
+
+
+# A unit square split into a quad and two triangles, plus a pentagon beside it: 3 polygons.
+POLYGON_VERTICES = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0], [1.5, 1.5, 0], [3, 0.5, 0]]
+POLYGONS = [[0, 1, 2, 3], [1, 4, 5], [4, 7, 5, 6, 2]]
+
+
+def ascii_fbx(vertices, polygons) -> str:
+    """A minimal FBX 7.4 ascii file with one mesh (FBX marks a polygon's last index as -(i + 1))."""
+    coordinates = ",".join(repr(float(x)) for x in np.asarray(vertices, float).reshape(-1))
+    indices = ",".join(str(i if k < len(p) - 1 else -i - 1) for p in polygons for k, i in enumerate(p))
+    count = sum(len(p) for p in polygons)
+    return f"""; FBX 7.4.0 project file
+FBXHeaderExtension:  {{
+\tFBXHeaderVersion: 1003
+\tFBXVersion: 7400
+}}
+Objects:  {{
+\tGeometry: 1000, "Geometry::shape", "Mesh" {{
+\t\tVertices: *{len(vertices) * 3} {{
+\t\t\ta: {coordinates}
+\t\t}}
+\t\tPolygonVertexIndex: *{count} {{
+\t\t\ta: {indices}
+\t\t}}
+\t\tGeometryVersion: 124
+\t}}
+\tModel: 2000, "Model::shape", "Mesh" {{
+\t\tVersion: 232
+\t}}
+}}
+Connections:  {{
+\tC: "OO",1000,2000
+\tC: "OO",2000,0
+}}
+"""
