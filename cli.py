@@ -32,7 +32,17 @@ def _not_built(name: str):
 
 def _add_info(sub) -> None:
     parser = sub.add_parser("info", help="print a mesh's statistics and repair report")
-    parser.set_defaults(run=_not_built("info"))
+    parser.add_argument("mesh", metavar="MESH", help="mesh file (.obj, .ply, .off, .stl, .glb, .gltf, .fbx)")
+    parser.add_argument("--max-faces", type=int, default=2_000_000, metavar="N",
+                        help="refuse meshes with more triangles than this (default: 2000000)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+    def run(args: argparse.Namespace) -> int:
+        from text2mesh.io.statistics import run_info
+
+        return run_info(args.mesh, max_faces=args.max_faces, as_json=args.json)
+
+    parser.set_defaults(run=run)
 
 
 def _add_anchor(sub) -> None:
