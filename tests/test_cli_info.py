@@ -1,0 +1,65 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+import cli
+from tests.common import procedural
+from tests.io import helpers
+
+
+@pytest.fixture
+def quad_mesh(tmp_path):
+    path = tmp_path / "quads.obj"
+    path.write_text(helpers.polygon_obj(helpers.POLYGON_VERTICES, helpers.POLYGONS) + "f 1 2 3\n")
+    return path
+
+
+def test_info_prints_statistics_and_repair_report(quad_mesh, capsys):
+    assert cli.main(["info", str(quad_mesh)]) == 0
+    out = capsys.readouterr().out
+    assert "faces: 6" in out and "triangulated 2 polygons" in out and "removed 1 duplicate faces" in out
+
+
+def test_info_json(quad_mesh, capsys):
+    assert cli.main(["info", str(quad_mesh), "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert document["statistics"]["faces"] == 6
+    assert document["repair"]["polygons_triangulated"] == 2 and document["repair"]["duplicate_faces_removed"] == 1
+
+
+def _bad_inputs(tmp_path):
+    (tmp_path / "empty.ply").write_bytes(b"")
+    (tmp_path / "mesh.xyz").write_text("1 2 3\n")
+    (tmp_path / "cloud.obj").write_text("v 0 0 0\nv 1 1 1\n")
+    (tmp_path / "past.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 5\n")
+    helpers.write_with_open3d(tmp_path / "cube.ply", *procedural.cube())
+    return [
+        (["info", str(tmp_path / "missing.obj")], "no such file"),
+        (["info", str(tmp_path)], "is a directory"),
+        (["info", str(tmp_path / "mesh.xyz")], "unknown mesh format"),
+        (["info", str(tmp_path / "empty.ply")], "is empty"),
+        (["info", str(tmp_path / "cloud.obj")], "no faces"),
+        (["info", str(tmp_path / "past.off")], "past the 3 vertices"),
+        (["info", str(tmp_path / "cube.ply"), "--max-faces", "10"], "--max-faces 12"),
+    ]
+
+
+def test_bad_inputs_print_one_error_line_and_exit_1(tmp_path, capsys):
+    for argv, message in _bad_inputs(tmp_path):
+        before = sorted(p.name for p in tmp_path.iterdir())
+        assert cli.main(argv) == 1, argv
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], captured.err
+        assert captured.out == "" and sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("case", [0, 6])
+def test_bad_input_through_the_real_process(tmp_path, case):
+    argv, message = _bad_inputs(tmp_path)[case]
+    result = subprocess.run([sys.executable, "cli.py", *argv], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1
+    assert "Traceback" not in result.stderr and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
