@@ -1,0 +1,87 @@
+"""The demo encoder's model card, written by the training script from its measured numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from text2mesh.encoders.demo.data import COLOURS, OBJECTS, PATTERNS
+
+__all__ = ["write_model_card"]
+
+_TEMPLATE = """# text2mesh demo encoder
+
+A tiny dual image/text encoder with open_clip's CLIP architecture, trained from scratch by this
+project on renders of procedurally coloured and displaced meshes. It exists so that the stylize
+pipeline runs, and can be tested, on an offline machine without pretrained CLIP weights.
+**It is a demo, not CLIP**: it knows only the small vocabulary below and nothing about the world.
+Use it with `--encoder demo`.
+
+## Architecture
+
+- Vision: ViT, {vision[image_size]}x{vision[image_size]} input, patch {vision[patch_size]},
+  width {vision[width]}, {vision[layers]} layers, head width {vision[head_width]}.
+- Text: transformer, context length {text[context_length]}, width {text[width]}, {text[layers]} layers,
+  {text[heads]} heads, CLIP's BPE tokenizer (`open_clip.tokenize`, vocabulary {text[vocab_size]}).
+- Joint embedding dimension {embed_dim}; input normalisation is CLIP's mean/std.
+- Weights: `weights.safetensors`, {weights[dtype]}, {megabytes:.1f} MiB, sha256 `{weights[sha256]}`
+  (checked on every load; a corrupted or truncated file is refused).
+
+## Vocabulary
+
+- Colours: {colours}.
+- Patterns: {patterns}; two-colour phrasings such as "a blue and yellow striped vase" or
+  "a red sphere with white spots".
+- Geometry: smooth or bumpy (displacements along the normals), also in plain gray renders.
+- Objects (optional in prompts): {objects}; "object" and "shape" work as generic nouns.
+
+Words outside this vocabulary have untrained embeddings: prompts using them mean nothing to it.
+
+## Training data
+
+Generated, never downloaded. Each style picks an object, a pattern, one or two colours and smooth
+or bumpy geometry; it becomes per-vertex colours (with smooth random Fourier-feature colour noise,
+as a neural style field produces) and per-vertex displacements along the normals (random
+Fourier-feature bumps, at most 0.1 like the field's `0.1 tanh`). Meshes are rendered by the
+project's own torch rasterizer and spherical-harmonic shading with the Text2Mesh camera (field of
+view pi/3, distance about 2, random azimuth, Gaussian elevation) over mostly white, sometimes gray
+or coloured backgrounds; about 15% are plain gray displacement-only renders. During training the
+stylize loop's augmentations are applied (random perspective; 10%-area crops with perspective).
+Captions are drawn in several phrasings per style, with words sometimes left out.
+
+Recipe: {training[styles]} styles x {training[views]} views, {training[steps]} AdamW steps of
+{training[batch]} pairs, peak learning rate {training[lr]}, seed {training[seed]};
+{training[minutes]} minutes on the machine that built these weights.
+
+## Held-out zero-shot accuracy
+
+Measured on {accuracy[images]} freshly rendered images (new styles, seeds and views), choosing the
+best of a set of prompts:
+
+| task | prompts | accuracy |
+|---|---|---|
+| colour | "a {{colour}} {{object}}", {n_colours} colours | {accuracy[colour]:.1%} |
+| pattern | "a plain {{a}} {{object}}" / "a {{a}} and {{b}} {{pattern}} {{object}}" | {accuracy[pattern]:.1%} |
+| smooth vs bumpy | "a smooth ..." / "a bumpy ..." | {accuracy[geometry]:.1%} |
+| smooth vs bumpy, gray renders only | "a smooth gray {{object}}" / "a bumpy gray {{object}}" | {accuracy[geometry_gray]:.1%} |
+
+## Retraining
+
+    python -m text2mesh.encoders.demo.train            # writes the files next to this card
+    python -m text2mesh.encoders.demo.train --output DIR --steps 2500 --seed 0
+
+The run prints progress and validation accuracy, caches its renders in `/tmp/text2mesh-demo-cache`
+and, with the defaults, finishes in under an hour on two CPU cores.
+"""
+
+
+def write_model_card(path: Path, config: dict) -> None:
+    """Write ``MODEL_CARD.md`` for the model described by ``config`` (the ``config.json`` dict)."""
+    model_cfg = config["model_cfg"]
+    text = _TEMPLATE.format(
+        vision=model_cfg["vision_cfg"], text=model_cfg["text_cfg"], embed_dim=model_cfg["embed_dim"],
+        weights=config["weights"], megabytes=config["weights"]["bytes"] / 2**20,
+        colours=", ".join(COLOURS), patterns=", ".join(PATTERNS), objects=", ".join(OBJECTS),
+        training=config["training"], accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(text, encoding="utf-8")
+    partial.replace(path)

@@ -1,0 +1,275 @@
+"""The demo encoder's world: procedural styles of meshes, their captions and their vertex fields.
+
+A :class:`Style` names what a caption can say about a stylized mesh: a colour (or two), a pattern,
+smooth or bumpy geometry and the object. :func:`vertex_fields` turns a style into what the style
+field of the stylize loop produces, a colour and a displacement along the normal for every vertex,
+including the smooth low-amplitude colour noise a field has; :func:`caption` says it in words.
+Everything is drawn from a ``numpy.random.Generator`` so that a seed gives the same data.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from text2mesh.io import procedural
+
+__all__ = [
+    "COLOURS",
+    "PATTERNS",
+    "OBJECTS",
+    "Style",
+    "sample_style",
+    "caption",
+    "training_mesh",
+    "vertex_fields",
+    "vertex_normals",
+]
+
+COLOURS: dict[str, tuple[float, float, float]] = {
+    "red": (0.85, 0.08, 0.08),
+    "orange": (0.97, 0.50, 0.05),
+    "yellow": (0.96, 0.88, 0.10),
+    "green": (0.12, 0.62, 0.18),
+    "blue": (0.10, 0.24, 0.88),
+    "purple": (0.50, 0.14, 0.72),
+    "pink": (0.98, 0.55, 0.76),
+    "brown": (0.45, 0.27, 0.11),
+    "black": (0.05, 0.05, 0.05),
+    "white": (0.96, 0.96, 0.96),
+    "gray": (0.50, 0.50, 0.50),
+}
+"""Colour words and their prototype albedo (linear RGB in [0, 1])."""
+
+PATTERNS = ("plain", "striped", "checkered", "spotted")
+OBJECTS = ("sphere", "cube", "torus", "vase")
+
+_PATTERN_NOUNS = {"striped": "stripes", "checkered": "checks", "spotted": "spots"}
+_SYNONYMS = {"gray": ("gray", "grey")}
+_BUMP_WORDS = ("bumpy",)
+
+
+@dataclass(frozen=True)
+class Style:
+    """What a caption says about one stylized mesh.
+
+    Attributes:
+        object: one of :data:`OBJECTS`.
+        pattern: one of :data:`PATTERNS`.
+        colours: one colour name for ``plain``, two for the other patterns; empty for an
+            uncoloured render (the plain gray displacement-only render of the stylize loop).
+        bumpy: whether the surface is displaced by bumps along its normals.
+        seed: seed of the style's own random fields (pattern phase, bumps, colour noise).
+    """
+
+    object: str
+    pattern: str
+    colours: tuple[str, ...]
+    bumpy: bool
+    seed: int
+
+    @property
+    def uncoloured(self) -> bool:
+        return not self.colours
+
+
+def sample_style(rng: np.random.Generator, uncoloured_fraction: float = 0.15) -> Style:
+    """Draw a style: uniform object, pattern, colours (two distinct ones for patterns), geometry.
+
+    Args:
+        rng: the source of randomness.
+        uncoloured_fraction: probability of a plain gray (displacement-only) style.
+
+    Returns:
+        A :class:`Style`.
+    """
+    names = list(COLOURS)
+    obj = OBJECTS[rng.integers(len(OBJECTS))]
+    bumpy = bool(rng.random() < 0.5)
+    seed = int(rng.integers(2**31))
+    if rng.random() < uncoloured_fraction:
+        return Style(obj, "plain", (), bumpy, seed)
+    pattern = PATTERNS[rng.integers(len(PATTERNS))]
+    if pattern == "plain":
+        return Style(obj, pattern, (names[rng.integers(len(names))],), bumpy, seed)
+    first, second = rng.choice(len(names), size=2, replace=False)
+    return Style(obj, pattern, (names[first], names[second]), bumpy, seed)
+
+
+def _colour_word(name: str, rng: np.random.Generator) -> str:
+    options = _SYNONYMS.get(name, (name,))
+    return options[rng.integers(len(options))]
+
+
+def caption(style: Style, rng: np.random.Generator) -> str:
+    """A caption of ``style`` in one of several phrasings (words may be left out, never wrong).
+
+    Args:
+        style: the style to describe.
+        rng: the source of randomness for the phrasing.
+
+    Returns:
+        A lower-case caption such as ``"a bumpy blue and yellow striped vase"``.
+    """
+    r = rng.random
+    geometry = _BUMP_WORDS[rng.integers(len(_BUMP_WORDS))] if style.bumpy else ("smooth" if r() < 0.5 else "")
+    noun = style.object if r() < 0.7 else ("object" if r() < 0.6 else "shape")
+    colours = [_colour_word(c, rng) for c in style.colours]
+    if len(colours) == 2 and style.pattern in ("striped", "checkered") and r() < 0.5:
+        colours.reverse()  # these patterns do not say which colour is the background
+    if style.uncoloured:
+        colour_phrase = "gray" if r() < 0.5 else ""
+        pattern_word = ""
+    elif style.pattern == "plain":
+        colour_phrase = colours[0]
+        pattern_word = "plain" if r() < 0.25 else ""
+    else:
+        colour_phrase = "" if r() < 0.12 else f"{colours[0]} and {colours[1]}"
+        pattern_word = style.pattern
+        if colour_phrase and r() < 0.2:  # "a red sphere with blue spots"
+            base, other = colours
+            words = [w for w in (geometry, base, noun) if w]
+            return f"a {' '.join(words)} with {other} {_PATTERN_NOUNS[style.pattern]}"
+    adjectives = [geometry, colour_phrase] if r() < 0.7 else [colour_phrase, geometry]
+    words = [w for w in (*adjectives, pattern_word, noun) if w]
+    text = " ".join(words)
+    return f"an {text}" if text[0] in "aeiou" else f"a {text}"
+
+
+def _subdivide(vertices: np.ndarray, faces: np.ndarray, times: int) -> tuple[np.ndarray, np.ndarray]:
+    """Split every triangle into four ``times`` times (shared edge midpoints)."""
+    for _ in range(times):
+        edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+        mids = len(vertices) + inverse.reshape(3, -1).T
+        vertices = np.concatenate([vertices, (vertices[unique[:, 0]] + vertices[unique[:, 1]]) / 2])
+        a, b, c = faces.T
+        ab, bc, ca = mids.T
+        faces = np.concatenate([np.stack(x, -1) for x in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
+    return vertices.astype(np.float32), faces.astype(np.int64)
+
+
+@lru_cache(maxsize=None)
+def training_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """A training shape, dense enough (~10k vertices) for stripes and spots in vertex colours.
+
+    Args:
+        name: one of :data:`OBJECTS`.
+
+    Returns:
+        ``(vertices [V, 3] float32, faces [F, 3] int64)``, inside the unit box (read-only arrays).
+    """
+    if name == "sphere":
+        vertices, faces = procedural.icosphere(subdivisions=5)
+    elif name == "cube":
+        vertices, faces = _subdivide(*procedural.cube(), times=5)
+    elif name == "torus":
+        vertices, faces = procedural.torus(rings=128, segments=64)
+    elif name == "vase":
+        vertices, faces = procedural.vase(rows=80, segments=128)
+    else:
+        raise ValueError(f"unknown training object {name!r}; choose one of {OBJECTS}")
+    vertices.setflags(write=False)
+    faces.setflags(write=False)
+    return vertices, faces
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals ``[V, 3]`` float32 (zero-area neighbourhoods get +y)."""
+    v = vertices.astype(np.float64)
+    face_normals = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    normals = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_normals)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(length > 1e-12, normals / np.maximum(length, 1e-12), [0.0, 1.0, 0.0])
+    return normals.astype(np.float32)
+
+
+def _fourier_noise(points: np.ndarray, rng: np.random.Generator, sigma: float, channels: int, n: int = 24) -> np.ndarray:
+    """A smooth random field ``[V, channels]`` of unit variance: random Fourier features of ``points``."""
+    frequencies = rng.normal(0.0, sigma, size=(3, n))
+    phases = rng.uniform(0, 2 * math.pi, size=n)
+    weights = rng.normal(0.0, 1.0, size=(n, channels)) * math.sqrt(2.0 / n)
+    return np.cos(points @ frequencies + phases) @ weights
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))
+
+
+def _pattern_mask(style: Style, points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Per-vertex weight ``[V]`` in [0, 1] of the second colour (soft-edged, like a field's)."""
+    if style.pattern == "plain":
+        return np.zeros(len(points))
+    if style.pattern == "striped":
+        if rng.random() < 0.6:  # mostly horizontal or vertical bands, as people picture stripes
+            axis = np.eye(3)[rng.choice([0, 1, 1, 2])]
+            direction = axis + rng.normal(0, 0.15, 3)
+        else:
+            direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        periods = rng.uniform(2.0, 3.5)  # bands per unit length
+        wave = np.sin(2 * math.pi * periods * points @ direction + rng.uniform(0, 2 * math.pi))
+    elif style.pattern == "checkered":
+        rotated = points @ _random_rotation(rng) if rng.random() < 0.5 else points
+        periods = rng.uniform(1.5, 2.5)
+        phase = rng.uniform(0, 2 * math.pi, 3)
+        wave = np.prod(np.sin(2 * math.pi * periods * rotated + phase), axis=1)
+        wave = np.sign(wave) * np.abs(wave) ** (1 / 3)
+    else:  # spotted: discs of the second colour around random surface points
+        radius = rng.uniform(0.07, 0.13)
+        count = int(rng.uniform(0.3, 0.45) * 3.5 / (math.pi * radius**2))  # shapes' areas are ~3-4
+        centres = points[rng.choice(len(points), size=max(count, 3), replace=False)]
+        nearest = np.min(np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=-1), axis=1)
+        wave = (radius - nearest) / radius
+    sharpness = rng.uniform(6.0, 20.0)
+    return 1.0 / (1.0 + np.exp(-sharpness * wave))
+
+
+def _jittered_colour(name: str, rng: np.random.Generator) -> np.ndarray:
+    base = np.asarray(COLOURS[name], dtype=np.float64)
+    if name in ("black", "white", "gray"):
+        level = base[0] + {"black": 0.06, "white": 0.05, "gray": 0.1}[name] * rng.uniform(-1, 1)
+        return np.clip(level + rng.normal(0, 0.015, 3), 0, 1)
+    return np.clip(base * rng.uniform(0.85, 1.08) + rng.normal(0, 0.04, 3), 0, 1)
+
+
+def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """The per-vertex colour and displacement a style field would give ``style``.
+
+    Args:
+        style: the style to realise; its ``seed`` fixes all random choices.
+        vertices: ``[V, 3]`` float vertex positions in the unit box.
+        normals: ``[V, 3]`` float unit vertex normals (unused except for shape checks).
+
+    Returns:
+        ``(colours, displacement)``: colours ``[V, 3]`` float32 in [0, 1] (None for an uncoloured
+        style: the renderer's plain gray), displacement ``[V]`` float32 along the normal, in
+        [-0.1, 0.1] like the field's ``0.1 * tanh``.
+    """
+    if normals.shape != vertices.shape:
+        raise ValueError(f"normals {normals.shape} must match vertices {vertices.shape}")
+    rng = np.random.default_rng(style.seed)
+    points = vertices.astype(np.float64)
+    if style.bumpy:
+        bumps = _fourier_noise(points, rng, sigma=rng.uniform(6.0, 12.0), channels=1)[:, 0]
+        displacement = 0.1 * np.tanh(rng.uniform(0.018, 0.05) * bumps / 0.1)
+    else:
+        # a field never outputs exactly zero: a whisper of very smooth offset stays "smooth"
+        displacement = rng.uniform(0, 0.004) * _fourier_noise(points, rng, sigma=1.5, channels=1)[:, 0]
+    if style.uncoloured:
+        return None, displacement.astype(np.float32)
+    first = _jittered_colour(style.colours[0], rng)
+    second = _jittered_colour(style.colours[-1], rng)
+    mask = _pattern_mask(style, points, rng)[:, None]
+    colours = first * (1 - mask) + second * mask
+    # smooth field-like colour noise: mostly low amplitude, sometimes higher-frequency
+    sigma = rng.choice([1.5, 3.0, 6.0, 10.0])
+    amplitude = rng.uniform(0.0, 0.09 if sigma < 5 else 0.05)
+    colours = colours + amplitude * _fourier_noise(points, rng, sigma=sigma, channels=3)
+    return np.clip(colours, 0, 1).astype(np.float32), displacement.astype(np.float32)

@@ -1,0 +1,219 @@
+"""Train the demo encoder from scratch: ``python -m text2mesh.encoders.demo.train``.
+
+Renders a captioned data set with the project's rasterizer (cached on disk), trains a tiny
+open_clip CLIP contrastively on it with the stylize loop's augmentations, measures zero-shot
+accuracy on held-out renders and writes ``config.json``, ``weights.safetensors`` (float16) and
+``MODEL_CARD.md``. Everything is seeded: the same arguments give the same data and, on the same
+machine and thread count, the same weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY, WEIGHTS_FILE, build_model
+from text2mesh.encoders.demo.card import write_model_card
+from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
+from text2mesh.encoders.demo.evaluate import make_zero_shot_set, zero_shot_accuracy
+
+__all__ = ["MODEL_CFG", "PREPROCESS", "main"]
+
+IMAGE_SIZE = 64
+MODEL_CFG = {
+    "embed_dim": 128,
+    "vision_cfg": {"image_size": IMAGE_SIZE, "patch_size": 8, "width": 128, "layers": 4, "head_width": 32},
+    "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 64, "heads": 4, "layers": 4},
+    "quick_gelu": False,
+}
+"""open_clip ``CLIP`` arguments of the demo encoder (CLIP's BPE vocabulary of 49408 tokens)."""
+
+PREPROCESS = {"image_size": IMAGE_SIZE, "mean": [0.48145466, 0.4578275, 0.40821073],
+              "std": [0.26862954, 0.26130258, 0.27577711]}
+"""Input size and CLIP's normalisation, so the demo is a drop-in for real CLIP in the pipeline."""
+
+VALIDATION_SEED = 7_000_001
+HELD_OUT_SEED = 9_000_001
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m text2mesh.encoders.demo.train", description=__doc__.splitlines()[0])
+    parser.add_argument("--output", type=Path, default=DEMO_DIRECTORY, help="folder for config, weights, model card")
+    parser.add_argument("--cache", type=Path, default=Path("/tmp/text2mesh-demo-cache"), help="render cache folder")
+    parser.add_argument("--styles", type=int, default=6000, help="styles in the training set")
+    parser.add_argument("--views", type=int, default=4, help="renders per style")
+    parser.add_argument("--steps", type=int, default=2000, help="optimisation steps")
+    parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
+    parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
+    parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    parser.add_argument("--eval-every", type=int, default=500, help="steps between validation accuracies")
+    parser.add_argument("--held-out", type=int, default=200, help="held-out images per zero-shot task")
+    return parser
+
+
+def _render_set(args, log) -> RenderSet:
+    key = f"styles{args.styles}-views{args.views}-size{IMAGE_SIZE}-seed{args.seed}"
+    path = args.cache / f"renders-{key}.npz"
+    if path.exists():
+        log(f"using cached renders {path}")
+        return RenderSet.load(path)
+    log(f"rendering {args.styles * args.views} training images ({key})")
+    data = make_render_set(args.styles, args.views, IMAGE_SIZE, seed=args.seed, log=log)
+    args.cache.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(".partial.npz")
+    data.save(partial)
+    partial.replace(path)
+    return data
+
+
+def _tokenized_captions(data: RenderSet, context_length: int) -> torch.Tensor:
+    import open_clip
+
+    flat = [c for options in data.captions for c in options]
+    tokens = open_clip.tokenize(flat, context_length=context_length)
+    return tokens.view(len(data.captions), -1, context_length)
+
+
+def _parameter_groups(model, weight_decay: float):
+    decay, no_decay = [], []
+    for name, parameter in model.named_parameters():
+        small = parameter.ndim < 2 or "embedding" in name or "logit_scale" in name or name.endswith("class_embedding")
+        (no_decay if small else decay).append(parameter)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def _contrastive_loss(image_features, text_features, logit_scale, same):
+    """Symmetric InfoNCE where every pair marked in ``same`` [B, B] counts as a positive."""
+    logits = logit_scale.exp().clamp(max=100) * image_features @ text_features.T
+    targets = same.float() / same.float().sum(1, keepdim=True)
+    return (F.cross_entropy(logits, targets) + F.cross_entropy(logits.T, targets.T)) / 2
+
+
+def _learning_rate(step: int, total: int, peak: float, warmup: int = 150) -> float:
+    if step < warmup:
+        return peak * (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return peak * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * progress)))
+
+
+def _write_outputs(model, output: Path, args, accuracy, elapsed: float, log) -> None:
+    from safetensors.torch import save as save_safetensors
+
+    output.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().to(torch.float16).contiguous().cpu() for k, v in model.state_dict().items()}
+    blob = save_safetensors(state, metadata={"format": "pt", "model": "text2mesh-demo"})
+    config = {
+        "name": "text2mesh-demo",
+        "description": "Tiny CLIP-architecture demo encoder trained on procedural renders; not CLIP.",
+        "model_cfg": MODEL_CFG,
+        "preprocess": PREPROCESS,
+        "tokenizer": "CLIP BPE (open_clip.tokenize)",
+        "weights": {"file": WEIGHTS_FILE, "dtype": "float16", "bytes": len(blob),
+                    "sha256": hashlib.sha256(blob).hexdigest()},
+        "training": {"seed": args.seed, "styles": args.styles, "views": args.views, "steps": args.steps,
+                     "batch": args.batch, "lr": args.lr, "minutes": round(elapsed / 60, 1)},
+        "held_out_accuracy": accuracy.as_dict(),
+    }
+    for name, payload in ((WEIGHTS_FILE, blob), (CONFIG_FILE, json.dumps(config, indent=2).encode() + b"\n")):
+        partial = output / (name + ".partial")
+        partial.write_bytes(payload)
+        partial.replace(output / name)
+    write_model_card(output / "MODEL_CARD.md", config)
+    log(f"wrote {output / WEIGHTS_FILE} ({len(blob) / 2**20:.1f} MiB), {CONFIG_FILE}, MODEL_CARD.md")
+
+
+def train(args, log=print):
+    """Run the whole recipe with parsed ``args``; returns the trained model (float32, eval mode)."""
+    torch.set_num_threads(args.threads)
+    start_time = time.time()
+    data = _render_set(args, log)
+    context_length = MODEL_CFG["text_cfg"]["context_length"]
+    tokens = _tokenized_captions(data, context_length)
+    validation = make_zero_shot_set(40, IMAGE_SIZE, VALIDATION_SEED)
+    info = {**PREPROCESS, "context_length": context_length}
+
+    torch.manual_seed(args.seed)
+    model = build_model(MODEL_CFG)
+    optimizer = torch.optim.AdamW(_parameter_groups(model, 0.1), lr=args.lr, betas=(0.9, 0.98), eps=1e-6)
+    mean = torch.tensor(PREPROCESS["mean"]).view(1, 3, 1, 1)
+    std = torch.tensor(PREPROCESS["std"]).view(1, 3, 1, 1)
+    generator = torch.Generator().manual_seed(args.seed)
+    images_all = torch.from_numpy(data.images)
+    masks_all = torch.from_numpy(data.masks)
+    style_index = torch.from_numpy(data.style_index)
+    order = torch.randperm(len(images_all), generator=generator)
+    cursor = 0
+    log(f"training {sum(p.numel() for p in model.parameters()) / 1e6:.2f}M parameters on {len(images_all)} "
+        f"renders for {args.steps} steps of {args.batch}")
+    tick = time.time()
+    for step in range(args.steps):
+        if cursor + args.batch > len(order):
+            order, cursor = torch.randperm(len(images_all), generator=generator), 0
+        batch = order[cursor:cursor + args.batch]
+        cursor += args.batch
+        images = images_all[batch].permute(0, 3, 1, 2).float() / 255
+        images = augment_batch(images, masks_all[batch], generator)
+        styles = style_index[batch]
+        choice = torch.randint(tokens.shape[1], (len(batch),), generator=generator)
+        text = tokens[styles, choice]
+        same = (styles[:, None] == styles[None]) | (text[:, None] == text[None]).all(-1)
+        for group in optimizer.param_groups:
+            group["lr"] = _learning_rate(step, args.steps, args.lr)
+        model.train()
+        image_features = model.encode_image((images - mean) / std, normalize=True)
+        text_features = model.encode_text(text, normalize=True)
+        loss = _contrastive_loss(image_features, text_features, model.logit_scale, same)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimizer.step()
+        if step % 50 == 0 or step == args.steps - 1:
+            rate = 50 * args.batch / max(1e-9, time.time() - tick) if step else 0.0
+            tick = time.time()
+            log(f"step {step:5d}/{args.steps}  loss {loss.item():.3f}  lr {optimizer.param_groups[0]['lr']:.2e}  "
+                f"scale {model.logit_scale.exp().item():.1f}  {rate:.0f} img/s  {(time.time() - start_time) / 60:.1f} min")
+        if (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
+            model.eval()
+            accuracy = zero_shot_accuracy(model, info, validation)
+            log(f"validation at step {step + 1}: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
+            args.cache.mkdir(parents=True, exist_ok=True)
+            torch.save(model.state_dict(), args.cache / "checkpoint.pt")  # to inspect a run in progress
+    model.eval()
+    log(f"rendering held-out set ({3 * args.held_out} images, seed {HELD_OUT_SEED})")
+    held_out = make_zero_shot_set(args.held_out, IMAGE_SIZE, HELD_OUT_SEED)
+    # measure the model as shipped: float16 weights read back as float32
+    model.load_state_dict({k: v.half().float() for k, v in model.state_dict().items()})
+    accuracy = zero_shot_accuracy(model, info, held_out)
+    log("held-out zero-shot accuracy: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
+    elapsed = time.time() - start_time
+    _write_outputs(model, args.output, args, accuracy, elapsed, log)
+    log(f"done in {elapsed / 60:.1f} min")
+    return model
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    for name in ("styles", "views", "steps", "batch", "threads", "eval_every", "held_out"):
+        if getattr(args, name) < 1:
+            print(f"error: --{name.replace('_', '-')} must be a positive integer", file=sys.stderr)
+            return 1
+
+    def log(line: str) -> None:
+        print(line, flush=True)
+
+    train(args, log)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
