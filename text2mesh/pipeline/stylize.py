@@ -1,16 +1,11 @@
 """The stylize loop: optimise a neural style field so that renders of the mesh match a target.
 
-Each iteration (the paper's method):
-
-1. the field gives every vertex a colour and a displacement along its normal;
-2. ``n_views`` cameras are drawn around the anchor; the displaced mesh is rasterized once and
-   shaded twice, with the field's colours (full) and in plain gray (displ);
-3. per augmentation draw: global augmentation of the full render, local augmentation of the full
-   and of the gray render; all images go through the encoder in one batch;
-4. loss = -(sim_full + sim_local + sim_displ) summed over draws and targets (see ``losses``);
-   Adam steps, the learning rate decays by ``lr_decay`` every ``lr_step`` iterations.
-
-The gray render carries no colour, so its term reaches only the shared and displacement layers.
+:func:`stylize` settles the run (settings, resume, output directory), then repeats the paper's
+iteration (:mod:`text2mesh.pipeline.stylize_step`): Adam on the field, the learning rate decayed
+by ``lr_decay`` every ``lr_step`` iterations. SIGINT/SIGTERM stop it between iterations after
+saving a checkpoint and the current mesh; ``--resume`` continues bit for bit. At the end it
+writes the stylized mesh, the checkpoint, renders, the log, the plot and the settings
+(:mod:`text2mesh.pipeline.outputs`).
 """
 
 from __future__ import annotations
@@ -30,17 +25,13 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
-from text2mesh.pipeline.augment import global_augment, local_augment
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config
-from text2mesh.pipeline.field import FieldOutput, build_field, displace
-from text2mesh.pipeline.losses import Similarities, stylize_loss
-from text2mesh.pipeline.views import sample_views, turntable_views
+from text2mesh.pipeline.field import FieldOutput, build_field
+from text2mesh.pipeline.stylize_step import (Scene, iteration_step, prepare_scene, resolve_device,
+                                             stylized_geometry)
+from text2mesh.pipeline.views import turntable_views
 
-__all__ = ["StylizeConfig", "StylizeResult", "Scene", "stylize", "prepare_scene", "iteration_step",
-           "Stopwatch", "resolve_device", "apply_style", "DEFAULT_IMAGE_ANCHOR"]
-
-DEFAULT_IMAGE_ANCHOR = (90.0, 0.0)
-"""Anchor (degrees) of an image-only run without --anchor: the front view, camera on +z."""
+__all__ = ["StylizeConfig", "StylizeResult", "stylize", "apply_style"]
 
 _FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
 
@@ -64,186 +55,6 @@ class StylizeResult:
     anchor: tuple[float, float]
     similarity: float | None
     files: list[Path]
-
-
-@dataclass
-class Scene:
-    """Everything an iteration reads, prepared once per run.
-
-    Attributes:
-        mesh: the loaded, normalized mesh.
-        vertices: [V, 3] float32 normalized positions on the run's device.
-        normals: [V, 3] float32 unit vertex normals (the displacement directions).
-        faces: [F, 3] int64.
-        encoder: the frozen encoder.
-        targets: [T, D] float32 target embeddings (texts and/or images), computed once.
-        anchor: (azimuth, elevation) in degrees.
-        render_size: side of the renders in pixels.
-    """
-
-    mesh: object
-    vertices: torch.Tensor
-    normals: torch.Tensor
-    faces: torch.Tensor
-    encoder: object
-    targets: torch.Tensor
-    anchor: tuple[float, float]
-    render_size: int
-
-
-class Stopwatch:
-    """Accumulates wall time per named section (synchronising CUDA so the times are real)."""
-
-    def __init__(self, device: torch.device):
-        self.device = device
-        self.seconds: dict[str, float] = {}
-
-    @contextmanager
-    def __call__(self, name: str):
-        self._sync()
-        start = time.perf_counter()
-        yield
-        self._sync()
-        self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
-
-    def _sync(self) -> None:
-        if self.device.type == "cuda":
-            torch.cuda.synchronize(self.device)
-
-
-@contextmanager
-def _untimed(name: str):
-    yield
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` -> cuda when available, else cpu; anything else must name an available device."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except (RuntimeError, TypeError):
-        raise ConfigError(f"--device {name!r} is not a device; use auto, cpu, cuda or cuda:N") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"--device {name}: CUDA is not available here; use --device cpu")
-    if device.type not in ("cpu", "cuda"):
-        raise ConfigError(f"--device {name}: only cpu and cuda devices are supported")
-    return device
-
-
-def _load_targets(encoder, prompt: str | None, image: str | None) -> torch.Tensor:
-    from text2mesh.encoders import encode_image_file
-
-    targets = []
-    if prompt is not None:
-        targets.append(encoder.encode_text([prompt]))
-    if image is not None:
-        targets.append(encode_image_file(encoder, image))
-    return torch.cat(targets).float()
-
-
-def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
-    """Load the mesh and the encoder, embed the targets and settle the anchor view.
-
-    Args:
-        config: validated settings; ``views.anchor`` None means: search it (text targets) or
-            :data:`DEFAULT_IMAGE_ANCHOR` (image-only targets).
-        device: where the run computes.
-        encoder: an already loaded encoder to use instead of loading ``config.clip``.
-    """
-    from text2mesh.encoders import load_encoder
-    from text2mesh.io import load_mesh
-
-    mesh = load_mesh(config.mesh)
-    if encoder is None:
-        pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
-        encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
-    targets = _load_targets(encoder, config.prompt, config.image).to(device)
-    anchor = config.views.anchor
-    if anchor is None:
-        anchor = _search_anchor(mesh, config.prompt, encoder) if config.prompt else DEFAULT_IMAGE_ANCHOR
-    return Scene(
-        mesh=mesh,
-        vertices=torch.as_tensor(mesh.vertices, dtype=torch.float32, device=device),
-        normals=torch.as_tensor(mesh.normals, dtype=torch.float32, device=device),
-        faces=torch.as_tensor(mesh.faces, dtype=torch.int64, device=device),
-        encoder=encoder,
-        targets=targets,
-        anchor=(float(anchor[0]), float(anchor[1])),
-        render_size=config.views.render_size or encoder.image_size,
-    )
-
-
-def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:
-    from text2mesh.pipeline.anchor import AnchorConfig, search_anchor
-
-    result = search_anchor(mesh, prompt, encoder, AnchorConfig())
-    return result.azimuth, result.elevation
-
-
-def _field_geometry(model, scene: Scene, color_only: bool) -> tuple[FieldOutput, torch.Tensor]:
-    out = model(scene.vertices)
-    displaced = scene.vertices if color_only else displace(scene.vertices, scene.normals, out.displacement)
-    return out, displaced
-
-
-def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
-                   watch=None) -> Similarities:
-    """Forward and backward of one iteration (the optimiser step is the caller's).
-
-    Args:
-        model: the style model (StyleField or VertexStyle) on the scene's device.
-        scene: the prepared scene.
-        config: the run's settings.
-        generator: CPU generator of the views and augmentations.
-        watch: optional :class:`Stopwatch` timing the sections field, render, augment, encoder, backward.
-
-    Returns:
-        The loss (already back-propagated) and its terms.
-    """
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.rasterizer import rasterize
-    from text2mesh.pipeline.shading import shade
-
-    watch = watch or _untimed
-    net, aug = config.network, config.augmentation
-    use_displ = aug.displ_loss and not net.color_only  # without displacement the gray render is constant
-    with watch("field"):
-        out, displaced = _field_geometry(model, scene, net.color_only)
-    with watch("render"):
-        views = sample_views(scene.anchor, config.views.n_views, config.views.view_sigma, generator)
-        cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance,
-                                  device=scene.vertices.device)
-        fragments = rasterize(displaced, scene.faces, cameras, scene.render_size)
-        colors = None if net.geometry_only else out.colors
-        full = shade(fragments, displaced, scene.faces, cameras, colors).image.permute(0, 3, 1, 2)
-        gray = None
-        if use_displ:
-            gray = full if net.geometry_only else shade(fragments, displaced, scene.faces, cameras).image.permute(0, 3, 1, 2)
-    with watch("augment"):
-        if aug.augment:
-            draws = aug.n_augs
-            batch = []
-            for _ in range(draws):
-                batch += [global_augment(full, generator), local_augment(full, generator, crop=aug.crop)]
-                if gray is not None:
-                    batch.append(local_augment(gray, generator, crop=aug.crop))
-        else:  # every draw would be the same images: encode them once
-            draws = 1
-            batch = [full] + ([gray] if gray is not None else [])
-        images = torch.cat(batch)
-    with watch("encoder"):
-        embeddings = scene.encoder.encode_image(images)
-    terms = len(batch) // draws
-    embeddings = embeddings.view(draws, terms, config.views.n_views, -1)
-    if aug.augment:
-        full_e, local_e, displ_e = embeddings[:, 0], embeddings[:, 1], embeddings[:, 2] if terms == 3 else None
-    else:
-        full_e, local_e, displ_e = embeddings[:, 0], embeddings[:, 0], embeddings[:, 1] if terms == 2 else None
-    similarities = stylize_loss(full_e, local_e, displ_e, scene.targets)
-    with watch("backward"):
-        similarities.loss.backward()
-    return similarities
 
 
 class _StopRequest:
@@ -307,7 +118,7 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path) -
     from text2mesh.pipeline.shading import render
 
     with torch.no_grad():
-        out, displaced = _field_geometry(model, scene, config.network.color_only)
+        out, displaced = stylized_geometry(model, scene, config.network.color_only)
 
         def frames(views, size):
             images = []
@@ -332,7 +143,7 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path) -
 def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir) -> list[Path]:
     """The resumable checkpoint, the current mesh, the log and the settings."""
     with torch.no_grad():
-        out, displaced = _field_geometry(model, scene, settings["network"]["color_only"])
+        out, displaced = stylized_geometry(model, scene, settings["network"]["color_only"])
     files = outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
     checkpoint = outputs.Checkpoint(
         config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),

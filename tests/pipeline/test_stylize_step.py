@@ -1,0 +1,184 @@
+"""One iteration of the stylize loop, on a real (tiny, randomly initialised) open_clip model."""
+
+import open_clip
+import pytest
+import torch
+from open_clip.model import CLIPTextCfg, CLIPVisionCfg
+
+from tests.common import DEVICES, procedural
+from text2mesh.encoders import Encoder
+from text2mesh.errors import ConfigError
+from text2mesh.io import mesh_from_arrays
+from text2mesh.pipeline import rasterizer, shading
+from text2mesh.pipeline.cameras import look_at_cameras
+from text2mesh.pipeline.config import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
+from text2mesh.pipeline.field import build_field
+from text2mesh.pipeline.losses import view_averaged_similarity
+from text2mesh.pipeline.stylize_step import (Scene, Stopwatch, embed_terms, iteration_step, resolve_device,
+                                             stylized_geometry)
+
+SIZE = 32
+
+
+def tiny_encoder(device="cpu", seed=0) -> Encoder:
+    """A real open_clip CLIP, small enough for unit tests (random weights, seeded)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = open_clip.CLIP(
+            embed_dim=16,
+            vision_cfg=CLIPVisionCfg(layers=1, width=32, head_width=16, patch_size=8, image_size=SIZE),
+            text_cfg=CLIPTextCfg(context_length=16, vocab_size=49408, width=32, heads=2, layers=1),
+        )
+    return Encoder(model.to(device), name="tiny", image_size=SIZE, mean=(0.48145466, 0.4578275, 0.40821073),
+                   std=(0.26862954, 0.26130258, 0.27577711), tokenizer=open_clip.SimpleTokenizer(context_length=16),
+                   context_length=16, source="random initialization", config={"test": "tiny"})
+
+
+def tiny_scene(device="cpu", encoder=None, prompt="a red sphere") -> Scene:
+    mesh = mesh_from_arrays(*procedural.icosphere(2))
+    encoder = encoder or tiny_encoder(device)
+    return Scene(
+        mesh=mesh,
+        vertices=torch.as_tensor(mesh.vertices, device=device),
+        normals=torch.as_tensor(mesh.normals, device=device),
+        faces=torch.as_tensor(mesh.faces, device=device),
+        encoder=encoder,
+        targets=encoder.encode_text([prompt]),
+        anchor=(90.0, 10.0),
+        render_size=SIZE,
+    )
+
+
+def small_config(**sections) -> StylizeConfig:
+    network = sections.pop("network", FieldConfig(width=32, n_frequencies=16))
+    views = sections.pop("views", ViewConfig(n_views=3))
+    return StylizeConfig(mesh="unused", prompt="a red sphere", network=network, views=views, **sections)
+
+
+def _kick(model):
+    """Move the zero-initialised output layers, as a few optimiser steps would."""
+    gen = torch.Generator().manual_seed(5)
+    with torch.no_grad():
+        for branch in (model.color_branch, model.displacement_branch):
+            branch[-1].weight.copy_(torch.randn(branch[-1].weight.shape, generator=gen) * 0.05)
+
+
+def _grads(module):
+    return [p.grad for p in module.parameters()]
+
+
+def _is_zero(grads):
+    return all(g is None or torch.count_nonzero(g) == 0 for g in grads)
+
+
+def test_gray_term_reaches_only_shared_and_displacement_layers():
+    scene, config = tiny_scene(), small_config()
+    model = build_field(config.network, len(scene.vertices), seed=0)
+    _kick(model)
+    terms = embed_terms(model, scene, config, torch.Generator().manual_seed(0))
+    (-view_averaged_similarity(terms.displ, scene.targets).sum()).backward()
+    assert _is_zero(_grads(model.color_branch))
+    assert not _is_zero(_grads(model.displacement_branch))
+    assert not _is_zero(_grads(model.shared))
+
+    model.zero_grad(set_to_none=True)
+    terms = embed_terms(model, scene, config, torch.Generator().manual_seed(0))
+    (-view_averaged_similarity(terms.full, scene.targets).sum()).backward()
+    assert not _is_zero(_grads(model.color_branch))  # the coloured term does reach the colours
+
+
+def test_one_rasterization_and_one_encoder_call_per_iteration(monkeypatch):
+    scene, config = tiny_scene(), small_config(augmentation=AugmentConfig(n_augs=2))
+    calls = {"rasterize": 0, "shade": 0, "encode": []}
+    real_rasterize, real_shade, real_encode = rasterizer.rasterize, shading.shade, scene.encoder.encode_image
+
+    def rasterize(*args, **kwargs):
+        calls["rasterize"] += 1
+        return real_rasterize(*args, **kwargs)
+
+    def shade(*args, **kwargs):
+        calls["shade"] += 1
+        return real_shade(*args, **kwargs)
+
+    def encode(images):
+        calls["encode"].append(images.shape[0])
+        return real_encode(images)
+
+    monkeypatch.setattr(rasterizer, "rasterize", rasterize)
+    monkeypatch.setattr(shading, "shade", shade)
+    monkeypatch.setattr(scene.encoder, "encode_image", encode)
+    model = build_field(config.network, len(scene.vertices), seed=0)
+    sims = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
+    assert calls == {"rasterize": 1, "shade": 2, "encode": [2 * 3 * 3]}  # draws x terms x views
+    assert sims.displ is not None and sims.loss.requires_grad
+
+
+def test_init_renders_the_input_mesh_in_gray():
+    scene, config = tiny_scene(), small_config()
+    model = build_field(config.network, len(scene.vertices), seed=0)
+    out, displaced = stylized_geometry(model, scene)
+    assert torch.equal(displaced, scene.vertices)
+    cameras = look_at_cameras([0.3, 2.0], [0.1, -0.4])
+    fragments = rasterizer.rasterize(displaced, scene.faces, cameras, SIZE)
+    coloured = shading.shade(fragments, displaced, scene.faces, cameras, out.colors).image
+    gray = shading.shade(fragments, displaced, scene.faces, cameras).image
+    assert fragments.mask.any()
+    # equal up to the rounding of barycentric interpolation of the constant 0.5 albedo
+    torch.testing.assert_close(coloured, gray, atol=1e-6, rtol=0)
+
+
+def test_term_layout_and_ablations():
+    scene = tiny_scene()
+    gen = lambda: torch.Generator().manual_seed(1)  # noqa: E731
+    model = build_field(FieldConfig(width=32, n_frequencies=16), len(scene.vertices), seed=0)
+    terms = embed_terms(model, scene, small_config(augmentation=AugmentConfig(n_augs=2)), gen())
+    assert terms.full.shape == terms.local.shape == terms.displ.shape == (2, 3, 16)
+    assert not torch.allclose(terms.full, terms.local)
+
+    plain = embed_terms(model, scene, small_config(augmentation=AugmentConfig(augment=False, n_augs=4)), gen())
+    assert plain.full.shape == (1, 3, 16) and torch.equal(plain.full, plain.local)
+
+    no_displ = embed_terms(model, scene, small_config(augmentation=AugmentConfig(displ_loss=False)), gen())
+    assert no_displ.displ is None
+
+    color_only = FieldConfig(width=32, n_frequencies=16, color_only=True)
+    model_c = build_field(color_only, len(scene.vertices), seed=0)
+    assert embed_terms(model_c, scene, small_config(network=color_only), gen()).displ is None
+
+    per_vertex = FieldConfig(field=False)
+    model_v = build_field(per_vertex, len(scene.vertices), seed=0)
+    sims = iteration_step(model_v, scene, small_config(network=per_vertex), gen())
+    assert model_v.color_logits.grad is not None and model_v.displacement_logits.grad is not None
+    assert sims.full is not None
+
+
+def test_seeded_iteration_is_reproducible():
+    scene, config = tiny_scene(), small_config()
+    model = build_field(config.network, len(scene.vertices), seed=0)
+    _kick(model)
+    a = embed_terms(model, scene, config, torch.Generator().manual_seed(3))
+    b = embed_terms(model, scene, config, torch.Generator().manual_seed(3))
+    c = embed_terms(model, scene, config, torch.Generator().manual_seed(4))
+    assert torch.equal(a.full, b.full) and torch.equal(a.displ, b.displ)
+    assert not torch.equal(a.full, c.full)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_stopwatch_sections_and_device(device):
+    scene, config = tiny_scene(device), small_config()
+    model = build_field(config.network, len(scene.vertices), seed=0).to(device)
+    watch = Stopwatch(torch.device(device))
+    iteration_step(model, scene, config, torch.Generator().manual_seed(0), watch)
+    assert set(watch.seconds) == {"field", "render", "augment", "encoder", "backward"}
+    assert all(t > 0 for t in watch.seconds.values())
+
+
+def test_resolve_device():
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(ConfigError, match="--device"):
+        resolve_device("gpu7")
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="CUDA is not available"):
+            resolve_device("cuda")
+
