@@ -1,0 +1,173 @@
+"""Whole stylize runs in-process: outputs, determinism, interrupt + resume, bad input."""
+
+import dataclasses
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from tests.common import procedural
+from tests.pipeline.test_stylize_step import SIZE, tiny_encoder
+from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
+from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
+from text2mesh.pipeline.config import (FieldConfig, OptimConfig, OutputConfig, StylizeConfig, ViewConfig,
+                                       config_from_dict)
+from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
+from text2mesh.pipeline.stylize import apply_style, stylize
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    return tiny_encoder()
+
+
+@pytest.fixture(scope="module")
+def mesh_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mesh") / "sphere.ply"
+    vertices, faces = procedural.icosphere(2)
+    save_mesh(mesh_from_arrays(vertices * 3 + 1, faces), path)  # off-centre, unnormalized frame
+    return path
+
+
+def run_config(mesh_file, out, iterations=3, seed=0, **changes) -> StylizeConfig:
+    config = StylizeConfig(
+        mesh=str(mesh_file), prompt="a red sphere", out=str(out),
+        network=FieldConfig(width=32, n_frequencies=16),
+        views=ViewConfig(anchor=(90.0, 10.0), n_views=2, render_size=SIZE),
+        optimizer=OptimConfig(iterations=iterations, seed=seed, lr=5e-3),
+        output=OutputConfig(preview_size=48, turntable_frames=3, turntable_size=32, progress=False),
+    )
+    return dataclasses.replace(config, **changes)
+
+
+def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
+    out = tmp_path / "run"
+    result = stylize(run_config(mesh_file, out), encoder=encoder)
+    assert result.completed and result.iterations == 3 and result.anchor == (90.0, 10.0)
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILE_NAMES.values())
+    settings = json.loads((out / "config.json").read_text())
+    assert settings["views"]["anchor"] == [90.0, 10.0] and settings["resolved"]["anchor_source"] == "given"
+    assert settings["network"]["sigma"] == 5.0 and settings["augmentation"]["n_augs"] == 1
+    assert settings["resolved"]["encoder"]["identity"] == encoder.identity
+    assert config_from_dict(settings).optimizer == OptimConfig(iterations=3, seed=0, lr=5e-3)
+    log = read_log(out / "log.jsonl")
+    assert [r["iteration"] for r in log] == [1, 2, 3]
+    assert all({"loss", "sim_full", "sim_local", "sim_displ", "lr", "seconds"} <= set(r) for r in log)
+    for r in log:
+        assert r["loss"] == pytest.approx(-(r["sim_full"] + r["sim_local"] + r["sim_displ"]), abs=1e-5)
+
+    # the mesh comes back in the input file's frame, with the field's colours
+    original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
+    assert stylized.faces.shape == original.faces.shape and stylized.colors is not None
+    offset = np.abs(stylized.vertices - original.vertices).max()
+    assert 0 < offset <= 0.1 * load_mesh(mesh_file).normalization.scale + 1e-4
+    saved = load_checkpoint(out)
+    assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
+    style = apply_style(out / "field.pt", load_mesh(mesh_file))
+    np.testing.assert_allclose(style.colors.numpy(), stylized.colors[:, :3], atol=1 / 255 + 1e-6)
+    with Image.open(out / "turntable.gif") as gif:
+        assert gif.n_frames == 3
+    with Image.open(out / "render.png") as png:
+        assert png.size == (48, 48)
+    assert not list(out.glob(".*"))  # no temporary files left behind
+
+
+def test_same_seed_gives_byte_identical_meshes(tmp_path, mesh_file, encoder):
+    first = stylize(run_config(mesh_file, tmp_path / "a"), encoder=encoder).out_dir
+    second = stylize(run_config(mesh_file, tmp_path / "b"), encoder=encoder).out_dir
+    other = stylize(run_config(mesh_file, tmp_path / "c", seed=1), encoder=encoder).out_dir
+    for name in ("mesh.ply", "mesh.obj", "mesh.glb"):
+        assert (first / name).read_bytes() == (second / name).read_bytes()
+        assert (first / name).read_bytes() != (other / name).read_bytes()
+
+
+def test_interrupt_then_resume_equals_uninterrupted(tmp_path, mesh_file, encoder, monkeypatch):
+    iterations = 4
+    reference = stylize(run_config(mesh_file, tmp_path / "whole", iterations), encoder=encoder).out_dir
+
+    calls = {"n": 0}
+    real = encoder.encode_image
+
+    def encode_then_signal(images):
+        calls["n"] += 1
+        if calls["n"] == 2:  # a real SIGINT in the middle of iteration 2
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(images)
+
+    monkeypatch.setattr(encoder, "encode_image", encode_then_signal)
+    stopped = stylize(run_config(mesh_file, tmp_path / "parts", iterations), encoder=encoder)
+    monkeypatch.undo()
+    assert not stopped.completed and stopped.iterations == 2
+    parts = stopped.out_dir
+    assert (parts / "mesh.ply").exists() and load_checkpoint(parts).iteration == 2
+    assert not (parts / "render.png").exists()
+    assert (parts / "mesh.ply").read_bytes() != (reference / "mesh.ply").read_bytes()
+
+    resumed = stylize(StylizeConfig(resume=str(parts), output=OutputConfig(progress=False)), encoder=encoder)
+    assert resumed.completed and resumed.iterations == iterations
+    for name in ("mesh.ply", "mesh.obj", "mesh.glb"):
+        assert (parts / name).read_bytes() == (reference / name).read_bytes()
+    whole_log, parts_log = read_log(reference / "log.jsonl"), read_log(parts / "log.jsonl")
+    assert [r["loss"] for r in whole_log] == [r["loss"] for r in parts_log]
+    assert json.loads((parts / "config.json").read_text())["views"] == json.loads((reference / "config.json").read_text())["views"]
+
+
+def test_image_and_text_targets(tmp_path, mesh_file, encoder):
+    image = tmp_path / "target.png"
+    Image.fromarray(np.full((40, 50, 3), (220, 30, 30), np.uint8)).save(image)
+    result = stylize(run_config(mesh_file, tmp_path / "both", 1, image=str(image)), encoder=encoder)
+    assert result.completed
+    only_image = stylize(run_config(mesh_file, tmp_path / "img", 1, image=str(image), prompt=None), encoder=encoder)
+    assert only_image.completed
+    first = read_log(tmp_path / "both" / "log.jsonl")[0]
+    # two targets: each term's reported similarity is the mean over them, the loss their sum
+    assert first["loss"] == pytest.approx(-2 * (first["sim_full"] + first["sim_local"] + first["sim_displ"]), abs=1e-5)
+
+
+@pytest.mark.parametrize("change, error, match", [
+    ({"prompt": "   "}, ConfigError, "prompt is empty"),
+    ({"prompt": None}, ConfigError, "no target"),
+    ({"image": "/nonexistent/target.png"}, EncoderError, "target.png"),
+    ({"mesh": "/nonexistent/mesh.obj"}, Text2MeshError, "mesh.obj"),
+    ({"network": FieldConfig(color_only=True, geometry_only=True)}, ConfigError, "--color-only"),
+    ({"views": ViewConfig(anchor=(0.0, 120.0))}, ConfigError, "--anchor"),
+    ({"device": "tpu"}, ConfigError, "--device"),
+])
+def test_bad_input_writes_nothing(tmp_path, mesh_file, encoder, change, error, match):
+    out = tmp_path / "new" / "run"
+    with pytest.raises(error, match=match):
+        stylize(run_config(mesh_file, out, 1, **change), encoder=encoder)
+    assert not (tmp_path / "new").exists()
+
+
+def test_unwritable_output_directory(tmp_path, mesh_file, encoder):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    with pytest.raises(ConfigError, match="not writable"):
+        stylize(run_config(mesh_file, blocker / "run", 1), encoder=encoder)
+    with pytest.raises(ConfigError, match="is a file"):
+        stylize(run_config(mesh_file, blocker, 1), encoder=encoder)
+    assert blocker.read_text() == "not a directory"
+
+
+def test_resume_errors(tmp_path, mesh_file, encoder):
+    with pytest.raises(ConfigError, match="no such checkpoint"):
+        stylize(StylizeConfig(resume=str(tmp_path)), encoder=encoder)
+    (tmp_path / "field.pt").write_bytes(b"garbage")
+    with pytest.raises(ConfigError, match="not a readable checkpoint"):
+        stylize(StylizeConfig(resume=str(tmp_path)), encoder=encoder)
+    done = stylize(run_config(mesh_file, tmp_path / "done", 1), encoder=encoder).out_dir
+    with pytest.raises(ConfigError, match="drop the PROMPT"):
+        stylize(StylizeConfig(resume=str(done), prompt="a blue sphere"), encoder=encoder)
+    with pytest.raises(ConfigError, match="other encoder weights"):
+        stylize(StylizeConfig(resume=str(done)), encoder=tiny_encoder(seed=1))
+
+
+def test_zero_iterations_writes_the_input_mesh(tmp_path, mesh_file, encoder):
+    out = stylize(run_config(mesh_file, tmp_path / "zero", 0), encoder=encoder).out_dir
+    original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
+    np.testing.assert_allclose(stylized.vertices, original.vertices, atol=1e-5)
+    assert np.abs(stylized.colors[:, :3] - 0.5).max() <= 1 / 255  # gray, up to 8-bit quantisation
