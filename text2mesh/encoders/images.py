@@ -1,0 +1,92 @@
+"""Image files as targets: the paper's image-driven stylization embeds a picture instead of a prompt."""
+
+from __future__ import annotations
+
+import os
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from text2mesh.errors import EncoderError
+
+__all__ = ["read_image_file", "encode_image_file"]
+
+
+def _check_background(background: Sequence[float]) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in background)
+    except (TypeError, ValueError):
+        raise EncoderError(f"background must be three numbers in [0, 1], got {background!r}") from None
+    if len(values) != 3 or not all(0.0 <= v <= 1.0 for v in values):
+        raise EncoderError(f"background must be three numbers in [0, 1], got {background!r}")
+    return values
+
+
+def read_image_file(path: str | os.PathLike, image_size: int,
+                    background: Sequence[float] = (1.0, 1.0, 1.0)) -> torch.Tensor:
+    """Read a PNG/JPEG file as CLIP reads pictures: composited, shortest side resized, centre-cropped.
+
+    Args:
+        path: image file of any size; transparency (RGBA, LA, palette with alpha) is composited
+            onto ``background``.
+        image_size: side of the square result.
+        background: RGB colour in [0, 1] behind transparent pixels.
+
+    Returns:
+        [1,3,image_size,image_size] float32 tensor in [0, 1].
+
+    Raises:
+        EncoderError: the file is missing or not a readable image, or ``background`` is invalid.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    background = _check_background(background)
+    if not isinstance(image_size, int) or image_size < 1:
+        raise EncoderError(f"image_size must be a positive integer, got {image_size!r}")
+    try:
+        with Image.open(path) as image:
+            image.load()
+            has_alpha = image.mode in ("RGBA", "LA", "PA", "RGBa", "La") or (
+                image.mode == "P" and "transparency" in image.info)
+            if has_alpha:
+                rgba = image.convert("RGBA")
+                fill = tuple(round(255 * v) for v in background) + (255,)
+                rgb = Image.alpha_composite(Image.new("RGBA", rgba.size, fill), rgba).convert("RGB")
+            else:
+                rgb = image.convert("RGB")
+    except FileNotFoundError:
+        raise EncoderError(f"target image {path} does not exist; check the path") from None
+    except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError) as error:
+        raise EncoderError(f"cannot read target image {path} ({type(error).__name__}); "
+                           f"give a PNG or JPEG file") from None
+    width, height = rgb.size
+    scale = image_size / min(width, height)
+    size = (max(image_size, round(width * scale)), max(image_size, round(height * scale)))
+    if size != rgb.size:
+        # PIL's bicubic resize is what CLIP's own preprocessing uses for pictures.
+        rgb = rgb.resize(size, Image.Resampling.BICUBIC)
+    left, top = (size[0] - image_size) // 2, (size[1] - image_size) // 2
+    rgb = rgb.crop((left, top, left + image_size, top + image_size))
+    pixels = np.asarray(rgb, dtype=np.float32) / 255.0
+    return torch.from_numpy(pixels.copy()).permute(2, 0, 1).unsqueeze(0).contiguous()
+
+
+def encode_image_file(encoder, path: str | os.PathLike,
+                      background: Sequence[float] = (1.0, 1.0, 1.0)) -> torch.Tensor:
+    """Embed an image file with ``encoder`` (a :class:`~text2mesh.encoders.Encoder`).
+
+    Args:
+        encoder: the encoder whose image tower embeds the picture.
+        path: PNG/JPEG file, any size; alpha is composited onto ``background``.
+        background: RGB colour in [0, 1] behind transparent pixels (the renders' background).
+
+    Returns:
+        [1, D] float32 embedding on the encoder's device, not L2-normalized, without gradient.
+
+    Raises:
+        EncoderError: unreadable file or invalid background.
+    """
+    pixels = read_image_file(path, encoder.image_size, background)
+    with torch.no_grad():
+        return encoder.encode_image(pixels)
