@@ -47,14 +47,22 @@ def polygon_ply_ascii(vertices, polygons) -> str:
         f"{len(p)} " + " ".join(map(str, p)) + "\n" for p in polygons)
 
 
-def polygon_ply_binary(vertices, polygons, big_endian=False) -> bytes:
+def polygon_ply_binary(vertices, polygons, big_endian=False, extras=False) -> bytes:
+    """Binary PLY; ``extras`` adds a per-face flag, a per-vertex int and an unrelated element."""
     order = ">" if big_endian else "<"
     header = ["ply", f"format binary_{'big' if big_endian else 'little'}_endian 1.0",
-              f"element vertex {len(vertices)}", "property double x", "property double y", "property double z",
-              f"element face {len(polygons)}", "property list uchar uint vertex_indices", "end_header"]
-    body = np.asarray(vertices, dtype=order + "f8").tobytes()
+              f"element vertex {len(vertices)}", "property double x", "property double y", "property double z"]
+    header += ["property int label"] if extras else []
+    header += [f"element face {len(polygons)}", "property list uchar uint vertex_indices"]
+    header += ["property uchar flags", "element edge 1", "property int vertex1", "property int vertex2"] if extras else []
+    header += ["end_header"]
+    body = b""
+    for v in vertices:
+        body += np.asarray(v, dtype=order + "f8").tobytes() + (np.int32(7).astype(order + "i4").tobytes() if extras else b"")
     for p in polygons:
         body += np.uint8(len(p)).tobytes() + np.asarray(p, dtype=order + "u4").tobytes()
+        body += np.uint8(1).tobytes() if extras else b""
+    body += np.asarray([0, 1], dtype=order + "i4").tobytes() if extras else b""
     return ("\n".join(header) + "\n").encode() + body
 
 

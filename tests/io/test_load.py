@@ -74,6 +74,7 @@ def test_ascii_stl(tmp_path):
     (lambda v, p: helpers.polygon_ply_ascii(v, p).encode(), "p.ply"),
     (lambda v, p: helpers.polygon_ply_binary(v, p), "p.ply"),
     (lambda v, p: helpers.polygon_ply_binary(v, p, big_endian=True), "p.ply"),
+    (lambda v, p: helpers.polygon_ply_binary(v, p, extras=True), "p.ply"),
 ])
 def test_polygons_are_fan_triangulated_and_counted(tmp_path, make, name):
     (tmp_path / name).write_bytes(make(helpers.POLYGON_VERTICES, helpers.POLYGONS))
@@ -159,3 +160,12 @@ def test_fbx_non_triangle_polygons_are_reported(tmp_path):
     (tmp_path / "q.fbx").write_text(helpers.ascii_fbx(helpers.POLYGON_VERTICES, helpers.POLYGONS))
     mesh = load_mesh(tmp_path / "q.fbx", normalize=False)
     assert len(mesh.faces) == 1 and any("non-triangle" in note for note in mesh.report.notes)
+
+
+@pytest.mark.parametrize("extras", [False, True])
+def test_binary_ply_triangles_take_the_fixed_row_path(tmp_path, extras):
+    vertices, faces = procedural.icosphere(1)
+    (tmp_path / "t.ply").write_bytes(helpers.polygon_ply_binary(vertices, faces, big_endian=True, extras=extras))
+    mesh = load_mesh(tmp_path / "t.ply", normalize=False)
+    np.testing.assert_array_equal(mesh.faces, faces)
+    np.testing.assert_allclose(mesh.vertices, vertices)

@@ -16,7 +16,7 @@ __all__ = ["Normalization", "Mesh", "mesh_from_arrays", "vertex_normals", "build
 DEFAULT_MAX_FACES = 2_000_000
 
 
-@dataclass
+@dataclass(eq=False)
 class Normalization:
     """The similarity that maps the file's frame into the unit box centred at the origin.
 
@@ -39,7 +39,7 @@ class Normalization:
         return (np.asarray(points, dtype=np.float64) - self.center) / self.scale
 
 
-@dataclass
+@dataclass(eq=False)
 class Mesh:
     """A repaired triangle mesh.
 
@@ -49,7 +49,9 @@ class Mesh:
         normals: [V, 3] float32, unit length, area-weighted, never NaN.
         normalization: maps ``vertices`` back to the file's frame (identity when not normalized).
         vertex_map: [V] int64, index of each vertex in the file's vertex list (-1 for vertices
-            made by subdivision).
+            made by subdivision). For STL and FBX, which store every corner separately, the
+            list is that of the merged corners; for glTF, the primitives' vertices concatenated
+            in scene order.
         report: counts of every repair step.
         colors: [V, 3] float32 in [0, 1] from the file, or None when it has none.
     """
@@ -73,14 +75,18 @@ def as_numpy(value, name: str) -> np.ndarray:
         raise MeshError(f"{name} is not an array ({error}); pass a numpy array or a tensor") from None
 
 
+def _scatter_add(faces: np.ndarray, values: np.ndarray, count: int) -> np.ndarray:
+    """Sum per-face [F, 3] ``values`` into each face's three vertices: [count, 3] float64."""
+    corners = faces.reshape(-1)
+    return np.stack([np.bincount(corners, np.repeat(values[:, axis], 3), minlength=count) for axis in range(3)], 1)
+
+
 def _normals_and_fallbacks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
     v = vertices.astype(np.float64)
     face_normals = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
     # The unnormalized cross product is twice the face area times the unit normal: summing it is
     # area weighting.
-    sums = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(sums, faces[:, k], face_normals)
+    sums = _scatter_add(faces, face_normals, len(v))
     lengths = np.linalg.norm(sums, axis=1)
     scale = max(float(np.abs(v).max()) if len(v) else 1.0, 1e-30)
     vanished = lengths <= 1e-12 * scale**2
@@ -90,9 +96,7 @@ def _normals_and_fallbacks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.
         # directions, then to the direction away from the centroid, then to +z.
         face_length = np.linalg.norm(face_normals, axis=1, keepdims=True)
         unit = np.divide(face_normals, face_length, out=np.zeros_like(face_normals), where=face_length > 0)
-        unweighted = np.zeros_like(v)
-        for k in range(3):
-            np.add.at(unweighted, faces[:, k], unit)
+        unweighted = _scatter_add(faces, unit, len(v))
         radial = v - v.mean(0) if len(v) else v
         for candidate in (unweighted, radial):
             length = np.linalg.norm(candidate, axis=1)

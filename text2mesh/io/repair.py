@@ -180,7 +180,9 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
     if len(faces):
         a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
         doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-        used = vertices[np.unique(faces)]
+        mask = np.zeros(len(vertices), dtype=bool)
+        mask[faces.reshape(-1)] = True
+        used = vertices[mask]
         diagonal = float(np.linalg.norm(used.max(0) - used.min(0)))
         repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
         degenerate = repeated | (doubled_area <= DEGENERATE_RELATIVE_AREA * diagonal**2)
