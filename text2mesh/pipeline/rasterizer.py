@@ -9,14 +9,14 @@ The cost grows with the pixels the faces cover, not with faces x pixels: every f
 only the pixel centres inside its screen bounding box, the (face, pixel) candidates are tested
 with edge functions and the nearest one per pixel wins through a ``scatter_reduce`` minimum over
 an int64 key ``(float32 depth bits << 32) | face id`` (positive float32 values order like their
-bit patterns).
+bit patterns). Those edge functions live in screen space; a shared edge gives bitwise opposite
+values in its two faces, so a closed mesh leaves no cracks.
 
 Geometry: for the view-space ray ``d`` through a pixel centre (camera at the origin, ``d_z = -1``)
 and a triangle ``v0, v1, v2``, the triple products ``w0 = d . (v1 x v2)``, ``w1 = d . (v2 x v0)``
 and ``w2 = d . (v0 x v1)`` are the perspective-correct barycentric coordinates up to one common
 factor, the ray hits the triangle iff they all have the sign of ``det = v0 . (v1 x v2)``, and the
-hit lies at depth ``det / (w0 + w1 + w2)``. Shared edges give bitwise opposite edge values in the
-two faces, so a closed mesh leaves no cracks.
+hit lies at depth ``det / (w0 + w1 + w2)``; this gives the differentiable barycentrics.
 """
 
 from __future__ import annotations
@@ -87,6 +87,11 @@ def check_mesh(vertices: torch.Tensor, faces: torch.Tensor, views: int) -> None:
         raise MeshError("vertices contain NaN or infinite coordinates")
 
 
+def gather_rows(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``table[index]`` for an integer ``index`` of any shape; index_select is much faster on CPU."""
+    return table.index_select(0, index.reshape(-1)).view(*index.shape, *table.shape[1:])
+
+
 def _check_image_size(image_size) -> None:
     if isinstance(image_size, bool) or not isinstance(image_size, int) or not 1 <= image_size <= 8192:
         raise ConfigError(f"image size must be an integer number of pixels in 1..8192, got {image_size!r}")
@@ -103,98 +108,115 @@ def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
 
 
-def _face_setup(tri: torch.Tensor, tan_half: torch.Tensor, size: int, cull_backfaces: bool):
-    """Per (view, face): edge-function coefficients, pixel bounding box and validity.
+def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int) -> torch.Tensor:
+    """Screen position, inverse depth and near-plane flag per vertex: ``[B * V, 4]`` float32.
+
+    Screen coordinates are in pixels with the origin at the image centre, x right and y down,
+    so pixel ``(row, col)`` has its centre at ``(col + 0.5 - S / 2, row + 0.5 - S / 2)``.
+    """
+    depth = -view[..., 2]
+    in_front = depth > NEAR_PLANE
+    inverse = 1 / depth.clamp(min=NEAR_PLANE)
+    scale = (size / 2) / tan_half[:, None]
+    projected = torch.stack([view[..., 0] * inverse * scale, -view[..., 1] * inverse * scale, inverse,
+                             in_front.to(view.dtype)], -1)
+    return projected.reshape(-1, 4)
+
+
+def _setup_faces(projected: torch.Tensor, corner_rows: torch.Tensor, size: int, cull_backfaces: bool):
+    """Edge functions and pixel boxes of the (view, face) pairs that can cover a pixel centre.
 
     Args:
-        tri: ``[B, K, 3, 3]`` float32 view-space corners.
-        tan_half: ``[B]`` tangent of half the field of view.
+        projected: ``[B * V, 4]`` from :func:`_project_vertices`.
+        corner_rows: ``[3, K]`` rows of ``projected`` holding each pair's corners.
 
     Returns:
-        coefficients ``[B, K, 10]`` (A0..2, B0..2, C0..2 so that ``w_i = A_i col + B_i row + C_i``
-        has the sign of the hit test, then ``1 / |det|``), bounding box ints ``[B, K, 4]``
-        (col0, row0, ncols, nrows) and validity ``[B, K]``.
+        ``(kept [K'] indices into the K pairs, coefficients [K', 14] float, boxes [K', 4] int32)``.
+        With pixel centre ``p``, ``w_i = A_i p_x + B_i p_y + C_i`` (coefficients ``A0..2, B0..2,
+        C0..2``) are the edge functions scaled to be >= 0 inside and to sum to 1 (screen-space
+        barycentrics); ``D_x p_x + D_y p_y + D_c`` (the next three) is the perspective-correct
+        inverse depth; the last two are the box's first column and row. Boxes are
+        ``(col0, row0, ncols, nrows)``, ``ncols = 0`` for unusable (degenerate or culled) faces.
     """
-    v0, v1, v2 = tri.unbind(2)
-    edges = torch.stack([cross(v1, v2), cross(v2, v0), cross(v0, v1)], 2)
-    det = (v0 * edges[:, :, 0]).sum(-1)
-    depth = -tri[..., 2]
-    valid = (depth.amin(-1) > NEAR_PLANE) & (det != 0)
+    # index_select (not advanced indexing, much slower on CPU) into contiguous rows.
+    p0, p1, p2 = (projected.index_select(0, rows) for rows in corner_rows)
+    x0, x1, x2, y0, y1, y2 = p0[:, 0], p1[:, 0], p2[:, 0], p0[:, 1], p1[:, 1], p2[:, 1]
+    half, slack = size / 2, 1e-3  # the exact edge test decides; the box only has to contain the hits
+    col0 = torch.ceil(torch.minimum(torch.minimum(x0, x1), x2) + (half - 0.5 - slack)).clamp_(0, size)
+    col1 = torch.floor(torch.maximum(torch.maximum(x0, x1), x2) + (half - 0.5 + slack)).clamp_(-1, size - 1)
+    row0 = torch.ceil(torch.minimum(torch.minimum(y0, y1), y2) + (half - 0.5 - slack)).clamp_(0, size)
+    row1 = torch.floor(torch.maximum(torch.maximum(y0, y1), y2) + (half - 0.5 + slack)).clamp_(-1, size - 1)
+    valid = (col1 >= col0) & (row1 >= row0) & (p0[:, 3] * p1[:, 3] * p2[:, 3] > 0)
+    kept = valid.nonzero().squeeze(1)
+    box = torch.stack([col0, row0, col1 - col0 + 1, row1 - row0 + 1], 1).index_select(0, kept)
+    q0, q1, q2 = p0.index_select(0, kept), p1.index_select(0, kept), p2.index_select(0, kept)
+    x0, x1, x2, y0, y1, y2 = q0[:, 0], q1[:, 0], q2[:, 0], q0[:, 1], q1[:, 1], q2[:, 1]
+    # w_i(p) = (x_j - p_x)(y_k - p_y) - (y_j - p_y)(x_k - p_x); swapping j and k negates every
+    # coefficient bitwise, so a pixel centre on a shared edge is inside at least one of the faces.
+    c0, c1, c2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+    area = c0 + c1 + c2  # twice the signed screen area; negative for faces seen from their CCW side
+    usable = area != 0
     if cull_backfaces:
-        valid &= det < 0  # the camera (origin) is on the side the CCW normal points to
-    scale = (size / 2) / tan_half[:, None, None]
-    inv_depth = 1 / depth.clamp(min=NEAR_PLANE)
-    sx = tri[..., 0] * inv_depth * scale + size / 2
-    sy = size / 2 - tri[..., 1] * inv_depth * scale
-    slack = 1e-3  # pixels; the exact test below decides, the box only has to contain the hits
-    col0 = torch.ceil(sx.amin(-1) - 0.5 - slack).clamp(0, size)
-    col1 = torch.floor(sx.amax(-1) - 0.5 + slack).clamp(-1, size - 1)
-    row0 = torch.ceil(sy.amin(-1) - 0.5 - slack).clamp(0, size)
-    row1 = torch.floor(sy.amax(-1) - 0.5 + slack).clamp(-1, size - 1)
-    ncols = (col1 - col0 + 1).clamp(min=0)
-    nrows = (row1 - row0 + 1).clamp(min=0)
-    valid &= (ncols > 0) & (nrows > 0)
-    # Ray through (col, row): d = (ax col + bx, ay row + by, -1); w_i = edge_i . d.
-    step = (2.0 / size) * tan_half[:, None, None]
-    ax, ay = step, -step
-    bx = (1.0 / size - 1.0) * tan_half[:, None, None]
-    by = -bx
-    sign = torch.where(det < 0, -1.0, 1.0)[..., None]
-    ex, ey, ez = (edges[..., i] * sign for i in range(3))
-    coefficients = torch.cat([ex * ax, ey * ay, ex * bx + ey * by - ez, 1 / det.abs()[..., None]], -1)
-    box = torch.stack([col0, row0, ncols, nrows], -1).long()
-    return coefficients, box, valid
+        usable &= area < 0
+    scale = torch.where(area < 0, -1.0, 1.0) / area.abs().clamp(min=1e-30)
+    edges = torch.stack([y1 - y2, y2 - y0, y0 - y1, x2 - x1, x0 - x2, x1 - x0, c0, c1, c2], 1) * scale[:, None]
+    inverse = torch.stack([q0[:, 2], q1[:, 2], q2[:, 2]], 1)
+    inverse_depth = torch.bmm(edges.view(-1, 3, 3), inverse[:, :, None]).squeeze(2)
+    coefficients = torch.cat([edges, inverse_depth, box[:, :2]], 1)
+    box[:, 2] *= usable
+    return kept, coefficients, box.int()
 
 
 def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, size: int,
              cull_backfaces: bool) -> torch.Tensor:
     """Nearest (depth, face) key per pixel: ``[B * S * S]`` int64, ``_EMPTY`` for background."""
-    views, pixels = view.shape[0], size * size
+    views, count, pixels = view.shape[0], view.shape[1], size * size
     zbuf = torch.full((views * pixels,), _EMPTY, dtype=torch.int64, device=view.device)
+    projected = _project_vertices(view, tan_half, size)
+    offsets = torch.arange(views, device=view.device)[:, None] * count
     chunk = max(1, FACE_BUDGET // views)
     for start in range(0, faces.shape[0], chunk):
         face_chunk = faces[start:start + chunk]
-        coefficients, box, valid = _face_setup(view[:, face_chunk], tan_half, size, cull_backfaces)
-        keep = valid.reshape(-1).nonzero().squeeze(1)
-        if keep.numel() == 0:
+        corner_rows = (face_chunk.T[:, None, :] + offsets).reshape(3, -1)  # [3, B * K], view-major
+        kept, coefficients, box = _setup_faces(projected, corner_rows, size, cull_backfaces)
+        if kept.numel() == 0:
             continue
         k = face_chunk.shape[0]
-        coefficients = coefficients.reshape(-1, 10)[keep]
-        box = box.reshape(-1, 4)[keep]
-        counts = box[:, 2] * box[:, 3]
-        # Per kept face: first candidate, cols per row, col0, row0, base pixel index, face id.
-        face_id = keep % k + start
-        base = (keep // k) * pixels
+        counts = box[:, 2].long() * box[:, 3]
         ends = counts.cumsum(0)
-        info = torch.stack([ends - counts, box[:, 2], box[:, 0], box[:, 1], base, face_id], 1)
+        # Per kept pair: cols per row, first pixel of its box, face id.
+        base = torch.div(kept, k, rounding_mode="floor") * pixels + box[:, 1] * size + box[:, 0]
+        info = torch.stack([box[:, 2], base.int(), (kept % k + start).int()], 1)
         lo = 0
         while lo < len(counts):
             # Largest run of faces whose candidates fit the budget (always at least one face).
             first = ends[lo] - counts[lo]
-            hi = int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True))
-            hi = max(hi, lo + 1)
-            _scatter_candidates(zbuf, coefficients[lo:hi], info[lo:hi], counts[lo:hi], size)
+            hi = max(int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True)), lo + 1)
+            starts = (ends[lo:hi] - counts[lo:hi] - first).int()[:, None]
+            _scatter_candidates(zbuf, coefficients[lo:hi], torch.cat([starts, info[lo:hi]], 1), counts[lo:hi], size)
             lo = hi
     return zbuf
 
 
 def _scatter_candidates(zbuf, coefficients, info, counts, size) -> None:
+    """Test each face's box pixels against its edges and keep the nearest hit per pixel."""
     total = int(counts.sum())
     if total == 0:
         return
     c = coefficients.repeat_interleave(counts, 0, output_size=total)
     i = info.repeat_interleave(counts, 0, output_size=total)
-    local = torch.arange(total, device=zbuf.device) + (info[0, 0] - i[:, 0])
-    row_local = torch.div(local, i[:, 1], rounding_mode="floor")
-    col = i[:, 2] + local - row_local * i[:, 1]
-    row = i[:, 3] + row_local
-    colf, rowf = col.to(c.dtype)[:, None], row.to(c.dtype)[:, None]
-    w = torch.addcmul(torch.addcmul(c[:, 6:9], c[:, 0:3], colf), c[:, 3:6], rowf)
-    inside = w.amin(1) >= 0
-    depth = 1 / (w.sum(1) * c[:, 9])
-    key = (depth.view(torch.int32).to(torch.int64) << 32) | i[:, 5]
-    key = torch.where(inside & (depth > 0), key, _EMPTY)
-    zbuf.scatter_reduce_(0, i[:, 4] + row * size + col, key, "amin")
+    local = torch.arange(total, dtype=torch.int32, device=zbuf.device) - i[:, 0]
+    row = torch.div(local, i[:, 1], rounding_mode="floor")
+    col = local - row * i[:, 1]
+    centre = 0.5 - size / 2
+    px = (c[:, 12] + centre + col.to(c.dtype))[:, None]
+    py = (c[:, 13] + centre + row.to(c.dtype))[:, None]
+    w = torch.addcmul(torch.addcmul(c[:, 6:9], c[:, 0:3], px), c[:, 3:6], py)
+    inverse_depth = torch.addcmul(torch.addcmul(c[:, 11:12], c[:, 9:10], px), c[:, 10:11], py).squeeze(1)
+    hit = (w.amin(1) >= 0) & (inverse_depth > 0)
+    key = ((1 / inverse_depth).view(torch.int32).to(torch.int64) << 32) | i[:, 3].to(torch.int64)
+    key = torch.where(hit, key, _EMPTY)
+    zbuf.scatter_reduce_(0, (i[:, 2] + row * size + col).to(torch.int64), key, "amin")
 
 
 def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dtype) -> torch.Tensor:
@@ -214,8 +236,8 @@ def visible_triangles(view: torch.Tensor, faces: torch.Tensor, pixels: torch.Ten
     """View-space corners ``[N, 3, 3]`` of the face seen at each foreground pixel (differentiable)."""
     views, count = view.shape[0], view.shape[1]
     batch = torch.div(pixels, size * size, rounding_mode="floor")
-    corner_ids = faces[face_ids] + (batch * count)[:, None]
-    return view.reshape(views * count, 3)[corner_ids]
+    corner_ids = gather_rows(faces, face_ids) + (batch * count)[:, None]
+    return gather_rows(view.reshape(views * count, 3), corner_ids)
 
 
 def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
@@ -251,7 +273,7 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
     with torch.no_grad():
         zbuf = _zbuffer(view.detach().float(), faces, tan_half, size, cull_backfaces)
         pixels = (zbuf != _EMPTY).nonzero().squeeze(1)
-        visible = zbuf[pixels] & _ID_MASK
+        visible = zbuf.index_select(0, pixels) & _ID_MASK
         face_ids = torch.full((views * size * size,), -1, dtype=torch.int64, device=vertices.device)
         face_ids[pixels] = visible
         mask = face_ids >= 0
@@ -295,11 +317,11 @@ def interpolate(attributes: torch.Tensor, faces: torch.Tensor, fragments: Fragme
     pixels = fragments.foreground_pixels
     if pixels.numel() and faces.numel() and faces.max() >= count:
         raise MeshError(f"faces index vertex {int(faces.max())} but attributes have only {count} rows")
-    corner_ids = faces[fragments.face_ids.reshape(-1)[pixels]]
+    corner_ids = gather_rows(faces, gather_rows(fragments.face_ids.reshape(-1), pixels))
     if attributes.dim() == 3:
         batch = torch.div(pixels, size * size, rounding_mode="floor")
         corner_ids = corner_ids + (batch * count)[:, None]
-    values = attributes.reshape(-1, channels)[corner_ids]  # [N, 3, C]
+    values = gather_rows(attributes.reshape(-1, channels), corner_ids)  # [N, 3, C]
     bary = fragments.foreground_bary.to(values.dtype)
     mixed = torch.einsum("nk,nkc->nc", bary, values)
     out = torch.zeros(views * size * size, channels, dtype=mixed.dtype, device=mixed.device)

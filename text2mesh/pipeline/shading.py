@@ -15,7 +15,7 @@ import torch
 
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.cameras import Cameras
-from text2mesh.pipeline.rasterizer import Fragments, check_mesh, rasterize, visible_triangles
+from text2mesh.pipeline.rasterizer import Fragments, check_mesh, gather_rows, rasterize, visible_triangles
 
 __all__ = ["Render", "shade", "render", "GRAY"]
 
@@ -76,8 +76,8 @@ def _pixel_normals(tri: torch.Tensor, view: torch.Tensor, faces: torch.Tensor, f
         size = fragments.image_size
         pixels = fragments.foreground_pixels
         batch = torch.div(pixels, size * size, rounding_mode="floor")
-        ids = faces[fragments.face_ids.reshape(-1)[pixels]] + (batch * count)[:, None]
-        corner_normals = vertex_normals.reshape(views * count, 3)[ids]
+        ids = gather_rows(faces, gather_rows(fragments.face_ids.reshape(-1), pixels)) + (batch * count)[:, None]
+        corner_normals = gather_rows(vertex_normals.reshape(views * count, 3), ids)
         normal = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype), corner_normals)
     else:
         normal = face_normal
@@ -116,17 +116,18 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     views, size = fragments.face_ids.shape[0], fragments.image_size
     pixels = fragments.foreground_pixels
     view = cameras.world_to_view_points(vertices)
-    tri = visible_triangles(view, faces, pixels, fragments.face_ids.reshape(-1)[pixels], size)
+    visible = gather_rows(fragments.face_ids.reshape(-1), pixels)
+    tri = visible_triangles(view, faces, pixels, visible, size)
     normal = _pixel_normals(tri, view, faces, fragments, smooth_normals)
     light = (_SH_BAND0 + _SH_BAND1 * normal.sum(-1, keepdim=True)).to(dtype)
     if colors is None:
         rgb = (GRAY * light).expand(-1, 3)
     else:
-        corner_ids = faces[fragments.face_ids.reshape(-1)[pixels]]
+        corner_ids = gather_rows(faces, visible)
         if colors.dim() == 3:
             batch = torch.div(pixels, size * size, rounding_mode="floor")
             corner_ids = corner_ids + (batch * colors.shape[1])[:, None]
-        albedo = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(dtype), colors.reshape(-1, 3)[corner_ids])
+        albedo = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(dtype), gather_rows(colors.reshape(-1, 3), corner_ids))
         rgb = albedo * light
     rgb = rgb.clamp(0, 1)
     image = colour_bg.expand(views * size * size, 3).index_copy(0, pixels, rgb)
