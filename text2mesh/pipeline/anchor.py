@@ -21,7 +21,7 @@ import numpy as np
 from text2mesh.errors import ConfigError, MeshError
 
 if TYPE_CHECKING:
-    from text2mesh.encoders import Encoder
+    from text2mesh.encoders import Encoder, OnnxScorer
     from text2mesh.io import Mesh
     from text2mesh.pipeline.cameras import Cameras
 
@@ -46,6 +46,8 @@ class AnchorConfig:
     """lowest and highest camera elevation of the candidates, in degrees (within -90..90)"""
     views_per_batch: int = 16
     """candidate views rendered and scored together (memory grows with it)"""
+    quantized: bool = False
+    """score with the int8-quantized image tower: faster on CPU, rankings nearly unchanged"""
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_views, int) or self.n_views < 1:
@@ -153,7 +155,13 @@ def _check_colors(colors, n_vertices: int) -> np.ndarray | None:
 
 
 def search_anchor(
-    mesh: Mesh, prompt: str, encoder: Encoder, config: AnchorConfig, *, colors: np.ndarray | None = None
+    mesh: Mesh,
+    prompt: str,
+    encoder: Encoder,
+    config: AnchorConfig,
+    *,
+    colors: np.ndarray | None = None,
+    scorer: OnnxScorer | None = None,
 ) -> AnchorResult:
     """Render the mesh from every candidate view and return the one the encoder likes best.
 
@@ -164,6 +172,8 @@ def search_anchor(
             ``image_size``.
         config: candidate count, elevation band and batch size.
         colors: optional [V, 3] vertex colours in [0, 1] (float) or uint8; None renders plain gray.
+        scorer: an already open scorer of ``encoder``'s export (saves reopening it when searching
+            repeatedly); None opens ``onnx_scorer_for(encoder)``, exporting on first use.
 
     Returns:
         The best view and all visible candidates, best first.
@@ -184,7 +194,10 @@ def search_anchor(
     if len(faces) == 0:
         raise MeshError("the mesh has no faces, so no view can see it")
     colors = _check_colors(colors, len(vertices))
-    scorer = onnx_scorer_for(encoder)
+    if scorer is None:
+        scorer = onnx_scorer_for(encoder, quantized=config.quantized)
+    elif scorer.identity != encoder.identity:
+        raise ConfigError("the scorer was exported from other weights than the encoder; pass the encoder's own")
     azimuth, elevation = candidate_views(config.n_views, config.elevation_band)
 
     scores = np.full(config.n_views, -np.inf)
