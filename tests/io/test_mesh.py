@@ -88,7 +88,7 @@ def test_vertex_normals_bad_input(vertices, faces):
 
 
 soups = st.integers(1, 12).flatmap(lambda n: st.tuples(
-    hnp.arrays(np.float64, (n, 3), elements=st.sampled_from([0.0, 1.0, -1.0, 0.5, 1e-9, 1e6, 3.0])),
+    hnp.arrays(np.float64, (n, 3), elements=st.sampled_from([0.0, 1.0, -1.0, 0.5, 1e-9, 1e6, 3.0, 1e300, -1e-300])),
     hnp.arrays(np.int64, st.tuples(st.integers(0, 16), st.sampled_from([3, 4])), elements=st.integers(0, n - 1))))
 
 
@@ -107,3 +107,20 @@ def test_random_triangle_soups_never_crash_or_yield_nan(soup, normalize):
     np.testing.assert_array_equal(np.unique(mesh.faces), np.arange(len(mesh.vertices)))
     if normalize:
         assert np.abs(mesh.vertices).max() <= 0.5 + 1e-6
+
+
+@pytest.mark.parametrize("scale", [1e-200, 1e200])
+def test_normals_of_extreme_scales(scale):
+    vertices, faces = procedural.icosphere(1)
+    expected = vertex_normals(vertices, faces)
+    np.testing.assert_allclose(vertex_normals(vertices.astype(np.float64) * scale, faces), expected, atol=1e-6)
+    mesh = mesh_from_arrays(vertices.astype(np.float64) * scale, faces)
+    assert len(mesh.faces) == len(faces) and np.isfinite(mesh.normals).all()
+    np.testing.assert_allclose(mesh.normalization.to_original(mesh.vertices), vertices.astype(np.float64) * scale,
+                               rtol=1e-5, atol=1e-7 * scale)
+
+
+def test_unnormalized_coordinates_beyond_float32_raise():
+    vertices, faces = procedural.cube()
+    with pytest.raises(MeshError, match="float32"):
+        mesh_from_arrays(vertices.astype(np.float64) * 1e300, faces, normalize=False)

@@ -83,13 +83,15 @@ def _scatter_add(faces: np.ndarray, values: np.ndarray, count: int) -> np.ndarra
 
 def _normals_and_fallbacks(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
     v = vertices.astype(np.float64)
+    extent = float(np.abs(v).max()) if v.size else 0.0
+    if extent > 0:  # directions do not depend on scale; this keeps cross products in range
+        v = v / extent
     face_normals = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
     # The unnormalized cross product is twice the face area times the unit normal: summing it is
     # area weighting.
     sums = _scatter_add(faces, face_normals, len(v))
     lengths = np.linalg.norm(sums, axis=1)
-    scale = max(float(np.abs(v).max()) if len(v) else 1.0, 1e-30)
-    vanished = lengths <= 1e-12 * scale**2
+    vanished = lengths <= 1e-12
     fallbacks = int(vanished.sum())
     if fallbacks:
         # Opposite faces can cancel (folds, fins, zero-area fans): fall back to unweighted face
@@ -149,7 +151,11 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, normalize: bool) ->
         raise MeshError(f"max_faces must be a positive integer, got {max_faces!r}")
     repaired = repair(raw, source, int(max_faces))
     normalization = _normalization_of(repaired.vertices) if normalize else Normalization()
-    vertices = normalization.to_normalized(repaired.vertices).astype(np.float32)
+    vertices = normalization.to_normalized(repaired.vertices)
+    if np.abs(vertices).max() > np.finfo(np.float32).max:
+        raise MeshError(f"{source}: coordinates up to {np.abs(vertices).max():.3g} do not fit in float32; "
+                        "load it with normalization")
+    vertices = vertices.astype(np.float32)
     normals, fallbacks = _normals_and_fallbacks(vertices, repaired.faces)
     repaired.report.normal_fallbacks = fallbacks
     return Mesh(vertices, repaired.faces, normals, normalization, repaired.vertex_map, repaired.report,

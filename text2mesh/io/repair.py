@@ -178,12 +178,16 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
                         f"raise it with --max-faces {len(faces)} or decimate the mesh")
 
     if len(faces):
-        a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-        doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
         mask = np.zeros(len(vertices), dtype=bool)
         mask[faces.reshape(-1)] = True
         used = vertices[mask]
-        diagonal = float(np.linalg.norm(used.max(0) - used.min(0)))
+        center, extent = (used.max(0) + used.min(0)) / 2, float(np.abs(used.max(0) - used.min(0)).max())
+        # Measured in the unit box so that huge or tiny coordinates neither overflow nor underflow.
+        with np.errstate(over="ignore", invalid="ignore"):  # unreferenced far-away vertices do not matter
+            unit = np.where(mask[:, None], (vertices - center) / (extent if extent > 0 else 1.0), 0.0)
+        a, b, c = unit[faces[:, 0]], unit[faces[:, 1]], unit[faces[:, 2]]
+        doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        diagonal = float(np.linalg.norm(unit[mask].max(0) - unit[mask].min(0)))
         repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
         degenerate = repeated | (doubled_area <= DEGENERATE_RELATIVE_AREA * diagonal**2)
         report.degenerate_faces_removed = int(degenerate.sum())
