@@ -46,8 +46,61 @@ def _add_info(sub) -> None:
 
 
 def _add_anchor(sub) -> None:
-    parser = sub.add_parser("anchor", help="find the best view of a mesh for a prompt")
-    parser.set_defaults(run=_not_built("anchor"))
+    from text2mesh.configs import add_config_arguments, config_from_args
+    from text2mesh.pipeline.anchor import AnchorConfig
+    from text2mesh.pipeline.config import EncoderConfig
+
+    parser = sub.add_parser(
+        "anchor",
+        help="find the best view of a mesh for a prompt",
+        description="Render the mesh from views spread over a sphere (Open3D), score each against the "
+        "prompt (ONNX encoder) and print the best as 'azimuth elevation score' (degrees), then the top views.",
+    )
+    parser.add_argument("mesh", help="mesh file (.obj, .ply, .off, .stl, .glb, ...)")
+    parser.add_argument("prompt", help="text the view should match")
+    add_config_arguments(parser, AnchorConfig)
+    add_config_arguments(parser, EncoderConfig)
+    parser.add_argument("--top", type=int, default=5, metavar="K", help="also list the K best views (default: 5)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    parser.add_argument("--sheet", metavar="FILE.png", help="write a contact sheet of all candidate views")
+    parser.add_argument("--score-map", metavar="FILE.ply", help="write the mesh coloured by the score of the view facing each vertex")
+    parser.add_argument("--gray", action="store_true", help="render plain gray even when the mesh file has vertex colours")
+
+    def run(args: argparse.Namespace) -> int:
+        import json
+
+        from text2mesh.encoders import load_encoder
+        from text2mesh.errors import ConfigError
+        from text2mesh.io import load_mesh
+        from text2mesh.pipeline.anchor import search_anchor
+        from text2mesh.pipeline.anchor_report import check_output_path, write_contact_sheet, write_score_map
+
+        config = config_from_args(AnchorConfig, args)
+        clip = config_from_args(EncoderConfig, args)
+        if args.top < 0:
+            raise ConfigError(f"--top must be >= 0, got {args.top}")
+        # Output paths are checked before the search so that a typo costs nothing.
+        if args.sheet:
+            check_output_path(args.sheet, (".png",), "--sheet")
+        if args.score_map:
+            check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
+        mesh = load_mesh(args.mesh)
+        colors = None if args.gray else mesh.colors
+        encoder = load_encoder(clip.encoder, clip.pretrained, weights=clip.clip_weights)
+        result = search_anchor(mesh, args.prompt, encoder, config, colors=colors)
+        if args.sheet:
+            write_contact_sheet(mesh, result, args.sheet, colors=colors)
+        if args.score_map:
+            write_score_map(mesh, result, args.score_map)
+        if args.json:
+            print(json.dumps(result.to_json(args.top)))
+            return 0
+        print(f"{result.azimuth:.1f} {result.elevation:.1f} {result.score:.4f}")
+        for rank, view in enumerate(result.top(args.top), start=1):
+            print(f"  #{rank}: azimuth {view.azimuth:6.1f}  elevation {view.elevation:5.1f}  score {view.score:.4f}")
+        return 0
+
+    parser.set_defaults(run=run)
 
 
 def _add_stylize(sub) -> None:
@@ -87,8 +140,33 @@ def _add_stylize(sub) -> None:
 
 
 def _add_view(sub) -> None:
-    parser = sub.add_parser("view", help="open a stylized result in an Open3D window")
-    parser.set_defaults(run=_not_built("view"))
+    parser = sub.add_parser(
+        "view",
+        help="open a stylized result in an Open3D window",
+        description="Show a stylize output folder (its mesh.ply, and the input mesh its config.json names) "
+        "or any mesh file. Keys: C colour/gray geometry, O original mesh side by side, Q quit.",
+    )
+    parser.add_argument("path", help="stylize output folder or mesh file")
+    parser.add_argument("--screenshot", metavar="FILE.png", help="save one frame as PNG and exit (offscreen without a display)")
+    parser.add_argument("--gray", action="store_true", help="start with plain gray geometry")
+    parser.add_argument("--original", action="store_true", help="start with the original mesh beside the result")
+    parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
+
+    def run(args: argparse.Namespace) -> int:
+        from text2mesh.pipeline import viewer
+
+        target = viewer.resolve_target(args.path)
+        options = viewer.ViewOptions(gray=args.gray, show_original=args.original, size=tuple(args.size))
+        if args.screenshot is None:
+            viewer.show(target, options)
+        elif viewer.display_available():
+            viewer.window_screenshot(target, options, args.screenshot)
+        else:
+            viewer.offscreen_screenshot(target, options, args.screenshot)
+            print(f"no display available: rendered {args.screenshot} offscreen")
+        return 0
+
+    parser.set_defaults(run=run)
 
 
 def build_parser() -> argparse.ArgumentParser:

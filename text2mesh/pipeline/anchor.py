@@ -194,9 +194,7 @@ def search_anchor(
     if len(faces) == 0:
         raise MeshError("the mesh has no faces, so no view can see it")
     colors = _check_colors(colors, len(vertices))
-    if scorer is None:
-        scorer = onnx_scorer_for(encoder, quantized=config.quantized)
-    elif scorer.identity != encoder.identity:
+    if scorer is not None and scorer.identity != encoder.identity:
         raise ConfigError("the scorer was exported from other weights than the encoder; pass the encoder's own")
     azimuth, elevation = candidate_views(config.n_views, config.elevation_band)
 
@@ -211,6 +209,8 @@ def search_anchor(
         visible[batch] = seen
         if not seen.any():
             continue
+        if scorer is None:  # opened only once there is something to score (it may export first)
+            scorer = onnx_scorer_for(encoder, quantized=config.quantized)
         images = rendered.image[torch.from_numpy(seen)].permute(0, 3, 1, 2).contiguous().numpy()
         batch_scores = np.asarray(scorer.score(images, [prompt]), dtype=np.float64)[:, 0]
         scores[np.arange(config.n_views)[batch][seen]] = batch_scores
