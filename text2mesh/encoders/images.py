@@ -49,26 +49,26 @@ def read_image_file(path: str | os.PathLike, image_size: int,
             image.load()
             has_alpha = image.mode in ("RGBA", "LA", "PA", "RGBa", "La") or (
                 image.mode == "P" and "transparency" in image.info)
-            if has_alpha:
-                rgba = image.convert("RGBA")
-                fill = tuple(round(255 * v) for v in background) + (255,)
-                rgb = Image.alpha_composite(Image.new("RGBA", rgba.size, fill), rgba).convert("RGB")
-            else:
-                rgb = image.convert("RGB")
+            picture = image.convert("RGBA" if has_alpha else "RGB")
     except FileNotFoundError:
         raise EncoderError(f"target image {path} does not exist; check the path") from None
     except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError) as error:
         raise EncoderError(f"cannot read target image {path} ({type(error).__name__}); "
                            f"give a PNG or JPEG file") from None
-    width, height = rgb.size
+    width, height = picture.size
     scale = image_size / min(width, height)
     size = (max(image_size, round(width * scale)), max(image_size, round(height * scale)))
-    if size != rgb.size:
-        # PIL's bicubic resize is what CLIP's own preprocessing uses for pictures.
-        rgb = rgb.resize(size, Image.Resampling.BICUBIC)
+    if size != picture.size:
+        # PIL's bicubic resize is what CLIP's own preprocessing uses for pictures (and it
+        # premultiplies alpha, so transparent pixels do not bleed their colour).
+        picture = picture.resize(size, Image.Resampling.BICUBIC)
     left, top = (size[0] - image_size) // 2, (size[1] - image_size) // 2
-    rgb = rgb.crop((left, top, left + image_size, top + image_size))
-    pixels = np.asarray(rgb, dtype=np.float32) / 255.0
+    picture = picture.crop((left, top, left + image_size, top + image_size))
+    pixels = np.asarray(picture, dtype=np.float32) / 255.0
+    if has_alpha:
+        # Composite in float after resizing, so the background is exactly the renders' colour.
+        alpha = pixels[..., 3:]
+        pixels = pixels[..., :3] * alpha + np.asarray(background, np.float32) * (1.0 - alpha)
     return torch.from_numpy(pixels.copy()).permute(2, 0, 1).unsqueeze(0).contiguous()
 
 
