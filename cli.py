@@ -86,7 +86,8 @@ def _add_anchor(sub) -> None:
             check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
         mesh = load_mesh(args.mesh)
         colors = None if args.gray else mesh.colors
-        encoder = load_encoder(clip.encoder, clip.pretrained, weights=clip.clip_weights)
+        pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
+        encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)
         result = search_anchor(mesh, args.prompt, encoder, config, colors=colors)
         if args.sheet:
             write_contact_sheet(mesh, result, args.sheet, colors=colors)
