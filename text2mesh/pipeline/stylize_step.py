@@ -117,7 +117,11 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     from text2mesh.encoders import load_encoder
     from text2mesh.io import load_mesh
 
+    from text2mesh.encoders.images import read_image_file
+
     mesh = load_mesh(config.mesh)
+    if config.image is not None:
+        read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
         pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
         encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)

@@ -1,0 +1,129 @@
+"""Cost of one stylize iteration against its floor, the encoder's forward + backward.
+
+    python bench/iteration.py [--faces 30000] [--iterations 3] [--encoders ViT-B-32 demo] [--device auto]
+
+Prints one JSON object per encoder:
+    encoder, faces, vertices, views, image_size, device, threads,
+    iteration_s         median wall time of a whole iteration (field, render, augment, encoder,
+                        backward, Adam step) at the paper's settings (5 views, 1 augmentation draw)
+    encoder_fwd_bwd_s   median time of the encoder alone, forward + backward to its input, on a
+                        batch of the same shape (3 terms x 5 views)
+    ratio               iteration_s / encoder_fwd_bwd_s (target: <= 1.15 for ViT-B-32, 30k faces)
+    breakdown           median seconds of field, render, augment, encoder, backward, step
+ViT-B-32 uses random weights (pretrained=None): the cost does not depend on the weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from text2mesh.encoders import load_encoder  # noqa: E402
+from text2mesh.errors import Text2MeshError  # noqa: E402
+from text2mesh.io import mesh_from_arrays  # noqa: E402
+from text2mesh.io.procedural import vase  # noqa: E402
+from text2mesh.pipeline.config import StylizeConfig, ViewConfig  # noqa: E402
+from text2mesh.pipeline.field import build_field  # noqa: E402
+from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step, resolve_device  # noqa: E402
+
+
+def bench_mesh(faces: int):
+    """A vase of revolution with about ``faces`` triangles (2 per grid cell plus the caps)."""
+    segments = max(8, round((faces / 2) ** 0.5))
+    rows = max(3, round((faces - 2 * segments) / (2 * segments)) + 1)
+    return mesh_from_arrays(*vase(rows=rows, segments=segments))
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dict:
+    encoder = load_encoder(name, None, device=device)
+    config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)))
+    scene = Scene(
+        mesh=mesh,
+        vertices=torch.as_tensor(mesh.vertices, device=device),
+        normals=torch.as_tensor(mesh.normals, device=device),
+        faces=torch.as_tensor(mesh.faces, device=device),
+        encoder=encoder,
+        targets=encoder.encode_text([config.prompt]),
+        anchor=config.views.anchor,
+        render_size=encoder.image_size,
+    )
+    model = build_field(config.network, len(mesh.vertices), seed=0).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
+    generator = torch.Generator().manual_seed(0)
+
+    totals, sections = [], []
+    for index in range(iterations + 1):  # the first iteration warms up allocators and caches
+        watch = Stopwatch(device)
+        _sync(device)
+        start = time.perf_counter()
+        optimizer.zero_grad(set_to_none=True)
+        iteration_step(model, scene, config, generator, watch)
+        with watch("step"):
+            optimizer.step()
+        _sync(device)
+        if index:
+            totals.append(time.perf_counter() - start)
+            sections.append(watch.seconds)
+
+    batch = 3 * config.views.n_views * config.augmentation.n_augs
+    floor = []
+    for index in range(iterations + 1):
+        images = torch.rand(batch, 3, encoder.image_size, encoder.image_size, device=device, requires_grad=True)
+        _sync(device)
+        start = time.perf_counter()
+        encoder.encode_image(images).sum().backward()
+        _sync(device)
+        if index:
+            floor.append(time.perf_counter() - start)
+
+    iteration_s, floor_s = statistics.median(totals), statistics.median(floor)
+    return {
+        "encoder": name,
+        "faces": int(len(mesh.faces)),
+        "vertices": int(len(mesh.vertices)),
+        "views": config.views.n_views,
+        "image_size": encoder.image_size,
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+        "iterations": iterations,
+        "iteration_s": round(iteration_s, 4),
+        "encoder_fwd_bwd_s": round(floor_s, 4),
+        "ratio": round(iteration_s / floor_s, 4),
+        "breakdown": {key: round(statistics.median(s[key] for s in sections), 4)
+                      for key in ("field", "render", "augment", "encoder", "backward", "step")},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--faces", type=int, default=30_000, help="triangles of the benchmark mesh")
+    parser.add_argument("--iterations", type=int, default=3, help="timed iterations (after one warm-up)")
+    parser.add_argument("--encoders", nargs="+", default=["ViT-B-32", "demo"], help="encoders to time")
+    parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    args = parser.parse_args(argv)
+    device = resolve_device(args.device)
+    mesh = bench_mesh(args.faces)
+    for name in args.encoders:
+        try:
+            result = bench_encoder(name, mesh, args.iterations, device)
+        except Text2MeshError as error:
+            result = {"encoder": name, "faces": int(len(mesh.faces)), "error": str(error)}
+        print(json.dumps(result), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
