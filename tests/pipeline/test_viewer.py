@@ -101,5 +101,5 @@ def test_file_without_triangles_raises(no_display, tmp_path):
     cloud = tmp_path / "points.ply"
     cloud.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
                      "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
-    with pytest.raises(MeshError, match="no triangles"):
+    with pytest.raises(MeshError, match="no faces"):
         viewer.offscreen_screenshot(viewer.resolve_target(cloud), viewer.ViewOptions(), tmp_path / "shot.png")

@@ -47,7 +47,7 @@ class AnchorConfig:
     views_per_batch: int = 16
     """candidate views rendered and scored together (memory grows with it)"""
     quantized: bool = False
-    """score with the int8-quantized image tower: faster on CPU, rankings nearly unchanged"""
+    """score with the int8-quantized image tower: faster on CPU, scores differ slightly"""
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_views, int) or self.n_views < 1:

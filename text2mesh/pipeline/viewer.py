@@ -136,13 +136,20 @@ class _Scene:
 
 
 def _read_o3d_mesh(path: Path):
+    """The file through the project's reader (same formats, repairs and errors), in its own frame."""
     import open3d as o3d
 
-    mesh = o3d.io.read_triangle_mesh(str(path))
-    if len(mesh.triangles) == 0:
-        raise MeshError(f"{path} holds no triangles (or is not a mesh file Open3D can read)")
-    mesh.compute_vertex_normals()
-    return mesh
+    from text2mesh.io import load_mesh
+
+    mesh = load_mesh(path, normalize=False)
+    shown = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.asarray(mesh.vertices, np.float64)),
+        o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
+    )
+    shown.vertex_normals = o3d.utility.Vector3dVector(np.asarray(mesh.normals, np.float64))
+    if mesh.colors is not None:
+        shown.vertex_colors = o3d.utility.Vector3dVector(np.asarray(mesh.colors, np.float64))
+    return shown
 
 
 def _load_scene(target: ViewTarget) -> _Scene:
