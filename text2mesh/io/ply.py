@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,7 @@ _TYPES = {
     "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }
+_STRUCT_CODES = {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I", "f4": "f", "f8": "d"}
 _COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
 
 
@@ -26,6 +28,14 @@ class _Property:
     name: str
     dtype: str  # numpy type code of the value (of the items, for a list)
     count_dtype: str | None = None  # set for list properties
+
+
+@dataclass
+class _Ragged:
+    """Rows of different lengths: ``sizes`` [N] and the concatenated ``values``."""
+
+    sizes: np.ndarray
+    values: np.ndarray
 
 
 @dataclass
@@ -97,6 +107,8 @@ def _read_binary(data: bytes, offset: int, element: _Element, order: str, source
             (table[f"n{i}"] == dtype[f"p{i}"].shape[0]).all() for i, p in enumerate(props) if p.count_dtype)
         if counts_match:
             return {p.name: table[f"p{i}"] for i, p in enumerate(props)}, offset + dtype.itemsize * element.count
+    if len(props) == 1:
+        return _read_binary_polygons(data, offset, element, order, source)
     columns: dict = {p.name: [] for p in props}
     position = offset
     try:
@@ -113,6 +125,34 @@ def _read_binary(data: bytes, offset: int, element: _Element, order: str, source
     except ValueError:
         raise _truncated(source, element) from None
     return columns, position
+
+
+def _read_binary_polygons(data: bytes, offset: int, element: _Element, order: str, source: str) -> tuple[dict, int]:
+    """An element of one list property with rows of different lengths (mixed polygons).
+
+    Only the row lengths are walked in Python; the indices are gathered in one vectorized step.
+    """
+    prop = element.properties[0]
+    count_type, item_type = np.dtype(order + prop.count_dtype), np.dtype(order + prop.dtype)
+    unpack = struct.Struct(order + _STRUCT_CODES[prop.count_dtype]).unpack_from
+    starts, lengths, position = [], [], offset
+    try:
+        for _ in range(element.count):
+            (length,) = unpack(data, position)
+            starts.append(position + count_type.itemsize)
+            lengths.append(int(length))
+            position += count_type.itemsize + int(length) * item_type.itemsize
+    except struct.error:
+        raise _truncated(source, element) from None
+    if position > len(data):
+        raise _truncated(source, element)
+    sizes = np.asarray(lengths, dtype=np.int64)
+    first = np.repeat(np.asarray(starts, dtype=np.int64), sizes)
+    within = np.arange(len(first)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    item_start = first + within * item_type.itemsize
+    raw = np.frombuffer(data, np.uint8)[item_start[:, None] + np.arange(item_type.itemsize)]
+    values = raw.reshape(-1).view(item_type)
+    return {prop.name: _Ragged(sizes, values)}, position
 
 
 def _read_ascii(tokens: list[bytes], start: int, element: _Element, source: str) -> tuple[dict, int]:
@@ -171,6 +211,8 @@ def _read_ascii(tokens: list[bytes], start: int, element: _Element, source: str)
 
 
 def _faces_of(column) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(column, _Ragged):
+        return column.sizes, column.values.astype(np.int64)
     if isinstance(column, np.ndarray):  # fixed-length rows: [F, K]
         rows = column.reshape(len(column), -1)
         return np.full(len(rows), rows.shape[1], np.int64), rows.astype(np.int64).reshape(-1)
@@ -209,7 +251,7 @@ def read_ply(data: bytes, source: str, directory: Path | None = None) -> RawMesh
     face = found.get("face", {})
     key = next((k for k in ("vertex_indices", "vertex_index") if k in face), None)
     if key is None:
-        key = next((k for k, v in face.items() if not isinstance(v, np.ndarray) or v.ndim == 2), None)
+        key = next((k for k, v in face.items() if isinstance(v, (list, _Ragged)) or v.ndim == 2), None)
     if key is None:
         sizes, corners = np.zeros(0, np.int64), np.zeros(0, np.int64)
     else:
