@@ -21,6 +21,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from text2mesh.encoders.demo import data as data_module
+from text2mesh.encoders.demo import dataset as dataset_module
 from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY, WEIGHTS_FILE, build_model
 from text2mesh.encoders.demo.card import write_model_card
 from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
@@ -62,7 +64,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _render_set(args, log) -> RenderSet:
-    key = f"styles{args.styles}-views{args.views}-size{IMAGE_SIZE}-seed{args.seed}"
+    # the cache is only valid for the code that rendered it
+    sources = b"".join(Path(module.__file__).read_bytes() for module in (data_module, dataset_module))
+    version = hashlib.sha256(sources).hexdigest()[:10]
+    key = f"styles{args.styles}-views{args.views}-size{IMAGE_SIZE}-seed{args.seed}-{version}"
     path = args.cache / f"renders-{key}.npz"
     if path.exists():
         log(f"using cached renders {path}")

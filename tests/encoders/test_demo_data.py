@@ -1,0 +1,85 @@
+"""The demo encoder's training data: styles, captions, vertex fields and renders."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from text2mesh.encoders.demo.data import (COLOURS, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh,
+                                          vertex_fields, vertex_normals)
+from text2mesh.encoders.demo.dataset import augment_batch, make_render_set
+
+
+def test_styles_cover_the_vocabulary():
+    rng = np.random.default_rng(0)
+    styles = [sample_style(rng) for _ in range(600)]
+    assert {s.object for s in styles} == set(OBJECTS)
+    assert {s.pattern for s in styles} == set(PATTERNS)
+    assert {c for s in styles for c in s.colours} == set(COLOURS)
+    for s in styles:
+        assert len(s.colours) == (0 if s.uncoloured else 1 if s.pattern == "plain" else 2)
+        assert len(set(s.colours)) == len(s.colours)
+
+
+def test_captions_never_say_anything_wrong():
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        style = sample_style(rng)
+        text = caption(style, rng)
+        words = set(text.replace(",", " ").split())
+        named = {c for c in COLOURS if c in words} | ({"gray"} if "grey" in words else set())
+        assert named <= set(style.colours) | ({"gray"} if style.uncoloured else set()), (style, text)
+        assert ("bumpy" in words) == style.bumpy
+        assert not ("smooth" in words and style.bumpy)
+        assert {o for o in OBJECTS if o in words} <= {style.object}
+        wrong_patterns = {"striped", "checkered", "spotted", "stripes", "checks", "spots"} & words
+        if style.pattern == "plain":
+            assert not wrong_patterns
+        else:
+            assert wrong_patterns, text
+
+
+def test_vertex_fields_shapes_ranges_and_determinism():
+    vertices, faces = training_mesh("sphere")
+    normals = vertex_normals(vertices, faces)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1, atol=1e-5)
+    assert (np.sum(normals * vertices, axis=1) > 0).all()  # outward on a sphere
+    style = Style("sphere", "striped", ("blue", "yellow"), True, seed=5)
+    colours, displacement = vertex_fields(style, vertices, normals)
+    again, _ = vertex_fields(style, vertices, normals)
+    np.testing.assert_array_equal(colours, again)
+    assert colours.shape == vertices.shape and colours.dtype == np.float32
+    assert colours.min() >= 0 and colours.max() <= 1
+    assert np.abs(displacement).max() <= 0.1 and np.abs(displacement).max() > 0.01
+    blue = colours[:, 2] > colours[:, 0] + 0.3
+    yellow = (colours[:, 0] > colours[:, 2] + 0.3) & (colours[:, 1] > colours[:, 2] + 0.3)
+    assert 0.25 < blue.mean() < 0.75 and 0.25 < yellow.mean() < 0.75
+    smooth = vertex_fields(Style("sphere", "plain", (), False, seed=5), vertices, normals)
+    assert smooth[0] is None and np.abs(smooth[1]).max() < 0.01
+
+
+def test_vertex_fields_reject_mismatched_normals():
+    vertices, faces = training_mesh("cube")
+    with pytest.raises(ValueError, match="normals"):
+        vertex_fields(Style("cube", "plain", ("red",), False, 0), vertices, vertices[:10])
+
+
+def test_render_set_is_seeded_and_looks_like_the_mesh():
+    first = make_render_set(4, 2, 32, seed=3)
+    second = make_render_set(4, 2, 32, seed=3)
+    np.testing.assert_array_equal(first.images, second.images)
+    assert first.images.shape == (8, 32, 32, 3) and first.images.dtype == np.uint8
+    assert first.masks.any(axis=(1, 2)).all()
+    np.testing.assert_array_equal(first.style_index, [0, 0, 1, 1, 2, 2, 3, 3])
+    assert len(first.captions) == 4 and all(len(c) == len(first.captions[0]) for c in first.captions)
+
+
+def test_augment_batch_keeps_shape_range_and_crops_on_the_mesh():
+    data = make_render_set(6, 1, 64, seed=4)
+    images = torch.from_numpy(data.images).permute(0, 3, 1, 2).float() / 255
+    generator = torch.Generator().manual_seed(0)
+    out = augment_batch(images, torch.from_numpy(data.masks), generator, plain=0.0, local=1.0)
+    assert out.shape == images.shape and out.min() >= 0 and out.max() <= 1
+    # every crop shows mesh: never a nearly uniform patch of background
+    assert (out.flatten(1).std(1) > 0.02).all()
