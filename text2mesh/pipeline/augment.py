@@ -118,6 +118,7 @@ def local_augment(
     for image in images:
         if crop:
             top, left, h, w = _crop_box(height, width, generator)
-            image = TF.resized_crop(image, top, left, h, w, [height, width], antialias=True)
+            # a crop is only ever enlarged, where antialiasing changes nothing but the cost
+            image = TF.resized_crop(image, top, left, h, w, [height, width], antialias=False)
         out.append(_perspective(image, generator, distortion))
     return torch.stack(out)
