@@ -17,6 +17,7 @@ from text2mesh.pipeline.config import (FieldConfig, OptimConfig, OutputConfig, S
                                        config_from_dict)
 from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
 from text2mesh.pipeline.stylize import apply_style, stylize
+from text2mesh.pipeline.stylize_step import DEFAULT_IMAGE_ANCHOR
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +172,26 @@ def test_zero_iterations_writes_the_input_mesh(tmp_path, mesh_file, encoder):
     original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
     np.testing.assert_allclose(stylized.vertices, original.vertices, atol=1e-5)
     assert np.abs(stylized.colors[:, :3] - 0.5).max() <= 1 / 255  # gray, up to 8-bit quantisation
+
+
+@pytest.mark.slow
+def test_anchor_is_searched_when_not_given(tmp_path, mesh_file, encoder):
+    from text2mesh.pipeline.anchor import AnchorConfig, search_anchor
+
+    config = run_config(mesh_file, tmp_path / "searched", 1, views=ViewConfig(n_views=2, render_size=SIZE))
+    result = stylize(config, encoder=encoder)
+    expected = search_anchor(load_mesh(mesh_file), "a red sphere", encoder, AnchorConfig())
+    assert result.anchor == pytest.approx((expected.azimuth, expected.elevation))
+    settings = json.loads((tmp_path / "searched" / "config.json").read_text())
+    assert settings["views"]["anchor"] == pytest.approx([expected.azimuth, expected.elevation])
+    assert settings["resolved"]["anchor_source"] == "searched"
+
+
+def test_image_only_target_uses_the_front_view(tmp_path, mesh_file, encoder):
+    image = tmp_path / "target.png"
+    Image.fromarray(np.full((32, 32, 3), (30, 30, 220), np.uint8)).save(image)
+    config = run_config(mesh_file, tmp_path / "front", 1, image=str(image), prompt=None,
+                        views=ViewConfig(n_views=2, render_size=SIZE))
+    assert stylize(config, encoder=encoder).anchor == DEFAULT_IMAGE_ANCHOR
+    settings = json.loads((tmp_path / "front" / "config.json").read_text())
+    assert settings["resolved"]["anchor_source"] == "default front view"
