@@ -141,3 +141,45 @@ def test_cuda_without_cuda_is_a_clear_error(tiny_model_name):
 def test_demo_cannot_take_clip_weights(tmp_path):
     with pytest.raises(EncoderError, match="cannot be used with the demo encoder"):
         load_encoder("demo", weights=tmp_path / "x.pt")
+
+
+def test_demo_name_wraps_the_demo_model(tiny_model_name, monkeypatch):
+    """load_encoder("demo") takes the model, input size, normalization and context from load_demo_model."""
+    import text2mesh.encoders.demo as demo
+
+    torch.manual_seed(9)
+    model = open_clip.create_model(tiny_model_name, pretrained=None).eval().requires_grad_(False)
+    info = {"name": "demo", "image_size": 64, "mean": (0.5, 0.4, 0.3), "std": (0.2, 0.25, 0.3),
+            "context_length": 16, "sha256": "ab" * 32}
+    devices = []
+    monkeypatch.setattr(demo, "load_demo_model", lambda device="cpu", **kw: devices.append(device) or (model, info))
+    encoder = load_encoder("demo", device="cpu")
+    assert devices == ["cpu"]
+    assert (encoder.name, encoder.image_size, encoder.context_length, encoder.source) == ("demo", 64, 16, "demo")
+    assert encoder.mean == (0.5, 0.4, 0.3) and encoder.std == (0.2, 0.25, 0.3)
+    images = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        expected = model.encode_image(normalized(images, info["mean"], info["std"]))
+        torch.testing.assert_close(encoder.encode_image(images), expected, atol=1e-6, rtol=0)
+        tokens = open_clip.tokenize(["a red sphere"], context_length=16)
+        torch.testing.assert_close(encoder.encode_text(["a red sphere"]), model.encode_text(tokens), atol=1e-6, rtol=0)
+
+
+def test_unknown_tag_is_refused_with_weights_too(tiny_model_name, tmp_path):
+    path = tmp_path / "w.pt"
+    torch.save(open_clip.create_model(tiny_model_name, pretrained=None).state_dict(), path)
+    with pytest.raises(EncoderError, match=r"unknown pretrained tag 'opnai' for t2m-test-tiny-vit; known tags: none"):
+        load_encoder(tiny_model_name, "opnai", weights=path)
+
+
+def test_a_path_as_the_tag_is_a_weights_file(tiny_model_name, tmp_path):
+    torch.manual_seed(10)
+    model = open_clip.create_model(tiny_model_name, pretrained=None).eval()
+    path = tmp_path / "w.pt"
+    torch.save(model.state_dict(), path)
+    encoder = load_encoder(tiny_model_name, str(path))
+    assert encoder.source == str(path)
+    images = torch.rand(1, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(encoder.encode_image(images), model.encode_image(normalized(images)),
+                                   atol=1e-5, rtol=0)

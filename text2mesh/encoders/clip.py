@@ -208,7 +208,9 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     if pretrained and not tag_config:
         if weights is None and Path(pretrained).expanduser().is_file():
             weights, pretrained = pretrained, None  # open_clip's convention: a path as the tag
-        elif weights is None:
+        else:
+            # Also with --clip-weights: the tag decides QuickGELU and normalization, so a typo
+            # would silently change the model.
             tags = ", ".join(list_pretrained_tags_by_model(name)) or "none"
             raise EncoderError(f"unknown pretrained tag {pretrained!r} for {name}; known tags: {tags}; "
                                f"or pass --clip-weights FILE")
