@@ -12,11 +12,8 @@ an int64 key ``(float32 depth bits << 32) | face id`` (positive float32 values o
 bit patterns). Those edge functions live in screen space; a shared edge gives bitwise opposite
 values in its two faces, so a closed mesh leaves no cracks.
 
-Geometry: for the view-space ray ``d`` through a pixel centre (camera at the origin, ``d_z = -1``)
-and a triangle ``v0, v1, v2``, the triple products ``w0 = d . (v1 x v2)``, ``w1 = d . (v2 x v0)``
-and ``w2 = d . (v0 x v1)`` are the perspective-correct barycentric coordinates up to one common
-factor, the ray hits the triangle iff they all have the sign of ``det = v0 . (v1 x v2)``, and the
-hit lies at depth ``det / (w0 + w1 + w2)``; this gives the differentiable barycentrics.
+The differentiable barycentrics are those of the point where the view-space ray through the pixel
+centre meets the plane of the visible face (perspective-correct by construction).
 """
 
 from __future__ import annotations
@@ -34,7 +31,7 @@ __all__ = ["Fragments", "rasterize", "interpolate"]
 NEAR_PLANE = 1e-3
 # Upper bound on (face, pixel) candidates tested at once; bounds memory for big triangles.
 CANDIDATE_BUDGET = 1 << 22
-# Upper bound on (view, face) pairs set up at once; bounds memory for big meshes.
+# Upper bound on faces set up at once (per view); bounds memory for big meshes.
 FACE_BUDGET = 1 << 20
 _EMPTY = torch.iinfo(torch.int64).max
 _ID_MASK = 0xFFFFFFFF
@@ -108,48 +105,64 @@ def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
 
 
-def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int) -> torch.Tensor:
-    """Screen position, inverse depth and near-plane flag per vertex: ``[B * V, 4]`` float32.
+def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
+    """Per-vertex screen data for the z-buffer.
 
     Screen coordinates are in pixels with the origin at the image centre, x right and y down,
     so pixel ``(row, col)`` has its centre at ``(col + 0.5 - S / 2, row + 0.5 - S / 2)``.
+
+    Returns:
+        ``screen [B, V, 3]`` float32 (x, y, inverse depth), ``spans [B, V, 4]`` int16 (first
+        column, first row, minus last column, minus last row whose pixel centre a face with this
+        corner could reach, clipped to the image: the lane-wise minimum over a face's corners is
+        its pixel box), ``in_front [B, V]`` bool (beyond the near plane).
     """
     depth = -view[..., 2]
     in_front = depth > NEAR_PLANE
     inverse = 1 / depth.clamp(min=NEAR_PLANE)
-    scale = (size / 2) / tan_half[:, None]
-    projected = torch.stack([view[..., 0] * inverse * scale, -view[..., 1] * inverse * scale, inverse,
-                             in_front.to(view.dtype)], -1)
-    return projected.reshape(-1, 4)
+    scaled = inverse * ((size / 2) / tan_half)[:, None]
+    x, y = view[..., 0] * scaled, view[..., 1].neg() * scaled
+    half, slack = size / 2 - 0.5, 1e-3  # the exact edge test decides; the box only has to contain the hits
+    # ceil(x + h - slack) for the first column and row; ceil(-x - h - slack) = -floor(x + h + slack) for the last.
+    spans = torch.stack([torch.ceil(x + (half - slack)).clamp_(0, size).to(torch.int16),
+                         torch.ceil(y + (half - slack)).clamp_(0, size).to(torch.int16),
+                         torch.ceil(x.neg() - (half + slack)).clamp_(1 - size, 1).to(torch.int16),
+                         torch.ceil(y.neg() - (half + slack)).clamp_(1 - size, 1).to(torch.int16)], -1)
+    return torch.stack([x, y, inverse], -1), spans, in_front
 
 
-def _setup_faces(projected: torch.Tensor, corner_rows: torch.Tensor, size: int, cull_backfaces: bool):
-    """Edge functions and pixel boxes of the (view, face) pairs that can cover a pixel centre.
+def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tensor | None, corners: torch.Tensor,
+                 cull_backfaces: bool):
+    """Edge functions and pixel boxes of one view's faces that can cover a pixel centre.
 
     Args:
-        projected: ``[B * V, 4]`` from :func:`_project_vertices`.
-        corner_rows: ``[3, K]`` rows of ``projected`` holding each pair's corners.
+        screen, spans: ``[V, 3]`` and ``[V, 4]`` of one view (:func:`_project_vertices`).
+        in_front: ``[V]`` bool, or None when every vertex is beyond the near plane.
+        corners: ``[3, K]`` int64 corner vertex indices of the faces (a column per face).
 
     Returns:
-        ``(kept [K'] indices into the K pairs, coefficients [K', 14] float, boxes [K', 4] int32)``.
+        ``(kept [K'] indices into the K faces, coefficients [K', 14] float, boxes [K', 4] int32)``.
         With pixel centre ``p``, ``w_i = A_i p_x + B_i p_y + C_i`` (coefficients ``A0..2, B0..2,
         C0..2``) are the edge functions scaled to be >= 0 inside and to sum to 1 (screen-space
         barycentrics); ``D_x p_x + D_y p_y + D_c`` (the next three) is the perspective-correct
         inverse depth; the last two are the box's first column and row. Boxes are
         ``(col0, row0, ncols, nrows)``, ``ncols = 0`` for unusable (degenerate or culled) faces.
     """
-    # index_select (not advanced indexing, much slower on CPU) into contiguous rows.
-    p0, p1, p2 = (projected.index_select(0, rows) for rows in corner_rows)
-    x0, x1, x2, y0, y1, y2 = p0[:, 0], p1[:, 0], p2[:, 0], p0[:, 1], p1[:, 1], p2[:, 1]
-    half, slack = size / 2, 1e-3  # the exact edge test decides; the box only has to contain the hits
-    col0 = torch.ceil(torch.minimum(torch.minimum(x0, x1), x2) + (half - 0.5 - slack)).clamp_(0, size)
-    col1 = torch.floor(torch.maximum(torch.maximum(x0, x1), x2) + (half - 0.5 + slack)).clamp_(-1, size - 1)
-    row0 = torch.ceil(torch.minimum(torch.minimum(y0, y1), y2) + (half - 0.5 - slack)).clamp_(0, size)
-    row1 = torch.floor(torch.maximum(torch.maximum(y0, y1), y2) + (half - 0.5 + slack)).clamp_(-1, size - 1)
-    valid = (col1 >= col0) & (row1 >= row0) & (p0[:, 3] * p1[:, 3] * p2[:, 3] > 0)
+    # Integer boxes first, on every face. Each vertex's four int16 spans travel as one int64
+    # (index_select on a flat int64 table: advanced indexing is much slower on CPU).
+    packed = spans.view(torch.int64).view(-1)
+    s0, s1, s2 = (packed.index_select(0, c).view(torch.int16).view(-1, 4) for c in corners)
+    bounds = torch.minimum(torch.minimum(s0, s1), s2)  # (col0, row0, -col1, -row1)
+    col0, row0, col1, row1 = bounds[:, 0], bounds[:, 1], -bounds[:, 2], -bounds[:, 3]
+    valid = (bounds[:, 0] + bounds[:, 2] <= 0) & (bounds[:, 1] + bounds[:, 3] <= 0)
+    if in_front is not None:
+        valid &= in_front.index_select(0, corners[0]) & in_front.index_select(0, corners[1])
+        valid &= in_front.index_select(0, corners[2])
     kept = valid.nonzero().squeeze(1)
-    box = torch.stack([col0, row0, col1 - col0 + 1, row1 - row0 + 1], 1).index_select(0, kept)
-    q0, q1, q2 = p0.index_select(0, kept), p1.index_select(0, kept), p2.index_select(0, kept)
+    col0, row0 = col0.index_select(0, kept).int(), row0.index_select(0, kept).int()
+    box = torch.stack([col0, row0, col1.index_select(0, kept) - col0 + 1, row1.index_select(0, kept) - row0 + 1], 1)
+    # Edge functions only for the faces that can hit a pixel centre.
+    q0, q1, q2 = (screen.index_select(0, c.index_select(0, kept)) for c in corners)
     x0, x1, x2, y0, y1, y2 = q0[:, 0], q1[:, 0], q2[:, 0], q0[:, 1], q1[:, 1], q2[:, 1]
     # w_i(p) = (x_j - p_x)(y_k - p_y) - (y_j - p_y)(x_k - p_x); swapping j and k negates every
     # coefficient bitwise, so a pixel centre on a shared edge is inside at least one of the faces.
@@ -160,41 +173,44 @@ def _setup_faces(projected: torch.Tensor, corner_rows: torch.Tensor, size: int, 
         usable &= area < 0
     scale = torch.where(area < 0, -1.0, 1.0) / area.abs().clamp(min=1e-30)
     edges = torch.stack([y1 - y2, y2 - y0, y0 - y1, x2 - x1, x0 - x2, x1 - x0, c0, c1, c2], 1) * scale[:, None]
+    # Interpolate inverse depths relative to corner 0 (the barycentrics sum to 1): tiny faces far
+    # from the image centre would otherwise cancel most of their float32 digits.
     inverse = torch.stack([q0[:, 2], q1[:, 2], q2[:, 2]], 1)
-    inverse_depth = torch.bmm(edges.view(-1, 3, 3), inverse[:, :, None]).squeeze(2)
-    coefficients = torch.cat([edges, inverse_depth, box[:, :2]], 1)
+    inverse_depth = torch.bmm(edges.view(-1, 3, 3), (inverse - inverse[:, :1])[:, :, None]).squeeze(2)
+    inverse_depth[:, 2] += inverse[:, 0]
+    coefficients = torch.cat([edges, inverse_depth, box[:, :2].to(edges.dtype)], 1)
     box[:, 2] *= usable
-    return kept, coefficients, box.int()
+    return kept, coefficients, box
 
 
 def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, size: int,
              cull_backfaces: bool) -> torch.Tensor:
     """Nearest (depth, face) key per pixel: ``[B * S * S]`` int64, ``_EMPTY`` for background."""
-    views, count, pixels = view.shape[0], view.shape[1], size * size
+    views, pixels = view.shape[0], size * size
     zbuf = torch.full((views * pixels,), _EMPTY, dtype=torch.int64, device=view.device)
-    projected = _project_vertices(view, tan_half, size)
-    offsets = torch.arange(views, device=view.device)[:, None] * count
-    chunk = max(1, FACE_BUDGET // views)
-    for start in range(0, faces.shape[0], chunk):
-        face_chunk = faces[start:start + chunk]
-        corner_rows = (face_chunk.T[:, None, :] + offsets).reshape(3, -1)  # [3, B * K], view-major
-        kept, coefficients, box = _setup_faces(projected, corner_rows, size, cull_backfaces)
-        if kept.numel() == 0:
-            continue
-        k = face_chunk.shape[0]
-        counts = box[:, 2].long() * box[:, 3]
-        ends = counts.cumsum(0)
-        # Per kept pair: cols per row, first pixel of its box, face id.
-        base = torch.div(kept, k, rounding_mode="floor") * pixels + box[:, 1] * size + box[:, 0]
-        info = torch.stack([box[:, 2], base.int(), (kept % k + start).int()], 1)
-        lo = 0
-        while lo < len(counts):
-            # Largest run of faces whose candidates fit the budget (always at least one face).
-            first = ends[lo] - counts[lo]
-            hi = max(int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True)), lo + 1)
-            starts = (ends[lo:hi] - counts[lo:hi] - first).int()[:, None]
-            _scatter_candidates(zbuf, coefficients[lo:hi], torch.cat([starts, info[lo:hi]], 1), counts[lo:hi], size)
-            lo = hi
+    screen, spans, in_front = _project_vertices(view, tan_half, size)
+    clipped = not bool(in_front.all())
+    corners = faces.T.contiguous()
+    for b in range(views):
+        for start in range(0, faces.shape[0], FACE_BUDGET):
+            kept, coefficients, box = _setup_faces(screen[b], spans[b], in_front[b] if clipped else None,
+                                                   corners[:, start:start + FACE_BUDGET], cull_backfaces)
+            if kept.numel() == 0:
+                continue
+            counts = box[:, 2].long() * box[:, 3]
+            ends = counts.cumsum(0)
+            # Per kept face: cols per row, first pixel of its box, face id.
+            base = b * pixels + box[:, 1] * size + box[:, 0]
+            info = torch.stack([box[:, 2], base, (kept + start).int()], 1)
+            lo = 0
+            while lo < len(counts):
+                # Largest run of faces whose candidates fit the budget (always at least one face).
+                first = ends[lo] - counts[lo]
+                hi = max(int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True)), lo + 1)
+                starts = (ends[lo:hi] - counts[lo:hi] - first).int()[:, None]
+                _scatter_candidates(zbuf, coefficients[lo:hi], torch.cat([starts, info[lo:hi]], 1), counts[lo:hi],
+                                    size)
+                lo = hi
     return zbuf
 
 
@@ -231,13 +247,46 @@ def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dt
     return torch.stack([x, y, -torch.ones_like(x)], -1)
 
 
-def visible_triangles(view: torch.Tensor, faces: torch.Tensor, pixels: torch.Tensor, face_ids: torch.Tensor,
-                      size: int) -> torch.Tensor:
-    """View-space corners ``[N, 3, 3]`` of the face seen at each foreground pixel (differentiable)."""
-    views, count = view.shape[0], view.shape[1]
+def visible_triangles(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, pixels: torch.Tensor,
+                      face_ids: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """View-space corners of the face seen at each foreground pixel, and each pixel's view.
+
+    Only the ``N`` visible corners are transformed, so the autograd graph is O(pixels), not
+    O(views x vertices).
+
+    Args:
+        vertices: ``[V, 3]`` or ``[B, V, 3]`` world-space positions.
+        pixels: ``[N]`` flat foreground pixel indices; face_ids: ``[N]`` the face seen at each.
+
+    Returns:
+        ``([N, 3, 3] view-space corners in the vertices' dtype, [N] int64 view index)``.
+    """
     batch = torch.div(pixels, size * size, rounding_mode="floor")
-    corner_ids = gather_rows(faces, face_ids) + (batch * count)[:, None]
-    return gather_rows(view.reshape(views * count, 3), corner_ids)
+    corner_ids = gather_rows(faces, face_ids)
+    if vertices.dim() == 3:
+        corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
+    world = gather_rows(vertices.reshape(-1, 3), corner_ids)
+    matrix = cameras.world_to_view.to(vertices.dtype).index_select(0, batch)
+    return torch.baddbmm(matrix[:, None, :3, 3], world, matrix[:, :3, :3].transpose(1, 2)), batch
+
+
+def _ray_hits(tri: torch.Tensor, direction: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Barycentrics ``[N, 3]`` and depth ``[N]`` where rays from the origin meet the planes of ``tri``.
+
+    Moller-Trumbore on edge vectors relative to corner 0: well conditioned even for tiny faces
+    (triple products of the corners themselves would cancel most digits). With ``d_z = -1`` the
+    ray parameter is the view-space depth.
+    """
+    v0, v1, v2 = tri.unbind(1)
+    e1, e2 = v1 - v0, v2 - v0
+    h = cross(direction, e2)
+    determinant = (e1 * h).sum(-1)
+    s = -v0
+    q = cross(s, e1)
+    u = (s * h).sum(-1) / determinant
+    v = (direction * q).sum(-1) / determinant
+    depth = (e2 * q).sum(-1) / determinant
+    return torch.stack([1 - u - v, u, v], -1), depth
 
 
 def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
@@ -269,23 +318,20 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
         raise ConfigError(f"cameras are on {cameras.device} but vertices on {vertices.device}; use cameras.to(...)")
     size, views = image_size, len(cameras)
     tan_half = torch.tan(cameras.fov.float() / 2)
-    view = cameras.world_to_view_points(vertices)  # [B, V, 3], differentiable
     with torch.no_grad():
-        zbuf = _zbuffer(view.detach().float(), faces, tan_half, size, cull_backfaces)
+        view = cameras.world_to_view_points(vertices.detach().float())  # [B, V, 3]
+        zbuf = _zbuffer(view, faces, tan_half, size, cull_backfaces)
         pixels = (zbuf != _EMPTY).nonzero().squeeze(1)
         visible = zbuf.index_select(0, pixels) & _ID_MASK
         face_ids = torch.full((views * size * size,), -1, dtype=torch.int64, device=vertices.device)
         face_ids[pixels] = visible
         mask = face_ids >= 0
-    tri = visible_triangles(view, faces, pixels, visible, size)
-    direction = pixel_directions(pixels, size, tan_half, view.dtype)
-    v0, v1, v2 = tri.unbind(1)
-    edges = torch.stack([cross(v1, v2), cross(v2, v0), cross(v0, v1)], 1)
-    weights = (edges * direction[:, None]).sum(-1)
-    bary = weights / weights.sum(1, keepdim=True)
-    depth = -(bary * tri[..., 2]).sum(1)
-    full_bary = torch.zeros(views * size * size, 3, dtype=view.dtype, device=view.device).index_copy(0, pixels, bary)
-    full_depth = torch.zeros(views * size * size, dtype=view.dtype, device=view.device).index_copy(0, pixels, depth)
+    tri, _ = visible_triangles(vertices, faces, cameras, pixels, visible, size)
+    direction = pixel_directions(pixels, size, tan_half, tri.dtype)
+    bary, depth = _ray_hits(tri, direction)
+    dtype, device = tri.dtype, tri.device
+    full_bary = torch.zeros(views * size * size, 3, dtype=dtype, device=device).index_copy(0, pixels, bary)
+    full_depth = torch.zeros(views * size * size, dtype=dtype, device=device).index_copy(0, pixels, depth)
     shape = (views, size, size)
     return Fragments(face_ids.view(shape), full_depth.view(shape), full_bary.view(*shape, 3), mask.view(shape),
                      pixels, bary)

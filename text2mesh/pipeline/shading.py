@@ -15,7 +15,7 @@ import torch
 
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.cameras import Cameras
-from text2mesh.pipeline.rasterizer import Fragments, check_mesh, gather_rows, rasterize, visible_triangles
+from text2mesh.pipeline.rasterizer import Fragments, check_mesh, cross, gather_rows, rasterize, visible_triangles
 
 __all__ = ["Render", "shade", "render", "GRAY"]
 
@@ -61,26 +61,26 @@ def _check_colors(colors, vertices: torch.Tensor, views: int) -> None:
         raise MeshError(f"colors must have shape [{count}, 3] or [{views}, {count}, 3], got {list(colors.shape)}")
 
 
-def _pixel_normals(tri: torch.Tensor, view: torch.Tensor, faces: torch.Tensor, fragments: Fragments,
-                   smooth: bool) -> torch.Tensor:
+def _pixel_normals(tri: torch.Tensor, batch: torch.Tensor, vertices: torch.Tensor, faces: torch.Tensor,
+                   cameras: Cameras, fragments: Fragments, visible: torch.Tensor, smooth: bool) -> torch.Tensor:
     """Unit view-space normals ``[N, 3]`` at the foreground pixels, turned towards the camera."""
     v0, v1, v2 = tri.unbind(1)
-    face_normal = torch.linalg.cross(v1 - v0, v2 - v0)
+    face_normal = cross(v1 - v0, v2 - v0)
     # The camera is the view-space origin: the face is seen from its CCW side iff v0 . n < 0.
     towards = torch.where((v0 * face_normal).sum(-1, keepdim=True) > 0, -1.0, 1.0).to(tri.dtype)
-    if smooth:
-        views, count = view.shape[0], view.shape[1]
-        corners = view[:, faces]  # [B, F, 3, 3]
-        area_normals = torch.linalg.cross(corners[:, :, 1] - corners[:, :, 0], corners[:, :, 2] - corners[:, :, 0])
-        vertex_normals = torch.zeros_like(view).index_add_(1, faces.reshape(-1), area_normals.repeat_interleave(3, 1))
-        size = fragments.image_size
-        pixels = fragments.foreground_pixels
-        batch = torch.div(pixels, size * size, rounding_mode="floor")
-        ids = gather_rows(faces, gather_rows(fragments.face_ids.reshape(-1), pixels)) + (batch * count)[:, None]
-        corner_normals = gather_rows(vertex_normals.reshape(views * count, 3), ids)
-        normal = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype), corner_normals)
-    else:
-        normal = face_normal
+    if not smooth:
+        return towards * face_normal / face_normal.norm(dim=-1, keepdim=True).clamp(min=1e-20)
+    # Area-weighted vertex normals of the current positions (world space), interpolated, rotated.
+    corners = vertices[..., faces, :]  # [(B,) F, 3, 3]
+    area_normals = cross(corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 0, :])
+    vertex_normals = torch.zeros_like(vertices).index_add_(-2, faces.reshape(-1), area_normals.repeat_interleave(3, -2))
+    corner_ids = gather_rows(faces, visible)
+    if vertices.dim() == 3:
+        corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
+    world = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype),
+                         gather_rows(vertex_normals.reshape(-1, 3), corner_ids))
+    rotation = cameras.world_to_view[:, :3, :3].to(tri.dtype).index_select(0, batch)
+    normal = torch.bmm(rotation, world[:, :, None]).squeeze(2)
     return towards * normal / normal.norm(dim=-1, keepdim=True).clamp(min=1e-20)
 
 
@@ -115,17 +115,15 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     colour_bg = _background(background, dtype, vertices.device)
     views, size = fragments.face_ids.shape[0], fragments.image_size
     pixels = fragments.foreground_pixels
-    view = cameras.world_to_view_points(vertices)
     visible = gather_rows(fragments.face_ids.reshape(-1), pixels)
-    tri = visible_triangles(view, faces, pixels, visible, size)
-    normal = _pixel_normals(tri, view, faces, fragments, smooth_normals)
+    tri, batch = visible_triangles(vertices, faces, cameras, pixels, visible, size)
+    normal = _pixel_normals(tri, batch, vertices, faces, cameras, fragments, visible, smooth_normals)
     light = (_SH_BAND0 + _SH_BAND1 * normal.sum(-1, keepdim=True)).to(dtype)
     if colors is None:
         rgb = (GRAY * light).expand(-1, 3)
     else:
         corner_ids = gather_rows(faces, visible)
         if colors.dim() == 3:
-            batch = torch.div(pixels, size * size, rounding_mode="floor")
             corner_ids = corner_ids + (batch * colors.shape[1])[:, None]
         albedo = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(dtype), gather_rows(colors.reshape(-1, 3), corner_ids))
         rgb = albedo * light
