@@ -95,8 +95,8 @@ def test_fourier_features_numeric_and_distribution():
 @pytest.mark.parametrize("axis", ["x", "y", "z"])
 def test_symmetry_mirrors_the_style(axis):
     index = "xyz".index(axis)
-    model = StyleField(FieldConfig(symmetry=axis))
-    plain = StyleField(FieldConfig())
+    model = StyleField(FieldConfig(symmetry=axis, width=64, n_frequencies=32))
+    plain = StyleField(FieldConfig(width=64, n_frequencies=32))
     _randomize_outputs(model)
     _randomize_outputs(plain)
     positions = _positions()
