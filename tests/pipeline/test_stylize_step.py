@@ -138,6 +138,9 @@ def test_term_layout_and_ablations():
     plain = embed_terms(model, scene, small_config(augmentation=AugmentConfig(augment=False, n_augs=4)), gen())
     assert plain.full.shape == (1, 3, 16) and torch.equal(plain.full, plain.local)
 
+    no_crop = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=False)), gen())
+    assert no_crop.full.shape == no_crop.local.shape == (1, 3, 16)
+
     no_displ = embed_terms(model, scene, small_config(augmentation=AugmentConfig(displ_loss=False)), gen())
     assert no_displ.displ is None
 
