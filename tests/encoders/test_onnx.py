@@ -207,3 +207,14 @@ def test_bad_arguments(exported, scorer):
         scorer.score(np.zeros((1, 3, 64, 64), np.float32), "a vase")
     with pytest.raises(EncoderError, match="batch_size must be a positive integer"):
         OnnxScorer(exported, batch_size=0)
+
+
+def test_failed_export_leaves_no_cache_entry(tiny_encoder, tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("Exporting the operator 'aten::imaginary' is not supported\ndetails")
+
+    monkeypatch.setattr(torch.onnx, "export", broken)
+    with pytest.raises(EncoderError, match=r"ONNX export of t2m-test-tiny-vit into .* failed: Exporting the operator") as info:
+        onnx_scorer_for(tiny_encoder, tmp_path)
+    assert "\n" not in str(info.value)
+    assert list(tmp_path.iterdir()) == []

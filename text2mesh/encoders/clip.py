@@ -68,6 +68,11 @@ class Encoder:
             digest.update(memoryview(tensor.view(torch.uint8).numpy()) if tensor.numel() else b"")
         return digest.hexdigest()[:32]
 
+    @property
+    def tokenizer(self):
+        """The open_clip tokenizer of the text tower."""
+        return self._tokenizer
+
     def describe(self) -> dict:
         """The encoder's constants (no weights) as a JSON-ready dict."""
         return {"name": self.name, "image_size": self.image_size, "embed_dim": self.embed_dim,

@@ -82,8 +82,7 @@ def _manifest(encoder) -> dict:
 def _tokenizer_spec(encoder) -> dict:
     import open_clip
 
-    tokenizer = encoder._tokenizer
-    if isinstance(tokenizer, open_clip.SimpleTokenizer):
+    if isinstance(encoder.tokenizer, open_clip.SimpleTokenizer):
         return {"kind": "open_clip_simple", "context_length": encoder.context_length}
     return {"kind": "open_clip", "model": encoder.name, "context_length": encoder.context_length}
 
