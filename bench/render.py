@@ -6,9 +6,12 @@ JSON object per line.
                            [--mesh FILE ...]
 
 One line per procedural sphere of about 1k, 10k, 50k, 200k and 1M faces (up to ``--max-faces``),
-then one line per ``--mesh`` file with the agreement of the two renderers on it. Each size runs in
-its own process so that ``peak_mib`` (the highest resident memory above the process's level
-before rendering, sampled every millisecond) belongs to that size alone.
+then one line per ``--mesh`` file, each with the agreement of the two renderers (face ids on the
+foreground, depth relative to the camera distance). Times are medians over ``--repeats`` in
+milliseconds of wall clock (``forward_backward_cpu_ms``: process CPU time of one iteration, less
+sensitive to a busy machine). Each size runs in its own process so that ``peak_mib`` (the highest
+resident memory above the level before the first render, sampled every millisecond) belongs to
+that size alone.
 """
 
 from __future__ import annotations
@@ -107,9 +110,12 @@ def measure(vertices, faces, views: int, size: int, repeats: int) -> dict:
     def open3d():
         return raycast_render(vertices, faces, cameras, size)
 
-    forward_backward()  # warm up allocator and kernels
-    with _PeakMemory() as memory:
-        backward_times = _timed(forward_backward, repeats)
+    with _PeakMemory() as memory:  # from the first call: later ones reuse the allocator's memory
+        forward_backward()
+    backward_times = _timed(forward_backward, repeats)
+    cpu_start = time.process_time()
+    forward_backward()
+    cpu_ms = (time.process_time() - cpu_start) * 1000
     forward_times = _timed(forward, repeats)
     open3d_times = _timed(open3d, max(1, repeats // 2))
     with torch.no_grad():
@@ -121,6 +127,7 @@ def measure(vertices, faces, views: int, size: int, repeats: int) -> dict:
         "open3d_ms": round(float(np.median(open3d_times)), 1),
         "peak_mib": round(memory.peak, 1),
         "forward_backward_ms_min": round(min(backward_times), 1),
+        "forward_backward_cpu_ms": round(cpu_ms, 1),
         **_agreement(ours, open3d(), 2.0),
         "threads": torch.get_num_threads(),
     }

@@ -95,11 +95,7 @@ def _check_image_size(image_size) -> None:
 
 
 def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Cross product over the last axis, exactly antisymmetric: ``cross(b, a) == -cross(a, b)``.
-
-    ``torch.linalg.cross`` may fuse a multiply-add and lose that bitwise symmetry, which would
-    let pixel centres on a shared edge fall through both faces.
-    """
+    """Cross product over the last axis (elementwise ops; ``torch.linalg.cross`` is slower here)."""
     ax, ay, az = a.unbind(-1)
     bx, by, bz = b.unbind(-1)
     return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
@@ -176,7 +172,7 @@ def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tens
     # Interpolate inverse depths relative to corner 0 (the barycentrics sum to 1): tiny faces far
     # from the image centre would otherwise cancel most of their float32 digits.
     inverse = torch.stack([q0[:, 2], q1[:, 2], q2[:, 2]], 1)
-    inverse_depth = torch.bmm(edges.view(-1, 3, 3), (inverse - inverse[:, :1])[:, :, None]).squeeze(2)
+    inverse_depth = (edges.view(-1, 3, 3) * (inverse - inverse[:, :1])[:, None, :]).sum(-1)
     inverse_depth[:, 2] += inverse[:, 0]
     coefficients = torch.cat([edges, inverse_depth, box[:, :2].to(edges.dtype)], 1)
     box[:, 2] *= usable
@@ -266,8 +262,17 @@ def visible_triangles(vertices: torch.Tensor, faces: torch.Tensor, cameras: Came
     if vertices.dim() == 3:
         corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
     world = gather_rows(vertices.reshape(-1, 3), corner_ids)
-    matrix = cameras.world_to_view.to(vertices.dtype).index_select(0, batch)
-    return torch.baddbmm(matrix[:, None, :3, 3], world, matrix[:, :3, :3].transpose(1, 2)), batch
+    matrix = cameras.world_to_view.to(vertices.dtype)
+    # Foreground pixels are sorted by view: one small matrix product per view (batched 3x3
+    # products per pixel are much slower on CPU).
+    ends = torch.searchsorted(pixels, torch.arange(1, len(matrix) + 1, device=pixels.device) * (size * size)).tolist()
+    parts, start = [], 0
+    for b, end in enumerate(ends):
+        if end > start:
+            parts.append(torch.addmm(matrix[b, :3, 3], world[start:end].reshape(-1, 3), matrix[b, :3, :3].T))
+        start = end
+    view = torch.cat(parts).view(-1, 3, 3) if parts else world
+    return view, batch
 
 
 def _ray_hits(tri: torch.Tensor, direction: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
