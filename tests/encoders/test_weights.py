@@ -102,7 +102,12 @@ def test_hanging_name_lookup_still_fails_within_seconds(places, monkeypatch):
 @pytest.mark.parametrize("variable", ["HF_HUB_OFFLINE", "TEXT2MESH_OFFLINE"])
 def test_offline_flags_skip_the_network_probe(places, monkeypatch, variable):
     probes = []
-    monkeypatch.setattr(socket, "create_connection", lambda *a, **k: probes.append(a) or (_ for _ in ()).throw(OSError()))
+
+    def record(*args, **kwargs):
+        probes.append(args)
+        raise OSError("refused")
+
+    monkeypatch.setattr(socket, "create_connection", record)
     monkeypatch.setenv(variable, "1")
     with pytest.raises(EncoderError, match=rf"downloads are off \(\${variable} is set\)"):
         load_encoder("ViT-B-32", "openai")
@@ -190,7 +195,10 @@ def test_network_probe_reports_reachability(monkeypatch):
 
     monkeypatch.setattr(socket, "create_connection", lambda *a, **k: Connection())
     assert weights_module.network_available("example.org")
-    monkeypatch.setattr(socket, "create_connection", lambda *a, **k: (_ for _ in ()).throw(OSError("down")))
+    def down(*args, **kwargs):
+        raise OSError("down")
+
+    monkeypatch.setattr(socket, "create_connection", down)
     assert not weights_module.network_available("example.org")
 
 

@@ -135,6 +135,11 @@ def _embed_dim(model: torch.nn.Module) -> int:
     raise EncoderError(f"cannot tell the embedding size of {type(model).__name__}; use an open_clip CLIP model")
 
 
+def _first_line(error: BaseException) -> str:
+    lines = str(error).strip().splitlines()
+    return lines[0][:200] if lines else type(error).__name__
+
+
 def _square_size(size) -> int:
     if isinstance(size, (tuple, list)):
         if len(size) != 2 or size[0] != size[1]:
@@ -225,9 +230,11 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     quick_gelu = bool(tag_config.get("quick_gelu", False)) or bool(checkpoint and checkpoint.is_openai)
     with quiet_package_logs(open_clip):
         try:
-            model = open_clip.create_model(name, pretrained=None, force_quick_gelu=quick_gelu, device="cpu")
-        except Exception as error:  # e.g. a Hugging Face text tower that cannot be fetched offline
-            raise EncoderError(f"cannot build CLIP model {name}: {str(error).splitlines()[0][:200]}") from None
+            # pretrained_text=False: no separate text-tower download, the checkpoint holds all weights.
+            model = open_clip.create_model(name, pretrained=None, force_quick_gelu=quick_gelu, device="cpu",
+                                           pretrained_text=False)
+        except Exception as error:  # e.g. a Hugging Face text tower whose config cannot be fetched offline
+            raise EncoderError(f"cannot build CLIP model {name}: {_first_line(error)}") from None
     if checkpoint is not None:
         load_into(model, checkpoint, name)
     model = model.float().to(device)
@@ -238,7 +245,7 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     try:
         tokenizer = open_clip.get_tokenizer(name)
     except Exception as error:
-        raise EncoderError(f"cannot load the tokenizer of {name}: {str(error).splitlines()[0][:200]}") from None
+        raise EncoderError(f"cannot load the tokenizer of {name}: {_first_line(error)}") from None
     context_length = int(getattr(tokenizer, "context_length", None) or model.context_length)
     return Encoder(model, name=name, image_size=image_size, mean=mean, std=std, tokenizer=tokenizer,
                    context_length=context_length,
