@@ -157,3 +157,17 @@ def test_invalid_inputs_raise():
             render(vertices, faces, cameras, 8, background=background)
     with pytest.raises(ConfigError):
         shade(fragments, vertices, faces, look_at_cameras([0.0, 1.0], [0.0, 0.0]))
+
+
+def test_shading_other_vertices_than_rasterized_recomputes_the_corners():
+    vertices, faces = sphere(rings=8, segments=12)
+    cameras = look_at_cameras([0.0, 1.0], [0.3, -0.3])
+    fragments = rasterize(vertices, faces, cameras, 24)
+    same = shade(fragments, vertices, faces, cameras)
+    copy = shade(fragments, vertices.clone(), faces, cameras)
+    torch.testing.assert_close(same.image, copy.image)
+    moved = shade(fragments, vertices * 1.05, faces, cameras)  # a uniform scale keeps the flat normals
+    torch.testing.assert_close(moved.image, same.image)
+    tilted = vertices.clone()
+    tilted[:, 0] *= 1.5
+    assert not torch.allclose(shade(fragments, tilted, faces, cameras).image, same.image)

@@ -60,6 +60,10 @@ class Fragments:
     mask: torch.Tensor
     foreground_pixels: torch.Tensor = field(repr=False)
     foreground_bary: torch.Tensor = field(repr=False)
+    # The vertices tensor rasterized and its visible view-space corners [N, 3, 3], so that shading
+    # the same tensor reuses them (and their autograd graph) instead of gathering them again.
+    _source: torch.Tensor | None = field(default=None, repr=False, compare=False)
+    _corners: torch.Tensor | None = field(default=None, repr=False, compare=False)
 
     @property
     def image_size(self) -> int:
@@ -339,7 +343,7 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
     full_depth = torch.zeros(views * size * size, dtype=dtype, device=device).index_copy(0, pixels, depth)
     shape = (views, size, size)
     return Fragments(face_ids.view(shape), full_depth.view(shape), full_bary.view(*shape, 3), mask.view(shape),
-                     pixels, bary)
+                     pixels, bary, vertices, tri)
 
 
 def interpolate(attributes: torch.Tensor, faces: torch.Tensor, fragments: Fragments) -> torch.Tensor:

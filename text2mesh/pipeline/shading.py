@@ -116,7 +116,10 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     views, size = fragments.face_ids.shape[0], fragments.image_size
     pixels = fragments.foreground_pixels
     visible = gather_rows(fragments.face_ids.reshape(-1), pixels)
-    tri, batch = visible_triangles(vertices, faces, cameras, pixels, visible, size)
+    if fragments._source is vertices and fragments._corners is not None:
+        tri, batch = fragments._corners, torch.div(pixels, size * size, rounding_mode="floor")
+    else:
+        tri, batch = visible_triangles(vertices, faces, cameras, pixels, visible, size)
     normal = _pixel_normals(tri, batch, vertices, faces, cameras, fragments, visible, smooth_normals)
     light = (_SH_BAND0 + _SH_BAND1 * normal.sum(-1, keepdim=True)).to(dtype)
     if colors is None:
