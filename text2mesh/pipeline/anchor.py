@@ -39,15 +39,15 @@ class AnchorConfig:
     """How the anchor view is searched."""
 
     n_views: int = dataclasses.field(default=64, metadata={"flag": "--views"})
-    """number of candidate views spread uniformly over the elevation band"""
+    """Number of candidate views, spread uniformly over the elevation band."""
     elevation_band: tuple[float, float] = dataclasses.field(
         default=(-60.0, 60.0), metadata={"metavar": ("LOW", "HIGH")}
     )
-    """lowest and highest camera elevation of the candidates, in degrees (within -90..90)"""
+    """Lowest and highest camera elevation of the candidates, in degrees (within -90..90)."""
     views_per_batch: int = 16
-    """candidate views rendered and scored together (memory grows with it)"""
+    """Candidate views rendered and scored together (memory grows with it)."""
     quantized: bool = False
-    """score with the int8-quantized image tower: faster on CPU, scores differ slightly"""
+    """Score with the int8-quantized image tower: faster on CPU, scores differ slightly."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_views, int) or self.n_views < 1:
