@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from text2mesh.encoders.demo.data import (COLOURS, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh,
+from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh,
                                           vertex_fields, vertex_normals)
 from text2mesh.encoders.demo.dataset import augment_batch, make_render_set
 
@@ -15,10 +15,11 @@ def test_styles_cover_the_vocabulary():
     rng = np.random.default_rng(0)
     styles = [sample_style(rng) for _ in range(600)]
     assert {s.object for s in styles} == set(OBJECTS)
-    assert {s.pattern for s in styles} == set(PATTERNS)
+    assert {s.pattern for s in styles} == set(PATTERNS) | {MULTICOLOURED}
     assert {c for s in styles for c in s.colours} == set(COLOURS)
     for s in styles:
-        assert len(s.colours) == (0 if s.uncoloured else 1 if s.pattern == "plain" else 2)
+        expected = 0 if s.uncoloured or s.pattern == MULTICOLOURED else 1 if s.pattern == "plain" else 2
+        assert len(s.colours) == expected
         assert len(set(s.colours)) == len(s.colours)
 
 
@@ -34,8 +35,9 @@ def test_captions_never_say_anything_wrong():
         assert not ("smooth" in words and style.bumpy)
         assert {o for o in OBJECTS if o in words} <= {style.object}
         wrong_patterns = {"striped", "checkered", "spotted", "stripes", "checks", "spots"} & words
-        if style.pattern == "plain":
+        if style.pattern in ("plain", MULTICOLOURED):
             assert not wrong_patterns
+            assert (style.pattern == MULTICOLOURED) == bool({"multicoloured", "multicolored", "colourful"} & words)
         else:
             assert wrong_patterns, text
 
@@ -52,8 +54,8 @@ def test_vertex_fields_shapes_ranges_and_determinism():
     assert colours.shape == vertices.shape and colours.dtype == np.float32
     assert colours.min() >= 0 and colours.max() <= 1
     assert np.abs(displacement).max() <= 0.1 and np.abs(displacement).max() > 0.01
-    blue = colours[:, 2] > colours[:, 0] + 0.3
-    yellow = (colours[:, 0] > colours[:, 2] + 0.3) & (colours[:, 1] > colours[:, 2] + 0.3)
+    blue = colours[:, 2] > colours[:, :2].max(1) + 0.1
+    yellow = colours[:, :2].min(1) > colours[:, 2] + 0.1
     assert 0.25 < blue.mean() < 0.75 and 0.25 < yellow.mean() < 0.75
     smooth = vertex_fields(Style("sphere", "plain", (), False, seed=5), vertices, normals)
     assert smooth[0] is None and np.abs(smooth[1]).max() < 0.01

@@ -45,6 +45,8 @@ COLOURS: dict[str, tuple[float, float, float]] = {
 """Colour words and their prototype albedo (linear RGB in [0, 1])."""
 
 PATTERNS = ("plain", "striped", "checkered", "spotted")
+MULTICOLOURED = "multicoloured"
+"""A style of random many-coloured noise: what a field that chases no colour word looks like."""
 OBJECTS = ("sphere", "cube", "torus", "vase")
 
 _PATTERN_NOUNS = {"striped": "stripes", "checkered": "checks", "spotted": "spots"}
@@ -58,9 +60,10 @@ class Style:
 
     Attributes:
         object: one of :data:`OBJECTS`.
-        pattern: one of :data:`PATTERNS`.
+        pattern: one of :data:`PATTERNS`, or :data:`MULTICOLOURED` (random colour noise).
         colours: one colour name for ``plain``, two for the other patterns; empty for an
-            uncoloured render (the plain gray displacement-only render of the stylize loop).
+            uncoloured render (the plain gray displacement-only render of the stylize loop) and for
+            a multicoloured one.
         bumpy: whether the surface is displaced by bumps along its normals.
         seed: seed of the style's own random fields (pattern phase, bumps, colour noise).
     """
@@ -73,15 +76,17 @@ class Style:
 
     @property
     def uncoloured(self) -> bool:
-        return not self.colours
+        return not self.colours and self.pattern != MULTICOLOURED
 
 
-def sample_style(rng: np.random.Generator, uncoloured_fraction: float = 0.15) -> Style:
+def sample_style(rng: np.random.Generator, uncoloured_fraction: float = 0.15,
+                 multicoloured_fraction: float = 0.05) -> Style:
     """Draw a style: uniform object, pattern, colours (two distinct ones for patterns), geometry.
 
     Args:
         rng: the source of randomness.
         uncoloured_fraction: probability of a plain gray (displacement-only) style.
+        multicoloured_fraction: probability of a random colour-noise style.
 
     Returns:
         A :class:`Style`.
@@ -90,8 +95,11 @@ def sample_style(rng: np.random.Generator, uncoloured_fraction: float = 0.15) ->
     obj = OBJECTS[rng.integers(len(OBJECTS))]
     bumpy = bool(rng.random() < 0.5)
     seed = int(rng.integers(2**31))
-    if rng.random() < uncoloured_fraction:
+    roll = rng.random()
+    if roll < uncoloured_fraction:
         return Style(obj, "plain", (), bumpy, seed)
+    if roll < uncoloured_fraction + multicoloured_fraction:
+        return Style(obj, MULTICOLOURED, (), bumpy, seed)
     pattern = PATTERNS[rng.integers(len(PATTERNS))]
     if pattern == "plain":
         return Style(obj, pattern, (names[rng.integers(len(names))],), bumpy, seed)
@@ -122,6 +130,9 @@ def caption(style: Style, rng: np.random.Generator) -> str:
         colours.reverse()  # these patterns do not say which colour is the background
     if style.uncoloured:
         colour_phrase = "gray" if r() < 0.5 else ""
+        pattern_word = ""
+    elif style.pattern == MULTICOLOURED:
+        colour_phrase = ("multicoloured", "colourful", "multicolored")[rng.integers(3)]
         pattern_word = ""
     elif style.pattern == "plain":
         colour_phrase = colours[0]
@@ -236,7 +247,12 @@ def _jittered_colour(name: str, rng: np.random.Generator) -> np.ndarray:
     if name in ("black", "white", "gray"):
         level = base[0] + {"black": 0.06, "white": 0.05, "gray": 0.1}[name] * rng.uniform(-1, 1)
         return np.clip(level + rng.normal(0, 0.015, 3), 0, 1)
-    return np.clip(base * rng.uniform(0.85, 1.08) + rng.normal(0, 0.04, 3), 0, 1)
+    # Colours are a continuum: half of the samples are washed towards a neutral gray, so that
+    # "redness" grows steadily from gray to red and an optimiser starting at gray can climb it.
+    strength = rng.uniform(0.5, 1.0) if rng.random() < 0.5 else rng.uniform(0.85, 1.0)
+    neutral = rng.uniform(0.35, 0.65)
+    colour = neutral + strength * (base - neutral)
+    return np.clip(colour * rng.uniform(0.85, 1.08) + rng.normal(0, 0.03, 3), 0, 1)
 
 
 def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
@@ -264,6 +280,9 @@ def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tu
         displacement = rng.uniform(0, 0.004) * _fourier_noise(points, rng, sigma=1.5, channels=1)[:, 0]
     if style.uncoloured:
         return None, displacement.astype(np.float32)
+    if style.pattern == MULTICOLOURED:
+        noise = _fourier_noise(points, rng, sigma=rng.uniform(2.0, 12.0), channels=3)
+        return np.clip(0.5 + rng.uniform(0.25, 0.45) * noise, 0, 1).astype(np.float32), displacement.astype(np.float32)
     first = _jittered_colour(style.colours[0], rng)
     second = _jittered_colour(style.colours[-1], rng)
     mask = _pattern_mask(style, points, rng)[:, None]

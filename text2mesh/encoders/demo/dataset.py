@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torchvision.transforms.v2 import functional as TF
 
 from text2mesh.encoders.demo.data import Style, caption, sample_style, training_mesh, vertex_fields, vertex_normals
 from text2mesh.pipeline.augment import global_augment, local_augment
@@ -187,5 +188,14 @@ def augment_batch(images: torch.Tensor, masks: torch.Tensor, generator: torch.Ge
         out[warp] = global_augment(images[warp], generator)
     if crop.any():
         out[crop] = _local_on_foreground(images[crop], masks[crop], generator, min_foreground, tries=4)
+    # Blur and pixel noise teach the model to read colour and shape, not pixel-level texture an
+    # optimiser could forge.
+    blur = torch.rand(len(images), generator=generator) < 0.25
+    if blur.any():
+        sigma = float(0.4 + 0.8 * torch.rand((), generator=generator))
+        out[blur] = TF.gaussian_blur(out[blur], [5, 5], [sigma, sigma])
+    noisy = (torch.rand(len(images), 1, 1, 1, generator=generator) < 0.25).float()
+    amount = 0.05 * torch.rand(len(images), 1, 1, 1, generator=generator)
+    out = out + noisy * amount * torch.randn(out.shape, generator=generator)
     exposure = 1 + 0.08 * (2 * torch.rand(len(images), 1, 1, 1, generator=generator) - 1)
     return (out * exposure).clamp(0, 1)
