@@ -111,8 +111,24 @@ def test_no_cracks_on_a_closed_mesh():
     assert np.array_equal(fragments.mask.numpy(), ids >= 0)
 
 
-def test_chunking_gives_identical_results(monkeypatch):
-    vertices, faces = mesh("torus", rings=16, segments=10)
+def test_faces_crossing_the_near_plane_are_dropped_like_the_reference():
+    # The camera (at x = 2) sits inside this sphere: faces with a corner behind it are not drawn.
+    vertices, faces = mesh("icosphere", subdivisions=2)
+    vertices = vertices * 3 + torch.tensor([1.2, 0.0, 0.0])
+    cameras = look_at_cameras(0.0, 0.0)
+    fragments = rasterize(vertices, faces, cameras, 32)
+    ids, depth, _ = reference_raycast(vertices.numpy(), faces.numpy(), cameras, 32)
+    behind = (vertices[:, 0] > 2.0 - 1e-3)[faces].any(1)
+    assert behind.any() and fragments.mask.any()
+    assert not behind[fragments.face_ids[fragments.mask]].any()
+    assert (fragments.face_ids.numpy() == ids).mean() > 0.99
+    same = fragments.face_ids.numpy() == ids
+    np.testing.assert_allclose(fragments.depth.numpy()[same], depth[same], atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("name", ["torus", "cube"])  # the cube's faces each exceed the budget
+def test_chunking_gives_identical_results(monkeypatch, name):
+    vertices, faces = mesh(name, **({"rings": 16, "segments": 10} if name == "torus" else {}))
     cameras = look_at_cameras([0.0, 1.5], [0.5, -0.2])
     whole = rasterize(vertices, faces, cameras, 40)
     monkeypatch.setattr(rasterizer, "CANDIDATE_BUDGET", 64)
