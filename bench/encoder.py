@@ -9,6 +9,7 @@ Prints one JSON object:
   against one prompt, torch without autograd vs. onnxruntime float32 vs. int8 image tower;
 - ``int8_top1_agreement``: how often int8 picks the float32 scorer's best view, over random
   batches of 8 smooth random views; ``int8_max_score_diff``: the largest score difference;
+- ``onnx_max_abs_diff_image`` / ``_text``: float32 ONNX vs torch embeddings (8 views, 3 prompts);
 - ``onnx_export_s`` / ``int8_quantize_s``: the one-off costs that the on-disk cache saves;
 - ``offline_error_s``: wall time of a fresh process that asks for absent weights with the network
   refused, imports included, until its one-line error;
@@ -125,6 +126,11 @@ def main() -> None:
         scorer = onnx_scorer_for(encoder, scratch / "cache")
         export_s = time.perf_counter() - start
         score_onnx = _best_of(args.repeats, lambda: scorer.score(views, prompt))
+        with torch.no_grad():
+            torch_views = encoder.encode_image(views[:8].to(encoder.device)).cpu().numpy()
+        onnx_image_diff = float(np.abs(scorer.image_embeddings(views[:8]) - torch_views).max())
+        prompts = prompt + ["a red sphere", "a bumpy stone statue of a horse"]
+        onnx_text_diff = float(np.abs(scorer.text_embeddings(prompts) - encoder.encode_text(prompts).cpu().numpy()).max())
         start = time.perf_counter()
         quantized = OnnxScorer(scorer.directory, quantized=True)
         quantize_s = time.perf_counter() - start
@@ -154,6 +160,8 @@ def main() -> None:
         "score64_int8_s": round(score_int8, 3),
         "int8_top1_agreement": round(agree / args.agreement_batches, 3),
         "int8_max_score_diff": round(max_diff, 4),
+        "onnx_max_abs_diff_image": float(f"{onnx_image_diff:.2e}"),
+        "onnx_max_abs_diff_text": float(f"{onnx_text_diff:.2e}"),
         "onnx_export_s": round(export_s, 2),
         "int8_quantize_s": round(quantize_s, 2),
         "onnx_providers": scorer.providers,
