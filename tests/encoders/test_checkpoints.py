@@ -156,3 +156,36 @@ def test_pickles_with_code_are_refused(tmp_path, tiny_model_name):
     torch.save({"state_dict": {"x": torch.zeros(1)}, "hook": print}, path)
     with pytest.raises(EncoderError, match="cannot read CLIP weights"):
         load_encoder(tiny_model_name, None, weights=path)
+
+
+@pytest.mark.parametrize("fmt, filename", [("safetensors", "open_clip_model.safetensors"),
+                                           ("open_clip", "open_clip_pytorch_model.bin")])
+def test_hub_repository_folder(tmp_path, tiny_model_name, fmt, filename):
+    torch.manual_seed(15)
+    model = open_clip.create_model(tiny_model_name, pretrained=None).eval()
+    images, image_ref, _ = _oracle(model, 64)
+    folder = tmp_path / "CLIP-tiny"
+    folder.mkdir()
+    (folder / "open_clip_config.json").write_text("{}")
+    (folder / "README.md").write_text("model card")
+    save_checkpoint(model, folder / filename, fmt, 64)
+    encoder = load_encoder(tiny_model_name, None, weights=folder)
+    assert encoder.source == str(folder / filename)
+    with torch.no_grad():
+        torch.testing.assert_close(encoder.encode_image(images), image_ref, atol=1e-5, rtol=0)
+
+
+def test_folder_without_open_clip_weights(tmp_path, tiny_model_name):
+    (tmp_path / "pytorch_model.bin").write_bytes(b"x")
+    with pytest.raises(EncoderError, match=r"holds none of open_clip_model\.safetensors"):
+        load_encoder(tiny_model_name, None, weights=tmp_path)
+
+
+def test_transformers_checkpoint_is_named(tmp_path, tiny_model_name):
+    path = tmp_path / "model.safetensors"
+    from safetensors.torch import save_file
+
+    save_file({"vision_model.embeddings.patch_embedding.weight": torch.zeros(4, 3, 2, 2),
+               "text_model.embeddings.token_embedding.weight": torch.zeros(5, 4)}, str(path))
+    with pytest.raises(EncoderError, match="Hugging Face transformers CLIPModel, not an open_clip checkpoint"):
+        load_encoder(tiny_model_name, None, weights=path)

@@ -21,6 +21,9 @@ __all__ = ["Checkpoint", "read_checkpoint", "load_into"]
 
 # Entries that OpenAI's TorchScript archives carry beside the weights.
 _OPENAI_EXTRA_KEYS = ("input_resolution", "context_length", "vocab_size")
+# open_clip's file names in a Hugging Face hub repository folder, preferred first.
+_HUB_FOLDER_FILES = ("open_clip_model.safetensors", "open_clip_pytorch_model.safetensors",
+                     "open_clip_pytorch_model.bin", "open_clip_pytorch_model.pth")
 
 
 @dataclass
@@ -69,12 +72,20 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
 
     Args:
         path: a ``.safetensors`` file, a ``torch.save`` file (state dict or training checkpoint),
-            or an OpenAI TorchScript archive.
+            an OpenAI TorchScript archive, or a folder downloaded from an open_clip repository of
+            the Hugging Face hub (holding ``open_clip_model.safetensors`` or
+            ``open_clip_pytorch_model.bin``).
 
     Raises:
         EncoderError: the file is missing or is not a checkpoint of a supported format.
     """
     path = Path(path).expanduser()
+    if path.is_dir():
+        found = next((path / name for name in _HUB_FOLDER_FILES if (path / name).is_file()), None)
+        if found is None:
+            raise EncoderError(f"folder {path} holds none of {', '.join(_HUB_FOLDER_FILES)}; give the checkpoint "
+                               f"file itself or an open_clip repository folder from the Hugging Face hub")
+        path = found
     if not path.is_file():
         raise EncoderError(f"CLIP weights file {path} does not exist; check the --clip-weights path")
     try:
@@ -127,6 +138,9 @@ def load_into(model: torch.nn.Module, checkpoint: Checkpoint, model_name: str) -
         raise EncoderError(f"weights {checkpoint.path} do not fit CLIP model {model_name}: {first[:200]}; "
                            f"pass the model name the file was trained as") from None
     if result.missing_keys or result.unexpected_keys:
+        if any(key.startswith(("vision_model.", "text_model.")) for key in result.unexpected_keys):
+            raise EncoderError(f"weights {checkpoint.path} are a Hugging Face transformers CLIPModel, not an "
+                               f"open_clip checkpoint; use the repository's open_clip_* file instead")
         parts = []
         if result.missing_keys:
             parts.append(f"{len(result.missing_keys)} missing (e.g. {result.missing_keys[0]})")

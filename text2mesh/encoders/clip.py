@@ -190,7 +190,8 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
             QuickGELU and the normalization constants. None: random initialization (for timing
             and tests), or the model's plain config when ``weights`` is given.
         weights: a local checkpoint file (open_clip state dict or training checkpoint, OpenAI
-            TorchScript archive or state dict, safetensors); overrides the tag's download.
+            TorchScript archive or state dict, safetensors) or a folder downloaded from an
+            open_clip repository of the Hugging Face hub; overrides the tag's download.
         device: torch device for the model and its outputs.
 
     Returns:
