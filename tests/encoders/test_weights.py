@@ -97,6 +97,10 @@ def test_hanging_name_lookup_still_fails_within_seconds(places, monkeypatch):
     with pytest.raises(EncoderError, match="unreachable"):
         load_encoder("ViT-B-32", "openai")
     assert time.monotonic() - started < 10
+    monkeypatch.setattr(weights_module, "_PROBE_TIMEOUT_S", 0.2)  # the bound is the probe's timeout
+    started = time.monotonic()
+    assert not weights_module.network_available("example.org")
+    assert time.monotonic() - started < 2
 
 
 @pytest.mark.parametrize("variable", ["HF_HUB_OFFLINE", "TEXT2MESH_OFFLINE"])

@@ -126,12 +126,13 @@ def _offline_by_env() -> str | None:
     return None
 
 
-def network_available(host: str, port: int = 443, timeout: float = _PROBE_TIMEOUT_S) -> bool:
+def network_available(host: str, port: int = 443, timeout: float | None = None) -> bool:
     """True when a TCP connection to ``host:port`` opens within ``timeout`` seconds.
 
     The probe runs in a daemon thread so that a hanging name lookup (which ignores socket
-    timeouts) cannot stall the caller for longer than ``timeout``.
+    timeouts) cannot stall the caller for longer than ``timeout`` (default: a few seconds).
     """
+    timeout = _PROBE_TIMEOUT_S if timeout is None else timeout
     result: list[bool] = []
 
     def probe() -> None:
