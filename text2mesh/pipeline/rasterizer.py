@@ -112,7 +112,7 @@ def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
     so pixel ``(row, col)`` has its centre at ``(col + 0.5 - S / 2, row + 0.5 - S / 2)``.
 
     Returns:
-        ``screen [B, V, 3]`` float32 (x, y, inverse depth), ``spans [B, V, 4]`` int16 (first
+        ``screen [B, 3, V]`` float32 (rows x, y, inverse depth), ``spans [B, V, 4]`` int16 (first
         column, first row, minus last column, minus last row whose pixel centre a face with this
         corner could reach, clipped to the image: the lane-wise minimum over a face's corners is
         its pixel box), ``in_front [B, V]`` bool (beyond the near plane).
@@ -128,7 +128,7 @@ def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
                          torch.ceil(y + (half - slack)).clamp_(0, size).to(torch.int16),
                          torch.ceil(x.neg() - (half + slack)).clamp_(1 - size, 1).to(torch.int16),
                          torch.ceil(y.neg() - (half + slack)).clamp_(1 - size, 1).to(torch.int16)], -1)
-    return torch.stack([x, y, inverse], -1), spans, in_front
+    return torch.stack([x, y, inverse], 1), spans, in_front
 
 
 def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tensor | None, corners: torch.Tensor,
@@ -136,12 +136,12 @@ def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tens
     """Edge functions and pixel boxes of one view's faces that can cover a pixel centre.
 
     Args:
-        screen, spans: ``[V, 3]`` and ``[V, 4]`` of one view (:func:`_project_vertices`).
+        screen, spans: ``[3, V]`` and ``[V, 4]`` of one view (:func:`_project_vertices`).
         in_front: ``[V]`` bool, or None when every vertex is beyond the near plane.
         corners: ``[3, K]`` int64 corner vertex indices of the faces (a column per face).
 
     Returns:
-        ``(kept [K'] indices into the K faces, coefficients [K', 14] float, boxes [K', 4] int32)``.
+        ``(kept [K'] indices into the K faces, coefficients [14, K'] float, boxes [K', 4] int32)``.
         With pixel centre ``p``, ``w_i = A_i p_x + B_i p_y + C_i`` (coefficients ``A0..2, B0..2,
         C0..2``) are the edge functions scaled to be >= 0 inside and to sum to 1 (screen-space
         barycentrics); ``D_x p_x + D_y p_y + D_c`` (the next three) is the perspective-correct
@@ -161,9 +161,10 @@ def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tens
     kept = valid.nonzero().squeeze(1)
     col0, row0 = col0.index_select(0, kept).int(), row0.index_select(0, kept).int()
     box = torch.stack([col0, row0, col1.index_select(0, kept) - col0 + 1, row1.index_select(0, kept) - row0 + 1], 1)
-    # Edge functions only for the faces that can hit a pixel centre.
-    q0, q1, q2 = (screen.index_select(0, c.index_select(0, kept)) for c in corners)
-    x0, x1, x2, y0, y1, y2 = q0[:, 0], q1[:, 0], q2[:, 0], q0[:, 1], q1[:, 1], q2[:, 1]
+    # Edge functions only for the faces that can hit a pixel centre, one contiguous row per
+    # quantity (columns of narrow row-major tables are slow to compute with on CPU).
+    (x0, y0, inverse0), (x1, y1, inverse1), (x2, y2, inverse2) = (
+        screen.index_select(1, c.index_select(0, kept)) for c in corners)
     # w_i(p) = (x_j - p_x)(y_k - p_y) - (y_j - p_y)(x_k - p_x); swapping j and k negates every
     # coefficient bitwise, so a pixel centre on a shared edge is inside at least one of the faces.
     c0, c1, c2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
@@ -172,13 +173,13 @@ def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tens
     if cull_backfaces:
         usable &= area < 0
     scale = torch.where(area < 0, -1.0, 1.0) / area.abs().clamp(min=1e-30)
-    edges = torch.stack([y1 - y2, y2 - y0, y0 - y1, x2 - x1, x0 - x2, x1 - x0, c0, c1, c2], 1) * scale[:, None]
+    edges = torch.stack([y1 - y2, y2 - y0, y0 - y1, x2 - x1, x0 - x2, x1 - x0, c0, c1, c2]) * scale
     # Interpolate inverse depths relative to corner 0 (the barycentrics sum to 1): tiny faces far
     # from the image centre would otherwise cancel most of their float32 digits.
-    inverse = torch.stack([q0[:, 2], q1[:, 2], q2[:, 2]], 1)
-    inverse_depth = (edges.view(-1, 3, 3) * (inverse - inverse[:, :1])[:, None, :]).sum(-1)
-    inverse_depth[:, 2] += inverse[:, 0]
-    coefficients = torch.cat([edges, inverse_depth, box[:, :2].to(edges.dtype)], 1)
+    delta1, delta2 = inverse1 - inverse0, inverse2 - inverse0
+    coefficients = torch.cat([edges, torch.stack([
+        edges[1] * delta1 + edges[2] * delta2, edges[4] * delta1 + edges[5] * delta2,
+        edges[7] * delta1 + edges[8] * delta2 + inverse0, box[:, 0].to(edges.dtype), box[:, 1].to(edges.dtype)])])
     box[:, 2] *= usable
     return kept, coefficients, box
 
@@ -201,14 +202,14 @@ def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, si
             ends = counts.cumsum(0)
             # Per kept face: cols per row, first pixel of its box, face id.
             base = b * pixels + box[:, 1] * size + box[:, 0]
-            info = torch.stack([box[:, 2], base, (kept + start).int()], 1)
+            info = torch.stack([box[:, 2], base, (kept + start).int()])
             lo = 0
             while lo < len(counts):
                 # Largest run of faces whose candidates fit the budget (always at least one face).
                 first = ends[lo] - counts[lo]
                 hi = max(int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True)), lo + 1)
-                starts = (ends[lo:hi] - counts[lo:hi] - first).int()[:, None]
-                _scatter_candidates(zbuf, coefficients[lo:hi], torch.cat([starts, info[lo:hi]], 1), counts[lo:hi],
+                starts = (ends[lo:hi] - counts[lo:hi] - first).int()[None]
+                _scatter_candidates(zbuf, coefficients[:, lo:hi], torch.cat([starts, info[:, lo:hi]]), counts[lo:hi],
                                     size)
                 lo = hi
     return zbuf
@@ -219,20 +220,23 @@ def _scatter_candidates(zbuf, coefficients, info, counts, size) -> None:
     total = int(counts.sum())
     if total == 0:
         return
-    c = coefficients.repeat_interleave(counts, 0, output_size=total)
-    i = info.repeat_interleave(counts, 0, output_size=total)
-    local = torch.arange(total, dtype=torch.int32, device=zbuf.device) - i[:, 0]
-    row = torch.div(local, i[:, 1], rounding_mode="floor")
-    col = local - row * i[:, 1]
+    owner = torch.repeat_interleave(torch.arange(len(counts), device=zbuf.device), counts, output_size=total)
+    c = coefficients.index_select(1, owner)  # [14, n]
+    start, ncols, base, face = info.index_select(1, owner)  # [4, n] int32
+    local = torch.arange(total, dtype=torch.int32, device=zbuf.device) - start
+    row = torch.div(local, ncols, rounding_mode="floor")
+    col = local - row * ncols
     centre = 0.5 - size / 2
-    px = (c[:, 12] + centre + col.to(c.dtype))[:, None]
-    py = (c[:, 13] + centre + row.to(c.dtype))[:, None]
-    w = torch.addcmul(torch.addcmul(c[:, 6:9], c[:, 0:3], px), c[:, 3:6], py)
-    inverse_depth = torch.addcmul(torch.addcmul(c[:, 11:12], c[:, 9:10], px), c[:, 10:11], py).squeeze(1)
-    hit = (w.amin(1) >= 0) & (inverse_depth > 0)
-    key = ((1 / inverse_depth).view(torch.int32).to(torch.int64) << 32) | i[:, 3].to(torch.int64)
+    px = c[12] + centre + col.to(c.dtype)
+    py = c[13] + centre + row.to(c.dtype)
+    hit = torch.addcmul(torch.addcmul(c[6], c[0], px), c[3], py) >= 0
+    hit &= torch.addcmul(torch.addcmul(c[7], c[1], px), c[4], py) >= 0
+    hit &= torch.addcmul(torch.addcmul(c[8], c[2], px), c[5], py) >= 0
+    inverse_depth = torch.addcmul(torch.addcmul(c[11], c[9], px), c[10], py)
+    hit &= inverse_depth > 0
+    key = ((1 / inverse_depth).view(torch.int32).to(torch.int64) << 32) | face.to(torch.int64)
     key = torch.where(hit, key, _EMPTY)
-    zbuf.scatter_reduce_(0, (i[:, 2] + row * size + col).to(torch.int64), key, "amin")
+    zbuf.scatter_reduce_(0, (base + row * size + col).to(torch.int64), key, "amin")
 
 
 def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dtype) -> torch.Tensor:
