@@ -60,7 +60,7 @@ class Fragments:
     mask: torch.Tensor
     foreground_pixels: torch.Tensor = field(repr=False)
     foreground_bary: torch.Tensor = field(repr=False)
-    # The vertices tensor rasterized and its visible view-space corners [N, 3, 3], so that shading
+    # The vertices tensor rasterized and its visible view-space corners [3, 3, N], so that shading
     # the same tensor reuses them (and their autograd graph) instead of gathering them again.
     _source: torch.Tensor | None = field(default=None, repr=False, compare=False)
     _corners: torch.Tensor | None = field(default=None, repr=False, compare=False)
@@ -99,10 +99,8 @@ def _check_image_size(image_size) -> None:
 
 
 def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Cross product over the last axis (elementwise ops; ``torch.linalg.cross`` is slower here)."""
-    ax, ay, az = a.unbind(-1)
-    bx, by, bz = b.unbind(-1)
-    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
+    """Cross product of planar vectors: ``[3, N]`` x ``[3, N]`` -> ``[3, N]`` (rows x, y, z)."""
+    return torch.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
@@ -240,7 +238,7 @@ def _scatter_candidates(zbuf, coefficients, info, counts, size) -> None:
 
 
 def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dtype) -> torch.Tensor:
-    """View-space rays (z = -1) through the centres of flat pixel indices: ``[N]`` -> ``[N, 3]``."""
+    """View-space rays (z = -1) through the centres of flat pixel indices: ``[N]`` -> ``[3, N]``."""
     views = torch.div(pixels, size * size, rounding_mode="floor")
     rest = pixels - views * size * size
     row = torch.div(rest, size, rounding_mode="floor")
@@ -248,7 +246,7 @@ def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dt
     t = tan_half.to(dtype)[views]
     x = ((col.to(dtype) + 0.5) * (2.0 / size) - 1) * t
     y = -((row.to(dtype) + 0.5) * (2.0 / size) - 1) * t
-    return torch.stack([x, y, -torch.ones_like(x)], -1)
+    return torch.stack([x, y, -torch.ones_like(x)])
 
 
 def visible_triangles(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, pixels: torch.Tensor,
@@ -256,31 +254,34 @@ def visible_triangles(vertices: torch.Tensor, faces: torch.Tensor, cameras: Came
     """View-space corners of the face seen at each foreground pixel, and each pixel's view.
 
     Only the ``N`` visible corners are transformed, so the autograd graph is O(pixels), not
-    O(views x vertices).
+    O(views x vertices). The corners are planar (a contiguous row per corner and coordinate):
+    row-major ``[N, 3]`` columns are slow to compute with on CPU.
 
     Args:
         vertices: ``[V, 3]`` or ``[B, V, 3]`` world-space positions.
-        pixels: ``[N]`` flat foreground pixel indices; face_ids: ``[N]`` the face seen at each.
+        pixels: ``[N]`` flat foreground pixel indices, sorted; face_ids: ``[N]`` the face seen at each.
 
     Returns:
-        ``([N, 3, 3] view-space corners in the vertices' dtype, [N] int64 view index)``.
+        ``([3 corners, 3 coordinates, N] view-space corners in the vertices' dtype, [N] int64 view)``.
     """
     batch = torch.div(pixels, size * size, rounding_mode="floor")
     corner_ids = gather_rows(faces, face_ids)
     if vertices.dim() == 3:
         corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
-    world = gather_rows(vertices.reshape(-1, 3), corner_ids)
+    table = vertices.reshape(-1, 3)
     matrix = cameras.world_to_view.to(vertices.dtype)
-    # Foreground pixels are sorted by view: one small matrix product per view (batched 3x3
-    # products per pixel are much slower on CPU).
+    # Foreground pixels are sorted by view: one small matrix product per view and corner.
     ends = torch.searchsorted(pixels, torch.arange(1, len(matrix) + 1, device=pixels.device) * (size * size)).tolist()
-    parts, start = [], 0
-    for b, end in enumerate(ends):
-        if end > start:
-            parts.append(torch.addmm(matrix[b, :3, 3], world[start:end].reshape(-1, 3), matrix[b, :3, :3].T))
-        start = end
-    view = torch.cat(parts).view(-1, 3, 3) if parts else world
-    return view, batch
+    corners = []
+    for ids in corner_ids.T:
+        world = table.index_select(0, ids)  # [N, 3]
+        parts, start = [], 0
+        for b, end in enumerate(ends):
+            if end > start:
+                parts.append(torch.addmm(matrix[b, :3, 3:], matrix[b, :3, :3], world[start:end].T))
+            start = end
+        corners.append(torch.cat(parts, 1) if parts else world.T)
+    return torch.stack(corners), batch
 
 
 def _ray_hits(tri: torch.Tensor, direction: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -289,17 +290,20 @@ def _ray_hits(tri: torch.Tensor, direction: torch.Tensor) -> tuple[torch.Tensor,
     Moller-Trumbore on edge vectors relative to corner 0: well conditioned even for tiny faces
     (triple products of the corners themselves would cancel most digits). With ``d_z = -1`` the
     ray parameter is the view-space depth.
+
+    Args:
+        tri: ``[3, 3, N]`` planar view-space corners; direction: ``[3, N]`` planar rays.
     """
-    v0, v1, v2 = tri.unbind(1)
+    v0, v1, v2 = tri
     e1, e2 = v1 - v0, v2 - v0
     h = cross(direction, e2)
-    determinant = (e1 * h).sum(-1)
+    inverse = 1 / (e1 * h).sum(0)
     s = -v0
     q = cross(s, e1)
-    u = (s * h).sum(-1) / determinant
-    v = (direction * q).sum(-1) / determinant
-    depth = (e2 * q).sum(-1) / determinant
-    return torch.stack([1 - u - v, u, v], -1), depth
+    u = (s * h).sum(0) * inverse
+    v = (direction * q).sum(0) * inverse
+    depth = (e2 * q).sum(0) * inverse
+    return torch.stack([1 - u - v, u, v], 1), depth
 
 
 def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
@@ -342,7 +346,7 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
     tri, _ = visible_triangles(vertices, faces, cameras, pixels, visible, size)
     direction = pixel_directions(pixels, size, tan_half, tri.dtype)
     bary, depth = _ray_hits(tri, direction)
-    dtype, device = tri.dtype, tri.device
+    dtype, device = bary.dtype, bary.device
     full_bary = torch.zeros(views * size * size, 3, dtype=dtype, device=device).index_copy(0, pixels, bary)
     full_depth = torch.zeros(views * size * size, dtype=dtype, device=device).index_copy(0, pixels, depth)
     shape = (views, size, size)

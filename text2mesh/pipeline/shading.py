@@ -63,25 +63,31 @@ def _check_colors(colors, vertices: torch.Tensor, views: int) -> None:
 
 def _pixel_normals(tri: torch.Tensor, batch: torch.Tensor, vertices: torch.Tensor, faces: torch.Tensor,
                    cameras: Cameras, fragments: Fragments, visible: torch.Tensor, smooth: bool) -> torch.Tensor:
-    """Unit view-space normals ``[N, 3]`` at the foreground pixels, turned towards the camera."""
-    v0, v1, v2 = tri.unbind(1)
+    """Unit view-space normals ``[3, N]`` (planar) at the foreground pixels, turned to the camera.
+
+    Args:
+        tri: ``[3, 3, N]`` planar view-space corners of the visible faces.
+    """
+    v0, v1, v2 = tri
     face_normal = cross(v1 - v0, v2 - v0)
     # The camera is the view-space origin: the face is seen from its CCW side iff v0 . n < 0.
-    towards = torch.where((v0 * face_normal).sum(-1, keepdim=True) > 0, -1.0, 1.0).to(tri.dtype)
-    if not smooth:
-        return towards * face_normal / face_normal.norm(dim=-1, keepdim=True).clamp(min=1e-20)
-    # Area-weighted vertex normals of the current positions (world space), interpolated, rotated.
-    corners = vertices[..., faces, :]  # [(B,) F, 3, 3]
-    area_normals = cross(corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 0, :])
-    vertex_normals = torch.zeros_like(vertices).index_add_(-2, faces.reshape(-1), area_normals.repeat_interleave(3, -2))
-    corner_ids = gather_rows(faces, visible)
-    if vertices.dim() == 3:
-        corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
-    world = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype),
-                         gather_rows(vertex_normals.reshape(-1, 3), corner_ids))
-    rotation = cameras.world_to_view[:, :3, :3].to(tri.dtype).index_select(0, batch)
-    normal = torch.bmm(rotation, world[:, :, None]).squeeze(2)
-    return towards * normal / normal.norm(dim=-1, keepdim=True).clamp(min=1e-20)
+    towards = torch.where((v0 * face_normal).sum(0) > 0, -1.0, 1.0).to(tri.dtype)
+    if smooth:
+        # Area-weighted vertex normals of the current positions (world space), interpolated, rotated.
+        corners = vertices[..., faces, :]  # [(B,) F, 3, 3]
+        area_normals = torch.linalg.cross(corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 0, :])
+        vertex_normals = torch.zeros_like(vertices).index_add_(-2, faces.reshape(-1),
+                                                               area_normals.repeat_interleave(3, -2))
+        corner_ids = gather_rows(faces, visible)
+        if vertices.dim() == 3:
+            corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
+        world = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype),
+                             gather_rows(vertex_normals.reshape(-1, 3), corner_ids))
+        rotation = cameras.world_to_view[:, :3, :3].to(tri.dtype).index_select(0, batch)
+        normal = torch.bmm(rotation, world[:, :, None]).squeeze(2).T
+    else:
+        normal = face_normal
+    return normal * (towards / normal.square().sum(0).sqrt().clamp(min=1e-20))
 
 
 def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
@@ -121,7 +127,7 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     else:
         tri, batch = visible_triangles(vertices, faces, cameras, pixels, visible, size)
     normal = _pixel_normals(tri, batch, vertices, faces, cameras, fragments, visible, smooth_normals)
-    light = (_SH_BAND0 + _SH_BAND1 * normal.sum(-1, keepdim=True)).to(dtype)
+    light = (_SH_BAND0 + _SH_BAND1 * normal.sum(0)).to(dtype)[:, None]
     if colors is None:
         rgb = (GRAY * light).expand(-1, 3)
     else:
