@@ -155,7 +155,8 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--size", type=int, default=224, help="image side in pixels")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch CPU threads")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads (on a busy 2-core machine a second OpenMP thread spins and is slower)")
     parser.add_argument("--mesh", nargs="*", default=[], help="mesh files to time and cross-check as well")
     parser.add_argument("--faces", type=int, help=argparse.SUPPRESS)  # one size, in this process
     parser.add_argument("--mesh-file", help=argparse.SUPPRESS)  # one file, in this process
