@@ -124,7 +124,10 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
         pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
-        encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
+        # randomly initialised weights (--pretrained none) follow the run's seed too
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.optimizer.seed)
+            encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
     targets = _load_targets(encoder, config.prompt, config.image).to(device)
     anchor = config.views.anchor
     if anchor is None:
