@@ -3,7 +3,7 @@ import torch
 
 from tests.common import DEVICES
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.augment import CROP_AREA, global_augment, local_augment
+from text2mesh.pipeline.augment import CROP_AREA, crop_boxes, global_augment, local_augment, perspective_endpoints
 
 AUGMENTS = [global_augment, local_augment]
 
@@ -95,3 +95,58 @@ def test_bad_images_raise(augment, bad):
 def test_bad_generator_raises():
     with pytest.raises(ConfigError):
         global_augment(torch.rand(1, 3, 8, 8), 0)
+
+
+def _torchvision_global(images, endpoints):
+    """The oracle: torchvision's own perspective kernel, one image at a time.
+
+    White fill as a zero-padded warp of (image - 1), then + 1: uncovered area becomes exactly
+    white and a partly covered border pixel blends once (torchvision's fill path weights the
+    image by its coverage twice).
+    """
+    from torchvision.transforms.v2 import functional as TF
+
+    height, width = images.shape[-2:]
+    start = [[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]]
+    return torch.stack([TF.perspective(image - 1, start, e.long().tolist()) + 1 for image, e in zip(images, endpoints)])
+
+
+@pytest.mark.parametrize("augment", AUGMENTS)
+def test_white_stays_white(augment):
+    white = torch.ones(3, 3, 30, 30)
+    torch.testing.assert_close(augment(white, _gen(2)), white, atol=1e-6, rtol=0)
+
+
+def test_perspective_matches_torchvision():
+    images = torch.rand(4, 3, 37, 45)
+    generator = _gen(11)
+    endpoints = perspective_endpoints(4, 37, 45, 0.5, _gen(11))
+    out = global_augment(images, generator)
+    torch.testing.assert_close(out, _torchvision_global(images, endpoints), atol=2e-4, rtol=0)
+
+
+def test_local_crop_and_warp_match_torchvision():
+    from torchvision.transforms.v2 import functional as TF
+
+    images = torch.rand(3, 3, 40, 40)
+    reference = _gen(12)
+    boxes = crop_boxes(3, 40, 40, reference)
+    endpoints = perspective_endpoints(3, 40, 40, 0.5, reference)
+    crops = torch.stack([TF.resized_crop(image, *box.tolist(), [40, 40], antialias=False)
+                         for image, box in zip(images, boxes)])
+    expected = _torchvision_global(crops, endpoints)
+    torch.testing.assert_close(local_augment(images, _gen(12)), expected, atol=2e-4, rtol=0)
+
+
+def test_parameter_distributions():
+    endpoints = perspective_endpoints(4000, 64, 80, 0.5, _gen(13))
+    inward_x = torch.stack([endpoints[:, 0, 0], 79 - endpoints[:, 1, 0], 79 - endpoints[:, 2, 0], endpoints[:, 3, 0]])
+    inward_y = torch.stack([endpoints[:, 0, 1], endpoints[:, 1, 1], 63 - endpoints[:, 2, 1], 63 - endpoints[:, 3, 1]])
+    assert set(inward_x.unique().tolist()) == set(range(21)) and set(inward_y.unique().tolist()) == set(range(17))
+    boxes = crop_boxes(4000, 64, 80, _gen(14))
+    top, left, h, w = boxes.T
+    area = (h * w).double() / (64 * 80)
+    assert area.mean().item() == pytest.approx(CROP_AREA, rel=0.03)
+    assert (top >= 0).all() and (left >= 0).all() and (top + h <= 64).all() and (left + w <= 80).all()
+    ratio = w.double() / h.double()
+    assert ratio.min() > 0.7 and ratio.max() < 1.4 and top.max() > 40 and left.max() > 50

@@ -4,11 +4,14 @@
 * local: a random crop of 10% of the image area, resized back to full size, then the same
   random perspective warp.
 
-The warps are torchvision's ``transforms.v2.functional`` kernels; their parameters are drawn here
-from a ``torch.Generator`` with the distributions of ``v2.RandomPerspective`` and
-``v2.RandomResizedCrop`` (which only read the global RNG), so a seeded generator gives the same
-augmentations on every device. Every image of a batch gets its own parameters. Areas a warp
-uncovers are filled with white, the renderer's background.
+The parameters follow the distributions of torchvision's ``v2.RandomPerspective`` (each corner
+moves inward by up to ``distortion`` x half a side) and ``v2.RandomResizedCrop`` (area fraction
+0.1, aspect ratio log-uniform in [3/4, 4/3]); they are drawn here from a ``torch.Generator``, a
+different set per image, so a seeded generator gives the same augmentations on every device.
+The warps are applied to the whole batch at once (one ``grid_sample`` per warp), with the
+sampling conventions of torchvision's ``perspective`` and of bilinear ``resize`` (the tests use
+those kernels as the oracle). Areas a warp uncovers are filled with white, the renderer's
+background.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from __future__ import annotations
 import math
 
 import torch
-from torchvision.transforms.v2 import functional as TF
+import torch.nn.functional as F
 
 from text2mesh.errors import ConfigError
 
@@ -42,45 +45,92 @@ def _check(images: torch.Tensor, generator: torch.Generator) -> None:
         raise ConfigError(f"augmentations need a torch.Generator, got {type(generator).__name__}")
 
 
-def _randint(low: int, high: int, generator: torch.Generator) -> int:
-    """Uniform integer in [low, high)."""
-    return int(torch.randint(low, high, (1,), generator=generator, device=generator.device))
+def _uniform(shape, generator: torch.Generator) -> torch.Tensor:
+    return torch.rand(shape, generator=generator, device=generator.device, dtype=torch.float64).cpu()
 
 
-def _uniform(low: float, high: float, generator: torch.Generator) -> float:
-    return low + (high - low) * float(torch.rand((), generator=generator, device=generator.device))
+def perspective_endpoints(count: int, height: int, width: int, distortion: float,
+                          generator: torch.Generator) -> torch.Tensor:
+    """Where the corners (top-left, top-right, bottom-right, bottom-left) of each image go.
+
+    Returns:
+        [count, 4, 2] float64 integer-valued (x, y) pixel positions.
+    """
+    dx, dy = int(distortion * (width // 2)), int(distortion * (height // 2))
+    # integers uniform in [0, d] inward from each corner, as RandomPerspective draws them
+    inward = torch.floor(_uniform((count, 4, 2), generator) * torch.tensor([dx + 1, dy + 1], dtype=torch.float64))
+    corner = torch.tensor([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], dtype=torch.float64)
+    direction = torch.tensor([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=torch.float64)
+    return corner + direction * inward
 
 
-def _perspective(image: torch.Tensor, generator: torch.Generator, distortion: float) -> torch.Tensor:
-    """Warp one image ``[3, H, W]``; corners move inward by up to ``distortion`` x half a side."""
-    height, width = image.shape[-2:]
-    dx = int(distortion * (width // 2))
-    dy = int(distortion * (height // 2))
-    start = [[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]]
-    end = [
-        [_randint(0, dx + 1, generator), _randint(0, dy + 1, generator)],
-        [_randint(width - dx - 1, width, generator), _randint(0, dy + 1, generator)],
-        [_randint(width - dx - 1, width, generator), _randint(height - dy - 1, height, generator)],
-        [_randint(0, dx + 1, generator), _randint(height - dy - 1, height, generator)],
-    ]
-    # torchvision's fill path blends in place (not differentiable); zero padding of the image
-    # shifted by the fill value is the same blend: mask * (img - fill) + fill.
-    return TF.perspective(image - _FILL, start, end, fill=None) + _FILL
+def crop_boxes(count: int, height: int, width: int, generator: torch.Generator) -> torch.Tensor:
+    """Crops of ``CROP_AREA`` of the image with aspect ratio in [3/4, 4/3].
 
-
-def _crop_box(height: int, width: int, generator: torch.Generator) -> tuple[int, int, int, int]:
-    """(top, left, h, w) of a crop of ``CROP_AREA`` of the image, aspect ratio in [3/4, 4/3]."""
+    Returns:
+        [count, 4] int64 rows (top, left, crop height, crop width).
+    """
     area = CROP_AREA * height * width
-    log_low, log_high = math.log(_CROP_RATIO[0]), math.log(_CROP_RATIO[1])
-    for _ in range(10):
-        ratio = math.exp(_uniform(log_low, log_high, generator))
-        w = round(math.sqrt(area * ratio))
-        h = round(math.sqrt(area / ratio))
-        if 0 < w <= width and 0 < h <= height:
-            return _randint(0, height - h + 1, generator), _randint(0, width - w + 1, generator), h, w
-    side = max(1, round(math.sqrt(area)))
-    h, w = min(side, height), min(side, width)
-    return (height - h) // 2, (width - w) // 2, h, w
+    draws = _uniform((count, 3), generator)
+    ratio = torch.exp(math.log(_CROP_RATIO[0]) + draws[:, 0] * math.log(_CROP_RATIO[1] / _CROP_RATIO[0]))
+    w = torch.round(torch.sqrt(area * ratio)).clamp(1, width)
+    h = torch.round(torch.sqrt(area / ratio)).clamp(1, height)
+    top = torch.floor(draws[:, 1] * (height - h + 1))
+    left = torch.floor(draws[:, 2] * (width - w + 1))
+    return torch.stack([top, left, h, w], 1).long()
+
+
+def _homographies(endpoints: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """[B, 8] coefficients mapping output pixels to source pixels (torchvision's convention)."""
+    start = torch.tensor([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], dtype=torch.float64)
+    count = endpoints.shape[0]
+    x, y = endpoints[..., 0], endpoints[..., 1]  # [B, 4]
+    sx, sy = start[:, 0].expand(count, 4), start[:, 1].expand(count, 4)
+    one, zero = torch.ones_like(x), torch.zeros_like(x)
+    rows_x = torch.stack([x, y, one, zero, zero, zero, -sx * x, -sx * y], -1)
+    rows_y = torch.stack([zero, zero, zero, x, y, one, -sy * x, -sy * y], -1)
+    system = torch.stack([rows_x, rows_y], 2).reshape(count, 8, 8)
+    target = torch.stack([sx, sy], 2).reshape(count, 8)
+    return torch.linalg.solve(system, target)
+
+
+def _perspective_grids(coefficients: torch.Tensor, height: int, width: int, dtype, device) -> torch.Tensor:
+    """[B, H, W, 2] normalized sampling grids of the homographies (pixel centres, align_corners=False)."""
+    a, b, c, d, e, f, g, h = coefficients.unbind(1)
+    one = torch.ones_like(a)
+    # rows give (u + 1) * W / 2 * w', (v + 1) * H / 2 * w' and w'; fold the normalization in
+    rows = torch.stack([torch.stack([a, b, c], 1) / (0.5 * width), torch.stack([d, e, f], 1) / (0.5 * height),
+                        torch.stack([g, h, one], 1)], 1)
+    rows[:, :2] -= rows[:, 2:]
+    ys, xs = torch.meshgrid(torch.arange(height, dtype=dtype, device=device) + 0.5,
+                            torch.arange(width, dtype=dtype, device=device) + 0.5, indexing="ij")
+    pixels = torch.stack([xs, ys, torch.ones_like(xs)], -1).view(1, height * width, 3)
+    projected = pixels @ rows.to(dtype=dtype, device=device).transpose(1, 2)  # [B, H*W, 3]
+    return (projected[..., :2] / projected[..., 2:]).view(-1, height, width, 2)
+
+
+def _perspective(images: torch.Tensor, generator: torch.Generator, distortion: float) -> torch.Tensor:
+    count, _, height, width = images.shape
+    endpoints = perspective_endpoints(count, height, width, distortion, generator)
+    grids = _perspective_grids(_homographies(endpoints, height, width), height, width, images.dtype, images.device)
+    # zero padding of the image shifted by the fill value blends uncovered areas to the fill
+    warped = F.grid_sample(images - _FILL, grids, mode="bilinear", padding_mode="zeros", align_corners=False)
+    return warped + _FILL
+
+
+def _resized_crops(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Bilinear resize (align_corners=False, no antialias: crops only grow) of each box to [H, W]."""
+    count, _, height, width = images.shape
+    dtype, device = images.dtype, images.device
+    top, left, h, w = (boxes[:, i].to(dtype=dtype, device=device).view(-1, 1) for i in range(4))
+    out_x = torch.arange(width, dtype=dtype, device=device).view(1, -1)
+    out_y = torch.arange(height, dtype=dtype, device=device).view(1, -1)
+    # source pixel of each output pixel, clamped to the box as resize clamps to the image
+    src_x = torch.minimum(((out_x + 0.5) * (w / width) - 0.5).clamp(min=0), w - 1) + left
+    src_y = torch.minimum(((out_y + 0.5) * (h / height) - 0.5).clamp(min=0), h - 1) + top
+    u = ((src_x + 0.5) / width * 2 - 1).view(count, 1, width).expand(count, height, width)
+    v = ((src_y + 0.5) / height * 2 - 1).view(count, height, 1).expand(count, height, width)
+    return F.grid_sample(images, torch.stack([u, v], -1), mode="bilinear", padding_mode="border", align_corners=False)
 
 
 def global_augment(images: torch.Tensor, generator: torch.Generator, distortion: float = DISTORTION) -> torch.Tensor:
@@ -95,7 +145,7 @@ def global_augment(images: torch.Tensor, generator: torch.Generator, distortion:
         [B, 3, H, W], same dtype and device, differentiable w.r.t. ``images``.
     """
     _check(images, generator)
-    return torch.stack([_perspective(image, generator, distortion) for image in images])
+    return _perspective(images, generator, distortion)
 
 
 def local_augment(
@@ -113,12 +163,6 @@ def local_augment(
         [B, 3, H, W], same dtype and device, differentiable w.r.t. ``images``.
     """
     _check(images, generator)
-    height, width = images.shape[-2:]
-    out = []
-    for image in images:
-        if crop:
-            top, left, h, w = _crop_box(height, width, generator)
-            # a crop is only ever enlarged, where antialiasing changes nothing but the cost
-            image = TF.resized_crop(image, top, left, h, w, [height, width], antialias=False)
-        out.append(_perspective(image, generator, distortion))
-    return torch.stack(out)
+    if crop:
+        images = _resized_crops(images, crop_boxes(images.shape[0], *images.shape[-2:], generator))
+    return _perspective(images, generator, distortion)
