@@ -1,6 +1,7 @@
 """Cost of one stylize iteration against its floor, the encoder's forward + backward.
 
     python bench/iteration.py [--faces 30000] [--iterations 3] [--encoders ViT-B-32 demo] [--device auto]
+                              [--threads N]
 
 Prints one JSON object per encoder:
     encoder, faces, vertices, views, image_size, device, threads,
@@ -113,7 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=3, help="timed iterations (after one warm-up)")
     parser.add_argument("--encoders", nargs="+", default=["ViT-B-32", "demo"], help="encoders to time")
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads (default: torch's choice; on a busy machine 1 can be faster)")
     args = parser.parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     device = resolve_device(args.device)
     mesh = bench_mesh(args.faces)
     for name in args.encoders:
