@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh,
+from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh, twin_style,
                                           vertex_fields, vertex_normals)
 from text2mesh.encoders.demo.dataset import augment_batch, make_render_set
 
@@ -21,6 +21,22 @@ def test_styles_cover_the_vocabulary():
         expected = 0 if s.uncoloured or s.pattern == MULTICOLOURED else 1 if s.pattern == "plain" else 2
         assert len(s.colours) == expected
         assert len(set(s.colours)) == len(s.colours)
+
+
+def test_twins_differ_in_geometry_or_pattern_only():
+    rng = np.random.default_rng(2)
+    kinds = set()
+    for _ in range(300):
+        style = sample_style(rng)
+        twin = twin_style(style, rng)
+        assert twin.object == style.object and twin.seed != style.seed
+        assert twin.colours[:1] == style.colours[:1]
+        flipped = twin.bumpy != style.bumpy
+        repatterned = twin.pattern != style.pattern
+        assert flipped != repatterned
+        assert len(twin.colours) == (0 if not style.colours else 1 if twin.pattern == "plain" else 2)
+        kinds.add("geometry" if flipped else "pattern")
+    assert kinds == {"geometry", "pattern"}
 
 
 def test_captions_never_say_anything_wrong():

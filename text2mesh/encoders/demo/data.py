@@ -23,6 +23,7 @@ __all__ = [
     "OBJECTS",
     "Style",
     "sample_style",
+    "twin_style",
     "caption",
     "training_mesh",
     "vertex_fields",
@@ -105,6 +106,32 @@ def sample_style(rng: np.random.Generator, uncoloured_fraction: float = 0.15,
         return Style(obj, pattern, (names[rng.integers(len(names))],), bumpy, seed)
     first, second = rng.choice(len(names), size=2, replace=False)
     return Style(obj, pattern, (names[first], names[second]), bumpy, seed)
+
+
+def twin_style(style: Style, rng: np.random.Generator) -> Style:
+    """A style that differs from ``style`` in one thing a caption says: geometry or pattern.
+
+    Training batches hold such twins side by side, so that telling smooth from bumpy and one
+    pattern from another is needed to match captions (colours and objects alone do not suffice).
+
+    Args:
+        style: the original style.
+        rng: the source of randomness.
+
+    Returns:
+        A :class:`Style` with a new seed and either the other geometry or another pattern with
+        the same first colour (uncoloured and multicoloured styles always flip geometry).
+    """
+    seed = int(rng.integers(2**31))
+    if not style.colours or rng.random() < 0.5:
+        return Style(style.object, style.pattern, style.colours, not style.bumpy, seed)
+    pattern = [p for p in PATTERNS if p != style.pattern][rng.integers(len(PATTERNS) - 1)]
+    if pattern == "plain":
+        return Style(style.object, pattern, style.colours[:1], style.bumpy, seed)
+    if len(style.colours) == 2:
+        return Style(style.object, pattern, style.colours, style.bumpy, seed)
+    others = [c for c in COLOURS if c != style.colours[0]]
+    return Style(style.object, pattern, (style.colours[0], others[rng.integers(len(others))]), style.bumpy, seed)
 
 
 def _colour_word(name: str, rng: np.random.Generator) -> str:
@@ -247,10 +274,15 @@ def _jittered_colour(name: str, rng: np.random.Generator) -> np.ndarray:
     if name in ("black", "white", "gray"):
         level = base[0] + {"black": 0.06, "white": 0.05, "gray": 0.1}[name] * rng.uniform(-1, 1)
         return np.clip(level + rng.normal(0, 0.015, 3), 0, 1)
-    # Colours are a continuum: half of the samples are washed towards a neutral gray, so that
-    # "redness" grows steadily from gray to red and an optimiser starting at gray can climb it.
-    strength = rng.uniform(0.5, 1.0) if rng.random() < 0.5 else rng.uniform(0.85, 1.0)
-    neutral = rng.uniform(0.35, 0.65)
+    # Colours are a continuum: many samples are washed towards a neutral gray, some only faintly
+    # tinted (a field a few steps away from its gray start), so that "redness" grows steadily and
+    # steeply from gray and an optimiser starting at gray climbs towards the colour named.
+    roll = rng.random()
+    if roll < 0.15 and name != "brown":  # faint brown is gray
+        strength, neutral = rng.uniform(0.25, 0.5), rng.uniform(0.42, 0.58)
+    else:
+        strength = rng.uniform(0.5, 0.85) if roll < 0.5 else rng.uniform(0.85, 1.0)
+        neutral = rng.uniform(0.35, 0.65)
     colour = neutral + strength * (base - neutral)
     return np.clip(colour * rng.uniform(0.85, 1.08) + rng.normal(0, 0.03, 3), 0, 1)
 

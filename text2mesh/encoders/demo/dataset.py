@@ -17,7 +17,8 @@ import numpy as np
 import torch
 from torchvision.transforms.v2 import functional as TF
 
-from text2mesh.encoders.demo.data import Style, caption, sample_style, training_mesh, vertex_fields, vertex_normals
+from text2mesh.encoders.demo.data import (Style, caption, sample_style, training_mesh, twin_style, vertex_fields,
+                                          vertex_normals)
 from text2mesh.pipeline.augment import global_augment, local_augment
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.shading import render
@@ -35,7 +36,7 @@ class RenderSet:
         images: ``[N, S, S, 3]`` uint8 renders.
         masks: ``[N, S, S]`` bool, True on the mesh.
         style_index: ``[N]`` int64, the style each render shows.
-        styles: the ``M`` styles.
+        styles: the ``M`` styles; styles ``2k`` and ``2k + 1`` are twins (see :func:`.data.twin_style`).
         captions: ``M`` lists of :data:`CAPTIONS_PER_STYLE` phrasings of each style.
     """
 
@@ -111,10 +112,10 @@ def render_styles(styles: list[Style], views: int, image_size: int, rng: np.rand
 
 
 def make_render_set(count: int, views: int, image_size: int, seed: int, *, log=None) -> RenderSet:
-    """Draw ``count`` styles from ``seed``, caption them and render each from ``views`` views.
+    """Draw ``count`` styles (in twin pairs) from ``seed``, caption and render them from ``views`` views.
 
     Args:
-        count: number of styles ``M``.
+        count: number of styles ``M`` (even).
         views: renders per style.
         image_size: square side in pixels.
         seed: seed of everything (styles, captions, views).
@@ -124,7 +125,11 @@ def make_render_set(count: int, views: int, image_size: int, seed: int, *, log=N
         A :class:`RenderSet` of ``M * views`` images.
     """
     rng = np.random.default_rng(seed)
-    styles = [sample_style(rng) for _ in range(count)]
+    styles = []
+    for _ in range(count // 2):
+        style = sample_style(rng)
+        styles += [style, twin_style(style, rng)]
+    count = len(styles)
     captions = [[caption(s, rng) for _ in range(CAPTIONS_PER_STYLE)] for s in styles]
     images, masks = [], []
     chunk = 500

@@ -155,20 +155,17 @@ def train(args, log=print):
     generator = torch.Generator().manual_seed(args.seed)
     images_all = torch.from_numpy(data.images)
     masks_all = torch.from_numpy(data.masks)
-    style_index = torch.from_numpy(data.style_index)
-    order = torch.randperm(len(images_all), generator=generator)
-    cursor = 0
+    pairs = len(data.styles) // 2
     log(f"training {sum(p.numel() for p in model.parameters()) / 1e6:.2f}M parameters on {len(images_all)} "
         f"renders for {args.steps} steps of {args.batch}")
     tick = time.time()
     for step in range(args.steps):
-        if cursor + args.batch > len(order):
-            order, cursor = torch.randperm(len(images_all), generator=generator), 0
-        batch = order[cursor:cursor + args.batch]
-        cursor += args.batch
+        # half a batch of random twin pairs: each style next to one differing in geometry or pattern
+        pair = torch.randint(pairs, (args.batch // 2,), generator=generator)
+        styles = torch.stack([2 * pair, 2 * pair + 1], 1).reshape(-1)
+        batch = styles * args.views + torch.randint(args.views, (len(styles),), generator=generator)
         images = images_all[batch].permute(0, 3, 1, 2).float() / 255
         images = augment_batch(images, masks_all[batch], generator)
-        styles = style_index[batch]
         choice = torch.randint(tokens.shape[1], (len(batch),), generator=generator)
         text = tokens[styles, choice]
         same = (styles[:, None] == styles[None]) | (text[:, None] == text[None]).all(-1)
