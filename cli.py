@@ -98,7 +98,8 @@ def _add_anchor(sub) -> None:
             return 0
         print(f"{result.azimuth:.1f} {result.elevation:.1f} {result.score:.4f}")
         for rank, view in enumerate(result.top(args.top), start=1):
-            print(f"  #{rank}: azimuth {view.azimuth:6.1f}  elevation {view.elevation:5.1f}  score {view.score:.4f}")
+            print(f"  #{rank}: azimuth {view.azimuth:6.1f}  elevation {view.elevation:5.1f}  score {view.score:.4f}"
+                  f"  neighbourhood {view.neighbourhood:.4f}")
         return 0
 
     parser.set_defaults(run=run)

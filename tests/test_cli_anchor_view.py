@@ -58,8 +58,11 @@ def test_anchor_json_sheet_and_score_map(cache, capsys, tmp_path, striped_ply):
     assert status == 0, err
     result = json.loads(out)
     assert set(result) == {"azimuth", "elevation", "score", "top"}
-    assert len(result["top"]) == 4 and result["top"][0] == {k: result[k] for k in ("azimuth", "elevation", "score")}
-    assert [v["score"] for v in result["top"]] == sorted((v["score"] for v in result["top"]), reverse=True)
+    assert len(result["top"]) == 4
+    assert all(set(view) == {"azimuth", "elevation", "score", "neighbourhood"} for view in result["top"])
+    assert {k: result["top"][0][k] for k in ("azimuth", "elevation", "score")} == {k: result[k] for k in ("azimuth", "elevation", "score")}
+    ranking = [v["neighbourhood"] for v in result["top"]]
+    assert ranking == sorted(ranking, reverse=True)
     image = load_rgb(sheet)
     assert image.shape == (4 * (128 + 26), 4 * 128, 3)  # 16 tiles of 128 px, 4 x 4
     assert foreground(image).mean() > 0.05

@@ -27,7 +27,7 @@ def sphere():
 
 
 def _result(*views):
-    views = sorted((ViewScore(*v) for v in views), key=lambda v: -v.score)
+    views = sorted((ViewScore(*v, v[2]) for v in views), key=lambda v: -v.score)
     return AnchorResult(views[0].azimuth, views[0].elevation, views[0].score, views)
 
 
@@ -67,7 +67,7 @@ def test_write_score_map_round_trips_through_ply(tmp_path, sphere):
 
 
 def test_contact_sheet_layout_winner_and_content(sphere):
-    tile = 80
+    tile = 96
     views = [(36.0 * i, 10.0, 0.1 + 0.01 * i) for i in range(5)]
     colors = np.tile(np.float32([0.1, 0.2, 0.9]), (len(sphere.vertices), 1))  # blue sphere
     sheet = np.asarray(contact_sheet(sphere, _result(*views), tile_size=tile, colors=colors)).astype(int)
@@ -85,10 +85,10 @@ def test_contact_sheet_layout_winner_and_content(sphere):
 
 
 def test_write_contact_sheet_png(tmp_path, sphere):
-    path = write_contact_sheet(sphere, _result((0.0, 0.0, 0.3), (120.0, 0.0, 0.2)), tmp_path / "sheet.png", tile_size=80)
+    path = write_contact_sheet(sphere, _result((0.0, 0.0, 0.3), (120.0, 0.0, 0.2)), tmp_path / "sheet.png", tile_size=96)
     with Image.open(path) as image:
         assert image.format == "PNG"
-        assert image.size == (2 * 80, 80 + 26)
+        assert image.size == (2 * 96, 96 + 26)
     assert [p.name for p in tmp_path.iterdir()] == ["sheet.png"]  # no temporary left behind
 
 
@@ -103,5 +103,5 @@ def test_bad_sheet_paths_fail_before_anything_is_written(tmp_path, sphere):
     with pytest.raises(ConfigError, match="is a file"):
         check_output_path(tmp_path / "file" / "sheet.png", (".png",), "--sheet")
     with pytest.raises(ConfigError):
-        contact_sheet(sphere, result, tile_size=40)
+        contact_sheet(sphere, result, tile_size=64)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.png", "file"]

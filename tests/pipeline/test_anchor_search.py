@@ -36,11 +36,30 @@ def sphere():
 def test_smoke_shape_and_order(encoder, sphere):
     result = search_anchor(sphere, "a red sphere", encoder, AnchorConfig(n_views=8))
     assert len(result.candidates) == 8
+    assert [c.neighbourhood for c in result.candidates] == sorted((c.neighbourhood for c in result.candidates), reverse=True)
+    assert (result.azimuth, result.elevation, result.score) == tuple(result.candidates[0])[:3]
     scores = [c.score for c in result.candidates]
-    assert scores == sorted(scores, reverse=True)
-    assert (result.azimuth, result.elevation, result.score) == tuple(result.candidates[0])
     assert all(-1 <= s <= 1 for s in scores)
     assert all(-60 <= c.elevation <= 60 and 0 <= c.azimuth < 360 for c in result.candidates)
+
+
+def test_ranking_by_gaussian_neighbourhood(encoder):
+    side = direction(80.0, 30.0)
+    mesh, colors = striped_on_one_side(side, subdivisions=3)
+    prompt = "a blue and yellow striped sphere"
+    result = search_anchor(mesh, prompt, encoder, AnchorConfig(n_views=24, smoothing=30.0), colors=colors)
+    views = np.array([direction(c.azimuth, c.elevation) for c in result.candidates])
+    scores = np.array([c.score for c in result.candidates])
+    for view, candidate in zip(views, result.candidates):
+        angles = np.array([angle_between(view, other) for other in views])
+        weights = np.exp(-0.5 * (angles / 30.0) ** 2)
+        assert candidate.neighbourhood == pytest.approx(float(weights @ scores / weights.sum()), abs=1e-6)
+    neighbourhood = [c.neighbourhood for c in result.candidates]
+    assert neighbourhood == sorted(neighbourhood, reverse=True)
+    single = search_anchor(mesh, prompt, encoder, AnchorConfig(n_views=24, smoothing=0.0), colors=colors)
+    assert [c.score for c in single.candidates] == sorted((c.score for c in single.candidates), reverse=True)
+    assert all(c.score == c.neighbourhood for c in single.candidates)
+    assert sorted(c.score for c in single.candidates) == pytest.approx(sorted(scores), abs=1e-6)
 
 
 def test_scores_are_the_torch_encoder_s_cosines(encoder):
@@ -65,6 +84,8 @@ def test_batching_does_not_change_the_result(encoder):
     one = search_anchor(mesh, prompt, encoder, AnchorConfig(n_views=12, views_per_batch=1), colors=colors)
     all_ = search_anchor(mesh, prompt, encoder, AnchorConfig(n_views=12, views_per_batch=12), colors=colors)
     assert [c[:2] for c in one.candidates] == [c[:2] for c in all_.candidates]
+    np.testing.assert_allclose([c.neighbourhood for c in one.candidates], [c.neighbourhood for c in all_.candidates],
+                               atol=1e-5)
     np.testing.assert_allclose([c.score for c in one.candidates], [c.score for c in all_.candidates], atol=1e-5)
 
 

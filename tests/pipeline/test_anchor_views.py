@@ -67,13 +67,14 @@ def test_no_two_views_crowd_together():
 
 
 @pytest.mark.parametrize(
-    "n_views, band, views_per_batch",
-    [(0, (-60.0, 60.0), 16), (-4, (-60.0, 60.0), 16), (8, (30.0, -30.0), 16), (8, (-100.0, 0.0), 16),
-     (8, (0.0, 91.0), 16), (8, (-60.0, 60.0), 0)],
+    "n_views, band, views_per_batch, smoothing",
+    [(0, (-60.0, 60.0), 16, 45.0), (-4, (-60.0, 60.0), 16, 45.0), (8, (30.0, -30.0), 16, 45.0),
+     (8, (-100.0, 0.0), 16, 45.0), (8, (0.0, 91.0), 16, 45.0), (8, (-60.0, 60.0), 0, 45.0),
+     (8, (-60.0, 60.0), 16, -1.0), (8, (-60.0, 60.0), 16, float("nan"))],
 )
-def test_invalid_config_raises(n_views, band, views_per_batch):
+def test_invalid_config_raises(n_views, band, views_per_batch, smoothing):
     with pytest.raises(ConfigError):
-        AnchorConfig(n_views=n_views, elevation_band=band, views_per_batch=views_per_batch)
+        AnchorConfig(n_views=n_views, elevation_band=band, views_per_batch=views_per_batch, smoothing=smoothing)
 
 
 def test_zero_views_message_names_the_flag():
@@ -105,13 +106,14 @@ def test_candidate_views_render_alike_in_open3d_and_the_rasterizer(device):
 
 
 def test_result_top_and_json():
-    views = [ViewScore(10.0, 5.0, 0.9), ViewScore(200.0, -5.0, 0.5), ViewScore(90.0, 0.0, 0.1)]
+    views = [ViewScore(10.0, 5.0, 0.9, 0.8), ViewScore(200.0, -5.0, 0.5, 0.6), ViewScore(90.0, 0.0, 0.1, 0.2)]
     result = AnchorResult(10.0, 5.0, 0.9, views)
     assert result.top(2) == views[:2]
     assert result.top(10) == views
     assert result.to_json(2) == {
         "azimuth": 10.0, "elevation": 5.0, "score": 0.9,
-        "top": [{"azimuth": 10.0, "elevation": 5.0, "score": 0.9}, {"azimuth": 200.0, "elevation": -5.0, "score": 0.5}],
+        "top": [{"azimuth": 10.0, "elevation": 5.0, "score": 0.9, "neighbourhood": 0.8},
+                {"azimuth": 200.0, "elevation": -5.0, "score": 0.5, "neighbourhood": 0.6}],
     }
     with pytest.raises(ConfigError):
         result.top(-1)

@@ -46,6 +46,11 @@ class AnchorConfig:
     """Lowest and highest camera elevation of the candidates, in degrees (within -90..90)."""
     views_per_batch: int = 16
     """Candidate views rendered and scored together (memory grows with it)."""
+    smoothing: float = 45.0
+    """Spread in degrees of the Gaussian over the view sphere that averages neighbouring candidates'
+    scores before the best is picked: the stylize loop trains on views drawn around the anchor with
+    this spread (its --view-sigma), so the anchor whose neighbourhood scores best wins; 0 picks the
+    single best view."""
     quantized: bool = False
     """Score with the int8-quantized image tower: faster on CPU, scores differ slightly."""
 
@@ -62,14 +67,24 @@ class AnchorConfig:
                 f"--elevation-band must satisfy -90 <= LOW <= HIGH <= 90 degrees, got {low} {high}"
             )
         self.elevation_band = (low, high)
+        if not (isinstance(self.smoothing, (int, float)) and 0.0 <= self.smoothing <= 180.0):
+            raise ConfigError(f"--smoothing must be an angle between 0 and 180 degrees, got {self.smoothing}")
 
 
 class ViewScore(NamedTuple):
-    """One scored candidate view (angles in degrees)."""
+    """One scored candidate view.
+
+    Attributes:
+        azimuth, elevation: the camera's angles in degrees.
+        score: cosine similarity of this view's render with the prompt.
+        neighbourhood: the Gaussian-weighted mean score of the candidates around this one (see
+            ``AnchorConfig.smoothing``); candidates are ranked by it. Equals ``score`` without smoothing.
+    """
 
     azimuth: float
     elevation: float
     score: float
+    neighbourhood: float
 
 
 @dataclasses.dataclass
@@ -77,10 +92,11 @@ class AnchorResult:
     """The chosen anchor view and every candidate's score.
 
     Attributes:
-        azimuth: the best view's azimuth in degrees, in [0, 360).
-        elevation: the best view's elevation in degrees.
-        score: the best view's cosine similarity with the prompt.
-        candidates: every candidate that sees the mesh, best first (ties keep lattice order).
+        azimuth: the chosen view's azimuth in degrees, in [0, 360).
+        elevation: the chosen view's elevation in degrees.
+        score: the chosen view's own cosine similarity with the prompt.
+        candidates: every candidate that sees the mesh, best neighbourhood score first (ties keep
+            lattice order); the first is the chosen view.
     """
 
     azimuth: float
@@ -95,7 +111,7 @@ class AnchorResult:
         return self.candidates[:k]
 
     def to_json(self, k: int) -> dict:
-        """``{"azimuth", "elevation", "score", "top": [{"azimuth", "elevation", "score"}, ...]}``."""
+        """``{"azimuth", "elevation", "score", "top": [{"azimuth", "elevation", "score", "neighbourhood"}, ...]}``."""
         return {
             "azimuth": self.azimuth,
             "elevation": self.elevation,
@@ -220,8 +236,27 @@ def search_anchor(
             f"no candidate view sees the mesh ({config.n_views} views): it is degenerate "
             "(flat, empty or of zero area); repair it or give a mesh with visible surface"
         )
-    order = [int(i) for i in np.argsort(-scores, kind="stable") if visible[i]]
-    candidates = [ViewScore(float(azimuth[i]), float(elevation[i]), float(scores[i])) for i in order]
+    seen = np.flatnonzero(visible)
+    directions = candidate_cameras(azimuth[seen], elevation[seen]).eye.double().numpy()
+    neighbourhood = np.full(config.n_views, -np.inf)
+    neighbourhood[seen] = _smoothed(directions, scores[seen], config.smoothing)
+    order = [int(i) for i in np.argsort(-neighbourhood, kind="stable") if visible[i]]
+    candidates = [
+        ViewScore(float(azimuth[i]), float(elevation[i]), float(scores[i]), float(neighbourhood[i])) for i in order
+    ]
     best = candidates[0]
     return AnchorResult(best.azimuth, best.elevation, best.score, candidates)
 
+
+def _smoothed(directions: np.ndarray, scores: np.ndarray, sigma_deg: float) -> np.ndarray:
+    """Gaussian-weighted mean of ``scores`` [N] over the sphere around each direction [N, 3].
+
+    The weight of a neighbour is exp(-angle^2 / (2 sigma^2)) with the angle between the two view
+    directions; sigma 0 returns the scores unchanged.
+    """
+    if sigma_deg == 0.0:
+        return scores.copy()
+    unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    angles = np.degrees(np.arccos(np.clip(unit @ unit.T, -1.0, 1.0)))
+    weights = np.exp(-0.5 * (angles / sigma_deg) ** 2)
+    return weights @ scores / weights.sum(axis=1)

@@ -1,6 +1,7 @@
 """Pictures of an anchor search: a contact sheet of the candidates and a score map on the mesh.
 
-The contact sheet shows every candidate render with its rank and score, the winner framed in red.
+The contact sheet shows every candidate render with its rank, angles, score and (in brackets) its
+neighbourhood score, by which the candidates are ranked; the winner is framed in red.
 The score map colours each vertex by the score of the candidate view that looks straight at it
 (the candidate whose direction from the centre is closest to the vertex's), so the mesh itself
 shows where the prompt is best seen from, as in the paper's appendix figure.
@@ -135,7 +136,7 @@ def contact_sheet(
     Args:
         mesh: the searched mesh; vertices [V, 3] float32, faces [F, 3] int64.
         result: the search result (its candidates are rendered in rank order).
-        tile_size: side of each tile in pixels, at least 80.
+        tile_size: side of each tile in pixels, at least 96.
         colors: the [V, 3] vertex colours in [0, 1] the search rendered with, or None for gray.
 
     Returns:
@@ -146,8 +147,8 @@ def contact_sheet(
     from text2mesh.pipeline.anchor import candidate_cameras
     from text2mesh.pipeline.open3d_renderer import raycast_render
 
-    if tile_size < 80:  # the labels need the room
-        raise ConfigError(f"contact sheet tiles must be at least 80 pixels, got {tile_size}")
+    if tile_size < 96:  # the labels need the room
+        raise ConfigError(f"contact sheet tiles must be at least 96 pixels, got {tile_size}")
     views = result.candidates
     azimuth = np.array([v.azimuth for v in views])
     elevation = np.array([v.elevation for v in views])
@@ -167,8 +168,8 @@ def contact_sheet(
         sheet.paste(Image.fromarray(tile), (x, y))
         winner = rank == 0
         text_rgb = _WINNER_RGB if winner else (0, 0, 0)
-        draw.text((x + 3, y + tile_size + 1), f"#{rank + 1}  {view.score:.4f}", fill=text_rgb)
-        draw.text((x + 3, y + tile_size + 13), f"az {view.azimuth:.0f} el {view.elevation:.0f}", fill=text_rgb)
+        draw.text((x + 3, y + tile_size + 1), f"#{rank + 1} az {view.azimuth:.0f} el {view.elevation:.0f}", fill=text_rgb)
+        draw.text((x + 3, y + tile_size + 13), f"{view.score:.3f} ({view.neighbourhood:.3f})", fill=text_rgb)
         if winner:
             draw.rectangle([x, y, x + tile_size - 1, y + cell_h - 1], outline=_WINNER_RGB, width=3)
     return sheet
