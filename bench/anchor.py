@@ -52,6 +52,7 @@ def main() -> None:
     cache = Path(args.cache) if args.cache else Path(tempfile.mkdtemp(prefix="t2m-bench-"))
     os.environ["TEXT2MESH_CACHE"] = str(cache)
     mesh = _sphere_with_faces(args.faces)
+    torch.manual_seed(0)  # the same random weights every run, so a --cache export is reused
     encoder = load_encoder(args.model, pretrained=None)
     config = AnchorConfig(n_views=args.views)
     prompt = "a bumpy red and white striped sphere"
