@@ -2,8 +2,12 @@
 
 Candidate cameras are spread uniformly over a band of the view sphere (a Fibonacci lattice),
 the mesh is rendered from each by Open3D raycasting (no display, no gradients) at the encoder's
-input size, and the ONNX export of the encoder scores every render against the prompt. The best
-view becomes the centre around which the stylize loop samples its training views.
+input size, and the ONNX export of the encoder scores every render against the prompt. The
+chosen view becomes the centre around which the stylize loop samples its training views, so the
+candidates are ranked by the Gaussian-weighted mean score of their neighbourhood on the view
+sphere (``AnchorConfig.smoothing``, by default the loop's own 45-degree spread): a render that
+shows only the edge of a pattern scores about as well as one facing it, and the single best view
+(the paper's choice, ``smoothing=0``) can then land anywhere on the side that shows it.
 
 The cameras are the same :func:`text2mesh.pipeline.cameras.look_at_cameras` the torch rasterizer
 uses (distance 2, vertical field of view pi/3, +y up, azimuth 0 on +x), so an anchor found here is
@@ -179,20 +183,20 @@ def search_anchor(
     colors: np.ndarray | None = None,
     scorer: OnnxScorer | None = None,
 ) -> AnchorResult:
-    """Render the mesh from every candidate view and return the one the encoder likes best.
+    """Render the mesh from every candidate view and return the one whose neighbourhood scores best.
 
     Args:
         mesh: the (normalized) mesh; vertices [V, 3] float32, faces [F, 3] int64.
         prompt: the text prompt, non-empty.
         encoder: the encoder whose ONNX export scores the renders; renders are made at its
             ``image_size``.
-        config: candidate count, elevation band and batch size.
+        config: candidate count, elevation band, smoothing, batch size, quantized scoring.
         colors: optional [V, 3] vertex colours in [0, 1] (float) or uint8; None renders plain gray.
         scorer: an already open scorer of ``encoder``'s export (saves reopening it when searching
             repeatedly); None opens ``onnx_scorer_for(encoder)``, exporting on first use.
 
     Returns:
-        The best view and all visible candidates, best first.
+        The chosen view and all visible candidates, ranked by neighbourhood score.
 
     Raises:
         ConfigError: an empty prompt.
