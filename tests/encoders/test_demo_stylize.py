@@ -83,7 +83,7 @@ def test_hue_of_prototypes():
 
 @pytest.mark.slow
 def test_red_sphere_turns_red():
-    pixels = _stylize("a red sphere", steps=150)
+    pixels = _stylize("a red sphere", steps=100)
     mean = pixels.mean(0)
     print("mean foreground colour", mean.tolist())
     assert mean[0] - max(mean[1], mean[2]) > 0.25
@@ -91,7 +91,7 @@ def test_red_sphere_turns_red():
 
 @pytest.mark.slow
 def test_blue_and_yellow_stripes_give_two_colour_clusters():
-    pixels = _stylize("a blue and yellow striped sphere", steps=250)
+    pixels = _stylize("a blue and yellow striped sphere", steps=200)
     hue, saturation = _hue_saturation(pixels)
     coloured = saturation > 0.3
     blue = (coloured & (hue > 190) & (hue < 260)).float().mean()

@@ -53,7 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--cache", type=Path, default=Path("/tmp/text2mesh-demo-cache"), help="render cache folder")
     parser.add_argument("--styles", type=int, default=5000, help="styles in the training set")
     parser.add_argument("--views", type=int, default=4, help="renders per style")
-    parser.add_argument("--steps", type=int, default=1800, help="optimisation steps")
+    parser.add_argument("--steps", type=int, default=2600, help="optimisation steps")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
