@@ -35,9 +35,14 @@ def sphere(tmp_path_factory) -> Path:
     return path
 
 
+# One torch thread: the demo encoder's small ops gain nothing from a second one, and on a busy
+# 2-core machine a second OpenMP thread makes them many times slower.
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
 def run_cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(ROOT / "cli.py"), "stylize", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, env=ENV)
 
 
 def foreground(render: Path) -> np.ndarray:
@@ -88,3 +93,94 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
     result = run_cli(sphere, "a red sphere", "--out", blocker / "run", *FAST)
     assert result.returncode == 1 and result.stderr.count("\n") == 1 and "--out" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+# --- the demo encoder through the real CLI ------------------------------------------------------
+
+RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 100, 250, 6
+
+
+def final_pixels(out: Path) -> np.ndarray:
+    """[N, 3] foreground pixels of 8 renders around the saved mesh.ply (the project's rasterizer)."""
+    import torch
+
+    from text2mesh.io import load_mesh
+    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.shading import render
+
+    mesh = load_mesh(out / "mesh.ply")
+    assert mesh.colors is not None
+    azimuth = np.radians(90) + np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    cameras = look_at_cameras(torch.tensor(azimuth, dtype=torch.float32), np.radians(15.0))
+    result = render(torch.as_tensor(mesh.vertices), torch.as_tensor(mesh.faces), cameras, 64,
+                    torch.as_tensor(mesh.colors))
+    return result.image[result.mask].numpy()
+
+
+def hue_saturation(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hue in degrees [0, 360) and saturation (max - min) / max of RGB pixels [N, 3]."""
+    top, bottom = pixels.max(-1), pixels.min(-1)
+    spread = np.maximum(top - bottom, 1e-6)
+    r, g, b = pixels.T
+    hue = np.where(top == r, ((g - b) / spread) % 6, np.where(top == g, (b - r) / spread + 2, (r - g) / spread + 4))
+    return hue * 60, (top - bottom) / np.maximum(top, 1e-6)
+
+
+def test_hue_of_prototypes():
+    hue, saturation = hue_saturation(np.array([[0.9, 0.1, 0.1], [0.9, 0.85, 0.1], [0.1, 0.2, 0.9], [0.5, 0.5, 0.5]]))
+    assert hue[0] < 10 and 50 < hue[1] < 65 and 220 < hue[2] < 240 and saturation[3] == 0
+
+
+@pytest.mark.slow
+def test_red_sphere_turns_red_and_similarity_rises(tmp_path, sphere):
+    out = tmp_path / "red"
+    result = run_cli(sphere, "a red sphere", "--out", out, "--iterations", RED_ITERATIONS, *FAST)
+    assert result.returncode == 0, result.stderr
+    assert f"python cli.py view {out}" in result.stdout
+    mean = final_pixels(out).mean(0)
+    assert mean[0] - max(mean[1], mean[2]) > 0.25, mean
+    sims = similarities(out / "log.jsonl")
+    assert len(sims) == RED_ITERATIONS and sims[-10:].mean() > sims[:10].mean() + 0.05
+    settings = json.loads((out / "config.json").read_text())
+    assert settings["clip"]["encoder"] == "demo" and settings["views"]["anchor"] == [90.0, 15.0]
+
+
+@pytest.mark.slow
+def test_blue_and_yellow_stripes_give_two_colour_clusters(tmp_path, sphere):
+    out = tmp_path / "stripes"
+    result = run_cli(sphere, "a blue and yellow striped sphere", "--out", out, "--iterations", STRIPES_ITERATIONS, *FAST)
+    assert result.returncode == 0, result.stderr
+    hue, saturation = hue_saturation(final_pixels(out))
+    coloured = saturation > 0.3
+    blue = (coloured & (hue > 190) & (hue < 260)).mean()
+    yellow = (coloured & (hue > 35) & (hue < 75)).mean()
+    assert blue >= 0.2 and yellow >= 0.2, (blue, yellow)
+
+
+def test_same_seed_identical_and_resume_after_sigterm_equals_uninterrupted(tmp_path, sphere):
+    args = [sphere, "a red sphere", "--iterations", SHORT_ITERATIONS, "--seed", "3", *FAST]
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert run_cli(*args, "--out", first).returncode == 0
+    assert run_cli(*args, "--out", second).returncode == 0
+    for name in ("mesh.ply", "mesh.obj", "mesh.glb"):
+        assert (first / name).read_bytes() == (second / name).read_bytes()
+
+    stopped = tmp_path / "stopped"
+    process = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), "stylize", *map(str, args), "--out", str(stopped)],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    log = stopped / "log.jsonl"
+    deadline = time.monotonic() + 180
+    while not (log.exists() and len(log.read_text().splitlines()) >= 2) and process.poll() is None:
+        assert time.monotonic() < deadline, "the run did not start"
+        time.sleep(0.05)
+    process.send_signal(signal.SIGTERM)  # (SIGINT is covered in-process)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "--resume" in err and (stopped / "field.pt").exists() and (stopped / "mesh.ply").exists()
+    done = len(log.read_text().splitlines())
+    assert 2 <= done < SHORT_ITERATIONS
+    resumed = run_cli("--resume", stopped, "--no-progress")
+    assert resumed.returncode == 0, resumed.stderr
+    for name in ("mesh.ply", "mesh.obj", "mesh.glb"):
+        assert (stopped / name).read_bytes() == (first / name).read_bytes()
+    assert len(log.read_text().splitlines()) == SHORT_ITERATIONS
