@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from tests.common import procedural
+from text2mesh.encoders.demo import data as demo_data
 from text2mesh.io import mesh_from_arrays
 
 GRAY = 0.5
@@ -40,15 +41,13 @@ def striped_on_one_side(side: np.ndarray, subdivisions: int = 4):
     return mesh, colors.astype(np.float32)
 
 
-def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 0):
-    """A smooth sphere whose half facing ``side`` is covered with bumps along the normals."""
+def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 1):
+    """A smooth sphere whose half facing ``side`` carries the demo world's bumps (its own notion of
+    "bumpy": :func:`text2mesh.encoders.demo.data.vertex_fields` of a bumpy style), the rest smooth."""
     vertices, faces = procedural.icosphere(subdivisions)
-    points = vertices.astype(np.float64)
-    unit = points / np.linalg.norm(points, axis=1, keepdims=True)
-    rng = np.random.default_rng(seed)
-    frequencies = rng.normal(0.0, 9.0, size=(3, 24))
-    phases = rng.uniform(0, 2 * math.pi, 24)
-    bumps = np.sin(unit @ frequencies + phases).sum(axis=1) / math.sqrt(24)
+    normals = demo_data.vertex_normals(vertices, faces)
+    _, displacement = demo_data.vertex_fields(demo_data.Style("sphere", "plain", (), True, seed), vertices, normals)
+    unit = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
     weight = np.clip((unit @ side / np.linalg.norm(side) - 0.1) / 0.2, 0.0, 1.0)
-    displaced = points + (0.04 * weight * bumps)[:, None] * unit
+    displaced = vertices + (weight * displacement)[:, None] * normals
     return mesh_from_arrays(displaced.astype(np.float32), faces)

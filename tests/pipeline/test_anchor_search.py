@@ -100,8 +100,9 @@ def test_anchor_faces_the_colour_pattern_repeatably(encoder, azimuth, elevation)
     assert first == second
 
 
-def test_anchor_faces_the_bumpy_side(encoder):
-    side = direction(250.0, 20.0)
+@pytest.mark.parametrize("azimuth, elevation", [(250.0, 20.0), (300.0, -30.0)])
+def test_anchor_faces_the_bumpy_side(encoder, azimuth, elevation):
+    side = direction(azimuth, elevation)
     result = search_anchor(bumpy_on_one_side(side), "a bumpy sphere", encoder, AnchorConfig())
     assert angle_between(direction(result.azimuth, result.elevation), side) < 45.0
 
