@@ -48,9 +48,11 @@ or coloured backgrounds; about 15% are plain gray displacement-only renders. Dur
 stylize loop's augmentations are applied (random perspective; 10%-area crops with perspective).
 Captions are drawn in several phrasings per style, with words sometimes left out.
 
-Recipe: {training[styles]} styles x {training[views]} views, {training[steps]} AdamW steps of
-{training[batch]} pairs, peak learning rate {training[lr]}, seed {training[seed]};
-{training[minutes]} minutes on the machine that built these weights.
+Recipe: {training[styles]} styles x {training[views]} views; {training[stopped_after]} AdamW steps
+of a {training[steps]}-step warmup + cosine schedule, {training[batch]} pairs per step (half of
+them twins of the other half: the same style but for geometry or pattern), peak learning rate
+{training[lr]}, seed {training[seed]}, {training[threads]} torch thread(s); {training[minutes]} minutes
+on the machine that built these weights (which was shared with other jobs).
 
 ## Held-out zero-shot accuracy
 
@@ -67,7 +69,7 @@ best of a set of prompts:
 ## Retraining
 
     python -m text2mesh.encoders.demo.train            # writes the files next to this card
-    python -m text2mesh.encoders.demo.train --output DIR --steps 2500 --seed 0
+    python -m text2mesh.encoders.demo.train --output DIR --steps {training[steps]} --stop-after {training[stopped_after]} --threads {training[threads]}
 
 The run prints progress and validation accuracy, caches its renders in `/tmp/text2mesh-demo-cache`
 and, with the defaults, finishes in under an hour on two CPU cores.

@@ -54,6 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--styles", type=int, default=5000, help="styles in the training set")
     parser.add_argument("--views", type=int, default=4, help="renders per style")
     parser.add_argument("--steps", type=int, default=2600, help="optimisation steps")
+    parser.add_argument("--stop-after", type=int, default=None,
+                        help="stop after this many steps of the --steps schedule (default: all of them)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
@@ -126,7 +128,8 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, log) -> 
         "weights": {"file": WEIGHTS_FILE, "dtype": "float16", "bytes": len(blob),
                     "sha256": hashlib.sha256(blob).hexdigest()},
         "training": {"seed": args.seed, "styles": args.styles, "views": args.views, "steps": args.steps,
-                     "batch": args.batch, "lr": args.lr, "minutes": round(elapsed / 60, 1)},
+                     "stopped_after": _stop_after(args), "batch": args.batch, "lr": args.lr,
+                     "threads": args.threads, "minutes": round(elapsed / 60, 1)},
         "held_out_accuracy": accuracy.as_dict(),
     }
     for name, payload in ((WEIGHTS_FILE, blob), (CONFIG_FILE, json.dumps(config, indent=2).encode() + b"\n")):
@@ -135,6 +138,26 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, log) -> 
         partial.replace(output / name)
     write_model_card(output / "MODEL_CARD.md", config)
     log(f"wrote {output / WEIGHTS_FILE} ({len(blob) / 2**20:.1f} MiB), {CONFIG_FILE}, MODEL_CARD.md")
+
+
+def _stop_after(args) -> int:
+    return args.steps if args.stop_after is None else min(args.stop_after, args.steps)
+
+
+def finish(model, args, start_time: float, log=print) -> None:
+    """Measure held-out accuracy of the float16-rounded ``model`` and write the output files."""
+    model.eval()
+    context_length = MODEL_CFG["text_cfg"]["context_length"]
+    info = {**PREPROCESS, "context_length": context_length}
+    log(f"rendering held-out set ({3 * args.held_out} images, seed {HELD_OUT_SEED})")
+    held_out = make_zero_shot_set(args.held_out, IMAGE_SIZE, HELD_OUT_SEED)
+    # measure the model as shipped: float16 weights read back as float32
+    model.load_state_dict({k: v.half().float() for k, v in model.state_dict().items()})
+    accuracy = zero_shot_accuracy(model, info, held_out)
+    log("held-out zero-shot accuracy: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
+    elapsed = time.time() - start_time
+    _write_outputs(model, args.output, args, accuracy, elapsed, log)
+    log(f"done in {elapsed / 60:.1f} min")
 
 
 def train(args, log=print):
@@ -159,7 +182,7 @@ def train(args, log=print):
     log(f"training {sum(p.numel() for p in model.parameters()) / 1e6:.2f}M parameters on {len(images_all)} "
         f"renders for {args.steps} steps of {args.batch}")
     tick = time.time()
-    for step in range(args.steps):
+    for step in range(_stop_after(args)):
         # half a batch of random twin pairs: each style next to one differing in geometry or pattern
         pair = torch.randint(pairs, (args.batch // 2,), generator=generator)
         styles = torch.stack([2 * pair, 2 * pair + 1], 1).reshape(-1)
@@ -179,32 +202,26 @@ def train(args, log=print):
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         optimizer.step()
-        if step % 50 == 0 or step == args.steps - 1:
+        if step % 50 == 0 or step == _stop_after(args) - 1:
             rate = 50 * args.batch / max(1e-9, time.time() - tick) if step else 0.0
             tick = time.time()
             log(f"step {step:5d}/{args.steps}  loss {loss.item():.3f}  lr {optimizer.param_groups[0]['lr']:.2e}  "
                 f"scale {model.logit_scale.exp().item():.1f}  {rate:.0f} img/s  {(time.time() - start_time) / 60:.1f} min")
-        if (step + 1) % args.eval_every == 0 and step + 1 < args.steps:
+        if (step + 1) % args.eval_every == 0 and step + 1 < _stop_after(args):
             model.eval()
             accuracy = zero_shot_accuracy(model, info, validation)
             log(f"validation at step {step + 1}: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
             args.cache.mkdir(parents=True, exist_ok=True)
             torch.save(model.state_dict(), args.cache / "checkpoint.pt")  # to inspect a run in progress
-    model.eval()
-    log(f"rendering held-out set ({3 * args.held_out} images, seed {HELD_OUT_SEED})")
-    held_out = make_zero_shot_set(args.held_out, IMAGE_SIZE, HELD_OUT_SEED)
-    # measure the model as shipped: float16 weights read back as float32
-    model.load_state_dict({k: v.half().float() for k, v in model.state_dict().items()})
-    accuracy = zero_shot_accuracy(model, info, held_out)
-    log("held-out zero-shot accuracy: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
-    elapsed = time.time() - start_time
-    _write_outputs(model, args.output, args, accuracy, elapsed, log)
-    log(f"done in {elapsed / 60:.1f} min")
+    finish(model, args, start_time, log)
     return model
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.stop_after is not None and args.stop_after < 1:
+        print("error: --stop-after must be a positive integer", file=sys.stderr)
+        return 1
     for name in ("styles", "views", "steps", "batch", "threads", "eval_every", "held_out"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be a positive integer", file=sys.stderr)
