@@ -97,7 +97,7 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
 
 # --- the demo encoder through the real CLI ------------------------------------------------------
 
-RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 100, 250, 6
+RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 250, 6
 
 
 def final_pixels(out: Path) -> np.ndarray:
