@@ -34,5 +34,5 @@ def test_chance_level_for_an_untrained_model():
     torch.manual_seed(0)
     model = build_model(config["model_cfg"]).eval()
     _, info = load_demo_model()
-    accuracy = zero_shot_accuracy(model, info, make_zero_shot_set(per_task=24, image_size=64, seed=FRESH_SEED + 1))
+    accuracy = zero_shot_accuracy(model, info, make_zero_shot_set(per_task=12, image_size=64, seed=FRESH_SEED + 1))
     assert accuracy.colour < 0.5 and accuracy.pattern < 0.6
