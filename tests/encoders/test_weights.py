@@ -67,12 +67,21 @@ def _hf_cache_file(hub, repo: str, filename: str):
     return snapshot / filename
 
 
+def _source(model: str, tag: str):
+    from open_clip.pretrained import get_pretrained_cfg
+
+    return weight_source(model, tag, get_pretrained_cfg(model, tag))
+
+
 def _assert_offline_message(message: str, model: str, tag: str, places: dict) -> None:
+    source = _source(model, tag)
     assert "\n" not in message
     assert f"CLIP weights for {model} ({tag}) are not on this machine" in message
     assert f"$TEXT2MESH_WEIGHTS={places['weights']}" in message
-    assert str(places["home"] / ".cache" / "clip") in message
-    assert str(places["hub"]) in message
+    # open_clip's URL cache is a place to look only for tags its registry gives a URL
+    assert (str(places["home"] / ".cache" / "clip") in message) == bool(source.url)
+    if source.hf_repo:
+        assert f"{places['hub']} ({source.hf_repo})" in message
     assert "--clip-weights FILE" in message and message.endswith("--encoder demo")
 
 
@@ -83,8 +92,12 @@ def test_offline_error_for_the_default_model_is_fast_and_complete(places):
     assert time.monotonic() - started < 10
     message = str(info.value)
     _assert_offline_message(message, "ViT-B-32", "openai", places)
-    assert "huggingface.co is unreachable" in message
-    assert "download https://openaipublic.azureedge.net/clip/models/" in message and "/ViT-B-32.pt into " in message
+    source = _source("ViT-B-32", "openai")
+    assert "huggingface.co is unreachable" in message if source.hf_repo else "azureedge.net is unreachable" in message
+    if source.url:  # older open_clip releases point the openai tags at OpenAI's own URLs
+        assert f"download {source.url} into {places['weights']}" in message
+    else:
+        assert f"from https://huggingface.co/{source.hf_repo} into {places['weights']} as ViT-B-32-openai." in message
 
 
 def test_hanging_name_lookup_still_fails_within_seconds(places, monkeypatch):
