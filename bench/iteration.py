@@ -1,6 +1,6 @@
 """Cost of one stylize iteration against its floor, the encoder's forward + backward.
 
-    python bench/iteration.py [--faces 30000] [--iterations 3] [--encoders ViT-B-32 demo] [--device auto]
+    python bench/iteration.py [--faces 30000] [--iterations 5] [--encoders ViT-B-32 demo] [--device auto]
                               [--threads N]
 
 Prints one JSON object per encoder:
@@ -10,6 +10,7 @@ Prints one JSON object per encoder:
     encoder_fwd_bwd_s   median time of the encoder alone, forward + backward to its input, on a
                         batch of the same shape (3 terms x 5 views)
     ratio               iteration_s / encoder_fwd_bwd_s (target: <= 1.15 for ViT-B-32, 30k faces)
+    overhead_s          iteration_s - encoder_fwd_bwd_s: what the loop adds to the encoder
     breakdown           median seconds of field, render, augment, encoder, backward, step
 ViT-B-32 uses random weights (pretrained=None): the cost does not depend on the weights.
 """
@@ -65,8 +66,9 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dic
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     generator = torch.Generator().manual_seed(0)
 
-    totals, sections = [], []
-    for index in range(iterations + 1):  # the first iteration warms up allocators and caches
+    batch = 3 * config.views.n_views * config.augmentation.n_augs
+
+    def timed_iteration() -> tuple[float, dict]:
         watch = Stopwatch(device)
         _sync(device)
         start = time.perf_counter()
@@ -75,20 +77,26 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dic
         with watch("step"):
             optimizer.step()
         _sync(device)
-        if index:
-            totals.append(time.perf_counter() - start)
-            sections.append(watch.seconds)
+        return time.perf_counter() - start, watch.seconds
 
-    batch = 3 * config.views.n_views * config.augmentation.n_augs
-    floor = []
-    for index in range(iterations + 1):
+    def timed_floor() -> float:
         images = torch.rand(batch, 3, encoder.image_size, encoder.image_size, device=device, requires_grad=True)
         _sync(device)
         start = time.perf_counter()
         encoder.encode_image(images).sum().backward()
         _sync(device)
-        if index:
-            floor.append(time.perf_counter() - start)
+        return time.perf_counter() - start
+
+    # Iterations and floors alternate, after two warm-ups of each (allocators, caches, thread
+    # pools), so that both see the same machine state: on a shared CPU the speed drifts.
+    totals, sections, floor = [], [], []
+    for index in range(iterations + 2):
+        seconds, parts = timed_iteration()
+        floor_seconds = timed_floor()
+        if index >= 2:
+            totals.append(seconds)
+            sections.append(parts)
+            floor.append(floor_seconds)
 
     iteration_s, floor_s = statistics.median(totals), statistics.median(floor)
     return {
@@ -103,6 +111,7 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dic
         "iteration_s": round(iteration_s, 4),
         "encoder_fwd_bwd_s": round(floor_s, 4),
         "ratio": round(iteration_s / floor_s, 4),
+        "overhead_s": round(iteration_s - floor_s, 4),
         "breakdown": {key: round(statistics.median(s[key] for s in sections), 4)
                       for key in ("field", "render", "augment", "encoder", "backward", "step")},
     }
@@ -111,7 +120,7 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dic
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faces", type=int, default=30_000, help="triangles of the benchmark mesh")
-    parser.add_argument("--iterations", type=int, default=3, help="timed iterations (after one warm-up)")
+    parser.add_argument("--iterations", type=int, default=5, help="timed iterations (after two warm-ups)")
     parser.add_argument("--encoders", nargs="+", default=["ViT-B-32", "demo"], help="encoders to time")
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
     parser.add_argument("--threads", type=int, default=None,
