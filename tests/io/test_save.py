@@ -150,3 +150,15 @@ def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path, mesh,
 def test_save_creates_missing_directories(tmp_path, mesh):
     save_mesh(mesh, tmp_path / "a" / "b" / "m.glb")
     assert len(load_mesh(tmp_path / "a" / "b" / "m.glb").faces) == len(mesh.faces)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_saved_files_get_the_usual_permissions(tmp_path, mesh, umask):
+    previous = os.umask(umask)
+    try:
+        for ext in WRITABLE:
+            save_mesh(mesh, tmp_path / f"out{ext}")
+    finally:
+        os.umask(previous)
+    for ext in WRITABLE:
+        assert (tmp_path / f"out{ext}").stat().st_mode & 0o777 == 0o666 & ~umask

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import struct
@@ -15,7 +16,7 @@ from text2mesh.io.colors import colors_as_float
 from text2mesh.io.formats import FORMATS, READABLE, WRITABLE
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
 
-__all__ = ["load_mesh", "save_mesh"]
+__all__ = ["atomic_write", "load_mesh", "save_mesh"]
 
 # Malformed files surface as these inside the parsers; they become one-line MeshErrors.
 _PARSE_ERRORS = (ValueError, IndexError, KeyError, TypeError, OverflowError, struct.error, json.JSONDecodeError,
@@ -87,19 +88,40 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
     return build_mesh(raw, source, max_faces=max_faces, normalize=normalize)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "wb"):
+    """Open a temporary file beside ``path``; on success it replaces ``path``, on error it vanishes.
+
+    Readers never see a half-written file, and an interrupted write leaves the old one in place.
+    Missing parent directories are created.
+
+    Args:
+        path: the file to write.
+        mode: ``"wb"`` or ``"w"``.
+
+    Yields:
+        The open temporary file.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(data)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(temporary, path)
+        with os.fdopen(handle, mode) as stream:
+            yield stream
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
+        os.replace(temporary, target)
     except BaseException:
-        if os.path.exists(temporary):
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(temporary)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> None:
@@ -141,6 +163,7 @@ def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> Non
     normals, _ = _normals_and_fallbacks(vertices, faces)
     data = FORMATS[suffix].write(vertices, faces, color_array, normals)
     try:
-        _atomic_write(target, data)
+        with atomic_write(target) as stream:
+            stream.write(data)
     except OSError as error:
         raise MeshError(f"{target}: cannot be written ({error.strerror}); check the directory and its permissions") from None

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from text2mesh.errors import ConfigError
+from text2mesh.io.files import atomic_write
 
 if TYPE_CHECKING:
     from text2mesh.io import Mesh
@@ -68,15 +68,8 @@ def write_png(image: np.ndarray, path) -> Path:
     pixels = np.asarray(image)
     if pixels.dtype != np.uint8:
         pixels = (np.clip(pixels, 0.0, 1.0) * 255).round().astype(np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            Image.fromarray(pixels).save(stream, format="PNG")
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as stream:
+        Image.fromarray(pixels).save(stream, format="PNG")
     return path
 
 

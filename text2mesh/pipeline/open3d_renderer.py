@@ -57,7 +57,7 @@ def raycast_fragments(vertices, faces, cameras: Cameras, image_size: int) -> Fra
         raise ConfigError(f"image size must be an integer number of pixels in 1..8192, got {image_size!r}")
     vertex_array, face_array = _as_arrays(vertices, faces)
     cameras = cameras.to("cpu")
-    views, size = len(cameras), image_size
+    size = image_size
     scene = o3d.t.geometry.RaycastingScene()
     if len(face_array):
         scene.add_triangles(o3d.core.Tensor(vertex_array), o3d.core.Tensor(face_array))

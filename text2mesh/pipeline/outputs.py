@@ -15,7 +15,6 @@ A file is written to a temporary name beside its destination and renamed into pl
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import io
 import json
@@ -28,11 +27,11 @@ import numpy as np
 import torch
 
 from text2mesh.errors import ConfigError
+from text2mesh.io.files import atomic_write
 
 __all__ = [
     "FILE_NAMES",
     "Checkpoint",
-    "atomic_write",
     "claim_directory",
     "release_directory",
     "write_json",
@@ -60,30 +59,6 @@ FILE_NAMES = {
 
 CHECKPOINT_FORMAT = "text2mesh-style-field"
 CHECKPOINT_VERSION = 1
-
-
-@contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "wb"):
-    """Open a temporary file beside ``path``; on success it replaces ``path``, on error it vanishes."""
-    target = Path(path)
-    handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(handle, mode) as stream:
-            yield stream
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(temporary, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def claim_directory(directory: str | os.PathLike) -> list[Path]:
