@@ -15,15 +15,11 @@ import sys
 
 from text2mesh.errors import Text2MeshError
 
-NOT_BUILT_EXIT = 2
+def _add_max_faces(parser) -> None:
+    from text2mesh.io.mesh import DEFAULT_MAX_FACES
 
-
-def _not_built(name: str):
-    def run(args: argparse.Namespace) -> int:
-        print(f"error: '{name}' is not available in this version yet", file=sys.stderr)
-        return NOT_BUILT_EXIT
-
-    return run
+    parser.add_argument("--max-faces", type=int, default=DEFAULT_MAX_FACES, metavar="N",
+                        help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
 # Each subcommand registers its flags and returns the function that runs it; the heavy imports
@@ -33,8 +29,7 @@ def _not_built(name: str):
 def _add_info(sub) -> None:
     parser = sub.add_parser("info", help="print a mesh's statistics and repair report")
     parser.add_argument("mesh", metavar="MESH", help="mesh file (.obj, .ply, .off, .stl, .glb, .gltf, .fbx)")
-    parser.add_argument("--max-faces", type=int, default=2_000_000, metavar="N",
-                        help="refuse meshes with more triangles than this (default: 2000000)")
+    _add_max_faces(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
     def run(args: argparse.Namespace) -> int:
@@ -60,6 +55,7 @@ def _add_anchor(sub) -> None:
     parser.add_argument("prompt", help="text the view should match")
     add_config_arguments(parser, AnchorConfig)
     add_config_arguments(parser, EncoderConfig)
+    _add_max_faces(parser)
     parser.add_argument("--top", type=int, default=5, metavar="K", help="also list the K best views (default: 5)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.add_argument("--sheet", metavar="FILE.png", help="write a contact sheet of all candidate views")
@@ -84,7 +80,7 @@ def _add_anchor(sub) -> None:
             check_output_path(args.sheet, (".png",), "--sheet")
         if args.score_map:
             check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
-        mesh = load_mesh(args.mesh)
+        mesh = load_mesh(args.mesh, max_faces=args.max_faces)
         colors = None if args.gray else mesh.colors
         pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
         encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)

@@ -86,7 +86,7 @@ def test_gray_flag_ignores_the_file_colours(cache, capsys, striped_ply):
     "extra, message",
     [(["--views", "0"], "--views"), (["--encoder", "no-such-model"], "no-such-model"),
      (["--elevation-band", "30", "-30"], "--elevation-band"), (["--sheet", "sheet.jpg"], "--sheet"),
-     (["--top", "-1"], "--top")],
+     (["--top", "-1"], "--top"), (["--max-faces", "10"], "raise it with --max-faces")],
 )
 def test_anchor_bad_input_is_one_line(cache, capsys, striped_ply, extra, message):
     status, out, err = _run(capsys, "anchor", str(striped_ply), PROMPT, "--encoder", "demo", *extra)

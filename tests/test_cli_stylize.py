@@ -66,6 +66,8 @@ def similarities(log: Path) -> np.ndarray:
     (["{mesh}", "a red sphere", "--encoder", "NoSuchNet"], 1, "NoSuchNet"),
     (["{tmp}/missing.obj", "a red sphere"], 1, "missing.obj"),
     (["{mesh}", "a red sphere", "--resume", "{tmp}"], 1, "--resume"),
+    (["{mesh}", "a red sphere", "--max-faces", "10"], 1, "raise it with --max-faces"),
+    (["{mesh}", "a red sphere", "--max-faces", "0"], 1, "--max-faces must be a positive int"),
 ])
 def test_bad_input_one_line_nothing_written(tmp_path, sphere, capsys, args, status, names):
     out = tmp_path / "out" / "run"

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from text2mesh.errors import ConfigError
+from text2mesh.io.mesh import DEFAULT_MAX_FACES
 
 __all__ = [
     "FieldConfig",
@@ -133,6 +134,8 @@ class StylizeConfig:
 
     mesh: str = ""
     """Input mesh file (.obj, .ply, .off, .stl, .glb, ...)."""
+    max_faces: int = DEFAULT_MAX_FACES
+    """Refuse meshes with more triangles than this."""
     prompt: str | None = None
     """Target text."""
     image: str | None = None
@@ -162,6 +165,7 @@ def validate_config(config: StylizeConfig) -> None:
         raise ConfigError("the prompt is empty: give a text such as \"a red vase\" (or use --image FILE)")
     if config.prompt is None and config.image is None:
         raise ConfigError("no target: give a PROMPT and/or --image FILE")
+    _positive("--max-faces", config.max_faces)
     net = config.network
     for name in ("n_frequencies", "width", "depth", "branch_depth"):
         _positive(f"--{name.replace('_', '-')}", getattr(net, name))

@@ -119,7 +119,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
 
     from text2mesh.encoders.images import read_image_file
 
-    mesh = load_mesh(config.mesh)
+    mesh = load_mesh(config.mesh, max_faces=config.max_faces)
     if config.image is not None:
         read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
