@@ -22,7 +22,7 @@ import textwrap
 import types
 import typing
 
-__all__ = ["field_docs", "add_config_arguments", "config_from_args", "config_to_dict"]
+__all__ = ["field_docs", "add_config_arguments", "config_from_args", "config_to_dict", "leaf_values", "flag_name"]
 
 
 @functools.cache
@@ -78,6 +78,28 @@ def _default(f: dataclasses.Field):
     return None
 
 
+def flag_name(f: dataclasses.Field, kind) -> str:
+    """The command-line flag of field ``f`` whose resolved type is ``kind``."""
+    if f.metadata.get("flag"):
+        return f.metadata["flag"]
+    if _strip_optional(kind) is bool:
+        return ("--no-" if _default(f) else "--") + f.name.replace("_", "-")
+    return "--" + f.name.replace("_", "-")
+
+
+def leaf_values(config) -> dict[str, tuple[str, object]]:
+    """Map each leaf field name of a (nested) config instance to ``(flag, value)``."""
+    values: dict[str, tuple[str, object]] = {}
+    hints = typing.get_type_hints(type(config))
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(hints[f.name]):
+            values.update(leaf_values(value))
+        else:
+            values[f.name] = (flag_name(f, hints[f.name]), value)
+    return values
+
+
 def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
     """Add one flag per leaf field of dataclass ``cls`` (nested dataclasses flattened).
 
@@ -91,14 +113,12 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
             continue
         help_text = field_docs(owner).get(f.name, "")
         default = _default(f)
+        flag = flag_name(f, kind)
         kind = _strip_optional(kind)
-        flag = f.metadata.get("flag")
         if kind is bool:
-            flag = flag or ("--no-" if default else "--") + f.name.replace("_", "-")
             action = "store_false" if default else "store_true"
             parser.add_argument(flag, dest=f.name, action=action, default=default, help=help_text)
             continue
-        flag = flag or "--" + f.name.replace("_", "-")
         options: dict = {"dest": f.name, "default": default}
         if typing.get_origin(kind) is tuple:
             item_types = typing.get_args(kind)

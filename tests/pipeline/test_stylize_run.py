@@ -165,6 +165,24 @@ def test_resume_errors(tmp_path, mesh_file, encoder):
         stylize(StylizeConfig(resume=str(done), prompt="a blue sphere"), encoder=encoder)
     with pytest.raises(ConfigError, match="other encoder weights"):
         stylize(StylizeConfig(resume=str(done)), encoder=tiny_encoder(seed=1))
+    with pytest.raises(ConfigError, match=r"--lr 0.01 would change its 0.005; drop --lr"):
+        stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(lr=0.01)), encoder=encoder)
+    with pytest.raises(ConfigError, match=r"--views 3 would change its 2"):
+        stylize(StylizeConfig(resume=str(done), views=ViewConfig(n_views=3)), encoder=encoder)
+    with pytest.raises(ConfigError, match="fewer than the 1 iterations"):
+        stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(iterations=0)), encoder=encoder)
+
+
+def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encoder):
+    reference = stylize(run_config(mesh_file, tmp_path / "whole", 5), encoder=encoder).out_dir
+    short = stylize(run_config(mesh_file, tmp_path / "short", 3), encoder=encoder).out_dir
+    extended = stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=5),
+                                     output=OutputConfig(progress=False)), encoder=encoder)
+    assert extended.completed and extended.iterations == 5
+    for name in ("mesh.ply", "mesh.obj", "mesh.glb"):
+        assert (short / name).read_bytes() == (reference / name).read_bytes()
+    assert json.loads((short / "config.json").read_text())["optimizer"]["iterations"] == 5
+    assert [r["loss"] for r in read_log(short / "log.jsonl")] == [r["loss"] for r in read_log(reference / "log.jsonl")]
 
 
 def test_zero_iterations_writes_the_input_mesh(tmp_path, mesh_file, encoder):

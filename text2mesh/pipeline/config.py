@@ -143,7 +143,7 @@ class StylizeConfig:
     out: str | None = None
     """Output directory; default: outputs/<mesh name> (with --resume: the resumed directory)."""
     resume: str | None = None
-    """Continue the run saved in this directory (its settings are used)."""
+    """Continue the run saved in this directory with its settings; --iterations N extends it, --out and --device may change."""
     device: str = "auto"
     """Torch device: auto (cuda when available), cpu, cuda, cuda:1, ..."""
     network: FieldConfig = field(default_factory=FieldConfig)

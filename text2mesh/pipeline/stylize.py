@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config
@@ -87,14 +88,37 @@ def _resolve(config: StylizeConfig) -> StylizeConfig:
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
         out = config.out or str(Path("outputs") / Path(config.mesh).stem)
         return dataclasses.replace(config, mesh=str(Path(config.mesh).expanduser().absolute()), out=out)
-    saved = config_from_dict(outputs.load_checkpoint(config.resume).config)
+    checkpoint = outputs.load_checkpoint(config.resume)
+    saved = config_from_dict(checkpoint.config)
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
     if config.prompt is not None and config.prompt != saved.prompt:
         raise ConfigError(f"--resume {config.resume} targets {saved.prompt!r}; drop the PROMPT to resume")
+    given, defaults, kept = leaf_values(config), leaf_values(StylizeConfig()), leaf_values(saved)
+    for name, (flag, value) in given.items():
+        # a flag set on the command line (not its default) that would change the saved run
+        if name not in _RESUME_MAY_SET and value != defaults[name][1] and value != kept[name][1]:
+            raise ConfigError(f"--resume keeps the run's settings: {flag} {_shown(value)} would change its "
+                              f"{_shown(kept[name][1])}; drop {flag} or start a new run")
+    iterations = saved.optimizer.iterations
+    if config.optimizer.iterations != defaults["iterations"][1]:
+        iterations = config.optimizer.iterations  # a longer schedule extends the run; StepLR does not depend on it
+        if iterations < checkpoint.iteration:
+            raise ConfigError(f"--iterations {iterations} is fewer than the {checkpoint.iteration} iterations "
+                              f"{config.resume} has done; give at least {checkpoint.iteration}")
     output = dataclasses.replace(saved.output, progress=config.output.progress)
+    optimizer = dataclasses.replace(saved.optimizer, iterations=iterations)
     return dataclasses.replace(saved, out=config.out or config.resume, resume=config.resume,
-                               device=config.device, output=output)
+                               device=config.device, output=output, optimizer=optimizer)
+
+
+_RESUME_MAY_SET = {"mesh", "prompt", "out", "resume", "device", "progress", "iterations"}
+"""Settings a resumed run takes from the command line; the others must match the saved run."""
+
+
+def _shown(value) -> str:
+    items = value if isinstance(value, tuple) else (value,)
+    return " ".join(f"{item:g}" if isinstance(item, float) else str(item) for item in items)
 
 
 def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device) -> dict:
