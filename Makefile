@@ -14,7 +14,7 @@ test: setup
 # thread: the demo encoder's small ops gain nothing from a second, which a busy machine slows down.
 demo: setup
 	OMP_NUM_THREADS=1 $(VENV_PY) cli.py stylize examples/vase.obj "a blue and yellow striped vase" \
-		--encoder demo --iterations 300 --out outputs/demo
+		--encoder demo --iterations 300 --out outputs/demo --overwrite
 	@echo "outputs: outputs/demo (mesh.ply, mesh.obj, mesh.glb, render.png, turntable.gif, loss.png, log.jsonl, config.json, field.pt)"
 	@echo "view it: $(VENV_PY) cli.py view outputs/demo"
 

@@ -102,7 +102,7 @@ def _add_anchor(sub) -> None:
 
 
 def _add_stylize(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args
+    from text2mesh.configs import add_config_arguments, config_from_args, given_fields
     from text2mesh.pipeline.config import StylizeConfig
 
     parser = sub.add_parser(
@@ -123,7 +123,8 @@ def _add_stylize(sub) -> None:
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.stylize import stylize
 
-        result = stylize(config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt))
+        result = stylize(config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt),
+                         given=given_fields(args))
         if not result.completed:
             print(f"stopped after iteration {result.iterations}; checkpoint and current mesh in {result.out_dir}; "
                   f"continue with: python cli.py stylize --resume {result.out_dir}", file=sys.stderr)

@@ -3,7 +3,7 @@ import dataclasses
 
 import pytest
 
-from text2mesh.configs import add_config_arguments, config_from_args, field_docs
+from text2mesh.configs import add_config_arguments, config_from_args, field_docs, given_fields, leaf_values
 
 
 @dataclasses.dataclass
@@ -50,3 +50,19 @@ def test_defaults_and_flags_round_trip():
 def test_choices_are_enforced():
     with pytest.raises(SystemExit):
         _parse(["--mode", "c"])
+
+
+def test_given_fields_are_the_flags_on_the_command_line_even_at_their_default():
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    add_config_arguments(sub.add_parser("run"), Outer)
+    assert given_fields(parser.parse_args(["run"])) == set()
+    args = parser.parse_args(["run", "--views", "5", "--no-crop", "--anchor", "1", "2", "--color-only"])
+    assert given_fields(args) == {"n_views", "crop", "anchor", "color_only"}
+    assert config_from_args(Outer, args).n_views == 5 and config_from_args(Outer, args).inner.crop is False
+
+
+def test_leaf_values_name_each_field_by_its_flag():
+    values = leaf_values(Outer(n_views=3))
+    assert values["n_views"] == ("--views", 3) and values["crop"] == ("--no-crop", True)
+    assert values["color_only"] == ("--color-only", False) and values["sigma"] == ("--sigma", 5.0)

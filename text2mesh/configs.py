@@ -22,7 +22,7 @@ import textwrap
 import types
 import typing
 
-__all__ = ["field_docs", "add_config_arguments", "config_from_args", "config_to_dict", "leaf_values", "flag_name"]
+__all__ = ["field_docs", "add_config_arguments", "config_from_args", "config_to_dict", "leaf_values", "flag_name", "given_fields"]
 
 
 @functools.cache
@@ -100,6 +100,41 @@ def leaf_values(config) -> dict[str, tuple[str, object]]:
     return values
 
 
+_GIVEN = "_config_fields_given"
+
+
+def _record_given(namespace: argparse.Namespace, dest: str) -> None:
+    given = getattr(namespace, _GIVEN, None)
+    if given is None:
+        given = set()
+        setattr(namespace, _GIVEN, given)
+    given.add(dest)
+
+
+class _StoreGiven(argparse.Action):
+    """``store``, remembering that the flag was on the command line."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        _record_given(namespace, self.dest)
+
+
+class _StoreConstGiven(argparse.Action):
+    """``store_true`` / ``store_false``, remembering that the flag was on the command line."""
+
+    def __init__(self, option_strings, dest, const, default=None, help=None):
+        super().__init__(option_strings, dest, nargs=0, const=const, default=default, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, self.const)
+        _record_given(namespace, self.dest)
+
+
+def given_fields(namespace: argparse.Namespace) -> set[str]:
+    """Names of the config fields whose flags were on the command line (not left at their default)."""
+    return set(getattr(namespace, _GIVEN, ()))
+
+
 def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
     """Add one flag per leaf field of dataclass ``cls`` (nested dataclasses flattened).
 
@@ -116,10 +151,10 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
         flag = flag_name(f, kind)
         kind = _strip_optional(kind)
         if kind is bool:
-            action = "store_false" if default else "store_true"
-            parser.add_argument(flag, dest=f.name, action=action, default=default, help=help_text)
+            parser.add_argument(flag, dest=f.name, action=_StoreConstGiven, const=not default, default=default,
+                                help=help_text)
             continue
-        options: dict = {"dest": f.name, "default": default}
+        options: dict = {"dest": f.name, "default": default, "action": _StoreGiven}
         if typing.get_origin(kind) is tuple:
             item_types = typing.get_args(kind)
             options.update(nargs=len(item_types), type=item_types[0])

@@ -13,8 +13,8 @@ from tests.common import procedural
 from tests.pipeline.test_stylize_step import SIZE, tiny_encoder
 from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
-from text2mesh.pipeline.config import (FieldConfig, OptimConfig, OutputConfig, StylizeConfig, ViewConfig,
-                                       config_from_dict)
+from text2mesh.pipeline.config import (EncoderConfig, FieldConfig, OptimConfig, OutputConfig, StylizeConfig,
+                                       ViewConfig, config_from_dict)
 from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
 from text2mesh.pipeline.stylize import apply_style, stylize
 from text2mesh.pipeline.stylize_step import DEFAULT_IMAGE_ANCHOR
@@ -171,6 +171,31 @@ def test_resume_errors(tmp_path, mesh_file, encoder):
         stylize(StylizeConfig(resume=str(done), views=ViewConfig(n_views=3)), encoder=encoder)
     with pytest.raises(ConfigError, match="fewer than the 1 iterations"):
         stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(iterations=0)), encoder=encoder)
+
+
+def test_explicit_flags_count_on_resume_even_at_their_default(tmp_path, mesh_file, encoder):
+    done = stylize(run_config(mesh_file, tmp_path / "done", 1), encoder=encoder).out_dir  # saved lr 5e-3
+    resume = StylizeConfig(resume=str(done), output=OutputConfig(progress=False))  # lr left at 5e-4
+    with pytest.raises(ConfigError, match=r"--lr 0.0005 would change its 0.005"):
+        stylize(resume, encoder=encoder, given={"lr"})
+    assert stylize(resume, encoder=encoder, given=set()).iterations == 1  # not given: the saved lr
+
+
+def test_an_earlier_run_is_kept_unless_overwrite(tmp_path, mesh_file, encoder):
+    out = tmp_path / "run"
+    stylize(run_config(mesh_file, out, 1), encoder=encoder)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(ConfigError, match=r"already holds a stylize run .* --resume .* --overwrite"):
+        stylize(run_config(mesh_file, out, 1, seed=1), encoder=encoder)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    with pytest.raises(EncoderError):  # a failed start keeps the earlier run too
+        stylize(run_config(mesh_file, out, 1, overwrite=True, clip=EncoderConfig(encoder="NoSuchNet")))
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    no_turntable = dataclasses.replace(run_config(mesh_file, out, 1, seed=1, overwrite=True),
+                                       output=OutputConfig(turntable_frames=0, progress=False))
+    stylize(no_turntable, encoder=encoder)
+    assert not (out / "turntable.gif").exists()  # no stale file of the earlier run
+    assert (out / "mesh.ply").read_bytes() != before["mesh.ply"]
 
 
 def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encoder):

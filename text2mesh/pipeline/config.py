@@ -142,6 +142,8 @@ class StylizeConfig:
     """Target image file (with or instead of the text; losses are summed)."""
     out: str | None = None
     """Output directory; default: outputs/<mesh name> (with --resume: the resumed directory)."""
+    overwrite: bool = False
+    """Replace the outputs of an earlier run in --out (without it such a directory is refused)."""
     resume: str | None = None
     """Continue the run saved in this directory with its settings; --iterations N extends it, --out and --device may change."""
     device: str = "auto"

@@ -33,6 +33,7 @@ __all__ = [
     "FILE_NAMES",
     "Checkpoint",
     "claim_directory",
+    "earlier_outputs",
     "release_directory",
     "write_json",
     "write_log",
@@ -93,6 +94,12 @@ def claim_directory(directory: str | os.PathLike) -> list[Path]:
         reason = error.strerror or type(error).__name__
         raise ConfigError(f"--out {directory} is not writable ({reason}); choose another --out") from None
     return created
+
+
+def earlier_outputs(directory: str | os.PathLike) -> list[Path]:
+    """The files of :data:`FILE_NAMES` that already exist in ``directory``."""
+    path = Path(directory).expanduser()
+    return [path / name for name in FILE_NAMES.values() if (path / name).is_file()]
 
 
 def release_directory(created: list[Path]) -> None:

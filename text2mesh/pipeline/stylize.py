@@ -81,7 +81,7 @@ class _StopRequest:
             signal.signal(sig, handler)
 
 
-def _resolve(config: StylizeConfig) -> StylizeConfig:
+def _resolve(config: StylizeConfig, given: set[str] | None = None) -> StylizeConfig:
     """Merge --resume: the saved settings win, except where the output goes and on which device."""
     if config.resume is None:
         if not config.mesh:
@@ -94,14 +94,17 @@ def _resolve(config: StylizeConfig) -> StylizeConfig:
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
     if config.prompt is not None and config.prompt != saved.prompt:
         raise ConfigError(f"--resume {config.resume} targets {saved.prompt!r}; drop the PROMPT to resume")
-    given, defaults, kept = leaf_values(config), leaf_values(StylizeConfig()), leaf_values(saved)
-    for name, (flag, value) in given.items():
-        # a flag set on the command line (not its default) that would change the saved run
-        if name not in _RESUME_MAY_SET and value != defaults[name][1] and value != kept[name][1]:
+    values, kept = leaf_values(config), leaf_values(saved)
+    if given is None:
+        defaults = leaf_values(StylizeConfig())
+        given = {name for name, (_, value) in values.items() if value != defaults[name][1]}
+    for name in sorted(given - _RESUME_MAY_SET):
+        flag, value = values[name]
+        if value != kept[name][1]:
             raise ConfigError(f"--resume keeps the run's settings: {flag} {_shown(value)} would change its "
                               f"{_shown(kept[name][1])}; drop {flag} or start a new run")
     iterations = saved.optimizer.iterations
-    if config.optimizer.iterations != defaults["iterations"][1]:
+    if "iterations" in given:
         iterations = config.optimizer.iterations  # a longer schedule extends the run; StepLR does not depend on it
         if iterations < checkpoint.iteration:
             raise ConfigError(f"--iterations {iterations} is fewer than the {checkpoint.iteration} iterations "
@@ -112,7 +115,7 @@ def _resolve(config: StylizeConfig) -> StylizeConfig:
                                device=config.device, output=output, optimizer=optimizer)
 
 
-_RESUME_MAY_SET = {"mesh", "prompt", "out", "resume", "device", "progress", "iterations"}
+_RESUME_MAY_SET = {"mesh", "prompt", "out", "resume", "device", "progress", "iterations", "overwrite"}
 """Settings a resumed run takes from the command line; the others must match the saved run."""
 
 
@@ -179,13 +182,16 @@ def _save_state(model, optimizer, scheduler, generator, scene, settings, log, it
     return files + [out_dir / outputs.FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
 
 
-def stylize(config: StylizeConfig, *, encoder=None) -> StylizeResult:
+def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = None) -> StylizeResult:
     """Stylize ``config.mesh`` toward ``config.prompt`` and/or ``config.image``; write ``config.out``.
 
     Args:
         config: the run's settings (see :class:`StylizeConfig`).
         encoder: an already loaded encoder to use instead of loading ``config.clip`` (e.g. for
             several runs in one process); it must match ``config.clip``'s intent.
+        given: names of the settings set explicitly (the CLI passes the flags on its command
+            line). With ``config.resume`` these extend (``iterations``) or must match the saved
+            run. None: the settings that differ from their defaults.
 
     Returns:
         :class:`StylizeResult`; ``completed`` is False when SIGINT/SIGTERM stopped the run, after
@@ -195,15 +201,22 @@ def stylize(config: StylizeConfig, *, encoder=None) -> StylizeResult:
         Text2MeshError: invalid settings, unreadable mesh or image, unknown or missing encoder,
             unwritable output directory. Nothing is written then.
     """
-    config = _resolve(config)
+    config = _resolve(config, given)
     validate_config(config)
     device = resolve_device(config.device)
+    continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
+    earlier = [] if continuing else outputs.earlier_outputs(config.out)
+    if earlier and not config.overwrite:
+        raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
+                          f"--out, continue it with --resume {config.out}, or replace it with --overwrite")
     created = outputs.claim_directory(config.out)
     try:
         state = _start(config, device, encoder)
     except BaseException:
         outputs.release_directory(created)  # a failed start leaves nothing behind
         raise
+    for path in earlier:  # only now: a failed start keeps the earlier run intact
+        path.unlink(missing_ok=True)
     return _run(config, state)
 
 
