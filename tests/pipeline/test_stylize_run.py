@@ -238,3 +238,10 @@ def test_image_only_target_uses_the_front_view(tmp_path, mesh_file, encoder):
     assert stylize(config, encoder=encoder).anchor == DEFAULT_IMAGE_ANCHOR
     settings = json.loads((tmp_path / "front" / "config.json").read_text())
     assert settings["resolved"]["anchor_source"] == "default front view"
+
+
+def test_learning_rate_decays_by_its_factor_every_step(tmp_path, mesh_file, encoder):
+    config = run_config(mesh_file, tmp_path / "decay", 5)
+    config = dataclasses.replace(config, optimizer=dataclasses.replace(config.optimizer, lr_step=2, lr_decay=0.5))
+    out = stylize(config, encoder=encoder).out_dir
+    assert [r["lr"] for r in read_log(out / "log.jsonl")] == pytest.approx([5e-3, 5e-3, 2.5e-3, 2.5e-3, 1.25e-3])

@@ -139,7 +139,10 @@ def test_term_layout_and_ablations():
     assert plain.full.shape == (1, 3, 16) and torch.equal(plain.full, plain.local)
 
     no_crop = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=False)), gen())
+    cropped = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=True)), gen())
     assert no_crop.full.shape == no_crop.local.shape == (1, 3, 16)
+    assert torch.equal(no_crop.full, cropped.full)  # the global term is drawn first, the same
+    assert not torch.allclose(no_crop.local, cropped.local, atol=1e-4)  # the flag reaches the local term
 
     no_displ = embed_terms(model, scene, small_config(augmentation=AugmentConfig(displ_loss=False)), gen())
     assert no_displ.displ is None
