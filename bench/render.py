@@ -66,7 +66,8 @@ def _sphere(faces: int):
     from text2mesh.io.procedural import uv_sphere
 
     rings = max(3, round(0.5 + math.sqrt(faces / 4 + 0.25)))  # a uv sphere has 4 r (r - 1) faces
-    return uv_sphere(rings=rings, segments=2 * rings)
+    vertices, faces = uv_sphere(rings=rings, segments=2 * rings)
+    return vertices * 2, faces  # radius 1: the stylize frame, where a mesh fills the view
 
 
 def _agreement(ours, oracle, distance: float) -> dict:
@@ -138,9 +139,9 @@ def _one(args) -> None:
 
     torch.set_num_threads(args.threads)
     if args.mesh_file:
-        from text2mesh.io import load_mesh
+        from text2mesh.io import fit_unit_sphere, load_mesh
 
-        mesh = load_mesh(args.mesh_file)
+        mesh = fit_unit_sphere(load_mesh(args.mesh_file))  # framed as the stylize loop renders it
         result = {"mesh": Path(args.mesh_file).name, **measure(mesh.vertices, mesh.faces, args.views, args.size,
                                                                   args.repeats)}
     else:

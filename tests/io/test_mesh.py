@@ -8,7 +8,7 @@ from hypothesis.extra import numpy as hnp
 
 from tests.common import procedural
 from text2mesh.errors import MeshError
-from text2mesh.io import Mesh, Normalization, mesh_from_arrays, vertex_normals
+from text2mesh.io import Mesh, Normalization, fit_unit_sphere, mesh_from_arrays, vertex_normals
 
 
 def test_normalization_into_unit_box_and_back():
@@ -124,3 +124,21 @@ def test_unnormalized_coordinates_beyond_float32_raise():
     vertices, faces = procedural.cube()
     with pytest.raises(MeshError, match="float32"):
         mesh_from_arrays(vertices.astype(np.float64) * 1e300, faces, normalize=False)
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_fit_unit_sphere_frames_about_the_centroid_and_maps_back(normalize):
+    vertices, faces = procedural.torus(rings=16, segments=8)
+    file_vertices = vertices * np.float32([3, 1, 2]) + np.float32([5, -2, 1])
+    mesh = mesh_from_arrays(file_vertices, faces, normalize=normalize)
+    framed = fit_unit_sphere(mesh)
+    radii = np.linalg.norm(framed.vertices, axis=1)
+    assert radii.max() == pytest.approx(1.0, abs=1e-6)
+    np.testing.assert_allclose(framed.vertices.mean(0), 0, atol=1e-6)
+    np.testing.assert_allclose(framed.normalization.to_original(framed.vertices), file_vertices, atol=2e-5)
+    np.testing.assert_array_equal(framed.faces, mesh.faces)
+    np.testing.assert_array_equal(framed.normals, mesh.normals)  # a uniform scaling keeps directions
+    np.testing.assert_array_equal(framed.vertex_map, mesh.vertex_map)
+    again = fit_unit_sphere(framed)
+    np.testing.assert_allclose(again.vertices, framed.vertices, atol=1e-6)
+

@@ -12,7 +12,7 @@ from PIL import Image
 from tests.common import procedural
 from tests.pipeline.test_stylize_step import SIZE, tiny_encoder
 from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
-from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
+from text2mesh.io import fit_unit_sphere, load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline.config import (EncoderConfig, FieldConfig, OptimConfig, OutputConfig, StylizeConfig,
                                        ViewConfig, config_from_dict)
 from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
@@ -64,11 +64,15 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
     assert stylized.faces.shape == original.faces.shape and stylized.colors is not None
     offset = np.abs(stylized.vertices - original.vertices).max()
-    assert 0 < offset <= 0.1 * load_mesh(mesh_file).normalization.scale + 1e-4
+    assert 0 < offset <= 0.1 * fit_unit_sphere(load_mesh(mesh_file)).normalization.scale + 1e-4
     saved = load_checkpoint(out)
     assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
-    style = apply_style(out / "field.pt", load_mesh(mesh_file))
+    box = load_mesh(mesh_file)
+    style = apply_style(out / "field.pt", box)
     np.testing.assert_allclose(style.colors.numpy(), stylized.colors[:, :3], atol=1 / 255 + 1e-6)
+    # the re-applied displacement is in the given mesh's units and rebuilds the saved geometry
+    rebuilt = box.normalization.to_original(box.vertices + style.displacement.numpy()[:, None] * box.normals)
+    np.testing.assert_allclose(rebuilt, stylized.vertices, atol=1e-4)
     with Image.open(out / "turntable.gif") as gif:
         assert gif.n_frames == 3
     with Image.open(out / "render.png") as png:
@@ -223,7 +227,7 @@ def test_anchor_is_searched_when_not_given(tmp_path, mesh_file, encoder):
 
     config = run_config(mesh_file, tmp_path / "searched", 1, views=ViewConfig(n_views=2, render_size=SIZE))
     result = stylize(config, encoder=encoder)
-    expected = search_anchor(load_mesh(mesh_file), "a red sphere", encoder, AnchorConfig())
+    expected = search_anchor(fit_unit_sphere(load_mesh(mesh_file)), "a red sphere", encoder, AnchorConfig())
     assert result.anchor == pytest.approx((expected.azimuth, expected.elevation))
     settings = json.loads((tmp_path / "searched" / "config.json").read_text())
     assert settings["views"]["anchor"] == pytest.approx([expected.azimuth, expected.elevation])
@@ -245,3 +249,20 @@ def test_learning_rate_decays_by_its_factor_every_step(tmp_path, mesh_file, enco
     config = dataclasses.replace(config, optimizer=dataclasses.replace(config.optimizer, lr_step=2, lr_decay=0.5))
     out = stylize(config, encoder=encoder).out_dir
     assert [r["lr"] for r in read_log(out / "log.jsonl")] == pytest.approx([5e-3, 5e-3, 2.5e-3, 2.5e-3, 1.25e-3])
+
+
+def test_sphere_frame_fills_the_view_and_bounds_displacement_by_its_radius(tmp_path, mesh_file, encoder):
+    box, sphere = load_mesh(mesh_file), fit_unit_sphere(load_mesh(mesh_file))
+    coverage, offsets = {}, {}
+    for frame in ("box", "sphere"):
+        out = stylize(run_config(mesh_file, tmp_path / frame, 3, frame=frame), encoder=encoder).out_dir
+        with Image.open(out / "render.png") as png:
+            pixels = np.asarray(png.convert("RGB"), dtype=np.float64) / 255
+        coverage[frame] = float((pixels < 0.98).any(-1).mean())
+        stylized = load_mesh(out / "mesh.ply", normalize=False)
+        offsets[frame] = np.abs(stylized.vertices - load_mesh(mesh_file, normalize=False).vertices).max()
+    assert coverage["sphere"] > 3 * coverage["box"]  # the bounding sphere just fills the view
+    assert 0 < offsets["box"] <= 0.1 * box.normalization.scale + 1e-4
+    assert 0 < offsets["sphere"] <= 0.1 * sphere.normalization.scale + 1e-4
+    with pytest.raises(ConfigError, match="--frame must be one of sphere, box"):
+        stylize(run_config(mesh_file, tmp_path / "bad", 1, frame="cube"), encoder=encoder)

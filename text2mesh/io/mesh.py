@@ -11,7 +11,7 @@ from text2mesh.io.colors import colors_as_float
 from text2mesh.io.raw import RawMesh, polygons_from_rows
 from text2mesh.io.repair import RepairReport, repair
 
-__all__ = ["Normalization", "Mesh", "mesh_from_arrays", "vertex_normals", "build_mesh", "as_numpy"]
+__all__ = ["Normalization", "Mesh", "mesh_from_arrays", "fit_unit_sphere", "vertex_normals", "build_mesh", "as_numpy"]
 
 DEFAULT_MAX_FACES = 2_000_000
 
@@ -188,3 +188,25 @@ def mesh_from_arrays(vertices, faces, *, normalize: bool = True, colors=None,
     sizes, corners = polygons_from_rows(f)
     raw = RawMesh(v.astype(np.float64), sizes, corners, color_array)
     return build_mesh(raw, "<arrays>", max_faces=max_faces, normalize=normalize)
+
+
+def fit_unit_sphere(mesh: Mesh) -> Mesh:
+    """The same mesh moved into the unit sphere about its vertex centroid.
+
+    This is the frame the Text2Mesh reference implementation stylizes in: with the paper's camera
+    (distance 2, field of view pi/3) the bounding sphere just fills the view, and the paper's
+    Fourier sigma and 0.1 displacement bound are relative to it. ``normalization`` is composed so
+    that exports still return to the file's frame; normals do not change (a uniform scaling).
+
+    Args:
+        mesh: a loaded mesh (normalized or not).
+
+    Returns:
+        A new :class:`Mesh` with the same faces, normals, colours and vertex order.
+    """
+    original = mesh.normalization.to_original(mesh.vertices)
+    center = original.mean(axis=0) if len(original) else np.zeros(3)
+    radius = float(np.linalg.norm(original - center, axis=1).max()) if len(original) else 0.0
+    normalization = Normalization(center=center, scale=radius if radius > 0 else 1.0)
+    vertices = normalization.to_normalized(original).astype(np.float32)
+    return Mesh(vertices, mesh.faces, mesh.normals, normalization, mesh.vertex_map, mesh.report, mesh.colors)

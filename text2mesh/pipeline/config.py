@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 from text2mesh.errors import ConfigError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
 
+FRAMES = ("sphere", "box")
+"""The frames a mesh can be stylized in (see ``StylizeConfig.frame``)."""
+
 __all__ = [
     "FieldConfig",
     "ViewConfig",
@@ -136,6 +139,8 @@ class StylizeConfig:
     """Input mesh file (.obj, .ply, .off, .stl, .glb, ...)."""
     max_faces: int = DEFAULT_MAX_FACES
     """Refuse meshes with more triangles than this."""
+    frame: str = field(default="sphere", metadata={"choices": FRAMES})
+    """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a quarter of the view."""
     prompt: str | None = None
     """Target text."""
     image: str | None = None
@@ -168,6 +173,8 @@ def validate_config(config: StylizeConfig) -> None:
     if config.prompt is None and config.image is None:
         raise ConfigError("no target: give a PROMPT and/or --image FILE")
     _positive("--max-faces", config.max_faces)
+    if config.frame not in FRAMES:
+        raise ConfigError(f"--frame must be one of {', '.join(FRAMES)}, got {config.frame!r}")
     net = config.network
     for name in ("n_frequencies", "width", "depth", "branch_depth"):
         _positive(f"--{name.replace('_', '-')}", getattr(net, name))

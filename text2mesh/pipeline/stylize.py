@@ -25,6 +25,7 @@ import torch
 
 from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
+from text2mesh.io import fit_unit_sphere
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config
 from text2mesh.pipeline.field import FieldOutput, build_field
@@ -312,8 +313,9 @@ def apply_style(checkpoint_path, mesh) -> FieldOutput:
         mesh: a normalized :class:`~text2mesh.io.Mesh`.
 
     Returns:
-        FieldOutput with colors [V, 3] and displacement [V] for ``mesh``'s vertices; add
-        ``displacement[:, None] * mesh.normals`` to the vertices for the stylized shape.
+        FieldOutput with colors [V, 3] and displacement [V] (in the units of ``mesh.vertices``)
+        for ``mesh``'s vertices; add ``displacement[:, None] * mesh.normals`` to the vertices
+        for the stylized shape.
 
     Raises:
         ConfigError: unreadable checkpoint, or a per-vertex style (``--no-field``) on another mesh.
@@ -322,8 +324,11 @@ def apply_style(checkpoint_path, mesh) -> FieldOutput:
     settings = config_from_dict(saved.config)
     model = build_field(settings.network, saved.n_vertices, settings.optimizer.seed)
     model.load_state_dict(saved.model)
+    framed = fit_unit_sphere(mesh) if settings.frame == "sphere" else mesh  # the frame the style was learnt in
     with torch.no_grad():
-        result = model(torch.as_tensor(np.asarray(mesh.vertices), dtype=torch.float32))
+        result = model(torch.as_tensor(np.asarray(framed.vertices), dtype=torch.float32))
     if not math.isfinite(float(result.colors.sum())):
         raise ConfigError(f"{checkpoint_path}: the saved style produced non-finite values")
+    # displacements in the units of ``mesh.vertices``
+    result.displacement = result.displacement * (framed.normalization.scale / mesh.normalization.scale)
     return result

@@ -115,11 +115,13 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
     from text2mesh.encoders import load_encoder
-    from text2mesh.io import load_mesh
+    from text2mesh.io import fit_unit_sphere, load_mesh
 
     from text2mesh.encoders.images import read_image_file
 
     mesh = load_mesh(config.mesh, max_faces=config.max_faces)
+    if config.frame == "sphere":
+        mesh = fit_unit_sphere(mesh)
     if config.image is not None:
         read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
