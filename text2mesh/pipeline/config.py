@@ -140,7 +140,7 @@ class StylizeConfig:
     max_faces: int = DEFAULT_MAX_FACES
     """Refuse meshes with more triangles than this."""
     frame: str = field(default="sphere", metadata={"choices": FRAMES})
-    """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a quarter of the view."""
+    """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
     prompt: str | None = None
     """Target text."""
     image: str | None = None
