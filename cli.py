@@ -15,6 +15,7 @@ import sys
 
 from text2mesh.errors import Text2MeshError
 
+
 def _add_max_faces(parser) -> None:
     from text2mesh.io.mesh import DEFAULT_MAX_FACES
 

@@ -66,8 +66,8 @@ def _sphere(faces: int):
     from text2mesh.io.procedural import uv_sphere
 
     rings = max(3, round(0.5 + math.sqrt(faces / 4 + 0.25)))  # a uv sphere has 4 r (r - 1) faces
-    vertices, faces = uv_sphere(rings=rings, segments=2 * rings)
-    return vertices * 2, faces  # radius 1: the stylize frame, where a mesh fills the view
+    vertices, triangles = uv_sphere(rings=rings, segments=2 * rings)
+    return vertices * 2, triangles  # radius 1: the stylize frame, where a mesh fills the view
 
 
 def _agreement(ours, oracle, distance: float) -> dict:

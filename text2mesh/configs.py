@@ -22,7 +22,10 @@ import textwrap
 import types
 import typing
 
-__all__ = ["field_docs", "add_config_arguments", "config_from_args", "config_to_dict", "leaf_values", "flag_name", "given_fields"]
+__all__ = [
+    "field_docs", "add_config_arguments", "config_from_args", "config_to_dict", "leaf_values", "flag_name",
+    "given_fields",
+]
 
 
 @functools.cache

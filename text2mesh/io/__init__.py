@@ -7,6 +7,6 @@ from text2mesh.io.statistics import MeshStatistics, mesh_statistics
 from text2mesh.io.subdivide import subdivide_barycentric, subdivide_to_edge_length
 
 __all__ = [
-    "Mesh", "Normalization", "RepairReport", "MeshStatistics", "atomic_write", "fit_unit_sphere", "load_mesh", "mesh_from_arrays", "save_mesh",
-    "vertex_normals", "mesh_statistics", "subdivide_barycentric", "subdivide_to_edge_length",
+    "Mesh", "Normalization", "RepairReport", "MeshStatistics", "atomic_write", "fit_unit_sphere", "load_mesh",
+    "mesh_from_arrays", "save_mesh", "vertex_normals", "mesh_statistics", "subdivide_barycentric", "subdivide_to_edge_length",
 ]

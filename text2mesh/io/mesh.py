@@ -11,7 +11,9 @@ from text2mesh.io.colors import colors_as_float
 from text2mesh.io.raw import RawMesh, polygons_from_rows
 from text2mesh.io.repair import RepairReport, repair
 
-__all__ = ["Normalization", "Mesh", "mesh_from_arrays", "fit_unit_sphere", "vertex_normals", "build_mesh", "as_numpy"]
+__all__ = [
+    "Normalization", "Mesh", "mesh_from_arrays", "fit_unit_sphere", "vertex_normals", "build_mesh", "as_numpy",
+]
 
 DEFAULT_MAX_FACES = 2_000_000
 
@@ -205,8 +207,8 @@ def fit_unit_sphere(mesh: Mesh) -> Mesh:
         A new :class:`Mesh` with the same faces, normals, colours and vertex order.
     """
     original = mesh.normalization.to_original(mesh.vertices)
-    center = original.mean(axis=0) if len(original) else np.zeros(3)
-    radius = float(np.linalg.norm(original - center, axis=1).max()) if len(original) else 0.0
+    center = original.mean(axis=0)  # a repaired mesh always has vertices
+    radius = float(np.linalg.norm(original - center, axis=1).max())
     normalization = Normalization(center=center, scale=radius if radius > 0 else 1.0)
     vertices = normalization.to_normalized(original).astype(np.float32)
     return Mesh(vertices, mesh.faces, mesh.normals, normalization, mesh.vertex_map, mesh.report, mesh.colors)

@@ -82,13 +82,17 @@ class _StopRequest:
             signal.signal(sig, handler)
 
 
-def _resolve(config: StylizeConfig, given: set[str] | None = None) -> StylizeConfig:
-    """Merge --resume: the saved settings win, except where the output goes and on which device."""
+def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[StylizeConfig, outputs.Checkpoint | None]:
+    """Merge --resume: the saved settings win, except where the output goes and on which device.
+
+    Returns:
+        The run's settings and the checkpoint it resumes from (None for a new run).
+    """
     if config.resume is None:
         if not config.mesh:
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
         out = config.out or str(Path("outputs") / Path(config.mesh).stem)
-        return dataclasses.replace(config, mesh=str(Path(config.mesh).expanduser().absolute()), out=out)
+        return dataclasses.replace(config, mesh=str(Path(config.mesh).expanduser().absolute()), out=out), None
     checkpoint = outputs.load_checkpoint(config.resume)
     saved = config_from_dict(checkpoint.config)
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
@@ -112,8 +116,9 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> StylizeCon
                               f"{config.resume} has done; give at least {checkpoint.iteration}")
     output = dataclasses.replace(saved.output, progress=config.output.progress)
     optimizer = dataclasses.replace(saved.optimizer, iterations=iterations)
-    return dataclasses.replace(saved, out=config.out or config.resume, resume=config.resume,
-                               device=config.device, output=output, optimizer=optimizer)
+    resolved = dataclasses.replace(saved, out=config.out or config.resume, resume=config.resume,
+                                   device=config.device, output=output, optimizer=optimizer)
+    return resolved, checkpoint
 
 
 _RESUME_MAY_SET = {"mesh", "prompt", "out", "resume", "device", "progress", "iterations", "overwrite"}
@@ -202,7 +207,7 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
         Text2MeshError: invalid settings, unreadable mesh or image, unknown or missing encoder,
             unwritable output directory. Nothing is written then.
     """
-    config = _resolve(config, given)
+    config, checkpoint = _resolve(config, given)
     validate_config(config)
     device = resolve_device(config.device)
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
@@ -212,7 +217,7 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
                           f"--out, continue it with --resume {config.out}, or replace it with --overwrite")
     created = outputs.claim_directory(config.out)
     try:
-        state = _start(config, device, encoder)
+        state = _start(config, device, encoder, checkpoint)
     except BaseException:
         outputs.release_directory(created)  # a failed start leaves nothing behind
         raise
@@ -233,7 +238,7 @@ class _RunState:
     start: int
 
 
-def _start(config: StylizeConfig, device: torch.device, encoder) -> _RunState:
+def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.Checkpoint | None) -> _RunState:
     """Everything that can fail on user input, before anything is written."""
     scene = prepare_scene(config, device, encoder)
     model = build_field(config.network, len(scene.mesh.vertices), config.optimizer.seed).to(device)
@@ -242,8 +247,7 @@ def _start(config: StylizeConfig, device: torch.device, encoder) -> _RunState:
     generator = torch.Generator().manual_seed(config.optimizer.seed)
     settings = _resolved_settings(config, scene, device)
     state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0)
-    if config.resume is not None:
-        saved = outputs.load_checkpoint(config.resume)
+    if saved is not None:
         if saved.n_vertices != len(scene.mesh.vertices):
             raise ConfigError(f"--resume {config.resume}: the mesh now has {len(scene.mesh.vertices)} vertices, "
                               f"the run had {saved.n_vertices}; start a new run")
