@@ -49,6 +49,17 @@ def test_load_returns_open_clip_clip_in_eval_mode(demo):
     assert len(info["mean"]) == len(info["std"]) == 3 and min(info["std"]) > 0
 
 
+def test_image_embedding_does_not_depend_on_the_rest_of_the_batch(demo):
+    """Inference normalises with stored statistics: a BatchNorm left in training mode would make
+    every view's embedding depend on the other views of the stylize loop's batch."""
+    model, info = demo
+    images = torch.rand(4, 3, info["image_size"], info["image_size"], generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        together = model.encode_image(images)
+        alone = torch.cat([model.encode_image(image[None]) for image in images])
+    torch.testing.assert_close(together, alone, atol=1e-5, rtol=1e-4)
+
+
 def test_outputs_match_open_clip_built_from_the_same_files(demo, tmp_path):
     """Oracle: open_clip's own factory, given the config as a model config and the raw tensors."""
     model, info = demo
@@ -118,7 +129,7 @@ def test_broken_config(copied):
 def test_config_that_does_not_fit_the_weights(copied):
     path = copied / CONFIG_FILE
     config = json.loads(path.read_text())
-    config["model_cfg"]["vision_cfg"]["width"] = 96
+    config["model_cfg"]["vision_cfg"]["width"] += 8  # still buildable, as a ViT or as a ResNet
     path.write_text(json.dumps(config))
     with pytest.raises(EncoderError, match="do not fit"):
         load_demo_model(directory=copied)

@@ -18,8 +18,7 @@ Use it with `--encoder demo`.
 
 ## Architecture
 
-- Vision: ViT, {vision[image_size]}x{vision[image_size]} input, patch {vision[patch_size]},
-  width {vision[width]}, {vision[layers]} layers, head width {vision[head_width]}.
+{vision_line}
 - Text: transformer, context length {text[context_length]}, width {text[width]}, {text[layers]} layers,
   {text[heads]} heads, CLIP's BPE tokenizer (`open_clip.tokenize`, vocabulary {text[vocab_size]}).
 - Joint embedding dimension {embed_dim}; input normalisation is CLIP's mean/std.
@@ -76,11 +75,24 @@ and, with the defaults, finishes in under an hour on two CPU cores.
 """
 
 
+def _vision_line(vision: dict) -> str:
+    """The card's line on the image tower: open_clip builds a ModifiedResNet when ``layers`` is a list."""
+    size = f"{vision['image_size']}x{vision['image_size']} input"
+    if isinstance(vision["layers"], (list, tuple)):
+        stages = ", ".join(str(n) for n in vision["layers"])
+        return (f"- Vision: convolutional, open_clip's ModifiedResNet (CLIP's RN50 design: three-convolution\n"
+                f"  stem, bottleneck stages, attention pooling), {size}, blocks per stage ({stages}),\n"
+                f"  width {vision['width']}, attention-pool head width {vision['head_width']}.")
+    return (f"- Vision: ViT, {size}, patch {vision['patch_size']},\n"
+            f"  width {vision['width']}, {vision['layers']} layers, head width {vision['head_width']}.")
+
+
 def write_model_card(path: Path, config: dict) -> None:
     """Write ``MODEL_CARD.md`` for the model described by ``config`` (the ``config.json`` dict)."""
     model_cfg = config["model_cfg"]
     text = _TEMPLATE.format(
-        vision=model_cfg["vision_cfg"], text=model_cfg["text_cfg"], embed_dim=model_cfg["embed_dim"],
+        vision_line=_vision_line(model_cfg["vision_cfg"]), text=model_cfg["text_cfg"],
+        embed_dim=model_cfg["embed_dim"],
         weights=config["weights"], megabytes=config["weights"]["bytes"] / 2**20,
         colours=", ".join(COLOURS), patterns=", ".join(PATTERNS), objects=", ".join(OBJECTS),
         training=config["training"], accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))

@@ -1,0 +1,32 @@
+"""The demo encoder's model card, written by the training script from config.json."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY
+from text2mesh.encoders.demo.card import write_model_card
+
+
+def _shipped_config() -> dict:
+    return json.loads((DEMO_DIRECTORY / CONFIG_FILE).read_text())
+
+
+def test_shipped_card_is_what_the_shipped_config_writes(tmp_path):
+    """The card next to the weights says what config.json says (no hand edits that drift)."""
+    write_model_card(tmp_path / "MODEL_CARD.md", _shipped_config())
+    assert (tmp_path / "MODEL_CARD.md").read_text() == (DEMO_DIRECTORY / "MODEL_CARD.md").read_text()
+
+
+def test_card_names_the_image_tower_of_the_config(tmp_path):
+    config = _shipped_config()
+    resnet = copy.deepcopy(config)
+    resnet["model_cfg"]["vision_cfg"] = {"image_size": 64, "layers": [1, 2, 1, 1], "width": 24, "head_width": 32}
+    write_model_card(tmp_path / "vit.md", config)
+    write_model_card(tmp_path / "resnet.md", resnet)
+    vit_text, resnet_text = (tmp_path / "vit.md").read_text(), (tmp_path / "resnet.md").read_text()
+    assert "- Vision: ViT, 64x64 input, patch 8" in vit_text and "ModifiedResNet" not in vit_text
+    assert "ModifiedResNet" in resnet_text and "blocks per stage (1, 2, 1, 1)" in resnet_text
+    assert "ViT" not in resnet_text and "width 24" in resnet_text
+    assert not list(tmp_path.glob("*.partial"))
