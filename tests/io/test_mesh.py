@@ -141,4 +141,3 @@ def test_fit_unit_sphere_frames_about_the_centroid_and_maps_back(normalize):
     np.testing.assert_array_equal(framed.vertex_map, mesh.vertex_map)
     again = fit_unit_sphere(framed)
     np.testing.assert_allclose(again.vertices, framed.vertices, atol=1e-6)
-

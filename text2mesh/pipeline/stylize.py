@@ -25,11 +25,10 @@ import torch
 
 from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
-from text2mesh.io import fit_unit_sphere
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config
 from text2mesh.pipeline.field import FieldOutput, build_field
-from text2mesh.pipeline.stylize_step import (Scene, iteration_step, prepare_scene, resolve_device,
+from text2mesh.pipeline.stylize_step import (Scene, in_frame, iteration_step, prepare_scene, resolve_device,
                                              stylized_geometry)
 from text2mesh.pipeline.views import turntable_views
 
@@ -328,7 +327,7 @@ def apply_style(checkpoint_path, mesh) -> FieldOutput:
     settings = config_from_dict(saved.config)
     model = build_field(settings.network, saved.n_vertices, settings.optimizer.seed)
     model.load_state_dict(saved.model)
-    framed = fit_unit_sphere(mesh) if settings.frame == "sphere" else mesh  # the frame the style was learnt in
+    framed = in_frame(mesh, settings.frame)  # the frame the style was learnt in
     with torch.no_grad():
         result = model(torch.as_tensor(np.asarray(framed.vertices), dtype=torch.float32))
     if not math.isfinite(float(result.colors.sum())):

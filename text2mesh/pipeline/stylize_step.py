@@ -23,7 +23,7 @@ from text2mesh.pipeline.field import FieldOutput, displace
 from text2mesh.pipeline.losses import Similarities, stylize_loss
 from text2mesh.pipeline.views import sample_views
 
-__all__ = ["Scene", "TermEmbeddings", "Stopwatch", "prepare_scene", "resolve_device", "stylized_geometry",
+__all__ = ["Scene", "TermEmbeddings", "Stopwatch", "in_frame", "prepare_scene", "resolve_device", "stylized_geometry",
            "embed_terms", "iteration_step", "DEFAULT_IMAGE_ANCHOR"]
 
 DEFAULT_IMAGE_ANCHOR = (90.0, 0.0)
@@ -105,6 +105,14 @@ def _load_targets(encoder, prompt: str | None, image: str | None) -> torch.Tenso
     return torch.cat(targets).float()
 
 
+def in_frame(mesh, frame: str):
+    """``mesh`` (a normalized :class:`~text2mesh.io.Mesh`) in the stylize frame ``frame`` (see
+    ``StylizeConfig.frame``): fitted into the unit sphere for "sphere", unchanged for "box"."""
+    from text2mesh.io import fit_unit_sphere
+
+    return fit_unit_sphere(mesh) if frame == "sphere" else mesh
+
+
 def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
     """Load the mesh and the encoder, embed the targets and settle the anchor view.
 
@@ -115,13 +123,11 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
     from text2mesh.encoders import load_encoder
-    from text2mesh.io import fit_unit_sphere, load_mesh
+    from text2mesh.io import load_mesh
 
     from text2mesh.encoders.images import read_image_file
 
-    mesh = load_mesh(config.mesh, max_faces=config.max_faces)
-    if config.frame == "sphere":
-        mesh = fit_unit_sphere(mesh)
+    mesh = in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame)
     if config.image is not None:
         read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
