@@ -2,7 +2,8 @@
 
 Each style (see :mod:`.data`) is realised on its training mesh as per-vertex colours and normal
 displacements, then rendered from several views drawn like the stylize loop's (Text2Mesh camera:
-distance ~2, field of view pi/3, azimuth anywhere, elevation Gaussian around a low band) over
+distance ~2, field of view pi/3, azimuth anywhere, elevation Gaussian around a low band), in
+the stylize loop's frame (the mesh inside the unit sphere about its vertex centroid), over
 mostly white, sometimes gray or coloured backgrounds. Images are stored as uint8; the stylize
 loop's augmentations are applied later, per training batch.
 """
@@ -96,8 +97,12 @@ def render_styles(styles: list[Style], views: int, image_size: int, rng: np.rand
         faces = torch.from_numpy(faces.copy())
         normals = vertex_normals(base_vertices, faces.numpy())
         colours, displacement = vertex_fields(style, base_vertices, normals)
-        scale = rng.uniform(0.85, 1.1)
-        vertices = torch.from_numpy((base_vertices + normals * displacement[:, None]) * scale)
+        # the stylize loop's frame: the undisplaced mesh fitted into the unit sphere about its
+        # vertex centroid, so that it fills the view as it will there (see io.fit_unit_sphere)
+        centre = base_vertices.mean(axis=0)
+        radius = float(np.linalg.norm(base_vertices - centre, axis=1).max())
+        scale = rng.uniform(0.85, 1.1) / radius
+        vertices = torch.from_numpy(((base_vertices + normals * displacement[:, None] - centre) * scale).astype(np.float32))
         colour_tensor = None if colours is None else torch.from_numpy(colours)
         azimuth = torch.from_numpy(rng.uniform(0, 2 * math.pi, views))
         elevation = torch.from_numpy(np.clip(rng.normal(0.2, elevation_sigma, views), -1.3, 1.3))

@@ -32,7 +32,9 @@ __all__ = ["MODEL_CFG", "PREPROCESS", "main"]
 IMAGE_SIZE = 64
 MODEL_CFG = {
     "embed_dim": 128,
-    "vision_cfg": {"image_size": IMAGE_SIZE, "patch_size": 8, "width": 128, "layers": 4, "head_width": 32},
+    # A list of stages makes open_clip build its ModifiedResNet (CLIP's RN50 design): convolutions
+    # learn stripes, checks, spots and bump shading in fewer steps than a from-scratch ViT.
+    "vision_cfg": {"image_size": IMAGE_SIZE, "layers": [1, 1, 1, 1], "width": 24, "head_width": 32},
     "text_cfg": {"context_length": 32, "vocab_size": 49408, "width": 64, "heads": 4, "layers": 4},
     "quick_gelu": False,
 }
@@ -44,21 +46,26 @@ PREPROCESS = {"image_size": IMAGE_SIZE, "mean": [0.48145466, 0.4578275, 0.408210
 
 VALIDATION_SEED = 7_000_001
 HELD_OUT_SEED = 9_000_001
+AUGMENT = {"plain": 0.5, "local": 0.2}
+"""Fractions of training images left unwarped and given the local crop (the rest: the global warp).
+Half are augmented like the stylize loop's views, enough for it; more slows learning to read the
+patterns and bumps of whole renders, which is what the held-out accuracy measures."""
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m text2mesh.encoders.demo.train", description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, default=DEMO_DIRECTORY, help="folder for config, weights, model card")
     parser.add_argument("--cache", type=Path, default=Path("/tmp/text2mesh-demo-cache"), help="render cache folder")
-    parser.add_argument("--styles", type=int, default=5000, help="styles in the training set")
+    parser.add_argument("--styles", type=int, default=8000, help="styles in the training set")
     parser.add_argument("--views", type=int, default=4, help="renders per style")
-    parser.add_argument("--steps", type=int, default=2600, help="optimisation steps")
+    parser.add_argument("--steps", type=int, default=4800, help="optimisation steps")
     parser.add_argument("--stop-after", type=int, default=None,
                         help="stop after this many steps of the --steps schedule (default: all of them)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
-    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    # one thread: on a busy 2-core machine a second OpenMP thread makes the small ops slower
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--eval-every", type=int, default=500, help="steps between validation accuracies")
     parser.add_argument("--held-out", type=int, default=200, help="held-out images per zero-shot task")
     return parser
@@ -187,7 +194,7 @@ def train(args, log=print):
         styles = torch.stack([2 * pair, 2 * pair + 1], 1).reshape(-1)
         batch = styles * args.views + torch.randint(args.views, (len(styles),), generator=generator)
         images = images_all[batch].permute(0, 3, 1, 2).float() / 255
-        images = augment_batch(images, masks_all[batch], generator)
+        images = augment_batch(images, masks_all[batch], generator, **AUGMENT)
         choice = torch.randint(tokens.shape[1], (len(batch),), generator=generator)
         text = tokens[styles, choice]
         same = (styles[:, None] == styles[None]) | (text[:, None] == text[None]).all(-1)
