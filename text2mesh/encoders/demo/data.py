@@ -240,6 +240,18 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     return q * np.sign(np.diag(r))
 
 
+def _separated_points(points: np.ndarray, count: int, spacing: float, rng: np.random.Generator) -> np.ndarray:
+    """Up to ``count`` of ``points`` ``[V, 3]``, drawn in random order, no two closer than ``spacing``."""
+    chosen = []
+    for index in rng.permutation(len(points))[:40 * count]:
+        candidate = points[index]
+        if all(np.linalg.norm(candidate - other) >= spacing for other in chosen):
+            chosen.append(candidate)
+            if len(chosen) == count:
+                break
+    return np.array(chosen)
+
+
 def _pattern_mask(style: Style, points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Per-vertex weight ``[V]`` in [0, 1] of the second colour (soft-edged, like a field's)."""
     if style.pattern == "plain":
@@ -259,10 +271,10 @@ def _pattern_mask(style: Style, points: np.ndarray, rng: np.random.Generator) ->
         phase = rng.uniform(0, 2 * math.pi, 3)
         wave = np.prod(np.sin(2 * math.pi * periods * rotated + phase), axis=1)
         wave = np.sign(wave) * np.abs(wave) ** (1 / 3)
-    else:  # spotted: discs of the second colour around random surface points
-        radius = rng.uniform(0.07, 0.13)
-        count = int(rng.uniform(0.3, 0.45) * 3.5 / (math.pi * radius**2))  # shapes' areas are ~3-4
-        centres = points[rng.choice(len(points), size=max(count, 3), replace=False)]
+    else:  # spotted: separate round discs of the second colour (polka dots, never merged blobs)
+        radius = rng.uniform(0.06, 0.11)
+        count = max(int(rng.uniform(0.2, 0.32) * 3.5 / (math.pi * radius**2)), 3)  # shapes' areas are ~3-4
+        centres = _separated_points(points, count, 2.6 * radius, rng)
         nearest = np.min(np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=-1), axis=1)
         wave = (radius - nearest) / radius
     sharpness = rng.uniform(6.0, 20.0)
