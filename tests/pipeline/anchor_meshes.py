@@ -6,7 +6,7 @@ import numpy as np
 
 from tests.common import procedural
 from text2mesh.encoders.demo import data as demo_data
-from text2mesh.io import mesh_from_arrays
+from text2mesh.io import fit_unit_sphere, mesh_from_arrays
 
 GRAY = 0.5
 BLUE = (0.10, 0.24, 0.88)
@@ -29,7 +29,7 @@ def striped_on_one_side(side: np.ndarray, subdivisions: int = 4):
     """A gray sphere whose half facing ``side`` carries blue and yellow horizontal stripes.
 
     Returns:
-        (mesh, colors [V, 3] float32).
+        (mesh in the stylize frame (see :func:`text2mesh.io.fit_unit_sphere`), colors [V, 3] float32).
     """
     mesh = mesh_from_arrays(*procedural.icosphere(subdivisions))
     points = mesh.vertices.astype(np.float64)
@@ -38,16 +38,17 @@ def striped_on_one_side(side: np.ndarray, subdivisions: int = 4):
     stripe = (np.sin(2 * math.pi * 3.0 * points[:, 1]) > 0)[:, None]
     pattern = np.where(stripe, np.float64(BLUE), np.float64(YELLOW))
     colors = (1 - weight) * GRAY + weight * pattern
-    return mesh, colors.astype(np.float32)
+    return fit_unit_sphere(mesh), colors.astype(np.float32)
 
 
 def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 1):
     """A smooth sphere whose half facing ``side`` carries the demo world's bumps (its own notion of
-    "bumpy": :func:`text2mesh.encoders.demo.data.vertex_fields` of a bumpy style), the rest smooth."""
+    "bumpy": :func:`text2mesh.encoders.demo.data.vertex_fields` of a bumpy style), the rest smooth;
+    in the stylize frame."""
     vertices, faces = procedural.icosphere(subdivisions)
     normals = demo_data.vertex_normals(vertices, faces)
     _, displacement = demo_data.vertex_fields(demo_data.Style("sphere", "plain", (), True, seed), vertices, normals)
     unit = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
     weight = np.clip((unit @ side / np.linalg.norm(side) - 0.1) / 0.2, 0.0, 1.0)
     displaced = vertices + (weight * displacement)[:, None] * normals
-    return mesh_from_arrays(displaced.astype(np.float32), faces)
+    return fit_unit_sphere(mesh_from_arrays(displaced.astype(np.float32), faces))

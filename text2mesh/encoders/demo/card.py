@@ -41,10 +41,12 @@ Generated, never downloaded. Each style picks an object, a pattern, one or two c
 or bumpy geometry; it becomes per-vertex colours (with smooth random Fourier-feature colour noise,
 as a neural style field produces) and per-vertex displacements along the normals (random
 Fourier-feature bumps, at most 0.1 like the field's `0.1 tanh`). Meshes are rendered by the
-project's own torch rasterizer and spherical-harmonic shading with the Text2Mesh camera (field of
-view pi/3, distance about 2, random azimuth, Gaussian elevation) over mostly white, sometimes gray
-or coloured backgrounds; about 15% are plain gray displacement-only renders. During training the
-stylize loop's augmentations are applied (random perspective; 10%-area crops with perspective).
+project's own torch rasterizer and spherical-harmonic shading in the stylize loop's frame (the
+mesh inside the unit sphere about its vertex centroid) with the Text2Mesh camera (field of view
+pi/3, distance about 2, random azimuth, Gaussian elevation) over mostly white, sometimes gray or
+coloured backgrounds; about 15% are plain gray displacement-only renders. During training the
+stylize loop's augmentations are applied to half of the images (random perspective, or for a fifth
+of all images 10%-area crops with perspective), plus mild blur, noise and exposure jitter.
 Captions are drawn in several phrasings per style, with words sometimes left out.
 
 Recipe: {training[styles]} styles x {training[views]} views; {training[stopped_after]} AdamW steps
