@@ -123,7 +123,7 @@ def twin_style(style: Style, rng: np.random.Generator) -> Style:
         the same first colour (uncoloured and multicoloured styles always flip geometry).
     """
     seed = int(rng.integers(2**31))
-    if not style.colours or rng.random() < 0.5:
+    if not style.colours or rng.random() < 0.35:
         return Style(style.object, style.pattern, style.colours, not style.bumpy, seed)
     pattern = [p for p in PATTERNS if p != style.pattern][rng.integers(len(PATTERNS) - 1)]
     if pattern == "plain":
