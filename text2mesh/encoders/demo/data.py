@@ -329,6 +329,12 @@ def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tu
         return np.clip(0.5 + rng.uniform(0.25, 0.45) * noise, 0, 1).astype(np.float32), displacement.astype(np.float32)
     first = _jittered_colour(style.colours[0], rng)
     second = _jittered_colour(style.colours[-1], rng)
+    if style.pattern != "plain" and rng.random() < 0.3:
+        # A faint pattern: both colours washed towards one neutral gray, as a field a few steps
+        # from its uniform gray start looks, so that a pattern, like a colour, grows steadily
+        # from nothing and an optimiser starting uniform is led to the pattern named.
+        strength, neutral = rng.uniform(0.15, 0.5), rng.uniform(0.42, 0.58)
+        first, second = (neutral + strength * (colour - neutral) for colour in (first, second))
     mask = _pattern_mask(style, points, rng)[:, None]
     colours = first * (1 - mask) + second * mask
     # smooth field-like colour noise: mostly low amplitude, sometimes higher-frequency
