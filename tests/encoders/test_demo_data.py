@@ -8,6 +8,7 @@ import torch
 
 from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh, twin_style,
                                           vertex_fields, vertex_normals)
+from text2mesh.encoders.demo.data import _separated_points
 from text2mesh.encoders.demo.dataset import augment_batch, make_render_set
 
 
@@ -70,11 +71,41 @@ def test_vertex_fields_shapes_ranges_and_determinism():
     assert colours.shape == vertices.shape and colours.dtype == np.float32
     assert colours.min() >= 0 and colours.max() <= 1
     assert np.abs(displacement).max() <= 0.1 and np.abs(displacement).max() > 0.01
-    blue = colours[:, 2] > colours[:, :2].max(1) + 0.1
-    yellow = colours[:, :2].min(1) > colours[:, 2] + 0.1
-    assert 0.25 < blue.mean() < 0.75 and 0.25 < yellow.mean() < 0.75
+    contrast, blue = _blue_yellow_split(colours)
+    assert contrast > 0.15 and 0.25 < blue.mean() < 0.75  # two bands of about equal area
     smooth = vertex_fields(Style("sphere", "plain", (), False, seed=5), vertices, normals)
     assert smooth[0] is None and np.abs(smooth[1]).max() < 0.01
+
+
+def _blue_yellow_split(colours):
+    """Contrast (5th to 95th percentile) of blue minus yellow, and the vertices on the blue side."""
+    score = colours[:, 2] - colours[:, :2].mean(1)
+    low, high = np.percentile(score, [5, 95])
+    return high - low, score > (low + high) / 2
+
+
+def test_some_patterns_are_faint_most_are_not():
+    """A share of two-colour styles are washed towards gray (a field early in optimisation)."""
+    vertices, faces = training_mesh("sphere")
+    normals = vertex_normals(vertices, faces)
+    contrasts = np.array([_blue_yellow_split(vertex_fields(Style("sphere", "striped", ("blue", "yellow"), False, seed),
+                                                           vertices, normals)[0])[0] for seed in range(60)])
+    assert 0.1 < (contrasts < 0.6).mean() < 0.45
+    assert (contrasts > 0.9).mean() > 0.5
+
+
+def test_spots_are_separate_dots_covering_a_minority():
+    vertices, faces = training_mesh("vase")
+    normals = vertex_normals(vertices, faces)
+    for seed in range(5):
+        colours, _ = vertex_fields(Style("vase", "spotted", ("blue", "yellow"), False, seed), vertices, normals)
+        _, blue = _blue_yellow_split(colours)
+        assert 0.1 < (~blue).mean() < 0.4  # yellow dots on a blue ground
+    rng = np.random.default_rng(0)
+    points = _separated_points(vertices.astype(np.float64), 30, 0.2, rng)
+    assert 3 <= len(points) <= 30
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1) + np.eye(len(points))
+    assert distances.min() >= 0.2
 
 
 def test_vertex_fields_reject_mismatched_normals():
