@@ -99,7 +99,9 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
 
 # --- the demo encoder through the real CLI ------------------------------------------------------
 
-RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 250, 6
+# Stripes take longer to form than a colour: at 250 iterations one seed in three still has less
+# than a fifth of blue; at 400, four seeds of four give both colours a fifth or more.
+RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 400, 6
 
 
 def final_pixels(out: Path) -> np.ndarray:

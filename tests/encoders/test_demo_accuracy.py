@@ -25,25 +25,23 @@ def test_colour_accuracy_on_fresh_renders(fresh_accuracy):
     assert fresh_accuracy.colour >= 0.90
 
 
-# The shipped weights miss these two targets (measured on this set: pattern 0.46, smooth/bumpy
-# 0.71; see MODEL_CARD.md). strict: the marker must go once a retrained model meets them.
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="shipped demo weights: pattern accuracy 0.46 < 0.80 target")
+def test_geometry_accuracy_target(fresh_accuracy):
+    assert fresh_accuracy.geometry >= 0.85
+
+
+# The shipped weights miss this target (measured on this set: 0.62; checks are often read as
+# spots, see MODEL_CARD.md). strict: the marker must go once a retrained model meets it.
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="shipped demo weights: pattern accuracy 0.62 < 0.80 target")
 def test_pattern_accuracy_target(fresh_accuracy):
     assert fresh_accuracy.pattern >= 0.80
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="shipped demo weights: smooth/bumpy accuracy 0.71 < 0.85 target")
-def test_geometry_accuracy_target(fresh_accuracy):
-    assert fresh_accuracy.geometry >= 0.85
-
-
-@pytest.mark.slow
-def test_pattern_and_geometry_beat_chance(fresh_accuracy):
-    """What the shipped weights do reach, well above chance (0.25 for 4 patterns, 0.5 for 2 geometries)."""
-    assert fresh_accuracy.pattern >= 0.40
-    assert fresh_accuracy.geometry >= 0.65
+def test_pattern_accuracy_well_above_chance(fresh_accuracy):
+    """What the shipped weights do reach for patterns, well above chance (0.25 for 4 patterns)."""
+    assert fresh_accuracy.pattern >= 0.55
 
 
 def test_chance_level_for_an_untrained_model():

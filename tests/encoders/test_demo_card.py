@@ -21,9 +21,10 @@ def test_shipped_card_is_what_the_shipped_config_writes(tmp_path):
 
 def test_card_names_the_image_tower_of_the_config(tmp_path):
     config = _shipped_config()
-    resnet = copy.deepcopy(config)
+    vit, resnet = copy.deepcopy(config), copy.deepcopy(config)
+    vit["model_cfg"]["vision_cfg"] = {"image_size": 64, "layers": 4, "width": 128, "patch_size": 8, "head_width": 32}
     resnet["model_cfg"]["vision_cfg"] = {"image_size": 64, "layers": [1, 2, 1, 1], "width": 24, "head_width": 32}
-    write_model_card(tmp_path / "vit.md", config)
+    write_model_card(tmp_path / "vit.md", vit)
     write_model_card(tmp_path / "resnet.md", resnet)
     vit_text, resnet_text = (tmp_path / "vit.md").read_text(), (tmp_path / "resnet.md").read_text()
     assert "- Vision: ViT, 64x64 input, patch 8" in vit_text and "ModifiedResNet" not in vit_text

@@ -85,13 +85,20 @@ def _blue_yellow_split(colours):
 
 
 def test_some_patterns_are_faint_most_are_not():
-    """A share of two-colour styles are washed towards gray (a field early in optimisation)."""
+    """A share of two-colour styles are faint (a field whose pattern is still forming), of two kinds:
+    washed towards gray, or a nearly uniform blend that may sit close to one of the two colours."""
     vertices, faces = training_mesh("sphere")
     normals = vertex_normals(vertices, faces)
-    contrasts = np.array([_blue_yellow_split(vertex_fields(Style("sphere", "striped", ("blue", "yellow"), False, seed),
-                                                           vertices, normals)[0])[0] for seed in range(60)])
-    assert 0.1 < (contrasts < 0.6).mean() < 0.45
-    assert (contrasts > 0.9).mean() > 0.5
+    fields = [vertex_fields(Style("sphere", "striped", ("blue", "yellow"), False, seed), vertices, normals)[0]
+              for seed in range(60)]
+    contrasts = np.array([_blue_yellow_split(colours)[0] for colours in fields])
+    faint = contrasts < 0.6
+    assert 0.2 < faint.mean() < 0.55
+    assert (contrasts > 0.9).mean() > 0.4
+    mean_colours = np.array([colours.mean(0) for colours in fields])
+    spread = mean_colours.max(1) - mean_colours.min(1)
+    assert (faint & (spread > 0.45)).any()  # a faint pattern on a strongly blue or yellow ground
+    assert (faint & (spread < 0.2)).any()  # and one on a grayish ground
 
 
 def test_spots_are_separate_dots_covering_a_minority():

@@ -47,7 +47,11 @@ pi/3, distance about 2, random azimuth, Gaussian elevation) over mostly white, s
 coloured backgrounds; about 15% are plain gray displacement-only renders. During training the
 stylize loop's augmentations are applied to half of the images (random perspective, or for a fifth
 of all images 10%-area crops with perspective), plus mild blur, noise and exposure jitter.
-Captions are drawn in several phrasings per style, with words sometimes left out.
+Some colours are only faintly tinted, and two in five patterned styles are faint (both colours
+washed towards gray, or a blend of the two that varies only a little across the surface), as a
+field looks while it forms, so that an optimiser starting from a uniform field is led towards
+the colour and pattern named. Captions are drawn in several phrasings per style, with words
+sometimes left out.
 
 Recipe: {training[styles]} styles x {training[views]} views; {training[stopped_after]} AdamW steps
 of a {training[steps]}-step warmup + cosine schedule, {training[batch]} pairs per step (half of
@@ -58,7 +62,7 @@ on the machine that built these weights (which was shared with other jobs).
 ## Held-out zero-shot accuracy
 
 Measured on {accuracy[images]} freshly rendered images (new styles, seeds and views), choosing the
-best of a set of prompts:
+best of a set of prompts. The styles are drawn like the training data, faint ones included:
 
 | task | prompts | accuracy |
 |---|---|---|
@@ -66,6 +70,8 @@ best of a set of prompts:
 | pattern | "a plain {{a}} {{object}}" / "a {{a}} and {{b}} {{pattern}} {{object}}" | {accuracy[pattern]:.1%} |
 | smooth vs bumpy | "a smooth ..." / "a bumpy ..." | {accuracy[geometry]:.1%} |
 | smooth vs bumpy, gray renders only | "a smooth gray {{object}}" / "a bumpy gray {{object}}" | {accuracy[geometry_gray]:.1%} |
+
+Its weakest task is telling patterns apart: checks are often taken for spots.
 
 ## Retraining
 

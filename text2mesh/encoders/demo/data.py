@@ -329,13 +329,20 @@ def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tu
         return np.clip(0.5 + rng.uniform(0.25, 0.45) * noise, 0, 1).astype(np.float32), displacement.astype(np.float32)
     first = _jittered_colour(style.colours[0], rng)
     second = _jittered_colour(style.colours[-1], rng)
-    if style.pattern != "plain" and rng.random() < 0.3:
-        # A faint pattern: both colours washed towards one neutral gray, as a field a few steps
-        # from its uniform gray start looks, so that a pattern, like a colour, grows steadily
-        # from nothing and an optimiser starting uniform is led to the pattern named.
+    mask = _pattern_mask(style, points, rng)[:, None]
+    # Faint patterns, as a field looks while its pattern is still forming, so that the pattern
+    # named grows steadily from a uniform state and an optimiser is led to it: either both
+    # colours washed towards one neutral gray (a field a few steps from its gray start), or a
+    # blend of the two that varies only a little across the surface (a field that has settled on
+    # one colour or on their mix). Without the second kind, optimising toward a two-colour prompt
+    # ends in one uniform blend of the colours.
+    faint = rng.random() if style.pattern != "plain" else 1.0
+    if faint < 0.2:
         strength, neutral = rng.uniform(0.15, 0.5), rng.uniform(0.42, 0.58)
         first, second = (neutral + strength * (colour - neutral) for colour in (first, second))
-    mask = _pattern_mask(style, points, rng)[:, None]
+    elif faint < 0.4:
+        contrast = rng.uniform(0.1, 0.5)
+        mask = rng.uniform(0.0, 1.0 - contrast) + contrast * mask
     colours = first * (1 - mask) + second * mask
     # smooth field-like colour noise: mostly low amplitude, sometimes higher-frequency
     sigma = rng.choice([1.5, 3.0, 6.0, 10.0])

@@ -59,11 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--styles", type=int, default=8000, help="styles in the training set")
     parser.add_argument("--views", type=int, default=4, help="renders per style")
     parser.add_argument("--steps", type=int, default=4800, help="optimisation steps")
-    # Later steps still raise the zero-shot accuracy, but they make the model so sharp that
-    # optimising toward a two-colour prompt collapses to one of the colours (measured on this
-    # recipe: steps 4000 and 4800 do, 3500 does not).
-    parser.add_argument("--stop-after", type=int, default=3500,
-                        help="stop after this many steps of the --steps schedule")
+    parser.add_argument("--stop-after", type=int, default=None,
+                        help="stop after this many steps of the --steps schedule (default: all)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
