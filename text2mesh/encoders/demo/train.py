@@ -60,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--views", type=int, default=4, help="renders per style")
     parser.add_argument("--steps", type=int, default=4800, help="optimisation steps")
     parser.add_argument("--stop-after", type=int, default=None,
-                        help="stop after this many steps of the --steps schedule (default: all)")
+                        help="stop after this many steps of the --steps schedule (default: all of them)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
@@ -194,7 +194,7 @@ def train(args, log=print):
         styles = torch.stack([2 * pair, 2 * pair + 1], 1).reshape(-1)
         batch = styles * args.views + torch.randint(args.views, (len(styles),), generator=generator)
         images = images_all[batch].permute(0, 3, 1, 2).float() / 255
-        images = augment_batch(images, masks_all[batch], generator, **AUGMENT)
+        images = augment_batch(images, masks_all[batch], generator, plain=AUGMENT["plain"], local=AUGMENT["local"])
         choice = torch.randint(tokens.shape[1], (len(batch),), generator=generator)
         text = tokens[styles, choice]
         same = (styles[:, None] == styles[None]) | (text[:, None] == text[None]).all(-1)
