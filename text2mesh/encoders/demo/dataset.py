@@ -174,9 +174,13 @@ def _local_on_foreground(images: torch.Tensor, masks: torch.Tensor, generator: t
     return out
 
 
-def augment_batch(images: torch.Tensor, masks: torch.Tensor, generator: torch.Generator, *, plain: float = 0.35,
-                  local: float = 0.25, min_foreground: float = 0.3) -> torch.Tensor:
+def augment_batch(images: torch.Tensor, masks: torch.Tensor, generator: torch.Generator, *, plain: float = 0.5,
+                  local: float = 0.2, min_foreground: float = 0.3) -> torch.Tensor:
     """The stylize loop's augmentations on a random part of a batch, plus mild exposure jitter.
+
+    The default fractions are the training recipe's: half the images augmented like the stylize
+    loop's views is enough for it, and more slows learning to read the patterns and bumps of whole
+    renders, which is what the held-out accuracy measures.
 
     Args:
         images: ``[B, 3, S, S]`` float in [0, 1].

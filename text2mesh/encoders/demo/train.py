@@ -46,10 +46,6 @@ PREPROCESS = {"image_size": IMAGE_SIZE, "mean": [0.48145466, 0.4578275, 0.408210
 
 VALIDATION_SEED = 7_000_001
 HELD_OUT_SEED = 9_000_001
-AUGMENT = {"plain": 0.5, "local": 0.2}
-"""Fractions of training images left unwarped and given the local crop (the rest: the global warp).
-Half are augmented like the stylize loop's views, enough for it; more slows learning to read the
-patterns and bumps of whole renders, which is what the held-out accuracy measures."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -194,7 +190,7 @@ def train(args, log=print):
         styles = torch.stack([2 * pair, 2 * pair + 1], 1).reshape(-1)
         batch = styles * args.views + torch.randint(args.views, (len(styles),), generator=generator)
         images = images_all[batch].permute(0, 3, 1, 2).float() / 255
-        images = augment_batch(images, masks_all[batch], generator, plain=AUGMENT["plain"], local=AUGMENT["local"])
+        images = augment_batch(images, masks_all[batch], generator)
         choice = torch.randint(tokens.shape[1], (len(batch),), generator=generator)
         text = tokens[styles, choice]
         same = (styles[:, None] == styles[None]) | (text[:, None] == text[None]).all(-1)
