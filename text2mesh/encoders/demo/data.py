@@ -242,13 +242,14 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 def _separated_points(points: np.ndarray, count: int, spacing: float, rng: np.random.Generator) -> np.ndarray:
     """Up to ``count`` of ``points`` ``[V, 3]``, drawn in random order, no two closer than ``spacing``."""
+    candidates = points[rng.permutation(len(points))[:40 * count]]
+    # greedy in candidate order: each pick rules out the candidates within spacing of it
+    free = np.ones(len(candidates), dtype=bool)
     chosen = []
-    for index in rng.permutation(len(points))[:40 * count]:
-        candidate = points[index]
-        if all(np.linalg.norm(candidate - other) >= spacing for other in chosen):
-            chosen.append(candidate)
-            if len(chosen) == count:
-                break
+    while len(chosen) < count and free.any():
+        pick = candidates[np.argmax(free)]
+        chosen.append(pick)
+        free &= np.linalg.norm(candidates - pick, axis=1) >= spacing
     return np.array(chosen)
 
 
