@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import astuple
+
 import numpy as np
 import pytest
 import torch
@@ -99,6 +101,22 @@ def test_some_patterns_are_faint_most_are_not():
     spread = mean_colours.max(1) - mean_colours.min(1)
     assert (faint & (spread > 0.45)).any()  # a faint pattern on a strongly blue or yellow ground
     assert (faint & (spread < 0.2)).any()  # and one on a grayish ground
+
+
+def test_a_style_that_may_not_be_faint_is_drawn_at_full_contrast():
+    """The held-out pattern task's styles: the same fields as in training, minus the faint curriculum."""
+    vertices, faces = training_mesh("sphere")
+    normals = vertex_normals(vertices, faces)
+    faint_seen = 0
+    for seed in range(40):
+        style = Style("sphere", "striped", ("blue", "yellow"), False, seed)
+        allowed = vertex_fields(style, vertices, normals)[0]
+        clear = vertex_fields(Style(*astuple(style)[:5], may_be_faint=False), vertices, normals)[0]
+        assert _blue_yellow_split(clear)[0] > 0.6
+        if not np.array_equal(clear, allowed):  # only a faint draw differs, and it has less contrast
+            assert _blue_yellow_split(allowed)[0] < 0.8 * _blue_yellow_split(clear)[0]
+            faint_seen += 1
+    assert 5 <= faint_seen <= 25
 
 
 def test_spots_are_separate_dots_covering_a_minority():

@@ -62,7 +62,9 @@ on the machine that built these weights (which was shared with other jobs).
 ## Held-out zero-shot accuracy
 
 Measured on {accuracy[images]} freshly rendered images (new styles, seeds and views), choosing the
-best of a set of prompts. The styles are drawn like the training data, faint ones included:
+best of a set of prompts. The styles are drawn like the training data, except that the pattern
+task's are all at full contrast: a faint, still-forming pattern is part of the training curriculum,
+and its label barely shows.
 
 | task | prompts | accuracy |
 |---|---|---|
@@ -71,7 +73,8 @@ best of a set of prompts. The styles are drawn like the training data, faint one
 | smooth vs bumpy | "a smooth ..." / "a bumpy ..." | {accuracy[geometry]:.1%} |
 | smooth vs bumpy, gray renders only | "a smooth gray {{object}}" / "a bumpy gray {{object}}" | {accuracy[geometry_gray]:.1%} |
 
-Its weakest task is telling patterns apart: checks are often taken for spots.
+Its weakest task is telling patterns apart: checks are often taken for spots. With the faint
+patterns of the training data in the pattern task, its accuracy is lower still.
 
 ## Retraining
 

@@ -67,6 +67,8 @@ class Style:
             a multicoloured one.
         bumpy: whether the surface is displaced by bumps along its normals.
         seed: seed of the style's own random fields (pattern phase, bumps, colour noise).
+        may_be_faint: whether a two-colour pattern may be drawn faint (still forming), as in the
+            training data; False draws it at full contrast, for measuring pattern recognition.
     """
 
     object: str
@@ -74,6 +76,7 @@ class Style:
     colours: tuple[str, ...]
     bumpy: bool
     seed: int
+    may_be_faint: bool = True
 
     @property
     def uncoloured(self) -> bool:
@@ -338,6 +341,8 @@ def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tu
     # one colour or on their mix). Without the second kind, optimising toward a two-colour prompt
     # ends in one uniform blend of the colours.
     faint = rng.random() if style.pattern != "plain" else 1.0
+    if not style.may_be_faint:
+        faint = 1.0
     if faint < 0.2:
         strength, neutral = rng.uniform(0.15, 0.5), rng.uniform(0.42, 0.58)
         first, second = (neutral + strength * (colour - neutral) for colour in (first, second))

@@ -62,13 +62,16 @@ def _colour_phrase(style: Style) -> str:
     return f"{style.colours[0]} and {style.colours[1]} {style.pattern}"
 
 
-def make_zero_shot_set(per_task: int, image_size: int, seed: int) -> ZeroShotSet:
+def make_zero_shot_set(per_task: int, image_size: int, seed: int, *, faint_patterns: bool = False) -> ZeroShotSet:
     """Render ``per_task`` images for each task from styles, views and seeds drawn from ``seed``.
 
     Args:
         per_task: images per task (colour, pattern, geometry; a third of geometry is gray renders).
         image_size: square side in pixels.
         seed: seed of styles and views; use one the training data did not (training uses 0..999).
+        faint_patterns: draw the pattern task's styles like the training data, faint (still forming)
+            patterns included. By default they are at full contrast: a faint pattern is part of the
+            training curriculum, and its label barely shows.
 
     Returns:
         A :class:`ZeroShotSet` of ``3 * per_task`` images.
@@ -91,7 +94,8 @@ def make_zero_shot_set(per_task: int, image_size: int, seed: int) -> ZeroShotSet
         pattern = PATTERNS[i % len(PATTERNS)]
         a, b = (names[k] for k in rng.choice(len(names), 2, replace=False))
         obj, bumpy = pick(OBJECTS), bool(rng.random() < 0.5)
-        styles.append(Style(obj, pattern, (a,) if pattern == "plain" else (a, b), bumpy, int(rng.integers(2**31))))
+        styles.append(Style(obj, pattern, (a,) if pattern == "plain" else (a, b), bumpy, int(rng.integers(2**31)),
+                            may_be_faint=faint_patterns))
         tasks.append("pattern")
         prompts.append([f"a plain {a} {obj}"] + [f"a {a} and {b} {p} {obj}" for p in PATTERNS[1:]])
         answers.append(PATTERNS.index(pattern))
