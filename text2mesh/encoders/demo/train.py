@@ -63,6 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     # one thread: on a busy 2-core machine a second OpenMP thread makes the small ops slower
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--eval-every", type=int, default=500, help="steps between validation accuracies")
+    parser.add_argument("--validation", type=int, default=40, help="validation images per zero-shot task")
     parser.add_argument("--held-out", type=int, default=200, help="held-out images per zero-shot task")
     return parser
 
@@ -120,7 +121,8 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, log) -> 
 
     output.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().to(torch.float16).contiguous().cpu() for k, v in model.state_dict().items()}
-    blob = save_safetensors(state, metadata={"format": "pt", "model": "text2mesh-demo"})
+    # one metadata entry: several are written in no fixed order, and the checksum must repeat
+    blob = save_safetensors(state, metadata={"format": "pt"})
     config = {
         "name": "text2mesh-demo",
         "description": "Tiny CLIP-architecture demo encoder trained on procedural renders; not CLIP.",
@@ -169,7 +171,7 @@ def train(args, log=print):
     data = _render_set(args, log)
     context_length = MODEL_CFG["text_cfg"]["context_length"]
     tokens = _tokenized_captions(data, context_length)
-    validation = make_zero_shot_set(40, IMAGE_SIZE, VALIDATION_SEED)
+    validation = make_zero_shot_set(args.validation, IMAGE_SIZE, VALIDATION_SEED)
     info = {**PREPROCESS, "context_length": context_length}
 
     torch.manual_seed(args.seed)
@@ -224,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stop_after is not None and args.stop_after < 1:
         print("error: --stop-after must be a positive integer", file=sys.stderr)
         return 1
-    for name in ("styles", "views", "steps", "batch", "threads", "eval_every", "held_out"):
+    for name in ("styles", "views", "steps", "batch", "threads", "eval_every", "validation", "held_out"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be a positive integer", file=sys.stderr)
             return 1

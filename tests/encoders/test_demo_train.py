@@ -1,0 +1,67 @@
+"""The demo encoder's training script: a tiny whole run, its inputs and its loss."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, load_demo_model
+from text2mesh.encoders.demo.card import write_model_card
+from text2mesh.encoders.demo.train import _contrastive_loss, main
+
+TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
+        "--eval-every", "1"]
+
+
+def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsys):
+    cache = tmp_path / "cache"
+    assert main([*TINY, "--output", str(tmp_path / "a"), "--cache", str(cache)]) == 0
+    first = capsys.readouterr().out
+    assert "rendering 6 training images" in first and "validation at step 1" in first
+    assert "held-out zero-shot accuracy" in first
+    assert main([*TINY, "--output", str(tmp_path / "b"), "--cache", str(cache)]) == 0
+    assert "using cached renders" in capsys.readouterr().out
+
+    config = json.loads((tmp_path / "a" / CONFIG_FILE).read_text())
+    assert config["training"]["steps"] == 2 and config["training"]["styles"] == 6
+    assert set(config["held_out_accuracy"]) == {"colour", "pattern", "geometry", "geometry_gray", "images"}
+    write_model_card(tmp_path / "card.md", config)
+    assert (tmp_path / "card.md").read_text() == (tmp_path / "a" / "MODEL_CARD.md").read_text()
+    model, info = load_demo_model(directory=tmp_path / "a")  # checksum verified on load
+    assert info["sha256"] == config["weights"]["sha256"]
+    # seeded: the same arguments give the same weights, from fresh renders or the cache
+    assert (tmp_path / "a" / WEIGHTS_FILE).read_bytes() == (tmp_path / "b" / WEIGHTS_FILE).read_bytes()
+    assert not list(tmp_path.rglob("*.partial*"))
+
+
+@pytest.mark.parametrize("flag", ["--steps", "--batch", "--stop-after", "--validation", "--held-out"])
+def test_non_positive_counts_are_one_line_errors(flag, tmp_path, capsys):
+    assert main([flag, "0", "--output", str(tmp_path / "out"), "--cache", str(tmp_path / "cache")]) == 1
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and flag in error and "positive" in error
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+
+
+def _reference_loss(image, text, scale, same):
+    """The symmetric soft-target InfoNCE, one row at a time."""
+    rows, columns = [], []
+    for i in range(len(image)):
+        logits = scale * image[i] @ text.T
+        rows.append(-(same[i].float() / same[i].sum() * F.log_softmax(logits, 0)).sum())
+        logits = scale * text[i] @ image.T
+        columns.append(-(same[:, i].float() / same[:, i].sum() * F.log_softmax(logits, 0)).sum())
+    return (torch.stack(rows).mean() + torch.stack(columns).mean()) / 2
+
+
+def test_contrastive_loss_matches_a_row_by_row_reference():
+    generator = torch.Generator().manual_seed(0)
+    image = F.normalize(torch.randn(6, 8, generator=generator, dtype=torch.float64), dim=1)
+    text = F.normalize(torch.randn(6, 8, generator=generator, dtype=torch.float64), dim=1)
+    same = torch.eye(6, dtype=torch.bool)
+    same[0, 1] = same[1, 0] = True  # two images of one style share their captions
+    logit_scale = torch.tensor(2.0, dtype=torch.float64)
+    loss = _contrastive_loss(image, text, logit_scale, same)
+    torch.testing.assert_close(loss, _reference_loss(image, text, logit_scale.exp(), same))
