@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import astuple
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -111,7 +111,7 @@ def test_a_style_that_may_not_be_faint_is_drawn_at_full_contrast():
     for seed in range(40):
         style = Style("sphere", "striped", ("blue", "yellow"), False, seed)
         allowed = vertex_fields(style, vertices, normals)[0]
-        clear = vertex_fields(Style(*astuple(style)[:5], may_be_faint=False), vertices, normals)[0]
+        clear = vertex_fields(replace(style, may_be_faint=False), vertices, normals)[0]
         assert _blue_yellow_split(clear)[0] > 0.6
         if not np.array_equal(clear, allowed):  # only a faint draw differs, and it has less contrast
             assert _blue_yellow_split(allowed)[0] < 0.8 * _blue_yellow_split(clear)[0]

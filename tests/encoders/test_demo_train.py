@@ -30,7 +30,7 @@ def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsy
     assert set(config["held_out_accuracy"]) == {"colour", "pattern", "geometry", "geometry_gray", "images"}
     write_model_card(tmp_path / "card.md", config)
     assert (tmp_path / "card.md").read_text() == (tmp_path / "a" / "MODEL_CARD.md").read_text()
-    model, info = load_demo_model(directory=tmp_path / "a")  # checksum verified on load
+    _, info = load_demo_model(directory=tmp_path / "a")  # checksum verified on load
     assert info["sha256"] == config["weights"]["sha256"]
     # seeded: the same arguments give the same weights, from fresh renders or the cache
     assert (tmp_path / "a" / WEIGHTS_FILE).read_bytes() == (tmp_path / "b" / WEIGHTS_FILE).read_bytes()

@@ -341,7 +341,7 @@ def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tu
     # one colour or on their mix). Without the second kind, optimising toward a two-colour prompt
     # ends in one uniform blend of the colours.
     faint = rng.random() if style.pattern != "plain" else 1.0
-    if not style.may_be_faint:
+    if not style.may_be_faint:  # drawn all the same, so the rest of the fields match training's
         faint = 1.0
     if faint < 0.2:
         strength, neutral = rng.uniform(0.15, 0.5), rng.uniform(0.42, 0.58)
