@@ -8,9 +8,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, load_demo_model
+from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, build_model, load_demo_model
 from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.train import _contrastive_loss, main
+from text2mesh.encoders.demo.train import MODEL_CFG, _contrastive_loss, _encode, main
 
 TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
         "--eval-every", "1"]
@@ -27,6 +27,8 @@ def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsy
 
     config = json.loads((tmp_path / "a" / CONFIG_FILE).read_text())
     assert config["training"]["steps"] == 2 and config["training"]["styles"] == 6
+    assert config["training"]["precision"] == "bfloat16" and config["training"]["renders_from_cache"] is False
+    assert json.loads((tmp_path / "b" / CONFIG_FILE).read_text())["training"]["renders_from_cache"] is True
     assert set(config["held_out_accuracy"]) == {"colour", "pattern", "geometry", "geometry_gray", "images"}
     write_model_card(tmp_path / "card.md", config)
     assert (tmp_path / "card.md").read_text() == (tmp_path / "a" / "MODEL_CARD.md").read_text()
@@ -65,3 +67,25 @@ def test_contrastive_loss_matches_a_row_by_row_reference():
     logit_scale = torch.tensor(2.0, dtype=torch.float64)
     loss = _contrastive_loss(image, text, logit_scale, same)
     torch.testing.assert_close(loss, _reference_loss(image, text, logit_scale.exp(), same))
+
+
+def test_bfloat16_steps_follow_the_float32_ones():
+    """The autocast forward and its gradients stay close to float32's (its oracle)."""
+    import open_clip
+
+    torch.manual_seed(0)
+    model = build_model(MODEL_CFG).to(memory_format=torch.channels_last).train()
+    images = torch.randn(8, 3, 64, 64)
+    tokens = open_clip.tokenize(["a blue and yellow striped vase", "a bumpy red sphere"] * 4, context_length=32)
+    results = {}
+    for precision in ("float32", "bfloat16"):
+        model.zero_grad()
+        image, text = _encode(model, images, tokens, precision)
+        assert image.dtype == text.dtype == torch.float32 and image.shape == text.shape == (8, 128)
+        (image @ text.T).logsumexp(1).mean().backward()
+        grads = torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None])
+        results[precision] = image, text, grads
+    (image32, text32, grads32), (image16, text16, grads16) = results["float32"], results["bfloat16"]
+    assert (image16 * image32).sum(1).min() > 0.999 and (text16 * text32).sum(1).min() > 0.999
+    assert F.cosine_similarity(grads16, grads32, dim=0) > 0.99
+    torch.testing.assert_close(image16.norm(dim=1), torch.ones(8))

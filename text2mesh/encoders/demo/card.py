@@ -54,10 +54,11 @@ the colour and pattern named. Captions are drawn in several phrasings per style,
 sometimes left out.
 
 Recipe: {training[styles]} styles x {training[views]} views; {training[stopped_after]} AdamW steps
-of a {training[steps]}-step warmup + cosine schedule, {training[batch]} pairs per step (half of
+of a warmup + cosine schedule over {training[steps]} steps, {training[batch]} pairs per step (half of
 them twins of the other half: the same style but for geometry or pattern), peak learning rate
-{training[lr]}, seed {training[seed]}, {training[threads]} torch thread(s); {training[minutes]} minutes
-on the machine that built these weights (which was shared with other jobs).
+{training[lr]}, seed {training[seed]}, {training[threads]} torch thread(s), {training[precision]} compute
+(float32 weights). It took {training[minutes]} minutes on the machine that built these weights (which
+was shared with other jobs){cache_note}.
 
 ## Held-out zero-shot accuracy
 
@@ -79,7 +80,7 @@ patterns of the training data in the pattern task, its accuracy is lower still.
 ## Retraining
 
     python -m text2mesh.encoders.demo.train            # writes the files next to this card
-    python -m text2mesh.encoders.demo.train --output DIR --steps {training[steps]} --stop-after {training[stopped_after]} --threads {training[threads]}
+    python -m text2mesh.encoders.demo.train --output DIR --steps {training[steps]} --stop-after {training[stopped_after]} --threads {training[threads]} --precision {training[precision]}
 
 The run prints progress and validation accuracy, caches its renders in `/tmp/text2mesh-demo-cache`
 and, with the defaults, finishes in under an hour on two CPU cores.
@@ -106,7 +107,10 @@ def write_model_card(path: Path, config: dict) -> None:
         embed_dim=model_cfg["embed_dim"],
         weights=config["weights"], megabytes=config["weights"]["bytes"] / 2**20,
         colours=", ".join(COLOURS), patterns=", ".join(PATTERNS), objects=", ".join(OBJECTS),
-        training=config["training"], accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
+        training=config["training"],
+        cache_note="; its renders were read from the cache, and rendering them takes about 4 minutes more"
+        if config["training"].get("renders_from_cache") else "",
+        accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
     partial = path.with_name(path.name + ".partial")
     partial.write_text(text, encoding="utf-8")
     partial.replace(path)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from text2mesh.encoders.demo import data as data_module
 from text2mesh.encoders.demo import dataset as dataset_module
@@ -54,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--cache", type=Path, default=Path("/tmp/text2mesh-demo-cache"), help="render cache folder")
     parser.add_argument("--styles", type=int, default=8000, help="styles in the training set")
     parser.add_argument("--views", type=int, default=4, help="renders per style")
-    parser.add_argument("--steps", type=int, default=4800, help="optimisation steps")
+    parser.add_argument("--steps", type=int, default=8000, help="optimisation steps")
     parser.add_argument("--stop-after", type=int, default=None,
                         help="stop after this many steps of the --steps schedule (default: all of them)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
@@ -62,13 +63,17 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
     # one thread: on a busy 2-core machine a second OpenMP thread makes the small ops slower
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--precision", choices=["bfloat16", "float32"], default="bfloat16",
+                        help="compute precision of the training steps: bfloat16 autocast is ~1.7x faster on CPUs "
+                             "with AVX-512 BF16 or AMX (weights and optimiser state stay float32)")
     parser.add_argument("--eval-every", type=int, default=500, help="steps between validation accuracies")
     parser.add_argument("--validation", type=int, default=40, help="validation images per zero-shot task")
     parser.add_argument("--held-out", type=int, default=200, help="held-out images per zero-shot task")
     return parser
 
 
-def _render_set(args, log) -> RenderSet:
+def _render_set(args, log) -> tuple[RenderSet, bool]:
+    """The training renders, and whether they were read from the cache."""
     # the cache is only valid for the code that rendered it
     sources = b"".join(Path(module.__file__).read_bytes() for module in (data_module, dataset_module))
     version = hashlib.sha256(sources).hexdigest()[:10]
@@ -76,14 +81,14 @@ def _render_set(args, log) -> RenderSet:
     path = args.cache / f"renders-{key}.npz"
     if path.exists():
         log(f"using cached renders {path}")
-        return RenderSet.load(path)
+        return RenderSet.load(path), True
     log(f"rendering {args.styles * args.views} training images ({key})")
     data = make_render_set(args.styles, args.views, IMAGE_SIZE, seed=args.seed, log=log)
     args.cache.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(".partial.npz")
     data.save(partial)
     partial.replace(path)
-    return data
+    return data, False
 
 
 def _tokenized_captions(data: RenderSet, context_length: int) -> torch.Tensor:
@@ -109,6 +114,25 @@ def _contrastive_loss(image_features, text_features, logit_scale, same):
     return (F.cross_entropy(logits, targets) + F.cross_entropy(logits.T, targets.T)) / 2
 
 
+def _encode(model, images: torch.Tensor, tokens: torch.Tensor, precision: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """Unit image and text features, float32, computed in ``precision`` ("bfloat16" or "float32").
+
+    Args:
+        model: the open_clip CLIP being trained (its parameters stay float32).
+        images: ``[B, 3, S, S]`` float32, normalised.
+        tokens: ``[T, context_length]`` int64.
+
+    Returns:
+        ``([B, D], [T, D])`` float32.
+    """
+    # channels-last is oneDNN's fast layout for convolutions; the math attention kernel because the
+    # CPU's fused one has a slow bfloat16 backward
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bfloat16"), sdpa_kernel(SDPBackend.MATH):
+        image_features = model.encode_image(images.contiguous(memory_format=torch.channels_last))
+        text_features = model.encode_text(tokens)
+    return F.normalize(image_features.float(), dim=-1), F.normalize(text_features.float(), dim=-1)
+
+
 def _learning_rate(step: int, total: int, peak: float, warmup: int = 150) -> float:
     if step < warmup:
         return peak * (step + 1) / warmup
@@ -116,7 +140,7 @@ def _learning_rate(step: int, total: int, peak: float, warmup: int = 150) -> flo
     return peak * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
-def _write_outputs(model, output: Path, args, accuracy, elapsed: float, log) -> None:
+def _write_outputs(model, output: Path, args, accuracy, elapsed: float, renders_from_cache: bool, log) -> None:
     from safetensors.torch import save as save_safetensors
 
     output.mkdir(parents=True, exist_ok=True)
@@ -133,7 +157,8 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, log) -> 
                     "sha256": hashlib.sha256(blob).hexdigest()},
         "training": {"seed": args.seed, "styles": args.styles, "views": args.views, "steps": args.steps,
                      "stopped_after": _stop_after(args), "batch": args.batch, "lr": args.lr,
-                     "threads": args.threads, "minutes": round(elapsed / 60, 1)},
+                     "threads": args.threads, "precision": args.precision, "minutes": round(elapsed / 60, 1),
+                     "renders_from_cache": renders_from_cache},
         "held_out_accuracy": accuracy.as_dict(),
     }
     for name, payload in ((WEIGHTS_FILE, blob), (CONFIG_FILE, json.dumps(config, indent=2).encode() + b"\n")):
@@ -148,7 +173,7 @@ def _stop_after(args) -> int:
     return args.steps if args.stop_after is None else min(args.stop_after, args.steps)
 
 
-def finish(model, args, start_time: float, log=print) -> None:
+def finish(model, args, start_time: float, renders_from_cache: bool, log=print) -> None:
     """Measure held-out accuracy of the float16-rounded ``model`` and write the output files."""
     model.eval()
     context_length = MODEL_CFG["text_cfg"]["context_length"]
@@ -160,7 +185,7 @@ def finish(model, args, start_time: float, log=print) -> None:
     accuracy = zero_shot_accuracy(model, info, held_out)
     log("held-out zero-shot accuracy: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
     elapsed = time.time() - start_time
-    _write_outputs(model, args.output, args, accuracy, elapsed, log)
+    _write_outputs(model, args.output, args, accuracy, elapsed, renders_from_cache, log)
     log(f"done in {elapsed / 60:.1f} min")
 
 
@@ -168,15 +193,17 @@ def train(args, log=print):
     """Run the whole recipe with parsed ``args``; returns the trained model (float32, eval mode)."""
     torch.set_num_threads(args.threads)
     start_time = time.time()
-    data = _render_set(args, log)
+    data, renders_from_cache = _render_set(args, log)
     context_length = MODEL_CFG["text_cfg"]["context_length"]
     tokens = _tokenized_captions(data, context_length)
     validation = make_zero_shot_set(args.validation, IMAGE_SIZE, VALIDATION_SEED)
     info = {**PREPROCESS, "context_length": context_length}
 
     torch.manual_seed(args.seed)
-    model = build_model(MODEL_CFG)
-    optimizer = torch.optim.AdamW(_parameter_groups(model, 0.1), lr=args.lr, betas=(0.9, 0.98), eps=1e-6)
+    model = build_model(MODEL_CFG).to(memory_format=torch.channels_last)  # see _encode
+    # fused: one pass over all parameters, 4x faster on the CPU than the per-tensor loop
+    optimizer = torch.optim.AdamW(_parameter_groups(model, 0.1), lr=args.lr, betas=(0.9, 0.98), eps=1e-6,
+                                  fused=True)
     mean = torch.tensor(PREPROCESS["mean"]).view(1, 3, 1, 1)
     std = torch.tensor(PREPROCESS["std"]).view(1, 3, 1, 1)
     generator = torch.Generator().manual_seed(args.seed)
@@ -199,8 +226,7 @@ def train(args, log=print):
         for group in optimizer.param_groups:
             group["lr"] = _learning_rate(step, args.steps, args.lr)
         model.train()
-        image_features = model.encode_image((images - mean) / std, normalize=True)
-        text_features = model.encode_text(text, normalize=True)
+        image_features, text_features = _encode(model, (images - mean) / std, text, args.precision)
         loss = _contrastive_loss(image_features, text_features, model.logit_scale, same)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -217,7 +243,7 @@ def train(args, log=print):
             log(f"validation at step {step + 1}: " + ", ".join(f"{k} {v:.3f}" for k, v in accuracy.as_dict().items()))
             args.cache.mkdir(parents=True, exist_ok=True)
             torch.save(model.state_dict(), args.cache / "checkpoint.pt")  # to inspect a run in progress
-    finish(model, args, start_time, log)
+    finish(model, args, start_time, renders_from_cache, log)
     return model
 
 
