@@ -99,8 +99,9 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
 
 # --- the demo encoder through the real CLI ------------------------------------------------------
 
-# Stripes take longer to form than a colour: at 250 iterations one seed in three still has less
-# than a fifth of blue; at 400, four seeds of four give both colours a fifth or more.
+# Stripes take longer to form than a colour. With the shipped weights, seeds 0-3 give each colour
+# at least 0.27 of the foreground at 250 iterations and 0.25 at 400 (earlier weights needed 400);
+# 400 leaves room for weights that form stripes more slowly.
 RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 400, 6
 
 
