@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -42,6 +43,14 @@ def test_pattern_accuracy_target(fresh_accuracy):
 def test_pattern_accuracy_well_above_chance(fresh_accuracy):
     """What the shipped weights do reach for patterns, well above chance (0.25 for 4 patterns)."""
     assert fresh_accuracy.pattern >= 0.55
+
+
+@pytest.mark.slow
+def test_pattern_confusion_counts_every_pattern_image_once(fresh_accuracy):
+    confusion = np.array(fresh_accuracy.pattern_confusion)
+    assert confusion.shape == (4, 4) and confusion.sum() == 110
+    assert confusion.sum(1).tolist() == [28, 28, 27, 27]  # patterns in turn
+    assert np.trace(confusion) / confusion.sum() == pytest.approx(fresh_accuracy.pattern)
 
 
 def test_chance_level_for_an_untrained_model():

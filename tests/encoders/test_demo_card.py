@@ -31,3 +31,16 @@ def test_card_names_the_image_tower_of_the_config(tmp_path):
     assert "ModifiedResNet" in resnet_text and "blocks per stage (1, 2, 1, 1)" in resnet_text
     assert "ViT" not in resnet_text and "width 24" in resnet_text
     assert not list(tmp_path.glob("*.partial"))
+
+
+def test_card_tabulates_the_pattern_confusion_and_names_the_commonest_mistake(tmp_path):
+    config = _shipped_config()
+    config["held_out_pattern_confusion"] = [[9, 1, 0, 0], [0, 8, 0, 2], [0, 0, 4, 6], [0, 1, 0, 9]]
+    write_model_card(tmp_path / "card.md", config)
+    text = (tmp_path / "card.md").read_text()
+    assert "| shown \\ chosen | plain | striped | checkered | spotted |" in text
+    assert "| checkered | 0 | 0 | 4 | 6 |" in text
+    assert "The most common mistake: checkered taken for spotted, 6 times in 10." in text
+    del config["held_out_pattern_confusion"]  # a config written before confusions were recorded
+    write_model_card(tmp_path / "old.md", config)
+    assert "shown \\ chosen" not in (tmp_path / "old.md").read_text()

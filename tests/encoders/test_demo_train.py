@@ -30,6 +30,7 @@ def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsy
     assert config["training"]["precision"] == "bfloat16" and config["training"]["renders_from_cache"] is False
     assert json.loads((tmp_path / "b" / CONFIG_FILE).read_text())["training"]["renders_from_cache"] is True
     assert set(config["held_out_accuracy"]) == {"colour", "pattern", "geometry", "geometry_gray", "images"}
+    assert len(config["held_out_pattern_confusion"]) == 4 and all(len(row) == 4 for row in config["held_out_pattern_confusion"])
     write_model_card(tmp_path / "card.md", config)
     assert (tmp_path / "card.md").read_text() == (tmp_path / "a" / "MODEL_CARD.md").read_text()
     _, info = load_demo_model(directory=tmp_path / "a")  # checksum verified on load

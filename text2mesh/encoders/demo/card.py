@@ -74,8 +74,7 @@ and its label barely shows.
 | smooth vs bumpy | "a smooth ..." / "a bumpy ..." | {accuracy[geometry]:.1%} |
 | smooth vs bumpy, gray renders only | "a smooth gray {{object}}" / "a bumpy gray {{object}}" | {accuracy[geometry_gray]:.1%} |
 
-Its weakest task is telling patterns apart: checks are often taken for spots. With the faint
-patterns of the training data in the pattern task, its accuracy is lower still.
+{confusion}With the faint patterns of the training data in the pattern task, its accuracy is lower still.
 
 ## Retraining
 
@@ -99,6 +98,19 @@ def _vision_line(vision: dict) -> str:
             f"  width {vision['width']}, {vision['layers']} layers, head width {vision['head_width']}.")
 
 
+def _confusion_section(confusion: list[list[int]]) -> str:
+    """The pattern task's confusion table and its most common mistake (empty for configs without one)."""
+    if not confusion:
+        return ""
+    header = "| shown \\ chosen | " + " | ".join(PATTERNS) + " |\n|---|" + "---|" * len(PATTERNS) + "\n"
+    rows = "".join(f"| {shown} | " + " | ".join(str(n) for n in counts) + " |\n"
+                   for shown, counts in zip(PATTERNS, confusion))
+    count, shown, chosen = max((confusion[i][j], i, j) for i in range(len(PATTERNS)) for j in range(len(PATTERNS))
+                               if i != j)
+    return (f"Pattern choices on the held-out set:\n\n{header}{rows}\nThe most common mistake: "
+            f"{PATTERNS[shown]} taken for {PATTERNS[chosen]}, {count} times in {sum(confusion[shown])}.\n\n")
+
+
 def write_model_card(path: Path, config: dict) -> None:
     """Write ``MODEL_CARD.md`` for the model described by ``config`` (the ``config.json`` dict)."""
     model_cfg = config["model_cfg"]
@@ -110,6 +122,7 @@ def write_model_card(path: Path, config: dict) -> None:
         training=config["training"],
         cache_note="; its renders were read from the cache, and rendering them takes about 4 minutes more"
         if config["training"].get("renders_from_cache") else "",
+        confusion=_confusion_section(config.get("held_out_pattern_confusion", [])),
         accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
     partial = path.with_name(path.name + ".partial")
     partial.write_text(text, encoding="utf-8")

@@ -11,7 +11,7 @@ Three tasks, each a choice among prompts by cosine similarity:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -24,13 +24,18 @@ __all__ = ["Accuracy", "ZeroShotSet", "make_zero_shot_set", "zero_shot_accuracy"
 
 @dataclass
 class Accuracy:
-    """Fractions of correct zero-shot choices (``geometry_gray`` is the gray-render part of ``geometry``)."""
+    """Fractions of correct zero-shot choices (``geometry_gray`` is the gray-render part of ``geometry``).
+
+    ``pattern_confusion[i][j]`` counts the pattern-task images showing ``PATTERNS[i]`` for which
+    ``PATTERNS[j]`` was chosen (4 x 4 ints; its trace over its sum is ``pattern``).
+    """
 
     colour: float
     pattern: float
     geometry: float
     geometry_gray: float
     images: int
+    pattern_confusion: list[list[int]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, float]:
         return {"colour": self.colour, "pattern": self.pattern, "geometry": self.geometry,
@@ -145,9 +150,13 @@ def zero_shot_accuracy(model, info: dict, data: ZeroShotSet, batch_size: int = 1
     text_features = torch.cat([model.encode_text(tokens[s:s + 256], normalize=True) for s in range(0, len(unique), 256)])
     row = {p: i for i, p in enumerate(unique)}
     correct: dict[str, list[bool]] = {"colour": [], "pattern": [], "geometry": [], "geometry_gray": []}
+    confusion = [[0] * len(PATTERNS) for _ in PATTERNS]
     for i, options in enumerate(data.prompts):
         scores = image_features[i] @ text_features[[row[p] for p in options]].T
-        correct[data.task[i]].append(int(scores.argmax()) == int(data.answer[i]))
+        chosen, answer = int(scores.argmax()), int(data.answer[i])
+        correct[data.task[i]].append(chosen == answer)
+        if data.task[i] == "pattern":  # its prompts are in PATTERNS order
+            confusion[answer][chosen] += 1
 
     def mean_of(values):
         return float(np.mean(values)) if values else float("nan")
@@ -158,4 +167,5 @@ def zero_shot_accuracy(model, info: dict, data: ZeroShotSet, batch_size: int = 1
         geometry=mean_of(correct["geometry"] + correct["geometry_gray"]),
         geometry_gray=mean_of(correct["geometry_gray"]),
         images=len(data.images),
+        pattern_confusion=confusion,
     )

@@ -160,6 +160,7 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, renders_
                      "threads": args.threads, "precision": args.precision, "minutes": round(elapsed / 60, 1),
                      "renders_from_cache": renders_from_cache},
         "held_out_accuracy": accuracy.as_dict(),
+        "held_out_pattern_confusion": accuracy.pattern_confusion,
     }
     for name, payload in ((WEIGHTS_FILE, blob), (CONFIG_FILE, json.dumps(config, indent=2).encode() + b"\n")):
         partial = output / (name + ".partial")
