@@ -120,7 +120,7 @@ def write_model_card(path: Path, config: dict) -> None:
         weights=config["weights"], megabytes=config["weights"]["bytes"] / 2**20,
         colours=", ".join(COLOURS), patterns=", ".join(PATTERNS), objects=", ".join(OBJECTS),
         training=config["training"],
-        cache_note="; its renders were read from the cache, and rendering them takes about 4 minutes more"
+        cache_note="; its renders were read from the cache, so this time leaves out rendering them"
         if config["training"].get("renders_from_cache") else "",
         confusion=_confusion_section(config.get("held_out_pattern_confusion", [])),
         accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
