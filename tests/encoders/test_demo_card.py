@@ -44,3 +44,17 @@ def test_card_tabulates_the_pattern_confusion_and_names_the_commonest_mistake(tm
     del config["held_out_pattern_confusion"]  # a config written before confusions were recorded
     write_model_card(tmp_path / "old.md", config)
     assert "shown \\ chosen" not in (tmp_path / "old.md").read_text()
+
+
+def test_card_describes_the_auxiliary_pattern_head_only_when_it_was_used(tmp_path):
+    config = _shipped_config()
+    config["training"]["pattern_head"] = 0.5
+    write_model_card(tmp_path / "head.md", config)
+    assert "An auxiliary loss, weighted 0.5, trains a linear head" in (tmp_path / "head.md").read_text()
+    for weight in (0.0, None):  # without the head, and a config written before it existed
+        if weight is None:
+            del config["training"]["pattern_head"]
+        else:
+            config["training"]["pattern_head"] = weight
+        write_model_card(tmp_path / "plain.md", config)
+        assert "auxiliary" not in (tmp_path / "plain.md").read_text()

@@ -10,7 +10,8 @@ import torch.nn.functional as F
 
 from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, build_model, load_demo_model
 from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.train import MODEL_CFG, _contrastive_loss, _encode, main
+from text2mesh.encoders.demo.data import MULTICOLOURED, Style
+from text2mesh.encoders.demo.train import MODEL_CFG, _contrastive_loss, _encode, _pattern_head_loss, _pattern_labels, main
 
 TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
         "--eval-every", "1"]
@@ -39,6 +40,14 @@ def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsy
     assert (tmp_path / "a" / WEIGHTS_FILE).read_bytes() == (tmp_path / "b" / WEIGHTS_FILE).read_bytes()
     assert not list(tmp_path.rglob("*.partial*"))
 
+    # the auxiliary pattern head (off by default) shapes the weights but is not shipped with them
+    assert config["training"]["pattern_head"] == 0
+    assert main([*TINY, "--pattern-head", "0.5", "--output", str(tmp_path / "c"), "--cache", str(cache)]) == 0
+    assert json.loads((tmp_path / "c" / CONFIG_FILE).read_text())["training"]["pattern_head"] == 0.5
+    assert "auxiliary loss, weighted 0.5" in (tmp_path / "c" / "MODEL_CARD.md").read_text()
+    assert (tmp_path / "c" / WEIGHTS_FILE).read_bytes() != (tmp_path / "a" / WEIGHTS_FILE).read_bytes()
+    load_demo_model(directory=tmp_path / "c")  # strict: the head's parameters are not in the file
+
 
 @pytest.mark.parametrize("flag", ["--steps", "--batch", "--stop-after", "--validation", "--held-out"])
 def test_non_positive_counts_are_one_line_errors(flag, tmp_path, capsys):
@@ -46,6 +55,38 @@ def test_non_positive_counts_are_one_line_errors(flag, tmp_path, capsys):
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and flag in error and "positive" in error
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+
+
+@pytest.mark.parametrize("weight", ["-0.5", "nan", "inf"])
+def test_a_bad_pattern_head_weight_is_a_one_line_error(weight, tmp_path, capsys):
+    assert main(["--pattern-head", weight, "--output", str(tmp_path / "out"), "--cache", str(tmp_path / "cache")]) == 1
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "--pattern-head" in error
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+
+
+def test_pattern_labels_name_the_pattern_of_coloured_styles_only():
+    styles = [Style("sphere", "plain", ("red",), False, 0), Style("cube", "spotted", ("red", "blue"), True, 1),
+              Style("vase", "plain", (), True, 2), Style("torus", MULTICOLOURED, (), False, 3),
+              Style("torus", "checkered", ("black", "white"), False, 4)]
+    labels = _pattern_labels(styles)
+    assert labels.dtype == torch.int64 and labels.tolist() == [0, 3, -1, -1, 2]
+
+
+def test_pattern_head_loss_is_the_cross_entropy_of_the_labelled_renders():
+    generator = torch.Generator().manual_seed(0)
+    head = torch.nn.Linear(8, 4, bias=False)
+    features = F.normalize(torch.randn(5, 8, generator=generator), dim=1).requires_grad_()
+    labels = torch.tensor([2, -1, 0, 3, -1])
+    loss = _pattern_head_loss(head, features, labels)
+    log_probabilities = F.log_softmax(10 * features @ head.weight.T, dim=1)
+    expected = -(log_probabilities[0, 2] + log_probabilities[2, 0] + log_probabilities[3, 3]) / 3
+    torch.testing.assert_close(loss, expected)
+    loss.backward()
+    assert features.grad[[1, 4]].abs().max() == 0 and features.grad[[0, 2, 3]].abs().min() > 0
+    # a batch without a pattern to name adds nothing, rather than a nan
+    none = _pattern_head_loss(head, features, torch.full((5,), -1))
+    assert none.item() == 0.0
 
 
 def _reference_loss(image, text, scale, same):

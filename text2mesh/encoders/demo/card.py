@@ -57,7 +57,7 @@ Recipe: {training[styles]} styles x {training[views]} views; {training[stopped_a
 of a warmup + cosine schedule over {training[steps]} steps, {training[batch]} pairs per step (half of
 them twins of the other half: the same style but for geometry or pattern), peak learning rate
 {training[lr]}, seed {training[seed]}, {training[threads]} torch thread(s), {training[precision]} compute
-(float32 weights). It took {training[minutes]} minutes on the machine that built these weights (which
+(float32 weights).{pattern_head_note} It took {training[minutes]} minutes on the machine that built these weights (which
 was shared with other jobs){cache_note}.
 
 ## Held-out zero-shot accuracy
@@ -98,6 +98,14 @@ def _vision_line(vision: dict) -> str:
             f"  width {vision['width']}, {vision['layers']} layers, head width {vision['head_width']}.")
 
 
+def _pattern_head_note(weight: float) -> str:
+    """The recipe's sentence on the auxiliary pattern loss (empty for runs without it)."""
+    if not weight:
+        return ""
+    return (f" An auxiliary loss, weighted {weight}, trains a linear head to name the pattern of each\n"
+            f"coloured render from its image features; the head is dropped after training.")
+
+
 def _confusion_section(confusion: list[list[int]]) -> str:
     """The pattern task's confusion table and its most common mistake (empty for configs without one)."""
     if not confusion:
@@ -122,6 +130,7 @@ def write_model_card(path: Path, config: dict) -> None:
         training=config["training"],
         cache_note="; its renders were read from the cache, so this time leaves out rendering them"
         if config["training"].get("renders_from_cache") else "",
+        pattern_head_note=_pattern_head_note(config["training"].get("pattern_head", 0)),
         confusion=_confusion_section(config.get("held_out_pattern_confusion", [])),
         accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
     partial = path.with_name(path.name + ".partial")

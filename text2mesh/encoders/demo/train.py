@@ -25,6 +25,7 @@ from text2mesh.encoders.demo import data as data_module
 from text2mesh.encoders.demo import dataset as dataset_module
 from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY, WEIGHTS_FILE, build_model
 from text2mesh.encoders.demo.card import write_model_card
+from text2mesh.encoders.demo.data import PATTERNS, Style
 from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
 from text2mesh.encoders.demo.evaluate import make_zero_shot_set, zero_shot_accuracy
 
@@ -60,6 +61,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="stop after this many steps of the --steps schedule (default: all of them)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
+    parser.add_argument("--pattern-head", type=float, default=0.0, metavar="WEIGHT",
+                        help="weight of an auxiliary loss in which a linear head (dropped after training) names the "
+                             "pattern of each coloured render from its image features; it raises pattern accuracy "
+                             "but weakens two-colour stylizations (see the README), so it is off (0) by default")
     parser.add_argument("--seed", type=int, default=0, help="seed of data, initialisation and batches")
     # one thread: on a busy 2-core machine a second OpenMP thread makes the small ops slower
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
@@ -114,6 +119,32 @@ def _contrastive_loss(image_features, text_features, logit_scale, same):
     return (F.cross_entropy(logits, targets) + F.cross_entropy(logits.T, targets.T)) / 2
 
 
+def _pattern_labels(styles: list[Style]) -> torch.Tensor:
+    """``[M]`` int64: each style's index in :data:`.data.PATTERNS`, -1 for uncoloured and multicoloured ones."""
+    return torch.tensor([PATTERNS.index(s.pattern) if s.colours else -1 for s in styles], dtype=torch.int64)
+
+
+def _pattern_head_loss(head: torch.nn.Linear, image_features: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the auxiliary pattern head, which makes the image features tell patterns apart.
+
+    Trained by captions alone, the image features barely separate checks from spots (a linear
+    probe on them does no better than zero-shot); naming the pattern of every render gives the
+    image tower that signal directly.
+
+    Args:
+        head: linear map from the embedding to one logit per pattern.
+        image_features: ``[B, D]`` float32 unit image features.
+        labels: ``[B]`` int64 pattern indices, -1 where a render has no pattern to name.
+
+    Returns:
+        The mean loss over the labelled renders (zero when there are none), a float32 scalar.
+    """
+    if not (labels >= 0).any():
+        return image_features.new_zeros(())
+    # unit features bound the logits by the head's norm; the factor lets it grow confident quickly
+    return F.cross_entropy(10 * head(image_features), labels, ignore_index=-1)
+
+
 def _encode(model, images: torch.Tensor, tokens: torch.Tensor, precision: str) -> tuple[torch.Tensor, torch.Tensor]:
     """Unit image and text features, float32, computed in ``precision`` ("bfloat16" or "float32").
 
@@ -157,8 +188,8 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, renders_
                     "sha256": hashlib.sha256(blob).hexdigest()},
         "training": {"seed": args.seed, "styles": args.styles, "views": args.views, "steps": args.steps,
                      "stopped_after": _stop_after(args), "batch": args.batch, "lr": args.lr,
-                     "threads": args.threads, "precision": args.precision, "minutes": round(elapsed / 60, 1),
-                     "renders_from_cache": renders_from_cache},
+                     "threads": args.threads, "precision": args.precision, "pattern_head": args.pattern_head,
+                     "minutes": round(elapsed / 60, 1), "renders_from_cache": renders_from_cache},
         "held_out_accuracy": accuracy.as_dict(),
         "held_out_pattern_confusion": accuracy.pattern_confusion,
     }
@@ -203,8 +234,12 @@ def train(args, log=print):
     torch.manual_seed(args.seed)
     model = build_model(MODEL_CFG).to(memory_format=torch.channels_last)  # see _encode
     # fused: one pass over all parameters, 4x faster on the CPU than the per-tensor loop
-    optimizer = torch.optim.AdamW(_parameter_groups(model, 0.1), lr=args.lr, betas=(0.9, 0.98), eps=1e-6,
-                                  fused=True)
+    groups = _parameter_groups(model, 0.1)
+    if args.pattern_head > 0:
+        pattern_head = torch.nn.Linear(MODEL_CFG["embed_dim"], len(PATTERNS), bias=False)
+        groups.append({"params": list(pattern_head.parameters()), "weight_decay": 0.0})
+        pattern_labels = _pattern_labels(data.styles)
+    optimizer = torch.optim.AdamW(groups, lr=args.lr, betas=(0.9, 0.98), eps=1e-6, fused=True)
     mean = torch.tensor(PREPROCESS["mean"]).view(1, 3, 1, 1)
     std = torch.tensor(PREPROCESS["std"]).view(1, 3, 1, 1)
     generator = torch.Generator().manual_seed(args.seed)
@@ -229,6 +264,8 @@ def train(args, log=print):
         model.train()
         image_features, text_features = _encode(model, (images - mean) / std, text, args.precision)
         loss = _contrastive_loss(image_features, text_features, model.logit_scale, same)
+        if args.pattern_head > 0:
+            loss = loss + args.pattern_head * _pattern_head_loss(pattern_head, image_features, pattern_labels[styles])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -252,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.stop_after is not None and args.stop_after < 1:
         print("error: --stop-after must be a positive integer", file=sys.stderr)
+        return 1
+    if not (math.isfinite(args.pattern_head) and args.pattern_head >= 0):
+        print("error: --pattern-head must be zero (no auxiliary head) or a positive weight", file=sys.stderr)
         return 1
     for name in ("styles", "views", "steps", "batch", "threads", "eval_every", "validation", "held_out"):
         if getattr(args, name) < 1:
