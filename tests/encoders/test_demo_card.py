@@ -51,10 +51,9 @@ def test_card_describes_the_auxiliary_pattern_head_only_when_it_was_used(tmp_pat
     config["training"]["pattern_head"] = 0.5
     write_model_card(tmp_path / "head.md", config)
     assert "An auxiliary loss, weighted 0.5, trains a linear head" in (tmp_path / "head.md").read_text()
-    for weight in (0.0, None):  # without the head, and a config written before it existed
-        if weight is None:
-            del config["training"]["pattern_head"]
-        else:
-            config["training"]["pattern_head"] = weight
-        write_model_card(tmp_path / "plain.md", config)
-        assert "auxiliary" not in (tmp_path / "plain.md").read_text()
+    config["training"]["pattern_head"] = 0.0  # without the head
+    write_model_card(tmp_path / "off.md", config)
+    assert "auxiliary" not in (tmp_path / "off.md").read_text()
+    del config["training"]["pattern_head"]  # a config written before the head existed
+    write_model_card(tmp_path / "old.md", config)
+    assert "auxiliary" not in (tmp_path / "old.md").read_text()
