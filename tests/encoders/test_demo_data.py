@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style, training_mesh, twin_style,
-                                          vertex_fields, vertex_normals)
+from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, is_faint, sample_style,
+                                          training_mesh, twin_style, vertex_fields, vertex_normals)
 from text2mesh.encoders.demo.data import _separated_points
 from text2mesh.encoders.demo.dataset import augment_batch, make_render_set
 
@@ -117,6 +117,24 @@ def test_a_style_that_may_not_be_faint_is_drawn_at_full_contrast():
             assert _blue_yellow_split(allowed)[0] < 0.8 * _blue_yellow_split(clear)[0]
             faint_seen += 1
     assert 5 <= faint_seen <= 25
+
+
+def test_is_faint_tells_the_faint_draws_of_the_training_fields():
+    """Oracle: a faint draw is exactly one whose field differs from the full-contrast draw."""
+    vertices, faces = training_mesh("torus")
+    normals = vertex_normals(vertices, faces)
+    answers = []
+    for seed in range(30):
+        style = Style("torus", PATTERNS[1 + seed % 3], ("red", "white"), bool(seed % 2), seed)
+        differs = not np.array_equal(vertex_fields(style, vertices, normals)[0],
+                                     vertex_fields(replace(style, may_be_faint=False), vertices, normals)[0])
+        assert is_faint(style) == differs
+        assert not is_faint(replace(style, may_be_faint=False))
+        answers.append(differs)
+    assert 0.15 < np.mean(answers) < 0.7
+    for style in (Style("cube", "plain", ("red",), False, 1), Style("cube", "plain", (), True, 2),
+                  Style("cube", MULTICOLOURED, (), False, 3)):
+        assert not is_faint(style)
 
 
 def test_spots_are_separate_dots_covering_a_minority():

@@ -10,7 +10,7 @@ import torch.nn.functional as F
 
 from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, build_model, load_demo_model
 from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.data import MULTICOLOURED, Style
+from text2mesh.encoders.demo.data import MULTICOLOURED, Style, is_faint
 from text2mesh.encoders.demo.train import MODEL_CFG, _contrastive_loss, _encode, _pattern_head_loss, _pattern_labels, main
 
 TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
@@ -65,12 +65,16 @@ def test_a_bad_pattern_head_weight_is_a_one_line_error(weight, tmp_path, capsys)
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
 
 
-def test_pattern_labels_name_the_pattern_of_coloured_styles_only():
-    styles = [Style("sphere", "plain", ("red",), False, 0), Style("cube", "spotted", ("red", "blue"), True, 1),
+def test_pattern_labels_name_the_pattern_of_coloured_full_contrast_styles_only():
+    styles = [Style("sphere", "plain", ("red",), False, 0),
+              Style("cube", "spotted", ("red", "blue"), True, 1, may_be_faint=False),
               Style("vase", "plain", (), True, 2), Style("torus", MULTICOLOURED, (), False, 3),
-              Style("torus", "checkered", ("black", "white"), False, 4)]
+              Style("torus", "checkered", ("black", "white"), False, 4, may_be_faint=False)]
     labels = _pattern_labels(styles)
     assert labels.dtype == torch.int64 and labels.tolist() == [0, 3, -1, -1, 2]
+    patterned = [Style("sphere", "striped", ("blue", "yellow"), False, seed) for seed in range(20)]
+    assert _pattern_labels(patterned).tolist() == [-1 if is_faint(s) else 1 for s in patterned]
+    assert -1 in _pattern_labels(patterned).tolist()
 
 
 def test_pattern_head_loss_is_the_cross_entropy_of_the_labelled_renders():
