@@ -48,9 +48,14 @@ def test_card_tabulates_the_pattern_confusion_and_names_the_commonest_mistake(tm
 
 def test_card_describes_the_auxiliary_pattern_head_only_when_it_was_used(tmp_path):
     config = _shipped_config()
-    config["training"]["pattern_head"] = 0.5
+    config["training"].update(pattern_head=0.5, pattern_head_fade=0.33)
     write_model_card(tmp_path / "head.md", config)
     assert "An auxiliary loss, weighted 0.5, trains a linear head" in (tmp_path / "head.md").read_text()
+    assert "Its weight falls linearly to zero over the last 33% of the steps." in (tmp_path / "head.md").read_text()
+    del config["training"]["pattern_head_fade"]  # a config written before the fade existed
+    write_model_card(tmp_path / "constant.md", config)
+    assert "trains a linear head" in (tmp_path / "constant.md").read_text()
+    assert "falls linearly" not in (tmp_path / "constant.md").read_text()
     config["training"]["pattern_head"] = 0.0  # without the head
     write_model_card(tmp_path / "off.md", config)
     assert "auxiliary" not in (tmp_path / "off.md").read_text()

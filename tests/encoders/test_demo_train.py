@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -11,7 +12,8 @@ import torch.nn.functional as F
 from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, build_model, load_demo_model
 from text2mesh.encoders.demo.card import write_model_card
 from text2mesh.encoders.demo.data import MULTICOLOURED, Style, is_faint
-from text2mesh.encoders.demo.train import MODEL_CFG, _contrastive_loss, _encode, _pattern_head_loss, _pattern_labels, main
+from text2mesh.encoders.demo.train import (MODEL_CFG, PATTERN_HEAD_FADE, _contrastive_loss, _encode, _pattern_head_loss,
+                                           _pattern_head_weight, _pattern_labels, main)
 
 TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
         "--eval-every", "1"]
@@ -91,6 +93,17 @@ def test_pattern_head_loss_is_the_cross_entropy_of_the_labelled_renders():
     # a batch without a pattern to name adds nothing, rather than a nan
     none = _pattern_head_loss(head, features, torch.full((5,), -1))
     assert none.item() == 0.0
+
+
+def test_pattern_head_weight_is_full_then_falls_linearly_to_zero_over_the_fade():
+    total = 300
+    weights = [_pattern_head_weight(0.5, step, total) for step in range(total)]
+    fade_start = total - round(PATTERN_HEAD_FADE * total)
+    assert weights[:fade_start + 1] == [0.5] * (fade_start + 1)
+    steps = np.diff(weights[fade_start:])
+    np.testing.assert_allclose(steps, -0.5 / (PATTERN_HEAD_FADE * total), rtol=1e-9)
+    assert 0 < weights[-1] < 0.5 / (PATTERN_HEAD_FADE * total) + 1e-12
+    assert _pattern_head_weight(0.0, 10, total) == 0.0
 
 
 def _reference_loss(image, text, scale, same):

@@ -98,12 +98,16 @@ def _vision_line(vision: dict) -> str:
             f"  width {vision['width']}, {vision['layers']} layers, head width {vision['head_width']}.")
 
 
-def _pattern_head_note(weight: float) -> str:
-    """The recipe's sentence on the auxiliary pattern loss (empty for runs without it)."""
+def _pattern_head_note(training: dict) -> str:
+    """The recipe's sentences on the auxiliary pattern loss (empty for runs without it)."""
+    weight = training.get("pattern_head", 0)
     if not weight:
         return ""
+    fade = training.get("pattern_head_fade", 0)
+    fading = f" Its weight falls linearly to zero over the last {fade:.0%} of the steps." if fade else ""
     return (f" An auxiliary loss, weighted {weight}, trains a linear head to name the pattern of each\n"
-            f"coloured render from its image features; the head is dropped after training.")
+            f"full-contrast coloured render from its image features (faint ones are left unnamed); the\n"
+            f"head is dropped after training.{fading}")
 
 
 def _confusion_section(confusion: list[list[int]]) -> str:
@@ -130,7 +134,7 @@ def write_model_card(path: Path, config: dict) -> None:
         training=config["training"],
         cache_note="; its renders were read from the cache, so this time leaves out rendering them"
         if config["training"].get("renders_from_cache") else "",
-        pattern_head_note=_pattern_head_note(config["training"].get("pattern_head", 0)),
+        pattern_head_note=_pattern_head_note(config["training"]),
         confusion=_confusion_section(config.get("held_out_pattern_confusion", [])),
         accuracy=config["held_out_accuracy"], n_colours=len(COLOURS))
     partial = path.with_name(path.name + ".partial")

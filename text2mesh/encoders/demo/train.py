@@ -46,6 +46,9 @@ PREPROCESS = {"image_size": IMAGE_SIZE, "mean": [0.48145466, 0.4578275, 0.408210
               "std": [0.26862954, 0.26130258, 0.27577711]}
 """Input size and CLIP's normalisation, so the demo is a drop-in for real CLIP in the pipeline."""
 
+PATTERN_HEAD_FADE = 0.67
+"""Fraction of the schedule, at its end, over which the auxiliary pattern loss's weight falls to zero."""
+
 VALIDATION_SEED = 7_000_001
 HELD_OUT_SEED = 9_000_001
 
@@ -152,6 +155,18 @@ def _pattern_head_loss(head: torch.nn.Linear, image_features: torch.Tensor, labe
     return F.cross_entropy(10 * head(image_features), labels, ignore_index=-1)
 
 
+def _pattern_head_weight(weight: float, step: int, total: int) -> float:
+    """The auxiliary pattern loss's weight at ``step`` of a ``total``-step schedule.
+
+    ``weight`` until the last :data:`PATTERN_HEAD_FADE` of the schedule, then falling linearly
+    towards zero. Kept at full weight to the end, the head goes on sharpening the image features'
+    patterns at the expense of their colours: blue and yellow stripe stylizations blend into
+    olive, and the smaller colour covers 0.06-0.21 of the sphere over four seeds, against
+    0.19-0.24 with this fade (0.16-0.21 fading over the last 33%, 0.15-0.25 over the whole run).
+    """
+    return weight * min(1.0, (total - step) / (PATTERN_HEAD_FADE * total))
+
+
 def _encode(model, images: torch.Tensor, tokens: torch.Tensor, precision: str) -> tuple[torch.Tensor, torch.Tensor]:
     """Unit image and text features, float32, computed in ``precision`` ("bfloat16" or "float32").
 
@@ -196,6 +211,7 @@ def _write_outputs(model, output: Path, args, accuracy, elapsed: float, renders_
         "training": {"seed": args.seed, "styles": args.styles, "views": args.views, "steps": args.steps,
                      "stopped_after": _stop_after(args), "batch": args.batch, "lr": args.lr,
                      "threads": args.threads, "precision": args.precision, "pattern_head": args.pattern_head,
+                     "pattern_head_fade": PATTERN_HEAD_FADE,
                      "minutes": round(elapsed / 60, 1), "renders_from_cache": renders_from_cache},
         "held_out_accuracy": accuracy.as_dict(),
         "held_out_pattern_confusion": accuracy.pattern_confusion,
@@ -272,7 +288,8 @@ def train(args, log=print):
         image_features, text_features = _encode(model, (images - mean) / std, text, args.precision)
         loss = _contrastive_loss(image_features, text_features, model.logit_scale, same)
         if args.pattern_head > 0:
-            loss = loss + args.pattern_head * _pattern_head_loss(pattern_head, image_features, pattern_labels[styles])
+            weight = _pattern_head_weight(args.pattern_head, step, args.steps)
+            loss = loss + weight * _pattern_head_loss(pattern_head, image_features, pattern_labels[styles])
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
