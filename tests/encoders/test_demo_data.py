@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, is_faint, sample_style,
+from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style,
                                           training_mesh, twin_style, vertex_fields, vertex_normals)
 from text2mesh.encoders.demo.data import _separated_points
-from text2mesh.encoders.demo.dataset import augment_batch, make_render_set
+from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
 
 
 def test_styles_cover_the_vocabulary():
@@ -67,16 +67,16 @@ def test_vertex_fields_shapes_ranges_and_determinism():
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1, atol=1e-5)
     assert (np.sum(normals * vertices, axis=1) > 0).all()  # outward on a sphere
     style = Style("sphere", "striped", ("blue", "yellow"), True, seed=5)
-    colours, displacement = vertex_fields(style, vertices, normals)
-    again, _ = vertex_fields(style, vertices, normals)
-    np.testing.assert_array_equal(colours, again)
+    fields = vertex_fields(style, vertices, normals)
+    colours, displacement = fields.colours, fields.displacement
+    np.testing.assert_array_equal(colours, vertex_fields(style, vertices, normals).colours)
     assert colours.shape == vertices.shape and colours.dtype == np.float32
     assert colours.min() >= 0 and colours.max() <= 1
     assert np.abs(displacement).max() <= 0.1 and np.abs(displacement).max() > 0.01
     contrast, blue = _blue_yellow_split(colours)
     assert contrast > 0.15 and 0.25 < blue.mean() < 0.75  # two bands of about equal area
     smooth = vertex_fields(Style("sphere", "plain", (), False, seed=5), vertices, normals)
-    assert smooth[0] is None and np.abs(smooth[1]).max() < 0.01
+    assert smooth.colours is None and np.abs(smooth.displacement).max() < 0.01 and not smooth.faint
 
 
 def _blue_yellow_split(colours):
@@ -91,7 +91,7 @@ def test_some_patterns_are_faint_most_are_not():
     washed towards gray, or a nearly uniform blend that may sit close to one of the two colours."""
     vertices, faces = training_mesh("sphere")
     normals = vertex_normals(vertices, faces)
-    fields = [vertex_fields(Style("sphere", "striped", ("blue", "yellow"), False, seed), vertices, normals)[0]
+    fields = [vertex_fields(Style("sphere", "striped", ("blue", "yellow"), False, seed), vertices, normals).colours
               for seed in range(60)]
     contrasts = np.array([_blue_yellow_split(colours)[0] for colours in fields])
     faint = contrasts < 0.6
@@ -110,8 +110,8 @@ def test_a_style_that_may_not_be_faint_is_drawn_at_full_contrast():
     faint_seen = 0
     for seed in range(40):
         style = Style("sphere", "striped", ("blue", "yellow"), False, seed)
-        allowed = vertex_fields(style, vertices, normals)[0]
-        clear = vertex_fields(replace(style, may_be_faint=False), vertices, normals)[0]
+        allowed = vertex_fields(style, vertices, normals).colours
+        clear = vertex_fields(replace(style, may_be_faint=False), vertices, normals).colours
         assert _blue_yellow_split(clear)[0] > 0.6
         if not np.array_equal(clear, allowed):  # only a faint draw differs, and it has less contrast
             assert _blue_yellow_split(allowed)[0] < 0.8 * _blue_yellow_split(clear)[0]
@@ -119,29 +119,29 @@ def test_a_style_that_may_not_be_faint_is_drawn_at_full_contrast():
     assert 5 <= faint_seen <= 25
 
 
-def test_is_faint_tells_the_faint_draws_of_the_training_fields():
+def test_the_faint_flag_tells_the_faint_draws_of_the_training_fields():
     """Oracle: a faint draw is exactly one whose field differs from the full-contrast draw."""
     vertices, faces = training_mesh("torus")
     normals = vertex_normals(vertices, faces)
     answers = []
     for seed in range(30):
         style = Style("torus", PATTERNS[1 + seed % 3], ("red", "white"), bool(seed % 2), seed)
-        differs = not np.array_equal(vertex_fields(style, vertices, normals)[0],
-                                     vertex_fields(replace(style, may_be_faint=False), vertices, normals)[0])
-        assert is_faint(style) == differs
-        assert not is_faint(replace(style, may_be_faint=False))
+        fields = vertex_fields(style, vertices, normals)
+        clear = vertex_fields(replace(style, may_be_faint=False), vertices, normals)
+        differs = not np.array_equal(fields.colours, clear.colours)
+        assert fields.faint == differs and not clear.faint
         answers.append(differs)
     assert 0.15 < np.mean(answers) < 0.7
     for style in (Style("cube", "plain", ("red",), False, 1), Style("cube", "plain", (), True, 2),
                   Style("cube", MULTICOLOURED, (), False, 3)):
-        assert not is_faint(style)
+        assert not vertex_fields(style, vertices, normals).faint
 
 
 def test_spots_are_separate_dots_covering_a_minority():
     vertices, faces = training_mesh("vase")
     normals = vertex_normals(vertices, faces)
     for seed in range(5):
-        colours, _ = vertex_fields(Style("vase", "spotted", ("blue", "yellow"), False, seed), vertices, normals)
+        colours = vertex_fields(Style("vase", "spotted", ("blue", "yellow"), False, seed), vertices, normals).colours
         _, blue = _blue_yellow_split(colours)
         assert 0.1 < (~blue).mean() < 0.4  # yellow dots on a blue ground
     rng = np.random.default_rng(0)
@@ -165,6 +165,20 @@ def test_render_set_is_seeded_and_looks_like_the_mesh():
     assert first.masks.any(axis=(1, 2)).all()
     np.testing.assert_array_equal(first.style_index, [0, 0, 1, 1, 2, 2, 3, 3])
     assert len(first.captions) == 4 and all(len(c) == len(first.captions[0]) for c in first.captions)
+
+
+def test_render_set_records_which_styles_were_drawn_faint_and_caches_it(tmp_path):
+    data = make_render_set(40, 1, 16, seed=2)
+    expected = []
+    for style in data.styles:
+        vertices, faces = training_mesh(style.object)
+        expected.append(vertex_fields(style, vertices, vertex_normals(vertices, faces)).faint)
+    assert data.faint.dtype == bool and data.faint.tolist() == expected and 0 < sum(expected) < 40
+    data.save(tmp_path / "set.npz")
+    loaded = RenderSet.load(tmp_path / "set.npz")
+    np.testing.assert_array_equal(loaded.faint, data.faint)
+    np.testing.assert_array_equal(loaded.images, data.images)
+    assert loaded.styles == data.styles and loaded.captions == data.captions
 
 
 def test_augment_batch_keeps_shape_range_and_crops_on_the_mesh():

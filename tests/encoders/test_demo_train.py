@@ -11,7 +11,8 @@ import torch.nn.functional as F
 
 from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, build_model, load_demo_model
 from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.data import MULTICOLOURED, Style, is_faint
+from text2mesh.encoders.demo.data import MULTICOLOURED, Style
+from text2mesh.encoders.demo.dataset import RenderSet, render_styles
 from text2mesh.encoders.demo.train import (MODEL_CFG, PATTERN_HEAD_FADE, _contrastive_loss, _encode, _pattern_head_loss,
                                            _pattern_head_weight, _pattern_labels, main)
 
@@ -72,11 +73,17 @@ def test_pattern_labels_name_the_pattern_of_coloured_full_contrast_styles_only()
               Style("cube", "spotted", ("red", "blue"), True, 1, may_be_faint=False),
               Style("vase", "plain", (), True, 2), Style("torus", MULTICOLOURED, (), False, 3),
               Style("torus", "checkered", ("black", "white"), False, 4, may_be_faint=False)]
-    labels = _pattern_labels(styles)
+    labels = _pattern_labels(_render_set_of(styles))
     assert labels.dtype == torch.int64 and labels.tolist() == [0, 3, -1, -1, 2]
     patterned = [Style("sphere", "striped", ("blue", "yellow"), False, seed) for seed in range(20)]
-    assert _pattern_labels(patterned).tolist() == [-1 if is_faint(s) else 1 for s in patterned]
-    assert -1 in _pattern_labels(patterned).tolist()
+    data = _render_set_of(patterned)
+    assert data.faint.any() and not data.faint.all()
+    assert _pattern_labels(data).tolist() == [-1 if faint else 1 for faint in data.faint]
+
+
+def _render_set_of(styles):
+    images, masks, faint = render_styles(styles, 1, 16, np.random.default_rng(0))
+    return RenderSet(images, masks, np.arange(len(styles)), styles, [["a"]] * len(styles), faint)
 
 
 def test_pattern_head_loss_is_the_cross_entropy_of_the_labelled_renders():

@@ -47,7 +47,8 @@ def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 1):
     in the stylize frame."""
     vertices, faces = procedural.icosphere(subdivisions)
     normals = demo_data.vertex_normals(vertices, faces)
-    _, displacement = demo_data.vertex_fields(demo_data.Style("sphere", "plain", (), True, seed), vertices, normals)
+    bumpy = demo_data.Style("sphere", "plain", (), True, seed)
+    displacement = demo_data.vertex_fields(bumpy, vertices, normals).displacement
     unit = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
     weight = np.clip((unit @ side / np.linalg.norm(side) - 0.1) / 0.2, 0.0, 1.0)
     displaced = vertices + (weight * displacement)[:, None] * normals

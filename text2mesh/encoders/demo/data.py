@@ -26,9 +26,9 @@ __all__ = [
     "twin_style",
     "caption",
     "training_mesh",
+    "VertexFields",
     "vertex_fields",
     "vertex_normals",
-    "is_faint",
 ]
 
 COLOURS: dict[str, tuple[float, float, float]] = {
@@ -304,7 +304,24 @@ def _jittered_colour(name: str, rng: np.random.Generator) -> np.ndarray:
     return np.clip(colour * rng.uniform(0.85, 1.08) + rng.normal(0, 0.03, 3), 0, 1)
 
 
-def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+@dataclass(frozen=True)
+class VertexFields:
+    """What a style field would give one style's mesh.
+
+    Attributes:
+        colours: ``[V, 3]`` float32 in [0, 1], or None for an uncoloured style (the renderer's
+            plain gray).
+        displacement: ``[V]`` float32 along the normal, in [-0.1, 0.1] like the field's
+            ``0.1 * tanh``.
+        faint: whether a two-colour pattern was drawn faint (still forming); False for the others.
+    """
+
+    colours: np.ndarray | None
+    displacement: np.ndarray
+    faint: bool
+
+
+def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> VertexFields:
     """The per-vertex colour and displacement a style field would give ``style``.
 
     Args:
@@ -313,28 +330,8 @@ def vertex_fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tu
         normals: ``[V, 3]`` float unit vertex normals (unused except for shape checks).
 
     Returns:
-        ``(colours, displacement)``: colours ``[V, 3]`` float32 in [0, 1] (None for an uncoloured
-        style: the renderer's plain gray), displacement ``[V]`` float32 along the normal, in
-        [-0.1, 0.1] like the field's ``0.1 * tanh``.
+        :class:`VertexFields`.
     """
-    colours, displacement, _ = _fields(style, vertices, normals)
-    return colours, displacement
-
-
-def is_faint(style: Style) -> bool:
-    """Whether ``style``'s pattern is drawn faint (still forming) on its training mesh.
-
-    Only two-colour patterns of styles that ``may_be_faint`` can be; the draw is the one
-    :func:`vertex_fields` makes, so the answer holds for the renders of the training data.
-    """
-    if style.pattern not in PATTERNS[1:] or not style.colours:
-        return False
-    vertices, faces = training_mesh(style.object)
-    return _fields(style, vertices, vertex_normals(vertices, faces))[2]
-
-
-def _fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, bool]:
-    """:func:`vertex_fields`, and whether the pattern was drawn faint."""
     if normals.shape != vertices.shape:
         raise ValueError(f"normals {normals.shape} must match vertices {vertices.shape}")
     rng = np.random.default_rng(style.seed)
@@ -346,11 +343,11 @@ def _fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tuple[np
         # a field never outputs exactly zero: a whisper of very smooth offset stays "smooth"
         displacement = rng.uniform(0, 0.004) * _fourier_noise(points, rng, sigma=1.5, channels=1)[:, 0]
     if style.uncoloured:
-        return None, displacement.astype(np.float32), False
+        return VertexFields(None, displacement.astype(np.float32), False)
     if style.pattern == MULTICOLOURED:
         noise = _fourier_noise(points, rng, sigma=rng.uniform(2.0, 12.0), channels=3)
         colours = np.clip(0.5 + rng.uniform(0.25, 0.45) * noise, 0, 1)
-        return colours.astype(np.float32), displacement.astype(np.float32), False
+        return VertexFields(colours.astype(np.float32), displacement.astype(np.float32), False)
     first = _jittered_colour(style.colours[0], rng)
     second = _jittered_colour(style.colours[-1], rng)
     mask = _pattern_mask(style, points, rng)[:, None]
@@ -374,4 +371,4 @@ def _fields(style: Style, vertices: np.ndarray, normals: np.ndarray) -> tuple[np
     sigma = rng.choice([1.5, 3.0, 6.0, 10.0])
     amplitude = rng.uniform(0.0, 0.09 if sigma < 5 else 0.05)
     colours = colours + amplitude * _fourier_noise(points, rng, sigma=sigma, channels=3)
-    return np.clip(colours, 0, 1).astype(np.float32), displacement.astype(np.float32), bool(faint < 0.4)
+    return VertexFields(np.clip(colours, 0, 1).astype(np.float32), displacement.astype(np.float32), bool(faint < 0.4))

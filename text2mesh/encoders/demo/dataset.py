@@ -39,6 +39,8 @@ class RenderSet:
         style_index: ``[N]`` int64, the style each render shows.
         styles: the ``M`` styles; styles ``2k`` and ``2k + 1`` are twins (see :func:`.data.twin_style`).
         captions: ``M`` lists of :data:`CAPTIONS_PER_STYLE` phrasings of each style.
+        faint: ``[M]`` bool, whether each style's two-colour pattern was drawn faint (see
+            :class:`.data.VertexFields`).
     """
 
     images: np.ndarray
@@ -46,19 +48,21 @@ class RenderSet:
     style_index: np.ndarray
     styles: list[Style]
     captions: list[list[str]]
+    faint: np.ndarray
 
     def save(self, path: Path) -> None:
         """Cache to ``path`` (.npz)."""
         np.savez(path, images=self.images, masks=self.masks, style_index=self.style_index,
                  styles=np.array([(s.object, s.pattern, ",".join(s.colours), int(s.bumpy), s.seed) for s in self.styles],
                                  dtype=object),
-                 captions=np.array(self.captions, dtype=object))
+                 captions=np.array(self.captions, dtype=object), faint=self.faint)
 
     @classmethod
     def load(cls, path: Path) -> "RenderSet":
         data = np.load(path, allow_pickle=True)
         styles = [Style(o, p, tuple(c.split(",")) if c else (), bool(b), int(s)) for o, p, c, b, s in data["styles"]]
-        return cls(data["images"], data["masks"], data["style_index"], styles, [list(c) for c in data["captions"]])
+        return cls(data["images"], data["masks"], data["style_index"], styles, [list(c) for c in data["captions"]],
+                   data["faint"])
 
 
 def _backgrounds(rng: np.random.Generator, count: int) -> list[tuple[float, float, float]]:
@@ -76,7 +80,7 @@ def _backgrounds(rng: np.random.Generator, count: int) -> list[tuple[float, floa
 
 
 def render_styles(styles: list[Style], views: int, image_size: int, rng: np.random.Generator,
-                  *, elevation_sigma: float = 0.45) -> np.ndarray:
+                  *, elevation_sigma: float = 0.45) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render every style from ``views`` random views.
 
     Args:
@@ -87,16 +91,18 @@ def render_styles(styles: list[Style], views: int, image_size: int, rng: np.rand
         elevation_sigma: standard deviation of the camera elevation (radians) around 0.2.
 
     Returns:
-        ``(images, masks)``: ``[M * views, S, S, 3]`` uint8 renders and ``[M * views, S, S]`` bool
-        foreground masks, style-major.
+        ``(images, masks, faint)``: ``[M * views, S, S, 3]`` uint8 renders and ``[M * views, S, S]``
+        bool foreground masks, style-major, and ``[M]`` bool, whether each style was drawn faint.
     """
     images = np.empty((len(styles) * views, image_size, image_size, 3), dtype=np.uint8)
     masks = np.empty((len(styles) * views, image_size, image_size), dtype=bool)
+    faint = np.zeros(len(styles), dtype=bool)
     for i, style in enumerate(styles):
         base_vertices, faces = training_mesh(style.object)
         faces = torch.from_numpy(faces.copy())
         normals = vertex_normals(base_vertices, faces.numpy())
-        colours, displacement = vertex_fields(style, base_vertices, normals)
+        fields = vertex_fields(style, base_vertices, normals)
+        colours, displacement, faint[i] = fields.colours, fields.displacement, fields.faint
         # the stylize loop's frame: the undisplaced mesh fitted into the unit sphere about its
         # vertex centroid, so that it fills the view as it will there (see io.fit_unit_sphere)
         centre = base_vertices.mean(axis=0)
@@ -113,7 +119,7 @@ def render_styles(styles: list[Style], views: int, image_size: int, rng: np.rand
             result = render(vertices, faces, view_cameras, image_size, colour_tensor, background=background)
             images[i * views + k] = (result.image[0].numpy() * 255 + 0.5).astype(np.uint8)
             masks[i * views + k] = result.mask[0].numpy()
-    return images, masks
+    return images, masks, faint
 
 
 def make_render_set(count: int, views: int, image_size: int, seed: int, *, log=None) -> RenderSet:
@@ -136,16 +142,17 @@ def make_render_set(count: int, views: int, image_size: int, seed: int, *, log=N
         styles += [style, twin_style(style, rng)]
     count = len(styles)
     captions = [[caption(s, rng) for _ in range(CAPTIONS_PER_STYLE)] for s in styles]
-    images, masks = [], []
+    images, masks, faint = [], [], []
     chunk = 500
     for start in range(0, count, chunk):
-        chunk_images, chunk_masks = render_styles(styles[start:start + chunk], views, image_size, rng)
+        chunk_images, chunk_masks, chunk_faint = render_styles(styles[start:start + chunk], views, image_size, rng)
         images.append(chunk_images)
         masks.append(chunk_masks)
+        faint.append(chunk_faint)
         if log is not None:
             log(f"rendered {min(start + chunk, count) * views}/{count * views} images")
     index = np.repeat(np.arange(count), views)
-    return RenderSet(np.concatenate(images), np.concatenate(masks), index, styles, captions)
+    return RenderSet(np.concatenate(images), np.concatenate(masks), index, styles, captions, np.concatenate(faint))
 
 
 def _local_on_foreground(images: torch.Tensor, masks: torch.Tensor, generator: torch.Generator,

@@ -118,7 +118,7 @@ def make_zero_shot_set(per_task: int, image_size: int, seed: int, *, faint_patte
         phrase = _colour_phrase(style)
         prompts.append([f"a smooth {phrase} {obj}", f"a bumpy {phrase} {obj}"])
         answers.append(int(bumpy))
-    images, _ = render_styles(styles, 1, image_size, rng)
+    images, _, _ = render_styles(styles, 1, image_size, rng)
     return ZeroShotSet(images, tasks, prompts, np.asarray(answers, dtype=np.int64))
 
 

@@ -25,7 +25,7 @@ from text2mesh.encoders.demo import data as data_module
 from text2mesh.encoders.demo import dataset as dataset_module
 from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY, WEIGHTS_FILE, build_model
 from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.data import PATTERNS, Style, is_faint
+from text2mesh.encoders.demo.data import PATTERNS
 from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
 from text2mesh.encoders.demo.evaluate import make_zero_shot_set, zero_shot_accuracy
 
@@ -122,16 +122,16 @@ def _contrastive_loss(image_features, text_features, logit_scale, same):
     return (F.cross_entropy(logits, targets) + F.cross_entropy(logits.T, targets.T)) / 2
 
 
-def _pattern_labels(styles: list[Style]) -> torch.Tensor:
-    """``[M]`` int64: each style's index in :data:`.data.PATTERNS`, -1 where no pattern is to be named.
+def _pattern_labels(data: RenderSet) -> torch.Tensor:
+    """``[M]`` int64: each style's pattern index in :data:`.data.PATTERNS`, -1 where none is to be named.
 
     Uncoloured, multicoloured and faint styles get -1. Naming the pattern of a faint render would
     teach the image features to ignore contrast, and the stylize loop relies on a faint pattern
     scoring below a vivid one (with faint renders labelled, blue and yellow stripes came out in a
     dull slate blue).
     """
-    return torch.tensor([PATTERNS.index(s.pattern) if s.colours and not is_faint(s) else -1 for s in styles],
-                        dtype=torch.int64)
+    return torch.tensor([PATTERNS.index(s.pattern) if s.colours and not faint else -1
+                         for s, faint in zip(data.styles, data.faint)], dtype=torch.int64)
 
 
 def _pattern_head_loss(head: torch.nn.Linear, image_features: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
@@ -261,7 +261,7 @@ def train(args, log=print):
     if args.pattern_head > 0:
         pattern_head = torch.nn.Linear(MODEL_CFG["embed_dim"], len(PATTERNS), bias=False)
         groups.append({"params": list(pattern_head.parameters()), "weight_decay": 0.0})
-        pattern_labels = _pattern_labels(data.styles)
+        pattern_labels = _pattern_labels(data)
     optimizer = torch.optim.AdamW(groups, lr=args.lr, betas=(0.9, 0.98), eps=1e-6, fused=True)
     mean = torch.tensor(PREPROCESS["mean"]).view(1, 3, 1, 1)
     std = torch.tensor(PREPROCESS["std"]).view(1, 3, 1, 1)
