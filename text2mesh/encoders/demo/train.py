@@ -162,7 +162,8 @@ def _pattern_head_weight(weight: float, step: int, total: int) -> float:
     towards zero. Kept at full weight to the end, the head goes on sharpening the image features'
     patterns at the expense of their colours: blue and yellow stripe stylizations blend into
     olive, and the smaller colour covers 0.06-0.21 of the sphere over four seeds, against
-    0.19-0.24 with this fade (0.16-0.21 fading over the last 33%, 0.15-0.25 over the whole run).
+    0.19-0.24 with this fade (0.16-0.21 fading over the last 33%, 0.15-0.25 over the whole run;
+    all with training seed 0, and other training seeds do worse, see the README).
     """
     return weight * min(1.0, (total - step) / (PATTERN_HEAD_FADE * total))
 
