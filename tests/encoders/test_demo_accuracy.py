@@ -31,18 +31,9 @@ def test_geometry_accuracy_target(fresh_accuracy):
     assert fresh_accuracy.geometry >= 0.85
 
 
-# The shipped weights miss this target (measured on this set: 0.68; checks are often read as
-# spots, see MODEL_CARD.md). strict: the marker must go once a retrained model meets it.
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="shipped demo weights: pattern accuracy 0.68 < 0.80 target")
 def test_pattern_accuracy_target(fresh_accuracy):
     assert fresh_accuracy.pattern >= 0.80
-
-
-@pytest.mark.slow
-def test_pattern_accuracy_well_above_chance(fresh_accuracy):
-    """What the shipped weights do reach for patterns, well above chance (0.25 for 4 patterns)."""
-    assert fresh_accuracy.pattern >= 0.55
 
 
 @pytest.mark.slow

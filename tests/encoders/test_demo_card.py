@@ -51,7 +51,7 @@ def test_card_describes_the_auxiliary_pattern_head_only_when_it_was_used(tmp_pat
     config["training"].update(pattern_head=0.5, pattern_head_fade=0.33)
     write_model_card(tmp_path / "head.md", config)
     assert "An auxiliary loss, weighted 0.5, trains a linear head" in (tmp_path / "head.md").read_text()
-    assert "Its weight falls linearly to zero over the last 33% of the steps." in (tmp_path / "head.md").read_text()
+    assert "Its weight falls linearly towards zero over the last 33% of the schedule." in (tmp_path / "head.md").read_text()
     del config["training"]["pattern_head_fade"]  # a config written before the fade existed
     write_model_card(tmp_path / "constant.md", config)
     assert "trains a linear head" in (tmp_path / "constant.md").read_text()
@@ -62,3 +62,25 @@ def test_card_describes_the_auxiliary_pattern_head_only_when_it_was_used(tmp_pat
     del config["training"]["pattern_head"]  # a config written before the head existed
     write_model_card(tmp_path / "old.md", config)
     assert "auxiliary" not in (tmp_path / "old.md").read_text()
+
+
+def test_the_cards_retraining_command_gives_the_recorded_recipe():
+    """The second command of the shipped card, parsed by the training script, is its config's recipe."""
+    import shlex
+
+    from text2mesh.encoders.demo.train import _parser
+
+    text = (DEMO_DIRECTORY / "MODEL_CARD.md").read_text()
+    section = text.split("## Retraining", 1)[1].replace("\\\n", " ")
+    commands = [line.split() for line in section.splitlines() if "python -m text2mesh.encoders.demo.train" in line]
+    assert len(commands) == 2
+    words = shlex.split(" ".join(commands[1]))
+    args = _parser().parse_args(words[words.index("--output"):])
+    recorded = _shipped_config()["training"]
+    for name in ("seed", "steps", "pattern_head", "threads", "precision"):
+        assert getattr(args, name) == recorded[name], name
+    assert args.stop_after == recorded["stopped_after"]
+    # the defaults are the shipped recipe too (the first command writes the files next to the card)
+    defaults = _parser().parse_args([])
+    assert (defaults.seed, defaults.steps, defaults.stop_after, defaults.pattern_head) == (
+        recorded["seed"], recorded["steps"], recorded["stopped_after"], recorded["pattern_head"])

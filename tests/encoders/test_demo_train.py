@@ -14,7 +14,7 @@ from text2mesh.encoders.demo.card import write_model_card
 from text2mesh.encoders.demo.data import MULTICOLOURED, Style
 from text2mesh.encoders.demo.dataset import RenderSet, render_styles
 from text2mesh.encoders.demo.train import (MODEL_CFG, PATTERN_HEAD_FADE, _contrastive_loss, _encode, _pattern_head_loss,
-                                           _pattern_head_weight, _pattern_labels, main)
+                                           _pattern_head_weight, _pattern_labels, _TrunkFeatures, main)
 
 TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
         "--eval-every", "1"]
@@ -43,13 +43,14 @@ def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsy
     assert (tmp_path / "a" / WEIGHTS_FILE).read_bytes() == (tmp_path / "b" / WEIGHTS_FILE).read_bytes()
     assert not list(tmp_path.rglob("*.partial*"))
 
-    # the auxiliary pattern head (off by default) shapes the weights but is not shipped with them
-    assert config["training"]["pattern_head"] == 0
-    assert main([*TINY, "--pattern-head", "0.5", "--output", str(tmp_path / "c"), "--cache", str(cache)]) == 0
-    assert json.loads((tmp_path / "c" / CONFIG_FILE).read_text())["training"]["pattern_head"] == 0.5
-    assert "auxiliary loss, weighted 0.5" in (tmp_path / "c" / "MODEL_CARD.md").read_text()
+    # the auxiliary pattern head (on by default) shapes the weights but is not shipped with them
+    assert config["training"]["pattern_head"] == 0.5
+    assert "auxiliary loss, weighted 0.5" in (tmp_path / "a" / "MODEL_CARD.md").read_text()
+    assert main([*TINY, "--pattern-head", "0", "--output", str(tmp_path / "c"), "--cache", str(cache)]) == 0
+    assert json.loads((tmp_path / "c" / CONFIG_FILE).read_text())["training"]["pattern_head"] == 0
+    assert "auxiliary" not in (tmp_path / "c" / "MODEL_CARD.md").read_text()
     assert (tmp_path / "c" / WEIGHTS_FILE).read_bytes() != (tmp_path / "a" / WEIGHTS_FILE).read_bytes()
-    load_demo_model(directory=tmp_path / "c")  # strict: the head's parameters are not in the file
+    load_demo_model(directory=tmp_path / "a")  # strict: the head's parameters are not in the file
 
 
 @pytest.mark.parametrize("flag", ["--steps", "--batch", "--stop-after", "--validation", "--held-out"])
@@ -100,6 +101,28 @@ def test_pattern_head_loss_is_the_cross_entropy_of_the_labelled_renders():
     # a batch without a pattern to name adds nothing, rather than a nan
     none = _pattern_head_loss(head, features, torch.full((5,), -1))
     assert none.item() == 0.0
+
+
+def test_trunk_features_are_the_unit_mean_of_the_last_stage_and_leave_the_model_as_built():
+    torch.manual_seed(0)
+    model = build_model(MODEL_CFG).eval()
+    images = torch.randn(3, 3, MODEL_CFG["vision_cfg"]["image_size"], MODEL_CFG["vision_cfg"]["image_size"])
+    trunk = _TrunkFeatures(model)
+    embedding = model.encode_image(images)
+    visual = model.visual  # the ModifiedResNet's stages, run by hand as the oracle
+    stages = visual.layer4(visual.layer3(visual.layer2(visual.layer1(visual.stem(images)))))
+    expected = F.normalize(stages.mean((2, 3)), dim=-1)
+    assert trunk.channels == stages.shape[1] == 768
+    torch.testing.assert_close(trunk.pooled(), expected)
+    torch.testing.assert_close(trunk.pooled().norm(dim=-1), torch.ones(3))
+    # the head's loss reaches the trunk but not the attention pool after it
+    labels = torch.tensor([0, 2, -1])
+    _pattern_head_loss(torch.nn.Linear(trunk.channels, 4, bias=False), trunk.pooled(), labels).backward()
+    # (bn3, not conv3: open_clip starts each block's last batch-norm scale at zero)
+    assert visual.layer4[0].bn3.weight.grad.abs().max() > 0 and visual.attnpool.c_proj.weight.grad is None
+    trunk.remove()
+    assert not visual.layer4._forward_hooks
+    torch.testing.assert_close(model.encode_image(images), embedding)
 
 
 def test_pattern_head_weight_is_full_then_falls_linearly_to_zero_over_the_fade():

@@ -57,8 +57,8 @@ Recipe: {training[styles]} styles x {training[views]} views; {training[stopped_a
 of a warmup + cosine schedule over {training[steps]} steps, {training[batch]} pairs per step (half of
 them twins of the other half: the same style but for geometry or pattern), peak learning rate
 {training[lr]}, seed {training[seed]}, {training[threads]} torch thread(s), {training[precision]} compute
-(float32 weights).{pattern_head_note} It took {training[minutes]} minutes on the machine that built these weights (which
-was shared with other jobs){cache_note}.
+(float32 weights).{pattern_head_note} It took {training[minutes]} minutes on the machine that built
+these weights (which was shared with other jobs){cache_note}.
 
 ## Held-out zero-shot accuracy
 
@@ -79,7 +79,9 @@ and its label barely shows.
 ## Retraining
 
     python -m text2mesh.encoders.demo.train            # writes the files next to this card
-    python -m text2mesh.encoders.demo.train --output DIR --steps {training[steps]} --stop-after {training[stopped_after]} --threads {training[threads]} --precision {training[precision]}
+    python -m text2mesh.encoders.demo.train --output DIR --seed {training[seed]} --steps {training[steps]} \\
+        --stop-after {training[stopped_after]} --pattern-head {training[pattern_head]} \\
+        --threads {training[threads]} --precision {training[precision]}
 
 The run prints progress and validation accuracy, caches its renders in `/tmp/text2mesh-demo-cache`
 and, with the defaults, finishes in under an hour on two CPU cores.
@@ -104,10 +106,10 @@ def _pattern_head_note(training: dict) -> str:
     if not weight:
         return ""
     fade = training.get("pattern_head_fade", 0)
-    fading = f" Its weight falls linearly to zero over the last {fade:.0%} of the steps." if fade else ""
+    fading = f" Its weight falls linearly towards zero over the last {fade:.0%} of the schedule." if fade else ""
     return (f" An auxiliary loss, weighted {weight}, trains a linear head to name the pattern of each\n"
-            f"full-contrast coloured render from its image features (faint ones are left unnamed); the\n"
-            f"head is dropped after training.{fading}")
+            f"full-contrast coloured render from the image trunk's mean-pooled last-stage features (faint\n"
+            f"ones are left unnamed); the head is dropped after training.{fading}")
 
 
 def _confusion_section(confusion: list[list[int]]) -> str:
@@ -131,7 +133,7 @@ def write_model_card(path: Path, config: dict) -> None:
         embed_dim=model_cfg["embed_dim"],
         weights=config["weights"], megabytes=config["weights"]["bytes"] / 2**20,
         colours=", ".join(COLOURS), patterns=", ".join(PATTERNS), objects=", ".join(OBJECTS),
-        training=config["training"],
+        training={"pattern_head": 0, **config["training"]},  # configs from before the head lack it
         cache_note="; its renders were read from the cache, so this time leaves out rendering them"
         if config["training"].get("renders_from_cache") else "",
         pattern_head_note=_pattern_head_note(config["training"]),
