@@ -100,7 +100,7 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
 # --- the demo encoder through the real CLI ------------------------------------------------------
 
 # Stripes take longer to form than a colour. With the shipped weights at 400 iterations, seeds 0-7
-# give the smaller colour 0.21-0.29 of the foreground, except seed 4 (blue 0.14, yellow 0.46); the
+# give the smaller colour 0.21-0.28 of the foreground, except seed 4 (blue 0.14, yellow 0.46); the
 # default seed, 0, gives blue 0.30 and yellow 0.22.
 RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 400, 6
 
