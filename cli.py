@@ -120,10 +120,16 @@ def _add_stylize(sub) -> None:
     parser.add_argument("prompt", nargs="?", default=None, metavar="PROMPT",
                         help='target text, e.g. "a vase made of wicker" (optional with --image or --resume)')
     add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt"))
+    parser.add_argument("--list-presets", action="store_true", help="print the presets' prompts and settings, and exit")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.stylize import stylize
 
+        if args.list_presets:
+            from text2mesh.pipeline.presets import describe_presets
+
+            print(describe_presets())
+            return 0
         result = stylize(config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt),
                          given=given_fields(args))
         if not result.completed:
@@ -133,6 +139,10 @@ def _add_stylize(sub) -> None:
         similarity = "n/a" if result.similarity is None else f"{result.similarity:.4f}"
         print(f"stylized mesh ({result.iterations} iterations, similarity {similarity}, anchor "
               f"{result.anchor[0]:.1f} {result.anchor[1]:.1f}) written to {result.out_dir}/")
+        score = result.final_score
+        if score is not None:
+            shown = ", ".join(f"{name} {value:.4f}" for name, value in score.targets.items())
+            print(f"final score ({len(score.views)} views, no augmentation): {shown}")
         print(f"open it with: python cli.py view {result.out_dir}")
         return 0
 

@@ -8,7 +8,8 @@ fields are flattened, so every leaf field must have a unique name across the tre
 Flag naming: ``n_views`` -> ``--n-views``; a ``bool`` defaulting to ``True`` becomes
 ``--no-<name>``, one defaulting to ``False`` becomes ``--<name>``. ``metadata={"flag": "--views"}``
 overrides the name; ``metadata={"choices": (...)}`` restricts values; ``tuple[float, float]``
-fields take two values (``nargs=2``).
+fields take two values (``nargs=2``); ``metadata={"nargs": "+"}`` lets a ``tuple[float, ...]``
+take one or more.
 """
 
 from __future__ import annotations
@@ -160,7 +161,7 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
         options: dict = {"dest": f.name, "default": default, "action": _StoreGiven}
         if typing.get_origin(kind) is tuple:
             item_types = typing.get_args(kind)
-            options.update(nargs=len(item_types), type=item_types[0])
+            options.update(nargs=f.metadata.get("nargs", len(item_types)), type=item_types[0])
             if "metavar" in f.metadata:
                 options["metavar"] = f.metadata["metavar"]
         else:

@@ -3,7 +3,8 @@ import torch
 
 from tests.common import DEVICES
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.augment import CROP_AREA, crop_boxes, global_augment, local_augment, perspective_endpoints
+from text2mesh.pipeline.augment import (CROP_AREA, PERSPECTIVE_PROBABILITY, augment_views, crop_boxes, global_augment,
+                                       local_augment, perspective_endpoints)
 
 AUGMENTS = [global_augment, local_augment]
 
@@ -150,3 +151,72 @@ def test_parameter_distributions():
     assert (top >= 0).all() and (left >= 0).all() and (top + h <= 64).all() and (left + w <= 80).all()
     ratio = w.double() / h.double()
     assert ratio.min() > 0.7 and ratio.max() < 1.4 and top.max() > 40 and left.max() > 50
+
+
+# --- augment_views: one draw shared by every view (the stylize loop's) ----------------------------
+
+@pytest.mark.parametrize("crop_scale", [1.0, 0.4, 0.1])
+def test_one_draw_is_shared_by_all_views(crop_scale):
+    view = torch.rand(1, 3, 48, 48)
+    batch = torch.cat([view, view, view])
+    for seed in range(6):
+        out, draw = augment_views(batch, _gen(seed), crop_scale)
+        assert torch.equal(out[0], out[1]) and torch.equal(out[1], out[2])
+        # the same draw on a single view gives the same image: nothing depends on the batch
+        single, again = augment_views(view, _gen(seed), crop_scale)
+        assert again.crop == draw.crop and again.warped == draw.warped and torch.equal(again.endpoints, draw.endpoints)
+        torch.testing.assert_close(single[0], out[0], atol=1e-6, rtol=0)
+
+
+def test_shared_draw_matches_torchvision_view_by_view():
+    from torchvision.transforms.v2 import functional as TF
+
+    images = torch.rand(5, 3, 40, 40)
+    for seed in range(8):
+        out, draw = augment_views(images, _gen(seed), 0.1)
+        top, left, height, width = draw.crop
+        crops = torch.stack([TF.resized_crop(image, top, left, height, width, [40, 40], antialias=False)
+                             for image in images])
+        expected = _torchvision_global(crops, draw.endpoints.expand(5, 4, 2)) if draw.warped else crops
+        torch.testing.assert_close(out, expected, atol=2e-4, rtol=0)
+
+
+def test_whole_image_draw_is_an_identity_crop_and_warps_with_probability_point_eight():
+    images = torch.rand(2, 3, 32, 32)
+    generator = _gen(21)
+    warped = 0
+    for _ in range(1000):
+        out, draw = augment_views(images, generator, 1.0)
+        assert draw.crop == (0, 0, 32, 32)  # scale 1 keeps the whole image, as RandomResizedCrop(scale=(1, 1))
+        if not draw.warped:
+            assert torch.equal(out, images)
+        warped += draw.warped
+    assert PERSPECTIVE_PROBABILITY == 0.8
+    assert 0.77 < warped / 1000 < 0.83  # binomial(1000, 0.8): sd 0.0126
+
+
+@pytest.mark.parametrize("crop_scale", [0.1, 0.4, 0.9])
+def test_crop_keeps_the_asked_fraction_of_the_area(crop_scale):
+    generator = _gen(22)
+    areas, ratios = [], []
+    for _ in range(400):
+        _, draw = augment_views(torch.rand(1, 3, 64, 64), generator, crop_scale)
+        top, left, height, width = draw.crop
+        assert top >= 0 and left >= 0 and top + height <= 64 and left + width <= 64
+        areas.append(height * width / 64**2)
+        ratios.append(width / height)
+    if crop_scale <= 0.75:  # every aspect ratio in [3/4, 4/3] fits: the area is exact up to rounding
+        assert max(abs(a - crop_scale) for a in areas) < 0.02
+    else:  # some ratios do not fit and are redrawn; after ten misses the whole image is used
+        assert all(a == pytest.approx(crop_scale, abs=0.02) or a == 1.0 for a in areas)
+    assert min(ratios) > 0.7 and max(ratios) < 1.4
+
+
+def test_shared_draw_gradcheck_and_errors():
+    images = torch.rand(2, 3, 8, 8, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: augment_views(x, _gen(3), 0.5)[0], (images,))
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="fraction"):
+            augment_views(torch.rand(1, 3, 8, 8), _gen(), bad)
+    with pytest.raises(ConfigError):
+        augment_views(torch.rand(3, 8, 8), _gen(), 0.5)

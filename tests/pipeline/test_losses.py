@@ -75,3 +75,31 @@ def test_shape_errors():
         stylize_loss(good, torch.randn(1, 3, 4), None, torch.randn(1, 4))
     with pytest.raises(ConfigError):
         view_averaged_similarity(torch.randn(2, 4), torch.randn(1, 5))
+
+
+def test_reference_draw_counts_and_geometry_targets_by_hand():
+    # the reference's demos: 1 full draw, 4 local and 4 displacement draws; the local and
+    # displacement terms compare with the geometry prompt (and the image), the full term with the prompt
+    rng = np.random.default_rng(3)
+    views, dim = 5, 8
+    full, local, displ = (rng.normal(size=(n, views, dim)) for n in (1, 4, 4))
+    text, image, geometry_text = (rng.normal(size=dim) for _ in range(3))
+    expected = -sum(_cos(full[0].mean(axis=0), t) for t in (text, image))
+    expected -= sum(_cos(term[d].mean(axis=0), t) for term in (local, displ) for d in range(4)
+                    for t in (geometry_text, image))
+    as_tensor = lambda x: torch.tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
+    out = stylize_loss(as_tensor(full), as_tensor(local), as_tensor(displ), as_tensor([text, image]),
+                       as_tensor([geometry_text, image]))
+    assert out.loss.item() == pytest.approx(expected, rel=1e-12)
+    # the crop terms carry 8 of the 9 draws: with every embedding equal to its target the loss is -9 per target
+    same = torch.tensor([[1.0, 0.0]], dtype=torch.float64)
+    perfect = stylize_loss(same.expand(1, 5, 2), same.expand(4, 5, 2), same.expand(4, 5, 2), same)
+    assert perfect.loss.item() == pytest.approx(-9.0)
+
+
+def test_local_term_off():
+    full, displ = torch.randn(1, 3, 4), torch.randn(2, 3, 4)
+    targets = torch.randn(1, 4)
+    out = stylize_loss(full, None, displ, targets)
+    expected = -(view_averaged_similarity(full, targets).sum() + view_averaged_similarity(displ, targets).sum())
+    assert out.local is None and out.loss.item() == pytest.approx(expected.item(), rel=1e-6)

@@ -7,6 +7,7 @@ import signal
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from tests.common import procedural
@@ -15,6 +16,7 @@ from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
 from text2mesh.io import fit_unit_sphere, load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline.config import (EncoderConfig, FieldConfig, OptimConfig, OutputConfig, StylizeConfig,
                                        ViewConfig, config_from_dict)
+from text2mesh.pipeline.field import renormalize
 from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
 from text2mesh.pipeline.stylize import apply_style, stylize
 from text2mesh.pipeline.stylize_step import DEFAULT_IMAGE_ANCHOR
@@ -57,21 +59,31 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     log = read_log(out / "log.jsonl")
     assert [r["iteration"] for r in log] == [1, 2, 3]
     assert all({"loss", "sim_full", "sim_local", "sim_displ", "lr", "seconds"} <= set(r) for r in log)
-    for r in log:
-        assert r["loss"] == pytest.approx(-(r["sim_full"] + r["sim_local"] + r["sim_displ"]), abs=1e-5)
+    for r in log:  # 1 full, 4 local and 4 displacement draws, one target
+        assert r["loss"] == pytest.approx(-(r["sim_full"] + 4 * r["sim_local"] + 4 * r["sim_displ"]), abs=1e-5)
+        assert r["draws"] == {"full": 1, "local": 4, "displ": 4} and len(r["views"]) == len(r["displ_views"]) == 2
+        assert r["views"][0] == r["displ_views"][0] == [90.0, 10.0]  # view 0 is the anchor
+    assert set(settings["final_score"]["targets"]) == {"text: a red sphere"}
+    assert len(settings["final_score"]["views"]) == 8 and settings["final_score"]["views"][0] == [90.0, 10.0]
+    assert result.final_score.targets == settings["final_score"]["targets"]
 
-    # the mesh comes back in the input file's frame, with the field's colours
+    # the mesh comes back in the input file's frame, with the field's colours; re-normalization
+    # keeps its bounding sphere about the vertex mean the input's
     original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
     assert stylized.faces.shape == original.faces.shape and stylized.colors is not None
-    offset = np.abs(stylized.vertices - original.vertices).max()
-    assert 0 < offset <= 0.1 * fit_unit_sphere(load_mesh(mesh_file)).normalization.scale + 1e-4
+    sphere = fit_unit_sphere(load_mesh(mesh_file))
+    radius = lambda v: np.linalg.norm(v - v.mean(0), axis=1).max()  # noqa: E731
+    assert radius(stylized.vertices) == pytest.approx(radius(original.vertices), rel=1e-5)
+    np.testing.assert_allclose(stylized.vertices.mean(0), original.vertices.mean(0), atol=1e-5)
+    assert np.abs(stylized.vertices - original.vertices).max() > 0
     saved = load_checkpoint(out)
     assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
-    box = load_mesh(mesh_file)
-    style = apply_style(out / "field.pt", box)
+    style = apply_style(out / "field.pt", load_mesh(mesh_file))
     np.testing.assert_allclose(style.colors.numpy(), stylized.colors[:, :3], atol=1 / 255 + 1e-6)
-    # the re-applied displacement is in the given mesh's units and rebuilds the saved geometry
-    rebuilt = box.normalization.to_original(box.vertices + style.displacement.numpy()[:, None] * box.normals)
+    # the re-applied displacement, re-normalized as the run does, rebuilds the saved geometry
+    style = apply_style(out / "field.pt", sphere)
+    moved = torch.as_tensor(sphere.vertices + style.displacement.numpy()[:, None] * sphere.normals)
+    rebuilt = sphere.normalization.to_original(renormalize(moved).numpy())
     np.testing.assert_allclose(rebuilt, stylized.vertices, atol=1e-4)
     with Image.open(out / "turntable.gif") as gif:
         assert gif.n_frames == 3
@@ -128,12 +140,17 @@ def test_image_and_text_targets(tmp_path, mesh_file, encoder):
     only_image = stylize(run_config(mesh_file, tmp_path / "img", 1, image=str(image), prompt=None), encoder=encoder)
     assert only_image.completed
     first = read_log(tmp_path / "both" / "log.jsonl")[0]
-    # two targets: each term's reported similarity is the mean over them, the loss their sum
-    assert first["loss"] == pytest.approx(-2 * (first["sim_full"] + first["sim_local"] + first["sim_displ"]), abs=1e-5)
+    # two targets: each term's reported similarity is the mean over them and its draws, the loss their sum
+    assert first["loss"] == pytest.approx(-2 * (first["sim_full"] + 4 * first["sim_local"] + 4 * first["sim_displ"]),
+                                          abs=1e-5)
+    assert set(json.loads((tmp_path / "both" / "config.json").read_text())["final_score"]["targets"]) == {
+        "text: a red sphere", f"image: {image}"}
 
 
 @pytest.mark.parametrize("change, error, match", [
-    ({"prompt": "   "}, ConfigError, "prompt is empty"),
+    ({"prompt": "   "}, ConfigError, "PROMPT is empty"),
+    ({"geometry_prompt": ""}, ConfigError, "--geometry-prompt is empty"),
+    ({"preset": "teapot"}, ConfigError, "--preset 'teapot' is not a preset"),
     ({"prompt": None}, ConfigError, "no target"),
     ({"image": "/nonexistent/target.png"}, EncoderError, "target.png"),
     ({"mesh": "/nonexistent/mesh.obj"}, Text2MeshError, "mesh.obj"),
@@ -203,8 +220,10 @@ def test_an_earlier_run_is_kept_unless_overwrite(tmp_path, mesh_file, encoder):
 
 
 def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encoder):
-    reference = stylize(run_config(mesh_file, tmp_path / "whole", 5), encoder=encoder).out_dir
-    short = stylize(run_config(mesh_file, tmp_path / "short", 3), encoder=encoder).out_dir
+    # the progressive ramp depends on the planned length; without it an extension equals a longer run
+    steady = FieldConfig(width=32, n_frequencies=16, progressive=False)
+    reference = stylize(run_config(mesh_file, tmp_path / "whole", 5, network=steady), encoder=encoder).out_dir
+    short = stylize(run_config(mesh_file, tmp_path / "short", 3, network=steady), encoder=encoder).out_dir
     extended = stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=5),
                                      output=OutputConfig(progress=False)), encoder=encoder)
     assert extended.completed and extended.iterations == 5
@@ -212,6 +231,13 @@ def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encode
         assert (short / name).read_bytes() == (reference / name).read_bytes()
     assert json.loads((short / "config.json").read_text())["optimizer"]["iterations"] == 5
     assert [r["loss"] for r in read_log(short / "log.jsonl")] == [r["loss"] for r in read_log(reference / "log.jsonl")]
+
+
+def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, encoder):
+    short = stylize(run_config(mesh_file, tmp_path / "short", 2), encoder=encoder).out_dir
+    stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=4), output=OutputConfig(progress=False)),
+            encoder=encoder)
+    assert int(load_checkpoint(short).model["ramp_iterations"]) == 2 and load_checkpoint(short).iteration == 4
 
 
 def test_zero_iterations_writes_the_input_mesh(tmp_path, mesh_file, encoder):
@@ -262,7 +288,8 @@ def test_sphere_frame_fills_the_view_and_bounds_displacement_by_its_radius(tmp_p
         stylized = load_mesh(out / "mesh.ply", normalize=False)
         offsets[frame] = np.abs(stylized.vertices - load_mesh(mesh_file, normalize=False).vertices).max()
     assert coverage["sphere"] > 3 * coverage["box"]  # the bounding sphere just fills the view
-    assert 0 < offsets["box"] <= 0.1 * box.normalization.scale + 1e-4
-    assert 0 < offsets["sphere"] <= 0.1 * sphere.normalization.scale + 1e-4
+    # a displacement of at most 0.1 of the frame, then the re-normalization's similarity (about as much)
+    assert 0 < offsets["box"] <= 0.2 * box.normalization.scale
+    assert 0 < offsets["sphere"] <= 0.2 * sphere.normalization.scale
     with pytest.raises(ConfigError, match="--frame must be one of sphere, box"):
         stylize(run_config(mesh_file, tmp_path / "bad", 1, frame="cube"), encoder=encoder)

@@ -8,14 +8,14 @@ from open_clip.model import CLIPTextCfg, CLIPVisionCfg
 from tests.common import DEVICES, procedural
 from text2mesh.encoders import Encoder
 from text2mesh.errors import ConfigError
-from text2mesh.io import mesh_from_arrays
+from text2mesh.io import fit_unit_sphere, mesh_from_arrays
 from text2mesh.pipeline import rasterizer, shading
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.field import build_field
 from text2mesh.pipeline.losses import view_averaged_similarity
-from text2mesh.pipeline.stylize_step import (Scene, Stopwatch, embed_terms, iteration_step, resolve_device,
-                                             stylized_geometry)
+from text2mesh.pipeline.stylize_step import (Scene, StepResult, Stopwatch, embed_terms, iteration_step,
+                                             resolve_device, stylized_geometry)
 
 SIZE = 32
 
@@ -35,7 +35,7 @@ def tiny_encoder(device="cpu", seed=0) -> Encoder:
 
 
 def tiny_scene(device="cpu", encoder=None, prompt="a red sphere") -> Scene:
-    mesh = mesh_from_arrays(*procedural.icosphere(2))
+    mesh = fit_unit_sphere(mesh_from_arrays(*procedural.icosphere(2)))
     encoder = encoder or tiny_encoder(device)
     return Scene(
         mesh=mesh,
@@ -73,7 +73,7 @@ def _is_zero(grads):
 
 def test_gray_term_reaches_only_shared_and_displacement_layers():
     scene, config = tiny_scene(), small_config()
-    model = build_field(config.network, len(scene.vertices), seed=0)
+    model = build_field(config.network, scene.vertices, seed=0)
     _kick(model)
     terms = embed_terms(model, scene, config, torch.Generator().manual_seed(0))
     (-view_averaged_similarity(terms.displ, scene.targets).sum()).backward()
@@ -87,37 +87,50 @@ def test_gray_term_reaches_only_shared_and_displacement_layers():
     assert not _is_zero(_grads(model.color_branch))  # the coloured term does reach the colours
 
 
-def test_one_rasterization_and_one_encoder_call_per_iteration(monkeypatch):
-    scene, config = tiny_scene(), small_config(augmentation=AugmentConfig(n_augs=2))
-    calls = {"rasterize": 0, "shade": 0, "encode": []}
-    real_rasterize, real_shade, real_encode = rasterizer.rasterize, shading.shade, scene.encoder.encode_image
+def test_two_renders_and_one_encoder_call_per_iteration(monkeypatch):
+    scene, config = tiny_scene(), small_config(augmentation=AugmentConfig(n_augs=2, local_augs=3, displ_augs=4))
+    calls = {"render": [], "encode": []}
+    real_render, real_encode = shading.render, scene.encoder.encode_image
 
-    def rasterize(*args, **kwargs):
-        calls["rasterize"] += 1
-        return real_rasterize(*args, **kwargs)
-
-    def shade(*args, **kwargs):
-        calls["shade"] += 1
-        return real_shade(*args, **kwargs)
+    def render(vertices, faces, cameras, size, colors=None, background=(1.0, 1.0, 1.0)):
+        calls["render"].append("colour" if colors is not None else "gray")
+        return real_render(vertices, faces, cameras, size, colors, background)
 
     def encode(images):
         calls["encode"].append(images.shape[0])
         return real_encode(images)
 
-    monkeypatch.setattr(rasterizer, "rasterize", rasterize)
-    monkeypatch.setattr(shading, "shade", shade)
+    monkeypatch.setattr(shading, "render", render)
     monkeypatch.setattr(scene.encoder, "encode_image", encode)
-    model = build_field(config.network, len(scene.vertices), seed=0)
-    sims = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
-    assert calls == {"rasterize": 1, "shade": 2, "encode": [2 * 3 * 3]}  # draws x terms x views
-    assert sims.displ is not None and sims.loss.requires_grad
+    model = build_field(config.network, scene.vertices, seed=0)
+    step = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
+    # the coloured views, then the gray render of its own fresh views
+    assert calls == {"render": ["colour", "gray"], "encode": [(2 + 3 + 4) * 3]}  # draws x views
+    sims = step.similarities
+    assert sims.displ is not None and sims.local is not None and sims.loss.requires_grad
+    assert step.log_fields()["draws"] == {"full": 2, "local": 3, "displ": 4}
+
+
+def test_displacement_term_sees_its_own_views_and_both_start_at_the_anchor():
+    scene, config = tiny_scene(), small_config()
+    model = build_field(config.network, scene.vertices, seed=0)
+    terms = embed_terms(model, scene, config, torch.Generator().manual_seed(0))
+    assert not torch.equal(terms.views.azimuth[1:], terms.displ_views.azimuth[1:])
+    for views in (terms.views, terms.displ_views):
+        assert torch.rad2deg(views.azimuth[0]).item() == pytest.approx(scene.anchor[0], abs=1e-4)
+        assert torch.rad2deg(views.elevation[0]).item() == pytest.approx(scene.anchor[1], abs=1e-4)
+    fields = StepResult(None, terms).log_fields()
+    assert len(fields["views"]) == len(fields["displ_views"]) == 3
+    assert fields["views"][0] == [pytest.approx(90.0, abs=1e-3), pytest.approx(10.0, abs=1e-3)]
+    assert 0 <= fields["warped"]["local"] <= 4 and fields["draws"] == {"full": 1, "local": 4, "displ": 4}
 
 
 def test_init_renders_the_input_mesh_in_gray():
     scene, config = tiny_scene(), small_config()
-    model = build_field(config.network, len(scene.vertices), seed=0)
+    model = build_field(config.network, scene.vertices, seed=0)
     out, displaced = stylized_geometry(model, scene)
-    assert torch.equal(displaced, scene.vertices)
+    # no displacement yet: the re-normalization of a mesh already in the unit sphere keeps it
+    torch.testing.assert_close(displaced, scene.vertices, atol=1e-6, rtol=0)
     cameras = look_at_cameras([0.3, 2.0], [0.1, -0.4])
     fragments = rasterizer.rasterize(displaced, scene.faces, cameras, SIZE)
     coloured = shading.shade(fragments, displaced, scene.faces, cameras, out.colors).image
@@ -127,40 +140,75 @@ def test_init_renders_the_input_mesh_in_gray():
     torch.testing.assert_close(coloured, gray, atol=1e-6, rtol=0)
 
 
+def test_displaced_mesh_is_renormalized_and_gradients_flow_through_it():
+    scene, config = tiny_scene(), small_config()
+    model = build_field(config.network, scene.vertices, seed=0)
+    _kick(model)
+    out, displaced = stylized_geometry(model, scene, step=100)
+    raw = scene.vertices + out.displacement[:, None] * scene.normals
+    assert abs(raw.norm(dim=1).max().item() - 1) > 1e-3  # the displaced mesh left the unit sphere's fit
+    torch.testing.assert_close(displaced.mean(0), torch.zeros(3), atol=1e-6, rtol=0)
+    assert displaced.norm(dim=1).max().item() == pytest.approx(1.0, abs=1e-6)
+    displaced.sum().backward()
+    assert not _is_zero(_grads(model.displacement_branch))
+
+
 def test_term_layout_and_ablations():
     scene = tiny_scene()
     gen = lambda: torch.Generator().manual_seed(1)  # noqa: E731
-    model = build_field(FieldConfig(width=32, n_frequencies=16), len(scene.vertices), seed=0)
+    model = build_field(FieldConfig(width=32, n_frequencies=16), scene.vertices, seed=0)
     terms = embed_terms(model, scene, small_config(augmentation=AugmentConfig(n_augs=2)), gen())
-    assert terms.full.shape == terms.local.shape == terms.displ.shape == (2, 3, 16)
-    assert not torch.allclose(terms.full, terms.local)
+    assert terms.full.shape == (2, 3, 16) and terms.local.shape == terms.displ.shape == (4, 3, 16)
+    assert not torch.allclose(terms.full[0], terms.local[0])
 
+    # --no-augment: each plain render is shown once; no local term repeats the coloured render
     plain = embed_terms(model, scene, small_config(augmentation=AugmentConfig(augment=False, n_augs=4)), gen())
-    assert plain.full.shape == (1, 3, 16) and torch.equal(plain.full, plain.local)
+    assert plain.full.shape == plain.displ.shape == (1, 3, 16) and plain.local is None
+    sims = iteration_step(model, scene, small_config(augmentation=AugmentConfig(augment=False)), gen()).similarities
+    expected = -(view_averaged_similarity(plain.full, scene.targets).sum()
+                 + view_averaged_similarity(plain.displ, scene.targets).sum())
+    assert sims.loss.item() == pytest.approx(expected.item(), rel=1e-5) and sims.local is None
 
     no_crop = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=False)), gen())
     cropped = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=True)), gen())
-    assert no_crop.full.shape == no_crop.local.shape == (1, 3, 16)
+    assert no_crop.full.shape == (1, 3, 16) and no_crop.local.shape == (4, 3, 16)
     assert torch.equal(no_crop.full, cropped.full)  # the global term is drawn first, the same
     assert not torch.allclose(no_crop.local, cropped.local, atol=1e-4)  # the flag reaches the local term
 
     no_displ = embed_terms(model, scene, small_config(augmentation=AugmentConfig(displ_loss=False)), gen())
-    assert no_displ.displ is None
+    assert no_displ.displ is None and no_displ.displ_views is None
+    no_local = embed_terms(model, scene, small_config(augmentation=AugmentConfig(local_augs=0, displ_augs=1)), gen())
+    assert no_local.local is None and no_local.displ.shape == (1, 3, 16)
 
     color_only = FieldConfig(width=32, n_frequencies=16, color_only=True)
-    model_c = build_field(color_only, len(scene.vertices), seed=0)
+    model_c = build_field(color_only, scene.vertices, seed=0)
     assert embed_terms(model_c, scene, small_config(network=color_only), gen()).displ is None
 
     per_vertex = FieldConfig(field=False)
-    model_v = build_field(per_vertex, len(scene.vertices), seed=0)
-    sims = iteration_step(model_v, scene, small_config(network=per_vertex), gen())
+    model_v = build_field(per_vertex, scene.vertices, seed=0)
+    sims = iteration_step(model_v, scene, small_config(network=per_vertex), gen()).similarities
     assert model_v.color_logits.grad is not None and model_v.displacement_logits.grad is not None
     assert sims.full is not None
 
 
+def test_geometry_targets_steer_the_crop_terms_only():
+    scene = tiny_scene()
+    geometry = scene.encoder.encode_text(["a bumpy sphere"])
+    scene_g = Scene(**{**scene.__dict__, "geometry_targets": geometry})
+    config = small_config()
+    model = build_field(config.network, scene.vertices, seed=0)
+    _kick(model)
+    step = iteration_step(model, scene_g, config, torch.Generator().manual_seed(2))
+    terms = step.terms
+    expected = -(view_averaged_similarity(terms.full, scene.targets).sum()
+                 + view_averaged_similarity(terms.local, geometry).sum()
+                 + view_averaged_similarity(terms.displ, geometry).sum())
+    assert step.similarities.loss.item() == pytest.approx(expected.item(), rel=1e-5)
+
+
 def test_seeded_iteration_is_reproducible():
     scene, config = tiny_scene(), small_config()
-    model = build_field(config.network, len(scene.vertices), seed=0)
+    model = build_field(config.network, scene.vertices, seed=0)
     _kick(model)
     a = embed_terms(model, scene, config, torch.Generator().manual_seed(3))
     b = embed_terms(model, scene, config, torch.Generator().manual_seed(3))
@@ -172,7 +220,7 @@ def test_seeded_iteration_is_reproducible():
 @pytest.mark.parametrize("device", DEVICES)
 def test_stopwatch_sections_and_device(device):
     scene, config = tiny_scene(device), small_config()
-    model = build_field(config.network, len(scene.vertices), seed=0).to(device)
+    model = build_field(config.network, scene.vertices, seed=0).to(device)
     watch = Stopwatch(torch.device(device))
     iteration_step(model, scene, config, torch.Generator().manual_seed(0), watch)
     assert set(watch.seconds) == {"field", "render", "augment", "encoder", "backward"}

@@ -1,4 +1,12 @@
-"""Differentiable image augmentations of the stylize loop (the paper's global and local views).
+"""Differentiable image augmentations (the paper's global and local views).
+
+:func:`augment_views` is the stylize loop's: one draw for the whole batch of views, as the
+reference implementation applies each torchvision transform to its batch of renders. A draw is a
+random resized crop keeping a fixed fraction of the area (1: the whole image), then with
+probability 0.8 a random perspective warp (distortion 0.5, white fill).
+
+:func:`global_augment` and :func:`local_augment` draw a different set per image (the demo
+encoder's training data uses them):
 
 * global: a random perspective warp of the whole render (distortion 0.5, always applied);
 * local: a random crop of 10% of the image area, resized back to full size, then the same
@@ -17,13 +25,15 @@ background.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
 from text2mesh.errors import ConfigError
 
-__all__ = ["global_augment", "local_augment", "DISTORTION", "CROP_AREA"]
+__all__ = ["AugmentDraw", "augment_views", "global_augment", "local_augment", "DISTORTION", "CROP_AREA",
+           "PERSPECTIVE_PROBABILITY"]
 
 DISTORTION = 0.5
 """Perspective distortion scale: each corner moves by up to this fraction of half the image side."""
@@ -31,7 +41,11 @@ DISTORTION = 0.5
 CROP_AREA = 0.1
 """Fraction of the image area kept by the local crop."""
 
+PERSPECTIVE_PROBABILITY = 0.8
+"""Probability that a draw of :func:`augment_views` warps its images (torchvision's ``p``)."""
+
 _CROP_RATIO = (3 / 4, 4 / 3)
+_CROP_TRIES = 10  # torchvision's attempts before it falls back to a central crop
 _FILL = 1.0
 
 
@@ -49,6 +63,11 @@ def _uniform(shape, generator: torch.Generator) -> torch.Tensor:
     return torch.rand(shape, generator=generator, device=generator.device, dtype=torch.float64).cpu()
 
 
+def _corners(height: int, width: int) -> torch.Tensor:
+    """[4, 2] float64 (x, y) pixel corners: top-left, top-right, bottom-right, bottom-left."""
+    return torch.tensor([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], dtype=torch.float64)
+
+
 def perspective_endpoints(count: int, height: int, width: int, distortion: float,
                           generator: torch.Generator) -> torch.Tensor:
     """Where the corners (top-left, top-right, bottom-right, bottom-left) of each image go.
@@ -59,18 +78,19 @@ def perspective_endpoints(count: int, height: int, width: int, distortion: float
     dx, dy = int(distortion * (width // 2)), int(distortion * (height // 2))
     # integers uniform in [0, d] inward from each corner, as RandomPerspective draws them
     inward = torch.floor(_uniform((count, 4, 2), generator) * torch.tensor([dx + 1, dy + 1], dtype=torch.float64))
-    corner = torch.tensor([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], dtype=torch.float64)
+    corner = _corners(height, width)
     direction = torch.tensor([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=torch.float64)
     return corner + direction * inward
 
 
-def crop_boxes(count: int, height: int, width: int, generator: torch.Generator) -> torch.Tensor:
-    """Crops of ``CROP_AREA`` of the image with aspect ratio in [3/4, 4/3].
+def crop_boxes(count: int, height: int, width: int, generator: torch.Generator,
+               area_fraction: float = CROP_AREA) -> torch.Tensor:
+    """Crops of ``area_fraction`` of the image with aspect ratio in [3/4, 4/3].
 
     Returns:
         [count, 4] int64 rows (top, left, crop height, crop width).
     """
-    area = CROP_AREA * height * width
+    area = area_fraction * height * width
     draws = _uniform((count, 3), generator)
     ratio = torch.exp(math.log(_CROP_RATIO[0]) + draws[:, 0] * math.log(_CROP_RATIO[1] / _CROP_RATIO[0]))
     w = torch.round(torch.sqrt(area * ratio)).clamp(1, width)
@@ -82,7 +102,7 @@ def crop_boxes(count: int, height: int, width: int, generator: torch.Generator) 
 
 def _homographies(endpoints: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """[B, 8] coefficients mapping output pixels to source pixels (torchvision's convention)."""
-    start = torch.tensor([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], dtype=torch.float64)
+    start = _corners(height, width)
     count = endpoints.shape[0]
     x, y = endpoints[..., 0], endpoints[..., 1]  # [B, 4]
     sx, sy = start[:, 0].expand(count, 4), start[:, 1].expand(count, 4)
@@ -131,6 +151,76 @@ def _resized_crops(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     u = ((src_x + 0.5) / width * 2 - 1).view(count, 1, width).expand(count, height, width)
     v = ((src_y + 0.5) / height * 2 - 1).view(count, height, 1).expand(count, height, width)
     return F.grid_sample(images, torch.stack([u, v], -1), mode="bilinear", padding_mode="border", align_corners=False)
+
+
+def _shared_crop_box(height: int, width: int, area_fraction: float, generator: torch.Generator) -> list[int]:
+    """One crop of ``area_fraction`` of the image, drawn as torchvision's RandomResizedCrop with
+    ``scale=(f, f)`` draws it: up to 10 aspect ratios, then the whole image (the central crop
+    of an in-range ratio, which is the whole of a square image).
+
+    Returns:
+        [top, left, crop height, crop width].
+    """
+    area = area_fraction * height * width
+    log_low, log_high = math.log(_CROP_RATIO[0]), math.log(_CROP_RATIO[1])
+    for _ in range(_CROP_TRIES):
+        ratio = math.exp(log_low + float(_uniform((), generator)) * (log_high - log_low))
+        w, h = round(math.sqrt(area * ratio)), round(math.sqrt(area / ratio))
+        if 0 < w <= width and 0 < h <= height:
+            top = int(float(_uniform((), generator)) * (height - h + 1))
+            left = int(float(_uniform((), generator)) * (width - w + 1))
+            return [top, left, h, w]
+    ratio = min(max(width / height, _CROP_RATIO[0]), _CROP_RATIO[1])
+    w, h = (width, round(width / ratio)) if width / height >= ratio else (round(height * ratio), height)
+    return [(height - h) // 2, (width - w) // 2, h, w]
+
+
+@dataclass(frozen=True)
+class AugmentDraw:
+    """The parameters of one draw of :func:`augment_views`, shared by every image of the batch.
+
+    Attributes:
+        crop: (top, left, height, width) in pixels; the whole image when nothing is cropped.
+        warped: whether the perspective warp was applied.
+        endpoints: [4, 2] float64 where the corners go (identity corners when not warped).
+    """
+
+    crop: tuple[int, int, int, int]
+    warped: bool
+    endpoints: torch.Tensor
+
+
+def augment_views(images: torch.Tensor, generator: torch.Generator, crop_scale: float = 1.0,
+                  distortion: float = DISTORTION,
+                  probability: float = PERSPECTIVE_PROBABILITY) -> tuple[torch.Tensor, AugmentDraw]:
+    """One augmentation draw applied to every image: a crop, resized back, then maybe a warp.
+
+    Args:
+        images: [B, 3, H, W] float, values in [0, 1]; may require grad.
+        generator: the source of the random parameters (any device).
+        crop_scale: fraction of the area the crop keeps, in (0, 1]; 1 keeps the whole image.
+        distortion: corner displacement as a fraction of half the image side.
+        probability: chance that the perspective warp is applied.
+
+    Returns:
+        ([B, 3, H, W] augmented images, differentiable w.r.t. ``images``; the draw).
+    """
+    _check(images, generator)
+    if not (math.isfinite(crop_scale) and 0 < crop_scale <= 1):
+        raise ConfigError(f"the crop must keep a fraction of the area in (0, 1], got {crop_scale!r}")
+    count, _, height, width = images.shape
+    box = _shared_crop_box(height, width, crop_scale, generator)
+    if box != [0, 0, height, width]:
+        images = _resized_crops(images, torch.tensor([box] * count))
+    warped = bool(_uniform((), generator) < probability)
+    corners = _corners(height, width)
+    if warped:
+        corners = perspective_endpoints(1, height, width, distortion, generator)[0]
+        grids = _perspective_grids(_homographies(corners[None], height, width), height, width,
+                                   images.dtype, images.device)
+        images = F.grid_sample(images - _FILL, grids.expand(count, -1, -1, -1), mode="bilinear",
+                               padding_mode="zeros", align_corners=False) + _FILL
+    return images, AugmentDraw(tuple(box), warped, corners)
 
 
 def global_augment(images: torch.Tensor, generator: torch.Generator, distortion: float = DISTORTION) -> torch.Tensor:

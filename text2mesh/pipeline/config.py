@@ -1,4 +1,4 @@
-"""Settings of a stylize run; every default is the Text2Mesh paper's number.
+"""Settings of a stylize run; every default is the recipe of the Text2Mesh reference implementation's demos.
 
 Each field's docstring is its command-line help (see :mod:`text2mesh.configs`). The nested
 dataclasses group the settings by component; :class:`StylizeConfig` is the whole run.
@@ -25,6 +25,7 @@ __all__ = [
     "OutputConfig",
     "StylizeConfig",
     "validate_config",
+    "view_spread",
     "config_from_dict",
 ]
 
@@ -42,15 +43,19 @@ class FieldConfig:
     width: int = 256
     """Width of every hidden layer of the field."""
     depth: int = 4
-    """Number of Linear+ReLU layers of the shared MLP."""
+    """Hidden Linear(width)+ReLU layers of the shared MLP after its input layer (4: five linear layers, as the reference)."""
     branch_depth: int = 2
     """Number of Linear+ReLU layers of the colour and of the displacement branch."""
     max_displacement: float = 0.1
-    """Largest displacement along the vertex normal, in units of the normalized mesh (unit box)."""
+    """Largest displacement along the vertex normal, in units of the stylize frame (the unit sphere by default)."""
     symmetry: str | None = field(default=None, metadata={"choices": SYMMETRY_AXES})
     """Symmetry prior: feed |coordinate| of this axis to the field, mirroring the style across it."""
     fourier: bool = True
     """Encode positions with random Fourier features; --no-fourier feeds raw positions (ablation)."""
+    progressive: bool = True
+    """Open the Fourier frequencies progressively (all open after 2K^2/T steps: 88 of 1500); --no-progressive opens them all at once."""
+    standardize: bool = False
+    """Z-score each input coordinate over the vertices before the encoding (the ninja demo)."""
     field: bool = True
     """Use the neural field; --no-field optimises a colour and a displacement per vertex (ablation)."""
     color_only: bool = False
@@ -66,13 +71,15 @@ class ViewConfig:
     anchor: tuple[float, float] | None = field(default=None, metadata={"metavar": ("AZIM", "ELEV")})
     """Anchor view in degrees (azimuth 0 on +x, elevation toward +y); default: searched automatically."""
     n_views: int = field(default=5, metadata={"flag": "--views"})
-    """Views rendered per iteration, drawn from a Gaussian around the anchor."""
-    view_sigma: float = 45.0
-    """Standard deviation in degrees of the view Gaussian around the anchor (the paper's pi/4)."""
+    """Views rendered per iteration: the anchor, and the others drawn from a Gaussian around it."""
+    view_sigma: tuple[float, ...] = field(default=(45.0, 90.0), metadata={"nargs": "+", "metavar": "DEG"})
+    """Spread of the views around the anchor in degrees, ELEV [AZIM] (one value: azimuth twice it, as the reference's pi/std and 2 pi/std)."""
     render_size: int | None = None
     """Render size in pixels during optimisation; default: the encoder's input size."""
     camera_distance: float = 2.0
-    """Distance of the cameras from the origin (the mesh lies in the unit box)."""
+    """Distance of the cameras from the origin (the unit sphere just fills the view at 2)."""
+    background: tuple[float, float, float] = field(default=(1.0, 1.0, 1.0), metadata={"metavar": ("R", "G", "B")})
+    """Background colour of the renders, three numbers in [0, 1]."""
 
 
 @dataclass
@@ -80,11 +87,19 @@ class AugmentConfig:
     """Image augmentations and loss terms."""
 
     n_augs: int = field(default=1, metadata={"flag": "--augs"})
-    """Augmentation draws per iteration; the loss sums over them."""
+    """Draws of the full colour term (whole image, perspective with probability 0.8); the loss sums over draws."""
+    local_augs: int = 4
+    """Draws of the local colour term (--crop-scale crop, then perspective); 0 turns the term off."""
+    displ_augs: int = 4
+    """Draws of the displacement term (gray renders of fresh views, --displ-crop-scale crop); 0 turns it off."""
+    crop_scale: float = 0.1
+    """Fraction of the image area the local colour term's crop keeps."""
+    displ_crop_scale: float = 0.1
+    """Fraction of the image area the displacement term's crop keeps."""
     augment: bool = True
-    """Augment the renders; --no-augment shows the encoder the plain renders (ablation)."""
+    """Augment the renders; --no-augment shows the encoder each plain render once (ablation)."""
     crop: bool = True
-    """Local terms see a random crop of 10%% of the area; --no-crop warps only (ablation)."""
+    """Crop for the local and displacement terms; --no-crop warps the whole image only (ablation)."""
     displ_loss: bool = True
     """Score the gray render of the displaced geometry too; --no-displ-loss drops it (ablation)."""
 
@@ -143,6 +158,10 @@ class StylizeConfig:
     """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
     prompt: str | None = None
     """Target text."""
+    geometry_prompt: str | None = None
+    """Text the local colour and displacement terms compare with instead of PROMPT (the reference's normprompt)."""
+    preset: str | None = None
+    """Settings of one of the reference implementation's demos (see --list-presets); flags given override them."""
     image: str | None = None
     """Target image file (with or instead of the text; losses are summed)."""
     out: str | None = None
@@ -162,14 +181,31 @@ class StylizeConfig:
 
 
 def _positive(name: str, value, kind=int) -> None:
-    if not isinstance(value, kind) or isinstance(value, bool) or value <= 0:
-        raise ConfigError(f"{name} must be a positive {kind.__name__}, got {value!r}")
+    if (not isinstance(value, kind) or isinstance(value, bool) or not math.isfinite(value) or value <= 0):
+        raise ConfigError(f"{name} must be a positive {'integer' if kind is int else 'number'}, got {value!r}")
+
+
+def _count(name: str, value) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
+
+
+def _fraction(name: str, value) -> None:
+    if not (isinstance(value, float) and math.isfinite(value) and 0 < value <= 1):
+        raise ConfigError(f"{name} must be a fraction of the image area in (0, 1], got {value!r}")
+
+
+def view_spread(views: ViewConfig) -> tuple[float, float]:
+    """(elevation, azimuth) spread in degrees of ``views.view_sigma`` (one value: azimuth twice it)."""
+    sigma = tuple(views.view_sigma)
+    return (float(sigma[0]), float(sigma[1] if len(sigma) > 1 else 2 * sigma[0]))
 
 
 def validate_config(config: StylizeConfig) -> None:
     """Raise :class:`ConfigError` naming the first invalid setting of ``config``."""
-    if config.prompt is not None and not config.prompt.strip():
-        raise ConfigError("the prompt is empty: give a text such as \"a red vase\" (or use --image FILE)")
+    for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
+        if text is not None and not text.strip():
+            raise ConfigError(f"{flag} is empty: give a text such as \"a red vase\" (or use --image FILE)")
     if config.prompt is None and config.image is None:
         raise ConfigError("no target: give a PROMPT and/or --image FILE")
     _positive("--max-faces", config.max_faces)
@@ -187,17 +223,26 @@ def validate_config(config: StylizeConfig) -> None:
         raise ConfigError("--color-only and --geometry-only exclude each other: pick one")
     views = config.views
     _positive("--views", views.n_views)
-    if not (math.isfinite(views.view_sigma) and views.view_sigma >= 0):
-        raise ConfigError(f"--view-sigma must be a finite number of degrees >= 0, got {views.view_sigma!r}")
+    sigma = tuple(views.view_sigma)
+    if not 1 <= len(sigma) <= 2 or not all(math.isfinite(s) and s >= 0 for s in sigma):
+        raise ConfigError(f"--view-sigma takes one or two finite numbers of degrees >= 0 (ELEV [AZIM]), got "
+                          f"{' '.join(map(str, sigma))}")
     if views.render_size is not None and not 16 <= views.render_size <= 2048:
         raise ConfigError(f"--render-size must be between 16 and 2048 pixels, got {views.render_size}")
     _positive("--camera-distance", views.camera_distance, float)
+    if len(views.background) != 3 or not all(math.isfinite(c) and 0 <= c <= 1 for c in views.background):
+        raise ConfigError(f"--background takes three numbers in [0, 1] (R G B), got {' '.join(map(str, views.background))}")
     if views.anchor is not None:
         if len(views.anchor) != 2 or not all(math.isfinite(a) for a in views.anchor):
             raise ConfigError(f"--anchor takes two finite angles in degrees (AZIM ELEV), got {views.anchor!r}")
         if not -90 <= views.anchor[1] <= 90:
             raise ConfigError(f"--anchor elevation must lie in [-90, 90] degrees, got {views.anchor[1]}")
-    _positive("--augs", config.augmentation.n_augs)
+    aug = config.augmentation
+    _positive("--augs", aug.n_augs)
+    _count("--local-augs", aug.local_augs)
+    _count("--displ-augs", aug.displ_augs)
+    _fraction("--crop-scale", aug.crop_scale)
+    _fraction("--displ-crop-scale", aug.displ_crop_scale)
     opt = config.optimizer
     if not isinstance(opt.iterations, int) or opt.iterations < 0:
         raise ConfigError(f"--iterations must be an integer >= 0, got {opt.iterations!r}")

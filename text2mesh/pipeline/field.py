@@ -1,14 +1,23 @@
 """The neural style field: a colour and a displacement for every vertex of a mesh.
 
-    position [V, 3] -> (symmetry: |axis|) -> Fourier features [V, 3 + 2K]
-        -> shared MLP (depth x Linear(width) + ReLU)
+    position [V, 3] -> (symmetry: |axis|) -> (standardize: z-score) -> Fourier features [V, 3 + 2K]
+        -> (progressive: frequency k scaled by alpha_k(t))
+        -> shared MLP (Linear(3 + 2K -> width) + ReLU, then depth x Linear(width) + ReLU)
         -> colour branch (branch_depth x Linear(width) + ReLU, Linear(3), tanh)  -> 0.5 + tanh / 2
         -> displacement branch (same, Linear(1), tanh)                            -> max_d * tanh
 
 Both final linear layers start at zero, so at initialisation every colour is exactly 0.5 (gray)
 and every displacement exactly 0: the field reproduces the input mesh. Positions are those of the
-normalized mesh (unit box). ``--no-field`` replaces the network by free per-vertex parameters
-with the same output transforms (:class:`VertexStyle`).
+mesh in the stylize frame (the unit sphere about its vertex mean by default), before any
+displacement. ``--no-field`` replaces the network by free per-vertex parameters with the same
+output transforms (:class:`VertexStyle`).
+
+Progressive encoding (the reference implementation's, on by default): at step ``t`` (0 at the
+first iteration) of a run of ``T`` iterations, frequency ``k`` of ``K`` is scaled by
+``alpha_k(t) = clamp((t - tau k) / tau, 0, 1)`` with ``tau = 2K / T``, the same factor for its sine
+and its cosine; the raw coordinates always pass. ``T`` is stored with the weights, so a resumed or
+extended run continues the same ramp.
+
 """
 
 from __future__ import annotations
@@ -22,7 +31,8 @@ from torch import nn
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import FieldConfig
 
-__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace"]
+__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize",
+           "progressive_weights"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -63,10 +73,27 @@ def _linear(fan_in: int, fan_out: int, generator: torch.Generator, zero: bool = 
 
 
 def _mlp(fan_in: int, width: int, depth: int, generator: torch.Generator) -> nn.Sequential:
+    """``depth`` layers Linear + ReLU, the first from ``fan_in``."""
     layers: list[nn.Module] = []
     for i in range(depth):
         layers += [_linear(fan_in if i == 0 else width, width, generator), nn.ReLU()]
     return nn.Sequential(*layers)
+
+
+def progressive_weights(step: float, n_frequencies: int, ramp_iterations: int) -> torch.Tensor:
+    """The progressive encoding's factor of each frequency at ``step``.
+
+    Args:
+        step: iterations done before this one (0 at the first iteration).
+        n_frequencies: K.
+        ramp_iterations: T, the run's iteration count (``tau = 2K / T``).
+
+    Returns:
+        [K] float32 ``clamp((step - tau k) / tau, 0, 1)`` for k = 0..K-1.
+    """
+    tau = 2 * n_frequencies / ramp_iterations
+    k = torch.arange(n_frequencies, dtype=torch.float64)
+    return ((step - tau * k) / tau).clamp(0, 1).float()
 
 
 class FourierFeatures(nn.Module):
@@ -83,10 +110,14 @@ class FourierFeatures(nn.Module):
     def out_features(self) -> int:
         return 3 + 2 * self.B.shape[1]
 
-    def forward(self, positions: torch.Tensor) -> torch.Tensor:
-        """positions [V, 3] -> [V, 3 + 2 * n_frequencies]."""
+    def forward(self, positions: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+        """positions [V, 3] -> [V, 3 + 2 * n_frequencies]; ``weights`` [K] scale each frequency's pair."""
         angles = (2 * math.pi) * (positions @ self.B)
-        return torch.cat([positions, torch.sin(angles), torch.cos(angles)], dim=1)
+        sin, cos = torch.sin(angles), torch.cos(angles)
+        if weights is not None:
+            weights = weights.to(device=positions.device, dtype=positions.dtype)
+            sin, cos = sin * weights, cos * weights
+        return torch.cat([positions, sin, cos], dim=1)
 
 
 class StyleField(nn.Module):
@@ -99,16 +130,27 @@ class StyleField(nn.Module):
         displacement_branch: the same for the displacement, None with color_only.
     """
 
-    def __init__(self, config: FieldConfig, generator: torch.Generator | None = None):
-        """Build the field; ``generator`` (CPU) makes the initialisation reproducible."""
+    def __init__(self, config: FieldConfig, generator: torch.Generator | None = None, ramp_iterations: int = 1500):
+        """Build the field.
+
+        Args:
+            config: the field settings.
+            generator: CPU generator that makes the initialisation reproducible.
+            ramp_iterations: T of the progressive encoding (the run's iteration count).
+        """
         super().__init__()
         if generator is None:
             generator = torch.Generator().manual_seed(0)
         self.config = config
         self.symmetry_axis = _AXES[config.symmetry] if config.symmetry else None
         self.encoding = FourierFeatures(config.n_frequencies, config.sigma, generator) if config.fourier else None
+        # saved with the weights: the ramp of a resumed run, and the standardization of a re-applied style
+        self.register_buffer("ramp_iterations", torch.tensor(max(int(ramp_iterations), 1)))
+        self.register_buffer("input_shift", torch.zeros(3))
+        self.register_buffer("input_scale", torch.ones(3))
         fan_in = self.encoding.out_features if self.encoding is not None else 3
-        self.shared = _mlp(fan_in, config.width, config.depth, generator)
+        # the input layer plus ``depth`` hidden layers, as the reference's shared trunk
+        self.shared = _mlp(fan_in, config.width, config.depth + 1, generator)
         self.color_branch = None if config.geometry_only else self._branch(3, generator)
         self.displacement_branch = None if config.color_only else self._branch(1, generator)
 
@@ -116,14 +158,40 @@ class StyleField(nn.Module):
         hidden = _mlp(self.config.width, self.config.width, self.config.branch_depth, generator)
         return nn.Sequential(*hidden, _linear(self.config.width, outputs, generator, zero=True))
 
-    def forward(self, positions: torch.Tensor) -> FieldOutput:
-        """positions [V, 3] float (normalized mesh) -> FieldOutput (colors [V, 3], displacement [V])."""
-        _check_positions(positions)
+    def field_input(self, positions: torch.Tensor) -> torch.Tensor:
+        """[V, 3] positions as the network sees them: mirrored (symmetry), then standardized."""
         if self.symmetry_axis is not None:
             mirrored = positions.clone()
             mirrored[:, self.symmetry_axis] = positions[:, self.symmetry_axis].abs()
             positions = mirrored
-        features = self.encoding(positions) if self.encoding is not None else positions
+        return (positions - self.input_shift.to(positions.dtype)) / self.input_scale.to(positions.dtype)
+
+    def standardize_on(self, positions: torch.Tensor) -> None:
+        """Fix the z-score of ``--standardize`` to the mean and std of ``positions`` [V, 3]."""
+        with torch.no_grad():
+            self.input_shift.zero_()
+            self.input_scale.fill_(1.0)
+            mirrored = self.field_input(positions.to(self.input_shift.device, torch.float32))
+            std = mirrored.std(dim=0) if len(mirrored) > 1 else torch.ones(3)
+            self.input_shift.copy_(mirrored.mean(dim=0))
+            self.input_scale.copy_(torch.where(std > 0, std, torch.ones_like(std)))  # a flat axis stays as it is
+
+    def forward(self, positions: torch.Tensor, step: float | None = None) -> FieldOutput:
+        """The style of each vertex.
+
+        Args:
+            positions: [V, 3] float, the vertices in the stylize frame (undisplaced).
+            step: iterations done (progressive encoding); None: every frequency fully open.
+
+        Returns:
+            FieldOutput (colors [V, 3], displacement [V]).
+        """
+        _check_positions(positions)
+        positions = self.field_input(positions)
+        weights = None
+        if self.encoding is not None and self.config.progressive and step is not None:
+            weights = progressive_weights(step, self.config.n_frequencies, int(self.ramp_iterations))
+        features = self.encoding(positions, weights) if self.encoding is not None else positions
         hidden = self.shared(features)
         count = positions.shape[0]
         if self.color_branch is not None:
@@ -148,8 +216,8 @@ class VertexStyle(nn.Module):
         self.color_logits = None if config.geometry_only else nn.Parameter(torch.zeros(n_vertices, 3))
         self.displacement_logits = None if config.color_only else nn.Parameter(torch.zeros(n_vertices))
 
-    def forward(self, positions: torch.Tensor) -> FieldOutput:
-        """positions [V, 3] (only their count is used) -> FieldOutput."""
+    def forward(self, positions: torch.Tensor, step: float | None = None) -> FieldOutput:
+        """positions [V, 3] (only their count is used) -> FieldOutput; ``step`` is ignored."""
         _check_positions(positions)
         count = positions.shape[0]
         size = self.color_logits.shape[0] if self.color_logits is not None else self.displacement_logits.shape[0]
@@ -166,17 +234,22 @@ class VertexStyle(nn.Module):
         return FieldOutput(colors=colors, displacement=displacement)
 
 
-def build_field(config: FieldConfig, n_vertices: int, seed: int) -> nn.Module:
+def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iterations: int = 1500) -> nn.Module:
     """The style model a run optimises: :class:`StyleField`, or :class:`VertexStyle` with ``field=False``.
 
     Args:
         config: the field settings.
-        n_vertices: vertex count of the mesh (used by the per-vertex ablation).
+        vertices: [V, 3] float, the mesh in the stylize frame (its count sizes the per-vertex
+            ablation; ``standardize`` takes its statistics).
         seed: seed of the initialisation (CPU generator, so every device starts the same).
+        iterations: the run's iteration count, T of the progressive encoding.
     """
-    if config.field:
-        return StyleField(config, torch.Generator().manual_seed(seed))
-    return VertexStyle(n_vertices, config)
+    if not config.field:
+        return VertexStyle(len(vertices), config)
+    model = StyleField(config, torch.Generator().manual_seed(seed), iterations)
+    if config.standardize:
+        model.standardize_on(torch.as_tensor(vertices))
+    return model
 
 
 def displace(vertices: torch.Tensor, normals: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
@@ -196,3 +269,25 @@ def displace(vertices: torch.Tensor, normals: torch.Tensor, displacement: torch.
             f"{tuple(vertices.shape)}, {tuple(normals.shape)}, {tuple(displacement.shape)}"
         )
     return vertices + displacement[:, None] * normals
+
+
+def renormalize(vertices: torch.Tensor, frame: str = "sphere") -> torch.Tensor:
+    """Fit displaced vertices back into the stylize frame, differentiably.
+
+    The reference implementation does this every iteration: without it an outward displacement
+    grows the mesh out of the camera's view (the unit sphere just fills it) and is rewarded for it.
+
+    Args:
+        vertices: [V, 3] float.
+        frame: "sphere": ``(vertices - mean) / max_i |vertices_i - mean|``, the unit sphere about
+            the vertex mean; "box": the unit box about the bounding box's centre.
+
+    Returns:
+        [V, 3] float, same dtype and device.
+    """
+    tiny = torch.finfo(vertices.dtype).tiny
+    if frame == "box":
+        low, high = vertices.min(dim=0).values, vertices.max(dim=0).values
+        return (vertices - (low + high) / 2) / (high - low).max().clamp_min(tiny)
+    centred = vertices - vertices.mean(dim=0)
+    return centred / centred.norm(dim=1).max().clamp_min(tiny)

@@ -2,14 +2,18 @@
 
 For one augmentation draw and one target t (a text or an image embedding):
 
-    sim_term(t) = cos( mean over views of E(image_v), t )
+    sim(draw, t) = cos( mean over views of E(image_v), t )
 
-with the three terms of the paper: ``full`` (global augmentation of the coloured render),
-``local`` (local augmentation of the coloured render) and ``displ`` (local augmentation of the
-gray render of the displaced geometry). The embeddings are averaged over the views *before* the
-cosine (raw encoder outputs, as in the reference implementation), and
+with the three terms of the paper: ``full`` (the coloured render, whole-image augmentation),
+``local`` (the coloured render, cropped) and ``displ`` (gray renders of the displaced geometry
+from their own views, cropped). Each term has its own number of draws (the reference's demos:
+1, 4 and 4). The embeddings are averaged over the views *before* the cosine (raw encoder
+outputs, as in the reference implementation), and
 
-    loss = - sum over draws, targets of (sim_full + sim_local + sim_displ).
+    loss = - sum over terms, their draws and their targets of sim(draw, t).
+
+The local and displacement terms may compare with other targets than the full term (a separate
+geometry prompt, the reference's ``normprompt``).
 """
 
 from __future__ import annotations
@@ -25,18 +29,18 @@ __all__ = ["Similarities", "view_averaged_similarity", "stylize_loss"]
 
 @dataclass
 class Similarities:
-    """The loss and its terms (each term: mean over draws and targets, for reporting).
+    """The loss and its terms (each term: mean over its draws and targets, for reporting).
 
     Attributes:
         loss: scalar tensor, the value to minimise (differentiable).
-        full: float, similarity of the globally augmented coloured renders.
-        local: float, similarity of the locally augmented coloured renders.
-        displ: float or None (term off), similarity of the locally augmented gray renders.
+        full: float, similarity of the coloured renders, whole-image augmentation.
+        local: float or None (term off), similarity of the cropped coloured renders.
+        displ: float or None (term off), similarity of the cropped gray renders.
     """
 
     loss: torch.Tensor
     full: float
-    local: float
+    local: float | None
     displ: float | None
 
     @property
@@ -68,24 +72,28 @@ def view_averaged_similarity(image_embeddings: torch.Tensor, targets: torch.Tens
     return mean @ targets.T
 
 
-def stylize_loss(
-    full: torch.Tensor, local: torch.Tensor, displ: torch.Tensor | None, targets: torch.Tensor
-) -> Similarities:
-    """The paper's loss over all augmentation draws and targets.
+def stylize_loss(full: torch.Tensor, local: torch.Tensor | None, displ: torch.Tensor | None,
+                 targets: torch.Tensor, geometry_targets: torch.Tensor | None = None) -> Similarities:
+    """The paper's loss over all terms, draws and targets.
 
     Args:
-        full: [A, N, D] embeddings of A draws of the N globally augmented coloured renders.
-        local: [A, N, D] embeddings of the locally augmented coloured renders.
-        displ: [A, N, D] embeddings of the locally augmented gray renders, or None (term off).
-        targets: [T, D] target embeddings (text and/or image).
+        full: [A, N, D] embeddings of A draws of the N coloured renders (whole image).
+        local: [L, N, D] embeddings of the cropped coloured renders, or None (term off).
+        displ: [G, N, D] embeddings of the cropped gray renders, or None (term off).
+        targets: [T, D] target embeddings of the full term (text and/or image).
+        geometry_targets: [T', D] target embeddings of the local and displacement terms;
+            None: ``targets``.
 
     Returns:
-        Similarities with ``loss = -sum(sim_full + sim_local + sim_displ)`` over draws and targets.
+        Similarities with ``loss = -(sum sim_full + sum sim_local + sum sim_displ)`` over each
+        term's draws and targets.
     """
-    terms = [full, local] + ([displ] if displ is not None else [])
-    if any(t.ndim != 3 or t.shape != full.shape for t in terms):
-        raise ConfigError(f"loss terms must share one shape [A, N, D], got {[tuple(t.shape) for t in terms]}")
-    sims = [view_averaged_similarity(t, targets) for t in terms]  # each [A, T]
-    loss = -torch.stack([s.sum() for s in sims]).sum()
-    values = [float(s.detach().mean()) for s in sims]
-    return Similarities(loss=loss, full=values[0], local=values[1], displ=values[2] if displ is not None else None)
+    geometry_targets = targets if geometry_targets is None else geometry_targets
+    terms = [(full, targets), (local, geometry_targets), (displ, geometry_targets)]
+    active = [t for t, _ in terms if t is not None]
+    if any(t.ndim != 3 or t.shape[1:] != full.shape[1:] or t.shape[0] == 0 for t in active):
+        raise ConfigError(f"loss terms must be [draws, N, D] with one N and D, got {[tuple(t.shape) for t in active]}")
+    sims = [None if t is None else view_averaged_similarity(t, goal) for t, goal in terms]  # each [draws, T]
+    loss = -torch.stack([s.sum() for s in sims if s is not None]).sum()
+    values = [None if s is None else float(s.detach().mean()) for s in sims]
+    return Similarities(loss=loss, full=values[0], local=values[1], displ=values[2])

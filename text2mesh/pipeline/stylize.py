@@ -26,8 +26,10 @@ import torch
 from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
-from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config
+from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
 from text2mesh.pipeline.field import FieldOutput, build_field
+from text2mesh.pipeline.final_score import FinalScore, final_score
+from text2mesh.pipeline.presets import apply_preset
 from text2mesh.pipeline.stylize_step import (Scene, in_frame, iteration_step, prepare_scene, resolve_device,
                                              stylized_geometry)
 from text2mesh.pipeline.views import turntable_views
@@ -48,6 +50,7 @@ class StylizeResult:
         anchor: (azimuth, elevation) in degrees.
         similarity: mean similarity of the last iteration (None when no iteration ran).
         files: the files written.
+        final_score: the clean score of the finished result (None when the run was stopped).
     """
 
     out_dir: Path
@@ -56,6 +59,7 @@ class StylizeResult:
     anchor: tuple[float, float]
     similarity: float | None
     files: list[Path]
+    final_score: FinalScore | None = None
 
 
 class _StopRequest:
@@ -87,9 +91,14 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
     Returns:
         The run's settings and the checkpoint it resumes from (None for a new run).
     """
+    values = leaf_values(config)
+    if given is None:
+        defaults = leaf_values(StylizeConfig())
+        given = {name for name, (_, value) in values.items() if value != defaults[name][1]}
     if config.resume is None:
         if not config.mesh:
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
+        config = apply_preset(config, given)
         out = config.out or str(Path("outputs") / Path(config.mesh).stem)
         return dataclasses.replace(config, mesh=str(Path(config.mesh).expanduser().absolute()), out=out), None
     checkpoint = outputs.load_checkpoint(config.resume)
@@ -98,10 +107,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
     if config.prompt is not None and config.prompt != saved.prompt:
         raise ConfigError(f"--resume {config.resume} targets {saved.prompt!r}; drop the PROMPT to resume")
-    values, kept = leaf_values(config), leaf_values(saved)
-    if given is None:
-        defaults = leaf_values(StylizeConfig())
-        given = {name for name, (_, value) in values.items() if value != defaults[name][1]}
+    kept = leaf_values(saved)
     for name in sorted(given - _RESUME_MAY_SET):
         flag, value = values[name]
         if value != kept[name][1]:
@@ -145,12 +151,17 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
     return settings
 
 
-def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path) -> list[Path]:
+def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
+                    step: int) -> tuple[list[Path], FinalScore]:
+    """render.png and turntable.gif of the result, and its clean final score."""
     from text2mesh.pipeline.cameras import look_at_cameras
     from text2mesh.pipeline.shading import render
 
     with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, config.network.color_only)
+        out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
+        colors = None if config.network.geometry_only else out.colors
+        score = final_score(displaced, scene.faces, colors, scene.encoder, scene.targets, scene.target_names,
+                            scene.anchor, scene.render_size, config.views.camera_distance, config.views.background)
 
         def frames(views, size):
             images = []
@@ -158,7 +169,8 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path) -
                 part = slice(start, start + _FRAMES_PER_BATCH)
                 cameras = look_at_cameras(views.azimuth[part], views.elevation[part],
                                           config.views.camera_distance, device=displaced.device)
-                images.append(render(displaced, scene.faces, cameras, size, out.colors).image.cpu())
+                images.append(render(displaced, scene.faces, cameras, size, out.colors,
+                                     config.views.background).image.cpu())
             return torch.cat(images)
 
         written = []
@@ -169,13 +181,13 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path) -
             orbit = frames(turntable_views(scene.anchor, config.output.turntable_frames), config.output.turntable_size)
             outputs.save_gif(out_dir / outputs.FILE_NAMES["turntable"], orbit)
             written.append(out_dir / outputs.FILE_NAMES["turntable"])
-    return written
+    return written, score
 
 
 def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir) -> list[Path]:
     """The resumable checkpoint, the current mesh, the log and the settings."""
     with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, settings["network"]["color_only"])
+        out, displaced = stylized_geometry(model, scene, iteration, settings["network"]["color_only"])
     files = outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
     checkpoint = outputs.Checkpoint(
         config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),
@@ -208,6 +220,8 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
     """
     config, checkpoint = _resolve(config, given)
     validate_config(config)
+    # one spread given on the command line: the resolved (elevation, azimuth) pair is recorded
+    config = dataclasses.replace(config, views=dataclasses.replace(config.views, view_sigma=view_spread(config.views)))
     device = resolve_device(config.device)
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
     earlier = [] if continuing else outputs.earlier_outputs(config.out)
@@ -240,7 +254,8 @@ class _RunState:
 def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.Checkpoint | None) -> _RunState:
     """Everything that can fail on user input, before anything is written."""
     scene = prepare_scene(config, device, encoder)
-    model = build_field(config.network, len(scene.mesh.vertices), config.optimizer.seed).to(device)
+    model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed,
+                        config.optimizer.iterations).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)
@@ -274,12 +289,13 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             began = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
             optimizer.zero_grad(set_to_none=True)
-            sims = iteration_step(model, scene, config, generator)
+            step = iteration_step(model, scene, config, generator, step=iteration)
             optimizer.step()
             scheduler.step()
+            sims = step.similarities
             record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
                       "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
-                      "seconds": time.perf_counter() - began}
+                      "seconds": time.perf_counter() - began, **step.log_fields()}
             log.append(record)
             live_log.write(json.dumps(record, sort_keys=True) + "\n")
             live_log.flush()
@@ -288,12 +304,13 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             if stop.signal is not None:
                 files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration + 1, out_dir)
                 return StylizeResult(out_dir, iteration + 1, False, scene.anchor, sims.mean, files)
-    files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir)
-    files += _render_outputs(model, scene, config, out_dir)
+    rendered, score = _render_outputs(model, scene, config, out_dir, total)
+    settings["final_score"] = score.to_json()
+    files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir) + rendered
     if log:
         outputs.plot_log(out_dir / outputs.FILE_NAMES["plot"], log)
         files.append(out_dir / outputs.FILE_NAMES["plot"])
-    return StylizeResult(out_dir, total, True, scene.anchor, log[-1]["similarity"] if log else None, files)
+    return StylizeResult(out_dir, total, True, scene.anchor, log[-1]["similarity"] if log else None, files, score)
 
 
 @contextmanager
@@ -317,19 +334,21 @@ def apply_style(checkpoint_path, mesh) -> FieldOutput:
 
     Returns:
         FieldOutput with colors [V, 3] and displacement [V] (in the units of ``mesh.vertices``)
-        for ``mesh``'s vertices; add ``displacement[:, None] * mesh.normals`` to the vertices
-        for the stylized shape.
+        for ``mesh``'s vertices, as the field gave them at the run's last iteration; add
+        ``displacement[:, None] * mesh.normals`` to the vertices for the stylized shape (the
+        run itself re-normalizes that shape into its frame, a similarity).
 
     Raises:
         ConfigError: unreadable checkpoint, or a per-vertex style (``--no-field``) on another mesh.
     """
     saved = outputs.load_checkpoint(checkpoint_path)
     settings = config_from_dict(saved.config)
-    model = build_field(settings.network, saved.n_vertices, settings.optimizer.seed)
+    # the vertices only size the model here: the saved state holds the standardization and the ramp
+    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
     model.load_state_dict(saved.model)
     framed = in_frame(mesh, settings.frame)  # the frame the style was learnt in
     with torch.no_grad():
-        result = model(torch.as_tensor(np.asarray(framed.vertices), dtype=torch.float32))
+        result = model(torch.as_tensor(np.asarray(framed.vertices), dtype=torch.float32), saved.iteration)
     if not math.isfinite(float(result.colors.sum())):
         raise ConfigError(f"{checkpoint_path}: the saved style produced non-finite values")
     # displacements in the units of ``mesh.vertices``

@@ -1,11 +1,13 @@
 """One iteration of the stylize loop, and the scene it reads.
 
-The forward of an iteration (:func:`embed_terms`): the field gives every vertex a colour and a
-displacement; ``n_views`` cameras are drawn around the anchor; the displaced mesh is rasterized
-once and shaded twice (with the field's colours, and in plain gray); per augmentation draw the
-coloured render is augmented globally and locally and the gray render locally; every image goes
-through the encoder in one batch. :func:`iteration_step` adds the loss and its backward.
-The gray render carries no colour, so its term reaches only the shared and displacement layers.
+The forward of an iteration (:func:`embed_terms`), the reference implementation's recipe: the
+field gives every vertex a colour and a displacement; the displaced mesh is re-normalized into
+the stylize frame; ``n_views`` cameras (the anchor, and draws around it) see it in colour, and a
+fresh draw of cameras sees it in plain gray; the coloured renders get ``--augs`` whole-image
+draws and ``--local-augs`` cropped draws, the gray ones ``--displ-augs`` cropped draws, each draw
+shared by all views; every image goes through the encoder in one batch. :func:`iteration_step`
+adds the loss and its backward. The gray render carries no colour, so its term reaches only the
+shared and displacement layers.
 """
 
 from __future__ import annotations
@@ -17,14 +19,14 @@ from dataclasses import dataclass
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.augment import global_augment, local_augment
-from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.field import FieldOutput, displace
+from text2mesh.pipeline.augment import augment_views
+from text2mesh.pipeline.config import StylizeConfig, view_spread
+from text2mesh.pipeline.field import FieldOutput, displace, renormalize
 from text2mesh.pipeline.losses import Similarities, stylize_loss
-from text2mesh.pipeline.views import sample_views
+from text2mesh.pipeline.views import Views, sample_views
 
-__all__ = ["Scene", "TermEmbeddings", "Stopwatch", "in_frame", "prepare_scene", "resolve_device", "stylized_geometry",
-           "embed_terms", "iteration_step", "DEFAULT_IMAGE_ANCHOR"]
+__all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "in_frame", "prepare_scene", "resolve_device",
+           "stylized_geometry", "embed_terms", "iteration_step", "DEFAULT_IMAGE_ANCHOR"]
 
 DEFAULT_IMAGE_ANCHOR = (90.0, 0.0)
 """Anchor (degrees) of an image-only run without --anchor: the front view, camera on +z."""
@@ -39,9 +41,12 @@ class Scene:
         normals: [V, 3] float32 unit vertex normals (the displacement directions).
         faces: [F, 3] int64.
         encoder: the frozen encoder.
-        targets: [T, D] float32 target embeddings (texts and/or images), computed once.
+        targets: [T, D] float32 target embeddings of the full term (text and/or image), computed once.
         anchor: (azimuth, elevation) in degrees.
         render_size: side of the renders in pixels.
+        geometry_targets: [T', D] targets of the local and displacement terms (None: ``targets``).
+        target_names: one name per row of ``targets`` ("text: ...", "image: ...").
+        frame: the stylize frame ("sphere" or "box") displaced meshes are re-normalized into.
     """
 
     mesh: object
@@ -52,6 +57,9 @@ class Scene:
     targets: torch.Tensor
     anchor: tuple[float, float]
     render_size: int
+    geometry_targets: torch.Tensor | None = None
+    target_names: tuple[str, ...] = ()
+    frame: str = "sphere"
 
 
 class Stopwatch:
@@ -94,15 +102,22 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def _load_targets(encoder, prompt: str | None, image: str | None) -> torch.Tensor:
+def _load_targets(encoder, config: StylizeConfig) -> tuple[torch.Tensor, torch.Tensor | None, tuple[str, ...]]:
+    """(targets [T, D], geometry targets [T', D] or None, names of the targets)."""
     from text2mesh.encoders import encode_image_file
 
-    targets = []
-    if prompt is not None:
-        targets.append(encoder.encode_text([prompt]))
-    if image is not None:
-        targets.append(encode_image_file(encoder, image))
-    return torch.cat(targets).float()
+    texts, images, names = [], [], []
+    if config.prompt is not None:
+        texts.append(encoder.encode_text([config.prompt]))
+        names.append(f"text: {config.prompt}")
+    if config.image is not None:
+        images.append(encode_image_file(encoder, config.image))
+        names.append(f"image: {config.image}")
+    targets = torch.cat(texts + images).float()
+    geometry = None
+    if config.geometry_prompt is not None:
+        geometry = torch.cat([encoder.encode_text([config.geometry_prompt])] + images).float()
+    return targets, geometry, tuple(names)
 
 
 def in_frame(mesh, frame: str):
@@ -136,7 +151,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.optimizer.seed)
             encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
-    targets = _load_targets(encoder, config.prompt, config.image).to(device)
+    targets, geometry_targets, names = _load_targets(encoder, config)
     anchor = config.views.anchor
     if anchor is None:
         anchor = _search_anchor(mesh, config.prompt, encoder) if config.prompt else DEFAULT_IMAGE_ANCHOR
@@ -146,9 +161,12 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         normals=torch.as_tensor(mesh.normals, dtype=torch.float32, device=device),
         faces=torch.as_tensor(mesh.faces, dtype=torch.int64, device=device),
         encoder=encoder,
-        targets=targets,
+        targets=targets.to(device),
         anchor=(float(anchor[0]), float(anchor[1])),
         render_size=config.views.render_size or encoder.image_size,
+        geometry_targets=None if geometry_targets is None else geometry_targets.to(device),
+        target_names=names,
+        frame=config.frame,
     )
 
 
@@ -159,30 +177,57 @@ def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:
     return result.azimuth, result.elevation
 
 
-def stylized_geometry(model, scene: Scene, color_only: bool = False) -> tuple[FieldOutput, torch.Tensor]:
-    """The field's output and the displaced vertices [V, 3] (the input's when ``color_only``)."""
-    out = model(scene.vertices)
-    displaced = scene.vertices if color_only else displace(scene.vertices, scene.normals, out.displacement)
-    return out, displaced
+def stylized_geometry(model, scene: Scene, step: float | None = None,
+                      color_only: bool = False) -> tuple[FieldOutput, torch.Tensor]:
+    """The field's output and the displaced, re-normalized vertices [V, 3] (the input's when ``color_only``).
+
+    Args:
+        model: the style model.
+        scene: the prepared scene.
+        step: iterations done, for the progressive encoding (None: every frequency open).
+        color_only: keep the input geometry.
+    """
+    out = model(scene.vertices, step)
+    if color_only:
+        return out, scene.vertices
+    return out, renormalize(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
 
 
 @dataclass
 class TermEmbeddings:
-    """Encoder outputs of one iteration, per loss term.
+    """Encoder outputs of one iteration, per loss term, and what was drawn for them.
 
     Attributes:
-        full: [A, N, D] globally augmented coloured renders (A draws of N views).
-        local: [A, N, D] locally augmented coloured renders.
-        displ: [A, N, D] locally augmented gray renders, or None when the term is off.
+        full: [A, N, D] coloured renders, whole-image augmentation (A draws of N views).
+        local: [L, N, D] cropped coloured renders, or None when the term is off.
+        displ: [G, N, D] cropped gray renders, or None when the term is off.
+        views: the N views of the coloured renders.
+        displ_views: the N views of the gray renders, or None.
+        warped: per term, the number of its draws that applied the perspective warp.
     """
 
     full: torch.Tensor
-    local: torch.Tensor
+    local: torch.Tensor | None
     displ: torch.Tensor | None
+    views: Views
+    displ_views: Views | None
+    warped: dict[str, int]
+
+
+def _render_views(displaced: torch.Tensor, scene: Scene, views: Views, config: StylizeConfig,
+                  colors: torch.Tensor | None) -> torch.Tensor:
+    """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray)."""
+    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.shading import render
+
+    cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance,
+                              device=scene.vertices.device)
+    image = render(displaced, scene.faces, cameras, scene.render_size, colors, config.views.background).image
+    return image.permute(0, 3, 1, 2)
 
 
 def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
-                watch=None) -> TermEmbeddings:
+                watch=None, step: float | None = None) -> TermEmbeddings:
     """Field, renders, augmentations and one batched encoder call: the forward of an iteration.
 
     Args:
@@ -191,49 +236,73 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
         config: the run's settings.
         generator: CPU generator of the views and augmentations (advanced by this call).
         watch: optional :class:`Stopwatch` timing the sections field, render, augment, encoder.
+        step: iterations done before this one (the progressive encoding); None: all frequencies open.
     """
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.rasterizer import rasterize
-    from text2mesh.pipeline.shading import shade
-
     watch = watch or _untimed
     net, aug = config.network, config.augmentation
-    use_displ = aug.displ_loss and not net.color_only  # without displacement the gray render is constant
+    use_displ = aug.displ_loss and not net.color_only and aug.displ_augs > 0
+    spread = view_spread(config.views)
     with watch("field"):
-        out, displaced = stylized_geometry(model, scene, net.color_only)
+        out, displaced = stylized_geometry(model, scene, step, net.color_only)
     with watch("render"):
-        views = sample_views(scene.anchor, config.views.n_views, config.views.view_sigma, generator)
-        cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance,
-                                  device=scene.vertices.device)
-        fragments = rasterize(displaced, scene.faces, cameras, scene.render_size)  # once for both shadings
-        colors = None if net.geometry_only else out.colors
-        full = shade(fragments, displaced, scene.faces, cameras, colors).image.permute(0, 3, 1, 2)
-        gray = None
-        if use_displ:
-            gray = full if net.geometry_only else shade(fragments, displaced, scene.faces, cameras).image.permute(0, 3, 1, 2)
+        views = sample_views(scene.anchor, config.views.n_views, spread, generator)
+        coloured = _render_views(displaced, scene, views, config, None if net.geometry_only else out.colors)
+        displ_views = sample_views(scene.anchor, config.views.n_views, spread, generator) if use_displ else None
+        gray = _render_views(displaced, scene, displ_views, config, None) if use_displ else None
     with watch("augment"):
         if aug.augment:
-            draws = aug.n_augs
-            batch = []
+            local_crop = aug.crop_scale if aug.crop else 1.0
+            displ_crop = aug.displ_crop_scale if aug.crop else 1.0
+            plan = {"full": (coloured, 1.0, aug.n_augs), "local": (coloured, local_crop, aug.local_augs),
+                    "displ": (gray, displ_crop, aug.displ_augs if use_displ else 0)}
+        else:  # every draw would see the same images: each plain render is shown once
+            plan = {"full": (coloured, 1.0, 1), "local": (None, 1.0, 0), "displ": (gray, 1.0, 1 if use_displ else 0)}
+        batch, counts, warped = [], {}, {}
+        for term, (images, crop, draws) in plan.items():
+            counts[term], warped[term] = draws, 0
             for _ in range(draws):
-                batch += [global_augment(full, generator), local_augment(full, generator, crop=aug.crop)]
-                if gray is not None:
-                    batch.append(local_augment(gray, generator, crop=aug.crop))
-        else:  # every draw would see the same images: encode them once
-            draws = 1
-            batch = [full] + ([gray] if gray is not None else [])
-        images = torch.cat(batch)
+                if aug.augment:
+                    augmented, draw = augment_views(images, generator, crop)
+                    batch.append(augmented)
+                    warped[term] += draw.warped
+                else:
+                    batch.append(images)
     with watch("encoder"):
-        embeddings = scene.encoder.encode_image(images)
-    terms = len(batch) // draws
-    embeddings = embeddings.view(draws, terms, config.views.n_views, -1)
-    if aug.augment:
-        return TermEmbeddings(embeddings[:, 0], embeddings[:, 1], embeddings[:, 2] if terms == 3 else None)
-    return TermEmbeddings(embeddings[:, 0], embeddings[:, 0], embeddings[:, 1] if terms == 2 else None)
+        embeddings = scene.encoder.encode_image(torch.cat(batch))
+    per_term = embeddings.split([counts[t] * config.views.n_views for t in plan])
+    shaped = {t: (e.view(counts[t], config.views.n_views, -1) if counts[t] else None) for t, e in zip(plan, per_term)}
+    return TermEmbeddings(shaped["full"], shaped["local"], shaped["displ"], views, displ_views, warped)
+
+
+@dataclass
+class StepResult:
+    """What one iteration did.
+
+    Attributes:
+        similarities: the loss (already back-propagated) and its terms.
+        terms: the embeddings, views and augmentation draws of the iteration.
+    """
+
+    similarities: Similarities
+    terms: TermEmbeddings
+
+    def log_fields(self) -> dict:
+        """The iteration's views in degrees and its augmentation draws, for log.jsonl."""
+        def degrees(views: Views | None):
+            if views is None:
+                return None
+            return [[round(float(a), 4), round(float(e), 4)]
+                    for a, e in zip(torch.rad2deg(views.azimuth), torch.rad2deg(views.elevation))]
+
+        terms = self.terms
+        draws = {"full": len(terms.full), "local": 0 if terms.local is None else len(terms.local),
+                 "displ": 0 if terms.displ is None else len(terms.displ)}
+        return {"views": degrees(terms.views), "displ_views": degrees(terms.displ_views), "draws": draws,
+                "warped": dict(terms.warped)}
 
 
 def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
-                   watch=None) -> Similarities:
+                   watch=None, step: float | None = None) -> StepResult:
     """Forward and backward of one iteration (the optimiser step is the caller's).
 
     Args:
@@ -242,12 +311,13 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
         config: the run's settings.
         generator: CPU generator of the views and augmentations.
         watch: optional :class:`Stopwatch` timing field, render, augment, encoder and backward.
+        step: iterations done before this one (the progressive encoding); None: all frequencies open.
 
     Returns:
-        The loss (already back-propagated) and its terms.
+        The loss (already back-propagated), its terms, the views and the draws.
     """
-    embeddings = embed_terms(model, scene, config, generator, watch)
-    similarities = stylize_loss(embeddings.full, embeddings.local, embeddings.displ, scene.targets)
+    terms = embed_terms(model, scene, config, generator, watch, step)
+    similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets)
     with (watch or _untimed)("backward"):
         similarities.loss.backward()
-    return similarities
+    return StepResult(similarities, terms)

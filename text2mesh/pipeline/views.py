@@ -45,26 +45,31 @@ def _fold(azimuth: torch.Tensor, elevation: torch.Tensor) -> Views:
 
 
 def sample_views(
-    anchor: tuple[float, float], n_views: int, sigma: float, generator: torch.Generator
+    anchor: tuple[float, float], n_views: int, sigma: tuple[float, float], generator: torch.Generator
 ) -> Views:
-    """Draw views from a Gaussian around the anchor, independently in azimuth and elevation.
+    """View 0 is the anchor; views 1..N-1 are drawn from a Gaussian around it.
+
+    This is the reference implementation's rule: with its ``std`` of 4, elevation
+    ~ N(anchor, (pi/4)^2) and azimuth ~ N(anchor, (pi/2)^2), independently.
 
     Args:
         anchor: (azimuth, elevation) in degrees.
         n_views: number of views N >= 1.
-        sigma: standard deviation in degrees (the paper: 45, i.e. pi/4).
+        sigma: (elevation, azimuth) standard deviations in degrees (the reference: 45, 90).
         generator: source of the draws (CPU generator: the same views on every device).
 
     Returns:
-        Views with [N] azimuths and elevations in radians.
+        Views with [N] azimuths and elevations in radians (past a pole folded onto the same camera).
     """
     if n_views < 1:
         raise ConfigError(f"need at least one view, got {n_views}")
-    if not math.isfinite(sigma) or sigma < 0:
-        raise ConfigError(f"the view spread must be a finite number of degrees >= 0, got {sigma}")
-    noise = torch.randn(2, n_views, generator=generator, device=generator.device).cpu()
-    azimuth = math.radians(anchor[0]) + math.radians(sigma) * noise[0]
-    elevation = math.radians(anchor[1]) + math.radians(sigma) * noise[1]
+    sigma = tuple(float(s) for s in sigma)
+    if len(sigma) != 2 or not all(math.isfinite(s) and s >= 0 for s in sigma):
+        raise ConfigError(f"the view spread must be two finite numbers of degrees >= 0 (elevation, azimuth), got {sigma}")
+    noise = torch.randn(2, n_views - 1, generator=generator, device=generator.device).cpu()
+    zero = torch.zeros(1)
+    elevation = math.radians(anchor[1]) + math.radians(sigma[0]) * torch.cat([zero, noise[0]])
+    azimuth = math.radians(anchor[0]) + math.radians(sigma[1]) * torch.cat([zero, noise[1]])
     return _fold(azimuth, elevation)
 
 

@@ -1,0 +1,71 @@
+"""The clean final score of a run: how well the result matches each target, without augmentation.
+
+The per-iteration similarities of the log are measured on augmented renders from random views,
+so they are noisy and depend on the recipe. This score renders the stylized mesh from a fixed ring
+of views at the anchor's elevation (the anchor first, then evenly spaced azimuths) and reports the
+cosine of the view-averaged embedding with each target: the number to compare runs by.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from text2mesh.pipeline.cameras import look_at_cameras
+from text2mesh.pipeline.losses import view_averaged_similarity
+from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.views import turntable_views
+
+__all__ = ["FinalScore", "final_score", "RING_VIEWS"]
+
+RING_VIEWS = 8
+"""Views of the ring: the anchor and 7 more at 45-degree steps of azimuth."""
+
+
+@dataclass
+class FinalScore:
+    """Scores of the finished result.
+
+    Attributes:
+        targets: target name -> cosine similarity of the view-averaged embedding.
+        views: the (azimuth, elevation) views in degrees.
+    """
+
+    targets: dict[str, float]
+    views: list[tuple[float, float]]
+
+    @property
+    def mean(self) -> float:
+        return sum(self.targets.values()) / len(self.targets)
+
+    def to_json(self) -> dict:
+        return {"targets": self.targets, "mean": self.mean, "views": [list(v) for v in self.views],
+                "augmentation": None}
+
+
+def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder,
+                targets: torch.Tensor, names, anchor: tuple[float, float], image_size: int,
+                camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> FinalScore:
+    """Score a stylized mesh against its targets from a fixed ring of views.
+
+    Args:
+        vertices: [V, 3] float, the stylized mesh in the stylize frame.
+        faces: [F, 3] int64.
+        colors: [V, 3] float in [0, 1], or None for plain gray.
+        encoder: the run's encoder (``encode_image`` of [B, 3, S, S] images in [0, 1]).
+        targets: [T, D] target embeddings.
+        names: T target names.
+        anchor: (azimuth, elevation) in degrees.
+        image_size: render size S.
+        camera_distance: distance of the cameras from the origin.
+        background: the renders' background colour.
+    """
+    views = turntable_views(anchor, RING_VIEWS)
+    with torch.no_grad():
+        cameras = look_at_cameras(views.azimuth, views.elevation, camera_distance, device=vertices.device)
+        images = render(vertices, faces, cameras, image_size, colors, background).image.permute(0, 3, 1, 2)
+        similarity = view_averaged_similarity(encoder.encode_image(images).float(), targets.float())
+    degrees = [(round(float(a), 4), round(float(e), 4))
+               for a, e in zip(torch.rad2deg(views.azimuth), torch.rad2deg(views.elevation))]
+    return FinalScore({name: float(s) for name, s in zip(names, similarity)}, degrees)
