@@ -1,14 +1,15 @@
 """Cost of one stylize iteration against its floor, the encoder's forward + backward.
 
     python bench/iteration.py [--faces 30000] [--iterations 5] [--encoders ViT-B-32 demo] [--device auto]
-                              [--threads N]
+                              [--threads N] [--draws FULL LOCAL DISPL]
 
 Prints one JSON object per encoder:
-    encoder, faces, vertices, views, image_size, device, threads,
+    encoder, faces, vertices, views, draws, images, image_size, device, threads,
     iteration_s         median wall time of a whole iteration (field, render, augment, encoder,
-                        backward, Adam step) at the paper's settings (5 views, 1 augmentation draw)
+                        backward, Adam step) with the default recipe (5 views; 1 full, 4 local and
+                        4 displacement draws: 45 encoder images), or the --draws given
     encoder_fwd_bwd_s   median time of the encoder alone, forward + backward to its input, on a
-                        batch of the same shape (3 terms x 5 views)
+                        batch of the same shape (draws x views)
     ratio               iteration_s / encoder_fwd_bwd_s (target: <= 1.15 for ViT-B-32, 30k faces)
     overhead_s          iteration_s - encoder_fwd_bwd_s: what the loop adds to the encoder
     breakdown           median seconds of field, render, augment, encoder, backward, step
@@ -32,7 +33,7 @@ from text2mesh.encoders import load_encoder  # noqa: E402
 from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import fit_unit_sphere, mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
-from text2mesh.pipeline.config import StylizeConfig, ViewConfig  # noqa: E402
+from text2mesh.pipeline.config import AugmentConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field import build_field  # noqa: E402
 from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step, resolve_device  # noqa: E402
 
@@ -49,9 +50,11 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dict:
+def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws: tuple[int, int, int]) -> dict:
     encoder = load_encoder(name, None, device=device)
-    config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)))
+    augmentation = AugmentConfig(n_augs=draws[0], local_augs=draws[1], displ_augs=draws[2])
+    config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)),
+                           augmentation=augmentation)
     scene = Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, device=device),
@@ -62,18 +65,18 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dic
         anchor=config.views.anchor,
         render_size=encoder.image_size,
     )
-    model = build_field(config.network, len(mesh.vertices), seed=0).to(device)
+    model = build_field(config.network, scene.vertices.cpu(), seed=0, iterations=config.optimizer.iterations).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     generator = torch.Generator().manual_seed(0)
 
-    batch = 3 * config.views.n_views * config.augmentation.n_augs
+    batch = sum(draws) * config.views.n_views
 
     def timed_iteration() -> tuple[float, dict]:
         watch = Stopwatch(device)
         _sync(device)
         start = time.perf_counter()
         optimizer.zero_grad(set_to_none=True)
-        iteration_step(model, scene, config, generator, watch)
+        iteration_step(model, scene, config, generator, watch, step=config.optimizer.iterations)
         with watch("step"):
             optimizer.step()
         _sync(device)
@@ -104,6 +107,8 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device) -> dic
         "faces": int(len(mesh.faces)),
         "vertices": int(len(mesh.vertices)),
         "views": config.views.n_views,
+        "draws": {"full": draws[0], "local": draws[1], "displ": draws[2]},
+        "images": batch,
         "image_size": encoder.image_size,
         "device": str(device),
         "threads": torch.get_num_threads(),
@@ -125,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto, cpu or cuda")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch CPU threads (default: torch's choice; on a busy machine 1 can be faster)")
+    parser.add_argument("--draws", type=int, nargs=3, default=(1, 4, 4), metavar=("FULL", "LOCAL", "DISPL"),
+                        help="augmentation draws per term (default: the reference recipe's 1 4 4)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -132,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     mesh = bench_mesh(args.faces)
     for name in args.encoders:
         try:
-            result = bench_encoder(name, mesh, args.iterations, device)
+            result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws))
         except Text2MeshError as error:
             result = {"encoder": name, "faces": int(len(mesh.faces)), "error": str(error)}
         print(json.dumps(result), flush=True)

@@ -58,7 +58,7 @@ def similarities(log: Path) -> np.ndarray:
 # --- bad input: one line, non-zero exit, nothing written -----------------------------------------
 
 @pytest.mark.parametrize("args, status, names", [
-    (["{mesh}", ""], 1, "prompt is empty"),
+    (["{mesh}", ""], 1, "PROMPT is empty"),
     (["{mesh}", "a red sphere", "--symmetry", "w"], 2, "--symmetry"),
     (["{mesh}", "a red sphere", "--iterations", "many"], 2, "--iterations"),
     (["{mesh}", "a red sphere", "--views", "0"], 1, "--views"),
@@ -67,7 +67,16 @@ def similarities(log: Path) -> np.ndarray:
     (["{tmp}/missing.obj", "a red sphere"], 1, "missing.obj"),
     (["{mesh}", "a red sphere", "--resume", "{tmp}"], 1, "--resume"),
     (["{mesh}", "a red sphere", "--max-faces", "10"], 1, "raise it with --max-faces"),
-    (["{mesh}", "a red sphere", "--max-faces", "0"], 1, "--max-faces must be a positive int"),
+    (["{mesh}", "a red sphere", "--max-faces", "0"], 1, "--max-faces must be a positive integer"),
+    (["{mesh}", "a red sphere", "--view-sigma", "10", "20", "30"], 1, "--view-sigma takes one or two"),
+    (["{mesh}", "a red sphere", "--view-sigma", "nan"], 1, "--view-sigma"),
+    (["{mesh}", "a red sphere", "--background", "1", "1", "2"], 1, "--background takes three numbers in [0, 1]"),
+    (["{mesh}", "a red sphere", "--crop-scale", "0"], 1, "--crop-scale must be a fraction"),
+    (["{mesh}", "a red sphere", "--displ-crop-scale", "1.5"], 1, "--displ-crop-scale must be a fraction"),
+    (["{mesh}", "a red sphere", "--local-augs", "-1"], 1, "--local-augs must be an integer >= 0"),
+    (["{mesh}", "a red sphere", "--augs", "0"], 1, "--augs must be a positive integer"),
+    (["{mesh}", "a red sphere", "--sigma", "nan"], 1, "--sigma must be a positive number"),
+    (["{mesh}", "--preset", "teapot"], 1, "--preset 'teapot' is not a preset"),
 ])
 def test_bad_input_one_line_nothing_written(tmp_path, sphere, capsys, args, status, names):
     out = tmp_path / "out" / "run"
@@ -82,6 +91,13 @@ def test_bad_input_one_line_nothing_written(tmp_path, sphere, capsys, args, stat
     assert "error" in last and names in last and "Traceback" not in captured.err
     assert captured.out == ""
     assert not (tmp_path / "out").exists()
+
+
+def test_list_presets(capsys):
+    assert cli.main(["stylize", "--list-presets"]) == 0
+    listing = capsys.readouterr().out
+    assert listing.count(": \"") == 8 and "ninja: \"a 3D rendering of a ninja in unreal engine\"" in listing
+    assert "--no-progressive" in listing and "--standardize" in listing and "--background 0 0 0" in listing
 
 
 def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphere):

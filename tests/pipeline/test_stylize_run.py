@@ -233,6 +233,44 @@ def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encode
     assert [r["loss"] for r in read_log(short / "log.jsonl")] == [r["loss"] for r in read_log(reference / "log.jsonl")]
 
 
+def test_final_score_equals_an_independent_scoring_of_the_exported_mesh(tmp_path, mesh_file, encoder):
+    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.shading import render
+
+    out = tmp_path / "scored"
+    result = stylize(run_config(mesh_file, out, 2), encoder=encoder)
+    exported = fit_unit_sphere(load_mesh(out / "mesh.ply"))  # back into the stylize frame
+    azimuth = np.radians(90.0 + 45.0 * np.arange(8))
+    cameras = look_at_cameras(torch.tensor(azimuth, dtype=torch.float32), np.radians(10.0))
+    with torch.no_grad():
+        images = render(torch.as_tensor(exported.vertices), torch.as_tensor(exported.faces), cameras, SIZE,
+                        torch.as_tensor(exported.colors[:, :3])).image.permute(0, 3, 1, 2)
+        embedding = encoder.encode_image(images).mean(0)
+        target = encoder.encode_text(["a red sphere"])[0]
+    expected = torch.nn.functional.cosine_similarity(embedding, target, dim=0).item()
+    # the exported colours are 8-bit: the score agrees to about that precision
+    assert result.final_score.targets["text: a red sphere"] == pytest.approx(expected, abs=2e-3)
+
+
+def test_background_reaches_the_outputs(tmp_path, mesh_file, encoder):
+    out = tmp_path / "black"
+    stylize(run_config(mesh_file, out, 1, views=ViewConfig(anchor=(90.0, 10.0), n_views=2, render_size=SIZE,
+                                                           background=(0.0, 0.0, 0.0))), encoder=encoder)
+    with Image.open(out / "render.png") as png:
+        assert png.convert("RGB").getpixel((0, 0)) == (0, 0, 0)
+    assert json.loads((out / "config.json").read_text())["views"]["background"] == [0.0, 0.0, 0.0]
+
+
+def test_geometry_prompt_steers_the_crop_terms_only(tmp_path, mesh_file, encoder):
+    same = stylize(run_config(mesh_file, tmp_path / "same", 1, geometry_prompt="a red sphere"), encoder=encoder)
+    plain = stylize(run_config(mesh_file, tmp_path / "plain", 1), encoder=encoder)
+    other = stylize(run_config(mesh_file, tmp_path / "other", 1, geometry_prompt="a bumpy blue cube"), encoder=encoder)
+    logs = [read_log(run.out_dir / "log.jsonl")[0] for run in (same, plain, other)]
+    assert logs[0]["loss"] == logs[1]["loss"]  # the prompt itself as geometry prompt changes nothing
+    assert logs[2]["sim_full"] == logs[1]["sim_full"]  # same first renders, same full target
+    assert logs[2]["sim_local"] != logs[1]["sim_local"] and logs[2]["sim_displ"] != logs[1]["sim_displ"]
+
+
 def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, encoder):
     short = stylize(run_config(mesh_file, tmp_path / "short", 2), encoder=encoder).out_dir
     stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=4), output=OutputConfig(progress=False)),

@@ -236,3 +236,31 @@ def test_resolve_device():
         with pytest.raises(ConfigError, match="CUDA is not available"):
             resolve_device("cuda")
 
+
+
+def test_crop_scales_reach_their_own_term_only():
+    scene = tiny_scene()
+    model = build_field(FieldConfig(width=32, n_frequencies=16), scene.vertices, seed=0)
+    _kick(model)
+    embed = lambda **aug: embed_terms(model, scene, small_config(augmentation=AugmentConfig(**aug)),  # noqa: E731
+                                      torch.Generator().manual_seed(4))
+    base = embed()
+    wider = embed(crop_scale=0.4)
+    # every crop up to 0.75 of the area fits at its first aspect ratio, so both runs draw alike
+    assert torch.equal(base.full, wider.full) and torch.equal(base.displ, wider.displ)
+    assert not torch.allclose(base.local, wider.local, atol=1e-4)
+    wider_displ = embed(displ_crop_scale=0.4)
+    assert torch.equal(base.local, wider_displ.local) and not torch.allclose(base.displ, wider_displ.displ, atol=1e-4)
+
+
+def test_training_renders_use_the_background(monkeypatch):
+    scene = tiny_scene()
+    seen = []
+    real_encode = scene.encoder.encode_image
+    monkeypatch.setattr(scene.encoder, "encode_image", lambda images: seen.append(images) or real_encode(images))
+    config = small_config(views=ViewConfig(n_views=3, background=(0.0, 0.2, 1.0)),
+                          augmentation=AugmentConfig(augment=False))
+    model = build_field(config.network, scene.vertices, seed=0)
+    embed_terms(model, scene, config, torch.Generator().manual_seed(0))
+    corners = seen[0][:, :, 0, 0]  # the top-left pixel of every coloured and gray render is background
+    torch.testing.assert_close(corners, torch.tensor([[0.0, 0.2, 1.0]]).expand(6, 3))

@@ -267,7 +267,11 @@ def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.
                               f"the run had {saved.n_vertices}; start a new run")
         if saved.encoder != scene.encoder.identity:
             raise ConfigError(f"--resume {config.resume} was made with other encoder weights; start a new run")
-        model.load_state_dict(saved.model)
+        try:
+            model.load_state_dict(saved.model)
+        except RuntimeError:
+            raise ConfigError(f"--resume {config.resume}: its style field has another layout (an earlier version "
+                              f"of text2mesh made it); start a new run") from None
         optimizer.load_state_dict(saved.optimizer)
         scheduler.load_state_dict(saved.scheduler)
         generator.set_state(saved.generator)
