@@ -10,11 +10,13 @@ setup:
 test: setup
 	$(VENV_PY) -m pytest
 
-# The built-in demo encoder on the procedural example vase: a few minutes on a 2-core CPU. One
+# The built-in demo encoder on the procedural example vase: about four minutes on a 2-core CPU. One
 # thread: the demo encoder's small ops gain nothing from a second, which a busy machine slows down.
+# The reference recipe without its progressive encoding, whose ramp follows the run's length: over
+# 300 iterations it would not open every Fourier frequency before the end.
 demo: setup
 	OMP_NUM_THREADS=1 $(VENV_PY) cli.py stylize examples/vase.obj "a blue and yellow striped vase" \
-		--encoder demo --iterations 300 --out outputs/demo --overwrite
+		--encoder demo --iterations 300 --no-progressive --out outputs/demo --overwrite
 	@echo "outputs: outputs/demo (mesh.ply, mesh.obj, mesh.glb, render.png, turntable.gif, loss.png, log.jsonl, config.json, field.pt)"
 	@echo "view it: $(VENV_PY) cli.py view outputs/demo"
 

@@ -115,10 +115,12 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
 
 # --- the demo encoder through the real CLI ------------------------------------------------------
 
-# Stripes take longer to form than a colour. With the shipped weights at 400 iterations, seeds 0-7
-# give the smaller colour 0.21-0.28 of the foreground, except seed 4 (blue 0.14, yellow 0.46); the
-# default seed, 0, gives blue 0.30 and yellow 0.22.
+# Stripes take longer to form than a colour. The check runs the reference recipe without its
+# progressive encoding: the ramp's length follows the run's (tau = 2K/T), so at T = 400 the last
+# frequency opens at step 328 (at the default 1500, at step 88) and the sphere turns yellow (seed 0:
+# blue 0.00, yellow 0.97). With --no-progressive, seed 0 gives blue 0.32 and yellow 0.37.
 RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 400, 6
+STRIPES_RECIPE = ["--no-progressive"]
 
 
 def final_pixels(out: Path) -> np.ndarray:
@@ -169,7 +171,8 @@ def test_red_sphere_turns_red_and_similarity_rises(tmp_path, sphere):
 @pytest.mark.slow
 def test_blue_and_yellow_stripes_give_two_colour_clusters(tmp_path, sphere):
     out = tmp_path / "stripes"
-    result = run_cli(sphere, "a blue and yellow striped sphere", "--out", out, "--iterations", STRIPES_ITERATIONS, *FAST)
+    result = run_cli(sphere, "a blue and yellow striped sphere", "--out", out, "--iterations", STRIPES_ITERATIONS,
+                     *STRIPES_RECIPE, *FAST, timeout=480)
     assert result.returncode == 0, result.stderr
     hue, saturation = hue_saturation(final_pixels(out))
     coloured = saturation > 0.3

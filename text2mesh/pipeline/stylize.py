@@ -293,13 +293,13 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             began = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
             optimizer.zero_grad(set_to_none=True)
-            step = iteration_step(model, scene, config, generator, step=iteration)
+            done = iteration_step(model, scene, config, generator, step=iteration)
             optimizer.step()
             scheduler.step()
-            sims = step.similarities
+            sims = done.similarities
             record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
                       "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
-                      "seconds": time.perf_counter() - began, **step.log_fields()}
+                      "seconds": time.perf_counter() - began, **done.log_fields()}
             log.append(record)
             live_log.write(json.dumps(record, sort_keys=True) + "\n")
             live_log.flush()
