@@ -76,6 +76,10 @@ def _add_anchor(sub) -> None:
         clip = config_from_args(EncoderConfig, args)
         if args.top < 0:
             raise ConfigError(f"--top must be >= 0, got {args.top}")
+        if clip.encoder == "demo":
+            from text2mesh.encoders.demo.vocabulary import check_demo_prompt
+
+            check_demo_prompt(args.prompt, "PROMPT", clip.allow_unknown_words)
         # Output paths are checked before the search so that a typo costs nothing.
         if args.sheet:
             check_output_path(args.sheet, (".png",), "--sheet")
@@ -187,18 +191,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A library warning as one line of ours, without the source location."""
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    shown, warnings.showwarning = warnings.showwarning, _show_warning
     try:
         return int(args.run(args) or 0)
     except Text2MeshError as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    except OSError as error:  # a write that failed after the checks (disk full, a folder removed meanwhile)
+        print(f"error: {error.filename or 'a file'}: {error.strerror or error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

@@ -77,6 +77,12 @@ def similarities(log: Path) -> np.ndarray:
     (["{mesh}", "a red sphere", "--augs", "0"], 1, "--augs must be a positive integer"),
     (["{mesh}", "a red sphere", "--sigma", "nan"], 1, "--sigma must be a positive number"),
     (["{mesh}", "--preset", "teapot"], 1, "--preset 'teapot' is not a preset"),
+    (["{mesh}", "made of wicker"], 1, "the demo encoder knows none of its words"),
+    (["{mesh}", "a red sphere", "--geometry-prompt", "cobblestone"], 1, "--geometry-prompt 'cobblestone'"),
+    (["{mesh}", "a red sphere", "--iterations", "0"], 1, "--iterations must be a positive integer"),
+    (["{mesh}", "a red sphere", "--lr", "nan"], 1, "--lr must be a positive number, got nan"),
+    (["{mesh}", "a red sphere", "--lr", "inf"], 1, "--lr must be a positive number, got inf"),
+    (["{mesh}", "a red sphere", "--lr-decay", "nan"], 1, "--lr-decay"),
 ])
 def test_bad_input_one_line_nothing_written(tmp_path, sphere, capsys, args, status, names):
     out = tmp_path / "out" / "run"
@@ -91,6 +97,16 @@ def test_bad_input_one_line_nothing_written(tmp_path, sphere, capsys, args, stat
     assert "error" in last and names in last and "Traceback" not in captured.err
     assert captured.out == ""
     assert not (tmp_path / "out").exists()
+
+
+def test_unknown_demo_words_are_one_warning_line(tmp_path, sphere, capsys):
+    out = tmp_path / "wicker"
+    code = cli.main(["stylize", str(sphere), "a vase made of wicker", *FAST, "--iterations", "1",
+                     "--turntable-frames", "0", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 0 and (out / "mesh.ply").exists()
+    warnings = [line for line in err.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == 1 and "'made', 'of', 'wicker'" in warnings[0] and "Traceback" not in err
 
 
 def test_list_presets(capsys):

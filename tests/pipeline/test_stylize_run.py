@@ -278,11 +278,29 @@ def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, enco
     assert int(load_checkpoint(short).model["ramp_iterations"]) == 2 and load_checkpoint(short).iteration == 4
 
 
-def test_zero_iterations_writes_the_input_mesh(tmp_path, mesh_file, encoder):
-    out = stylize(run_config(mesh_file, tmp_path / "zero", 0), encoder=encoder).out_dir
-    original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
-    np.testing.assert_allclose(stylized.vertices, original.vertices, atol=1e-5)
-    assert np.abs(stylized.colors[:, :3] - 0.5).max() <= 1 / 255  # gray, up to 8-bit quantisation
+def test_zero_iterations_are_refused(tmp_path, mesh_file, encoder):
+    with pytest.raises(ConfigError, match="--iterations must be a positive integer, got 0"):
+        stylize(run_config(mesh_file, tmp_path / "zero", 0), encoder=encoder)
+    assert not (tmp_path / "zero").exists()
+
+
+def test_a_diverging_run_says_so_and_leaves_nothing_behind(tmp_path, mesh_file, encoder, monkeypatch):
+    # the field's tanh outputs absorb even absurd learning rates, so the blow-up is made directly:
+    # the second optimiser step leaves a non-finite weight, as an overflow would
+    real_step, steps = torch.optim.Adam.step, []
+
+    def overflowing_step(self, closure=None):
+        real_step(self, closure)
+        steps.append(1)
+        if len(steps) == 2:
+            with torch.no_grad():
+                self.param_groups[0]["params"][0].fill_(float("inf"))
+
+    monkeypatch.setattr(torch.optim.Adam, "step", overflowing_step)
+    out = tmp_path / "new" / "diverged"
+    with pytest.raises(ConfigError, match="diverged.*lower --lr"):
+        stylize(run_config(mesh_file, out, 4), encoder=encoder)
+    assert len(steps) == 2 and not (tmp_path / "new").exists()
 
 
 @pytest.mark.slow

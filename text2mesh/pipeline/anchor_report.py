@@ -9,8 +9,9 @@ shows where the prompt is best seen from, as in the paper's appendix figure.
 
 from __future__ import annotations
 
+import errno
 import math
-import os
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -51,8 +52,13 @@ def check_output_path(path, suffixes: tuple[str, ...], flag: str) -> Path:
         if parent.exists():
             if not parent.is_dir():
                 raise ConfigError(f"{flag} {path}: {parent} is a file, not a folder")
-            if not os.access(parent, os.W_OK):
-                raise ConfigError(f"{flag} {path}: folder {parent} is not writable")
+            # a real probe: permissions bits say nothing about root, read-only mounts or /proc
+            try:
+                with tempfile.TemporaryFile(dir=parent):
+                    pass
+            except OSError as error:
+                reason = "" if error.errno == errno.ENOENT else f" ({error.strerror or type(error).__name__})"
+                raise ConfigError(f"{flag} {path}: folder {parent} is not writable{reason}; choose another path") from None
             break
     return path
 

@@ -130,6 +130,8 @@ class EncoderConfig:
     """open_clip pretrained tag of the weights."""
     clip_weights: str | None = None
     """Local CLIP checkpoint file to load instead of the pretrained tag."""
+    allow_unknown_words: bool = False
+    """With --encoder demo, run a prompt even when the demo encoder knows none of its words."""
 
 
 @dataclass
@@ -244,8 +246,7 @@ def validate_config(config: StylizeConfig) -> None:
     _fraction("--crop-scale", aug.crop_scale)
     _fraction("--displ-crop-scale", aug.displ_crop_scale)
     opt = config.optimizer
-    if not isinstance(opt.iterations, int) or opt.iterations < 0:
-        raise ConfigError(f"--iterations must be an integer >= 0, got {opt.iterations!r}")
+    _positive("--iterations", opt.iterations)
     _positive("--lr", opt.lr, float)
     _positive("--lr-decay", opt.lr_decay, float)
     _positive("--lr-step", opt.lr_step)
@@ -254,8 +255,7 @@ def validate_config(config: StylizeConfig) -> None:
     out = config.output
     _positive("--preview-size", out.preview_size)
     _positive("--turntable-size", out.turntable_size)
-    if out.turntable_frames < 0:
-        raise ConfigError(f"--turntable-frames must be >= 0, got {out.turntable_frames}")
+    _count("--turntable-frames", out.turntable_frames)
 
 
 def config_from_dict(data: dict) -> StylizeConfig:

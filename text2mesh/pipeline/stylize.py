@@ -236,7 +236,15 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
         raise
     for path in earlier:  # only now: a failed start keeps the earlier run intact
         path.unlink(missing_ok=True)
-    return _run(config, state)
+    try:
+        return _run(config, state)
+    except BaseException:
+        checkpoint_file = Path(config.out) / outputs.FILE_NAMES["checkpoint"]
+        if not continuing and not checkpoint_file.exists():  # nothing to resume: leave nothing behind
+            for name in outputs.FILE_NAMES.values():
+                (Path(config.out) / name).unlink(missing_ok=True)
+            outputs.release_directory(created)
+        raise
 
 
 @dataclass
@@ -297,6 +305,9 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             optimizer.step()
             scheduler.step()
             sims = done.similarities
+            if not math.isfinite(float(sims.loss.detach())):
+                raise ConfigError(f"the optimisation diverged at iteration {iteration + 1} (the loss is not finite); "
+                                  f"lower --lr (it was {lr:g}) and start again")
             record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
                       "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
                       "seconds": time.perf_counter() - began, **done.log_fields()}

@@ -143,6 +143,12 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     from text2mesh.encoders.images import read_image_file
 
     mesh = in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame)
+    if config.clip.encoder == "demo":
+        from text2mesh.encoders.demo.vocabulary import check_demo_prompt
+
+        for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
+            if text is not None:
+                check_demo_prompt(text, flag, config.clip.allow_unknown_words)
     if config.image is not None:
         read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
@@ -244,6 +250,10 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
     spread = view_spread(config.views)
     with watch("field"):
         out, displaced = stylized_geometry(model, scene, step, net.color_only)
+        if not (torch.isfinite(displaced).all() and torch.isfinite(out.colors).all()):
+            # weights blown up by too large a step: say so, rather than let the renderer blame the mesh
+            raise ConfigError("the style field's output is no longer finite: the optimisation diverged; "
+                              "lower --lr and start again")
     with watch("render"):
         views = sample_views(scene.anchor, config.views.n_views, spread, generator)
         coloured = _render_views(displaced, scene, views, config, None if net.geometry_only else out.colors)

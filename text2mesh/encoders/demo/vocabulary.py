@@ -1,0 +1,59 @@
+"""The words the demo encoder was trained on, and a check of prompts against them.
+
+The demo encoder's captions use a closed vocabulary (colours, four patterns, smooth/bumpy and a
+few object words); any other word has an untrained embedding and means nothing to it, so a prompt
+such as "a vase made of wicker" would run and give an arbitrary colour without a word of why.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+
+from text2mesh.encoders.demo.data import COLOURS, OBJECTS, PATTERNS
+from text2mesh.errors import EncoderError
+
+__all__ = ["CONTENT_WORDS", "FUNCTION_WORDS", "check_demo_prompt", "describe_vocabulary"]
+
+_PATTERN_WORDS = (*PATTERNS, "stripes", "checks", "spots")
+_COLOUR_WORDS = (*COLOURS, "grey", "multicoloured", "multicolored", "colourful")
+_SHAPE_WORDS = ("smooth", "bumpy")
+_NOUNS = (*OBJECTS, "object", "shape")
+
+CONTENT_WORDS = frozenset((*_COLOUR_WORDS, *_PATTERN_WORDS, *_SHAPE_WORDS, *_NOUNS))
+"""Words of the demo encoder's captions that say something about the result."""
+
+FUNCTION_WORDS = frozenset(("a", "an", "and", "with"))
+"""Words of its captions that carry no content of their own."""
+
+
+def describe_vocabulary() -> str:
+    """One line naming what the demo encoder knows."""
+    return (f"colours ({', '.join(_COLOUR_WORDS)}), patterns ({', '.join(_PATTERN_WORDS)}), "
+            f"{' and '.join(_SHAPE_WORDS)}, and {', '.join(_NOUNS)}")
+
+
+def check_demo_prompt(prompt: str, flag: str = "PROMPT", allow_unknown: bool = False) -> list[str]:
+    """Warn about the words of ``prompt`` the demo encoder does not know; refuse a prompt with none it knows.
+
+    Args:
+        prompt: the text target.
+        flag: how the user gave it, for the messages.
+        allow_unknown: accept a prompt with no known word (only warn).
+
+    Returns:
+        The unknown words, in order (empty when every word is known).
+
+    Raises:
+        EncoderError: no word of ``prompt`` carries content the demo encoder knows, and
+            ``allow_unknown`` is False.
+    """
+    words = re.findall(r"[a-z]+", prompt.lower())
+    unknown = [w for w in dict.fromkeys(words) if w not in CONTENT_WORDS and w not in FUNCTION_WORDS]
+    if not any(w in CONTENT_WORDS for w in words) and not allow_unknown:
+        raise EncoderError(f"{flag} {prompt!r}: the demo encoder knows none of its words; it knows "
+                           f"{describe_vocabulary()} (--allow-unknown-words runs it anyway)")
+    if unknown:
+        warnings.warn(f"the demo encoder does not know {', '.join(repr(w) for w in unknown)} of {flag} {prompt!r}; "
+                      f"they mean nothing to it (it knows {describe_vocabulary()})", UserWarning, stacklevel=2)
+    return unknown
