@@ -11,6 +11,7 @@ User mistakes print one line (``error: ...``) and exit 1; nothing is written on 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from text2mesh.errors import Text2MeshError
@@ -69,7 +70,7 @@ def _add_anchor(sub) -> None:
         from text2mesh.encoders import load_encoder
         from text2mesh.errors import ConfigError
         from text2mesh.io import fit_unit_sphere, load_mesh
-        from text2mesh.pipeline.anchor import search_anchor
+        from text2mesh.pipeline.anchor import flat_warning, search_anchor
         from text2mesh.pipeline.anchor_report import check_output_path, write_contact_sheet, write_score_map
 
         config = config_from_args(AnchorConfig, args)
@@ -90,6 +91,10 @@ def _add_anchor(sub) -> None:
         pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
         encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)
         result = search_anchor(mesh, args.prompt, encoder, config, colors=colors)
+        if result.flat:
+            import warnings
+
+            warnings.warn(flat_warning(result), UserWarning, stacklevel=1)
         if args.sheet:
             write_contact_sheet(mesh, result, args.sheet, colors=colors)
         if args.score_map:
@@ -191,6 +196,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _console_messages() -> logging.Handler:
+    """Print the package's progress messages (loading, anchor search, the anchor found) on stderr."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    package = logging.getLogger("text2mesh")
+    package.setLevel(logging.INFO)
+    package.addHandler(handler)
+    return handler
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """A library warning as one line of ours, without the source location."""
     print(f"warning: {message}", file=sys.stderr)
@@ -203,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     shown, warnings.showwarning = warnings.showwarning, _show_warning
+    messages = _console_messages()
     try:
         return int(args.run(args) or 0)
     except Text2MeshError as error:
@@ -216,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         warnings.showwarning = shown
+        logging.getLogger("text2mesh").removeHandler(messages)
 
 
 if __name__ == "__main__":

@@ -57,7 +57,7 @@ def test_anchor_json_sheet_and_score_map(cache, capsys, tmp_path, striped_ply):
                             "--top", "4", "--json", "--sheet", str(sheet), "--score-map", str(score_map))
     assert status == 0, err
     result = json.loads(out)
-    assert set(result) == {"azimuth", "elevation", "score", "top"}
+    assert set(result) == {"azimuth", "elevation", "score", "spread", "flat", "top"} and result["flat"] is False
     assert len(result["top"]) == 4
     assert all(set(view) == {"azimuth", "elevation", "score", "neighbourhood"} for view in result["top"])
     assert {k: result["top"][0][k] for k in ("azimuth", "elevation", "score")} == {k: result[k] for k in ("azimuth", "elevation", "score")}

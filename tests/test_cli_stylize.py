@@ -109,6 +109,17 @@ def test_unknown_demo_words_are_one_warning_line(tmp_path, sphere, capsys):
     assert len(warnings) == 1 and "'made', 'of', 'wicker'" in warnings[0] and "Traceback" not in err
 
 
+def test_console_says_what_happens_and_logs_plain_progress_lines(tmp_path, sphere):
+    args = [a for a in FAST if a != "--no-progress"]
+    result = run_cli(sphere, "a red sphere", "--out", tmp_path / "run", "--iterations", "2", *args)
+    assert result.returncode == 0, result.stderr
+    lines = result.stderr.splitlines()
+    assert lines[0] == "loading the encoder demo"
+    assert "anchor: azimuth 90.0, elevation 15.0 (given)" in lines
+    assert [line for line in lines if line.startswith("stylize: ")][-1].startswith("stylize: 2/2 iterations")
+    assert "\r" not in result.stderr  # not a terminal: no progress bar redraws
+
+
 def test_list_presets(capsys):
     assert cli.main(["stylize", "--list-presets"]) == 0
     listing = capsys.readouterr().out

@@ -11,7 +11,7 @@ from tests.pipeline.anchor_meshes import angle_between, bumpy_on_one_side, direc
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io import fit_unit_sphere, mesh_from_arrays
-from text2mesh.pipeline.anchor import AnchorConfig, candidate_cameras, search_anchor
+from text2mesh.pipeline.anchor import FLAT_SPREAD, AnchorConfig, candidate_cameras, flat_warning, search_anchor
 from text2mesh.pipeline.open3d_renderer import raycast_render
 
 
@@ -37,10 +37,32 @@ def test_smoke_shape_and_order(encoder, sphere):
     result = search_anchor(sphere, "a red sphere", encoder, AnchorConfig(n_views=8))
     assert len(result.candidates) == 8
     assert [c.neighbourhood for c in result.candidates] == sorted((c.neighbourhood for c in result.candidates), reverse=True)
-    assert (result.azimuth, result.elevation, result.score) == tuple(result.candidates[0])[:3]
+    chosen = (result.azimuth, result.elevation, result.score)
+    assert chosen in [tuple(c)[:3] for c in result.candidates]
+    if not result.flat:
+        assert chosen == tuple(result.candidates[0])[:3]
     scores = [c.score for c in result.candidates]
     assert all(-1 <= s <= 1 for s in scores)
     assert all(-60 <= c.elevation <= 60 and 0 <= c.azimuth < 360 for c in result.candidates)
+
+
+def test_flat_scores_are_flagged_and_prefer_a_view_at_or_above_the_horizon(encoder, sphere):
+    # a plain gray sphere looks the same from everywhere: nothing to choose by
+    result = search_anchor(sphere, "a red sphere", encoder, AnchorConfig())
+    neighbourhood = [c.neighbourhood for c in result.candidates]
+    assert result.spread == pytest.approx(max(neighbourhood) - min(neighbourhood))
+    assert result.flat and result.spread < FLAT_SPREAD
+    above = [c for c in result.candidates if c.elevation >= 0]
+    assert (result.azimuth, result.elevation) == (above[0].azimuth, above[0].elevation)
+    assert result.candidates[0].elevation < 0  # the unflagged rule would have looked from below
+    assert "--anchor AZIM ELEV" in flat_warning(result) and result.to_json(1)["flat"] is True
+
+
+def test_a_view_that_shows_the_prompt_is_not_flat(encoder):
+    mesh, colors = striped_on_one_side(direction(80.0, 30.0), subdivisions=3)
+    result = search_anchor(mesh, "a blue and yellow striped sphere", encoder, AnchorConfig(n_views=24), colors=colors)
+    assert not result.flat and result.spread > FLAT_SPREAD
+    assert (result.azimuth, result.elevation) == tuple(result.candidates[0])[:2]
 
 
 def test_ranking_by_gaussian_neighbourhood(encoder):

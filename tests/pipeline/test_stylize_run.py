@@ -271,6 +271,17 @@ def test_geometry_prompt_steers_the_crop_terms_only(tmp_path, mesh_file, encoder
     assert logs[2]["sim_local"] != logs[1]["sim_local"] and logs[2]["sim_displ"] != logs[1]["sim_displ"]
 
 
+def test_a_preset_run_records_its_settings_and_anchor_source(tmp_path, mesh_file, encoder):
+    config = run_config(mesh_file, tmp_path / "vase", 1, views=ViewConfig(n_views=2, render_size=SIZE), preset="vase",
+                        prompt=None)
+    result = stylize(config, encoder=encoder)
+    settings = json.loads((tmp_path / "vase" / "config.json").read_text())
+    assert settings["preset"] == "vase" and settings["prompt"] == "an image of a vase made of wicker"
+    assert settings["resolved"]["anchor_source"] == "preset vase" and settings["optimizer"]["seed"] == 131
+    assert result.anchor == pytest.approx((112.5, 36.0), abs=0.01)  # 1.96349 and 0.6283 radians
+    assert settings["optimizer"]["iterations"] == 1  # given, so not the preset's 1500
+
+
 def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, encoder):
     short = stylize(run_config(mesh_file, tmp_path / "short", 2), encoder=encoder).out_dir
     stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=4), output=OutputConfig(progress=False)),

@@ -29,7 +29,8 @@ if TYPE_CHECKING:
     from text2mesh.io import Mesh
     from text2mesh.pipeline.cameras import Cameras
 
-__all__ = ["AnchorConfig", "ViewScore", "AnchorResult", "candidate_views", "candidate_cameras", "search_anchor"]
+__all__ = ["AnchorConfig", "ViewScore", "AnchorResult", "candidate_views", "candidate_cameras", "search_anchor",
+           "FLAT_SPREAD", "flat_warning"]
 
 # Golden angle in degrees: successive lattice points turn by it, so no two share a meridian.
 _GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
@@ -75,6 +76,12 @@ class AnchorConfig:
             raise ConfigError(f"--smoothing must be an angle between 0 and 180 degrees, got {self.smoothing}")
 
 
+FLAT_SPREAD = 0.01
+"""Neighbourhood scores within this much of each other (cosine similarity) count as flat. Set by the
+demo encoder, for which a plain gray sphere spreads 0.009 and a coloured striped one far more; it
+has not been checked against real CLIP scores, which spread less between views."""
+
+
 class ViewScore(NamedTuple):
     """One scored candidate view.
 
@@ -100,13 +107,18 @@ class AnchorResult:
         elevation: the chosen view's elevation in degrees.
         score: the chosen view's own cosine similarity with the prompt.
         candidates: every candidate that sees the mesh, best neighbourhood score first (ties keep
-            lattice order); the first is the chosen view.
+            lattice order); the chosen view is among them (the first, unless the scores are flat).
+        spread: best minus worst neighbourhood score (the ranked quantity: single views are noisier).
+        flat: the spread is below :data:`FLAT_SPREAD`: no view matches the prompt better than the
+            others, so the choice says little; the chosen view is then the best at or above the horizon.
     """
 
     azimuth: float
     elevation: float
     score: float
     candidates: list[ViewScore]
+    spread: float = 0.0
+    flat: bool = False
 
     def top(self, k: int) -> list[ViewScore]:
         """The ``k`` best candidates (fewer when there are fewer)."""
@@ -120,6 +132,8 @@ class AnchorResult:
             "azimuth": self.azimuth,
             "elevation": self.elevation,
             "score": self.score,
+            "spread": self.spread,
+            "flat": self.flat,
             "top": [view._asdict() for view in self.top(k)],
         }
 
@@ -248,8 +262,12 @@ def search_anchor(
     candidates = [
         ViewScore(float(azimuth[i]), float(elevation[i]), float(scores[i]), float(neighbourhood[i])) for i in order
     ]
+    spread = float(neighbourhood[seen].max() - neighbourhood[seen].min())
+    flat = spread < FLAT_SPREAD
     best = candidates[0]
-    return AnchorResult(best.azimuth, best.elevation, best.score, candidates)
+    if flat:  # nothing to choose by: a view from below (the underside of a vase or a sofa) shows the least
+        best = next((view for view in candidates if view.elevation >= 0), best)
+    return AnchorResult(best.azimuth, best.elevation, best.score, candidates, spread, flat)
 
 
 def _smoothed(directions: np.ndarray, scores: np.ndarray, sigma_deg: float) -> np.ndarray:
@@ -264,3 +282,11 @@ def _smoothed(directions: np.ndarray, scores: np.ndarray, sigma_deg: float) -> n
     angles = np.degrees(np.arccos(np.clip(unit @ unit.T, -1.0, 1.0)))
     weights = np.exp(-0.5 * (angles / sigma_deg) ** 2)
     return weights @ scores / weights.sum(axis=1)
+
+
+def flat_warning(result: AnchorResult) -> str:
+    """The warning for a search whose scores were flat (see :attr:`AnchorResult.flat`)."""
+    return (f"the anchor search's scores are nearly flat (best and worst neighbourhood {result.spread:.4f} apart): no "
+            f"view matches the prompt better than another, so the chosen one (azimuth {result.azimuth:.1f}, "
+            f"elevation {result.elevation:.1f}, the best at or above the horizon) says little; "
+            f"give the view you want with --anchor AZIM ELEV")

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import signal
+import sys
 import threading
 import time
 from contextlib import contextmanager
@@ -29,12 +31,14 @@ from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
 from text2mesh.pipeline.field import FieldOutput, build_field
 from text2mesh.pipeline.final_score import FinalScore, final_score
-from text2mesh.pipeline.presets import apply_preset
+from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.stylize_step import (Scene, in_frame, iteration_step, prepare_scene, resolve_device,
                                              stylized_geometry)
 from text2mesh.pipeline.views import turntable_views
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize", "apply_style"]
+
+_log = logging.getLogger(__name__)
 
 _FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
 
@@ -135,14 +139,21 @@ def _shown(value) -> str:
     return " ".join(f"{item:g}" if isinstance(item, float) else str(item) for item in items)
 
 
+def _anchor_source(config: StylizeConfig) -> str:
+    if config.views.anchor is None:
+        return "searched" if config.prompt else "default front view"
+    if config.preset is not None and tuple(config.views.anchor) == PRESETS[config.preset].settings["anchor"]:
+        return f"preset {config.preset}"
+    return "given"
+
+
 def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device) -> dict:
     settings = dataclasses.asdict(config)
     settings["views"]["anchor"] = list(scene.anchor)
     settings["views"]["render_size"] = scene.render_size
     settings["resolved"] = {
         "device": str(device),
-        "anchor_source": "given" if config.views.anchor is not None else (
-            "searched" if config.prompt else "default front view"),
+        "anchor_source": _anchor_source(config),
         "encoder": {**scene.encoder.describe(), "identity": scene.encoder.identity},
         "mesh": {"vertices": int(len(scene.mesh.vertices)), "faces": int(len(scene.mesh.faces)),
                  "center": [float(c) for c in scene.mesh.normalization.center],
@@ -285,6 +296,10 @@ def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.
         generator.set_state(saved.generator)
         settings["resolved"]["anchor_source"] = saved.config.get("resolved", {}).get("anchor_source", "given")
         state.log, state.start = list(saved.log), saved.iteration
+    source = settings["resolved"]["anchor_source"]
+    if source == "default front view":
+        source += " of an image-only target; give --anchor AZIM ELEV for another"
+    _log.info(f"anchor: azimuth {scene.anchor[0]:.1f}, elevation {scene.anchor[1]:.1f} ({source})")
     return state
 
 
@@ -314,8 +329,8 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             log.append(record)
             live_log.write(json.dumps(record, sort_keys=True) + "\n")
             live_log.flush()
-            bar.update(1)
             bar.set_postfix(sim=f"{sims.mean:.4f}")
+            bar.update(1)
             if stop.signal is not None:
                 files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration + 1, out_dir)
                 return StylizeResult(out_dir, iteration + 1, False, scene.anchor, sims.mean, files)
@@ -328,12 +343,39 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
     return StylizeResult(out_dir, total, True, scene.anchor, log[-1]["similarity"] if log else None, files, score)
 
 
+class _PlainProgress:
+    """Progress as a plain line every ``every`` iterations, for logs and pipes (no carriage returns)."""
+
+    def __init__(self, total: int, start: int, every: int):
+        self.total, self.done, self.every = total, start, every
+        self.began, self.first = time.perf_counter(), start
+        self.similarity = ""
+
+    def set_postfix(self, sim: str) -> None:
+        self.similarity = sim
+
+    def update(self, count: int) -> None:
+        self.done += count
+        if self.done % self.every and self.done != self.total:
+            return
+        rate = (time.perf_counter() - self.began) / max(self.done - self.first, 1)
+        left = rate * (self.total - self.done) / 60
+        print(f"stylize: {self.done}/{self.total} iterations, similarity {self.similarity}, {left:.1f} min left",
+              file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
 @contextmanager
 def _progress(config: StylizeConfig, start: int, total: int):
     from tqdm import tqdm
 
-    bar = tqdm(total=total, initial=start, desc="stylize", unit="it", disable=not config.output.progress,
-               dynamic_ncols=True)
+    if config.output.progress and not sys.stderr.isatty():
+        bar = _PlainProgress(total, start, every=max(1, total // 20))
+    else:
+        bar = tqdm(total=total, initial=start, desc="stylize", unit="it", disable=not config.output.progress,
+                   dynamic_ncols=True)
     try:
         yield bar
     finally:

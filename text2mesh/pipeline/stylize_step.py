@@ -12,7 +12,9 @@ shared and displacement layers.
 
 from __future__ import annotations
 
+import logging
 import time
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -27,6 +29,8 @@ from text2mesh.pipeline.views import Views, sample_views
 
 __all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "in_frame", "prepare_scene", "resolve_device",
            "stylized_geometry", "embed_terms", "iteration_step", "DEFAULT_IMAGE_ANCHOR"]
+
+_log = logging.getLogger(__name__)
 
 DEFAULT_IMAGE_ANCHOR = (90.0, 0.0)
 """Anchor (degrees) of an image-only run without --anchor: the front view, camera on +z."""
@@ -152,6 +156,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     if config.image is not None:
         read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
     if encoder is None:
+        _log.info(f"loading the encoder {config.clip.encoder}")
         pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
         # randomly initialised weights (--pretrained none) follow the run's seed too
         with torch.random.fork_rng(devices=[]):
@@ -177,9 +182,13 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
 
 
 def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:
-    from text2mesh.pipeline.anchor import AnchorConfig, search_anchor
+    from text2mesh.pipeline.anchor import AnchorConfig, flat_warning, search_anchor
 
-    result = search_anchor(mesh, prompt, encoder, AnchorConfig())
+    config = AnchorConfig()
+    _log.info(f"searching the anchor view: {config.n_views} views rendered and scored against the prompt")
+    result = search_anchor(mesh, prompt, encoder, config)
+    if result.flat:
+        warnings.warn(flat_warning(result), UserWarning, stacklevel=2)
     return result.azimuth, result.elevation
 
 
