@@ -12,15 +12,38 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 from text2mesh.errors import Text2MeshError
 
 
+def _invoked() -> str:
+    """The command as the user typed it, for hints: ``python cli.py`` or the ``text2mesh`` script."""
+    return "python cli.py" if os.path.basename(sys.argv[0]) == "cli.py" else "text2mesh"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one line (no usage block), like every other error of the CLI."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
 def _add_max_faces(parser) -> None:
     from text2mesh.io.mesh import DEFAULT_MAX_FACES
 
-    parser.add_argument("--max-faces", type=int, default=DEFAULT_MAX_FACES, metavar="N",
+    parser.add_argument("--max-faces", type=_positive_int, default=DEFAULT_MAX_FACES, metavar="N",
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
@@ -143,7 +166,7 @@ def _add_stylize(sub) -> None:
                          given=given_fields(args))
         if not result.completed:
             print(f"stopped after iteration {result.iterations}; checkpoint and current mesh in {result.out_dir}; "
-                  f"continue with: python cli.py stylize --resume {result.out_dir}", file=sys.stderr)
+                  f"continue with: {_invoked()} stylize --resume {result.out_dir}", file=sys.stderr)
             return 130
         similarity = "n/a" if result.similarity is None else f"{result.similarity:.4f}"
         print(f"stylized mesh ({result.iterations} iterations, similarity {similarity}, anchor "
@@ -152,7 +175,7 @@ def _add_stylize(sub) -> None:
         if score is not None:
             shown = ", ".join(f"{name} {value:.4f}" for name, value in score.targets.items())
             print(f"final score ({len(score.views)} views, no augmentation): {shown}")
-        print(f"open it with: python cli.py view {result.out_dir}")
+        print(f"open it with: {_invoked()} view {result.out_dir}")
         return 0
 
     parser.set_defaults(run=run)
@@ -189,7 +212,7 @@ def _add_view(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="text2mesh", description="Text-driven neural stylization of meshes.")
+    parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_info, _add_anchor, _add_stylize, _add_view):
         add(sub)

@@ -250,6 +250,7 @@ def validate_config(config: StylizeConfig) -> None:
     _positive("--lr", opt.lr, float)
     _positive("--lr-decay", opt.lr_decay, float)
     _positive("--lr-step", opt.lr_step)
+    _count("--seed", opt.seed)
     if not config.clip.encoder.strip():
         raise ConfigError("--encoder is empty: give an open_clip model name such as ViT-B-32, or 'demo'")
     out = config.output

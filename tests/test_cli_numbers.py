@@ -1,0 +1,71 @@
+"""Every numeric flag of every subcommand, walked with nan, inf, negative, zero and fractional values.
+
+A value a flag does not accept must end the command with a non-zero status and one line on stderr
+naming the flag, without a traceback and without creating any file or folder.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import cli
+from tests.common import procedural
+from text2mesh.io import mesh_from_arrays, save_mesh
+
+BAD_VALUES = ("nan", "inf", "-1", "0", "1.5")
+
+# flag -> (number of values it takes, the values of BAD_VALUES it accepts)
+STYLIZE = {
+    "--max-faces": (1, ()), "--n-frequencies": (1, ()), "--sigma": (1, ("1.5",)), "--width": (1, ()),
+    "--depth": (1, ()), "--branch-depth": (1, ()), "--max-displacement": (1, ("0", "1.5")),
+    "--views": (1, ()), "--view-sigma": (1, ("0", "1.5")), "--render-size": (1, ()),
+    "--camera-distance": (1, ("1.5",)), "--background": (3, ("0",)), "--anchor": (2, ("-1", "0", "1.5")),
+    "--augs": (1, ()), "--local-augs": (1, ("0",)), "--displ-augs": (1, ("0",)), "--crop-scale": (1, ()),
+    "--displ-crop-scale": (1, ()), "--iterations": (1, ()), "--lr": (1, ("1.5",)), "--lr-decay": (1, ("1.5",)),
+    "--lr-step": (1, ()), "--seed": (1, ("0",)), "--preview-size": (1, ()), "--turntable-frames": (1, ("0",)),
+    "--turntable-size": (1, ()),
+}
+ANCHOR = {"--views": (1, ()), "--elevation-band": (2, ("-1", "0", "1.5")), "--views-per-batch": (1, ()),
+          "--smoothing": (1, ("0", "1.5")), "--max-faces": (1, ()), "--top": (1, ("0",))}
+INFO = {"--max-faces": (1, ())}
+VIEW = {"--size": (2, ())}
+
+
+def _cases():
+    for command, flags in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW)):
+        for flag, (count, accepted) in flags.items():
+            for value in BAD_VALUES:
+                if value not in accepted:
+                    yield pytest.param(command, flag, [value] * count, id=f"{command}{flag}={value}")
+
+
+def test_the_tables_cover_every_numeric_flag():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices
+    for command, table in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW)):
+        numeric = {action.option_strings[-1] for action in sub[command]._actions
+                   if action.option_strings and action.type in (int, float) or
+                   (action.option_strings and getattr(action.type, "__name__", "") == "_positive_int")}
+        assert numeric == set(table), command
+
+
+@pytest.mark.parametrize("command, flag, values", list(_cases()))
+def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, capsys, command, flag, values):
+    mesh = tmp_path / "mesh.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    monkeypatch.chdir(tmp_path)
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    argv = {"stylize": ["stylize", str(mesh), "a red sphere", "--encoder", "demo", "--out", str(tmp_path / "out")],
+            "anchor": ["anchor", str(mesh), "a red sphere", "--encoder", "demo"],
+            "info": ["info", str(mesh)],
+            "view": ["view", str(mesh), "--screenshot", str(tmp_path / "shot.png")]}[command]
+    try:
+        status = cli.main([*argv, flag, *values])
+    except SystemExit as exit_:  # argparse's own type errors
+        status = exit_.code
+    err = capsys.readouterr().err
+    assert status != 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and flag in lines[0], err
+    assert "Traceback" not in err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
