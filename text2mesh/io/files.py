@@ -29,8 +29,8 @@ def _suffix(file_type: str | None, name: str, source: str) -> str:
         suffix = "." + suffix
     if suffix not in FORMATS:
         shown = f"'{suffix}'" if suffix else "no extension"
-        raise MeshError(f"{source}: unknown mesh format ({shown}); use one of {', '.join(READABLE)} "
-                        "or pass the format explicitly")
+        raise MeshError(f"{source}: unknown mesh format ({shown}); rename the file with one of the extensions "
+                        f"{', '.join(READABLE)} after converting it if needed")
     return suffix
 
 
