@@ -282,6 +282,31 @@ def test_a_preset_run_records_its_settings_and_anchor_source(tmp_path, mesh_file
     assert settings["optimizer"]["iterations"] == 1  # given, so not the preset's 1500
 
 
+@pytest.mark.parametrize("stretch", [(8.0, 1.0, 1.0), (1.0, 8.0, 1.0), (1.0, 1.0, 0.05)])
+def test_previews_frame_the_whole_mesh_with_a_margin(tmp_path, encoder, stretch):
+    # a long rod, a tall pillar, a flat slab, and a lopsided one (a bulge on one end)
+    vertices, faces = procedural.uv_sphere(12, 24)
+    vertices = vertices * np.array(stretch) + np.where(vertices[:, :1] > 0.3, 0.4, 0.0) * np.array(stretch)
+    path = tmp_path / "odd.ply"
+    save_mesh(mesh_from_arrays(vertices, faces), path)
+    out = tmp_path / "run"
+    stylize(run_config(path, out, 1, views=ViewConfig(anchor=(30.0, 20.0), n_views=2, render_size=SIZE),
+                       output=OutputConfig(preview_size=96, turntable_frames=6, turntable_size=64, progress=False)),
+            encoder=encoder)
+
+    def border(image: np.ndarray) -> np.ndarray:
+        return np.concatenate([image[0], image[-1], image[:, 0], image[:, -1]])
+
+    with Image.open(out / "render.png") as png:
+        preview = np.asarray(png.convert("RGB"), dtype=np.float64) / 255
+    assert (border(preview) > 0.98).all()  # only background on the border
+    assert (preview < 0.98).any(axis=-1).mean() > 0.02  # and the mesh is there
+    with Image.open(out / "turntable.gif") as gif:
+        for index in range(gif.n_frames):
+            gif.seek(index)
+            assert (border(np.asarray(gif.convert("RGB"), dtype=np.float64) / 255) > 0.97).all(), index
+
+
 def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, encoder):
     short = stylize(run_config(mesh_file, tmp_path / "short", 2), encoder=encoder).out_dir
     stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=4), output=OutputConfig(progress=False)),

@@ -103,3 +103,19 @@ def test_file_without_triangles_raises(no_display, tmp_path):
                      "property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
     with pytest.raises(MeshError, match="no faces"):
         viewer.offscreen_screenshot(viewer.resolve_target(cloud), viewer.ViewOptions(), tmp_path / "shot.png")
+
+
+def test_a_run_folder_opens_at_its_anchor(no_display, tmp_path, output_folder):
+    folder = tmp_path / "anchored"
+    folder.mkdir()
+    (folder / "mesh.ply").write_bytes((output_folder / "mesh.ply").read_bytes())
+    (folder / "config.json").write_text(json.dumps({"views": {"anchor": [200.0, -35.0]}}))
+    target = viewer.resolve_target(folder)
+    assert target.anchor == (200.0, -35.0)
+    options = viewer.ViewOptions(size=(96, 96))
+    at_anchor = load_rgb(viewer.offscreen_screenshot(target, options, tmp_path / "a.png"))
+    explicit = load_rgb(viewer.offscreen_screenshot(target, options, tmp_path / "b.png", azimuth=200.0, elevation=-35.0))
+    front = load_rgb(viewer.offscreen_screenshot(target, options, tmp_path / "c.png", azimuth=90.0, elevation=20.0))
+    assert np.array_equal(at_anchor, explicit) and not np.array_equal(at_anchor, front)
+    border = np.concatenate([at_anchor[0], at_anchor[-1], at_anchor[:, 0], at_anchor[:, -1]])
+    assert (border > 0.98).all()  # framed with a margin

@@ -161,3 +161,23 @@ def test_interactive_window_opens_and_waits(window_env, output_folder):
     finally:
         process.terminate()
         process.wait(timeout=30)
+
+
+@pytest.mark.parametrize("anchor, seen", [((0.0, 0.0), "red"), ((180.0, 0.0), "blue")])
+def test_the_window_opens_at_the_runs_anchor(window_env, tmp_path, anchor, seen):
+    # red on the +x half, blue on the -x half: the camera's side decides what the window shows
+    import json
+
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+
+    sphere = mesh_from_arrays(*procedural.icosphere(3))
+    colours = np.where(sphere.vertices[:, :1] > 0, np.float32([0.9, 0.05, 0.05]), np.float32([0.05, 0.05, 0.9]))
+    folder = tmp_path / "run"
+    save_mesh(sphere, folder / "mesh.ply", colours.astype(np.float32))
+    (folder / "config.json").write_text(json.dumps({"views": {"anchor": list(anchor)}}))
+    image = load_rgb(viewer.window_screenshot(viewer.resolve_target(folder), viewer.ViewOptions(size=(200, 160)),
+                                              tmp_path / "shot.png"))
+    r, b = image[..., 0], image[..., 2]
+    red, blue = float(((r > 3 * b) & (r > 0.1)).mean()), float(((b > 3 * r) & (b > 0.1)).mean())
+    assert (red > 5 * blue) if seen == "red" else (blue > 5 * red), (red, blue)

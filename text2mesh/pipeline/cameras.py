@@ -16,7 +16,7 @@ import torch
 
 from text2mesh.errors import ConfigError
 
-__all__ = ["Cameras", "look_at_cameras"]
+__all__ = ["Cameras", "look_at_cameras", "fit_in_view", "PREVIEW_MARGIN"]
 
 
 @dataclass(frozen=True)
@@ -129,3 +129,29 @@ def look_at_cameras(azimuth, elevation, distance: float = 2.0, fov: float = math
     matrix[:, :3, 3] = -torch.einsum("bij,bj->bi", rotation, eye)
     matrix[:, 3, 3] = 1
     return Cameras(matrix, torch.full((len(eye),), float(fov), device=device), eye)
+
+
+PREVIEW_MARGIN = 0.1
+"""Fraction of the view left free around a preview (render.png, the turntable, the viewer's screenshots)."""
+
+
+def fit_in_view(vertices: torch.Tensor, margin: float = PREVIEW_MARGIN) -> torch.Tensor:
+    """Vertices framed for a preview: their bounding box's centre at the origin, their bounding
+    sphere about it of radius ``1 - margin``.
+
+    With the default camera (distance 2, field of view pi/3) the unit sphere just fills the view,
+    so the result is seen whole, centred and with a margin from any direction, whatever the
+    mesh's aspect ratio (the stylize frame centres the vertex mean instead, which puts a tall or
+    lopsided mesh off-centre and touching the border).
+
+    Args:
+        vertices: [V, 3] float.
+        margin: in [0, 1).
+
+    Returns:
+        [V, 3] float, same dtype and device.
+    """
+    low, high = vertices.min(dim=0).values, vertices.max(dim=0).values
+    centred = vertices - (low + high) / 2
+    radius = centred.norm(dim=1).max().clamp_min(torch.finfo(vertices.dtype).tiny)
+    return centred * ((1 - margin) / radius)

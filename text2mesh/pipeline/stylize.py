@@ -165,11 +165,12 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
 def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
                     step: int) -> tuple[list[Path], FinalScore]:
     """render.png and turntable.gif of the result, and its clean final score."""
-    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
     from text2mesh.pipeline.shading import render
 
     with torch.no_grad():
         out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
+        framed = fit_in_view(displaced)
         colors = None if config.network.geometry_only else out.colors
         score = final_score(displaced, scene.faces, colors, scene.encoder, scene.targets, scene.target_names,
                             scene.anchor, scene.render_size, config.views.camera_distance, config.views.background)
@@ -178,9 +179,8 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
             images = []
             for start in range(0, len(views.azimuth), _FRAMES_PER_BATCH):
                 part = slice(start, start + _FRAMES_PER_BATCH)
-                cameras = look_at_cameras(views.azimuth[part], views.elevation[part],
-                                          config.views.camera_distance, device=displaced.device)
-                images.append(render(displaced, scene.faces, cameras, size, out.colors,
+                cameras = look_at_cameras(views.azimuth[part], views.elevation[part], device=displaced.device)
+                images.append(render(framed, scene.faces, cameras, size, out.colors,
                                      config.views.background).image.cpu())
             return torch.cat(images)
 

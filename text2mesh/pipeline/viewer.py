@@ -42,10 +42,12 @@ class ViewTarget:
     Attributes:
         mesh_path: the stylized (or any) mesh file.
         original_path: the unstylized input mesh, when known and present; else None.
+        anchor: (azimuth, elevation) in degrees of the run's anchor view, when known; views open there.
     """
 
     mesh_path: Path
     original_path: Path | None
+    anchor: tuple[float, float] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,21 +70,33 @@ class ViewOptions:
             raise ConfigError(f"--size must be between 16 and 8192 pixels per side, got {width} {height}")
 
 
-def _original_from_config(folder: Path) -> Path | None:
+def _run_settings(folder: Path) -> dict:
     config_file = folder / "config.json"
     if not config_file.is_file():
-        return None
+        return {}
     try:
         config = json.loads(config_file.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
         raise ConfigError(f"{config_file} is not readable JSON ({error}); remove or fix it") from None
-    mesh = config.get("mesh") if isinstance(config, dict) else None
+    return config if isinstance(config, dict) else {}
+
+
+def _original_from_config(folder: Path, config: dict) -> Path | None:
+    mesh = config.get("mesh")
     if not isinstance(mesh, str) or not mesh:
         return None
     # A relative path was given relative to where stylize ran; try there and next to the folder.
     for candidate in (Path(mesh), folder / mesh, folder.parent / mesh):
         if candidate.is_file():
             return candidate
+    return None
+
+
+def _anchor_from_config(config: dict) -> tuple[float, float] | None:
+    views = config.get("views")
+    anchor = views.get("anchor") if isinstance(views, dict) else None
+    if isinstance(anchor, list) and len(anchor) == 2 and all(isinstance(a, (int, float)) for a in anchor):
+        return float(anchor[0]), float(anchor[1])
     return None
 
 
@@ -100,7 +114,8 @@ def resolve_target(path) -> ViewTarget:
         mesh_path = path / "mesh.ply"
         if not mesh_path.is_file():
             raise MeshError(f"{path} has no mesh.ply: give a stylize output folder or a mesh file")
-        return ViewTarget(mesh_path, _original_from_config(path))
+        settings = _run_settings(path)
+        return ViewTarget(mesh_path, _original_from_config(path, settings), _anchor_from_config(settings))
     if not path.is_file():
         raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
     return ViewTarget(path, None)
@@ -206,8 +221,17 @@ class ViewerWindow:
         self._window.add_geometry(self._scene.result)
         if options.show_original:
             self.toggle_original()
+        if target.anchor is not None:
+            self._look_from(*target.anchor)
         self._window.register_key_callback(ord("C"), lambda _: self.toggle_colors())
         self._window.register_key_callback(ord("O"), lambda _: self.toggle_original())
+
+    def _look_from(self, azimuth: float, elevation: float) -> None:
+        """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
+        a, e = np.radians(azimuth), np.radians(elevation)
+        control = self._window.get_view_control()
+        control.set_front([np.cos(e) * np.cos(a), np.sin(e), np.cos(e) * np.sin(a)])  # towards the camera
+        control.set_up([0.0, 1.0, 0.0])
 
     @property
     def has_original(self) -> bool:
@@ -283,12 +307,13 @@ def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
     return write_png(image, path)
 
 
-def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azimuth: float = 90.0,
-                         elevation: float = 20.0) -> Path:
+def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azimuth: float | None = None,
+                         elevation: float | None = None) -> Path:
     """Render the view without any window system (Open3D raycasting) and save it as PNG.
 
-    The result (and the original beside it, when asked) is fitted into the unit box and seen by
-    the stylize loop's camera from the given angles (degrees; azimuth 90 looks at the front).
+    The result (and the original beside it, when asked) is framed as the stylize previews are
+    (:func:`~text2mesh.pipeline.cameras.fit_in_view`) and seen by the stylize loop's camera from
+    the given angles (degrees); by default from the run's anchor, else azimuth 90, elevation 20.
 
     Args:
         target: the meshes to show.
@@ -297,8 +322,11 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         azimuth: camera azimuth in degrees.
         elevation: camera elevation in degrees.
     """
+    import torch
+
     from text2mesh.pipeline.anchor import candidate_cameras
     from text2mesh.pipeline.anchor_report import check_output_path, write_png
+    from text2mesh.pipeline.cameras import fit_in_view
     from text2mesh.pipeline.open3d_renderer import raycast_render
 
     path = check_output_path(path, (".png",), "--screenshot")
@@ -313,9 +341,10 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         faces.append(np.asarray(part.triangles) + offset)
         colors.append(np.asarray(part.vertex_colors) if part.has_vertex_colors() else np.full_like(vertices[-1], _GRAY))
         offset += len(vertices[-1])
-    vertices = np.concatenate(vertices)
-    low, high = vertices.min(axis=0), vertices.max(axis=0)
-    vertices = (vertices - (low + high) / 2) / max(float(np.max(high - low)), 1e-12)
+    vertices = fit_in_view(torch.as_tensor(np.concatenate(vertices), dtype=torch.float64)).numpy()
+    default = target.anchor or (90.0, 20.0)
+    azimuth = default[0] if azimuth is None else azimuth
+    elevation = default[1] if elevation is None else elevation
     width, height = options.size
     rendered = raycast_render(
         vertices.astype(np.float32),
