@@ -164,6 +164,10 @@ def _add_stylize(sub) -> None:
             return 0
         result = stylize(config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt),
                          given=given_fields(args))
+        if result.already_complete:
+            print(f"{result.out_dir} is complete ({result.iterations} iterations); nothing was redone. Train it "
+                  f"longer with: {_invoked()} stylize --resume {result.out_dir} --iterations N (N > {result.iterations})")
+            return 0
         if not result.completed:
             print(f"stopped after iteration {result.iterations}; checkpoint and current mesh in {result.out_dir}; "
                   f"continue with: {_invoked()} stylize --resume {result.out_dir}", file=sys.stderr)
@@ -229,6 +233,13 @@ def _console_messages() -> logging.Handler:
     return handler
 
 
+def _print_error(message: str, as_json: bool) -> None:
+    """One line on stderr: ``error: ...``, or with --json one JSON object ``{"error": ...}``."""
+    import json
+
+    print(json.dumps({"error": message}) if as_json else f"error: {message}", file=sys.stderr)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """A library warning as one line of ours, without the source location."""
     print(f"warning: {message}", file=sys.stderr)
@@ -245,10 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.run(args) or 0)
     except Text2MeshError as error:
-        print(f"error: {error}", file=sys.stderr)
+        _print_error(str(error), getattr(args, "json", False))
         return 1
     except OSError as error:  # a write that failed after the checks (disk full, a folder removed meanwhile)
-        print(f"error: {error.filename or 'a file'}: {error.strerror or error}", file=sys.stderr)
+        _print_error(f"{error.filename or 'a file'}: {error.strerror or error}", getattr(args, "json", False))
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -63,3 +63,13 @@ def test_bad_input_through_the_real_process(tmp_path, case):
     assert result.returncode == 1
     assert "Traceback" not in result.stderr and message in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("command", [["info"], ["anchor"]])
+def test_json_errors_are_json(tmp_path, capsys, command):
+    args = [*command, str(tmp_path / "missing.obj")] + (["a red sphere", "--encoder", "demo"] if command == ["anchor"] else [])
+    assert cli.main([*args, "--json"]) == 1
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert captured.out == "" and len(lines) == 1
+    assert "missing.obj" in json.loads(lines[0])["error"]

@@ -235,3 +235,5 @@ def test_same_seed_identical_and_resume_after_sigterm_equals_uninterrupted(tmp_p
     for name in ("mesh.ply", "mesh.obj", "mesh.glb"):
         assert (stopped / name).read_bytes() == (first / name).read_bytes()
     assert len(log.read_text().splitlines()) == SHORT_ITERATIONS
+    again = run_cli("--resume", stopped, "--no-progress")  # finished: nothing is redone, and it says how to extend
+    assert again.returncode == 0 and "is complete (6 iterations)" in again.stdout and "--iterations N" in again.stdout

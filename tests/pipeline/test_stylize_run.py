@@ -184,8 +184,8 @@ def test_resume_errors(tmp_path, mesh_file, encoder):
     done = stylize(run_config(mesh_file, tmp_path / "done", 1), encoder=encoder).out_dir
     with pytest.raises(ConfigError, match="drop the PROMPT"):
         stylize(StylizeConfig(resume=str(done), prompt="a blue sphere"), encoder=encoder)
-    with pytest.raises(ConfigError, match="other encoder weights"):
-        stylize(StylizeConfig(resume=str(done)), encoder=tiny_encoder(seed=1))
+    with pytest.raises(ConfigError, match="other encoder weights"):  # (a run with iterations left to do)
+        stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(iterations=2)), encoder=tiny_encoder(seed=1))
     with pytest.raises(ConfigError, match=r"--lr 0.01 would change its 0.005; drop --lr"):
         stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(lr=0.01)), encoder=encoder)
     with pytest.raises(ConfigError, match=r"--views 3 would change its 2"):
@@ -199,7 +199,10 @@ def test_explicit_flags_count_on_resume_even_at_their_default(tmp_path, mesh_fil
     resume = StylizeConfig(resume=str(done), output=OutputConfig(progress=False))  # lr left at 5e-4
     with pytest.raises(ConfigError, match=r"--lr 0.0005 would change its 0.005"):
         stylize(resume, encoder=encoder, given={"lr"})
-    assert stylize(resume, encoder=encoder, given=set()).iterations == 1  # not given: the saved lr
+    before = {p.name: p.stat().st_mtime_ns for p in done.iterdir()}
+    again = stylize(resume, encoder=encoder, given=set())  # not given: the saved lr, and nothing left to do
+    assert again.iterations == 1 and again.already_complete and again.files == []
+    assert {p.name: p.stat().st_mtime_ns for p in done.iterdir()} == before  # nothing re-rendered
 
 
 def test_an_earlier_run_is_kept_unless_overwrite(tmp_path, mesh_file, encoder):

@@ -55,6 +55,7 @@ class StylizeResult:
         similarity: mean similarity of the last iteration (None when no iteration ran).
         files: the files written.
         final_score: the clean score of the finished result (None when the run was stopped).
+        already_complete: ``--resume`` of a run that had done all its iterations: nothing was done.
     """
 
     out_dir: Path
@@ -64,6 +65,7 @@ class StylizeResult:
     similarity: float | None
     files: list[Path]
     final_score: FinalScore | None = None
+    already_complete: bool = False
 
 
 class _StopRequest:
@@ -235,6 +237,10 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
     config = dataclasses.replace(config, views=dataclasses.replace(config.views, view_sigma=view_spread(config.views)))
     device = resolve_device(config.device)
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
+    if continuing and checkpoint.iteration >= config.optimizer.iterations:  # nothing to do: say so, redo nothing
+        last = checkpoint.log[-1]["similarity"] if checkpoint.log else None
+        return StylizeResult(Path(config.out), checkpoint.iteration, True, tuple(checkpoint.anchor), last, [],
+                             already_complete=True)
     earlier = [] if continuing else outputs.earlier_outputs(config.out)
     if earlier and not config.overwrite:
         raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
