@@ -150,7 +150,7 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
     for f, kind, owner in _leaf_fields(cls):
         if f.name in skip:
             continue
-        help_text = field_docs(owner).get(f.name, "")
+        help_text = field_docs(owner).get(f.name, "").replace("%", "%%")  # argparse formats help with %
         default = _default(f)
         flag = flag_name(f, kind)
         kind = _strip_optional(kind)

@@ -51,13 +51,13 @@ class FieldConfig:
     symmetry: str | None = field(default=None, metadata={"choices": SYMMETRY_AXES})
     """Symmetry prior: feed |coordinate| of this axis to the field, mirroring the style across it."""
     fourier: bool = True
-    """Encode positions with random Fourier features; --no-fourier feeds raw positions (ablation)."""
+    """Feed the raw positions to the MLP instead of random Fourier features (ablation)."""
     progressive: bool = True
-    """Open the Fourier frequencies progressively (all open after 2K^2/T steps: 88 of 1500); --no-progressive opens them all at once."""
+    """Open every Fourier frequency from the first iteration instead of progressively (the ramp opens them all after 2K^2/T steps: 88 of 1500, 328 of 400)."""
     standardize: bool = False
     """Z-score each input coordinate over the vertices before the encoding (the ninja demo)."""
     field: bool = True
-    """Use the neural field; --no-field optimises a colour and a displacement per vertex (ablation)."""
+    """Optimise a free colour and displacement per vertex instead of the neural field (ablation)."""
     color_only: bool = False
     """Stylize colours only; the geometry stays the input's."""
     geometry_only: bool = False
@@ -97,11 +97,11 @@ class AugmentConfig:
     displ_crop_scale: float = 0.1
     """Fraction of the image area the displacement term's crop keeps."""
     augment: bool = True
-    """Augment the renders; --no-augment shows the encoder each plain render once (ablation)."""
+    """Show the encoder each plain render once, without augmentations (ablation)."""
     crop: bool = True
-    """Crop for the local and displacement terms; --no-crop warps the whole image only (ablation)."""
+    """Do not crop for the local and displacement terms: they warp the whole image only (ablation)."""
     displ_loss: bool = True
-    """Score the gray render of the displaced geometry too; --no-displ-loss drops it (ablation)."""
+    """Drop the displacement term (gray renders of the displaced geometry) from the loss (ablation)."""
 
 
 @dataclass
@@ -145,7 +145,7 @@ class OutputConfig:
     turntable_size: int = 256
     """Size in pixels of the turntable frames."""
     progress: bool = True
-    """Show a progress bar with the ETA and the current similarity; --no-progress hides it."""
+    """Hide the progress (a bar on a terminal, a plain line every 5% otherwise, with the ETA and the similarity)."""
 
 
 @dataclass
