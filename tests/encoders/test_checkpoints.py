@@ -121,8 +121,8 @@ def test_missing_and_dropped_keys_are_reported(tmp_path, tiny_model_name):
 
 
 @pytest.mark.parametrize("content, message", [
-    (b"not a checkpoint at all", "cannot read CLIP weights"),
-    (b"", "cannot read CLIP weights"),
+    (b"not a checkpoint at all", "cannot read CLIP weights .*: it is not a checkpoint file; expected an open_clip"),
+    (b"", "cannot read CLIP weights .*: it is not a checkpoint file; expected"),
 ])
 def test_unreadable_files(tmp_path, tiny_model_name, content, message):
     path = tmp_path / "broken.pt"
@@ -154,7 +154,7 @@ def test_pickles_with_code_are_refused(tmp_path, tiny_model_name):
     """torch.load runs with weights_only=True: a checkpoint that would execute code is not loaded."""
     path = tmp_path / "evil.pt"
     torch.save({"state_dict": {"x": torch.zeros(1)}, "hook": print}, path)
-    with pytest.raises(EncoderError, match="cannot read CLIP weights"):
+    with pytest.raises(EncoderError, match="cannot read CLIP weights .*could run code; expected"):
         load_encoder(tiny_model_name, None, weights=path)
 
 

@@ -46,6 +46,10 @@ class Checkpoint:
         return self.format.startswith("openai")
 
 
+
+_FORMATS = ("an open_clip state dict or an OpenAI checkpoint (torch.save or TorchScript, .pt/.bin), a .safetensors "
+            "file, or a Hugging Face open_clip folder")
+
 def _is_torchscript_archive(path: Path) -> bool:
     if not zipfile.is_zipfile(path):
         return False
@@ -101,9 +105,13 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
     except EncoderError:
         raise
     except Exception as error:  # corrupt file, wrong format, unpickling refused
-        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        raise EncoderError(f"cannot read CLIP weights {path}: {reason[:200]}; give an open_clip, "
-                           f"OpenAI or safetensors checkpoint") from None
+        text = str(error).strip()
+        # torch's long advice about weights_only is not ours to give
+        if "Unsupported global" in text:
+            reason = "it holds Python objects besides tensors, which are not loaded because they could run code"
+        else:
+            reason = "it is not a checkpoint file"
+        raise EncoderError(f"cannot read CLIP weights {path}: {reason}; expected {_FORMATS}") from None
     state = _unwrap(state, path)
     if any(key in state for key in _OPENAI_EXTRA_KEYS):
         state = {key: value for key, value in state.items() if key not in _OPENAI_EXTRA_KEYS}
