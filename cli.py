@@ -76,8 +76,8 @@ def _add_anchor(sub) -> None:
         description="Render the mesh from views spread over a sphere (Open3D), score each against the "
         "prompt (ONNX encoder) and print the best as 'azimuth elevation score' (degrees), then the top views.",
     )
-    parser.add_argument("mesh", help="mesh file (.obj, .ply, .off, .stl, .glb, ...)")
-    parser.add_argument("prompt", help="text the view should match")
+    parser.add_argument("mesh", metavar="MESH", help="mesh file (.obj, .ply, .off, .stl, .glb, ...)")
+    parser.add_argument("prompt", metavar="PROMPT", help="text the view should match")
     add_config_arguments(parser, AnchorConfig)
     add_config_arguments(parser, EncoderConfig)
     _add_max_faces(parser)
@@ -192,7 +192,7 @@ def _add_view(sub) -> None:
         description="Show a stylize output folder (its mesh.ply, and the input mesh its config.json names) "
         "or any mesh file. Keys: C colour/gray geometry, O original mesh side by side, Q quit.",
     )
-    parser.add_argument("path", help="stylize output folder or mesh file")
+    parser.add_argument("path", metavar="PATH", help="stylize output folder or mesh file")
     parser.add_argument("--screenshot", metavar="FILE.png", help="save one frame as PNG and exit (offscreen without a display)")
     parser.add_argument("--gray", action="store_true", help="start with plain gray geometry")
     parser.add_argument("--original", action="store_true", help="start with the original mesh beside the result")

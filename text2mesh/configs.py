@@ -166,6 +166,8 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
                 options["metavar"] = f.metadata["metavar"]
         else:
             options["type"] = kind
+            if kind is int:
+                options["metavar"] = f.metadata.get("metavar", "N")
         if "choices" in f.metadata:
             options["choices"] = f.metadata["choices"]
         shown = "" if default is None else f" (default: {default})"

@@ -107,11 +107,11 @@ def test_candidate_views_render_alike_in_open3d_and_the_rasterizer(device):
 
 def test_result_top_and_json():
     views = [ViewScore(10.0, 5.0, 0.9, 0.8), ViewScore(200.0, -5.0, 0.5, 0.6), ViewScore(90.0, 0.0, 0.1, 0.2)]
-    result = AnchorResult(10.0, 5.0, 0.9, views)
+    result = AnchorResult(10.0, 5.0, 0.9, views, spread=0.6)
     assert result.top(2) == views[:2]
     assert result.top(10) == views
     assert result.to_json(2) == {
-        "azimuth": 10.0, "elevation": 5.0, "score": 0.9,
+        "azimuth": 10.0, "elevation": 5.0, "score": 0.9, "spread": 0.6, "flat": False,
         "top": [{"azimuth": 10.0, "elevation": 5.0, "score": 0.9, "neighbourhood": 0.8},
                 {"azimuth": 200.0, "elevation": -5.0, "score": 0.5, "neighbourhood": 0.6}],
     }
