@@ -69,3 +69,24 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
     assert len(lines) == 1 and lines[0].startswith("error: ") and flag in lines[0], err
     assert "Traceback" not in err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("command, flag, path", [
+    ("anchor", "--sheet", "/proc/sheet.png"), ("anchor", "--score-map", "/proc/map.ply"),
+    ("view", "--screenshot", "/proc/shot.png"), ("stylize", "--out", "/proc/run"),
+    ("anchor", "--sheet", "{tmp}/file/sheet.png"), ("view", "--screenshot", "{tmp}/file/shot.png"),
+])
+def test_unwritable_output_path_is_one_line_before_any_work(tmp_path, monkeypatch, capsys, command, flag, path):
+    mesh = tmp_path / "mesh.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    (tmp_path / "file").write_text("a file where a folder should be")
+    monkeypatch.chdir(tmp_path)
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    argv = {"anchor": ["anchor", str(mesh), "a red sphere", "--encoder", "demo"],
+            "view": ["view", str(mesh)],
+            "stylize": ["stylize", str(mesh), "a red sphere", "--encoder", "demo", "--anchor", "0", "0"]}[command]
+    status = cli.main([*argv, flag, path.format(tmp=tmp_path)])
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert status == 1 and len(lines) == 1 and flag in lines[0] and "Traceback" not in err, err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before

@@ -169,3 +169,22 @@ def test_binary_ply_triangles_take_the_fixed_row_path(tmp_path, extras):
     mesh = load_mesh(tmp_path / "t.ply", normalize=False)
     np.testing.assert_array_equal(mesh.faces, faces)
     np.testing.assert_allclose(mesh.vertices, vertices)
+
+
+@pytest.mark.parametrize("ext", [".glb", ".ply", ".obj"])
+def test_texture_coordinates_written_by_trimesh_are_reported_as_not_kept(tmp_path, torus, ext):
+    from PIL import Image
+
+    from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
+
+    vertices, faces = torus
+    textured = trimesh.Trimesh(vertices, faces, process=False)
+    uv = np.random.default_rng(0).random((len(vertices), 2))
+    textured.visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.new("RGB", (4, 4)))
+    path = tmp_path / f"textured{ext}"
+    textured.export(path)
+    assert load_mesh(path).report.texture_coordinates_dropped
+    assert TEXTURE_COORDINATES_DROPPED in load_mesh(path).report.lines()
+    plain = tmp_path / f"plain{ext}"
+    trimesh.Trimesh(vertices, faces, process=False).export(plain)
+    assert not load_mesh(plain).report.texture_coordinates_dropped

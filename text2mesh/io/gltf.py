@@ -137,6 +137,7 @@ def read_gltf(data: bytes, source: str, directory: Path | None = None) -> RawMes
         children = {c for node in nodes for c in node.get("children", [])}
         roots = [i for i in range(len(nodes)) if i not in children]
     positions, triangles, colors, skipped, offset = [], [], [], 0, 0
+    has_uvs = False
     stack = [(index, np.eye(4), 0) for index in reversed(roots)]
     while stack:
         index, parent, depth = stack.pop()
@@ -164,6 +165,7 @@ def read_gltf(data: bytes, source: str, directory: Path | None = None) -> RawMes
             color = None
             if "COLOR_0" in primitive["attributes"]:
                 color = linear_to_srgb(doc.accessor(primitive["attributes"]["COLOR_0"])[:, :3])
+            has_uvs = has_uvs or "TEXCOORD_0" in primitive["attributes"]
             positions.append(points)
             triangles.append(faces + offset)
             colors.append(color)
@@ -178,7 +180,7 @@ def read_gltf(data: bytes, source: str, directory: Path | None = None) -> RawMes
         merged_colors = np.concatenate([np.ones((len(p), 3)) if c is None else c for p, c in zip(positions, colors)])
         merged_colors = merged_colors.astype(np.float32)
     sizes, corners = polygons_from_rows(np.concatenate(triangles))
-    return RawMesh(np.concatenate(positions), sizes, corners, merged_colors, notes)
+    return RawMesh(np.concatenate(positions), sizes, corners, merged_colors, notes, texture_coordinates=has_uvs)
 
 
 def _padded(data: bytes, fill: bytes) -> bytes:

@@ -96,7 +96,8 @@ def read_obj(data: bytes, source: str, directory: Path | None = None) -> RawMesh
         colors = np.clip(colors, 0, 1).astype(np.float32)
     elif some_colored:
         notes.append("vertex colours ignored: only some vertices have them")
-    return RawMesh(table[:, :3].copy(), sizes, corners, colors, notes)
+    has_uvs = any(line.startswith(("vt ", "vt\t")) for line in lines)
+    return RawMesh(table[:, :3].copy(), sizes, corners, colors, notes, texture_coordinates=has_uvs)
 
 
 def _rows(array: np.ndarray, prefix: str, fmt: str) -> str:

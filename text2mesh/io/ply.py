@@ -45,6 +45,8 @@ class _Element:
     properties: list[_Property]
 
 
+_UV_NAMES = {"s", "t", "u", "v", "texture_u", "texture_v", "texture_s", "texture_t"}
+
 def _parse_header(data: bytes, source: str) -> tuple[str, list[_Element], int]:
     if not data.startswith(b"ply"):
         raise MeshError(f"{source}: not a PLY file (it does not start with 'ply'); check the file or its extension")
@@ -256,7 +258,8 @@ def read_ply(data: bytes, source: str, directory: Path | None = None) -> RawMesh
         sizes, corners = np.zeros(0, np.int64), np.zeros(0, np.int64)
     else:
         sizes, corners = _faces_of(face[key])
-    return RawMesh(vertices, sizes, corners, colors, notes)
+    has_uvs = bool(_UV_NAMES & set(vertex)) or "texcoord" in face
+    return RawMesh(vertices, sizes, corners, colors, notes, texture_coordinates=has_uvs)
 
 
 def write_ply(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -> bytes:

@@ -20,6 +20,7 @@ class RawMesh:
             not yet range-checked).
         colors: [N, 3] float32 in [0, 1] or None when the file has no vertex colours.
         notes: one line per format-specific remark the repair report should show.
+        texture_coordinates: the file has texture coordinates (which are not read).
     """
 
     vertices: np.ndarray
@@ -27,6 +28,7 @@ class RawMesh:
     corners: np.ndarray
     colors: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+    texture_coordinates: bool = False
 
 
 def polygons_from_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,12 +14,15 @@ import numpy as np
 from text2mesh.errors import MeshError
 from text2mesh.io.raw import RawMesh
 
-__all__ = ["RepairReport", "RepairedArrays", "repair", "unique_edges"]
+__all__ = ["RepairReport", "RepairedArrays", "repair", "unique_edges", "TEXTURE_COORDINATES_DROPPED"]
 
 # A triangle whose doubled area is below this fraction of the squared bounding-box diagonal has no
 # usable normal and renders as nothing: it is treated as zero-area.
 DEGENERATE_RELATIVE_AREA = 1e-12
 
+
+TEXTURE_COORDINATES_DROPPED = ("texture coordinates not kept: the outputs carry the style as vertex colours "
+                               "(PLY, OBJ and GLB without UVs)")
 
 @dataclass
 class RepairReport:
@@ -39,6 +42,7 @@ class RepairReport:
         boundary_edges: edges of exactly one face (kept).
         normal_fallbacks: vertices whose area-weighted normal vanished and got a fallback.
         notes: format-specific remarks (for example STL corner merging).
+        texture_coordinates_dropped: the file had texture coordinates, which are not read or written.
     """
 
     source: str
@@ -54,6 +58,7 @@ class RepairReport:
     boundary_edges: int = 0
     normal_fallbacks: int = 0
     notes: list[str] = field(default_factory=list)
+    texture_coordinates_dropped: bool = False
 
     def lines(self) -> list[str]:
         """The report as human-readable lines, one per step."""
@@ -69,6 +74,8 @@ class RepairReport:
             f"and {self.boundary_edges} boundary edges",
             f"normals recomputed (area-weighted); {self.normal_fallbacks} vertices needed a fallback",
         ]
+        if self.texture_coordinates_dropped:
+            lines.append(TEXTURE_COORDINATES_DROPPED)
         return lines + list(self.notes)
 
 
@@ -150,7 +157,8 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
     vertices = np.asarray(raw.vertices, dtype=np.float64).reshape(-1, 3)
     sizes = np.asarray(raw.face_sizes, dtype=np.int64).reshape(-1)
     corners = np.asarray(raw.corners, dtype=np.int64).reshape(-1)
-    report = RepairReport(source=source, file_vertices=len(vertices), file_faces=len(sizes), notes=list(raw.notes))
+    report = RepairReport(source=source, file_vertices=len(vertices), file_faces=len(sizes), notes=list(raw.notes),
+                          texture_coordinates_dropped=bool(raw.texture_coordinates))
     if len(vertices) == 0:
         raise MeshError(f"{source}: no vertices found; check that it is a mesh file in the format its name says")
     if len(sizes) == 0:

@@ -147,6 +147,10 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     from text2mesh.encoders.images import read_image_file
 
     mesh = in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame)
+    if mesh.report.texture_coordinates_dropped:
+        from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
+
+        warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":
         from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 
