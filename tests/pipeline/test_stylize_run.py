@@ -168,8 +168,10 @@ def test_bad_input_writes_nothing(tmp_path, mesh_file, encoder, change, error, m
 def test_unwritable_output_directory(tmp_path, mesh_file, encoder):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    with pytest.raises(ConfigError, match="not writable"):
+    with pytest.raises(ConfigError, match="file is a file, not a directory"):  # a file where a folder must go
         stylize(run_config(mesh_file, blocker / "run", 1), encoder=encoder)
+    with pytest.raises(ConfigError, match="/proc/run is not writable"):
+        stylize(run_config(mesh_file, "/proc/run", 1), encoder=encoder)
     with pytest.raises(ConfigError, match="is a file"):
         stylize(run_config(mesh_file, blocker, 1), encoder=encoder)
     assert blocker.read_text() == "not a directory"
@@ -317,6 +319,20 @@ def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, enco
     assert int(load_checkpoint(short).model["ramp_iterations"]) == 2 and load_checkpoint(short).iteration == 4
 
 
+def test_nothing_is_created_before_mesh_targets_and_encoder_are_accepted(tmp_path, mesh_file, encoder, monkeypatch):
+    import text2mesh.pipeline.stylize as stylize_module
+
+    out = tmp_path / "new" / "run"
+    real_prepare = stylize_module.prepare_scene
+
+    def prepare(config, device, given_encoder=None):
+        assert not (tmp_path / "new").exists()  # the slow, fallible preparation runs first
+        return real_prepare(config, device, given_encoder)
+
+    monkeypatch.setattr(stylize_module, "prepare_scene", prepare)
+    assert stylize(run_config(mesh_file, out, 1), encoder=encoder).completed and (out / "mesh.ply").exists()
+
+
 def test_zero_iterations_are_refused(tmp_path, mesh_file, encoder):
     with pytest.raises(ConfigError, match="--iterations must be a positive integer, got 0"):
         stylize(run_config(mesh_file, tmp_path / "zero", 0), encoder=encoder)
@@ -375,11 +391,17 @@ def test_learning_rate_decays_by_its_factor_every_step(tmp_path, mesh_file, enco
 def test_sphere_frame_fills_the_view_and_bounds_displacement_by_its_radius(tmp_path, mesh_file, encoder):
     box, sphere = load_mesh(mesh_file), fit_unit_sphere(load_mesh(mesh_file))
     coverage, offsets = {}, {}
+    from text2mesh.pipeline.cameras import look_at_cameras
+    from text2mesh.pipeline.shading import render
+    from text2mesh.pipeline.stylize_step import in_frame
+
     for frame in ("box", "sphere"):
         out = stylize(run_config(mesh_file, tmp_path / frame, 3, frame=frame), encoder=encoder).out_dir
-        with Image.open(out / "render.png") as png:
-            pixels = np.asarray(png.convert("RGB"), dtype=np.float64) / 255
-        coverage[frame] = float((pixels < 0.98).any(-1).mean())
+        # the training renders' coverage (render.png frames every mesh alike, with a margin)
+        framed = in_frame(load_mesh(mesh_file), frame)
+        seen = render(torch.as_tensor(framed.vertices), torch.as_tensor(framed.faces),
+                      look_at_cameras(np.radians(90.0), np.radians(10.0)), 64)
+        coverage[frame] = float(seen.mask.float().mean())
         stylized = load_mesh(out / "mesh.ply", normalize=False)
         offsets[frame] = np.abs(stylized.vertices - load_mesh(mesh_file, normalize=False).vertices).max()
     assert coverage["sphere"] > 3 * coverage["box"]  # the bounding sphere just fills the view

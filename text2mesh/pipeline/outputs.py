@@ -32,6 +32,7 @@ from text2mesh.io.files import atomic_write
 __all__ = [
     "FILE_NAMES",
     "Checkpoint",
+    "check_directory",
     "claim_directory",
     "earlier_outputs",
     "release_directory",
@@ -60,6 +61,29 @@ FILE_NAMES = {
 
 CHECKPOINT_FORMAT = "text2mesh-style-field"
 CHECKPOINT_VERSION = 1
+
+
+def check_directory(directory: str | os.PathLike) -> None:
+    """Fail early on an output directory that could not be created or written, creating nothing.
+
+    The nearest existing folder on the path (the directory itself, or the ancestor its missing
+    folders would be made in) gets a probe file, which is removed at once.
+
+    Raises:
+        ConfigError: the path or an ancestor is a file, or that folder is not writable.
+    """
+    path = Path(directory).expanduser().absolute()
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(f"--out {directory}: {existing} is a file, not a directory; choose another --out")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise ConfigError(f"--out {directory} is not writable ({reason}); choose another --out") from None
 
 
 def claim_directory(directory: str | os.PathLike) -> list[Path]:

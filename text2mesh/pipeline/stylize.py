@@ -245,12 +245,9 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
     if earlier and not config.overwrite:
         raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
                           f"--out, continue it with --resume {config.out}, or replace it with --overwrite")
-    created = outputs.claim_directory(config.out)
-    try:
-        state = _start(config, device, encoder, checkpoint)
-    except BaseException:
-        outputs.release_directory(created)  # a failed start leaves nothing behind
-        raise
+    outputs.check_directory(config.out)  # before the slow start, and without creating anything
+    state = _start(config, device, encoder, checkpoint)
+    created = outputs.claim_directory(config.out)  # only once the mesh, targets and encoder are accepted
     for path in earlier:  # only now: a failed start keeps the earlier run intact
         path.unlink(missing_ok=True)
     try:
