@@ -73,3 +73,15 @@ def test_json_errors_are_json(tmp_path, capsys, command):
     lines = captured.err.strip().splitlines()
     assert captured.out == "" and len(lines) == 1
     assert "missing.obj" in json.loads(lines[0])["error"]
+
+
+def test_info_hints_at_subdivision_for_a_coarse_mesh(tmp_path, capsys):
+    coarse, fine = tmp_path / "coarse.obj", tmp_path / "fine.ply"
+    from text2mesh.io import mesh_from_arrays, save_mesh
+
+    save_mesh(mesh_from_arrays(*procedural.icosphere(2)), coarse)  # 162 vertices
+    save_mesh(mesh_from_arrays(*procedural.icosphere(6)), fine)  # 40962 vertices, short edges
+    assert cli.main(["info", str(coarse)]) == 0
+    assert "hint: coarse for a style field (162 vertices" in capsys.readouterr().out
+    assert cli.main(["info", str(fine), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["hint"] is None

@@ -16,7 +16,7 @@ BAD_VALUES = ("nan", "inf", "-1", "0", "1.5")
 
 # flag -> (number of values it takes, the values of BAD_VALUES it accepts)
 STYLIZE = {
-    "--max-faces": (1, ()), "--n-frequencies": (1, ()), "--sigma": (1, ("1.5",)), "--width": (1, ()),
+    "--max-faces": (1, ()), "--subdivide": (1, ("0",)), "--max-edge-length": (1, ("1.5",)), "--n-frequencies": (1, ()), "--sigma": (1, ("1.5",)), "--width": (1, ()),
     "--depth": (1, ()), "--branch-depth": (1, ()), "--max-displacement": (1, ("0", "1.5")),
     "--views": (1, ()), "--view-sigma": (1, ("0", "1.5")), "--render-size": (1, ()),
     "--camera-distance": (1, ("1.5",)), "--background": (3, ("0",)), "--anchor": (2, ("-1", "0", "1.5")),

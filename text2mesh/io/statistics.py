@@ -97,6 +97,24 @@ def mesh_statistics(mesh: Mesh) -> MeshStatistics:
         euler_characteristic=int(n - len(edges) + len(faces)))
 
 
+COARSE_VERTICES = 5000
+"""Fewer vertices than this carry little detail: the style is one colour and displacement per vertex."""
+COARSE_EDGE = 0.1
+"""Edges longer than this fraction of the bounding radius (about the vertex mean) are coarse."""
+
+
+def coarse_hint(mesh: Mesh) -> str | None:
+    """A hint naming the subdivision flags when ``mesh`` is too coarse to carry detail, else None."""
+    vertices = mesh.normalization.to_original(mesh.vertices)
+    radius = float(np.linalg.norm(vertices - vertices.mean(0), axis=1).max()) or 1.0
+    edges, _, _ = unique_edges(mesh.faces)
+    longest = float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).max()) / radius
+    if len(vertices) >= COARSE_VERTICES and longest <= COARSE_EDGE:
+        return None
+    return (f"coarse for a style field ({len(vertices)} vertices, longest edge {longest:.2f} of the bounding radius): "
+            f"stylize it with --subdivide 1 (3x the faces) or --max-edge-length {COARSE_EDGE / 2:g}")
+
+
 def run_info(path: str, *, max_faces: int, as_json: bool, stream=None) -> int:
     """Load ``path`` and print its statistics and repair report (text or one JSON object).
 
@@ -108,6 +126,7 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None) -> int:
     statistics = mesh_statistics(mesh)
     if as_json:
         json.dump({"file": str(path), "statistics": asdict(statistics), "repair": asdict(mesh.report),
+                   "hint": coarse_hint(mesh),
                    "normalization": {"center": mesh.normalization.center.tolist(), "scale": mesh.normalization.scale}},
                   stream, indent=2)
         stream.write("\n")
@@ -118,4 +137,7 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None) -> int:
     stream.write("repair:\n")
     for line in mesh.report.lines():
         stream.write(f"  {line}\n")
+    hint = coarse_hint(mesh)
+    if hint is not None:
+        stream.write(f"hint: {hint}\n")
     return 0

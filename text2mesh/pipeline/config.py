@@ -155,7 +155,11 @@ class StylizeConfig:
     mesh: str = ""
     """Input mesh file (.obj, .ply, .off, .stl, .glb, ...)."""
     max_faces: int = DEFAULT_MAX_FACES
-    """Refuse meshes with more triangles than this."""
+    """Refuse meshes with more triangles than this (also after --subdivide / --max-edge-length)."""
+    subdivide: int = 0
+    """Rounds of barycentric subdivision before training (each splits every triangle into three at its centroid)."""
+    max_edge_length: float | None = None
+    """Before training, split edges longer than this (in the stylize frame: the unit sphere by default) until none is."""
     frame: str = field(default="sphere", metadata={"choices": FRAMES})
     """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
     prompt: str | None = None
@@ -211,6 +215,9 @@ def validate_config(config: StylizeConfig) -> None:
     if config.prompt is None and config.image is None:
         raise ConfigError("no target: give a PROMPT and/or --image FILE")
     _positive("--max-faces", config.max_faces)
+    _count("--subdivide", config.subdivide)
+    if config.max_edge_length is not None:
+        _positive("--max-edge-length", config.max_edge_length, float)
     if config.frame not in FRAMES:
         raise ConfigError(f"--frame must be one of {', '.join(FRAMES)}, got {config.frame!r}")
     net = config.network

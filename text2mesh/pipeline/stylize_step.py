@@ -132,6 +132,23 @@ def in_frame(mesh, frame: str):
     return fit_unit_sphere(mesh) if frame == "sphere" else mesh
 
 
+def _refined(mesh, config: StylizeConfig):
+    """``mesh`` subdivided as ``--subdivide`` and ``--max-edge-length`` ask, within ``--max-faces``."""
+    from text2mesh.io import subdivide_barycentric, subdivide_to_edge_length
+
+    if config.subdivide:
+        faces = len(mesh.faces) * 3 ** config.subdivide
+        if faces > config.max_faces:
+            raise ConfigError(f"--subdivide {config.subdivide} would make {faces} faces of {len(mesh.faces)}, more "
+                              f"than --max-faces {config.max_faces}; subdivide less or raise --max-faces")
+        mesh = subdivide_barycentric(mesh, config.subdivide)
+    if config.max_edge_length is not None:
+        mesh = subdivide_to_edge_length(mesh, config.max_edge_length, max_faces=config.max_faces)
+    if config.subdivide or config.max_edge_length is not None:
+        _log.info(f"subdivided: {len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
+    return mesh
+
+
 def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
     """Load the mesh and the encoder, embed the targets and settle the anchor view.
 
@@ -146,7 +163,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
 
     from text2mesh.encoders.images import read_image_file
 
-    mesh = in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame)
+    mesh = _refined(in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame), config)
     if mesh.report.texture_coordinates_dropped:
         from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
 
