@@ -3,6 +3,7 @@
     python cli.py info MESH              statistics and repair report of a mesh
     python cli.py anchor MESH PROMPT     best view of MESH for PROMPT
     python cli.py stylize MESH PROMPT    stylize MESH toward PROMPT
+    python cli.py apply RUN MESH --out DIR   apply a finished run's style to another mesh
     python cli.py view PATH              show a stylized result in an Open3D window
 
 User mistakes print one line (``error: ...``) and exit 1; nothing is written on failure.
@@ -185,6 +186,33 @@ def _add_stylize(sub) -> None:
     parser.set_defaults(run=run)
 
 
+def _add_apply(sub) -> None:
+    parser = sub.add_parser(
+        "apply",
+        help="apply a finished run's style to another mesh of the same object",
+        description="Evaluate the style field of a stylize run on another mesh of the same object (a remesh, a "
+        "subdivided copy, a part) in the run's frame, and write mesh.ply/.obj/.glb, render.png and apply.json.",
+    )
+    parser.add_argument("source", metavar="RUN", help="stylize output folder (or its field.pt)")
+    parser.add_argument("mesh", metavar="MESH", help="the mesh to style")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    parser.add_argument("--preview-size", type=_positive_int, default=512, metavar="N",
+                        help="size in pixels of render.png (default: 512)")
+    _add_max_faces(parser)
+
+    def run(args: argparse.Namespace) -> int:
+        from text2mesh.pipeline.apply import apply_run
+
+        result = apply_run(args.source, args.mesh, args.out, max_faces=args.max_faces, overwrite=args.overwrite,
+                           preview_size=args.preview_size)
+        print(f"styled mesh ({result.vertices} vertices) written to {result.out_dir}/")
+        print(f"open it with: {_invoked()} view {result.out_dir}")
+        return 0
+
+    parser.set_defaults(run=run)
+
+
 def _add_view(sub) -> None:
     parser = sub.add_parser(
         "view",
@@ -218,7 +246,7 @@ def _add_view(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_info, _add_anchor, _add_stylize, _add_view):
+    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_view):
         add(sub)
     return parser
 

@@ -29,10 +29,11 @@ ANCHOR = {"--views": (1, ()), "--elevation-band": (2, ("-1", "0", "1.5")), "--vi
           "--smoothing": (1, ("0", "1.5")), "--max-faces": (1, ()), "--top": (1, ("0",))}
 INFO = {"--max-faces": (1, ())}
 VIEW = {"--size": (2, ())}
+APPLY = {"--preview-size": (1, ()), "--max-faces": (1, ())}
 
 
 def _cases():
-    for command, flags in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW)):
+    for command, flags in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY)):
         for flag, (count, accepted) in flags.items():
             for value in BAD_VALUES:
                 if value not in accepted:
@@ -42,7 +43,7 @@ def _cases():
 def test_the_tables_cover_every_numeric_flag():
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices
-    for command, table in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW)):
+    for command, table in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY)):
         numeric = {action.option_strings[-1] for action in sub[command]._actions
                    if action.option_strings and action.type in (int, float) or
                    (action.option_strings and getattr(action.type, "__name__", "") == "_positive_int")}
@@ -58,7 +59,8 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
     argv = {"stylize": ["stylize", str(mesh), "a red sphere", "--encoder", "demo", "--out", str(tmp_path / "out")],
             "anchor": ["anchor", str(mesh), "a red sphere", "--encoder", "demo"],
             "info": ["info", str(mesh)],
-            "view": ["view", str(mesh), "--screenshot", str(tmp_path / "shot.png")]}[command]
+            "view": ["view", str(mesh), "--screenshot", str(tmp_path / "shot.png")],
+            "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")]}[command]
     try:
         status = cli.main([*argv, flag, *values])
     except SystemExit as exit_:  # argparse's own type errors

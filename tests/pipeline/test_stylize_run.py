@@ -429,3 +429,46 @@ def test_sphere_frame_fills_the_view_and_bounds_displacement_by_its_radius(tmp_p
     assert 0 < offsets["sphere"] <= 0.2 * sphere.normalization.scale
     with pytest.raises(ConfigError, match="--frame must be one of sphere, box"):
         stylize(run_config(mesh_file, tmp_path / "bad", 1, frame="cube"), encoder=encoder)
+
+
+def test_apply_reproduces_the_run_and_agrees_on_a_subdivided_copy(tmp_path, mesh_file, encoder):
+    from text2mesh.io import subdivide_barycentric
+    from text2mesh.pipeline.apply import apply_run
+
+    run = stylize(run_config(mesh_file, tmp_path / "run", 3), encoder=encoder).out_dir
+    stylized = load_mesh(run / "mesh.ply", normalize=False)
+    same = apply_run(run, mesh_file, tmp_path / "same", max_faces=10_000)
+    assert sorted(p.name for p in same.files) == ["apply.json", "mesh.glb", "mesh.obj", "mesh.ply", "render.png"]
+    again = load_mesh(same.out_dir / "mesh.ply", normalize=False)
+    np.testing.assert_allclose(again.vertices, stylized.vertices, atol=1e-5)
+    np.testing.assert_array_equal(again.colors, stylized.colors)
+
+    # a subdivided copy keeps the original vertices first: there it agrees with the run
+    original = load_mesh(mesh_file, normalize=False)
+    finer = subdivide_barycentric(original, 1)
+    finer_file = tmp_path / "finer.ply"
+    save_mesh(finer, finer_file)
+    result = apply_run(run, finer_file, tmp_path / "finer", max_faces=10_000)
+    applied = load_mesh(result.out_dir / "mesh.ply", normalize=False)
+    shared = len(original.vertices)
+    assert result.vertices == len(finer.vertices) > shared
+    np.testing.assert_allclose(applied.vertices[:shared], stylized.vertices, atol=1e-4)
+    assert np.abs(applied.colors[:shared] - stylized.colors).max() <= 1 / 255 + 1e-6
+
+
+def test_apply_warns_about_another_object_and_refuses_what_it_cannot_do(tmp_path, mesh_file, encoder):
+    from text2mesh.pipeline.apply import apply_run
+
+    run = stylize(run_config(mesh_file, tmp_path / "run", 1), encoder=encoder).out_dir
+    elsewhere = tmp_path / "elsewhere.ply"
+    vertices, faces = procedural.icosphere(2)
+    save_mesh(mesh_from_arrays(vertices * 10 + 40, faces, normalize=False), elsewhere)
+    with pytest.warns(UserWarning, match="probably not the object"):
+        apply_run(run, elsewhere, tmp_path / "other", max_faces=10_000)
+    with pytest.raises(ConfigError, match="already holds results"):
+        apply_run(run, mesh_file, tmp_path / "other", max_faces=10_000)
+    per_vertex = stylize(run_config(mesh_file, tmp_path / "pv", 1, network=FieldConfig(field=False)),
+                         encoder=encoder).out_dir
+    with pytest.raises(ConfigError, match="--no-field"):
+        apply_run(per_vertex, mesh_file, tmp_path / "new" / "pv", max_faces=10_000)
+    assert not (tmp_path / "new").exists()

@@ -31,7 +31,7 @@ from torch import nn
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import FieldConfig
 
-__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize",
+__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize", "frame_fit",
            "progressive_weights"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -271,23 +271,37 @@ def displace(vertices: torch.Tensor, normals: torch.Tensor, displacement: torch.
     return vertices + displacement[:, None] * normals
 
 
+def frame_fit(vertices: torch.Tensor, frame: str = "sphere") -> tuple[torch.Tensor, torch.Tensor]:
+    """The similarity that fits ``vertices`` into the stylize frame: ``(v - center) / scale``.
+
+    Args:
+        vertices: [V, 3] float.
+        frame: "sphere": the vertex mean and the largest distance from it (the unit sphere);
+            "box": the bounding box's centre and its largest side (the unit box).
+
+    Returns:
+        (center [3], scale []) in the dtype and device of ``vertices``.
+    """
+    tiny = torch.finfo(vertices.dtype).tiny
+    if frame == "box":
+        low, high = vertices.min(dim=0).values, vertices.max(dim=0).values
+        return (low + high) / 2, (high - low).max().clamp_min(tiny)
+    center = vertices.mean(dim=0)
+    return center, (vertices - center).norm(dim=1).max().clamp_min(tiny)
+
+
 def renormalize(vertices: torch.Tensor, frame: str = "sphere") -> torch.Tensor:
-    """Fit displaced vertices back into the stylize frame, differentiably.
+    """Fit displaced vertices back into the stylize frame, differentiably (see :func:`frame_fit`).
 
     The reference implementation does this every iteration: without it an outward displacement
     grows the mesh out of the camera's view (the unit sphere just fills it) and is rewarded for it.
 
     Args:
         vertices: [V, 3] float.
-        frame: "sphere": ``(vertices - mean) / max_i |vertices_i - mean|``, the unit sphere about
-            the vertex mean; "box": the unit box about the bounding box's centre.
+        frame: "sphere" (the unit sphere about the vertex mean) or "box" (the unit box).
 
     Returns:
         [V, 3] float, same dtype and device.
     """
-    tiny = torch.finfo(vertices.dtype).tiny
-    if frame == "box":
-        low, high = vertices.min(dim=0).values, vertices.max(dim=0).values
-        return (vertices - (low + high) / 2) / (high - low).max().clamp_min(tiny)
-    centred = vertices - vertices.mean(dim=0)
-    return centred / centred.norm(dim=1).max().clamp_min(tiny)
+    center, scale = frame_fit(vertices, frame)
+    return (vertices - center) / scale

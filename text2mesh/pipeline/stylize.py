@@ -29,7 +29,7 @@ from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
-from text2mesh.pipeline.field import FieldOutput, build_field
+from text2mesh.pipeline.field import FieldOutput, build_field, displace, frame_fit
 from text2mesh.pipeline.final_score import FinalScore, final_score
 from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.stylize_step import (Scene, in_frame, iteration_step, prepare_scene, resolve_device,
@@ -201,6 +201,9 @@ def _save_state(model, optimizer, scheduler, generator, scene, settings, log, it
     """The resumable checkpoint, the current mesh, the log and the settings."""
     with torch.no_grad():
         out, displaced = stylized_geometry(model, scene, iteration, settings["network"]["color_only"])
+        if not settings["network"]["color_only"]:  # the re-normalization of the exported mesh, for `apply`
+            center, scale = frame_fit(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
+            settings["resolved"]["export_fit"] = {"center": center.cpu().tolist(), "scale": float(scale)}
     files = outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
     checkpoint = outputs.Checkpoint(
         config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),
