@@ -16,7 +16,20 @@ from text2mesh.io.colors import colors_as_float
 from text2mesh.io.formats import FORMATS, READABLE, WRITABLE
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
 
-__all__ = ["atomic_write", "load_mesh", "save_mesh"]
+__all__ = ["atomic_write", "load_mesh", "save_mesh", "write_probe_error"]
+
+def write_probe_error(folder) -> OSError | None:
+    """Why a file cannot be created in ``folder`` (a real probe file, removed at once), or None.
+
+    Permission bits say nothing about root, read-only mounts or /proc, so only a write tells.
+    """
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        return error
+    return None
+
 
 # Malformed files surface as these inside the parsers; they become one-line MeshErrors.
 _PARSE_ERRORS = (ValueError, IndexError, KeyError, TypeError, OverflowError, struct.error, json.JSONDecodeError,

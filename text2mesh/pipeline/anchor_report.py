@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import errno
 import math
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from text2mesh.errors import ConfigError
-from text2mesh.io.files import atomic_write
+from text2mesh.io.files import atomic_write, write_probe_error
 
 if TYPE_CHECKING:
     from text2mesh.io import Mesh
@@ -52,13 +51,10 @@ def check_output_path(path, suffixes: tuple[str, ...], flag: str) -> Path:
         if parent.exists():
             if not parent.is_dir():
                 raise ConfigError(f"{flag} {path}: {parent} is a file, not a folder")
-            # a real probe: permissions bits say nothing about root, read-only mounts or /proc
-            try:
-                with tempfile.TemporaryFile(dir=parent):
-                    pass
-            except OSError as error:
+            error = write_probe_error(parent)
+            if error is not None:
                 reason = "" if error.errno == errno.ENOENT else f" ({error.strerror or type(error).__name__})"
-                raise ConfigError(f"{flag} {path}: folder {parent} is not writable{reason}; choose another path") from None
+                raise ConfigError(f"{flag} {path}: folder {parent} is not writable{reason}; choose another path")
             break
     return path
 

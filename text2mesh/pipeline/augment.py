@@ -129,13 +129,19 @@ def _perspective_grids(coefficients: torch.Tensor, height: int, width: int, dtyp
     return (projected[..., :2] / projected[..., 2:]).view(-1, height, width, 2)
 
 
-def _perspective(images: torch.Tensor, generator: torch.Generator, distortion: float) -> torch.Tensor:
+def _warp(images: torch.Tensor, endpoints: torch.Tensor) -> torch.Tensor:
+    """Warp each image by its corners' ``endpoints`` [B, 4, 2] (or [1, 4, 2] shared by the batch)."""
     count, _, height, width = images.shape
-    endpoints = perspective_endpoints(count, height, width, distortion, generator)
     grids = _perspective_grids(_homographies(endpoints, height, width), height, width, images.dtype, images.device)
     # zero padding of the image shifted by the fill value blends uncovered areas to the fill
-    warped = F.grid_sample(images - _FILL, grids, mode="bilinear", padding_mode="zeros", align_corners=False)
+    warped = F.grid_sample(images - _FILL, grids.expand(count, -1, -1, -1), mode="bilinear", padding_mode="zeros",
+                           align_corners=False)
     return warped + _FILL
+
+
+def _perspective(images: torch.Tensor, generator: torch.Generator, distortion: float) -> torch.Tensor:
+    count, _, height, width = images.shape
+    return _warp(images, perspective_endpoints(count, height, width, distortion, generator))
 
 
 def _resized_crops(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
@@ -216,10 +222,7 @@ def augment_views(images: torch.Tensor, generator: torch.Generator, crop_scale: 
     corners = _corners(height, width)
     if warped:
         corners = perspective_endpoints(1, height, width, distortion, generator)[0]
-        grids = _perspective_grids(_homographies(corners[None], height, width), height, width,
-                                   images.dtype, images.device)
-        images = F.grid_sample(images - _FILL, grids.expand(count, -1, -1, -1), mode="bilinear",
-                               padding_mode="zeros", align_corners=False) + _FILL
+        images = _warp(images, corners[None])
     return images, AugmentDraw(tuple(box), warped, corners)
 
 

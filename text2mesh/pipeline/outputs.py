@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.io.files import atomic_write
+from text2mesh.io.files import atomic_write, write_probe_error
 
 __all__ = [
     "FILE_NAMES",
@@ -78,12 +78,10 @@ def check_directory(directory: str | os.PathLike) -> None:
         existing = existing.parent
     if not existing.is_dir():
         raise ConfigError(f"--out {directory}: {existing} is a file, not a directory; choose another --out")
-    try:
-        with tempfile.TemporaryFile(dir=existing):
-            pass
-    except OSError as error:
+    error = write_probe_error(existing)
+    if error is not None:
         reason = error.strerror or type(error).__name__
-        raise ConfigError(f"--out {directory} is not writable ({reason}); choose another --out") from None
+        raise ConfigError(f"--out {directory} is not writable ({reason}); choose another --out")
 
 
 def claim_directory(directory: str | os.PathLike) -> list[Path]:
