@@ -142,16 +142,17 @@ def _add_stylize(sub) -> None:
     parser = sub.add_parser(
         "stylize",
         help="stylize a mesh toward a text prompt or image",
-        usage="%(prog)s MESH [PROMPT] [--image FILE] [--out DIR] [options]  |  %(prog)s --resume DIR",
+        usage="%(prog)s MESH [PROMPT] [--image FILE] [--target-mesh FILE ...] [--out DIR] [options]  |  "
+        "%(prog)s --resume DIR",
         description="Learn a neural style field (vertex colours and displacements along the normals) so that "
-        "renders of MESH match PROMPT and/or --image in CLIP space. Writes mesh.ply/.obj/.glb, field.pt, "
+        "renders of MESH match PROMPT, --image and/or --target-mesh in CLIP space (several targets sum). Writes mesh.ply/.obj/.glb, field.pt, "
         "render.png, turntable.gif, log.jsonl, loss.png and config.json into --out. Ctrl-C saves a "
         "checkpoint that --resume continues.",
     )
     parser.add_argument("mesh", nargs="?", default="", metavar="MESH",
                         help="input mesh file (.obj, .ply, .off, .stl, .glb, ...); optional with --resume")
     parser.add_argument("prompt", nargs="?", default=None, metavar="PROMPT",
-                        help='target text, e.g. "a vase made of wicker" (optional with --image or --resume)')
+                        help='target text, e.g. "a vase made of wicker" (optional with --image, --target-mesh or --resume)')
     add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt"))
     parser.add_argument("--list-presets", action="store_true", help="print the presets' prompts and settings, and exit")
 

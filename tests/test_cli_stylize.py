@@ -65,6 +65,10 @@ def similarities(log: Path) -> np.ndarray:
     (["{mesh}", "a red sphere", "--image", "{tmp}/missing.png"], 1, "missing.png"),
     (["{mesh}", "a red sphere", "--encoder", "NoSuchNet"], 1, "NoSuchNet"),
     (["{tmp}/missing.obj", "a red sphere"], 1, "missing.obj"),
+    (["{mesh}", "a red sphere", "--target-mesh", "{tmp}/missing.ply"], 1, "missing.ply"),
+    (["{mesh}", "--target-mesh", "{tmp}/notes.txt"], 1, "notes.txt"),
+    (["{mesh}", "--target-mesh"], 2, "--target-mesh"),
+    (["{mesh}"], 1, "no target: give a PROMPT, --image FILE and/or --target-mesh FILE"),
     (["{mesh}", "a red sphere", "--resume", "{tmp}"], 1, "--resume"),
     (["{mesh}", "a red sphere", "--max-faces", "10"], 1, "raise it with --max-faces"),
     (["{mesh}", "a red sphere", "--max-faces", "0"], 1, "--max-faces must be a positive integer"),
@@ -86,6 +90,7 @@ def similarities(log: Path) -> np.ndarray:
 ])
 def test_bad_input_one_line_nothing_written(tmp_path, sphere, capsys, args, status, names):
     out = tmp_path / "out" / "run"
+    (tmp_path / "notes.txt").write_text("not a mesh")
     argv = ["stylize", *FAST, *(a.format(mesh=sphere, tmp=tmp_path) for a in args), "--out", str(out)]
     try:
         code = cli.main(argv)
@@ -237,3 +242,30 @@ def test_same_seed_identical_and_resume_after_sigterm_equals_uninterrupted(tmp_p
     assert len(log.read_text().splitlines()) == SHORT_ITERATIONS
     again = run_cli("--resume", stopped, "--no-progress")  # finished: nothing is redone, and it says how to extend
     assert again.returncode == 0 and "is complete (6 iterations)" in again.stdout and "--iterations N" in again.stdout
+
+
+# A mesh target with vertex colours drives the gray source (0.5, 0.5, 0.5) toward them within a few
+# iterations. Acceptance check of the demo encoder's weights; measured at 20 iterations, colour only,
+# seed 0: red target (0.85, 0.1, 0.1) -> mean vertex colour (0.99, 0.01, 0.02), its channel leads by
+# 0.97; blue target (0.1, 0.2, 0.85) -> (0.02, 0.56, 0.97), leads by 0.41 (the demo encoder's blue
+# is lighter). The check asks for a lead of 0.3 with the target's weakest channel also the weakest.
+MESH_TARGET_ITERATIONS = 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("colour", [(0.85, 0.1, 0.1), (0.1, 0.2, 0.85)], ids=["red", "blue"])
+def test_a_coloured_target_mesh_turns_the_gray_source_its_colour(tmp_path, sphere, colour):
+    from text2mesh.io import load_mesh
+
+    vertices, faces = procedural.icosphere(3)
+    target = tmp_path / "target.ply"
+    save_mesh(mesh_from_arrays(vertices, faces, colors=np.tile([colour], (len(vertices), 1))), target)
+    out = tmp_path / "out"
+    result = run_cli(sphere, "--target-mesh", target, "--out", out, "--iterations", MESH_TARGET_ITERATIONS,
+                     "--color-only", "--no-progressive", *FAST)
+    assert result.returncode == 0, result.stderr
+    assert f"final score (8 views, no augmentation): mesh: {target}" in result.stdout
+    mean = load_mesh(out / "mesh.ply").colors.mean(axis=0)
+    strongest, weakest = int(np.argmax(colour)), int(np.argmin(colour))
+    lead = mean[strongest] - max(mean[c] for c in range(3) if c != strongest)
+    assert lead > 0.3 and int(np.argmin(mean)) == weakest, mean

@@ -170,7 +170,7 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
                 options["metavar"] = f.metadata.get("metavar", "N")
         if "choices" in f.metadata:
             options["choices"] = f.metadata["choices"]
-        shown = "" if default is None else f" (default: {default})"
+        shown = "" if default in (None, ()) else f" (default: {default})"
         parser.add_argument(flag, help=help_text + shown, **options)
 
 

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.losses import stylize_loss, view_averaged_similarity
+from text2mesh.pipeline.losses import draw_matched_similarity, stylize_loss, view_averaged_similarity
 
 
 def _cos(a, b):
@@ -103,3 +103,37 @@ def test_local_term_off():
     out = stylize_loss(full, None, displ, targets)
     expected = -(view_averaged_similarity(full, targets).sum() + view_averaged_similarity(displ, targets).sum())
     assert out.local is None and out.loss.item() == pytest.approx(expected.item(), rel=1e-6)
+
+
+def test_text_and_mesh_targets_both_enter_the_loss_by_hand():
+    rng = np.random.default_rng(3)
+    draws, views, dim = 3, 2, 5
+    full, local = rng.normal(size=(draws, views, dim)), rng.normal(size=(4, views, dim))
+    text = rng.normal(size=(1, dim))
+    mesh_full, mesh_local = rng.normal(size=(draws, 2, dim)), rng.normal(size=(4, 2, dim))  # two target meshes
+    expected, per_target = 0.0, np.zeros(3)
+    for term, meshes in ((full, mesh_full), (local, mesh_local)):
+        for a in range(len(term)):
+            mean = term[a].mean(axis=0)
+            sims = [_cos(mean, text[0])] + [_cos(mean, meshes[a, m]) for m in range(2)]  # each draw its own target
+            expected -= sum(sims)
+            if term is full:
+                per_target += np.array(sims) / draws
+    as_tensor = lambda x: torch.tensor(x, dtype=torch.float64)  # noqa: E731
+    out = stylize_loss(as_tensor(full), as_tensor(local), None, as_tensor(text),
+                       mesh_targets={"full": as_tensor(mesh_full), "local": as_tensor(mesh_local)})
+    assert out.loss.item() == pytest.approx(expected, rel=1e-12)
+    assert out.per_target == pytest.approx(tuple(per_target), rel=1e-12)
+    text_only = stylize_loss(as_tensor(full), as_tensor(local), None, as_tensor(text))
+    assert abs(text_only.loss.item() - out.loss.item()) > 0.1
+
+
+def test_mesh_targets_alone_and_their_errors():
+    full = torch.randn(2, 3, 4)
+    empty = torch.zeros(0, 4)
+    out = stylize_loss(full, None, None, empty, mesh_targets={"full": full.mean(dim=1, keepdim=True) * 2})
+    assert out.loss.item() == pytest.approx(-2.0, abs=1e-6)  # every draw matches its own target
+    with pytest.raises(ConfigError, match="no target"):
+        stylize_loss(full, None, None, empty)
+    with pytest.raises(ConfigError, match=r"\[A, M, D\]"):
+        draw_matched_similarity(full, torch.randn(3, 1, 4))

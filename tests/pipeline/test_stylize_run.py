@@ -154,6 +154,7 @@ def test_image_and_text_targets(tmp_path, mesh_file, encoder):
     ({"prompt": None}, ConfigError, "no target"),
     ({"image": "/nonexistent/target.png"}, EncoderError, "target.png"),
     ({"mesh": "/nonexistent/mesh.obj"}, Text2MeshError, "mesh.obj"),
+    ({"target_meshes": ("/nonexistent/target.ply",)}, Text2MeshError, "target.ply"),
     ({"network": FieldConfig(color_only=True, geometry_only=True)}, ConfigError, "--color-only"),
     ({"views": ViewConfig(anchor=(0.0, 120.0))}, ConfigError, "--anchor"),
     ({"device": "tpu"}, ConfigError, "--device"),
@@ -472,3 +473,26 @@ def test_apply_warns_about_another_object_and_refuses_what_it_cannot_do(tmp_path
     with pytest.raises(ConfigError, match="--no-field"):
         apply_run(per_vertex, mesh_file, tmp_path / "new" / "pv", max_faces=10_000)
     assert not (tmp_path / "new").exists()
+
+
+def test_text_and_mesh_targets_are_named_logged_and_scored(tmp_path, mesh_file, encoder):
+    target = tmp_path / "red.ply"
+    vertices, faces = procedural.icosphere(1)
+    save_mesh(mesh_from_arrays(vertices * 5, faces, colors=np.tile([[0.9, 0.1, 0.1]], (len(vertices), 1))), target)
+    out = tmp_path / "run"
+    result = stylize(run_config(mesh_file, out, 2, target_meshes=(str(target),)), encoder=encoder)
+    names = ["text: a red sphere", f"mesh: {target}"]
+    settings = json.loads((out / "config.json").read_text())
+    assert settings["resolved"]["targets"] == names and settings["target_meshes"] == [str(target)]
+    assert list(result.final_score.targets) == names
+    record = read_log(out / "log.jsonl")[0]
+    assert set(record["sim_targets"]) == set(names)
+    assert record["sim_full"] == pytest.approx(np.mean(list(record["sim_targets"].values())), abs=1e-6)
+    # the same run without the mesh target is another run: the mesh entered the loss
+    alone = stylize(run_config(mesh_file, tmp_path / "text", 2), encoder=encoder)
+    assert read_log(tmp_path / "text" / "log.jsonl")[0]["loss"] != pytest.approx(record["loss"], abs=1e-4)
+    assert list(alone.final_score.targets) == names[:1]
+    # a mesh target alone starts from the front view, as an image does
+    only_mesh = stylize(run_config(mesh_file, tmp_path / "mesh", 1, prompt=None, target_meshes=(str(target),),
+                                   views=ViewConfig(n_views=2, render_size=SIZE)), encoder=encoder)
+    assert only_mesh.anchor == DEFAULT_IMAGE_ANCHOR and list(only_mesh.final_score.targets) == names[1:]

@@ -1,5 +1,8 @@
 """One iteration of the stylize loop, on a real (tiny, randomly initialised) open_clip model."""
 
+import dataclasses
+
+import numpy as np
 import open_clip
 import pytest
 import torch
@@ -13,9 +16,10 @@ from text2mesh.pipeline import rasterizer, shading
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.field import build_field
-from text2mesh.pipeline.losses import view_averaged_similarity
+from text2mesh.pipeline.losses import draw_matched_similarity, view_averaged_similarity
 from text2mesh.pipeline.stylize_step import (Scene, StepResult, Stopwatch, embed_terms, iteration_step,
                                              resolve_device, stylized_geometry)
+from text2mesh.pipeline.targets import TargetMesh
 
 SIZE = 32
 
@@ -264,3 +268,62 @@ def test_training_renders_use_the_background(monkeypatch):
     embed_terms(model, scene, config, torch.Generator().manual_seed(0))
     corners = seen[0][:, :, 0, 0]  # the top-left pixel of every coloured and gray render is background
     torch.testing.assert_close(corners, torch.tensor([[0.0, 0.2, 1.0]]).expand(6, 3))
+
+
+def _with_target_meshes(scene: Scene, *targets) -> Scene:
+    return dataclasses.replace(scene, target_meshes=tuple(targets))
+
+
+def _sphere_target(colors=None, name="mesh: target") -> TargetMesh:
+    mesh = fit_unit_sphere(mesh_from_arrays(*procedural.icosphere(2)))
+    return TargetMesh(name, torch.as_tensor(mesh.vertices), torch.as_tensor(mesh.faces),
+                      None if colors is None else torch.as_tensor(colors, dtype=torch.float32))
+
+
+def test_mesh_target_embedding_is_the_mean_of_its_renders_from_the_iterations_views():
+    scene = tiny_scene()
+    coarse = procedural.icosphere(1)
+    red = _sphere_target(np.tile([[0.9, 0.1, 0.1]], (len(scene.vertices), 1)), "mesh: red")
+    other = fit_unit_sphere(mesh_from_arrays(*coarse))
+    gray_other = TargetMesh("mesh: other", torch.as_tensor(other.vertices), torch.as_tensor(other.faces), None)
+    scene = _with_target_meshes(scene, red, gray_other)
+    config = small_config(augmentation=AugmentConfig(augment=False))
+    model = build_field(config.network, scene.vertices, seed=0)
+    terms = embed_terms(model, scene, config, torch.Generator().manual_seed(0))
+
+    # the oracle: render each target from the views this iteration drew, encode, average the views
+    def expected(target, views, gray):
+        cameras = look_at_cameras(views.azimuth, views.elevation)
+        images = shading.render(target.vertices, target.faces, cameras, SIZE,
+                                None if gray else target.colors).image.permute(0, 3, 1, 2)
+        with torch.no_grad():
+            return scene.encoder.encode_image(images).mean(dim=0)
+
+    assert set(terms.mesh_targets) == {"full", "displ"}  # no local term without augmentations
+    for term, views, gray in (("full", terms.views, False), ("displ", terms.displ_views, True)):
+        assert terms.mesh_targets[term].shape == (1, 2, 16)
+        for index, target in enumerate((red, gray_other)):
+            torch.testing.assert_close(terms.mesh_targets[term][0, index], expected(target, views, gray),
+                                       atol=1e-5, rtol=1e-5)
+    assert not terms.mesh_targets["full"].requires_grad
+
+
+def test_a_mesh_target_identical_to_the_source_matches_every_draw():
+    """The target sees the same views and the same augmentation draw as the source: a target that
+    looks exactly like the untrained source (the same sphere, albedo 0.5) matches every draw."""
+    scene = tiny_scene()
+    gray_source = _sphere_target(np.full((len(scene.vertices), 3), 0.5))
+    scene = _with_target_meshes(scene, gray_source)
+    config = small_config(augmentation=AugmentConfig(n_augs=2, local_augs=3, displ_augs=2))
+    model = build_field(config.network, scene.vertices, seed=0)
+    step = iteration_step(model, scene, config, torch.Generator().manual_seed(1), step=0)
+    terms = step.terms
+    for term, embeddings in (("full", terms.full), ("local", terms.local), ("displ", terms.displ)):
+        matched = draw_matched_similarity(embeddings.detach(), terms.mesh_targets[term])
+        assert matched.shape == (len(embeddings), 1)
+        torch.testing.assert_close(matched, torch.ones_like(matched), atol=1e-4, rtol=0)
+    # and a draw's target is not another draw's: the draws differ, so do their targets
+    local = terms.mesh_targets["local"][:, 0]
+    assert (1 - torch.nn.functional.cosine_similarity(local[0], local[1], dim=0)) > 1e-4
+    assert step.log_fields(("text: a red sphere", "mesh: target"))["sim_targets"].keys() == {
+        "text: a red sphere", "mesh: target"}

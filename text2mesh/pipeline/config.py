@@ -170,6 +170,10 @@ class StylizeConfig:
     """Settings of one of the reference implementation's demos (see --list-presets); flags given override them."""
     image: str | None = None
     """Target image file (with or instead of the text; losses are summed)."""
+    target_meshes: tuple[str, ...] = field(default=(), metadata={"flag": "--target-mesh", "nargs": "+", "metavar": "FILE"})
+    """Target mesh files: each iteration the renders of the mesh from the same views and augmentations are its target (with or instead of the text and image; losses are summed)."""
+    target_gray: bool = False
+    """Render the target meshes plain gray even when their files have vertex colours."""
     out: str | None = None
     """Output directory; default: outputs/<mesh name> (with --resume: the resumed directory)."""
     overwrite: bool = False
@@ -212,8 +216,8 @@ def validate_config(config: StylizeConfig) -> None:
     for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
         if text is not None and not text.strip():
             raise ConfigError(f"{flag} is empty: give a text such as \"a red vase\" (or use --image FILE)")
-    if config.prompt is None and config.image is None:
-        raise ConfigError("no target: give a PROMPT and/or --image FILE")
+    if config.prompt is None and config.image is None and not config.target_meshes:
+        raise ConfigError("no target: give a PROMPT, --image FILE and/or --target-mesh FILE")
     _positive("--max-faces", config.max_faces)
     _count("--subdivide", config.subdivide)
     if config.max_edge_length is not None:

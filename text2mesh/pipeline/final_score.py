@@ -3,7 +3,8 @@
 The per-iteration similarities of the log are measured on augmented renders from random views,
 so they are noisy and depend on the recipe. This score renders the stylized mesh from a fixed ring
 of views at the anchor's elevation (the anchor first, then evenly spaced azimuths) and reports the
-cosine of the view-averaged embedding with each target: the number to compare runs by.
+cosine of the view-averaged embedding with each target: the number to compare runs by. A mesh
+target's embedding is the average embedding of its own renders from the same ring.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ class FinalScore:
 
 def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder,
                 targets: torch.Tensor, names, anchor: tuple[float, float], image_size: int,
-                camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> FinalScore:
+                camera_distance: float = 2.0, background=(1.0, 1.0, 1.0), target_meshes=()) -> FinalScore:
     """Score a stylized mesh against its targets from a fixed ring of views.
 
     Args:
@@ -60,12 +61,20 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
         image_size: render size S.
         camera_distance: distance of the cameras from the origin.
         background: the renders' background colour.
+        target_meshes: :class:`~text2mesh.pipeline.targets.TargetMesh` targets, scored after ``targets``.
     """
     views = turntable_views(anchor, RING_VIEWS)
     with torch.no_grad():
         cameras = look_at_cameras(views.azimuth, views.elevation, camera_distance, device=vertices.device)
-        images = render(vertices, faces, cameras, image_size, colors, background).image.permute(0, 3, 1, 2)
-        similarity = view_averaged_similarity(encoder.encode_image(images).float(), targets.float())
+
+        def embedded(mesh_vertices, mesh_faces, mesh_colors):
+            images = render(mesh_vertices, mesh_faces, cameras, image_size, mesh_colors, background).image
+            return encoder.encode_image(images.permute(0, 3, 1, 2)).float()
+
+        goals = [targets.float()] + [embedded(t.vertices, t.faces, t.colors).mean(dim=0, keepdim=True)
+                                     for t in target_meshes]
+        similarity = view_averaged_similarity(embedded(vertices, faces, colors), torch.cat(goals))
+        names = list(names) + [t.name for t in target_meshes]
     degrees = [(round(float(a), 4), round(float(e), 4))
                for a, e in zip(torch.rad2deg(views.azimuth), torch.rad2deg(views.elevation))]
     return FinalScore({name: float(s) for name, s in zip(names, similarity)}, degrees)

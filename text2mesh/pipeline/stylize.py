@@ -106,7 +106,8 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
         config = apply_preset(config, given)
         out = config.out or str(Path("outputs") / Path(config.mesh).stem)
-        return dataclasses.replace(config, mesh=str(Path(config.mesh).expanduser().absolute()), out=out), None
+        return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out,
+                                   target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
     checkpoint = outputs.load_checkpoint(config.resume)
     saved = config_from_dict(checkpoint.config)
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
@@ -130,6 +131,10 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
     resolved = dataclasses.replace(saved, out=config.out or config.resume, resume=config.resume,
                                    device=config.device, output=output, optimizer=optimizer)
     return resolved, checkpoint
+
+
+def _absolute(path: str) -> str:
+    return str(Path(path).expanduser().absolute())
 
 
 _RESUME_MAY_SET = {"mesh", "prompt", "out", "resume", "device", "progress", "iterations", "overwrite"}
@@ -157,6 +162,7 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
         "device": str(device),
         "anchor_source": _anchor_source(config),
         "encoder": {**scene.encoder.describe(), "identity": scene.encoder.identity},
+        "targets": list(scene.target_names) + [target.name for target in scene.target_meshes],
         "mesh": {"vertices": int(len(scene.mesh.vertices)), "faces": int(len(scene.mesh.faces)),
                  "center": [float(c) for c in scene.mesh.normalization.center],
                  "scale": float(scene.mesh.normalization.scale)},
@@ -175,7 +181,8 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
         framed = fit_in_view(displaced)
         colors = None if config.network.geometry_only else out.colors
         score = final_score(displaced, scene.faces, colors, scene.encoder, scene.targets, scene.target_names,
-                            scene.anchor, scene.render_size, config.views.camera_distance, config.views.background)
+                            scene.anchor, scene.render_size, config.views.camera_distance, config.views.background,
+                            scene.target_meshes)
 
         def frames(views, size):
             images = []
@@ -304,7 +311,7 @@ def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.
         state.log, state.start = list(saved.log), saved.iteration
     source = settings["resolved"]["anchor_source"]
     if source == "default front view":
-        source += " of an image-only target; give --anchor AZIM ELEV for another"
+        source += " of a run without a text target; give --anchor AZIM ELEV for another"
     _log.info(f"anchor: azimuth {scene.anchor[0]:.1f}, elevation {scene.anchor[1]:.1f} ({source})")
     return state
 
@@ -331,7 +338,7 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
                                   f"lower --lr (it was {lr:g}) and start again")
             record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
                       "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
-                      "seconds": time.perf_counter() - began, **done.log_fields()}
+                      "seconds": time.perf_counter() - began, **done.log_fields(settings["resolved"]["targets"])}
             log.append(record)
             live_log.write(json.dumps(record, sort_keys=True) + "\n")
             live_log.flush()

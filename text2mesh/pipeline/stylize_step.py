@@ -16,15 +16,16 @@ import logging
 import time
 import warnings
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.augment import augment_views
 from text2mesh.pipeline.config import StylizeConfig, view_spread
-from text2mesh.pipeline.field import FieldOutput, displace, renormalize
+from text2mesh.pipeline.field import FieldOutput, displace, in_frame, renormalize
 from text2mesh.pipeline.losses import Similarities, stylize_loss
+from text2mesh.pipeline.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 from text2mesh.pipeline.views import Views, sample_views
 
 __all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "in_frame", "prepare_scene", "resolve_device",
@@ -51,6 +52,7 @@ class Scene:
         geometry_targets: [T', D] targets of the local and displacement terms (None: ``targets``).
         target_names: one name per row of ``targets`` ("text: ...", "image: ...").
         frame: the stylize frame ("sphere" or "box") displaced meshes are re-normalized into.
+        target_meshes: the mesh targets, rendered every iteration from its views.
     """
 
     mesh: object
@@ -64,6 +66,7 @@ class Scene:
     geometry_targets: torch.Tensor | None = None
     target_names: tuple[str, ...] = ()
     frame: str = "sphere"
+    target_meshes: tuple[TargetMesh, ...] = ()
 
 
 class Stopwatch:
@@ -106,32 +109,6 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def _load_targets(encoder, config: StylizeConfig) -> tuple[torch.Tensor, torch.Tensor | None, tuple[str, ...]]:
-    """(targets [T, D], geometry targets [T', D] or None, names of the targets)."""
-    from text2mesh.encoders import encode_image_file
-
-    texts, images, names = [], [], []
-    if config.prompt is not None:
-        texts.append(encoder.encode_text([config.prompt]))
-        names.append(f"text: {config.prompt}")
-    if config.image is not None:
-        images.append(encode_image_file(encoder, config.image))
-        names.append(f"image: {config.image}")
-    targets = torch.cat(texts + images).float()
-    geometry = None
-    if config.geometry_prompt is not None:
-        geometry = torch.cat([encoder.encode_text([config.geometry_prompt])] + images).float()
-    return targets, geometry, tuple(names)
-
-
-def in_frame(mesh, frame: str):
-    """``mesh`` (a normalized :class:`~text2mesh.io.Mesh`) in the stylize frame ``frame`` (see
-    ``StylizeConfig.frame``): fitted into the unit sphere for "sphere", unchanged for "box"."""
-    from text2mesh.io import fit_unit_sphere
-
-    return fit_unit_sphere(mesh) if frame == "sphere" else mesh
-
-
 def _refined(mesh, config: StylizeConfig):
     """``mesh`` subdivided as ``--subdivide`` and ``--max-edge-length`` ask, within ``--max-faces``."""
     from text2mesh.io import subdivide_barycentric, subdivide_to_edge_length
@@ -150,18 +127,16 @@ def _refined(mesh, config: StylizeConfig):
 
 
 def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
-    """Load the mesh and the encoder, embed the targets and settle the anchor view.
+    """Load the mesh, the target meshes and the encoder, embed the targets and settle the anchor view.
 
     Args:
-        config: validated settings; ``views.anchor`` None means: search it (text targets) or
-            :data:`DEFAULT_IMAGE_ANCHOR` (image-only targets).
+        config: validated settings; ``views.anchor`` None means: search it (with a text target)
+            or :data:`DEFAULT_IMAGE_ANCHOR` (image and mesh targets only).
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
     from text2mesh.encoders import load_encoder
     from text2mesh.io import load_mesh
-
-    from text2mesh.encoders.images import read_image_file
 
     mesh = _refined(in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame), config)
     if mesh.report.texture_coordinates_dropped:
@@ -174,8 +149,8 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
             if text is not None:
                 check_demo_prompt(text, flag, config.clip.allow_unknown_words)
-    if config.image is not None:
-        read_image_file(config.image, 8)  # a bad target file fails before the slow encoder load
+    check_target_files(config)  # a bad target file fails before the slow encoder load
+    target_meshes = read_target_meshes(config, device)
     if encoder is None:
         _log.info(f"loading the encoder {config.clip.encoder}")
         pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
@@ -183,7 +158,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.optimizer.seed)
             encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
-    targets, geometry_targets, names = _load_targets(encoder, config)
+    targets = embed_targets(encoder, config, target_meshes)
     anchor = config.views.anchor
     if anchor is None:
         anchor = _search_anchor(mesh, config.prompt, encoder) if config.prompt else DEFAULT_IMAGE_ANCHOR
@@ -193,12 +168,13 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         normals=torch.as_tensor(mesh.normals, dtype=torch.float32, device=device),
         faces=torch.as_tensor(mesh.faces, dtype=torch.int64, device=device),
         encoder=encoder,
-        targets=targets.to(device),
+        targets=targets.embeddings.to(device),
         anchor=(float(anchor[0]), float(anchor[1])),
         render_size=config.views.render_size or encoder.image_size,
-        geometry_targets=None if geometry_targets is None else geometry_targets.to(device),
-        target_names=names,
+        geometry_targets=None if targets.geometry is None else targets.geometry.to(device),
+        target_names=targets.names,
         frame=config.frame,
+        target_meshes=target_meshes,
     )
 
 
@@ -240,6 +216,8 @@ class TermEmbeddings:
         views: the N views of the coloured renders.
         displ_views: the N views of the gray renders, or None.
         warped: per term, the number of its draws that applied the perspective warp.
+        mesh_targets: per active term, [draws, M, D] the view-averaged embeddings of the M target
+            meshes' renders through the same views and draws (no gradient); empty without mesh targets.
     """
 
     full: torch.Tensor
@@ -248,18 +226,27 @@ class TermEmbeddings:
     views: Views
     displ_views: Views | None
     warped: dict[str, int]
+    mesh_targets: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
-def _render_views(displaced: torch.Tensor, scene: Scene, views: Views, config: StylizeConfig,
+def _render_views(vertices: torch.Tensor, faces: torch.Tensor, views: Views, config: StylizeConfig, size: int,
                   colors: torch.Tensor | None) -> torch.Tensor:
     """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray)."""
     from text2mesh.pipeline.cameras import look_at_cameras
     from text2mesh.pipeline.shading import render
 
-    cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance,
-                              device=scene.vertices.device)
-    image = render(displaced, scene.faces, cameras, scene.render_size, colors, config.views.background).image
+    cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=vertices.device)
+    image = render(vertices, faces, cameras, size, colors, config.views.background).image
     return image.permute(0, 3, 1, 2)
+
+
+def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gray: bool) -> torch.Tensor | None:
+    """[M * N, 3, S, S] renders of the M target meshes from ``views`` (mesh-major), or None."""
+    if not scene.target_meshes:
+        return None
+    with torch.no_grad():
+        return torch.cat([_render_views(target.vertices, target.faces, views, config, scene.render_size,
+                                        None if gray else target.colors) for target in scene.target_meshes])
 
 
 def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
@@ -276,6 +263,7 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
     """
     watch = watch or _untimed
     net, aug = config.network, config.augmentation
+    n_views = config.views.n_views
     use_displ = aug.displ_loss and not net.color_only and aug.displ_augs > 0
     spread = view_spread(config.views)
     with watch("field"):
@@ -285,33 +273,49 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
             raise ConfigError("the style field's output is no longer finite: the optimisation diverged; "
                               "lower --lr and start again")
     with watch("render"):
-        views = sample_views(scene.anchor, config.views.n_views, spread, generator)
-        coloured = _render_views(displaced, scene, views, config, None if net.geometry_only else out.colors)
-        displ_views = sample_views(scene.anchor, config.views.n_views, spread, generator) if use_displ else None
-        gray = _render_views(displaced, scene, displ_views, config, None) if use_displ else None
+        views = sample_views(scene.anchor, n_views, spread, generator)
+        coloured = _render_views(displaced, scene.faces, views, config, scene.render_size,
+                                 None if net.geometry_only else out.colors)
+        coloured_targets = _render_target_meshes(scene, views, config, gray=False)
+        displ_views = sample_views(scene.anchor, n_views, spread, generator) if use_displ else None
+        gray = _render_views(displaced, scene.faces, displ_views, config, scene.render_size, None) if use_displ else None
+        gray_targets = _render_target_meshes(scene, displ_views, config, gray=True) if use_displ else None
     with watch("augment"):
         if aug.augment:
             local_crop = aug.crop_scale if aug.crop else 1.0
             displ_crop = aug.displ_crop_scale if aug.crop else 1.0
-            plan = {"full": (coloured, 1.0, aug.n_augs), "local": (coloured, local_crop, aug.local_augs),
-                    "displ": (gray, displ_crop, aug.displ_augs if use_displ else 0)}
+            plan = {"full": (coloured, coloured_targets, 1.0, aug.n_augs),
+                    "local": (coloured, coloured_targets, local_crop, aug.local_augs),
+                    "displ": (gray, gray_targets, displ_crop, aug.displ_augs if use_displ else 0)}
         else:  # every draw would see the same images: each plain render is shown once
-            plan = {"full": (coloured, 1.0, 1), "local": (None, 1.0, 0), "displ": (gray, 1.0, 1 if use_displ else 0)}
-        batch, counts, warped = [], {}, {}
-        for term, (images, crop, draws) in plan.items():
+            plan = {"full": (coloured, coloured_targets, 1.0, 1), "local": (None, None, 1.0, 0),
+                    "displ": (gray, gray_targets, 1.0, 1 if use_displ else 0)}
+        batch, target_batch, counts, warped = [], [], {}, {}
+        for term, (images, targets, crop, draws) in plan.items():
             counts[term], warped[term] = draws, 0
             for _ in range(draws):
+                # the source's renders and the target meshes' share each draw
+                shown = images if targets is None else torch.cat([images, targets])
                 if aug.augment:
-                    augmented, draw = augment_views(images, generator, crop)
-                    batch.append(augmented)
+                    shown, draw = augment_views(shown, generator, crop)
                     warped[term] += draw.warped
-                else:
-                    batch.append(images)
+                batch.append(shown[:n_views])
+                if targets is not None:
+                    target_batch.append(shown[n_views:])
     with watch("encoder"):
         embeddings = scene.encoder.encode_image(torch.cat(batch))
-    per_term = embeddings.split([counts[t] * config.views.n_views for t in plan])
-    shaped = {t: (e.view(counts[t], config.views.n_views, -1) if counts[t] else None) for t, e in zip(plan, per_term)}
-    return TermEmbeddings(shaped["full"], shaped["local"], shaped["displ"], views, displ_views, warped)
+        if target_batch:
+            with torch.no_grad():
+                target_embeddings = scene.encoder.encode_image(torch.cat(target_batch).detach()).float()
+    active = [t for t in plan if counts[t]]
+    per_term = dict(zip(plan, embeddings.split([counts[t] * n_views for t in plan])))
+    shaped = {t: (per_term[t].view(counts[t], n_views, -1) if counts[t] else None) for t in plan}
+    mesh_targets = {}
+    if target_batch:
+        meshes = len(scene.target_meshes)
+        per_target = target_embeddings.split([counts[t] * meshes * n_views for t in active])
+        mesh_targets = {t: e.view(counts[t], meshes, n_views, -1).mean(dim=2) for t, e in zip(active, per_target)}
+    return TermEmbeddings(shaped["full"], shaped["local"], shaped["displ"], views, displ_views, warped, mesh_targets)
 
 
 @dataclass
@@ -326,8 +330,9 @@ class StepResult:
     similarities: Similarities
     terms: TermEmbeddings
 
-    def log_fields(self) -> dict:
-        """The iteration's views in degrees and its augmentation draws, for log.jsonl."""
+    def log_fields(self, target_names=()) -> dict:
+        """The iteration's views in degrees, its augmentation draws and, given the targets' names,
+        the full term's similarity to each target, for log.jsonl."""
         def degrees(views: Views | None):
             if views is None:
                 return None
@@ -337,8 +342,11 @@ class StepResult:
         terms = self.terms
         draws = {"full": len(terms.full), "local": 0 if terms.local is None else len(terms.local),
                  "displ": 0 if terms.displ is None else len(terms.displ)}
-        return {"views": degrees(terms.views), "displ_views": degrees(terms.displ_views), "draws": draws,
-                "warped": dict(terms.warped)}
+        fields = {"views": degrees(terms.views), "displ_views": degrees(terms.displ_views), "draws": draws,
+                  "warped": dict(terms.warped)}
+        if target_names:
+            fields["sim_targets"] = dict(zip(target_names, self.similarities.per_target))
+        return fields
 
 
 def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
@@ -357,7 +365,8 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
         The loss (already back-propagated), its terms, the views and the draws.
     """
     terms = embed_terms(model, scene, config, generator, watch, step)
-    similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets)
+    similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets,
+                                terms.mesh_targets)
     with (watch or _untimed)("backward"):
         similarities.loss.backward()
     return StepResult(similarities, terms)
