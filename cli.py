@@ -4,6 +4,7 @@
     python cli.py anchor MESH PROMPT     best view of MESH for PROMPT
     python cli.py stylize MESH PROMPT    stylize MESH toward PROMPT
     python cli.py apply RUN MESH --out DIR   apply a finished run's style to another mesh
+    python cli.py morph RUN_A RUN_B --steps N --out DIR   interpolate two runs on one mesh
     python cli.py view PATH              show a stylized result in an Open3D window
 
 User mistakes print one line (``error: ...``) and exit 1; nothing is written on failure.
@@ -214,14 +215,46 @@ def _add_apply(sub) -> None:
     parser.set_defaults(run=run)
 
 
+def _add_morph(sub) -> None:
+    parser = sub.add_parser(
+        "morph",
+        help="interpolate two finished runs on the same mesh",
+        description="Interpolate every vertex's colour and displacement between two finished stylize runs on the "
+        "same mesh, as the paper's morphing figure: writes morph_000.ply ... morph_N.ply (and .glb), morph.gif "
+        "(A -> B -> A from A's anchor), morph_sheet.png and morph.json. Frame 0 is A's mesh, frame N is B's.",
+    )
+    parser.add_argument("run_a", metavar="RUN_A", help="stylize output folder of t = 0")
+    parser.add_argument("run_b", metavar="RUN_B", help="stylize output folder of t = 1")
+    parser.add_argument("--steps", type=_positive_int, default=8, metavar="N",
+                        help="intervals between A and B: N + 1 frames (default: 8)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier morph in --out")
+    parser.add_argument("--frame-size", type=_positive_int, default=256, metavar="N",
+                        help="size in pixels of the GIF frames and the sheet's tiles (default: 256)")
+
+    def run(args: argparse.Namespace) -> int:
+        from text2mesh.pipeline.morph import morph_runs
+
+        result = morph_runs(args.run_a, args.run_b, args.out, steps=args.steps, overwrite=args.overwrite,
+                            frame_size=args.frame_size)
+        print(f"{len(result.frames)} frames written to {result.out_dir}/ (morph.gif, morph_sheet.png)")
+        print(f"step through them with: {_invoked()} view {result.out_dir}")
+        return 0
+
+    parser.set_defaults(run=run)
+
+
 def _add_view(sub) -> None:
     parser = sub.add_parser(
         "view",
         help="open a stylized result in an Open3D window",
-        description="Show a stylize output folder (its mesh.ply, and the input mesh its config.json names) "
-        "or any mesh file. Keys: C colour/gray geometry, O original mesh side by side, Q quit.",
+        description="Show a stylize output folder (its mesh.ply, and the input mesh its config.json names), "
+        "a morph folder (its frames) or any mesh file. Keys: C colour/gray geometry, O original mesh side by "
+        "side, N/B next/previous morph frame, Q quit.",
     )
-    parser.add_argument("path", metavar="PATH", help="stylize output folder or mesh file")
+    parser.add_argument("path", metavar="PATH", help="stylize output folder, morph folder or mesh file")
+    parser.add_argument("--frame", type=int, default=0, metavar="K",
+                        help="with a morph folder: start at frame K (default: 0, run A)")
     parser.add_argument("--screenshot", metavar="FILE.png", help="save one frame as PNG and exit (offscreen without a display)")
     parser.add_argument("--gray", action="store_true", help="start with plain gray geometry")
     parser.add_argument("--original", action="store_true", help="start with the original mesh beside the result")
@@ -230,7 +263,7 @@ def _add_view(sub) -> None:
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline import viewer
 
-        target = viewer.resolve_target(args.path)
+        target = viewer.resolve_target(args.path, frame=args.frame)
         options = viewer.ViewOptions(gray=args.gray, show_original=args.original, size=tuple(args.size))
         if args.screenshot is None:
             viewer.show(target, options)
@@ -247,7 +280,7 @@ def _add_view(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_view):
+    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_morph, _add_view):
         add(sub)
     return parser
 

@@ -181,3 +181,32 @@ def test_the_window_opens_at_the_runs_anchor(window_env, tmp_path, anchor, seen)
     r, b = image[..., 0], image[..., 2]
     red, blue = float(((r > 3 * b) & (r > 0.1)).mean()), float(((b > 3 * r) & (b > 0.1)).mean())
     assert (red > 5 * blue) if seen == "red" else (blue > 5 * red), (red, blue)
+
+
+def test_keys_step_through_a_morph_folders_frames(window_env, tmp_path):
+    import json
+
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+
+    sphere = mesh_from_arrays(*procedural.icosphere(3))
+    folder = tmp_path / "morph"
+    for index, colour in enumerate(([0.9, 0.05, 0.05], [0.5, 0.5, 0.5], [0.05, 0.05, 0.9])):
+        save_mesh(sphere, folder / f"morph_{index:03d}.ply", np.tile(np.float32([colour]), (len(sphere.vertices), 1)))
+    (folder / "morph.json").write_text(json.dumps({"steps": 2, "anchor": [90.0, 0.0]}))
+    window = viewer.ViewerWindow(viewer.resolve_target(folder), viewer.ViewOptions(size=(320, 240)))
+    keyboard = _Keyboard()
+    try:
+        assert window.frame == 0 and red_fraction(window.capture()) > 0.05
+        middle = keyboard.press(window, "n", 160, 120)
+        assert window.frame == 1 and red_fraction(middle) == 0 and gray_fraction(middle) > 0.9
+        last = keyboard.press(window, "n", 160, 120)
+        r, b = last[..., 0], last[..., 2]
+        assert window.frame == 2 and ((b > 3 * r) & (b > 0.1)).mean() > 0.05
+        assert window.frame == 2 and red_fraction(keyboard.press(window, "n", 160, 120)) > 0.05  # wraps to frame 0
+        assert window.frame == 0
+        keyboard.press(window, "b", 160, 120)
+        assert window.frame == 2
+    finally:
+        keyboard.close()
+        window.close()

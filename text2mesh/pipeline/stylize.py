@@ -11,6 +11,7 @@ writes the stylized mesh, the checkpoint, renders, the log, the plot and the set
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 import math
@@ -154,6 +155,13 @@ def _anchor_source(config: StylizeConfig) -> str:
     return "given"
 
 
+def _fingerprint(mesh) -> str:
+    """Hash of the mesh as stylized (positions in the stylize frame and faces): same mesh, same hash."""
+    digest = hashlib.sha256(np.ascontiguousarray(mesh.vertices, dtype=np.float32).tobytes())
+    digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return digest.hexdigest()
+
+
 def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device) -> dict:
     settings = dataclasses.asdict(config)
     settings["views"]["anchor"] = list(scene.anchor)
@@ -165,7 +173,7 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
         "targets": list(scene.target_names) + [target.name for target in scene.target_meshes],
         "mesh": {"vertices": int(len(scene.mesh.vertices)), "faces": int(len(scene.mesh.faces)),
                  "center": [float(c) for c in scene.mesh.normalization.center],
-                 "scale": float(scene.mesh.normalization.scale)},
+                 "scale": float(scene.mesh.normalization.scale), "fingerprint": _fingerprint(scene.mesh)},
     }
     return settings
 

@@ -1,7 +1,8 @@
 """Look at a stylized result: an Open3D window, or an offscreen screenshot without a display.
 
 ``PATH`` is a stylize output folder (its ``mesh.ply``; the input mesh named by its
-``config.json``) or any mesh file. In the window, keys switch between the stylized colours and
+``config.json``), a morph folder (its frames, stepped through with ``N`` and ``B``) or any mesh
+file. In the window, keys switch between the stylized colours and
 plain gray geometry (``C``) and show the original mesh beside the result (``O``). Without a
 display, a screenshot is rendered by Open3D raycasting, which needs no window system at all.
 """
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
+from text2mesh.pipeline.morph import MORPH_RECORD, morph_frames
 
 __all__ = [
     "ViewTarget",
@@ -33,6 +35,7 @@ __all__ = [
 
 _GRAY = 0.5
 _KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, Q or Esc quit"
+_FRAME_KEY_HELP = "keys: N next frame, B previous frame, C colour/gray geometry, Q or Esc quit"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,11 +46,13 @@ class ViewTarget:
         mesh_path: the stylized (or any) mesh file.
         original_path: the unstylized input mesh, when known and present; else None.
         anchor: (azimuth, elevation) in degrees of the run's anchor view, when known; views open there.
+        frames: the frames of a morph folder, in order (``mesh_path`` is the one shown first).
     """
 
     mesh_path: Path
     original_path: Path | None
     anchor: tuple[float, float] | None = None
+    frames: tuple[Path, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,16 +105,35 @@ def _anchor_from_config(config: dict) -> tuple[float, float] | None:
     return None
 
 
-def resolve_target(path) -> ViewTarget:
-    """Find the mesh to show (and its original) from a folder or a mesh file path.
+def _morph_target(path: Path, frame: int) -> ViewTarget:
+    frames = tuple(morph_frames(path))  # checks the record
+    record = json.loads((path / MORPH_RECORD).read_text(encoding="utf-8"))
+    missing = [f.name for f in frames if not f.is_file()]
+    if missing:
+        raise MeshError(f"{path} lacks {missing[0]} of its {len(frames)} frames; make the morph again")
+    if not 0 <= frame < len(frames):
+        raise ConfigError(f"--frame {frame}: {path} has frames 0 to {len(frames) - 1}")
+    anchor = record.get("anchor")
+    anchor = (float(anchor[0]), float(anchor[1])) if isinstance(anchor, list) and len(anchor) == 2 else None
+    return ViewTarget(frames[frame], None, anchor, frames)
+
+
+def resolve_target(path, frame: int = 0) -> ViewTarget:
+    """Find the mesh to show (and its original, or a morph's frames) from a folder or a mesh file path.
 
     Args:
-        path: a stylize output folder holding ``mesh.ply`` or a mesh file.
+        path: a stylize output folder holding ``mesh.ply``, a morph folder or a mesh file.
+        frame: the morph frame shown first.
 
     Raises:
-        MeshError: the path does not exist or the folder holds no ``mesh.ply``.
+        MeshError: the path does not exist or the folder holds no ``mesh.ply`` and no morph.
+        ConfigError: ``frame`` given for something other than a morph, or out of its range.
     """
     path = Path(path)
+    if path.is_dir() and (path / MORPH_RECORD).is_file():
+        return _morph_target(path, frame)
+    if frame != 0:
+        raise ConfigError(f"--frame is for a morph folder; {path} is not one")
     if path.is_dir():
         mesh_path = path / "mesh.ply"
         if not mesh_path.is_file():
@@ -210,6 +234,8 @@ class ViewerWindow:
                 "no display available (DISPLAY is unset or unreachable): pass --screenshot FILE.png to render offscreen"
             )
         self._scene = _load_scene(target)
+        self._frames = target.frames
+        self.frame = target.frames.index(target.mesh_path) if target.frames else 0
         self.gray = options.gray
         self.original_shown = False
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
@@ -225,6 +251,8 @@ class ViewerWindow:
             self._look_from(*target.anchor)
         self._window.register_key_callback(ord("C"), lambda _: self.toggle_colors())
         self._window.register_key_callback(ord("O"), lambda _: self.toggle_original())
+        self._window.register_key_callback(ord("N"), lambda _: self.step_frame(1))
+        self._window.register_key_callback(ord("B"), lambda _: self.step_frame(-1))
 
     def _look_from(self, azimuth: float, elevation: float) -> None:
         """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
@@ -256,6 +284,23 @@ class ViewerWindow:
             self._window.remove_geometry(self._scene.original, reset_bounding_box=True)
         return True
 
+    def step_frame(self, delta: int) -> bool:
+        """Show the next (``delta`` 1, key N) or previous (-1, key B) morph frame, wrapping around;
+        False when the view is not of a morph folder."""
+        if not self._frames:
+            print("no frames to step through: view a morph folder")
+            return False
+        self.frame = (self.frame + delta) % len(self._frames)
+        shown = _read_o3d_mesh(self._frames[self.frame])
+        result = self._scene.result
+        result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
+        self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
+                              else np.full((len(shown.vertices), 3), _GRAY))
+        _paint(self._scene, self.gray)
+        self._window.update_geometry(result)
+        print(f"frame {self.frame} of {len(self._frames) - 1}", flush=True)
+        return True
+
     def capture(self) -> np.ndarray:
         """Draw one frame and return it: [H, W, 3] float32 in [0, 1]."""
         self._window.poll_events()
@@ -264,7 +309,7 @@ class ViewerWindow:
 
     def run(self) -> None:
         """Hand control to the user until the window is closed."""
-        print(_KEY_HELP, flush=True)
+        print(_FRAME_KEY_HELP if self._frames else _KEY_HELP, flush=True)
         self._window.run()
 
     def close(self) -> None:

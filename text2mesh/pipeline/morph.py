@@ -1,0 +1,212 @@
+"""Morph between two stylizations of the same mesh (``cli.py morph``), the paper's morphing figure.
+
+Two finished runs on one source mesh give every vertex two colours and two stylized positions
+(the vertex displaced along its normal, in the source file's frame). Frame ``k`` of ``N + 1`` is
+their linear interpolation at ``t = k / N``: the paper's rule, which interpolates each vertex's
+colour and displacement (each run's re-fit of its displaced mesh into the frame, a similarity, is
+interpolated with it). Frame 0 is run A's exported mesh and frame N run B's, exactly.
+
+    morph_000.ply ... morph_N.ply    the frames (and .glb of each)
+    morph.gif                        A -> B -> A, seen from A's anchor view
+    morph_sheet.png                  every frame in one labelled grid
+    morph.json                       the runs, the steps and the t of each frame
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from text2mesh.errors import ConfigError
+from text2mesh.io import Mesh, load_mesh, save_mesh
+from text2mesh.pipeline import outputs
+from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.views import turntable_views
+
+__all__ = ["MorphResult", "MORPH_RECORD", "MAX_STEPS", "morph_runs", "frame_name", "morph_frames"]
+
+_log = logging.getLogger(__name__)
+
+MORPH_RECORD = "morph.json"
+MAX_STEPS = 999
+_LABEL_HEIGHT = 14
+
+
+@dataclass
+class MorphResult:
+    """What :func:`morph_runs` wrote.
+
+    Attributes:
+        out_dir: the output directory.
+        frames: morph_000.ply ... morph_N.ply, in order.
+        files: every file written.
+    """
+
+    out_dir: Path
+    frames: list[Path]
+    files: list[Path]
+
+
+@dataclass
+class _Run:
+    folder: Path
+    mesh: Mesh  # the exported mesh.ply, in the source file's frame (not normalized)
+    settings: dict
+
+
+def frame_name(index: int, suffix: str = ".ply") -> str:
+    return f"morph_{index:03d}{suffix}"
+
+
+def morph_frames(folder) -> list[Path]:
+    """The frames of a morph folder in order (from its morph.json), or [] when it is not one."""
+    record = Path(folder) / MORPH_RECORD
+    if not record.is_file():
+        return []
+    try:
+        steps = int(json.loads(record.read_text())["steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError(f"{record} is not a readable morph record; make the morph again") from None
+    return [Path(folder) / frame_name(k) for k in range(steps + 1)]
+
+
+def _read_run(run, label: str) -> _Run:
+    folder = Path(run)
+    settings_file, mesh_file = folder / outputs.FILE_NAMES["config"], folder / outputs.FILE_NAMES["ply"]
+    if not folder.is_dir() or not settings_file.is_file() or not mesh_file.is_file():
+        raise ConfigError(f"{label} {run} is not a stylize output folder (it needs config.json and mesh.ply)")
+    try:
+        settings = json.loads(settings_file.read_text())
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"{settings_file} is not readable JSON ({error}); re-run the stylization") from None
+    if "final_score" not in settings:
+        raise ConfigError(f"{label} {run} is not finished; complete it with: stylize --resume {run}")
+    return _Run(folder, load_mesh(mesh_file, normalize=False), settings)
+
+
+def _check_same_source(a: _Run, b: _Run) -> None:
+    source_a, source_b = (run.settings.get("resolved", {}).get("mesh", {}) for run in (a, b))
+    counts = [(len(run.mesh.vertices), len(run.mesh.faces)) for run in (a, b)]
+    if counts[0] != counts[1] or not np.array_equal(a.mesh.faces, b.mesh.faces):
+        raise ConfigError(f"{a.folder} and {b.folder} were stylized on different meshes ({counts[0][0]} and "
+                          f"{counts[1][0]} vertices); morph needs two runs of the same mesh")
+    fingerprints = source_a.get("fingerprint"), source_b.get("fingerprint")
+    same_frame = all(key in source_a and key in source_b for key in ("center", "scale")) and np.allclose(
+        source_a["center"], source_b["center"], rtol=0, atol=1e-6 * source_a["scale"]) and math.isclose(
+        source_a["scale"], source_b["scale"], rel_tol=1e-6)
+    if (None not in fingerprints and fingerprints[0] != fingerprints[1]) or not same_frame:
+        raise ConfigError(f"{a.folder} and {b.folder} were stylized on meshes whose vertex positions differ; morph "
+                          f"needs two runs of the same mesh")
+
+
+def _render_frames(positions: list[np.ndarray], colors: list[np.ndarray], faces: np.ndarray, anchor, size: int,
+                   background) -> np.ndarray:
+    """[K, S, S, 3] float renders of the frames from ``anchor``, all framed alike (no jumps)."""
+    stacked = fit_in_view(torch.as_tensor(np.concatenate(positions), dtype=torch.float32))
+    views = turntable_views(anchor, 1)
+    cameras = look_at_cameras(views.azimuth, views.elevation)
+    faces_t = torch.as_tensor(faces, dtype=torch.int64)
+    images = []
+    with torch.no_grad():
+        for vertices, color in zip(stacked.split([len(p) for p in positions]), colors):
+            images.append(render(vertices, faces_t, cameras, size, torch.as_tensor(color, dtype=torch.float32),
+                                 background).image[0].numpy())
+    return np.stack(images)
+
+
+def _contact_sheet(images: np.ndarray, times: list[float]) -> np.ndarray:
+    """[H, W, 3] float grid of the frames, each labelled with its t."""
+    from PIL import Image, ImageDraw
+
+    count, size = len(images), images.shape[1]
+    columns = math.ceil(math.sqrt(count))
+    rows = math.ceil(count / columns)
+    sheet = Image.new("RGB", (columns * size, rows * (size + _LABEL_HEIGHT)), (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    for index, (image, t) in enumerate(zip(images, times)):
+        x, y = (index % columns) * size, (index // columns) * (size + _LABEL_HEIGHT)
+        sheet.paste(Image.fromarray(np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)), (x, y))
+        draw.text((x + 3, y + size + 1), f"t = {t:.3g}", fill=(0, 0, 0))
+    return np.asarray(sheet, dtype=np.float32) / 255
+
+
+_MORPH_FILE = re.compile(r"morph(_\d{3,}\.(ply|glb)|\.gif|_sheet\.png|\.json)")
+
+
+def _earlier(out: Path) -> list[Path]:
+    """The files of an earlier morph in ``out``."""
+    if not out.is_dir():
+        return []
+    return sorted(p for p in out.iterdir() if _MORPH_FILE.fullmatch(p.name))
+
+
+def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_size: int = 256) -> MorphResult:
+    """Interpolate two finished runs on one mesh into ``steps + 1`` frames and write them into ``out``.
+
+    Args:
+        run_a: the stylize output folder of t = 0 (its anchor is the view of the renders).
+        run_b: the stylize output folder of t = 1.
+        out: the output directory.
+        steps: N, the number of intervals (frames at t = 0, 1/N, ..., 1); 1 to :data:`MAX_STEPS`.
+        overwrite: replace an earlier morph in ``out``.
+        frame_size: side in pixels of the GIF frames and the sheet's tiles.
+
+    Raises:
+        ConfigError: unfinished or unreadable runs, runs of different meshes, bad ``steps``, an
+            occupied or unwritable ``out``. Nothing is written then.
+    """
+    if not isinstance(steps, int) or isinstance(steps, bool) or not 1 <= steps <= MAX_STEPS:
+        raise ConfigError(f"--steps must be an integer from 1 to {MAX_STEPS}, got {steps!r}")
+    a, b = _read_run(run_a, "RUN_A"), _read_run(run_b, "RUN_B")
+    _check_same_source(a, b)
+    out = Path(out)
+    earlier = _earlier(out)
+    if earlier and not overwrite:
+        raise ConfigError(f"--out {out} already holds a morph ({earlier[0].name}, ...); choose another --out or "
+                          f"replace it with --overwrite")
+    outputs.check_directory(out)
+
+    times = [k / steps for k in range(steps + 1)]
+    positions_a, positions_b = (np.asarray(run.mesh.vertices, np.float64) for run in (a, b))
+    colors_a, colors_b = (np.full((len(run.mesh.vertices), 3), 0.5) if run.mesh.colors is None
+                          else np.asarray(run.mesh.colors, np.float64) for run in (a, b))
+    # the ends are the runs' own arrays, not (1 - t) A + t B, which would turn a -0.0 into 0.0
+    positions = [positions_a] + [(1 - t) * positions_a + t * positions_b for t in times[1:-1]] + [positions_b]
+    colors = [colors_a] + [(1 - t) * colors_a + t * colors_b for t in times[1:-1]] + [colors_b]
+    anchor = tuple(a.settings["views"]["anchor"])
+    background = tuple(a.settings.get("views", {}).get("background", (1.0, 1.0, 1.0)))
+    images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background)
+
+    created = outputs.claim_directory(out)
+    for path in earlier:
+        path.unlink(missing_ok=True)
+    written: list[Path] = []
+    try:
+        for index, (vertices, color) in enumerate(zip(positions, colors)):
+            frame = replace(a.mesh, vertices=vertices.astype(np.float32), colors=None)
+            for suffix in (".ply", ".glb"):
+                save_mesh(frame, out / frame_name(index, suffix), colors=color)
+                written.append(out / frame_name(index, suffix))
+        there_and_back = np.concatenate([images, images[-2:0:-1]])
+        outputs.save_gif(out / "morph.gif", there_and_back, seconds_per_frame=0.12)
+        outputs.save_png(out / "morph_sheet.png", _contact_sheet(images, times))
+        record = {"run_a": str(a.folder.absolute()), "run_b": str(b.folder.absolute()), "steps": steps,
+                  "t": times, "anchor": list(anchor), "frames": [frame_name(k) for k in range(steps + 1)]}
+        outputs.write_json(out / MORPH_RECORD, record)
+        written += [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]
+    except BaseException:
+        for path in written + [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]:
+            path.unlink(missing_ok=True)
+        outputs.release_directory(created)
+        raise
+    _log.info(f"morphed {a.folder} into {b.folder} in {steps + 1} frames")
+    frames = [out / frame_name(k) for k in range(steps + 1)]
+    return MorphResult(out, frames, written)
