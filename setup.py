@@ -21,11 +21,14 @@ setup(
         "onnx",
         "onnxruntime",
         "trimesh",
+        "pycollada",  # trimesh's Collada (.dae, .zae) reader
+        "lxml",  # trimesh's 3MF and 3DXML readers
+        "networkx",  # trimesh's scene graphs (archives, 3MF)
+        "huggingface_hub",  # open_clip's weight cache, resolved offline
         "numpy",
         "scipy",
         "tqdm",
         "matplotlib",
-        "imageio",
         "pillow",
         "safetensors",
     ],
