@@ -28,12 +28,15 @@ STYLIZE = {
 ANCHOR = {"--views": (1, ()), "--elevation-band": (2, ("-1", "0", "1.5")), "--views-per-batch": (1, ()),
           "--smoothing": (1, ("0", "1.5")), "--max-faces": (1, ()), "--top": (1, ("0",))}
 INFO = {"--max-faces": (1, ())}
-VIEW = {"--size": (2, ())}
+VIEW = {"--size": (2, ()), "--frame": (1, ("0",))}
 APPLY = {"--preview-size": (1, ()), "--max-faces": (1, ())}
+MORPH = {"--steps": (1, ()), "--frame-size": (1, ())}
+COMMANDS = (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY),
+            ("morph", MORPH))
 
 
 def _cases():
-    for command, flags in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY)):
+    for command, flags in COMMANDS:
         for flag, (count, accepted) in flags.items():
             for value in BAD_VALUES:
                 if value not in accepted:
@@ -43,7 +46,8 @@ def _cases():
 def test_the_tables_cover_every_numeric_flag():
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices
-    for command, table in (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY)):
+    assert {name for name, _ in COMMANDS} == set(sub)
+    for command, table in COMMANDS:
         numeric = {action.option_strings[-1] for action in sub[command]._actions
                    if action.option_strings and action.type in (int, float) or
                    (action.option_strings and getattr(action.type, "__name__", "") == "_positive_int")}
@@ -60,7 +64,8 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
             "anchor": ["anchor", str(mesh), "a red sphere", "--encoder", "demo"],
             "info": ["info", str(mesh)],
             "view": ["view", str(mesh), "--screenshot", str(tmp_path / "shot.png")],
-            "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")]}[command]
+            "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")],
+            "morph": ["morph", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")]}[command]
     try:
         status = cli.main([*argv, flag, *values])
     except SystemExit as exit_:  # argparse's own type errors
