@@ -16,10 +16,9 @@ The parameters follow the distributions of torchvision's ``v2.RandomPerspective`
 moves inward by up to ``distortion`` x half a side) and ``v2.RandomResizedCrop`` (area fraction
 0.1, aspect ratio log-uniform in [3/4, 4/3]); they are drawn here from a ``torch.Generator``, a
 different set per image, so a seeded generator gives the same augmentations on every device.
-The warps are applied to the whole batch at once (one ``grid_sample`` per warp), with the
-sampling conventions of torchvision's ``perspective`` and of bilinear ``resize`` (the tests use
-those kernels as the oracle). Areas a warp uncovers are filled with white, the renderer's
-background.
+They are applied with torchvision's own kernels (``v2.functional.perspective`` and
+``resized_crop``), a shared draw to the whole batch in one call. Areas a warp uncovers are filled
+with white, the renderer's background.
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
+from torchvision.transforms.v2 import functional as TF
 
 from text2mesh.errors import ConfigError
 
@@ -100,63 +99,27 @@ def crop_boxes(count: int, height: int, width: int, generator: torch.Generator,
     return torch.stack([top, left, h, w], 1).long()
 
 
-def _homographies(endpoints: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """[B, 8] coefficients mapping output pixels to source pixels (torchvision's convention)."""
-    start = _corners(height, width)
-    count = endpoints.shape[0]
-    x, y = endpoints[..., 0], endpoints[..., 1]  # [B, 4]
-    sx, sy = start[:, 0].expand(count, 4), start[:, 1].expand(count, 4)
-    one, zero = torch.ones_like(x), torch.zeros_like(x)
-    rows_x = torch.stack([x, y, one, zero, zero, zero, -sx * x, -sx * y], -1)
-    rows_y = torch.stack([zero, zero, zero, x, y, one, -sy * x, -sy * y], -1)
-    system = torch.stack([rows_x, rows_y], 2).reshape(count, 8, 8)
-    target = torch.stack([sx, sy], 2).reshape(count, 8)
-    return torch.linalg.solve(system, target)
-
-
-def _perspective_grids(coefficients: torch.Tensor, height: int, width: int, dtype, device) -> torch.Tensor:
-    """[B, H, W, 2] normalized sampling grids of the homographies (pixel centres, align_corners=False)."""
-    a, b, c, d, e, f, g, h = coefficients.unbind(1)
-    one = torch.ones_like(a)
-    # rows give (u + 1) * W / 2 * w', (v + 1) * H / 2 * w' and w'; fold the normalization in
-    rows = torch.stack([torch.stack([a, b, c], 1) / (0.5 * width), torch.stack([d, e, f], 1) / (0.5 * height),
-                        torch.stack([g, h, one], 1)], 1)
-    rows[:, :2] -= rows[:, 2:]
-    ys, xs = torch.meshgrid(torch.arange(height, dtype=dtype, device=device) + 0.5,
-                            torch.arange(width, dtype=dtype, device=device) + 0.5, indexing="ij")
-    pixels = torch.stack([xs, ys, torch.ones_like(xs)], -1).view(1, height * width, 3)
-    projected = pixels @ rows.to(dtype=dtype, device=device).transpose(1, 2)  # [B, H*W, 3]
-    return (projected[..., :2] / projected[..., 2:]).view(-1, height, width, 2)
-
-
 def _warp(images: torch.Tensor, endpoints: torch.Tensor) -> torch.Tensor:
-    """Warp each image by its corners' ``endpoints`` [B, 4, 2] (or [1, 4, 2] shared by the batch)."""
-    count, _, height, width = images.shape
-    grids = _perspective_grids(_homographies(endpoints, height, width), height, width, images.dtype, images.device)
-    # zero padding of the image shifted by the fill value blends uncovered areas to the fill
-    warped = F.grid_sample(images - _FILL, grids.expand(count, -1, -1, -1), mode="bilinear", padding_mode="zeros",
-                           align_corners=False)
-    return warped + _FILL
+    """Warp every image of the batch by the corners' ``endpoints`` [4, 2] (torchvision's kernel)."""
+    height, width = images.shape[-2:]
+    start = _corners(height, width).long().tolist()
+    # torchvision's fill weights the image by its coverage twice at the border; warping (image -
+    # fill) with zero fill, then adding the fill, blends a border pixel once and leaves the
+    # uncovered area exactly white
+    return TF.perspective(images - _FILL, start, endpoints.long().tolist()) + _FILL
 
 
 def _perspective(images: torch.Tensor, generator: torch.Generator, distortion: float) -> torch.Tensor:
+    """A different warp per image."""
     count, _, height, width = images.shape
-    return _warp(images, perspective_endpoints(count, height, width, distortion, generator))
+    endpoints = perspective_endpoints(count, height, width, distortion, generator)
+    return torch.stack([_warp(image, corners) for image, corners in zip(images, endpoints)])
 
 
-def _resized_crops(images: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-    """Bilinear resize (align_corners=False, no antialias: crops only grow) of each box to [H, W]."""
-    count, _, height, width = images.shape
-    dtype, device = images.dtype, images.device
-    top, left, h, w = (boxes[:, i].to(dtype=dtype, device=device).view(-1, 1) for i in range(4))
-    out_x = torch.arange(width, dtype=dtype, device=device).view(1, -1)
-    out_y = torch.arange(height, dtype=dtype, device=device).view(1, -1)
-    # source pixel of each output pixel, clamped to the box as resize clamps to the image
-    src_x = torch.minimum(((out_x + 0.5) * (w / width) - 0.5).clamp(min=0), w - 1) + left
-    src_y = torch.minimum(((out_y + 0.5) * (h / height) - 0.5).clamp(min=0), h - 1) + top
-    u = ((src_x + 0.5) / width * 2 - 1).view(count, 1, width).expand(count, height, width)
-    v = ((src_y + 0.5) / height * 2 - 1).view(count, height, 1).expand(count, height, width)
-    return F.grid_sample(images, torch.stack([u, v], -1), mode="bilinear", padding_mode="border", align_corners=False)
+def _resized_crop(images: torch.Tensor, box) -> torch.Tensor:
+    """The (top, left, height, width) ``box`` of every image, resized back to the images' size
+    (bilinear, no antialias: a crop only grows)."""
+    return TF.resized_crop(images, *(int(v) for v in box), list(images.shape[-2:]), antialias=False)
 
 
 def _shared_crop_box(height: int, width: int, area_fraction: float, generator: torch.Generator) -> list[int]:
@@ -214,15 +177,15 @@ def augment_views(images: torch.Tensor, generator: torch.Generator, crop_scale: 
     _check(images, generator)
     if not (math.isfinite(crop_scale) and 0 < crop_scale <= 1):
         raise ConfigError(f"the crop must keep a fraction of the area in (0, 1], got {crop_scale!r}")
-    count, _, height, width = images.shape
+    height, width = images.shape[-2:]
     box = _shared_crop_box(height, width, crop_scale, generator)
     if box != [0, 0, height, width]:
-        images = _resized_crops(images, torch.tensor([box] * count))
+        images = _resized_crop(images, box)
     warped = bool(_uniform((), generator) < probability)
     corners = _corners(height, width)
     if warped:
         corners = perspective_endpoints(1, height, width, distortion, generator)[0]
-        images = _warp(images, corners[None])
+        images = _warp(images, corners)
     return images, AugmentDraw(tuple(box), warped, corners)
 
 
@@ -257,5 +220,6 @@ def local_augment(
     """
     _check(images, generator)
     if crop:
-        images = _resized_crops(images, crop_boxes(images.shape[0], *images.shape[-2:], generator))
+        boxes = crop_boxes(images.shape[0], *images.shape[-2:], generator)
+        images = torch.stack([_resized_crop(image, box) for image, box in zip(images, boxes)])
     return _perspective(images, generator, distortion)
