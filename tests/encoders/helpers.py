@@ -1,53 +1,12 @@
-"""Fixtures for the encoder tests: a tiny registered open_clip config, checkpoint writers, no network."""
+"""Helpers of the encoder tests: the oracle's preprocessing and checkpoint writers in every format."""
 
 from __future__ import annotations
 
-import json
-import socket
-
-import pytest
 import torch
 
-TINY_MODEL = "t2m-test-tiny-vit"
-TINY_CONFIG = {
-    "embed_dim": 32,
-    "vision_cfg": {"image_size": 64, "layers": 2, "width": 64, "patch_size": 16, "head_width": 32},
-    "text_cfg": {"context_length": 16, "vocab_size": 49408, "width": 64, "heads": 2, "layers": 2},
-}
 OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)
 OPENAI_STD = (0.26862954, 0.26130258, 0.27577711)
 CHECKPOINT_FORMATS = ("open_clip", "training", "safetensors", "openai_torchscript", "openai_state_dict")
-
-
-@pytest.fixture(scope="session")
-def tiny_model_name(tmp_path_factory) -> str:
-    """Register a two-layer ViT/text config with open_clip under TINY_MODEL."""
-    import open_clip
-
-    path = tmp_path_factory.mktemp("open_clip_configs") / f"{TINY_MODEL}.json"
-    path.write_text(json.dumps(TINY_CONFIG))
-    open_clip.add_model_config(path)
-    return TINY_MODEL
-
-
-@pytest.fixture(scope="session")
-def tiny_encoder(tiny_model_name):
-    from text2mesh.encoders import load_encoder
-
-    torch.manual_seed(0)
-    return load_encoder(tiny_model_name, pretrained=None)
-
-
-@pytest.fixture(autouse=True)
-def _no_network_and_private_cache(monkeypatch, tmp_path):
-    """Tests never touch the network, and ONNX exports go to a per-test cache."""
-
-    def refuse(*args, **kwargs):
-        raise OSError("network access is disabled in tests")
-
-    monkeypatch.setattr(socket, "create_connection", refuse)
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setenv("TEXT2MESH_CACHE", str(tmp_path / "cache"))
 
 
 def normalized(images: torch.Tensor, mean=OPENAI_MEAN, std=OPENAI_STD) -> torch.Tensor:

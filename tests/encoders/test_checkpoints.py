@@ -8,7 +8,7 @@ import open_clip
 import pytest
 import torch
 
-from tests.encoders.conftest import CHECKPOINT_FORMATS, checkpoint_suffix, normalized, save_checkpoint
+from tests.encoders.helpers import CHECKPOINT_FORMATS, checkpoint_suffix, normalized, save_checkpoint
 from text2mesh.encoders import load_encoder
 from text2mesh.encoders.checkpoints import read_checkpoint
 from text2mesh.errors import EncoderError

@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from tests.common import DEVICES
-from tests.encoders.conftest import normalized
+from tests.encoders.helpers import normalized
 from text2mesh.encoders import Encoder, load_encoder
+from text2mesh.encoders import clip as clip_module
 from text2mesh.errors import EncoderError
 
 
@@ -145,14 +146,13 @@ def test_demo_cannot_take_clip_weights(tmp_path):
 
 def test_demo_name_wraps_the_demo_model(tiny_model_name, monkeypatch):
     """load_encoder("demo") takes the model, input size, normalization and context from load_demo_model."""
-    import text2mesh.encoders.demo as demo
 
     torch.manual_seed(9)
     model = open_clip.create_model(tiny_model_name, pretrained=None).eval().requires_grad_(False)
     info = {"name": "demo", "image_size": 64, "mean": (0.5, 0.4, 0.3), "std": (0.2, 0.25, 0.3),
             "context_length": 16, "sha256": "ab" * 32}
     devices = []
-    monkeypatch.setattr(demo, "load_demo_model", lambda device="cpu", **kw: devices.append(device) or (model, info))
+    monkeypatch.setattr(clip_module, "load_demo_model", lambda device="cpu", **kw: devices.append(device) or (model, info))
     encoder = load_encoder("demo", device="cpu")
     assert devices == ["cpu"]
     assert (encoder.name, encoder.image_size, encoder.context_length, encoder.source) == ("demo", 64, 16, "demo")

@@ -94,7 +94,7 @@ def test_flipped_byte_is_a_checksum_error(copied):
     path.write_bytes(bytes(blob))
     with pytest.raises(EncoderError, match=r"corrupted \(sha256") as error:
         load_demo_model(directory=copied)
-    assert "\n" not in str(error.value) and "demo.train" in str(error.value)
+    assert "\n" not in str(error.value) and "demo_encoder.train" in str(error.value)
 
 
 def test_truncated_file_is_an_error(copied):

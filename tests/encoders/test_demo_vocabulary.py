@@ -6,9 +6,9 @@ import warnings
 import numpy as np
 import pytest
 
-from text2mesh.encoders.demo.data import caption, sample_style
 from text2mesh.encoders.demo.vocabulary import CONTENT_WORDS, FUNCTION_WORDS, check_demo_prompt
 from text2mesh.errors import EncoderError
+from tools.demo_encoder.data import caption, sample_style
 
 
 def test_the_vocabulary_is_exactly_the_training_captions_words():

@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from tests.common import DEVICES
 from text2mesh.encoders import OnnxScorer, export_onnx, load_encoder, onnx_scorer_for
 from text2mesh.encoders import onnx_export as onnx_export_module
+from text2mesh.encoders import onnx_scorer as onnx_scorer_module
 from text2mesh.errors import EncoderError
 
 PROMPTS = ["a vase made of wicker", "a red sphere", "a bumpy stone statue of a horse", "gold", ""]
@@ -113,7 +114,7 @@ def test_cache_exports_once_per_weights(tiny_model_name, tmp_path, monkeypatch):
     def no_export(*args, **kwargs):
         raise AssertionError("exported again")
 
-    monkeypatch.setattr(onnx_export_module, "export_onnx", no_export)
+    monkeypatch.setattr(onnx_scorer_module, "export_onnx", no_export)
     torch.manual_seed(13)
     again = onnx_scorer_for(load_encoder(tiny_model_name, None), tmp_path)  # same weights, new object
     assert again.directory == first.directory
@@ -131,7 +132,7 @@ def test_default_cache_follows_text2mesh_cache(tiny_encoder, exported, tmp_path,
     monkeypatch.setenv("TEXT2MESH_CACHE", str(tmp_path / "elsewhere"))
     expected = tmp_path / "elsewhere" / "onnx" / tiny_encoder.identity
     shutil.copytree(exported, expected)  # as a previous run would have left it
-    monkeypatch.setattr(onnx_export_module, "export_onnx", lambda *a, **k: pytest.fail("exported again"))
+    monkeypatch.setattr(onnx_scorer_module, "export_onnx", lambda *a, **k: pytest.fail("exported again"))
     assert onnx_scorer_for(tiny_encoder).directory == expected
     monkeypatch.delenv("TEXT2MESH_CACHE")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))

@@ -8,8 +8,7 @@ import open_clip
 import pytest
 import torch
 
-from text2mesh.encoders.preprocess import (check_images, check_prompts, fit_images, normalize_images,
-                                           tokenize_prompts)
+from text2mesh.encoders.preprocess import check_images, check_prompts, fit_images, normalize_images, tokenize_prompts
 from text2mesh.errors import EncoderError
 
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 
 from tests.common import procedural
-from text2mesh.encoders.demo import data as demo_data
-from text2mesh.io import fit_unit_sphere, mesh_from_arrays
+from text2mesh.io import fit_unit_sphere, mesh_from_arrays, vertex_normals
+from tools.demo_encoder import data as demo_data
 
 GRAY = 0.5
 BLUE = (0.10, 0.24, 0.88)
@@ -43,10 +43,10 @@ def striped_on_one_side(side: np.ndarray, subdivisions: int = 4):
 
 def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 1):
     """A smooth sphere whose half facing ``side`` carries the demo world's bumps (its own notion of
-    "bumpy": :func:`text2mesh.encoders.demo.data.vertex_fields` of a bumpy style), the rest smooth;
+    "bumpy": :func:`tools.demo_encoder.data.vertex_fields` of a bumpy style), the rest smooth;
     in the stylize frame."""
     vertices, faces = procedural.icosphere(subdivisions)
-    normals = demo_data.vertex_normals(vertices, faces)
+    normals = vertex_normals(vertices, faces)
     bumpy = demo_data.Style("sphere", "plain", (), True, seed)
     displacement = demo_data.vertex_fields(bumpy, vertices, normals).displacement
     unit = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)

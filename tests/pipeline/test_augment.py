@@ -3,8 +3,15 @@ import torch
 
 from tests.common import DEVICES
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.augment import (CROP_AREA, PERSPECTIVE_PROBABILITY, augment_views, crop_boxes, global_augment,
-                                       local_augment, perspective_endpoints)
+from text2mesh.pipeline.augment import (
+    CROP_AREA,
+    PERSPECTIVE_PROBABILITY,
+    augment_views,
+    crop_boxes,
+    global_augment,
+    local_augment,
+    perspective_endpoints,
+)
 
 AUGMENTS = [global_augment, local_augment]
 

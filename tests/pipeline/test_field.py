@@ -7,8 +7,15 @@ import torch
 from tests.common import DEVICES, procedural
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import FieldConfig
-from text2mesh.pipeline.field import (FourierFeatures, StyleField, VertexStyle, build_field, displace,
-                                     progressive_weights, renormalize)
+from text2mesh.pipeline.field import (
+    FourierFeatures,
+    StyleField,
+    VertexStyle,
+    build_field,
+    displace,
+    progressive_weights,
+    renormalize,
+)
 
 
 def _positions(count=200, seed=0):

@@ -7,9 +7,8 @@ import pytest
 from PIL import Image
 
 import cli
-from tests.common import procedural
+from tests.common import make_tiny_encoder, procedural
 from tests.pipeline.test_stylize_run import run_config
-from tests.pipeline.test_stylize_step import tiny_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline import viewer
@@ -22,7 +21,7 @@ from text2mesh.pipeline.stylize import stylize
 def runs(tmp_path_factory):
     """Two finished runs on one mesh (different prompts and seeds), and one on another mesh."""
     root = tmp_path_factory.mktemp("morph")
-    encoder = tiny_encoder()
+    encoder = make_tiny_encoder()
     vertices, faces = procedural.icosphere(2)
     mesh_file, other_file, moved_file = root / "sphere.ply", root / "other.ply", root / "moved.ply"
     save_mesh(mesh_from_arrays(vertices * 2, faces), mesh_file)

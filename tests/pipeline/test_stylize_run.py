@@ -10,21 +10,29 @@ import pytest
 import torch
 from PIL import Image
 
-from tests.common import procedural
-from tests.pipeline.test_stylize_step import SIZE, tiny_encoder
+from tests.common import make_tiny_encoder, procedural
+from tests.pipeline.test_stylize_step import SIZE
 from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
 from text2mesh.io import fit_unit_sphere, load_mesh, mesh_from_arrays, save_mesh
-from text2mesh.pipeline.config import (EncoderConfig, FieldConfig, OptimConfig, OutputConfig, StylizeConfig,
-                                       ViewConfig, config_from_dict)
+from text2mesh.pipeline.apply import apply_style
+from text2mesh.pipeline.config import (
+    EncoderConfig,
+    FieldConfig,
+    OptimConfig,
+    OutputConfig,
+    StylizeConfig,
+    ViewConfig,
+    config_from_dict,
+)
 from text2mesh.pipeline.field import renormalize
 from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
-from text2mesh.pipeline.stylize import apply_style, stylize
+from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.stylize_step import DEFAULT_IMAGE_ANCHOR
 
 
 @pytest.fixture(scope="module")
 def encoder():
-    return tiny_encoder()
+    return make_tiny_encoder()
 
 
 @pytest.fixture(scope="module")
@@ -78,13 +86,16 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     assert np.abs(stylized.vertices - original.vertices).max() > 0
     saved = load_checkpoint(out)
     assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
-    style = apply_style(out / "field.pt", load_mesh(mesh_file))
-    np.testing.assert_allclose(style.colors.numpy(), stylized.colors[:, :3], atol=1 / 255 + 1e-6)
-    # the re-applied displacement, re-normalized as the run does, rebuilds the saved geometry
-    style = apply_style(out / "field.pt", sphere)
-    moved = torch.as_tensor(sphere.vertices + style.displacement.numpy()[:, None] * sphere.normals)
-    rebuilt = sphere.normalization.to_original(renormalize(moved).numpy())
-    np.testing.assert_allclose(rebuilt, stylized.vertices, atol=1e-4)
+    # the style re-applied to the source, in whichever frame it is given, is the exported mesh
+    for given in (load_mesh(mesh_file), sphere, load_mesh(mesh_file, normalize=False)):
+        styled = apply_style(out / "field.pt", given)
+        np.testing.assert_allclose(styled.mesh.colors, stylized.colors[:, :3], atol=1 / 255 + 1e-6)
+        rebuilt = styled.mesh.normalization.to_original(styled.mesh.vertices)
+        np.testing.assert_allclose(rebuilt, stylized.vertices, atol=1e-4)
+        # the displacement along the normals, re-normalized as the run does, rebuilds it too
+        moved = torch.as_tensor(sphere.vertices + styled.displacement[:, None] * sphere.normals)
+        np.testing.assert_allclose(sphere.normalization.to_original(renormalize(moved).numpy()), stylized.vertices,
+                                   atol=1e-4)
     with Image.open(out / "turntable.gif") as gif:
         assert gif.n_frames == 3
     with Image.open(out / "render.png") as png:
@@ -188,7 +199,7 @@ def test_resume_errors(tmp_path, mesh_file, encoder):
     with pytest.raises(ConfigError, match="drop the PROMPT"):
         stylize(StylizeConfig(resume=str(done), prompt="a blue sphere"), encoder=encoder)
     with pytest.raises(ConfigError, match="other encoder weights"):  # (a run with iterations left to do)
-        stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(iterations=2)), encoder=tiny_encoder(seed=1))
+        stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(iterations=2)), encoder=make_tiny_encoder(seed=1))
     with pytest.raises(ConfigError, match=r"--lr 0.01 would change its 0.005; drop --lr"):
         stylize(StylizeConfig(resume=str(done), optimizer=OptimConfig(lr=0.01)), encoder=encoder)
     with pytest.raises(ConfigError, match=r"--views 3 would change its 2"):

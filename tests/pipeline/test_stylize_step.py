@@ -3,44 +3,34 @@
 import dataclasses
 
 import numpy as np
-import open_clip
 import pytest
 import torch
-from open_clip.model import CLIPTextCfg, CLIPVisionCfg
 
-from tests.common import DEVICES, procedural
-from text2mesh.encoders import Encoder
+from tests.common import DEVICES, make_tiny_encoder, procedural
 from text2mesh.errors import ConfigError
 from text2mesh.io import fit_unit_sphere, mesh_from_arrays
-from text2mesh.pipeline import rasterizer, shading
+from text2mesh.pipeline import rasterizer, shading, stylize_step
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.field import build_field
 from text2mesh.pipeline.losses import draw_matched_similarity, view_averaged_similarity
-from text2mesh.pipeline.stylize_step import (Scene, StepResult, Stopwatch, embed_terms, iteration_step,
-                                             resolve_device, stylized_geometry)
+from text2mesh.pipeline.stylize_step import (
+    Scene,
+    StepResult,
+    Stopwatch,
+    embed_terms,
+    iteration_step,
+    resolve_device,
+    stylized_geometry,
+)
 from text2mesh.pipeline.targets import TargetMesh
 
 SIZE = 32
 
 
-def tiny_encoder(device="cpu", seed=0) -> Encoder:
-    """A real open_clip CLIP, small enough for unit tests (random weights, seeded)."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        model = open_clip.CLIP(
-            embed_dim=16,
-            vision_cfg=CLIPVisionCfg(layers=1, width=32, head_width=16, patch_size=8, image_size=SIZE),
-            text_cfg=CLIPTextCfg(context_length=16, vocab_size=49408, width=32, heads=2, layers=1),
-        )
-    return Encoder(model.to(device), name="tiny", image_size=SIZE, mean=(0.48145466, 0.4578275, 0.40821073),
-                   std=(0.26862954, 0.26130258, 0.27577711), tokenizer=open_clip.SimpleTokenizer(context_length=16),
-                   context_length=16, source="random initialization", config={"test": "tiny"})
-
-
 def tiny_scene(device="cpu", encoder=None, prompt="a red sphere") -> Scene:
     mesh = fit_unit_sphere(mesh_from_arrays(*procedural.icosphere(2)))
-    encoder = encoder or tiny_encoder(device)
+    encoder = encoder or make_tiny_encoder(device)
     return Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, device=device),
@@ -104,7 +94,7 @@ def test_two_renders_and_one_encoder_call_per_iteration(monkeypatch):
         calls["encode"].append(images.shape[0])
         return real_encode(images)
 
-    monkeypatch.setattr(shading, "render", render)
+    monkeypatch.setattr(stylize_step, "render", render)
     monkeypatch.setattr(scene.encoder, "encode_image", encode)
     model = build_field(config.network, scene.vertices, seed=0)
     step = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
@@ -162,12 +152,12 @@ def test_term_layout_and_ablations():
     gen = lambda: torch.Generator().manual_seed(1)  # noqa: E731
     model = build_field(FieldConfig(width=32, n_frequencies=16), scene.vertices, seed=0)
     terms = embed_terms(model, scene, small_config(augmentation=AugmentConfig(n_augs=2)), gen())
-    assert terms.full.shape == (2, 3, 16) and terms.local.shape == terms.displ.shape == (4, 3, 16)
+    assert terms.full.shape == (2, 3, 32) and terms.local.shape == terms.displ.shape == (4, 3, 32)
     assert not torch.allclose(terms.full[0], terms.local[0])
 
     # --no-augment: each plain render is shown once; no local term repeats the coloured render
     plain = embed_terms(model, scene, small_config(augmentation=AugmentConfig(augment=False, n_augs=4)), gen())
-    assert plain.full.shape == plain.displ.shape == (1, 3, 16) and plain.local is None
+    assert plain.full.shape == plain.displ.shape == (1, 3, 32) and plain.local is None
     sims = iteration_step(model, scene, small_config(augmentation=AugmentConfig(augment=False)), gen()).similarities
     expected = -(view_averaged_similarity(plain.full, scene.targets).sum()
                  + view_averaged_similarity(plain.displ, scene.targets).sum())
@@ -175,14 +165,14 @@ def test_term_layout_and_ablations():
 
     no_crop = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=False)), gen())
     cropped = embed_terms(model, scene, small_config(augmentation=AugmentConfig(crop=True)), gen())
-    assert no_crop.full.shape == (1, 3, 16) and no_crop.local.shape == (4, 3, 16)
+    assert no_crop.full.shape == (1, 3, 32) and no_crop.local.shape == (4, 3, 32)
     assert torch.equal(no_crop.full, cropped.full)  # the global term is drawn first, the same
     assert not torch.allclose(no_crop.local, cropped.local, atol=1e-4)  # the flag reaches the local term
 
     no_displ = embed_terms(model, scene, small_config(augmentation=AugmentConfig(displ_loss=False)), gen())
     assert no_displ.displ is None and no_displ.displ_views is None
     no_local = embed_terms(model, scene, small_config(augmentation=AugmentConfig(local_augs=0, displ_augs=1)), gen())
-    assert no_local.local is None and no_local.displ.shape == (1, 3, 16)
+    assert no_local.local is None and no_local.displ.shape == (1, 3, 32)
 
     color_only = FieldConfig(width=32, n_frequencies=16, color_only=True)
     model_c = build_field(color_only, scene.vertices, seed=0)
@@ -301,7 +291,7 @@ def test_mesh_target_embedding_is_the_mean_of_its_renders_from_the_iterations_vi
 
     assert set(terms.mesh_targets) == {"full", "displ"}  # no local term without augmentations
     for term, views, gray in (("full", terms.views, False), ("displ", terms.displ_views, True)):
-        assert terms.mesh_targets[term].shape == (1, 2, 16)
+        assert terms.mesh_targets[term].shape == (1, 2, scene.encoder.embed_dim)
         for index, target in enumerate((red, gray_other)):
             torch.testing.assert_close(terms.mesh_targets[term][0, index], expected(target, views, gray),
                                        atol=1e-5, rtol=1e-5)

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from tests.pipeline.viewer_fixtures import (
-    foreground, gray_fraction, gray_pixels, load_rgb, make_output_folder, red_columns, red_fraction)
+    foreground,
+    gray_fraction,
+    gray_pixels,
+    load_rgb,
+    make_output_folder,
+    red_columns,
+    red_fraction,
+)
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
 from text2mesh.pipeline import viewer
 

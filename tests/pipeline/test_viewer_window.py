@@ -14,7 +14,14 @@ import numpy as np
 import pytest
 
 from tests.pipeline.viewer_fixtures import (
-    foreground, gray_fraction, gray_pixels, load_rgb, make_output_folder, red_columns, red_fraction)
+    foreground,
+    gray_fraction,
+    gray_pixels,
+    load_rgb,
+    make_output_folder,
+    red_columns,
+    red_fraction,
+)
 from text2mesh.pipeline import viewer
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -21,15 +21,15 @@ _HOMES = {
     "load_encoder": "text2mesh.encoders.clip",
     "encode_image_file": "text2mesh.encoders.images",
     "export_onnx": "text2mesh.encoders.onnx_export",
-    "onnx_scorer_for": "text2mesh.encoders.onnx_export",
+    "onnx_scorer_for": "text2mesh.encoders.onnx_scorer",
     "OnnxScorer": "text2mesh.encoders.onnx_scorer",
 }
 
 if TYPE_CHECKING:
     from text2mesh.encoders.clip import Encoder, load_encoder
     from text2mesh.encoders.images import encode_image_file
-    from text2mesh.encoders.onnx_export import export_onnx, onnx_scorer_for
-    from text2mesh.encoders.onnx_scorer import OnnxScorer
+    from text2mesh.encoders.onnx_export import export_onnx
+    from text2mesh.encoders.onnx_scorer import OnnxScorer, onnx_scorer_for
 
 
 def __getattr__(name: str):

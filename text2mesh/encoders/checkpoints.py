@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from safetensors.torch import load_file
 
 from text2mesh.errors import EncoderError
 
@@ -94,8 +95,6 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
         raise EncoderError(f"CLIP weights file {path} does not exist; check the --clip-weights path")
     try:
         if path.suffix == ".safetensors":
-            from safetensors.torch import load_file
-
             return Checkpoint(_unwrap(load_file(str(path), device="cpu"), path), "safetensors", path)
         if _is_torchscript_archive(path):
             module = torch.jit.load(str(path), map_location="cpu")

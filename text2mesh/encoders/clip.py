@@ -12,8 +12,10 @@ from typing import Sequence
 import torch
 
 from text2mesh.encoders._logs import quiet_package_logs
-from text2mesh.encoders.preprocess import (check_images, check_prompts, fit_images, normalize_images,
-                                           tokenize_prompts)
+from text2mesh.encoders.checkpoints import load_into, read_checkpoint
+from text2mesh.encoders.demo import load_demo_model
+from text2mesh.encoders.preprocess import check_images, check_prompts, fit_images, normalize_images, tokenize_prompts
+from text2mesh.encoders.weights import resolve_weights, weight_source
 from text2mesh.errors import EncoderError
 
 __all__ = ["Encoder", "load_encoder", "DEMO_NAME"]
@@ -161,11 +163,6 @@ def _device(device) -> torch.device:
 def _load_demo(weights, device: torch.device) -> Encoder:
     if weights is not None:
         raise EncoderError("--clip-weights cannot be used with the demo encoder; drop one of the two")
-    try:
-        from text2mesh.encoders.demo import load_demo_model
-    except ImportError as error:
-        raise EncoderError(f"the built-in demo encoder is missing from this installation ({error}); "
-                           f"reinstall text2mesh") from None
     import open_clip
 
     model, info = load_demo_model(device=str(device))
@@ -208,9 +205,6 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
         return _load_demo(weights, device)
     import open_clip
     from open_clip.pretrained import get_pretrained_cfg, list_pretrained_tags_by_model
-
-    from text2mesh.encoders.checkpoints import load_into, read_checkpoint
-    from text2mesh.encoders.weights import resolve_weights, weight_source
 
     if open_clip.get_model_config(name) is None:
         raise EncoderError(f"unknown CLIP model {name!r}; use one of open_clip's models "

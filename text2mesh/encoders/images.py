@@ -7,6 +7,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
+from PIL import Image, UnidentifiedImageError
 
 from text2mesh.errors import EncoderError
 
@@ -39,8 +40,6 @@ def read_image_file(path: str | os.PathLike, image_size: int,
     Raises:
         EncoderError: the file is missing or not a readable image, or ``background`` is invalid.
     """
-    from PIL import Image, UnidentifiedImageError
-
     background = _check_background(background)
     if not isinstance(image_size, int) or image_size < 1:
         raise EncoderError(f"image_size must be a positive integer, got {image_size!r}")

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import tempfile
 import warnings
 from pathlib import Path
@@ -24,7 +23,7 @@ from text2mesh.encoders.preprocess import normalize_images
 from text2mesh.errors import EncoderError
 
 __all__ = ["MANIFEST", "IMAGE_FILE", "TEXT_FILE", "FORMAT_VERSION", "export_onnx", "default_cache_dir",
-           "onnx_scorer_for"]
+           "is_complete_export"]
 
 MANIFEST = "encoder.json"
 IMAGE_FILE = "image.onnx"
@@ -138,46 +137,10 @@ def default_cache_dir() -> Path:
     return (Path(root).expanduser() if root else Path.home() / ".cache" / "text2mesh") / "onnx"
 
 
-def _is_complete(directory: Path, identity: str) -> bool:
+def is_complete_export(directory: Path, identity: str) -> bool:
     try:
         manifest = json.loads((directory / MANIFEST).read_text())
     except (OSError, ValueError):
         return False
     return (manifest.get("identity") == identity and manifest.get("format_version") == FORMAT_VERSION
             and (directory / IMAGE_FILE).is_file() and (directory / TEXT_FILE).is_file())
-
-
-def onnx_scorer_for(encoder, cache_dir: str | os.PathLike | None = None, *, quantized: bool = False,
-                    providers: list[str] | None = None):
-    """An :class:`~text2mesh.encoders.OnnxScorer` for ``encoder``, exporting once per weights.
-
-    Args:
-        encoder: the encoder to export (its ``identity``, a hash of the weights, is the cache key).
-        cache_dir: cache root; None means :func:`default_cache_dir`. The export lives in
-            ``<cache_dir>/<identity>/``; a complete one there is reused without exporting.
-        quantized: score images with the int8 dynamic-quantized image tower (made once, cached).
-        providers: onnxruntime execution providers; None picks CUDA when available, else CPU.
-
-    Returns:
-        An OnnxScorer over the cached export.
-    """
-    from text2mesh.encoders.onnx_scorer import OnnxScorer
-
-    root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    identity = encoder.identity
-    final = root / identity
-    if not _is_complete(final, identity):
-        root.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=root, prefix=f".{identity}-"))
-        try:
-            export_onnx(encoder, staging)
-            if final.exists():
-                shutil.rmtree(final)  # an incomplete or stale export
-            try:
-                os.replace(staging, final)
-            except OSError:
-                if not _is_complete(final, identity):  # not another process finishing first
-                    raise
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
-    return OnnxScorer(final, providers=providers, quantized=quantized)

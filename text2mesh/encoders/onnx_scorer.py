@@ -4,23 +4,35 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import tempfile
+import warnings
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import onnxruntime
+import torch
 
-from text2mesh.encoders.onnx_export import IMAGE_FILE, MANIFEST, TEXT_FILE
+from text2mesh.encoders._logs import quiet_package_logs
+from text2mesh.encoders.onnx_export import (
+    IMAGE_FILE,
+    MANIFEST,
+    TEXT_FILE,
+    default_cache_dir,
+    export_onnx,
+    is_complete_export,
+)
+from text2mesh.encoders.preprocess import check_images, check_prompts, fit_images, tokenize_prompts
 from text2mesh.errors import EncoderError
 
-__all__ = ["OnnxScorer", "default_providers", "QUANTIZED_IMAGE_FILE"]
+__all__ = ["OnnxScorer", "default_providers", "onnx_scorer_for", "QUANTIZED_IMAGE_FILE"]
 
 QUANTIZED_IMAGE_FILE = "image.int8.onnx"
 
 
 def default_providers() -> list[str]:
     """CUDA (then CPU as fallback) when onnxruntime offers it, else CPU."""
-    import onnxruntime
-
     available = onnxruntime.get_available_providers()
     if "CUDAExecutionProvider" in available:
         return ["CUDAExecutionProvider", "CPUExecutionProvider"]
@@ -28,12 +40,8 @@ def default_providers() -> list[str]:
 
 
 def _quantize(source: Path, target: Path) -> None:
-    import warnings
-
-    import onnxruntime
+    # onnxruntime.quantization takes about 4 s to import; only --quantized needs it
     from onnxruntime.quantization import QuantType, quantize_dynamic
-
-    from text2mesh.encoders._logs import quiet_package_logs
 
     partial = target.with_name(f".{target.name}.{os.getpid()}.partial")
     try:
@@ -72,8 +80,6 @@ class OnnxScorer:
 
     def __init__(self, directory: str | os.PathLike, providers: Sequence[str] | None = None,
                  quantized: bool = False, batch_size: int = 32):
-        import onnxruntime
-
         self.directory = Path(directory).expanduser()
         try:
             manifest = json.loads((self.directory / MANIFEST).read_text())
@@ -114,9 +120,6 @@ class OnnxScorer:
                 f"providers={self.providers})")
 
     def _pixels(self, images) -> np.ndarray:
-        import torch
-
-        from text2mesh.encoders.preprocess import check_images, fit_images
 
         tensor = torch.from_numpy(np.asarray(images)) if isinstance(images, np.ndarray) else images
         check_images(tensor)
@@ -142,7 +145,6 @@ class OnnxScorer:
     def _tokenize(self, prompts: list[str]):
         import open_clip
 
-        from text2mesh.encoders.preprocess import tokenize_prompts
 
         if self._tokenizer is None:
             spec = self._manifest.get("tokenizer", {})
@@ -161,7 +163,6 @@ class OnnxScorer:
         Returns:
             [N, D] float32 embeddings, not L2-normalized.
         """
-        from text2mesh.encoders.preprocess import check_prompts
 
         prompts = check_prompts(prompts)
         missing = list(dict.fromkeys(p for p in prompts if p not in self._text_cache))
@@ -183,3 +184,37 @@ class OnnxScorer:
         text = _l2_normalize(self.text_embeddings(texts))
         image = _l2_normalize(self.image_embeddings(images))
         return (image @ text.T).astype(np.float32)
+
+
+def onnx_scorer_for(encoder, cache_dir: str | os.PathLike | None = None, *, quantized: bool = False,
+                    providers: list[str] | None = None):
+    """An :class:`~text2mesh.encoders.OnnxScorer` for ``encoder``, exporting once per weights.
+
+    Args:
+        encoder: the encoder to export (its ``identity``, a hash of the weights, is the cache key).
+        cache_dir: cache root; None means :func:`default_cache_dir`. The export lives in
+            ``<cache_dir>/<identity>/``; a complete one there is reused without exporting.
+        quantized: score images with the int8 dynamic-quantized image tower (made once, cached).
+        providers: onnxruntime execution providers; None picks CUDA when available, else CPU.
+
+    Returns:
+        An OnnxScorer over the cached export.
+    """
+    root = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    identity = encoder.identity
+    final = root / identity
+    if not is_complete_export(final, identity):
+        root.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=root, prefix=f".{identity}-"))
+        try:
+            export_onnx(encoder, staging)
+            if final.exists():
+                shutil.rmtree(final)  # an incomplete or stale export
+            try:
+                os.replace(staging, final)
+            except OSError:
+                if not is_complete_export(final, identity):  # not another process finishing first
+                    raise
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+    return OnnxScorer(final, providers=providers, quantized=quantized)

@@ -15,7 +15,7 @@ from text2mesh.errors import MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks
 from text2mesh.io.repair import unique_edges
 
-__all__ = ["subdivide_barycentric", "subdivide_to_edge_length"]
+__all__ = ["subdivide_barycentric", "subdivide_midpoint", "subdivide_to_edge_length"]
 
 
 def _check_mesh(mesh) -> None:
@@ -62,6 +62,38 @@ def subdivide_barycentric(mesh: Mesh, iterations: int = 1) -> Mesh:
         faces = np.concatenate([np.stack([a, b, center], 1), np.stack([b, c, center], 1), np.stack([c, a, center], 1)])
     return _rebuilt(mesh, vertices, faces, colors,
                     f"barycentric subdivision x{iterations}: {len(mesh.faces)} -> {len(faces)} faces")
+
+
+def subdivide_midpoint(mesh: Mesh, iterations: int = 1) -> Mesh:
+    """Split every triangle into four at its edges' midpoints (shared by the two faces of an edge).
+
+    The shape does not change (no smoothing); every edge is halved, so the triangles keep their
+    proportions, unlike :func:`subdivide_barycentric`.
+
+    Args:
+        mesh: the mesh; V vertices, E edges, F faces.
+        iterations: how many times to split; each multiplies the face count by 4.
+
+    Returns:
+        A mesh with V + E (first iteration) vertices and 4F faces; the first V vertices are the
+        original ones, then one per edge in the order of the sorted edge list; colours (if any)
+        are averaged into the midpoints.
+    """
+    _check_mesh(mesh)
+    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
+        raise MeshError(f"iterations must be a positive integer, got {iterations!r}")
+    vertices, faces = mesh.vertices.astype(np.float64), mesh.faces
+    colors = None if mesh.colors is None else mesh.colors.astype(np.float64)
+    for _ in range(iterations):
+        edges, _, face_edge = unique_edges(faces)
+        vertices = np.concatenate([vertices, vertices[edges].mean(1)])
+        if colors is not None:
+            colors = np.concatenate([colors, colors[edges].mean(1)])
+        ab, bc, ca = (len(vertices) - len(edges) + face_edge).T
+        a, b, c = faces.T
+        faces = np.concatenate([np.stack(corners, 1) for corners in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
+    return _rebuilt(mesh, vertices, faces, colors,
+                    f"midpoint subdivision x{iterations}: {len(mesh.faces)} -> {len(faces)} faces")
 
 
 def _split_long_edges(vertices, faces, colors, max_length):

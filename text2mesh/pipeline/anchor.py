@@ -21,8 +21,12 @@ import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+import torch
 
+from text2mesh.encoders import onnx_scorer_for
 from text2mesh.errors import ConfigError, MeshError
+from text2mesh.pipeline.cameras import look_at_cameras
+from text2mesh.pipeline.open3d_renderer import raycast_render
 
 if TYPE_CHECKING:
     from text2mesh.encoders import Encoder, OnnxScorer
@@ -169,8 +173,6 @@ def candidate_cameras(azimuth: np.ndarray, elevation: np.ndarray) -> Cameras:
     Returns:
         Cameras for a batch of N views (CPU).
     """
-    from text2mesh.pipeline.cameras import look_at_cameras
-
     return look_at_cameras(np.radians(azimuth).tolist(), np.radians(elevation).tolist())
 
 
@@ -192,7 +194,7 @@ def search_anchor(
     mesh: Mesh,
     prompt: str,
     encoder: Encoder,
-    config: AnchorConfig,
+    config: AnchorConfig | None = None,
     *,
     colors: np.ndarray | None = None,
     scorer: OnnxScorer | None = None,
@@ -204,7 +206,8 @@ def search_anchor(
         prompt: the text prompt, non-empty.
         encoder: the encoder whose ONNX export scores the renders; renders are made at its
             ``image_size``.
-        config: candidate count, elevation band, smoothing, batch size, quantized scoring.
+        config: candidate count, elevation band, smoothing, batch size, quantized scoring (None:
+            the defaults of :class:`AnchorConfig`).
         colors: optional [V, 3] vertex colours in [0, 1] (float) or uint8; None renders plain gray.
         scorer: an already open scorer of ``encoder``'s export (saves reopening it when searching
             repeatedly); None opens ``onnx_scorer_for(encoder)``, exporting on first use.
@@ -216,13 +219,9 @@ def search_anchor(
         ConfigError: an empty prompt.
         MeshError: the mesh has no faces, colours of the wrong shape, or no candidate view sees it.
     """
-    import torch
-
-    from text2mesh.encoders import onnx_scorer_for
-    from text2mesh.pipeline.open3d_renderer import raycast_render
-
     if not isinstance(prompt, str) or not prompt.strip():
         raise ConfigError("the prompt is empty: give a text describing the wanted style")
+    config = AnchorConfig() if config is None else config
     vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0:

@@ -15,9 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from PIL import Image, ImageDraw
 
 from text2mesh.errors import ConfigError
+from text2mesh.io import save_mesh
 from text2mesh.io.files import atomic_write, write_probe_error
+from text2mesh.pipeline.anchor import candidate_cameras
+from text2mesh.pipeline.open3d_renderer import raycast_render
 
 if TYPE_CHECKING:
     from text2mesh.io import Mesh
@@ -64,8 +68,6 @@ def write_png(image: np.ndarray, path) -> Path:
 
     Nothing is left behind when the write fails.
     """
-    from PIL import Image
-
     path = Path(path)
     pixels = np.asarray(image)
     if pixels.dtype != np.uint8:
@@ -80,8 +82,6 @@ def _directions(azimuth_deg: np.ndarray, elevation_deg: np.ndarray) -> np.ndarra
 
     Taken from the cameras' eye positions, so they follow the cameras' angle convention exactly.
     """
-    from text2mesh.pipeline.anchor import candidate_cameras
-
     eyes = candidate_cameras(azimuth_deg, elevation_deg).eye.detach().cpu().double().numpy()
     return eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
 
@@ -116,8 +116,6 @@ def score_map_colors(mesh: Mesh, result: AnchorResult, colormap: str = "viridis"
 
 def write_score_map(mesh: Mesh, result: AnchorResult, path) -> Path:
     """Write the mesh coloured by :func:`score_map_colors` (PLY/OBJ/GLB by extension, atomically)."""
-    from text2mesh.io import save_mesh
-
     path = Path(path)
     save_mesh(mesh, path, score_map_colors(mesh, result))
     return path
@@ -137,11 +135,6 @@ def contact_sheet(
     Returns:
         A ``PIL.Image.Image`` in RGB.
     """
-    from PIL import Image, ImageDraw
-
-    from text2mesh.pipeline.anchor import candidate_cameras
-    from text2mesh.pipeline.open3d_renderer import raycast_render
-
     if tile_size < 96:  # the labels need the room
         raise ConfigError(f"contact sheet tiles must be at least 96 pixels, got {tile_size}")
     views = result.candidates

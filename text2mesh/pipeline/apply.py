@@ -20,18 +20,42 @@ import numpy as np
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.io.mesh import Normalization
+from text2mesh.io import load_mesh
+from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.pipeline import outputs
+from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import config_from_dict
 from text2mesh.pipeline.field import build_field
+from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.views import turntable_views
 
-__all__ = ["ApplyResult", "apply_run", "FRAME_TOLERANCE"]
+__all__ = ["StyledMesh", "ApplyResult", "apply_style", "apply_run", "FRAME_TOLERANCE"]
 
 _log = logging.getLogger(__name__)
 
 FRAME_TOLERANCE = 0.15
 """A target whose own bounding sphere (in the source's frame) is off-centre or off-size by more
 than this is probably another object: the style is still applied, with a warning."""
+
+
+@dataclasses.dataclass
+class StyledMesh:
+    """A run's style evaluated on a mesh (:func:`apply_style`).
+
+    Attributes:
+        mesh: the styled mesh: its vertices [V, 3] float32 displaced, in the run's normalized frame,
+            its ``normalization`` the run's source's (``save_mesh`` writes it in the source file's
+            frame), its ``colors`` [V, 3] float32 in [0, 1] the field's.
+        displacement: [V] float32 displacement along each vertex normal, in units of the run's
+            stylize frame (zero for ``--color-only`` runs).
+        anchor: (azimuth, elevation) in degrees of the run's anchor view.
+        background: the run's background colour.
+    """
+
+    mesh: Mesh
+    displacement: np.ndarray
+    anchor: tuple[float, float]
+    background: tuple[float, float, float]
 
 
 @dataclasses.dataclass
@@ -56,6 +80,57 @@ def _source_normalization(settings: dict, run) -> Normalization:
     return Normalization(center=np.asarray(mesh["center"], dtype=np.float64), scale=float(mesh["scale"]))
 
 
+def apply_style(run, mesh: Mesh) -> StyledMesh:
+    """Evaluate the style field of a finished run on ``mesh``, in the run's frame.
+
+    Args:
+        run: a stylize output folder or its ``field.pt``.
+        mesh: a loaded mesh of the same object (``load_mesh``; any normalization), e.g. the run's
+            source mesh, a remesh or a subdivided copy of it.
+
+    Returns:
+        :class:`StyledMesh`; on the run's own source mesh its vertices and colours are the run's
+        exported mesh (as ``save_mesh`` writes them).
+
+    Raises:
+        ConfigError: an unreadable run, a per-vertex style (``--no-field``), non-finite results.
+
+    Warns:
+        UserWarning: ``mesh`` sits off the run's frame (it is probably another object).
+    """
+    saved = outputs.load_checkpoint(run)
+    settings = config_from_dict(saved.config)
+    if not settings.network.field:
+        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which cannot be applied to another mesh")
+    source = _source_normalization(saved.config, run)
+    positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
+    offset = float(np.linalg.norm(positions.mean(axis=0)))
+    radius = float(np.linalg.norm(positions - positions.mean(axis=0), axis=1).max())
+    if offset > FRAME_TOLERANCE or abs(radius - 1) > FRAME_TOLERANCE:
+        warnings.warn(f"the mesh sits off the frame of {run} (centre {offset:.2f} away, radius {radius:.2f} instead "
+                      f"of 1): it is probably not the object the run stylized", UserWarning, stacklevel=2)
+    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
+    model.load_state_dict(saved.model)
+    vertices = torch.from_numpy(positions)
+    with torch.no_grad():
+        style = model(vertices, saved.iteration)
+        moved, displacement = vertices, torch.zeros(len(vertices))
+        if not settings.network.color_only:
+            fit = saved.config.get("resolved", {}).get("export_fit")
+            if fit is None:
+                raise ConfigError(f"{run} does not record how its result was re-fitted (an earlier version made "
+                                  f"it); stylize it again to apply it")
+            displacement = style.displacement
+            moved = vertices + displacement[:, None] * torch.as_tensor(mesh.normals)
+            moved = (moved - torch.tensor(fit["center"])) / fit["scale"]
+    if not math.isfinite(float(style.colors.sum() + moved.sum())):
+        raise ConfigError(f"{run}: the saved style produced non-finite values on this mesh")
+    styled = dataclasses.replace(mesh, vertices=moved.numpy().astype(np.float32), normalization=source,
+                                 colors=style.colors.numpy().astype(np.float32))
+    return StyledMesh(styled, displacement.numpy().astype(np.float32), tuple(saved.anchor),
+                      tuple(settings.views.background))
+
+
 def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, preview_size: int = 512) -> ApplyResult:
     """Evaluate the style field of ``run`` on the mesh ``mesh_path`` and write the result into ``out``.
 
@@ -71,57 +146,27 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
         Text2MeshError: an unreadable run or mesh, a per-vertex style (``--no-field``) on another
             mesh, an unwritable or occupied ``out``. Nothing is written then.
     """
-    from text2mesh.io import load_mesh
-    from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
-    from text2mesh.pipeline.shading import render
-    from text2mesh.pipeline.views import turntable_views
-
-    saved = outputs.load_checkpoint(run)
-    settings = config_from_dict(saved.config)
-    if not settings.network.field:
-        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which cannot be applied to another mesh")
-    source = _source_normalization(saved.config, run)
+    outputs.load_checkpoint(run)  # an unreadable run fails before the mesh is read
     target = load_mesh(mesh_path, max_faces=max_faces)
     earlier = outputs.earlier_outputs(out)
     if earlier and not overwrite:
         raise ConfigError(f"--out {out} already holds results ({earlier[0].name}, ...); choose another --out or "
                           f"replace them with --overwrite")
     outputs.check_directory(out)
-
-    positions = source.to_normalized(target.normalization.to_original(target.vertices)).astype(np.float32)
-    offset = float(np.linalg.norm(positions.mean(axis=0)))
-    radius = float(np.linalg.norm(positions - positions.mean(axis=0), axis=1).max())
-    if offset > FRAME_TOLERANCE or abs(radius - 1) > FRAME_TOLERANCE:
-        warnings.warn(f"{mesh_path} sits off the run's frame (centre {offset:.2f} away, radius {radius:.2f} instead "
-                      f"of 1): it is probably not the object {run} was stylized on", UserWarning, stacklevel=2)
-    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
-    model.load_state_dict(saved.model)
-    vertices = torch.from_numpy(positions)
+    styled = apply_style(run, target)
+    views = turntable_views(styled.anchor, 1)
     with torch.no_grad():
-        style = model(vertices, saved.iteration)
-        moved = vertices
-        fit = saved.config.get("resolved", {}).get("export_fit")
-        if not settings.network.color_only:
-            if fit is None:
-                raise ConfigError(f"{run} does not record how its result was re-fitted (an earlier version made "
-                                  f"it); stylize it again to apply it")
-            moved = vertices + style.displacement[:, None] * torch.as_tensor(target.normals)
-            moved = (moved - torch.tensor(fit["center"])) / fit["scale"]
-        colors = style.colors
-        if not math.isfinite(float(colors.sum() + moved.sum())):
-            raise ConfigError(f"{run}: the saved style produced non-finite values on {mesh_path}")
-        anchor = tuple(saved.anchor)
-        views = turntable_views(anchor, 1)
-        preview = render(fit_in_view(moved), torch.as_tensor(target.faces), look_at_cameras(views.azimuth, views.elevation),
-                         preview_size, colors, settings.views.background).image[0]
+        preview = render(fit_in_view(torch.from_numpy(styled.mesh.vertices)), torch.as_tensor(target.faces),
+                         look_at_cameras(views.azimuth, views.elevation), preview_size,
+                         torch.from_numpy(styled.mesh.colors), styled.background).image[0]
 
     created = outputs.claim_directory(out)
     try:
-        framed = dataclasses.replace(target, normalization=source)
-        files = outputs.save_meshes(framed, moved.numpy(), colors.numpy(), out)
+        files = outputs.save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, out)
         outputs.save_png(Path(out) / outputs.FILE_NAMES["render"], preview)
         record = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
-                  "vertices": int(len(target.vertices)), "faces": int(len(target.faces)), "anchor": list(anchor)}
+                  "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
+                  "anchor": list(styled.anchor)}
         outputs.write_json(Path(out) / "apply.json", record)
     except BaseException:
         for name in (*outputs.FILE_NAMES.values(), "apply.json"):

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image, ImageDraw
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import Mesh, load_mesh, save_mesh
@@ -124,8 +125,6 @@ def _render_frames(positions: list[np.ndarray], colors: list[np.ndarray], faces:
 
 def _contact_sheet(images: np.ndarray, times: list[float]) -> np.ndarray:
     """[H, W, 3] float grid of the frames, each labelled with its t."""
-    from PIL import Image, ImageDraw
-
     count, size = len(images), images.shape[1]
     columns = math.ceil(math.sqrt(count))
     rows = math.ceil(count / columns)

@@ -25,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image
 
 from text2mesh.errors import ConfigError
+from text2mesh.io import save_mesh
 from text2mesh.io.files import atomic_write, write_probe_error
 
 __all__ = [
@@ -248,8 +250,6 @@ def save_meshes(mesh, vertices: np.ndarray, colors: np.ndarray, directory: str |
     Returns:
         The written paths.
     """
-    from text2mesh.io import save_mesh
-
     stylized = dataclasses.replace(mesh, vertices=np.asarray(vertices, dtype=np.float32))
     paths = [Path(directory) / FILE_NAMES[key] for key in ("ply", "obj", "glb")]
     for path in paths:
@@ -264,16 +264,12 @@ def _uint8(image) -> np.ndarray:
 
 def save_png(path: str | os.PathLike, image) -> None:
     """Write an [H, W, 3] float image in [0, 1] as PNG, atomically."""
-    from PIL import Image
-
     with atomic_write(path) as stream:
         Image.fromarray(_uint8(image)).save(stream, format="PNG")
 
 
 def save_gif(path: str | os.PathLike, frames, seconds_per_frame: float = 0.1) -> None:
     """Write [N, H, W, 3] float frames in [0, 1] as a looping GIF, atomically."""
-    from PIL import Image
-
     images = [Image.fromarray(frame) for frame in _uint8(frames)]
     with atomic_write(path) as stream:
         images[0].save(stream, format="GIF", save_all=True, append_images=images[1:],

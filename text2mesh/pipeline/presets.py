@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
+from text2mesh.pipeline.config import StylizeConfig
 
 __all__ = ["Preset", "PRESETS", "apply_preset", "describe_presets"]
 
@@ -108,8 +109,6 @@ def apply_preset(config, given: set[str]):
 
 def describe_presets() -> str:
     """One block per preset: its prompt and the settings that differ from the defaults."""
-    from text2mesh.pipeline.config import StylizeConfig
-
     defaults = leaf_values(StylizeConfig())
     blocks = []
     for name, preset in PRESETS.items():

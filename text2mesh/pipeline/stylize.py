@@ -25,19 +25,27 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from text2mesh.configs import leaf_values
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
+from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
-from text2mesh.pipeline.field import FieldOutput, build_field, displace, frame_fit
+from text2mesh.pipeline.field import build_field, displace, frame_fit
 from text2mesh.pipeline.final_score import FinalScore, final_score
 from text2mesh.pipeline.presets import PRESETS, apply_preset
-from text2mesh.pipeline.stylize_step import (Scene, in_frame, iteration_step, prepare_scene, resolve_device,
-                                             stylized_geometry)
+from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.stylize_step import (
+    Scene,
+    iteration_step,
+    prepare_scene,
+    resolve_device,
+    stylized_geometry,
+)
 from text2mesh.pipeline.views import turntable_views
 
-__all__ = ["StylizeConfig", "StylizeResult", "stylize", "apply_style"]
+__all__ = ["StylizeConfig", "StylizeResult", "stylize"]
 
 _log = logging.getLogger(__name__)
 
@@ -181,9 +189,6 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
 def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
                     step: int) -> tuple[list[Path], FinalScore]:
     """render.png and turntable.gif of the result, and its clean final score."""
-    from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
-    from text2mesh.pipeline.shading import render
-
     with torch.no_grad():
         out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         framed = fit_in_view(displaced)
@@ -390,8 +395,6 @@ class _PlainProgress:
 
 @contextmanager
 def _progress(config: StylizeConfig, start: int, total: int):
-    from tqdm import tqdm
-
     if config.output.progress and not sys.stderr.isatty():
         bar = _PlainProgress(total, start, every=max(1, total // 20))
     else:
@@ -401,34 +404,3 @@ def _progress(config: StylizeConfig, start: int, total: int):
         yield bar
     finally:
         bar.close()
-
-
-def apply_style(checkpoint_path, mesh) -> FieldOutput:
-    """Re-apply a saved style field to a mesh (the same or another one).
-
-    Args:
-        checkpoint_path: a ``field.pt`` or the run directory holding it.
-        mesh: a normalized :class:`~text2mesh.io.Mesh`.
-
-    Returns:
-        FieldOutput with colors [V, 3] and displacement [V] (in the units of ``mesh.vertices``)
-        for ``mesh``'s vertices, as the field gave them at the run's last iteration; add
-        ``displacement[:, None] * mesh.normals`` to the vertices for the stylized shape (the
-        run itself re-normalizes that shape into its frame, a similarity).
-
-    Raises:
-        ConfigError: unreadable checkpoint, or a per-vertex style (``--no-field``) on another mesh.
-    """
-    saved = outputs.load_checkpoint(checkpoint_path)
-    settings = config_from_dict(saved.config)
-    # the vertices only size the model here: the saved state holds the standardization and the ramp
-    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
-    model.load_state_dict(saved.model)
-    framed = in_frame(mesh, settings.frame)  # the frame the style was learnt in
-    with torch.no_grad():
-        result = model(torch.as_tensor(np.asarray(framed.vertices), dtype=torch.float32), saved.iteration)
-    if not math.isfinite(float(result.colors.sum())):
-        raise ConfigError(f"{checkpoint_path}: the saved style produced non-finite values")
-    # displacements in the units of ``mesh.vertices``
-    result.displacement = result.displacement * (framed.normalization.scale / mesh.normalization.scale)
-    return result

@@ -20,11 +20,18 @@ from dataclasses import dataclass, field
 
 import torch
 
+from text2mesh.encoders import load_encoder
+from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
+from text2mesh.io import load_mesh, subdivide_barycentric, subdivide_to_edge_length
+from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
+from text2mesh.pipeline.anchor import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.augment import augment_views
+from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import StylizeConfig, view_spread
 from text2mesh.pipeline.field import FieldOutput, displace, in_frame, renormalize
 from text2mesh.pipeline.losses import Similarities, stylize_loss
+from text2mesh.pipeline.shading import render
 from text2mesh.pipeline.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 from text2mesh.pipeline.views import Views, sample_views
 
@@ -111,8 +118,6 @@ def resolve_device(name: str) -> torch.device:
 
 def _refined(mesh, config: StylizeConfig):
     """``mesh`` subdivided as ``--subdivide`` and ``--max-edge-length`` ask, within ``--max-faces``."""
-    from text2mesh.io import subdivide_barycentric, subdivide_to_edge_length
-
     if config.subdivide:
         faces = len(mesh.faces) * 3 ** config.subdivide
         if faces > config.max_faces:
@@ -135,17 +140,10 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
-    from text2mesh.encoders import load_encoder
-    from text2mesh.io import load_mesh
-
     mesh = _refined(in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame), config)
     if mesh.report.texture_coordinates_dropped:
-        from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
-
         warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":
-        from text2mesh.encoders.demo.vocabulary import check_demo_prompt
-
         for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
             if text is not None:
                 check_demo_prompt(text, flag, config.clip.allow_unknown_words)
@@ -179,8 +177,6 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
 
 
 def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:
-    from text2mesh.pipeline.anchor import AnchorConfig, flat_warning, search_anchor
-
     config = AnchorConfig()
     _log.info(f"searching the anchor view: {config.n_views} views rendered and scored against the prompt")
     result = search_anchor(mesh, prompt, encoder, config)
@@ -232,9 +228,6 @@ class TermEmbeddings:
 def _render_views(vertices: torch.Tensor, faces: torch.Tensor, views: Views, config: StylizeConfig, size: int,
                   colors: torch.Tensor | None) -> torch.Tensor:
     """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray)."""
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.shading import render
-
     cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=vertices.device)
     image = render(vertices, faces, cameras, size, colors, config.views.background).image
     return image.permute(0, 3, 1, 2)

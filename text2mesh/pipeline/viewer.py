@@ -18,9 +18,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
+from text2mesh.io import load_mesh
+from text2mesh.pipeline.anchor import candidate_cameras
+from text2mesh.pipeline.anchor_report import check_output_path, write_png
+from text2mesh.pipeline.cameras import fit_in_view
 from text2mesh.pipeline.morph import MORPH_RECORD, morph_frames
+from text2mesh.pipeline.open3d_renderer import raycast_render
 
 __all__ = [
     "ViewTarget",
@@ -177,8 +183,6 @@ class _Scene:
 def _read_o3d_mesh(path: Path):
     """The file through the project's reader (same formats, repairs and errors), in its own frame."""
     import open3d as o3d
-
-    from text2mesh.io import load_mesh
 
     mesh = load_mesh(path, normalize=False)
     shown = o3d.geometry.TriangleMesh(
@@ -341,8 +345,6 @@ def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
         options: colour mode, original mesh on/off, window size.
         path: the .png file to write.
     """
-    from text2mesh.pipeline.anchor_report import check_output_path, write_png
-
     path = check_output_path(path, (".png",), "--screenshot")
     window = ViewerWindow(target, options)
     try:
@@ -367,13 +369,6 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         azimuth: camera azimuth in degrees.
         elevation: camera elevation in degrees.
     """
-    import torch
-
-    from text2mesh.pipeline.anchor import candidate_cameras
-    from text2mesh.pipeline.anchor_report import check_output_path, write_png
-    from text2mesh.pipeline.cameras import fit_in_view
-    from text2mesh.pipeline.open3d_renderer import raycast_render
-
     path = check_output_path(path, (".png",), "--screenshot")
     scene = _load_scene(target)
     _paint(scene, options.gray)

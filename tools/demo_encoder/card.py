@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from text2mesh.encoders.demo.data import COLOURS, OBJECTS, PATTERNS
+from text2mesh.encoders.demo.vocabulary import COLOURS, OBJECTS, PATTERNS
 
 __all__ = ["write_model_card"]
 
@@ -78,8 +78,8 @@ and its label barely shows.
 
 ## Retraining
 
-    python -m text2mesh.encoders.demo.train            # writes the files next to this card
-    python -m text2mesh.encoders.demo.train --output DIR --seed {training[seed]} --steps {training[steps]} \\
+    python -m tools.demo_encoder.train            # writes the files next to this card
+    python -m tools.demo_encoder.train --output DIR --seed {training[seed]} --steps {training[steps]} \\
         --stop-after {training[stopped_after]} --pattern-head {training[pattern_head]} \\
         --threads {training[threads]} --precision {training[precision]}
 

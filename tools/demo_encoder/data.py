@@ -15,7 +15,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from text2mesh.io import procedural
+from text2mesh.encoders.demo.vocabulary import COLOURS, MULTICOLOURED, OBJECTS, PATTERNS
+from text2mesh.io import mesh_from_arrays, procedural, subdivide_midpoint
 
 __all__ = [
     "COLOURS",
@@ -28,28 +29,7 @@ __all__ = [
     "training_mesh",
     "VertexFields",
     "vertex_fields",
-    "vertex_normals",
 ]
-
-COLOURS: dict[str, tuple[float, float, float]] = {
-    "red": (0.85, 0.08, 0.08),
-    "orange": (0.97, 0.50, 0.05),
-    "yellow": (0.96, 0.88, 0.10),
-    "green": (0.12, 0.62, 0.18),
-    "blue": (0.10, 0.24, 0.88),
-    "purple": (0.50, 0.14, 0.72),
-    "pink": (0.98, 0.55, 0.76),
-    "brown": (0.45, 0.27, 0.11),
-    "black": (0.05, 0.05, 0.05),
-    "white": (0.96, 0.96, 0.96),
-    "gray": (0.50, 0.50, 0.50),
-}
-"""Colour words and their prototype albedo (linear RGB in [0, 1])."""
-
-PATTERNS = ("plain", "striped", "checkered", "spotted")
-MULTICOLOURED = "multicoloured"
-"""A style of random many-coloured noise: what a field that chases no colour word looks like."""
-OBJECTS = ("sphere", "cube", "torus", "vase")
 
 _PATTERN_NOUNS = {"striped": "stripes", "checkered": "checks", "spotted": "spots"}
 _SYNONYMS = {"gray": ("gray", "grey")}
@@ -181,19 +161,6 @@ def caption(style: Style, rng: np.random.Generator) -> str:
     return f"an {text}" if text[0] in "aeiou" else f"a {text}"
 
 
-def _subdivide(vertices: np.ndarray, faces: np.ndarray, times: int) -> tuple[np.ndarray, np.ndarray]:
-    """Split every triangle into four ``times`` times (shared edge midpoints)."""
-    for _ in range(times):
-        edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
-        mids = len(vertices) + inverse.reshape(3, -1).T
-        vertices = np.concatenate([vertices, (vertices[unique[:, 0]] + vertices[unique[:, 1]]) / 2])
-        a, b, c = faces.T
-        ab, bc, ca = mids.T
-        faces = np.concatenate([np.stack(x, -1) for x in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
-    return vertices.astype(np.float32), faces.astype(np.int64)
-
-
 @lru_cache(maxsize=None)
 def training_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
     """A training shape, dense enough (~10k vertices) for stripes and spots in vertex colours.
@@ -207,7 +174,8 @@ def training_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
     if name == "sphere":
         vertices, faces = procedural.icosphere(subdivisions=5)
     elif name == "cube":
-        vertices, faces = _subdivide(*procedural.cube(), times=5)
+        cube = subdivide_midpoint(mesh_from_arrays(*procedural.cube(), normalize=False), 5)
+        vertices, faces = cube.vertices, cube.faces
     elif name == "torus":
         vertices, faces = procedural.torus(rings=128, segments=64)
     elif name == "vase":
@@ -217,18 +185,6 @@ def training_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
     vertices.setflags(write=False)
     faces.setflags(write=False)
     return vertices, faces
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals ``[V, 3]`` float32 (zero-area neighbourhoods get +y)."""
-    v = vertices.astype(np.float64)
-    face_normals = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    normals = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(normals, faces[:, k], face_normals)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(length > 1e-12, normals / np.maximum(length, 1e-12), [0.0, 1.0, 0.0])
-    return normals.astype(np.float32)
 
 
 def _fourier_noise(points: np.ndarray, rng: np.random.Generator, sigma: float, channels: int, n: int = 24) -> np.ndarray:

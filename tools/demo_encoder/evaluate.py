@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from text2mesh.encoders.demo.data import COLOURS, OBJECTS, PATTERNS, Style
-from text2mesh.encoders.demo.dataset import render_styles
+from text2mesh.encoders.demo.vocabulary import COLOURS, OBJECTS, PATTERNS
+from tools.demo_encoder.data import Style
+from tools.demo_encoder.dataset import render_styles
 
 __all__ = ["Accuracy", "ZeroShotSet", "make_zero_shot_set", "zero_shot_accuracy"]
 

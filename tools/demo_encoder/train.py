@@ -1,4 +1,4 @@
-"""Train the demo encoder from scratch: ``python -m text2mesh.encoders.demo.train``.
+"""Train the demo encoder from scratch: ``python -m tools.demo_encoder.train``.
 
 Renders a captioned data set with the project's rasterizer (cached on disk), trains a tiny
 open_clip CLIP contrastively on it with the stylize loop's augmentations, measures zero-shot
@@ -21,13 +21,13 @@ import torch
 import torch.nn.functional as F
 from torch.nn.attention import SDPBackend, sdpa_kernel
 
-from text2mesh.encoders.demo import data as data_module
-from text2mesh.encoders.demo import dataset as dataset_module
 from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY, WEIGHTS_FILE, build_model
-from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.data import PATTERNS
-from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
-from text2mesh.encoders.demo.evaluate import make_zero_shot_set, zero_shot_accuracy
+from text2mesh.encoders.demo.vocabulary import PATTERNS
+from tools.demo_encoder import data as data_module
+from tools.demo_encoder import dataset as dataset_module
+from tools.demo_encoder.card import write_model_card
+from tools.demo_encoder.dataset import RenderSet, augment_batch, make_render_set
+from tools.demo_encoder.evaluate import make_zero_shot_set, zero_shot_accuracy
 
 __all__ = ["MODEL_CFG", "PREPROCESS", "main"]
 
@@ -57,7 +57,7 @@ HELD_OUT_SEED = 9_000_001
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m text2mesh.encoders.demo.train", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m tools.demo_encoder.train", description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, default=DEMO_DIRECTORY, help="folder for config, weights, model card")
     parser.add_argument("--cache", type=Path, default=Path("/tmp/text2mesh-demo-cache"), help="render cache folder")
     parser.add_argument("--styles", type=int, default=8000, help="styles in the training set")

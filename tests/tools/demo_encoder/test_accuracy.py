@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from text2mesh.encoders.demo import load_demo_model
-from text2mesh.encoders.demo.evaluate import make_zero_shot_set, zero_shot_accuracy
+from tools.demo_encoder.evaluate import make_zero_shot_set, zero_shot_accuracy
 
 # Neither the training data (seed 0), the validation set nor the held-out set of the model card.
 FRESH_SEED = 20_261_212

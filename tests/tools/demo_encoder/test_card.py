@@ -6,7 +6,7 @@ import copy
 import json
 
 from text2mesh.encoders.demo import CONFIG_FILE, DEMO_DIRECTORY
-from text2mesh.encoders.demo.card import write_model_card
+from tools.demo_encoder.card import write_model_card
 
 
 def _shipped_config() -> dict:
@@ -68,11 +68,11 @@ def test_the_cards_retraining_command_gives_the_recorded_recipe():
     """The second command of the shipped card, parsed by the training script, is its config's recipe."""
     import shlex
 
-    from text2mesh.encoders.demo.train import _parser
+    from tools.demo_encoder.train import _parser
 
     text = (DEMO_DIRECTORY / "MODEL_CARD.md").read_text()
     section = text.split("## Retraining", 1)[1].replace("\\\n", " ")
-    commands = [line.split() for line in section.splitlines() if "python -m text2mesh.encoders.demo.train" in line]
+    commands = [line.split() for line in section.splitlines() if "python -m tools.demo_encoder.train" in line]
     assert len(commands) == 2
     words = shlex.split(" ".join(commands[1]))
     args = _parser().parse_args(words[words.index("--output"):])

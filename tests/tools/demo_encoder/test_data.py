@@ -8,10 +8,21 @@ import numpy as np
 import pytest
 import torch
 
-from text2mesh.encoders.demo.data import (COLOURS, MULTICOLOURED, OBJECTS, PATTERNS, Style, caption, sample_style,
-                                          training_mesh, twin_style, vertex_fields, vertex_normals)
-from text2mesh.encoders.demo.data import _separated_points
-from text2mesh.encoders.demo.dataset import RenderSet, augment_batch, make_render_set
+from text2mesh.io import vertex_normals
+from tools.demo_encoder.data import (
+    COLOURS,
+    MULTICOLOURED,
+    OBJECTS,
+    PATTERNS,
+    Style,
+    _separated_points,
+    caption,
+    sample_style,
+    training_mesh,
+    twin_style,
+    vertex_fields,
+)
+from tools.demo_encoder.dataset import RenderSet, augment_batch, make_render_set
 
 
 def test_styles_cover_the_vocabulary():

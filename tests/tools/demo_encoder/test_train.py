@@ -10,11 +10,20 @@ import torch
 import torch.nn.functional as F
 
 from text2mesh.encoders.demo import CONFIG_FILE, WEIGHTS_FILE, build_model, load_demo_model
-from text2mesh.encoders.demo.card import write_model_card
-from text2mesh.encoders.demo.data import MULTICOLOURED, Style
-from text2mesh.encoders.demo.dataset import RenderSet, render_styles
-from text2mesh.encoders.demo.train import (MODEL_CFG, PATTERN_HEAD_FADE, _contrastive_loss, _encode, _pattern_head_loss,
-                                           _pattern_head_weight, _pattern_labels, _TrunkFeatures, main)
+from tools.demo_encoder.card import write_model_card
+from tools.demo_encoder.data import MULTICOLOURED, Style
+from tools.demo_encoder.dataset import RenderSet, render_styles
+from tools.demo_encoder.train import (
+    MODEL_CFG,
+    PATTERN_HEAD_FADE,
+    _contrastive_loss,
+    _encode,
+    _pattern_head_loss,
+    _pattern_head_weight,
+    _pattern_labels,
+    _TrunkFeatures,
+    main,
+)
 
 TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--validation", "2", "--held-out", "2",
         "--eval-every", "1"]

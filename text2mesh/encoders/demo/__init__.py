@@ -2,8 +2,8 @@
 
 It knows a small vocabulary (colours, plain/striped/checkered/spotted patterns, smooth/bumpy
 geometry, a few object words) and exists to make the stylize pipeline runnable and testable
-offline. It is a demo, not CLIP. ``MODEL_CARD.md`` next to this file describes it; ``train.py``
-rebuilds it (``python -m text2mesh.encoders.demo.train``).
+offline. It is a demo, not CLIP. ``MODEL_CARD.md`` next to this file describes it; the training
+tooling of a source checkout rebuilds it (``python -m tools.demo_encoder.train``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ import json
 from pathlib import Path
 
 import torch
+from safetensors import SafetensorError
+from safetensors.torch import load as load_safetensors
 
 from text2mesh.errors import EncoderError
 
@@ -24,7 +26,7 @@ DEMO_DIRECTORY = Path(__file__).resolve().parent
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "weights.safetensors"
 
-_RETRAIN = "reinstall text2mesh or rebuild the files with `python -m text2mesh.encoders.demo.train`"
+_RETRAIN = "reinstall text2mesh or rebuild the files with `python -m tools.demo_encoder.train` in a source checkout"
 
 
 def _read_config(directory: Path) -> dict:
@@ -42,9 +44,6 @@ def _read_config(directory: Path) -> dict:
 
 
 def _verified_weights(directory: Path, expected: dict) -> dict[str, torch.Tensor]:
-    from safetensors import SafetensorError
-    from safetensors.torch import load as load_safetensors
-
     path = directory / expected.get("file", WEIGHTS_FILE)
     try:
         blob = path.read_bytes()

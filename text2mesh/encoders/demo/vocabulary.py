@@ -10,10 +10,30 @@ from __future__ import annotations
 import re
 import warnings
 
-from text2mesh.encoders.demo.data import COLOURS, OBJECTS, PATTERNS
 from text2mesh.errors import EncoderError
 
-__all__ = ["CONTENT_WORDS", "FUNCTION_WORDS", "check_demo_prompt", "describe_vocabulary"]
+__all__ = ["COLOURS", "PATTERNS", "MULTICOLOURED", "OBJECTS", "CONTENT_WORDS", "FUNCTION_WORDS", "check_demo_prompt",
+           "describe_vocabulary"]
+
+COLOURS: dict[str, tuple[float, float, float]] = {
+    "red": (0.85, 0.08, 0.08),
+    "orange": (0.97, 0.50, 0.05),
+    "yellow": (0.96, 0.88, 0.10),
+    "green": (0.12, 0.62, 0.18),
+    "blue": (0.10, 0.24, 0.88),
+    "purple": (0.50, 0.14, 0.72),
+    "pink": (0.98, 0.55, 0.76),
+    "brown": (0.45, 0.27, 0.11),
+    "black": (0.05, 0.05, 0.05),
+    "white": (0.96, 0.96, 0.96),
+    "gray": (0.50, 0.50, 0.50),
+}
+"""Colour words and their prototype albedo (linear RGB in [0, 1])."""
+
+PATTERNS = ("plain", "striped", "checkered", "spotted")
+MULTICOLOURED = "multicoloured"
+"""A style of random many-coloured noise: what a field that chases no colour word looks like."""
+OBJECTS = ("sphere", "cube", "torus", "vase")
 
 _PATTERN_WORDS = (*PATTERNS, "stripes", "checks", "spots")
 _COLOUR_WORDS = (*COLOURS, "grey", "multicoloured", "multicolored", "colourful")

@@ -1,0 +1,42 @@
+"""The public API: its names, and the README's Python example run as written."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import text2mesh
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_public_names_resolve_and_are_documented():
+    assert set(text2mesh.__all__) >= {"load_mesh", "save_mesh", "load_encoder", "StylizeConfig", "stylize",
+                                      "search_anchor", "apply_style"}
+    for name in text2mesh.__all__:
+        value = getattr(text2mesh, name)
+        if name != "__version__":
+            assert value.__doc__ and value.__doc__.strip(), name
+    assert "apply_style" in dir(text2mesh)
+
+
+def test_the_readme_python_example_runs(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Python API", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = code.replace('"outputs/api', f'"{tmp_path}/api')  # the example's output folder, here a temporary one
+    script = tmp_path / "example.py"
+    script.write_text(code)
+    env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "TEXT2MESH_CACHE": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin",
+           "HOME": str(tmp_path)}
+    done = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env=env)
+    assert done.returncode == 0, done.stderr
+    assert "text: a blue and yellow striped vase" in done.stdout
+    written = {p.name for p in (tmp_path / "api").iterdir()}
+    assert {"mesh.ply", "mesh.glb", "field.pt", "config.json", "vase_again.glb"} <= written
+    again = text2mesh.load_mesh(tmp_path / "api" / "vase_again.glb", normalize=False)
+    run = text2mesh.load_mesh(tmp_path / "api" / "mesh.glb", normalize=False)
+    np.testing.assert_allclose(again.vertices, run.vertices, atol=1e-4)  # the style re-applied to the same mesh

@@ -1,0 +1,90 @@
+"""The package's shape: layers io <- encoders <- pipeline <- cli, and no import cycles between files."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "text2mesh"
+LAYERS = {"io": 0, "encoders": 1, "pipeline": 2}
+"""A layer imports only from layers below it (and the package's shared modules: errors, configs)."""
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(path): path for path in PACKAGE.rglob("*.py")}
+
+
+def _imports(path: Path, known: dict[str, Path]) -> set[str]:
+    """The package modules ``path`` imports anywhere in the file (a deferred import is an edge too)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            # "from a.b import c" imports a.b, and a.b.c when c is a module
+            names = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+        found.update(name for name in names if name in known)
+    return found
+
+
+def _graph() -> dict[str, set[str]]:
+    known = _modules()
+    return {name: _imports(path, known) - {name} for name, path in known.items()}
+
+
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    return LAYERS.get(parts[1]) if len(parts) > 1 else None
+
+
+def test_no_layer_imports_from_a_layer_above_it():
+    upward = [(source, target) for source, targets in _graph().items() for target in targets
+              if _layer(source) is not None and _layer(target) is not None and _layer(target) > _layer(source)]
+    assert upward == []
+
+
+def test_no_import_cycles_between_files():
+    graph = _graph()
+    # a package's __init__ re-exporting its modules is not a cycle with them: drop the edges from
+    # a submodule to its own package's __init__, which Python resolves by the time it runs
+    for source in graph:
+        graph[source] = {t for t in graph[source] if not source.startswith(t + ".")}
+    state, cycles = {}, []
+
+    def visit(node, trail):
+        state[node] = "open"
+        for target in sorted(graph[node]):
+            if state.get(target) == "open":
+                cycles.append(trail[trail.index(target):] + [target])
+            elif target not in state:
+                visit(target, trail + [target])
+        state[node] = "done"
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+    assert cycles == []
+
+
+@pytest.mark.parametrize("module", ["text2mesh.encoders", "text2mesh.encoders.clip", "text2mesh.encoders.onnx_scorer",
+                                    "text2mesh.encoders.demo", "text2mesh.io"])
+def test_lower_layers_load_without_the_pipeline(module):
+    code = (f"import sys, {module}; import text2mesh.encoders as e; e.load_encoder; e.onnx_scorer_for; "
+            f"print(sorted(m for m in sys.modules if m.startswith('text2mesh.pipeline')))")
+    shown = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 0, shown.stderr
+    assert shown.stdout.strip() == "[]"
+
+
+def test_the_training_tooling_is_not_part_of_the_runtime_package():
+    assert not (PACKAGE / "encoders" / "demo" / "train.py").exists()
+    assert (ROOT / "tools" / "demo_encoder" / "train.py").is_file()

@@ -1,0 +1,1 @@
+"""Development tooling of a source checkout (not installed with the package)."""
