@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh, subdivide_to_edge_length
 from text2mesh.io.procedural import torus
@@ -43,6 +44,15 @@ def main() -> None:
             save_s = _best(lambda: save_mesh(mesh, path, colors), args.repeats)
             load_s = _best(lambda: load_mesh(path), args.repeats)
             results["formats"][ext] = {"save_s": round(save_s, 4), "load_s": round(load_s, 4),
+                                       "bytes": path.stat().st_size}
+        # Read-only formats, written by trimesh's exporters (Collada is slow to write: a smaller mesh).
+        exported = trimesh.Trimesh(vertices, faces, process=False)
+        small_torus = trimesh.Trimesh(*torus(rings=100, segments=100), process=False)
+        for ext, source in ((".stl", exported), (".3mf", exported), (".off", exported), (".dae", small_torus)):
+            path = Path(directory) / f"mesh{ext}"
+            source.export(path)
+            load_s = _best(lambda: load_mesh(path), args.repeats)
+            results["formats"][ext] = {"load_s": round(load_s, 4), "faces": len(source.faces),
                                        "bytes": path.stat().st_size}
     results["mesh_from_arrays_s"] = round(_best(lambda: mesh_from_arrays(vertices, faces), args.repeats), 4)
     small = mesh_from_arrays(*torus(rings=48, segments=24))

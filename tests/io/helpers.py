@@ -100,3 +100,55 @@ Connections:  {{
 \tC: "OO",2000,0
 }}
 """
+
+
+def three_dxml(vertices, faces, matrix=None) -> bytes:
+    """A minimal 3DXML archive: one tessellated part placed once (``matrix``: 12 numbers, rotation then translation)."""
+    import io
+    import zipfile
+
+    relative = " ".join(map(str, matrix if matrix is not None else [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0]))
+    positions = " ".join(",".join(repr(float(c)) for c in v) for v in np.asarray(vertices, float))
+    normals = " ".join("0,0,1" for _ in vertices)
+    product = f"""<?xml version="1.0" encoding="UTF-8"?>
+<Model_3dxml xmlns="http://www.3ds.com/xsd/3DXML"><ProductStructure root="1">
+<Reference3D id="1" name="Assembly"/>
+<Reference3D id="3" name="Part"/>
+<ReferenceRep id="2" name="PartRep" format="TESSELLATED" associatedFile="urn:3DXML:Part.3DRep"/>
+<InstanceRep id="4"><IsAggregatedBy>3</IsAggregatedBy><IsInstanceOf>2</IsInstanceOf></InstanceRep>
+<Instance3D id="5" name="PartInstance"><IsAggregatedBy>1</IsAggregatedBy><IsInstanceOf>3</IsInstanceOf>
+<RelativeMatrix>{relative}</RelativeMatrix></Instance3D>
+</ProductStructure></Model_3dxml>"""
+    rep = f"""<?xml version="1.0" encoding="UTF-8"?>
+<XMLRepresentation xmlns="http://www.3ds.com/xsd/3DXML"><Root><Rep>
+<Faces><Face triangles="{' '.join(str(int(i)) for i in np.asarray(faces).reshape(-1))}"/></Faces>
+<VertexBuffer><Positions>{positions}</Positions><Normals>{normals}</Normals></VertexBuffer>
+</Rep></Root></XMLRepresentation>"""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("Manifest.xml", "<Manifest><Root>Product.3dxml</Root></Manifest>")
+        archive.writestr("Product.3dxml", product)
+        archive.writestr("Part.3DRep", rep)
+    return buffer.getvalue()
+
+
+def collada_polylist(vertices, polygons) -> bytes:
+    """A Collada file with one ``<polylist>`` of polygons (any corner count), written by hand."""
+    coordinates = " ".join(repr(float(c)) for c in np.asarray(vertices, float).reshape(-1))
+    counts = " ".join(str(len(p)) for p in polygons)
+    indices = " ".join(str(i) for p in polygons for i in p)
+    return f"""<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+<asset><unit meter="1"/><up_axis>Z_UP</up_axis></asset>
+<library_geometries><geometry id="shape"><mesh>
+<source id="shape-positions"><float_array id="shape-positions-array" count="{3 * len(vertices)}">{coordinates}</float_array>
+<technique_common><accessor source="#shape-positions-array" count="{len(vertices)}" stride="3">
+<param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor></technique_common></source>
+<vertices id="shape-vertices"><input semantic="POSITION" source="#shape-positions"/></vertices>
+<polylist count="{len(polygons)}"><input semantic="VERTEX" source="#shape-vertices" offset="0"/>
+<vcount>{counts}</vcount><p>{indices}</p></polylist>
+</mesh></geometry></library_geometries>
+<library_visual_scenes><visual_scene id="scene"><node id="node"><instance_geometry url="#shape"/></node></visual_scene></library_visual_scenes>
+<scene><instance_visual_scene url="#scene"/></scene>
+</COLLADA>
+""".encode()

@@ -10,10 +10,11 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from trimesh.resolvers import FilePathResolver
 
 from text2mesh.errors import MeshError
 from text2mesh.io.colors import colors_as_float
-from text2mesh.io.formats import FORMATS, READABLE, WRITABLE
+from text2mesh.io.formats import COMPRESSIONS, FORMATS, READABLE, WRITABLE, format_of, read_file
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
 
 __all__ = ["atomic_write", "load_mesh", "save_mesh", "write_probe_error"]
@@ -36,15 +37,17 @@ _PARSE_ERRORS = (ValueError, IndexError, KeyError, TypeError, OverflowError, str
                  UnicodeError, MemoryError)
 
 
-def _suffix(file_type: str | None, name: str, source: str) -> str:
-    suffix = (file_type if file_type is not None else Path(name).suffix).lower()
-    if suffix and not suffix.startswith("."):
-        suffix = "." + suffix
-    if suffix not in FORMATS:
+def _suffix(file_type: str | None, name: str, source: str) -> tuple[str, str | None]:
+    """``(format extension, compression extension or None)`` from ``file_type`` or the file name."""
+    if file_type is not None:
+        name = "file" + ("" if file_type.startswith(".") else ".") + file_type
+    suffix, compression = format_of(Path(name).name)
+    if suffix not in FORMATS or (compression and FORMATS[suffix].archive):
         shown = f"'{suffix}'" if suffix else "no extension"
         raise MeshError(f"{source}: unknown mesh format ({shown}); rename the file with one of the extensions "
-                        f"{', '.join(READABLE)} after converting it if needed")
-    return suffix
+                        f"{', '.join(READABLE)} (optionally compressed: {', '.join(COMPRESSIONS)}) after "
+                        "converting it if needed")
+    return suffix, compression
 
 
 def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DEFAULT_MAX_FACES,
@@ -65,7 +68,7 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
     Raises:
         MeshError: one line naming the file and the fix, for any file that cannot be used.
     """
-    directory = None
+    resolver = None  # finds the files a mesh refers to (glTF buffers, archive members)
     if isinstance(path_or_file, (str, os.PathLike)):
         path = Path(path_or_file)
         source = str(path)
@@ -73,16 +76,16 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
             raise MeshError(f"{source} is a directory; pass a mesh file ({', '.join(READABLE)})")
         if not path.exists():
             raise MeshError(f"{source}: no such file; check the path")
-        suffix = _suffix(file_type, path.name, source)
+        suffix, compression = _suffix(file_type, path.name, source)
         try:
             data = path.read_bytes()
         except OSError as error:
             raise MeshError(f"{source}: cannot be read ({error.strerror}); check its permissions") from None
-        directory = path.parent
+        resolver = FilePathResolver(str(path.absolute()))
     elif hasattr(path_or_file, "read"):
         name = str(getattr(path_or_file, "name", "") or "")
         source = name or "<stream>"
-        suffix = _suffix(file_type, name, source)
+        suffix, compression = _suffix(file_type, name, source)
         data = path_or_file.read()
         if isinstance(data, str):
             data = data.encode("utf-8")
@@ -92,7 +95,7 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
         raise MeshError(f"{source} is empty; pass a mesh file with vertices and faces")
     fmt = FORMATS[suffix]
     try:
-        raw = fmt.read(data, source, directory)
+        raw = read_file(data, suffix, compression, source, resolver)
     except MeshError:
         raise
     except _PARSE_ERRORS as error:

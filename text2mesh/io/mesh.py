@@ -51,9 +51,10 @@ class Mesh:
         normals: [V, 3] float32, unit length, area-weighted, never NaN.
         normalization: maps ``vertices`` back to the file's frame (identity when not normalized).
         vertex_map: [V] int64, index of each vertex in the file's vertex list (-1 for vertices
-            made by subdivision). For STL and FBX, which store every corner separately, the
-            list is that of the merged corners; for glTF, the primitives' vertices concatenated
-            in scene order.
+            made by subdivision). For STL, Collada and FBX, whose readers hand every triangle
+            corner over separately, the list is that of the merged corners; for scenes (glTF,
+            3MF, 3DXML, Collada) the placed geometries' vertex lists appended in the file's
+            geometry order, and for archives the members' lists in archive order.
         report: counts of every repair step.
         colors: [V, 3] float32 in [0, 1] from the file, or None when it has none.
     """

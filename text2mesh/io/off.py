@@ -1,18 +1,20 @@
-"""Geomview OFF (ascii): ``[C][N]OFF`` headers, polygon faces, optional vertex colours."""
+"""Geomview OFF (ascii): ``[C][N]OFF`` headers, counts on the header line or the next, polygons.
+
+Read here rather than by trimesh, whose OFF reader drops the colours of ``COFF`` files and fails on
+files that mix polygon sizes.
+"""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 
 from text2mesh.errors import MeshError
-from text2mesh.io.raw import RawMesh, polygons_from_lists
+from text2mesh.io.raw import RawMesh
 
 __all__ = ["read_off"]
 
 
-def read_off(data: bytes, source: str, directory: Path | None = None) -> RawMesh:
+def read_off(data: bytes, source: str, resolver=None) -> RawMesh:
     """Parse ascii OFF bytes (vertex lines ``x y z [nx ny nz] [r g b [a]]``, face lines ``n i1 .. in``)."""
     lines = [line.partition("#")[0].split() for line in data.decode("latin-1").splitlines()]
     lines = [line for line in lines if line]
@@ -30,25 +32,18 @@ def read_off(data: bytes, source: str, directory: Path | None = None) -> RawMesh
     if len(body) < vertex_count + face_count:
         raise MeshError(f"{source}: OFF declares {vertex_count} vertices and {face_count} faces but has only "
                         f"{len(body)} data lines; the file is truncated, re-export it")
-    color_start = 6 if "N" in keyword else 3
     try:
         rows = [[float(t) for t in line] for line in body[:vertex_count]]
-        polygons = []
-        for line in body[vertex_count:vertex_count + face_count]:
-            n = int(line[0])
-            if len(line) < n + 1:
-                raise ValueError(line)
-            polygons.append([int(t) for t in line[1:1 + n]])
+        polygons = [[int(t) for t in line[1:1 + int(line[0])]] for line in body[vertex_count:vertex_count + face_count]]
     except ValueError:
-        raise MeshError(f"{source}: OFF data line is not numeric or too short; re-export the file") from None
-    if any(len(r) < 3 for r in rows):
-        raise MeshError(f"{source}: an OFF vertex line has fewer than 3 coordinates; re-export the file")
+        raise MeshError(f"{source}: OFF data line is not numeric; re-export the file") from None
+    sizes = np.array([len(p) for p in polygons], dtype=np.int64)
+    if any(len(r) < 3 for r in rows) or any(int(line[0]) > len(line) - 1 for line in body[vertex_count:][:face_count]):
+        raise MeshError(f"{source}: an OFF vertex or face line is too short; re-export the file")
     vertices = np.array([r[:3] for r in rows], dtype=np.float64).reshape(-1, 3)
-    colors = None
-    if "C" in keyword and rows and all(len(r) >= color_start + 3 for r in rows):
-        colors = np.array([r[color_start:color_start + 3] for r in rows], dtype=np.float64)
-        if colors.max() > 1.0:
-            colors = colors / 255.0
-        colors = np.clip(colors, 0, 1).astype(np.float32)
-    sizes, corners = polygons_from_lists(polygons)
+    colors, first = None, 6 if "N" in keyword else 3
+    if "C" in keyword and rows and all(len(r) >= first + 3 for r in rows):
+        colors = np.array([r[first:first + 3] for r in rows], dtype=np.float64)
+        colors = np.clip(colors / 255.0 if colors.max() > 1.0 else colors, 0, 1).astype(np.float32)
+    corners = np.array([i for p in polygons for i in p], dtype=np.int64)
     return RawMesh(vertices, sizes, corners, colors)

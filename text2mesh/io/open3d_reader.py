@@ -9,13 +9,11 @@ import os
 import re
 import sys
 import tempfile
-from pathlib import Path
 
 import numpy as np
 
 from text2mesh.errors import MeshError
-from text2mesh.io.raw import RawMesh, polygons_from_rows
-from text2mesh.io.stl import merge_identical_positions
+from text2mesh.io.raw import RawMesh, merge_identical_positions, polygons_from_rows
 
 __all__ = ["open3d_reader"]
 
@@ -29,7 +27,7 @@ def _flush_c_stdout() -> None:
 
 def _read_capturing_log(name: str):
     """Read with Open3D while capturing what its C++ side prints (it reports skipped polygons there)."""
-    import open3d as o3d
+    import open3d as o3d  # slow to import, and only FBX files need it
 
     sys.stdout.flush()
     with tempfile.TemporaryFile() as log:
@@ -55,7 +53,7 @@ def open3d_reader(suffix: str):
     (as for STL) so that the surface is connected, and the report says so.
     """
 
-    def read(data: bytes, source: str, directory: Path | None = None) -> RawMesh:
+    def read(data: bytes, source: str, resolver=None) -> RawMesh:
         handle, name = tempfile.mkstemp(suffix=suffix)  # Open3D reads only from paths
         try:
             with os.fdopen(handle, "wb") as file:
@@ -70,16 +68,13 @@ def open3d_reader(suffix: str):
             hint = " (it has only non-triangle polygons: triangulate before export)" if skipped else ""
             raise MeshError(f"{source}: Open3D could not read a triangle mesh from it{hint}; "
                             "check the file or convert it to PLY, OBJ or GLB")
-        vertices, faces = merge_identical_positions(corners, triangles)
+        vertices, faces, kept = merge_identical_positions(corners, triangles)
         notes = [f"read through Open3D ({suffix}): merged {len(corners)} corners at identical positions "
                  f"into {len(vertices)} vertices"]
         if skipped:
             notes.append(f"Open3D skipped {skipped} groups of non-triangle polygons; triangulate the file "
                          "before export to keep them")
-        colors = None
-        if mesh.has_vertex_colors():
-            colors = np.zeros((len(vertices), 3), np.float32)
-            colors[faces.reshape(-1)] = np.asarray(mesh.vertex_colors, np.float32)[triangles.reshape(-1)]
+        colors = np.asarray(mesh.vertex_colors, np.float32)[kept] if mesh.has_vertex_colors() else None
         sizes, flat = polygons_from_rows(faces)
         return RawMesh(vertices, sizes, flat, colors, notes)
 

@@ -43,6 +43,9 @@ class RepairReport:
         normal_fallbacks: vertices whose area-weighted normal vanished and got a fallback.
         notes: format-specific remarks (for example STL corner merging).
         texture_coordinates_dropped: the file had texture coordinates, which are not read or written.
+        meshes_merged: surface meshes (scene nodes, archive members) merged into this one with
+            their transforms; 0 when the file held one.
+        triangle_strips: triangle strips decoded into triangles (PLY ``tristrips``).
     """
 
     source: str
@@ -59,12 +62,18 @@ class RepairReport:
     normal_fallbacks: int = 0
     notes: list[str] = field(default_factory=list)
     texture_coordinates_dropped: bool = False
+    meshes_merged: int = 0
+    triangle_strips: int = 0
 
     def lines(self) -> list[str]:
         """The report as human-readable lines, one per step."""
         share = 100.0 * self.nonmanifold_edges / max(self.edges, 1)
-        lines = [
-            f"read {self.file_vertices} vertices and {self.file_faces} faces from {self.source}",
+        lines = [f"read {self.file_vertices} vertices and {self.file_faces} faces from {self.source}"]
+        if self.meshes_merged:
+            lines.append(f"merged {self.meshes_merged} meshes (scene nodes or archive members) with their transforms")
+        if self.triangle_strips:
+            lines.append(f"decoded {self.triangle_strips} triangle strips into triangles")
+        lines += [
             f"triangulated {self.polygons_triangulated} polygons with more than 3 corners",
             f"removed {self.short_faces_removed} faces with fewer than 3 corners",
             f"removed {self.degenerate_faces_removed} degenerate (zero-area) faces",
@@ -158,7 +167,8 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
     sizes = np.asarray(raw.face_sizes, dtype=np.int64).reshape(-1)
     corners = np.asarray(raw.corners, dtype=np.int64).reshape(-1)
     report = RepairReport(source=source, file_vertices=len(vertices), file_faces=len(sizes), notes=list(raw.notes),
-                          texture_coordinates_dropped=bool(raw.texture_coordinates))
+                          texture_coordinates_dropped=bool(raw.texture_coordinates),
+                          meshes_merged=raw.meshes if raw.meshes > 1 else 0, triangle_strips=raw.strips)
     if len(vertices) == 0:
         raise MeshError(f"{source}: no vertices found; check that it is a mesh file in the format its name says")
     if len(sizes) == 0:
@@ -179,7 +189,7 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
         raise MeshError(f"{source}: {bad} vertices are NaN or infinite; fix or delete them in a mesh editor")
 
     report.short_faces_removed = int((sizes < 3).sum())
-    report.polygons_triangulated = int((sizes > 3).sum())
+    report.polygons_triangulated = int((sizes > 3).sum()) + raw.polygons
     faces = _triangulate(sizes, corners)
     if len(faces) > max_faces:
         raise MeshError(f"{source}: {len(faces)} triangles exceed the limit of {max_faces}; "
