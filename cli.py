@@ -32,6 +32,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
+_MESH_FORMATS = (".obj .ply .off .stl .glb .gltf .dae .zae .3mf .3dxml .fbx, an archive of them (.zip .tar.gz .tgz "
+                 ".tar.bz2 .tbz2), or any of them compressed (.gz .bz2)")
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -55,7 +59,7 @@ def _add_max_faces(parser) -> None:
 
 def _add_info(sub) -> None:
     parser = sub.add_parser("info", help="print a mesh's statistics and repair report")
-    parser.add_argument("mesh", metavar="MESH", help="mesh file (.obj, .ply, .off, .stl, .glb, .gltf, .fbx)")
+    parser.add_argument("mesh", metavar="MESH", help=f"mesh file ({_MESH_FORMATS})")
     _add_max_faces(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
@@ -69,8 +73,7 @@ def _add_info(sub) -> None:
 
 def _add_anchor(sub) -> None:
     from text2mesh.configs import add_config_arguments, config_from_args
-    from text2mesh.pipeline.anchor import AnchorConfig
-    from text2mesh.pipeline.config import EncoderConfig
+    from text2mesh.pipeline.config import AnchorConfig, EncoderConfig
 
     parser = sub.add_parser(
         "anchor",
@@ -78,7 +81,7 @@ def _add_anchor(sub) -> None:
         description="Render the mesh from views spread over a sphere (Open3D), score each against the "
         "prompt (ONNX encoder) and print the best as 'azimuth elevation score' (degrees), then the top views.",
     )
-    parser.add_argument("mesh", metavar="MESH", help="mesh file (.obj, .ply, .off, .stl, .glb, ...)")
+    parser.add_argument("mesh", metavar="MESH", help=f"mesh file ({_MESH_FORMATS})")
     parser.add_argument("prompt", metavar="PROMPT", help="text the view should match")
     add_config_arguments(parser, AnchorConfig)
     add_config_arguments(parser, EncoderConfig)
@@ -151,7 +154,7 @@ def _add_stylize(sub) -> None:
         "checkpoint that --resume continues.",
     )
     parser.add_argument("mesh", nargs="?", default="", metavar="MESH",
-                        help="input mesh file (.obj, .ply, .off, .stl, .glb, ...); optional with --resume")
+                        help=f"input mesh file ({_MESH_FORMATS}); optional with --resume")
     parser.add_argument("prompt", nargs="?", default=None, metavar="PROMPT",
                         help='target text, e.g. "a vase made of wicker" (optional with --image, --target-mesh or --resume)')
     add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt"))

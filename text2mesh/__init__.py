@@ -24,9 +24,9 @@ import torch, open_clip or Open3D.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
+from text2mesh._lazy import lazy_exports
 from text2mesh.errors import Text2MeshError
 
 __all__ = ["load_mesh", "save_mesh", "load_encoder", "StylizeConfig", "stylize", "search_anchor", "apply_style",
@@ -51,14 +51,4 @@ if TYPE_CHECKING:
     from text2mesh.pipeline.config import StylizeConfig
     from text2mesh.pipeline.stylize import stylize
 
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        value = getattr(importlib.import_module(_HOMES[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'text2mesh' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES, globals())

@@ -11,8 +11,9 @@ Names are resolved on first use, so importing this package does not import torch
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from text2mesh._lazy import lazy_exports
 
 __all__ = ["Encoder", "load_encoder", "encode_image_file", "export_onnx", "OnnxScorer", "onnx_scorer_for"]
 
@@ -31,14 +32,4 @@ if TYPE_CHECKING:
     from text2mesh.encoders.onnx_export import export_onnx
     from text2mesh.encoders.onnx_scorer import OnnxScorer, onnx_scorer_for
 
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        value = getattr(importlib.import_module(_HOMES[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'text2mesh.encoders' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES, globals())

@@ -124,6 +124,7 @@ def load_into(model: torch.nn.Module, checkpoint: Checkpoint, model_name: str) -
     Raises:
         EncoderError: the weights do not fit the model's architecture.
     """
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     from open_clip.model import convert_to_custom_text_state_dict, resize_pos_embed, resize_text_pos_embed
 
     state = dict(checkpoint.state_dict)

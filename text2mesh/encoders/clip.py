@@ -163,6 +163,7 @@ def _device(device) -> torch.device:
 def _load_demo(weights, device: torch.device) -> Encoder:
     if weights is not None:
         raise EncoderError("--clip-weights cannot be used with the demo encoder; drop one of the two")
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     import open_clip
 
     model, info = load_demo_model(device=str(device))
@@ -203,7 +204,9 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     device = _device(device)
     if name == DEMO_NAME:
         return _load_demo(weights, device)
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     import open_clip
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     from open_clip.pretrained import get_pretrained_cfg, list_pretrained_tags_by_model
 
     if open_clip.get_model_config(name) is None:

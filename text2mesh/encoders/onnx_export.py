@@ -79,6 +79,7 @@ def _manifest(encoder) -> dict:
 
 
 def _tokenizer_spec(encoder) -> dict:
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     import open_clip
 
     if isinstance(encoder.tokenizer, open_clip.SimpleTokenizer):

@@ -143,6 +143,7 @@ class OnnxScorer:
         return np.concatenate(chunks).astype(np.float32, copy=False)
 
     def _tokenize(self, prompts: list[str]):
+        # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
         import open_clip
 
 

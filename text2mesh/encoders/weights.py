@@ -81,6 +81,7 @@ def _clip_cache_dir() -> Path:
 
 
 def _hf_cache_dir() -> Path:
+    # deferred: only open_clip's weight cache needs it, and open_clip imports it anyway
     from huggingface_hub import constants
 
     return Path(constants.HF_HUB_CACHE)
@@ -110,6 +111,7 @@ def find_local_weights(source: WeightSource) -> Path | None:
         if candidate.is_file():
             return candidate
     if source.hf_repo:
+        # deferred: only open_clip's weight cache needs it, and open_clip imports it anyway
         from huggingface_hub import try_to_load_from_cache
 
         for filename in source.hf_files:
@@ -182,6 +184,7 @@ def resolve_weights(source: WeightSource) -> Path:
     host = _download_host(source)
     if not host or not network_available(host):
         raise EncoderError(_missing_message(source, f"cannot be downloaded ({host or 'no URL'} is unreachable)"))
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     from open_clip.pretrained import download_pretrained, get_pretrained_cfg
 
     try:

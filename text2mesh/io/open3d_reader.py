@@ -27,6 +27,7 @@ def _flush_c_stdout() -> None:
 
 def _read_capturing_log(name: str):
     """Read with Open3D while capturing what its C++ side prints (it reports skipped polygons there)."""
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d  # slow to import, and only FBX files need it
 
     sys.stdout.flush()

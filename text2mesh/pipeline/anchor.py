@@ -26,6 +26,7 @@ import torch
 from text2mesh.encoders import onnx_scorer_for
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.cameras import look_at_cameras
+from text2mesh.pipeline.config import AnchorConfig
 from text2mesh.pipeline.open3d_renderer import raycast_render
 
 if TYPE_CHECKING:
@@ -41,43 +42,6 @@ _GOLDEN_ANGLE_DEG = 180.0 * (3.0 - math.sqrt(5.0))
 
 # A view whose render covers fewer pixels than this fraction shows (almost) nothing of the mesh.
 _MIN_COVERAGE = 1e-3
-
-
-@dataclasses.dataclass
-class AnchorConfig:
-    """How the anchor view is searched."""
-
-    n_views: int = dataclasses.field(default=64, metadata={"flag": "--views"})
-    """Number of candidate views, spread uniformly over the elevation band."""
-    elevation_band: tuple[float, float] = dataclasses.field(
-        default=(-60.0, 60.0), metadata={"metavar": ("LOW", "HIGH")}
-    )
-    """Lowest and highest camera elevation of the candidates, in degrees (within -90..90)."""
-    views_per_batch: int = 16
-    """Candidate views rendered and scored together (memory grows with it)."""
-    smoothing: float = 45.0
-    """Spread in degrees of the Gaussian over the view sphere that averages neighbouring candidates'
-    scores before the best is picked: the stylize loop trains on views drawn around the anchor with
-    this spread (its --view-sigma), so the anchor whose neighbourhood scores best wins; 0 picks the
-    single best view."""
-    quantized: bool = False
-    """Score with the int8-quantized image tower: faster on CPU, scores differ slightly."""
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.n_views, int) or self.n_views < 1:
-            raise ConfigError(f"--views must be a positive number of candidate views, got {self.n_views}")
-        if not isinstance(self.views_per_batch, int) or self.views_per_batch < 1:
-            raise ConfigError(f"--views-per-batch must be at least 1, got {self.views_per_batch}")
-        if len(self.elevation_band) != 2:
-            raise ConfigError(f"--elevation-band takes two angles LOW HIGH, got {self.elevation_band}")
-        low, high = (float(x) for x in self.elevation_band)
-        if not (-90.0 <= low <= high <= 90.0):
-            raise ConfigError(
-                f"--elevation-band must satisfy -90 <= LOW <= HIGH <= 90 degrees, got {low} {high}"
-            )
-        self.elevation_band = (low, high)
-        if not (isinstance(self.smoothing, (int, float)) and 0.0 <= self.smoothing <= 180.0):
-            raise ConfigError(f"--smoothing must be an angle between 0 and 180 degrees, got {self.smoothing}")
 
 
 FLAT_SPREAD = 0.01

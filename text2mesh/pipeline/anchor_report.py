@@ -98,6 +98,7 @@ def score_map_colors(mesh: Mesh, result: AnchorResult, colormap: str = "viridis"
     Returns:
         [V, 3] float32 colours in [0, 1].
     """
+    # deferred: only the plots need matplotlib, with the Agg backend chosen before anything draws
     from matplotlib import colormaps
 
     views = np.array([(c.azimuth, c.elevation, c.score) for c in result.candidates], dtype=np.float64)

@@ -24,6 +24,7 @@ __all__ = [
     "EncoderConfig",
     "OutputConfig",
     "StylizeConfig",
+    "AnchorConfig",
     "validate_config",
     "view_spread",
     "config_from_dict",
@@ -153,7 +154,7 @@ class StylizeConfig:
     """A whole stylize run."""
 
     mesh: str = ""
-    """Input mesh file (.obj, .ply, .off, .stl, .glb, ...)."""
+    """Input mesh file (.obj, .ply, .off, .stl, .glb, .gltf, .dae, .3mf, .fbx, ... or an archive of them)."""
     max_faces: int = DEFAULT_MAX_FACES
     """Refuse meshes with more triangles than this (also after --subdivide / --max-edge-length)."""
     subdivide: int = 0
@@ -188,6 +189,43 @@ class StylizeConfig:
     optimizer: OptimConfig = field(default_factory=OptimConfig)
     clip: EncoderConfig = field(default_factory=EncoderConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+
+
+@dataclass
+class AnchorConfig:
+    """How the anchor view is searched."""
+
+    n_views: int = field(default=64, metadata={"flag": "--views"})
+    """Number of candidate views, spread uniformly over the elevation band."""
+    elevation_band: tuple[float, float] = field(
+        default=(-60.0, 60.0), metadata={"metavar": ("LOW", "HIGH")}
+    )
+    """Lowest and highest camera elevation of the candidates, in degrees (within -90..90)."""
+    views_per_batch: int = 16
+    """Candidate views rendered and scored together (memory grows with it)."""
+    smoothing: float = 45.0
+    """Spread in degrees of the Gaussian over the view sphere that averages neighbouring candidates'
+    scores before the best is picked: the stylize loop trains on views drawn around the anchor with
+    this spread (its --view-sigma), so the anchor whose neighbourhood scores best wins; 0 picks the
+    single best view."""
+    quantized: bool = False
+    """Score with the int8-quantized image tower: faster on CPU, scores differ slightly."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_views, int) or self.n_views < 1:
+            raise ConfigError(f"--views must be a positive number of candidate views, got {self.n_views}")
+        if not isinstance(self.views_per_batch, int) or self.views_per_batch < 1:
+            raise ConfigError(f"--views-per-batch must be at least 1, got {self.views_per_batch}")
+        if len(self.elevation_band) != 2:
+            raise ConfigError(f"--elevation-band takes two angles LOW HIGH, got {self.elevation_band}")
+        low, high = (float(x) for x in self.elevation_band)
+        if not (-90.0 <= low <= high <= 90.0):
+            raise ConfigError(
+                f"--elevation-band must satisfy -90 <= LOW <= HIGH <= 90 degrees, got {low} {high}"
+            )
+        self.elevation_band = (low, high)
+        if not (isinstance(self.smoothing, (int, float)) and 0.0 <= self.smoothing <= 180.0):
+            raise ConfigError(f"--smoothing must be an angle between 0 and 180 degrees, got {self.smoothing}")
 
 
 def _positive(name: str, value, kind=int) -> None:

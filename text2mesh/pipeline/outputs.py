@@ -278,6 +278,7 @@ def save_gif(path: str | os.PathLike, frames, seconds_per_frame: float = 0.1) ->
 
 def plot_log(path: str | os.PathLike, records: list[dict]) -> None:
     """Plot the loss and the similarity terms over the iterations as PNG, atomically."""
+    # deferred: only the plots need matplotlib, with the Agg backend chosen before anything draws
     import matplotlib
 
     matplotlib.use("Agg", force=False)

@@ -182,6 +182,7 @@ class _Scene:
 
 def _read_o3d_mesh(path: Path):
     """The file through the project's reader (same formats, repairs and errors), in its own frame."""
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d
 
     mesh = load_mesh(path, normalize=False)
@@ -213,6 +214,7 @@ def _load_scene(target: ViewTarget) -> _Scene:
 
 
 def _paint(scene: _Scene, gray: bool) -> None:
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d
 
     shown = np.full_like(scene.colors, _GRAY) if gray else scene.colors
@@ -231,6 +233,7 @@ class ViewerWindow:
     """
 
     def __init__(self, target: ViewTarget, options: ViewOptions) -> None:
+        # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
         import open3d as o3d
 
         if not display_available():

@@ -76,6 +76,7 @@ def build_model(model_cfg: dict):
     Returns:
         The model (float32, training mode, random weights).
     """
+    # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     from open_clip.model import CLIP, CLIPTextCfg, CLIPVisionCfg
 
     try:
