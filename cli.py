@@ -97,7 +97,7 @@ def _add_anchor(sub) -> None:
 
         from text2mesh.encoders import load_encoder
         from text2mesh.errors import ConfigError
-        from text2mesh.io import fit_unit_sphere, load_mesh
+        from text2mesh.io import load_mesh
         from text2mesh.pipeline.anchor import flat_warning, search_anchor
         from text2mesh.pipeline.anchor_report import check_output_path, write_contact_sheet, write_score_map
 
@@ -114,7 +114,7 @@ def _add_anchor(sub) -> None:
             check_output_path(args.sheet, (".png",), "--sheet")
         if args.score_map:
             check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
-        mesh = fit_unit_sphere(load_mesh(args.mesh, max_faces=args.max_faces))  # framed as stylize sees it
+        mesh = load_mesh(args.mesh, max_faces=args.max_faces, frame="sphere")  # framed as stylize sees it
         colors = None if args.gray else mesh.colors
         pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
         encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)

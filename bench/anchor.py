@@ -26,11 +26,11 @@ TARGET_SECONDS = 15.0
 
 def _sphere_with_faces(faces: int):
     """A UV sphere with about ``faces`` triangles (2 per grid cell plus the pole fans)."""
-    from text2mesh.io import fit_unit_sphere, mesh_from_arrays, procedural
+    from text2mesh.io import mesh_from_arrays, procedural
 
     segments = max(8, round(math.sqrt(faces)))
     rings = max(3, round(faces / (2 * segments)) + 1)
-    return fit_unit_sphere(mesh_from_arrays(*procedural.uv_sphere(rings=rings, segments=segments)))
+    return mesh_from_arrays(*procedural.uv_sphere(rings=rings, segments=segments), frame="sphere")
 
 
 def main() -> None:

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from text2mesh.encoders import load_encoder  # noqa: E402
 from text2mesh.errors import Text2MeshError  # noqa: E402
-from text2mesh.io import fit_unit_sphere, mesh_from_arrays  # noqa: E402
+from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.pipeline.config import AugmentConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field import build_field  # noqa: E402
@@ -42,7 +42,7 @@ def bench_mesh(faces: int):
     """A vase of revolution with about ``faces`` triangles (2 per grid cell plus the caps)."""
     segments = max(8, round((faces / 2) ** 0.5))
     rows = max(3, round((faces - 2 * segments) / (2 * segments)) + 1)
-    return fit_unit_sphere(mesh_from_arrays(*vase(rows=rows, segments=segments)))  # the stylize frame
+    return mesh_from_arrays(*vase(rows=rows, segments=segments), frame="sphere")  # the stylize frame
 
 
 def _sync(device: torch.device) -> None:

@@ -139,9 +139,9 @@ def _one(args) -> None:
 
     torch.set_num_threads(args.threads)
     if args.mesh_file:
-        from text2mesh.io import fit_unit_sphere, load_mesh
+        from text2mesh.io import load_mesh
 
-        mesh = fit_unit_sphere(load_mesh(args.mesh_file))  # framed as the stylize loop renders it
+        mesh = load_mesh(args.mesh_file, frame="sphere")  # framed as the stylize loop renders it
         result = {"mesh": Path(args.mesh_file).name, **measure(mesh.vertices, mesh.faces, args.views, args.size,
                                                                   args.repeats)}
     else:

@@ -18,7 +18,7 @@ from text2mesh.io.procedural import vase
 def main(argv: list[str]) -> int:
     output = Path(argv[0]) if argv else Path(__file__).with_name("vase.obj")
     vertices, faces = vase()
-    save_mesh(mesh_from_arrays(vertices, faces, normalize=False), output)
+    save_mesh(mesh_from_arrays(vertices, faces, frame=None), output)
     print(f"wrote {output} ({len(vertices)} vertices, {len(faces)} faces)")
     return 0
 

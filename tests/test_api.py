@@ -37,6 +37,6 @@ def test_the_readme_python_example_runs(tmp_path):
     assert "text: a blue and yellow striped vase" in done.stdout
     written = {p.name for p in (tmp_path / "api").iterdir()}
     assert {"mesh.ply", "mesh.glb", "field.pt", "config.json", "vase_again.glb"} <= written
-    again = text2mesh.load_mesh(tmp_path / "api" / "vase_again.glb", normalize=False)
-    run = text2mesh.load_mesh(tmp_path / "api" / "mesh.glb", normalize=False)
+    again = text2mesh.load_mesh(tmp_path / "api" / "vase_again.glb", frame=None)
+    run = text2mesh.load_mesh(tmp_path / "api" / "mesh.glb", frame=None)
     np.testing.assert_allclose(again.vertices, run.vertices, atol=1e-4)  # the style re-applied to the same mesh

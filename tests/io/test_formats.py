@@ -28,7 +28,7 @@ def _trimesh(vertices=VERTICES, faces=FACES):
 
 def _ours(ext):
     def write(directory):
-        save_mesh(mesh_from_arrays(VERTICES, FACES, normalize=False), directory / f"m{ext}")
+        save_mesh(mesh_from_arrays(VERTICES, FACES, frame=None), directory / f"m{ext}")
         return directory / f"m{ext}"
     return write
 
@@ -108,7 +108,7 @@ def test_every_registered_format_has_a_round_trip_writer():
 @pytest.mark.parametrize("ext", READABLE)
 def test_registry_round_trip(tmp_path, ext):
     write, keeps_order = WRITERS[ext]
-    mesh = load_mesh(write(tmp_path), normalize=False)
+    mesh = load_mesh(write(tmp_path), frame=None)
     expected_v, expected_f = VERTICES, FACES
     if FORMATS[ext].archive and ext != ".zae":  # the OBJ and the OFF (moved by 3) appended in archive order
         expected_v = np.concatenate([VERTICES, VERTICES + 3])
@@ -131,7 +131,7 @@ def test_compressed_single_files(tmp_path, ext, compress):
     path = WRITERS[ext][0](tmp_path)
     packed = tmp_path / f"packed{ext}.{'gz' if compress is gzip.compress else 'bz2'}"
     packed.write_bytes(compress(path.read_bytes()))
-    mesh, plain = load_mesh(packed, normalize=False), load_mesh(path, normalize=False)
+    mesh, plain = load_mesh(packed, frame=None), load_mesh(path, frame=None)
     np.testing.assert_array_equal(mesh.vertices, plain.vertices)
     np.testing.assert_array_equal(mesh.faces, plain.faces)
     with open(packed, "rb") as stream:  # a stream names its format with file_type
@@ -141,7 +141,7 @@ def test_compressed_single_files(tmp_path, ext, compress):
 def test_bz2_compressed_obj_with_polygons(tmp_path):
     (tmp_path / "q.obj.bz2").write_bytes(bz2.compress(helpers.polygon_obj(helpers.POLYGON_VERTICES,
                                                                           helpers.POLYGONS).encode()))
-    mesh = load_mesh(tmp_path / "q.obj.bz2", normalize=False)
+    mesh = load_mesh(tmp_path / "q.obj.bz2", frame=None)
     assert mesh.report.polygons_triangulated == 2 and len(mesh.faces) == 6
 
 
@@ -160,7 +160,7 @@ def test_ascii_ply_with_texture_coordinates_in_the_face_lists(tmp_path, faces):
     body = ["0 0 0", "1 0 0", "0 1 0", "1 1 1"]
     body += [f"{len(r)} {' '.join(map(str, r))} {2 * len(r)} " + " ".join(["0.5"] * 2 * len(r)) for r in rows]
     (tmp_path / "uv.ply").write_text("\n".join(header + body) + "\n")
-    mesh = load_mesh(tmp_path / "uv.ply", normalize=False)
+    mesh = load_mesh(tmp_path / "uv.ply", frame=None)
     assert mesh.report.texture_coordinates_dropped and len(mesh.vertices) == (3 if faces == 1 else 4)
     np.testing.assert_array_equal(mesh.faces[:2], [[0, 1, 2], [1, 3, 2]][:faces])
     assert mesh.report.polygons_triangulated == (faces == 3)
@@ -168,14 +168,14 @@ def test_ascii_ply_with_texture_coordinates_in_the_face_lists(tmp_path, faces):
 
 def test_obj_face_lines_mixing_slashes_and_bare_indices():
     text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvn 0 0 1\nf 1/1/1 2 3//1\nf 2/1 4 3/1/1\n"
-    mesh = load_mesh(io.BytesIO(text.encode()), "obj", normalize=False)
+    mesh = load_mesh(io.BytesIO(text.encode()), "obj", frame=None)
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [1, 3, 2]])
     np.testing.assert_array_equal(mesh.vertex_map, [0, 1, 2, 3])
 
 
 def test_off_with_the_counts_on_the_header_line():
     text = "OFF 4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n3 1 0 3\n"
-    mesh = load_mesh(io.BytesIO(text.encode()), "off", normalize=False)
+    mesh = load_mesh(io.BytesIO(text.encode()), "off", frame=None)
     assert mesh.report.polygons_triangulated == 1 and mesh.report.duplicate_faces_removed == 0
     np.testing.assert_array_equal(mesh.faces[:2], [[0, 1, 2], [0, 2, 3]])
 
@@ -200,7 +200,7 @@ def _strips_ply(rows, binary):
 @pytest.mark.parametrize("rows", [[[0, 1, 2, 3, 4, 5, -1, 1, 6, 3, 7]], [[0, 1, 2, 3, 4, 5], [1, 6, 3, 7]]])
 def test_ply_tristrips_decode_with_alternating_winding(tmp_path, binary, rows):
     (tmp_path / "s.ply").write_bytes(_strips_ply(rows, binary))
-    mesh = load_mesh(tmp_path / "s.ply", normalize=False)
+    mesh = load_mesh(tmp_path / "s.ply", frame=None)
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [2, 1, 3], [2, 3, 4], [4, 3, 5], [1, 6, 3], [3, 6, 7]])
     v = mesh.vertices[mesh.faces]
     assert (np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])[:, 2] > 0).all()  # all face +z, like the strip
@@ -210,7 +210,7 @@ def test_ply_tristrips_decode_with_alternating_winding(tmp_path, binary, rows):
 def test_ragged_binary_ply_lists_with_an_element_after_the_faces(tmp_path):
     data = helpers.polygon_ply_binary(helpers.POLYGON_VERTICES, helpers.POLYGONS + [[0, 1, 2, 3, 4, 5]], extras=True)
     (tmp_path / "r.ply").write_bytes(data)
-    mesh = load_mesh(tmp_path / "r.ply", normalize=False)
+    mesh = load_mesh(tmp_path / "r.ply", frame=None)
     assert mesh.report.file_faces == 4 and mesh.report.polygons_triangulated == 3
 
 
@@ -225,7 +225,7 @@ def _two_mesh_glb(tmp_path):
 
 
 def test_scene_meshes_merge_with_their_node_transforms_in_file_order(tmp_path):
-    mesh = load_mesh(_two_mesh_glb(tmp_path), normalize=False)
+    mesh = load_mesh(_two_mesh_glb(tmp_path), frame=None)
     cube_v, cube_f = procedural.cube()
     np.testing.assert_allclose(mesh.vertices[: len(VERTICES)], VERTICES + [-5, 0, 0], atol=1e-5)
     np.testing.assert_allclose(mesh.vertices[len(VERTICES):], cube_v + [5, 0, 0], atol=1e-5)
@@ -253,21 +253,21 @@ def test_glb_8_bit_colours_are_linear_light_and_read_as_srgb(tmp_path):
 
 def test_collada_polylist_polygons_are_counted(tmp_path):
     (tmp_path / "p.dae").write_bytes(helpers.collada_polylist(helpers.POLYGON_VERTICES, helpers.POLYGONS))
-    mesh = load_mesh(tmp_path / "p.dae", normalize=False)
+    mesh = load_mesh(tmp_path / "p.dae", frame=None)
     assert mesh.report.polygons_triangulated == 2 and len(mesh.faces) == 6
     assert _triangles(mesh.vertices, mesh.faces) == _triangles(*load_obj_polygons())
 
 
 def load_obj_polygons():
     mesh = load_mesh(io.BytesIO(helpers.polygon_obj(helpers.POLYGON_VERTICES, helpers.POLYGONS).encode()), "obj",
-                     normalize=False)
+                     frame=None)
     return mesh.vertices, mesh.faces
 
 
 def test_3dxml_part_is_placed_by_its_instance_matrix(tmp_path):
     cube_v, cube_f = procedural.cube()
     (tmp_path / "c.3dxml").write_bytes(helpers.three_dxml(cube_v, cube_f, [0, -1, 0, 1, 0, 0, 0, 0, 1, 5, 0, 0]))
-    mesh = load_mesh(tmp_path / "c.3dxml", normalize=False)
+    mesh = load_mesh(tmp_path / "c.3dxml", frame=None)
     rotated = cube_v.astype(np.float64) @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]]) + [5, 0, 0]
     np.testing.assert_allclose(mesh.vertices, rotated, atol=1e-6)
     np.testing.assert_array_equal(mesh.faces, cube_f)
@@ -281,7 +281,7 @@ def test_gltf_in_a_zip_folder_finds_its_buffer(tmp_path):
         archive.writestr("__MACOSX/model/._model.gltf", b"\0\5\26\7 resource fork")
         archive.writestr("model/notes.txt", "not a mesh")
     (tmp_path / "g.zip").write_bytes(buffer.getvalue())
-    mesh = load_mesh(tmp_path / "g.zip", normalize=False)
+    mesh = load_mesh(tmp_path / "g.zip", frame=None)
     np.testing.assert_allclose(mesh.vertices, VERTICES, atol=1e-6)
     assert mesh.report.meshes_merged == 0
 

@@ -23,7 +23,7 @@ def test_reads_open3d_files_in_file_order(tmp_path, torus, ext, ascii):
     vertices, faces = torus
     path = tmp_path / f"torus{ext}"
     helpers.write_with_open3d(path, vertices, faces, ascii=ascii)
-    mesh = load_mesh(path, normalize=False)
+    mesh = load_mesh(path, frame=None)
     assert isinstance(mesh, Mesh)
     assert mesh.vertices.dtype == np.float32 and mesh.vertices.shape == vertices.shape
     assert mesh.faces.dtype == np.int64 and mesh.faces.shape == faces.shape
@@ -52,7 +52,7 @@ def test_glb_colours_are_linear_light_and_read_as_srgb(tmp_path, torus):
 def test_binary_stl_merges_identical_corners_in_first_seen_order(tmp_path, torus):
     vertices, faces = torus
     helpers.write_with_open3d(tmp_path / "t.stl", vertices, faces)
-    mesh = load_mesh(tmp_path / "t.stl", normalize=False)
+    mesh = load_mesh(tmp_path / "t.stl", frame=None)
     assert mesh.vertices.shape == vertices.shape and mesh.faces.shape == faces.shape
     # same triangles, as positions
     np.testing.assert_allclose(mesh.vertices[mesh.faces], vertices[faces], atol=1e-6)
@@ -62,7 +62,7 @@ def test_binary_stl_merges_identical_corners_in_first_seen_order(tmp_path, torus
 def test_ascii_stl(tmp_path):
     vertices, faces = procedural.cube()
     (tmp_path / "c.stl").write_text(helpers.ascii_stl(vertices, faces))
-    mesh = load_mesh(tmp_path / "c.stl", normalize=False)
+    mesh = load_mesh(tmp_path / "c.stl", frame=None)
     assert len(mesh.vertices) == 8 and len(mesh.faces) == 12
     np.testing.assert_allclose(mesh.vertices[mesh.faces], vertices[faces], atol=1e-7)
     assert mesh.report.boundary_edges == 0
@@ -78,7 +78,7 @@ def test_ascii_stl(tmp_path):
 ])
 def test_polygons_are_fan_triangulated_and_counted(tmp_path, make, name):
     (tmp_path / name).write_bytes(make(helpers.POLYGON_VERTICES, helpers.POLYGONS))
-    mesh = load_mesh(tmp_path / name, normalize=False)
+    mesh = load_mesh(tmp_path / name, frame=None)
     assert mesh.report.file_faces == 3 and mesh.report.polygons_triangulated == 2
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3], [1, 4, 5], [4, 7, 5], [4, 5, 6], [4, 6, 2]])
     np.testing.assert_allclose(mesh.vertices, helpers.POLYGON_VERTICES)
@@ -86,7 +86,7 @@ def test_polygons_are_fan_triangulated_and_counted(tmp_path, make, name):
 
 def test_obj_relative_indices_and_texture_slashes():
     text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvn 0 0 1\nf -3/1/1 -2/1/1 -1/1/1\nv 1 1 0\nf 2//1 4//1 3//1\n"
-    mesh = load_mesh(io.BytesIO(text.encode()), "obj", normalize=False)
+    mesh = load_mesh(io.BytesIO(text.encode()), "obj", frame=None)
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [1, 3, 2]])
 
 
@@ -126,7 +126,7 @@ def _two_node_gltf(tmp_path):
 
 def test_gltf_scene_merges_nodes_with_their_transforms(tmp_path):
     path = _two_node_gltf(tmp_path)
-    mesh = load_mesh(path, normalize=False)
+    mesh = load_mesh(path, frame=None)
     assert len(mesh.faces) == 2 and len(mesh.vertices) == 6
     assert any("line" in note for note in mesh.report.notes)
     # oracle: trimesh's own scene graph, flattened
@@ -149,7 +149,7 @@ def test_registry_has_every_issue_format():
 def test_fbx_through_open3d_merges_assimp_corners(tmp_path):
     vertices, faces = procedural.cube()
     (tmp_path / "cube.fbx").write_text(helpers.ascii_fbx(vertices, faces))
-    mesh = load_mesh(tmp_path / "cube.fbx", normalize=False)
+    mesh = load_mesh(tmp_path / "cube.fbx", frame=None)
     assert len(mesh.vertices) == 8 and len(mesh.faces) == 12
     assert sorted(map(tuple, mesh.vertices[mesh.faces].reshape(-1, 9).round(6))) == sorted(
         map(tuple, vertices[faces].reshape(-1, 9).round(6)))
@@ -158,7 +158,7 @@ def test_fbx_through_open3d_merges_assimp_corners(tmp_path):
 
 def test_fbx_non_triangle_polygons_are_reported(tmp_path):
     (tmp_path / "q.fbx").write_text(helpers.ascii_fbx(helpers.POLYGON_VERTICES, helpers.POLYGONS))
-    mesh = load_mesh(tmp_path / "q.fbx", normalize=False)
+    mesh = load_mesh(tmp_path / "q.fbx", frame=None)
     assert len(mesh.faces) == 1 and any("non-triangle" in note for note in mesh.report.notes)
 
 
@@ -166,7 +166,7 @@ def test_fbx_non_triangle_polygons_are_reported(tmp_path):
 def test_binary_ply_triangles_take_the_fixed_row_path(tmp_path, extras):
     vertices, faces = procedural.icosphere(1)
     (tmp_path / "t.ply").write_bytes(helpers.polygon_ply_binary(vertices, faces, big_endian=True, extras=extras))
-    mesh = load_mesh(tmp_path / "t.ply", normalize=False)
+    mesh = load_mesh(tmp_path / "t.ply", frame=None)
     np.testing.assert_array_equal(mesh.faces, faces)
     np.testing.assert_allclose(mesh.vertices, vertices)
 

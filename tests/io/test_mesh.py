@@ -3,12 +3,13 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from tests.common import procedural
 from text2mesh.errors import MeshError
-from text2mesh.io import Mesh, Normalization, fit_unit_sphere, mesh_from_arrays, vertex_normals
+from text2mesh.io import Mesh, Normalization, mesh_from_arrays, reframe, vertex_normals
 
 
 def test_normalization_into_unit_box_and_back():
@@ -25,7 +26,7 @@ def test_normalization_into_unit_box_and_back():
 
 def test_unnormalized_keeps_coordinates_and_identity_transform():
     vertices, faces = procedural.cube()
-    mesh = mesh_from_arrays(vertices * 7, faces, normalize=False)
+    mesh = mesh_from_arrays(vertices * 7, faces, frame=None)
     np.testing.assert_allclose(mesh.vertices, vertices * 7)
     assert mesh.normalization.scale == 1.0 and not mesh.normalization.center.any()
 
@@ -71,7 +72,7 @@ def test_fan_normals_fall_back_and_are_counted():
     vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0]], np.float32)
     # two faces sharing vertex 0 with opposite normals of equal area
     faces = np.array([[0, 1, 2], [0, 3, 2]])
-    mesh = mesh_from_arrays(vertices, faces, normalize=False)
+    mesh = mesh_from_arrays(vertices, faces, frame=None)
     assert mesh.report.normal_fallbacks >= 1
     assert np.isfinite(mesh.normals).all()
 
@@ -93,11 +94,11 @@ soups = st.integers(1, 12).flatmap(lambda n: st.tuples(
 
 
 @settings(max_examples=150, deadline=None)
-@given(soups, st.booleans())
-def test_random_triangle_soups_never_crash_or_yield_nan(soup, normalize):
+@given(soups, st.sampled_from([None, "box", "sphere"]))
+def test_random_triangle_soups_never_crash_or_yield_nan(soup, frame):
     vertices, faces = soup
     try:
-        mesh = mesh_from_arrays(vertices, faces, normalize=normalize)
+        mesh = mesh_from_arrays(vertices, faces, frame=frame)
     except MeshError as error:
         assert "\n" not in str(error)
         return
@@ -105,8 +106,10 @@ def test_random_triangle_soups_never_crash_or_yield_nan(soup, normalize):
     np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1, atol=1e-5)
     assert len(mesh.faces) >= 1 and mesh.faces.max() < len(mesh.vertices)
     np.testing.assert_array_equal(np.unique(mesh.faces), np.arange(len(mesh.vertices)))
-    if normalize:
+    if frame == "box":
         assert np.abs(mesh.vertices).max() <= 0.5 + 1e-6
+    elif frame == "sphere":
+        assert np.linalg.norm(mesh.vertices, axis=1).max() <= 1 + 1e-6
 
 
 @pytest.mark.parametrize("scale", [1e-200, 1e200])
@@ -123,15 +126,18 @@ def test_normals_of_extreme_scales(scale):
 def test_unnormalized_coordinates_beyond_float32_raise():
     vertices, faces = procedural.cube()
     with pytest.raises(MeshError, match="float32"):
-        mesh_from_arrays(vertices.astype(np.float64) * 1e300, faces, normalize=False)
+        mesh_from_arrays(vertices.astype(np.float64) * 1e300, faces, frame=None)
 
 
-@pytest.mark.parametrize("normalize", [True, False])
-def test_fit_unit_sphere_frames_about_the_centroid_and_maps_back(normalize):
+@pytest.mark.parametrize("loaded_in", [None, "box", "sphere"])
+def test_the_sphere_frame_is_about_the_centroid_and_maps_back(loaded_in):
     vertices, faces = procedural.torus(rings=16, segments=8)
     file_vertices = vertices * np.float32([3, 1, 2]) + np.float32([5, -2, 1])
-    mesh = mesh_from_arrays(file_vertices, faces, normalize=normalize)
-    framed = fit_unit_sphere(mesh)
+    mesh = mesh_from_arrays(file_vertices, faces, frame=loaded_in)
+    framed = reframe(mesh, "sphere")
+    direct = mesh_from_arrays(file_vertices, faces, frame="sphere")  # normalized once, from the file's frame
+    np.testing.assert_allclose(framed.vertices, direct.vertices, atol=1e-6)
+    np.testing.assert_allclose(framed.normalization.center, direct.normalization.center, atol=1e-6)
     radii = np.linalg.norm(framed.vertices, axis=1)
     assert radii.max() == pytest.approx(1.0, abs=1e-6)
     np.testing.assert_allclose(framed.vertices.mean(0), 0, atol=1e-6)
@@ -139,5 +145,5 @@ def test_fit_unit_sphere_frames_about_the_centroid_and_maps_back(normalize):
     np.testing.assert_array_equal(framed.faces, mesh.faces)
     np.testing.assert_array_equal(framed.normals, mesh.normals)  # a uniform scaling keeps directions
     np.testing.assert_array_equal(framed.vertex_map, mesh.vertex_map)
-    again = fit_unit_sphere(framed)
+    again = reframe(framed, "sphere")
     np.testing.assert_allclose(again.vertices, framed.vertices, atol=1e-6)

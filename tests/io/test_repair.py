@@ -10,7 +10,7 @@ SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float32)
 
 def test_clean_mesh_passes_unchanged():
     vertices, faces = procedural.icosphere(2)
-    mesh = mesh_from_arrays(vertices, faces, normalize=False)
+    mesh = mesh_from_arrays(vertices, faces, frame=None)
     report = mesh.report
     assert isinstance(report, RepairReport)
     assert (report.file_vertices, report.file_faces) == (len(vertices), len(faces))
@@ -22,7 +22,7 @@ def test_clean_mesh_passes_unchanged():
 
 
 def test_quads_are_triangulated():
-    mesh = mesh_from_arrays(SQUARE, np.array([[0, 1, 2, 3]]), normalize=False)
+    mesh = mesh_from_arrays(SQUARE, np.array([[0, 1, 2, 3]]), frame=None)
     assert mesh.report.polygons_triangulated == 1
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3]])
 
@@ -30,7 +30,7 @@ def test_quads_are_triangulated():
 def test_degenerate_faces_removed_and_counted():
     vertices = np.concatenate([SQUARE, [[2, 0, 0]]]).astype(np.float32)  # 1, 4 and 0 are collinear
     faces = np.array([[0, 1, 2], [0, 2, 3], [0, 0, 2], [0, 1, 4], [1, 2, 2]])
-    mesh = mesh_from_arrays(vertices, faces, normalize=False)
+    mesh = mesh_from_arrays(vertices, faces, frame=None)
     assert mesh.report.degenerate_faces_removed == 3
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3]])
     assert mesh.report.unreferenced_vertices_removed == 1  # vertex 4 only had a zero-area face
@@ -38,14 +38,14 @@ def test_degenerate_faces_removed_and_counted():
 
 def test_duplicate_faces_removed_regardless_of_rotation_or_orientation():
     faces = np.array([[0, 1, 2], [1, 2, 0], [0, 2, 3], [2, 1, 0], [3, 2, 0]])
-    mesh = mesh_from_arrays(SQUARE, faces, normalize=False)
+    mesh = mesh_from_arrays(SQUARE, faces, frame=None)
     assert mesh.report.duplicate_faces_removed == 3
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3]])
 
 
 def test_unreferenced_vertices_removed_with_index_map():
     vertices = np.array([[9, 9, 9], [0, 0, 0], [5, 5, 5], [1, 0, 0], [0, 1, 0], [7, 7, 7]], np.float32)
-    mesh = mesh_from_arrays(vertices, np.array([[1, 3, 4]]), normalize=False)
+    mesh = mesh_from_arrays(vertices, np.array([[1, 3, 4]]), frame=None)
     assert mesh.report.unreferenced_vertices_removed == 3
     np.testing.assert_array_equal(mesh.vertex_map, [1, 3, 4])
     np.testing.assert_array_equal(mesh.faces, [[0, 1, 2]])
@@ -54,7 +54,7 @@ def test_unreferenced_vertices_removed_with_index_map():
 
 def test_nonmanifold_edges_and_boundaries_are_kept_and_counted():
     vertices, faces = procedural.nonmanifold_fan(blades=3)
-    mesh = mesh_from_arrays(vertices, faces, normalize=False)
+    mesh = mesh_from_arrays(vertices, faces, frame=None)
     np.testing.assert_array_equal(mesh.faces, faces)
     assert mesh.report.nonmanifold_edges == 1  # the spine, shared by three faces
     assert mesh.report.boundary_edges == 9

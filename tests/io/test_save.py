@@ -53,8 +53,8 @@ def test_round_trip_keeps_vertices_faces_colours_in_order(tmp_path, mesh, ext, w
 def test_export_returns_to_the_input_frame_unless_normalized(tmp_path, mesh, ext):
     save_mesh(mesh, tmp_path / f"a{ext}")
     save_mesh(mesh, tmp_path / f"b{ext}", normalized=True)
-    original = load_mesh(tmp_path / f"a{ext}", normalize=False).vertices
-    normalized = load_mesh(tmp_path / f"b{ext}", normalize=False).vertices
+    original = load_mesh(tmp_path / f"a{ext}", frame=None).vertices
+    normalized = load_mesh(tmp_path / f"b{ext}", frame=None).vertices
     np.testing.assert_allclose(original, mesh.normalization.to_original(mesh.vertices), atol=1e-5)
     np.testing.assert_allclose(normalized, mesh.vertices, atol=1e-6)
 
@@ -63,7 +63,7 @@ def test_displaced_torch_vertices_and_colours(tmp_path, mesh):
     displaced = torch.from_numpy(mesh.vertices + 0.01 * mesh.normals).requires_grad_()
     colors = torch.full((len(mesh.vertices), 3), 0.5, requires_grad=True)
     save_mesh(dataclasses.replace(mesh, vertices=displaced * 1), tmp_path / "d.ply", colors * 1)
-    again = load_mesh(tmp_path / "d.ply", normalize=False)
+    again = load_mesh(tmp_path / "d.ply", frame=None)
     np.testing.assert_allclose(again.vertices, mesh.normalization.to_original(displaced.detach().numpy()), atol=1e-5)
     np.testing.assert_allclose(again.colors, 128 / 255, atol=1e-6)
 

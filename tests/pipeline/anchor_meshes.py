@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from tests.common import procedural
-from text2mesh.io import fit_unit_sphere, mesh_from_arrays, vertex_normals
+from text2mesh.io import mesh_from_arrays, reframe, vertex_normals
 from tools.demo_encoder import data as demo_data
 
 GRAY = 0.5
@@ -29,7 +29,7 @@ def striped_on_one_side(side: np.ndarray, subdivisions: int = 4):
     """A gray sphere whose half facing ``side`` carries blue and yellow horizontal stripes.
 
     Returns:
-        (mesh in the stylize frame (see :func:`text2mesh.io.fit_unit_sphere`), colors [V, 3] float32).
+        (mesh in the stylize frame (see :func:`text2mesh.io.reframe`), colors [V, 3] float32).
     """
     mesh = mesh_from_arrays(*procedural.icosphere(subdivisions))
     points = mesh.vertices.astype(np.float64)
@@ -38,7 +38,7 @@ def striped_on_one_side(side: np.ndarray, subdivisions: int = 4):
     stripe = (np.sin(2 * math.pi * 3.0 * points[:, 1]) > 0)[:, None]
     pattern = np.where(stripe, np.float64(BLUE), np.float64(YELLOW))
     colors = (1 - weight) * GRAY + weight * pattern
-    return fit_unit_sphere(mesh), colors.astype(np.float32)
+    return reframe(mesh, "sphere"), colors.astype(np.float32)
 
 
 def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 1):
@@ -52,4 +52,4 @@ def bumpy_on_one_side(side: np.ndarray, subdivisions: int = 5, seed: int = 1):
     unit = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
     weight = np.clip((unit @ side / np.linalg.norm(side) - 0.1) / 0.2, 0.0, 1.0)
     displaced = vertices + (weight * displacement)[:, None] * normals
-    return fit_unit_sphere(mesh_from_arrays(displaced.astype(np.float32), faces))
+    return mesh_from_arrays(displaced.astype(np.float32), faces, frame="sphere")

@@ -10,7 +10,7 @@ from tests.common import procedural
 from tests.pipeline.anchor_meshes import angle_between, bumpy_on_one_side, direction, striped_on_one_side
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.io import fit_unit_sphere, mesh_from_arrays
+from text2mesh.io import mesh_from_arrays
 from text2mesh.pipeline.anchor import FLAT_SPREAD, AnchorConfig, candidate_cameras, flat_warning, search_anchor
 from text2mesh.pipeline.open3d_renderer import raycast_render
 
@@ -30,7 +30,7 @@ def encoder(cache):
 
 @pytest.fixture(scope="module")
 def sphere():
-    return fit_unit_sphere(mesh_from_arrays(*procedural.icosphere(3)))
+    return mesh_from_arrays(*procedural.icosphere(3), frame="sphere")
 
 
 def test_smoke_shape_and_order(encoder, sphere):

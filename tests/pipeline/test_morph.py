@@ -41,9 +41,9 @@ def runs(tmp_path_factory):
 def test_endpoints_are_the_runs_meshes_and_the_midpoint_their_average(tmp_path, runs):
     result = morph_runs(runs["a"], runs["b"], tmp_path / "morph", steps=2, frame_size=64)
     assert [p.name for p in result.frames] == ["morph_000.ply", "morph_001.ply", "morph_002.ply"]
-    a, b = (load_mesh(runs[k] / "mesh.ply", normalize=False) for k in ("a", "b"))
+    a, b = (load_mesh(runs[k] / "mesh.ply", frame=None) for k in ("a", "b"))
     assert not np.array_equal(a.colors, b.colors) and not np.array_equal(a.vertices, b.vertices)
-    first, middle, last = (load_mesh(p, normalize=False) for p in result.frames)
+    first, middle, last = (load_mesh(p, frame=None) for p in result.frames)
     for frame, run in ((first, a), (last, b)):
         np.testing.assert_array_equal(frame.vertices, run.vertices)
         np.testing.assert_array_equal(frame.colors, run.colors)
@@ -54,7 +54,7 @@ def test_endpoints_are_the_runs_meshes_and_the_midpoint_their_average(tmp_path, 
     average = (a.vertices.astype(np.float64) + b.vertices) / 2
     np.testing.assert_allclose(middle.vertices, average, rtol=0, atol=1e-6 * np.abs(average).max())
     assert np.abs(middle.colors - (a.colors.astype(np.float64) + b.colors) / 2).max() <= 0.5 / 255 + 1e-6
-    glb = load_mesh(result.out_dir / "morph_001.glb", normalize=False)
+    glb = load_mesh(result.out_dir / "morph_001.glb", frame=None)
     np.testing.assert_allclose(glb.vertices, middle.vertices, atol=1e-6)
 
 

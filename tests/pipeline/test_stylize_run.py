@@ -13,7 +13,7 @@ from PIL import Image
 from tests.common import make_tiny_encoder, procedural
 from tests.pipeline.test_stylize_step import SIZE
 from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
-from text2mesh.io import fit_unit_sphere, load_mesh, mesh_from_arrays, save_mesh
+from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline.apply import apply_style
 from text2mesh.pipeline.config import (
     EncoderConfig,
@@ -77,9 +77,9 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
 
     # the mesh comes back in the input file's frame, with the field's colours; re-normalization
     # keeps its bounding sphere about the vertex mean the input's
-    original, stylized = load_mesh(mesh_file, normalize=False), load_mesh(out / "mesh.ply", normalize=False)
+    original, stylized = load_mesh(mesh_file, frame=None), load_mesh(out / "mesh.ply", frame=None)
     assert stylized.faces.shape == original.faces.shape and stylized.colors is not None
-    sphere = fit_unit_sphere(load_mesh(mesh_file))
+    sphere = load_mesh(mesh_file, frame="sphere")
     radius = lambda v: np.linalg.norm(v - v.mean(0), axis=1).max()  # noqa: E731
     assert radius(stylized.vertices) == pytest.approx(radius(original.vertices), rel=1e-5)
     np.testing.assert_allclose(stylized.vertices.mean(0), original.vertices.mean(0), atol=1e-5)
@@ -87,7 +87,7 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     saved = load_checkpoint(out)
     assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
     # the style re-applied to the source, in whichever frame it is given, is the exported mesh
-    for given in (load_mesh(mesh_file), sphere, load_mesh(mesh_file, normalize=False)):
+    for given in (load_mesh(mesh_file), sphere, load_mesh(mesh_file, frame=None)):
         styled = apply_style(out / "field.pt", given)
         np.testing.assert_allclose(styled.mesh.colors, stylized.colors[:, :3], atol=1 / 255 + 1e-6)
         rebuilt = styled.mesh.normalization.to_original(styled.mesh.vertices)
@@ -256,7 +256,7 @@ def test_final_score_equals_an_independent_scoring_of_the_exported_mesh(tmp_path
 
     out = tmp_path / "scored"
     result = stylize(run_config(mesh_file, out, 2), encoder=encoder)
-    exported = fit_unit_sphere(load_mesh(out / "mesh.ply"))  # back into the stylize frame
+    exported = load_mesh(out / "mesh.ply", frame="sphere")  # back into the stylize frame
     azimuth = np.radians(90.0 + 45.0 * np.arange(8))
     cameras = look_at_cameras(torch.tensor(azimuth, dtype=torch.float32), np.radians(10.0))
     with torch.no_grad():
@@ -349,7 +349,7 @@ def test_subdivision_before_training_and_its_limits(tmp_path, mesh_file, encoder
     base = load_mesh(mesh_file)
     out = tmp_path / "sub"
     stylize(run_config(mesh_file, out, 1, subdivide=1), encoder=encoder)
-    stylized = load_mesh(out / "mesh.ply", normalize=False)
+    stylized = load_mesh(out / "mesh.ply", frame=None)
     # barycentric: a vertex per face, three faces per face; the outputs are the subdivided mesh
     assert len(stylized.vertices) == len(base.vertices) + len(base.faces) and len(stylized.faces) == 3 * len(base.faces)
     settings = json.loads((out / "config.json").read_text())
@@ -395,7 +395,7 @@ def test_anchor_is_searched_when_not_given(tmp_path, mesh_file, encoder):
 
     config = run_config(mesh_file, tmp_path / "searched", 1, views=ViewConfig(n_views=2, render_size=SIZE))
     result = stylize(config, encoder=encoder)
-    expected = search_anchor(fit_unit_sphere(load_mesh(mesh_file)), "a red sphere", encoder, AnchorConfig())
+    expected = search_anchor(load_mesh(mesh_file, frame="sphere"), "a red sphere", encoder, AnchorConfig())
     assert result.anchor == pytest.approx((expected.azimuth, expected.elevation))
     settings = json.loads((tmp_path / "searched" / "config.json").read_text())
     assert settings["views"]["anchor"] == pytest.approx([expected.azimuth, expected.elevation])
@@ -420,26 +420,25 @@ def test_learning_rate_decays_by_its_factor_every_step(tmp_path, mesh_file, enco
 
 
 def test_sphere_frame_fills_the_view_and_bounds_displacement_by_its_radius(tmp_path, mesh_file, encoder):
-    box, sphere = load_mesh(mesh_file), fit_unit_sphere(load_mesh(mesh_file))
+    box, sphere = load_mesh(mesh_file), load_mesh(mesh_file, frame="sphere")
     coverage, offsets = {}, {}
     from text2mesh.pipeline.cameras import look_at_cameras
     from text2mesh.pipeline.shading import render
-    from text2mesh.pipeline.stylize_step import in_frame
 
     for frame in ("box", "sphere"):
         out = stylize(run_config(mesh_file, tmp_path / frame, 3, frame=frame), encoder=encoder).out_dir
         # the training renders' coverage (render.png frames every mesh alike, with a margin)
-        framed = in_frame(load_mesh(mesh_file), frame)
+        framed = load_mesh(mesh_file, frame=frame)
         seen = render(torch.as_tensor(framed.vertices), torch.as_tensor(framed.faces),
                       look_at_cameras(np.radians(90.0), np.radians(10.0)), 64)
         coverage[frame] = float(seen.mask.float().mean())
-        stylized = load_mesh(out / "mesh.ply", normalize=False)
-        offsets[frame] = np.abs(stylized.vertices - load_mesh(mesh_file, normalize=False).vertices).max()
+        stylized = load_mesh(out / "mesh.ply", frame=None)
+        offsets[frame] = np.abs(stylized.vertices - load_mesh(mesh_file, frame=None).vertices).max()
     assert coverage["sphere"] > 3 * coverage["box"]  # the bounding sphere just fills the view
     # a displacement of at most 0.1 of the frame, then the re-normalization's similarity (about as much)
     assert 0 < offsets["box"] <= 0.2 * box.normalization.scale
     assert 0 < offsets["sphere"] <= 0.2 * sphere.normalization.scale
-    with pytest.raises(ConfigError, match="--frame must be one of sphere, box"):
+    with pytest.raises(ConfigError, match="--frame must be one of box, sphere"):
         stylize(run_config(mesh_file, tmp_path / "bad", 1, frame="cube"), encoder=encoder)
 
 
@@ -448,20 +447,20 @@ def test_apply_reproduces_the_run_and_agrees_on_a_subdivided_copy(tmp_path, mesh
     from text2mesh.pipeline.apply import apply_run
 
     run = stylize(run_config(mesh_file, tmp_path / "run", 3), encoder=encoder).out_dir
-    stylized = load_mesh(run / "mesh.ply", normalize=False)
+    stylized = load_mesh(run / "mesh.ply", frame=None)
     same = apply_run(run, mesh_file, tmp_path / "same", max_faces=10_000)
     assert sorted(p.name for p in same.files) == ["apply.json", "mesh.glb", "mesh.obj", "mesh.ply", "render.png"]
-    again = load_mesh(same.out_dir / "mesh.ply", normalize=False)
+    again = load_mesh(same.out_dir / "mesh.ply", frame=None)
     np.testing.assert_allclose(again.vertices, stylized.vertices, atol=1e-5)
     np.testing.assert_array_equal(again.colors, stylized.colors)
 
     # a subdivided copy keeps the original vertices first: there it agrees with the run
-    original = load_mesh(mesh_file, normalize=False)
+    original = load_mesh(mesh_file, frame=None)
     finer = subdivide_barycentric(original, 1)
     finer_file = tmp_path / "finer.ply"
     save_mesh(finer, finer_file)
     result = apply_run(run, finer_file, tmp_path / "finer", max_faces=10_000)
-    applied = load_mesh(result.out_dir / "mesh.ply", normalize=False)
+    applied = load_mesh(result.out_dir / "mesh.ply", frame=None)
     shared = len(original.vertices)
     assert result.vertices == len(finer.vertices) > shared
     np.testing.assert_allclose(applied.vertices[:shared], stylized.vertices, atol=1e-4)
@@ -474,7 +473,7 @@ def test_apply_warns_about_another_object_and_refuses_what_it_cannot_do(tmp_path
     run = stylize(run_config(mesh_file, tmp_path / "run", 1), encoder=encoder).out_dir
     elsewhere = tmp_path / "elsewhere.ply"
     vertices, faces = procedural.icosphere(2)
-    save_mesh(mesh_from_arrays(vertices * 10 + 40, faces, normalize=False), elsewhere)
+    save_mesh(mesh_from_arrays(vertices * 10 + 40, faces, frame=None), elsewhere)
     with pytest.warns(UserWarning, match="probably not the object"):
         apply_run(run, elsewhere, tmp_path / "other", max_faces=10_000)
     with pytest.raises(ConfigError, match="already holds results"):

@@ -8,7 +8,7 @@ import torch
 
 from tests.common import DEVICES, make_tiny_encoder, procedural
 from text2mesh.errors import ConfigError
-from text2mesh.io import fit_unit_sphere, mesh_from_arrays
+from text2mesh.io import mesh_from_arrays
 from text2mesh.pipeline import rasterizer, shading, stylize_step
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
@@ -29,7 +29,7 @@ SIZE = 32
 
 
 def tiny_scene(device="cpu", encoder=None, prompt="a red sphere") -> Scene:
-    mesh = fit_unit_sphere(mesh_from_arrays(*procedural.icosphere(2)))
+    mesh = mesh_from_arrays(*procedural.icosphere(2), frame="sphere")
     encoder = encoder or make_tiny_encoder(device)
     return Scene(
         mesh=mesh,
@@ -265,7 +265,7 @@ def _with_target_meshes(scene: Scene, *targets) -> Scene:
 
 
 def _sphere_target(colors=None, name="mesh: target") -> TargetMesh:
-    mesh = fit_unit_sphere(mesh_from_arrays(*procedural.icosphere(2)))
+    mesh = mesh_from_arrays(*procedural.icosphere(2), frame="sphere")
     return TargetMesh(name, torch.as_tensor(mesh.vertices), torch.as_tensor(mesh.faces),
                       None if colors is None else torch.as_tensor(colors, dtype=torch.float32))
 
@@ -274,7 +274,7 @@ def test_mesh_target_embedding_is_the_mean_of_its_renders_from_the_iterations_vi
     scene = tiny_scene()
     coarse = procedural.icosphere(1)
     red = _sphere_target(np.tile([[0.9, 0.1, 0.1]], (len(scene.vertices), 1)), "mesh: red")
-    other = fit_unit_sphere(mesh_from_arrays(*coarse))
+    other = mesh_from_arrays(*coarse, frame="sphere")
     gray_other = TargetMesh("mesh: other", torch.as_tensor(other.vertices), torch.as_tensor(other.faces), None)
     scene = _with_target_meshes(scene, red, gray_other)
     config = small_config(augmentation=AugmentConfig(augment=False))

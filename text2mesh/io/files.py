@@ -51,7 +51,7 @@ def _suffix(file_type: str | None, name: str, source: str) -> tuple[str, str | N
 
 
 def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DEFAULT_MAX_FACES,
-              normalize: bool = True) -> Mesh:
+              frame: str | None = "box") -> Mesh:
     """Read, repair and normalize a triangle mesh.
 
     Args:
@@ -59,8 +59,9 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
         file_type: the format as an extension (``"obj"``, ``".ply"``, ...); by default taken from
             the file name.
         max_faces: the largest number of triangles accepted (after triangulation).
-        normalize: move the mesh into the unit bounding box centred at the origin (the transform
-            is kept in ``mesh.normalization``).
+        frame: the frame to normalize the mesh into, "box" (the unit bounding box) or "sphere"
+            (the stylize frame, see :data:`~text2mesh.io.mesh.FRAMES`); None keeps the file's
+            coordinates. The transform is kept in ``mesh.normalization``.
 
     Returns:
         The repaired :class:`Mesh`; ``mesh.report`` counts every repair step.
@@ -101,7 +102,7 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
     except _PARSE_ERRORS as error:
         raise MeshError(f"{source}: not a readable {fmt.name} file ({type(error).__name__}: "
                         f"{str(error)[:60]}); check the file or re-export it") from None
-    return build_mesh(raw, source, max_faces=max_faces, normalize=normalize)
+    return build_mesh(raw, source, max_faces=max_faces, frame=frame)
 
 
 @contextlib.contextmanager

@@ -12,21 +12,30 @@ from text2mesh.io.raw import RawMesh, polygons_from_rows
 from text2mesh.io.repair import RepairReport, repair
 
 __all__ = [
-    "Normalization", "Mesh", "mesh_from_arrays", "fit_unit_sphere", "vertex_normals", "build_mesh", "as_numpy",
+    "FRAMES", "Normalization", "Mesh", "mesh_from_arrays", "frame_normalization", "reframe", "vertex_normals",
+    "build_mesh", "as_numpy",
 ]
 
 DEFAULT_MAX_FACES = 2_000_000
 
+FRAMES = ("box", "sphere")
+"""The frames a mesh is normalized into: "box", the unit bounding box about its centre (its largest
+side 1); "sphere", the unit sphere about its vertex centroid (the frame the Text2Mesh reference
+implementation stylizes in: with the paper's camera the bounding sphere just fills the view, and
+the paper's Fourier sigma and 0.1 displacement bound are relative to it)."""
+
 
 @dataclass(eq=False)
 class Normalization:
-    """The similarity that maps the file's frame into the unit box centred at the origin.
+    """The similarity that maps the file's frame into a normalized frame (see :data:`FRAMES`).
 
     ``normalized = (original - center) / scale`` and ``original = normalized * scale + center``.
 
     Attributes:
-        center: [3] float64, the centre of the original bounding box.
-        scale: the largest extent of the original bounding box (1.0 when not normalized).
+        center: [3] float64, the frame's origin in the file's coordinates (the bounding box's
+            centre, or the vertex centroid).
+        scale: the frame's unit in the file's units (the box's largest side, or the bounding
+            sphere's radius; 1.0 when not normalized).
     """
 
     center: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -37,7 +46,7 @@ class Normalization:
         return np.asarray(points, dtype=np.float64) * self.scale + self.center
 
     def to_normalized(self, points: np.ndarray) -> np.ndarray:
-        """Map [N, 3] points of the file's frame into the unit box (float64)."""
+        """Map [N, 3] points of the file's frame into the normalized frame (float64)."""
         return (np.asarray(points, dtype=np.float64) - self.center) / self.scale
 
 
@@ -46,7 +55,7 @@ class Mesh:
     """A repaired triangle mesh.
 
     Attributes:
-        vertices: [V, 3] float32, inside the unit box centred at the origin when normalized.
+        vertices: [V, 3] float32, in the frame ``normalization`` maps from the file's (see :data:`FRAMES`).
         faces: [F, 3] int64, counter-clockwise as in the file.
         normals: [V, 3] float32, unit length, area-weighted, never NaN.
         normalization: maps ``vertices`` back to the file's frame (identity when not normalized).
@@ -142,22 +151,40 @@ def vertex_normals(vertices, faces) -> np.ndarray:
     return _normals_and_fallbacks(v, f)[0]
 
 
-def _normalization_of(vertices: np.ndarray) -> Normalization:
-    low, high = vertices.min(0), vertices.max(0)
-    extent = float((high - low).max())
-    return Normalization(center=(low + high) / 2, scale=extent if extent > 0 else 1.0)
+def frame_normalization(vertices: np.ndarray, frame: str | None) -> Normalization:
+    """The normalization of [V, 3] file-frame ``vertices`` into ``frame`` (None: the file's own frame).
+
+    The one place a frame is defined; :func:`build_mesh` and :func:`reframe` call it.
+    """
+    _check_frame(frame)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if frame is None:
+        return Normalization()
+    if frame == "box":
+        low, high = vertices.min(0), vertices.max(0)
+        center, scale = (low + high) / 2, float((high - low).max())
+    else:
+        center = vertices.mean(axis=0)
+        scale = float(np.linalg.norm(vertices - center, axis=1).max())
+    return Normalization(center=center, scale=scale if scale > 0 else 1.0)
 
 
-def build_mesh(raw: RawMesh, source: str, *, max_faces: int, normalize: bool) -> Mesh:
-    """Repair ``raw``, optionally normalize it, and compute its normals."""
+def _check_frame(frame) -> None:
+    if frame is not None and frame not in FRAMES:
+        raise MeshError(f"unknown frame {frame!r}; use one of {', '.join(FRAMES)}, or None for the file's frame")
+
+
+def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None) -> Mesh:
+    """Repair ``raw``, normalize it into ``frame`` (see :data:`FRAMES`; None: keep the file's), compute its normals."""
     if not isinstance(max_faces, (int, np.integer)) or isinstance(max_faces, bool) or max_faces < 1:
         raise MeshError(f"max_faces must be a positive integer, got {max_faces!r}")
+    _check_frame(frame)
     repaired = repair(raw, source, int(max_faces))
-    normalization = _normalization_of(repaired.vertices) if normalize else Normalization()
+    normalization = frame_normalization(repaired.vertices, frame)
     vertices = normalization.to_normalized(repaired.vertices)
     if np.abs(vertices).max() > np.finfo(np.float32).max:
         raise MeshError(f"{source}: coordinates up to {np.abs(vertices).max():.3g} do not fit in float32; "
-                        "load it with normalization")
+                        "load it into a normalized frame")
     vertices = vertices.astype(np.float32)
     normals, fallbacks = _normals_and_fallbacks(vertices, repaired.faces)
     repaired.report.normal_fallbacks = fallbacks
@@ -165,14 +192,14 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, normalize: bool) ->
                 repaired.colors)
 
 
-def mesh_from_arrays(vertices, faces, *, normalize: bool = True, colors=None,
+def mesh_from_arrays(vertices, faces, *, frame: str | None = "box", colors=None,
                      max_faces: int = DEFAULT_MAX_FACES) -> Mesh:
     """Build a :class:`Mesh` from arrays with the same repair, normals and normalization as a file.
 
     Args:
         vertices: [V, 3] float array (numpy or tensor).
         faces: [F, K] integer array, K >= 3 (polygons of K corners are triangulated).
-        normalize: move into the unit bounding box centred at the origin.
+        frame: the frame to normalize into (see :data:`FRAMES`); None keeps the given coordinates.
         colors: optional [V, 3] float in [0, 1] or uint8 vertex colours.
         max_faces: the largest triangle count accepted.
 
@@ -190,26 +217,21 @@ def mesh_from_arrays(vertices, faces, *, normalize: bool = True, colors=None,
         color_array = colors_as_float(colors, len(v))
     sizes, corners = polygons_from_rows(f)
     raw = RawMesh(v.astype(np.float64), sizes, corners, color_array)
-    return build_mesh(raw, "<arrays>", max_faces=max_faces, normalize=normalize)
+    return build_mesh(raw, "<arrays>", max_faces=max_faces, frame=frame)
 
 
-def fit_unit_sphere(mesh: Mesh) -> Mesh:
-    """The same mesh moved into the unit sphere about its vertex centroid.
-
-    This is the frame the Text2Mesh reference implementation stylizes in: with the paper's camera
-    (distance 2, field of view pi/3) the bounding sphere just fills the view, and the paper's
-    Fourier sigma and 0.1 displacement bound are relative to it. ``normalization`` is composed so
-    that exports still return to the file's frame; normals do not change (a uniform scaling).
+def reframe(mesh: Mesh, frame: str | None) -> Mesh:
+    """The same mesh normalized into another frame, from its coordinates in the file's frame.
 
     Args:
-        mesh: a loaded mesh (normalized or not).
+        mesh: a loaded mesh (in any frame).
+        frame: one of :data:`FRAMES`, or None for the file's own frame.
 
     Returns:
-        A new :class:`Mesh` with the same faces, normals, colours and vertex order.
+        A new :class:`Mesh` with the same faces, normals, colours and vertex order; exports still
+        return to the file's frame.
     """
     original = mesh.normalization.to_original(mesh.vertices)
-    center = original.mean(axis=0)  # a repaired mesh always has vertices
-    radius = float(np.linalg.norm(original - center, axis=1).max())
-    normalization = Normalization(center=center, scale=radius if radius > 0 else 1.0)
+    normalization = frame_normalization(original, frame)
     vertices = normalization.to_normalized(original).astype(np.float32)
     return Mesh(vertices, mesh.faces, mesh.normals, normalization, mesh.vertex_map, mesh.report, mesh.colors)

@@ -122,7 +122,7 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None) -> int:
         The exit status (0).
     """
     stream = stream or sys.stdout
-    mesh = load_mesh(path, max_faces=max_faces, normalize=True)
+    mesh = load_mesh(path, max_faces=max_faces, frame="box")
     statistics = mesh_statistics(mesh)
     if as_json:
         json.dump({"file": str(path), "statistics": asdict(statistics), "repair": asdict(mesh.report),

@@ -11,10 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from text2mesh.errors import ConfigError
-from text2mesh.io.mesh import DEFAULT_MAX_FACES
-
-FRAMES = ("sphere", "box")
-"""The frames a mesh can be stylized in (see ``StylizeConfig.frame``)."""
+from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES
 
 __all__ = [
     "FieldConfig",

@@ -29,10 +29,9 @@ import torch
 from torch import nn
 
 from text2mesh.errors import ConfigError
-from text2mesh.io import fit_unit_sphere
 from text2mesh.pipeline.config import FieldConfig
 
-__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize", "frame_fit", "in_frame",
+__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize", "frame_fit",
            "progressive_weights"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -307,8 +306,3 @@ def renormalize(vertices: torch.Tensor, frame: str = "sphere") -> torch.Tensor:
     center, scale = frame_fit(vertices, frame)
     return (vertices - center) / scale
 
-
-def in_frame(mesh, frame: str):
-    """``mesh`` (a normalized :class:`~text2mesh.io.Mesh`) in the stylize frame ``frame`` (see
-    ``StylizeConfig.frame``): fitted into the unit sphere for "sphere", unchanged for "box"."""
-    return fit_unit_sphere(mesh) if frame == "sphere" else mesh

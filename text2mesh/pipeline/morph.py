@@ -90,7 +90,7 @@ def _read_run(run, label: str) -> _Run:
         raise ConfigError(f"{settings_file} is not readable JSON ({error}); re-run the stylization") from None
     if "final_score" not in settings:
         raise ConfigError(f"{label} {run} is not finished; complete it with: stylize --resume {run}")
-    return _Run(folder, load_mesh(mesh_file, normalize=False), settings)
+    return _Run(folder, load_mesh(mesh_file, frame=None), settings)
 
 
 def _check_same_source(a: _Run, b: _Run) -> None:

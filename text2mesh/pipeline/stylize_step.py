@@ -29,13 +29,13 @@ from text2mesh.pipeline.anchor import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.augment import augment_views
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import StylizeConfig, view_spread
-from text2mesh.pipeline.field import FieldOutput, displace, in_frame, renormalize
+from text2mesh.pipeline.field import FieldOutput, displace, renormalize
 from text2mesh.pipeline.losses import Similarities, stylize_loss
 from text2mesh.pipeline.shading import render
 from text2mesh.pipeline.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 from text2mesh.pipeline.views import Views, sample_views
 
-__all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "in_frame", "prepare_scene", "resolve_device",
+__all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "prepare_scene", "resolve_device",
            "stylized_geometry", "embed_terms", "iteration_step", "DEFAULT_IMAGE_ANCHOR"]
 
 _log = logging.getLogger(__name__)
@@ -140,7 +140,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
-    mesh = _refined(in_frame(load_mesh(config.mesh, max_faces=config.max_faces), config.frame), config)
+    mesh = _refined(load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame), config)
     if mesh.report.texture_coordinates_dropped:
         warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":

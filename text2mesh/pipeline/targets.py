@@ -20,7 +20,6 @@ from text2mesh.encoders import encode_image_file
 from text2mesh.encoders.images import read_image_file
 from text2mesh.io import load_mesh
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.field import in_frame
 
 __all__ = ["TargetMesh", "Targets", "read_target_meshes", "embed_targets", "check_target_files",
            "mesh_target_name"]
@@ -71,7 +70,7 @@ def read_target_meshes(config: StylizeConfig, device: torch.device) -> tuple[Tar
     file fails first, with the same one-line errors as the source mesh)."""
     meshes = []
     for path in config.target_meshes:
-        mesh = in_frame(load_mesh(path, max_faces=config.max_faces), config.frame)
+        mesh = load_mesh(path, max_faces=config.max_faces, frame=config.frame)
         colors = None if config.target_gray or mesh.colors is None else torch.as_tensor(mesh.colors, device=device)
         meshes.append(TargetMesh(mesh_target_name(path), torch.as_tensor(mesh.vertices, dtype=torch.float32, device=device),
                                  torch.as_tensor(mesh.faces, dtype=torch.int64, device=device),

@@ -185,7 +185,7 @@ def _read_o3d_mesh(path: Path):
     # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d
 
-    mesh = load_mesh(path, normalize=False)
+    mesh = load_mesh(path, frame=None)
     shown = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(np.asarray(mesh.vertices, np.float64)),
         o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),

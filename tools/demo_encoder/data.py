@@ -174,7 +174,7 @@ def training_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
     if name == "sphere":
         vertices, faces = procedural.icosphere(subdivisions=5)
     elif name == "cube":
-        cube = subdivide_midpoint(mesh_from_arrays(*procedural.cube(), normalize=False), 5)
+        cube = subdivide_midpoint(mesh_from_arrays(*procedural.cube(), frame=None), 5)
         vertices, faces = cube.vertices, cube.faces
     elif name == "torus":
         vertices, faces = procedural.torus(rings=128, segments=64)

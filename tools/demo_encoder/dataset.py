@@ -19,6 +19,7 @@ import torch
 from torchvision.transforms.v2 import functional as TF
 
 from text2mesh.io import vertex_normals
+from text2mesh.io.mesh import frame_normalization
 from text2mesh.pipeline.augment import global_augment, local_augment
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.shading import render
@@ -104,11 +105,11 @@ def render_styles(styles: list[Style], views: int, image_size: int, rng: np.rand
         fields = vertex_fields(style, base_vertices, normals)
         colours, displacement, faint[i] = fields.colours, fields.displacement, fields.faint
         # the stylize loop's frame: the undisplaced mesh fitted into the unit sphere about its
-        # vertex centroid, so that it fills the view as it will there (see io.fit_unit_sphere)
-        centre = base_vertices.mean(axis=0)
-        radius = float(np.linalg.norm(base_vertices - centre, axis=1).max())
-        scale = rng.uniform(0.85, 1.1) / radius
-        vertices = torch.from_numpy(((base_vertices + normals * displacement[:, None] - centre) * scale).astype(np.float32))
+        # vertex centroid, so that it fills the view as it will there (see io.mesh.FRAMES)
+        frame = frame_normalization(base_vertices, "sphere")
+        scale = rng.uniform(0.85, 1.1) / frame.scale
+        vertices = torch.from_numpy(((base_vertices + normals * displacement[:, None] - frame.center) * scale)
+                                    .astype(np.float32))
         colour_tensor = None if colours is None else torch.from_numpy(colours)
         azimuth = torch.from_numpy(rng.uniform(0, 2 * math.pi, views))
         elevation = torch.from_numpy(np.clip(rng.normal(0.2, elevation_sigma, views), -1.3, 1.3))
