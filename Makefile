@@ -2,13 +2,18 @@
 PYTHON ?= python3.11
 VENV_PY := .venv/bin/python
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test test-fast demo bench clean
 
 setup:
 	@PYTHON=$(PYTHON) bash scripts/bootstrap.sh
 
+# Everything, as CI runs it.
 test: setup
 	$(VENV_PY) -m pytest
+
+# All but the slow tests and the acceptance checks of the demo encoder's weights: a few minutes.
+test-fast: setup
+	$(VENV_PY) -m pytest -m "not slow and not acceptance"
 
 # The built-in demo encoder on the procedural example vase: about four minutes on a 2-core CPU. One
 # thread: the demo encoder's small ops gain nothing from a second, which a busy machine slows down.

@@ -53,6 +53,11 @@ def _add_max_faces(parser) -> None:
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
+def _add_out(parser, earlier: str) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    parser.add_argument("--overwrite", action="store_true", help=f"replace {earlier} in --out")
+
+
 # Each subcommand registers its flags and returns the function that runs it; the heavy imports
 # happen inside those functions so that `--help` stays fast.
 
@@ -200,8 +205,7 @@ def _add_apply(sub) -> None:
     )
     parser.add_argument("source", metavar="RUN", help="stylize output folder (or its field.pt)")
     parser.add_argument("mesh", metavar="MESH", help="the mesh to style")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    parser.add_argument("--overwrite", action="store_true", help="replace earlier results in --out")
+    _add_out(parser, "earlier results")
     parser.add_argument("--preview-size", type=_positive_int, default=512, metavar="N",
                         help="size in pixels of render.png (default: 512)")
     _add_max_faces(parser)
@@ -230,8 +234,7 @@ def _add_morph(sub) -> None:
     parser.add_argument("run_b", metavar="RUN_B", help="stylize output folder of t = 1")
     parser.add_argument("--steps", type=_positive_int, default=8, metavar="N",
                         help="intervals between A and B: N + 1 frames (default: 8)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    parser.add_argument("--overwrite", action="store_true", help="replace an earlier morph in --out")
+    _add_out(parser, "an earlier morph")
     parser.add_argument("--frame-size", type=_positive_int, default=256, metavar="N",
                         help="size in pixels of the GIF frames and the sheet's tiles (default: 256)")
 

@@ -29,13 +29,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from text2mesh.devices import resolve_device  # noqa: E402
 from text2mesh.encoders import load_encoder  # noqa: E402
 from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.pipeline.config import AugmentConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field import build_field  # noqa: E402
-from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step, resolve_device  # noqa: E402
+from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step  # noqa: E402
 
 
 def bench_mesh(faces: int):

@@ -187,6 +187,7 @@ def test_hue_of_prototypes():
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_red_sphere_turns_red_and_similarity_rises(tmp_path, sphere):
     out = tmp_path / "red"
     result = run_cli(sphere, "a red sphere", "--out", out, "--iterations", RED_ITERATIONS, *FAST)
@@ -201,6 +202,7 @@ def test_red_sphere_turns_red_and_similarity_rises(tmp_path, sphere):
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # measured (seed 0): blue 0.32, yellow 0.37 of the pixels, against 0.2 each
 def test_blue_and_yellow_stripes_give_two_colour_clusters(tmp_path, sphere):
     out = tmp_path / "stripes"
     result = run_cli(sphere, "a blue and yellow striped sphere", "--out", out, "--iterations", STRIPES_ITERATIONS,
@@ -253,6 +255,7 @@ MESH_TARGET_ITERATIONS = 20
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 @pytest.mark.parametrize("colour", [(0.85, 0.1, 0.1), (0.1, 0.2, 0.85)], ids=["red", "blue"])
 def test_a_coloured_target_mesh_turns_the_gray_source_its_colour(tmp_path, sphere, colour):
     from text2mesh.io import load_mesh

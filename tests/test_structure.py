@@ -1,6 +1,7 @@
 """The package's shape: layers io <- encoders <- pipeline <- cli, and no import cycles between files."""
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -88,3 +89,13 @@ def test_lower_layers_load_without_the_pipeline(module):
 def test_the_training_tooling_is_not_part_of_the_runtime_package():
     assert not (PACKAGE / "encoders" / "demo" / "train.py").exists()
     assert (ROOT / "tools" / "demo_encoder" / "train.py").is_file()
+
+
+def test_the_readme_layout_names_every_module():
+    readme = (ROOT / "README.md").read_text()
+    layout = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"[\w.]+\.py", layout))
+    missing = [str(path.relative_to(ROOT)) for path in sorted(PACKAGE.rglob("*.py"))
+               if path.name != "__init__.py" and not path.name.startswith("_") and path.name not in named]
+    assert missing == []
+

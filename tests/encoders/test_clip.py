@@ -12,7 +12,7 @@ from tests.common import DEVICES
 from tests.encoders.helpers import normalized
 from text2mesh.encoders import Encoder, load_encoder
 from text2mesh.encoders import clip as clip_module
-from text2mesh.errors import EncoderError
+from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
 
 
 def test_smoke_and_attributes(tiny_encoder):
@@ -126,16 +126,16 @@ def test_identity_is_a_hash_of_the_weights(tiny_model_name, tmp_path):
     ({"name": "ViT-Q-99"}, r"unknown CLIP model 'ViT-Q-99'.*--encoder demo"),
     ({"name": ""}, "non-empty string"),
     ({"name": "ViT-B-32", "pretrained": "no-such-tag"}, r"unknown pretrained tag 'no-such-tag' for ViT-B-32; known tags: openai"),
-    ({"name": "ViT-B-32", "device": "tpu:7"}, "unknown device"),
+    ({"name": "ViT-B-32", "device": "tpu:7"}, "--device 'tpu:7' is not a device"),
 ])
 def test_bad_arguments(kwargs, message):
-    with pytest.raises(EncoderError, match=message):
+    with pytest.raises(Text2MeshError, match=message):
         load_encoder(**kwargs)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message on machines without CUDA")
 def test_cuda_without_cuda_is_a_clear_error(tiny_model_name):
-    with pytest.raises(EncoderError, match="CUDA is not available; use --device cpu"):
+    with pytest.raises(ConfigError, match="CUDA is not available here; use --device cpu"):
         load_encoder(tiny_model_name, None, device="cuda")
 
 

@@ -46,6 +46,7 @@ def test_smoke_shape_and_order(encoder, sphere):
     assert all(-60 <= c.elevation <= 60 and 0 <= c.azimuth < 360 for c in result.candidates)
 
 
+@pytest.mark.acceptance  # measured: spread 0.0093 against FLAT_SPREAD 0.01
 def test_flat_scores_are_flagged_and_prefer_a_view_at_or_above_the_horizon(encoder, sphere):
     # a plain gray sphere looks the same from everywhere: nothing to choose by
     result = search_anchor(sphere, "a red sphere", encoder, AnchorConfig())
@@ -58,6 +59,7 @@ def test_flat_scores_are_flagged_and_prefer_a_view_at_or_above_the_horizon(encod
     assert "--anchor AZIM ELEV" in flat_warning(result) and result.to_json(1)["flat"] is True
 
 
+@pytest.mark.acceptance  # measured: spread 0.147, 15 times FLAT_SPREAD
 def test_a_view_that_shows_the_prompt_is_not_flat(encoder):
     mesh, colors = striped_on_one_side(direction(80.0, 30.0), subdivisions=3)
     result = search_anchor(mesh, "a blue and yellow striped sphere", encoder, AnchorConfig(n_views=24), colors=colors)
@@ -111,6 +113,7 @@ def test_batching_does_not_change_the_result(encoder):
     np.testing.assert_allclose([c.score for c in one.candidates], [c.score for c in all_.candidates], atol=1e-5)
 
 
+@pytest.mark.acceptance  # measured: 9.6 and 29.6 degrees off the pattern's side, against 45
 @pytest.mark.parametrize("azimuth, elevation", [(200.0, 15.0), (40.0, -20.0)])
 def test_anchor_faces_the_colour_pattern_repeatably(encoder, azimuth, elevation):
     side = direction(azimuth, elevation)
@@ -122,6 +125,7 @@ def test_anchor_faces_the_colour_pattern_repeatably(encoder, azimuth, elevation)
     assert first == second
 
 
+@pytest.mark.acceptance  # measured: 25.4 and 23.1 degrees off the bumpy side, against 45
 @pytest.mark.parametrize("azimuth, elevation", [(250.0, 20.0), (300.0, -30.0)])
 def test_anchor_faces_the_bumpy_side(encoder, azimuth, elevation):
     side = direction(azimuth, elevation)
@@ -129,6 +133,7 @@ def test_anchor_faces_the_bumpy_side(encoder, azimuth, elevation):
     assert angle_between(direction(result.azimuth, result.elevation), side) < 45.0
 
 
+@pytest.mark.acceptance  # measured: 16.1 degrees off, against 45
 def test_quantized_scoring_finds_the_pattern_too(encoder):
     side = direction(200.0, 15.0)
     mesh, colors = striped_on_one_side(side)

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from tests.common import DEVICES, make_tiny_encoder, procedural
-from text2mesh.errors import ConfigError
 from text2mesh.io import mesh_from_arrays
 from text2mesh.pipeline import rasterizer, shading, stylize_step
 from text2mesh.pipeline.cameras import look_at_cameras
@@ -20,7 +19,6 @@ from text2mesh.pipeline.stylize_step import (
     Stopwatch,
     embed_terms,
     iteration_step,
-    resolve_device,
     stylized_geometry,
 )
 from text2mesh.pipeline.targets import TargetMesh
@@ -181,8 +179,9 @@ def test_term_layout_and_ablations():
     per_vertex = FieldConfig(field=False)
     model_v = build_field(per_vertex, scene.vertices, seed=0)
     sims = iteration_step(model_v, scene, small_config(network=per_vertex), gen()).similarities
-    assert model_v.color_logits.grad is not None and model_v.displacement_logits.grad is not None
-    assert sims.full is not None
+    # the free per-vertex parameters get gradients from the loss, whose terms are cosines
+    assert torch.count_nonzero(model_v.color_logits.grad) > 0 and torch.count_nonzero(model_v.displacement_logits.grad) > 0
+    assert -1 <= sims.full <= 1 and -1 <= sims.local <= 1 and torch.isfinite(sims.loss)
 
 
 def test_geometry_targets_steer_the_crop_terms_only():
@@ -219,16 +218,6 @@ def test_stopwatch_sections_and_device(device):
     iteration_step(model, scene, config, torch.Generator().manual_seed(0), watch)
     assert set(watch.seconds) == {"field", "render", "augment", "encoder", "backward"}
     assert all(t > 0 for t in watch.seconds.values())
-
-
-def test_resolve_device():
-    assert resolve_device("cpu") == torch.device("cpu")
-    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
-    with pytest.raises(ConfigError, match="--device"):
-        resolve_device("gpu7")
-    if not torch.cuda.is_available():
-        with pytest.raises(ConfigError, match="CUDA is not available"):
-            resolve_device("cuda")
 
 
 

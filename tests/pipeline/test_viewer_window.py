@@ -27,25 +27,12 @@ from text2mesh.pipeline import viewer
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _xvfb_executable() -> str | None:
-    """Xvfb's path, installing the Debian package first where that is possible (root + apt-get)."""
-    found = shutil.which("Xvfb")
-    if found or os.geteuid() != 0 or not shutil.which("apt-get"):
-        return found
-    install = ["apt-get", "install", "-y", "-q", "xvfb"]
-    if subprocess.run(install, capture_output=True, timeout=600).returncode != 0:
-        subprocess.run(["apt-get", "update", "-q"], capture_output=True, timeout=600)
-        subprocess.run(install, capture_output=True, timeout=600)
-    return shutil.which("Xvfb")
-
-
 @pytest.fixture(scope="module")
 def display():
     """A fresh Xvfb server on a display number it picks itself (-displayfd); yields ':N'."""
-    executable = _xvfb_executable()
-    if executable is None:
-        pytest.skip("Xvfb is not installed and cannot be installed here (needs root and apt-get; "
-                    "scripts/bootstrap.sh installs it)")
+    executable = shutil.which("Xvfb")
+    if executable is None:  # the set-up installs it: its absence is a broken set-up, not a reason to skip
+        pytest.fail("Xvfb is not installed: run scripts/bootstrap.sh (make setup), which installs xvfb and libxtst6")
     read_end, write_end = os.pipe()
     server = subprocess.Popen(
         [executable, "-displayfd", str(write_end), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
@@ -104,7 +91,7 @@ class _Keyboard:
     def __init__(self):
         x11_name, xtst_name = ctypes.util.find_library("X11"), ctypes.util.find_library("Xtst")
         if not (x11_name and xtst_name):
-            pytest.skip("libX11/libXtst are missing (the xvfb package brings them)")
+            pytest.fail("libX11/libXtst are missing: run scripts/bootstrap.sh (make setup), which installs them")
         self.x11, self.xtst = ctypes.CDLL(x11_name), ctypes.CDLL(xtst_name)
         self.x11.XOpenDisplay.restype = ctypes.c_void_p
         self.x11.XOpenDisplay.argtypes = [ctypes.c_char_p]

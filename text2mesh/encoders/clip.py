@@ -11,6 +11,7 @@ from typing import Sequence
 
 import torch
 
+from text2mesh.devices import resolve_device
 from text2mesh.encoders._logs import quiet_package_logs
 from text2mesh.encoders.checkpoints import load_into, read_checkpoint
 from text2mesh.encoders.demo import load_demo_model
@@ -150,16 +151,6 @@ def _square_size(size) -> int:
     return int(size)
 
 
-def _device(device) -> torch.device:
-    try:
-        device = torch.device(device)
-    except (RuntimeError, TypeError):
-        raise EncoderError(f"unknown device {device!r}; use 'cpu', 'cuda' or 'cuda:N'") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise EncoderError(f"device {device} was asked for but CUDA is not available; use --device cpu")
-    return device
-
-
 def _load_demo(weights, device: torch.device) -> Encoder:
     if weights is not None:
         raise EncoderError("--clip-weights cannot be used with the demo encoder; drop one of the two")
@@ -201,11 +192,12 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     """
     if not isinstance(name, str) or not name:
         raise EncoderError(f"encoder name must be a non-empty string, got {name!r}")
-    device = _device(device)
+    device = resolve_device(device)
     if name == DEMO_NAME:
         return _load_demo(weights, device)
     # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     import open_clip
+
     # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     from open_clip.pretrained import get_pretrained_cfg, list_pretrained_tags_by_model
 

@@ -10,16 +10,14 @@ import torch
 from PIL import Image, UnidentifiedImageError
 
 from text2mesh.errors import EncoderError
+from text2mesh.io.colors import as_rgb
 
 __all__ = ["read_image_file", "encode_image_file"]
 
 
 def _check_background(background: Sequence[float]) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in background)
-    except (TypeError, ValueError):
-        raise EncoderError(f"background must be three numbers in [0, 1], got {background!r}") from None
-    if len(values) != 3 or not all(0.0 <= v <= 1.0 for v in values):
+    values = as_rgb(background)
+    if values is None:
         raise EncoderError(f"background must be three numbers in [0, 1], got {background!r}")
     return values
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from text2mesh.errors import MeshError
 
-__all__ = ["colors_as_float", "colors_as_uint8", "srgb_to_linear", "linear_to_srgb"]
+__all__ = ["colors_as_float", "colors_as_uint8", "as_rgb", "srgb_to_linear", "linear_to_srgb"]
 
 
 def colors_as_float(colors, count: int) -> np.ndarray:
@@ -30,6 +30,20 @@ def colors_as_float(colors, count: int) -> np.ndarray:
     if array.min() < 0 or array.max() > 1:
         raise MeshError(f"colors must lie in [0, 1], got [{array.min():.3g}, {array.max():.3g}]; clip them first")
     return array.astype(np.float32)
+
+
+def as_rgb(value) -> tuple[float, float, float] | None:
+    """``value`` as one RGB colour (three finite numbers in [0, 1]), or None when it is not one.
+
+    The one check of a single colour (a background); each caller words its own error.
+    """
+    try:
+        rgb = tuple(float(v) for v in np.asarray(value, dtype=np.float64).reshape(-1))
+    except (TypeError, ValueError):
+        return None
+    if len(rgb) != 3 or not all(np.isfinite(c) and 0.0 <= c <= 1.0 for c in rgb):
+        return None
+    return rgb
 
 
 def colors_as_uint8(colors: np.ndarray) -> np.ndarray:

@@ -37,6 +37,15 @@ def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.nda
                 None if colors is None else colors.astype(np.float32))
 
 
+def _start(mesh: Mesh, iterations) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The checked arguments of a subdivision: float64 vertices, faces, float64 colours or None."""
+    _check_mesh(mesh)
+    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
+        raise MeshError(f"iterations must be a positive integer, got {iterations!r}")
+    colors = None if mesh.colors is None else mesh.colors.astype(np.float64)
+    return mesh.vertices.astype(np.float64), mesh.faces, colors
+
+
 def subdivide_barycentric(mesh: Mesh, iterations: int = 1) -> Mesh:
     """Split every triangle into three around a new vertex at its centroid (degree 3), as in the paper.
 
@@ -48,11 +57,7 @@ def subdivide_barycentric(mesh: Mesh, iterations: int = 1) -> Mesh:
         A mesh with V + F (first iteration) vertices and 3F faces; the first V vertices are the
         original ones, colours (if any) are averaged into the new vertices.
     """
-    _check_mesh(mesh)
-    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
-        raise MeshError(f"iterations must be a positive integer, got {iterations!r}")
-    vertices, faces = mesh.vertices.astype(np.float64), mesh.faces
-    colors = None if mesh.colors is None else mesh.colors.astype(np.float64)
+    vertices, faces, colors = _start(mesh, iterations)
     for _ in range(iterations):
         center = len(vertices) + np.arange(len(faces))
         vertices = np.concatenate([vertices, vertices[faces].mean(1)])
@@ -79,11 +84,7 @@ def subdivide_midpoint(mesh: Mesh, iterations: int = 1) -> Mesh:
         original ones, then one per edge in the order of the sorted edge list; colours (if any)
         are averaged into the midpoints.
     """
-    _check_mesh(mesh)
-    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
-        raise MeshError(f"iterations must be a positive integer, got {iterations!r}")
-    vertices, faces = mesh.vertices.astype(np.float64), mesh.faces
-    colors = None if mesh.colors is None else mesh.colors.astype(np.float64)
+    vertices, faces, colors = _start(mesh, iterations)
     for _ in range(iterations):
         edges, _, face_edge = unique_edges(faces)
         vertices = np.concatenate([vertices, vertices[edges].mean(1)])

@@ -25,6 +25,7 @@ import torch
 
 from text2mesh.encoders import onnx_scorer_for
 from text2mesh.errors import ConfigError, MeshError
+from text2mesh.io.colors import colors_as_float
 from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AnchorConfig
 from text2mesh.pipeline.open3d_renderer import raycast_render
@@ -140,20 +141,6 @@ def candidate_cameras(azimuth: np.ndarray, elevation: np.ndarray) -> Cameras:
     return look_at_cameras(np.radians(azimuth).tolist(), np.radians(elevation).tolist())
 
 
-def _check_colors(colors, n_vertices: int) -> np.ndarray | None:
-    if colors is None:
-        return None
-    colors = np.asarray(colors)
-    if colors.shape != (n_vertices, 3):
-        raise MeshError(f"vertex colours must have shape [{n_vertices}, 3], got {list(colors.shape)}")
-    if colors.dtype == np.uint8:
-        return colors.astype(np.float32) / 255.0
-    colors = colors.astype(np.float32)
-    if not np.isfinite(colors).all() or colors.min() < 0.0 or colors.max() > 1.0:
-        raise MeshError("vertex colours must be finite and within [0, 1] (or uint8)")
-    return colors
-
-
 def search_anchor(
     mesh: Mesh,
     prompt: str,
@@ -190,7 +177,7 @@ def search_anchor(
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0:
         raise MeshError("the mesh has no faces, so no view can see it")
-    colors = _check_colors(colors, len(vertices))
+    colors = None if colors is None else colors_as_float(colors, len(vertices))
     if scorer is not None and scorer.identity != encoder.identity:
         raise ConfigError("the scorer was exported from other weights than the encoder; pass the encoder's own")
     azimuth, elevation = candidate_views(config.n_views, config.elevation_band)

@@ -19,15 +19,16 @@ from PIL import Image, ImageDraw
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import save_mesh
-from text2mesh.io.files import atomic_write, write_probe_error
+from text2mesh.io.files import write_probe_error
 from text2mesh.pipeline.anchor import candidate_cameras
 from text2mesh.pipeline.open3d_renderer import raycast_render
+from text2mesh.pipeline.outputs import save_png
 
 if TYPE_CHECKING:
     from text2mesh.io import Mesh
     from text2mesh.pipeline.anchor import AnchorResult
 
-__all__ = ["check_output_path", "write_png", "score_map_colors", "write_score_map", "contact_sheet", "write_contact_sheet"]
+__all__ = ["check_output_path", "score_map_colors", "write_score_map", "contact_sheet", "write_contact_sheet"]
 
 _WINNER_RGB = (220, 30, 30)
 _LABEL_HEIGHT = 26
@@ -60,20 +61,6 @@ def check_output_path(path, suffixes: tuple[str, ...], flag: str) -> Path:
                 reason = "" if error.errno == errno.ENOENT else f" ({error.strerror or type(error).__name__})"
                 raise ConfigError(f"{flag} {path}: folder {parent} is not writable{reason}; choose another path")
             break
-    return path
-
-
-def write_png(image: np.ndarray, path) -> Path:
-    """Write an [H, W, 3] uint8 (or float in [0, 1]) image as PNG atomically; parents are created.
-
-    Nothing is left behind when the write fails.
-    """
-    path = Path(path)
-    pixels = np.asarray(image)
-    if pixels.dtype != np.uint8:
-        pixels = (np.clip(pixels, 0.0, 1.0) * 255).round().astype(np.uint8)
-    with atomic_write(path) as stream:
-        Image.fromarray(pixels).save(stream, format="PNG")
     return path
 
 
@@ -174,4 +161,4 @@ def write_contact_sheet(
         path: the .png file to write.
     """
     path = check_output_path(path, (".png",), "--sheet")
-    return write_png(np.asarray(contact_sheet(mesh, result, tile_size=tile_size, colors=colors)), path)
+    return save_png(path, np.asarray(contact_sheet(mesh, result, tile_size=tile_size, colors=colors)))

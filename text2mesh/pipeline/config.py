@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from text2mesh.errors import ConfigError
+from text2mesh.io.colors import as_rgb
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES
 
 __all__ = [
@@ -278,7 +279,7 @@ def validate_config(config: StylizeConfig) -> None:
     if views.render_size is not None and not 16 <= views.render_size <= 2048:
         raise ConfigError(f"--render-size must be between 16 and 2048 pixels, got {views.render_size}")
     _positive("--camera-distance", views.camera_distance, float)
-    if len(views.background) != 3 or not all(math.isfinite(c) and 0 <= c <= 1 for c in views.background):
+    if as_rgb(views.background) is None:
         raise ConfigError(f"--background takes three numbers in [0, 1] (R G B), got {' '.join(map(str, views.background))}")
     if views.anchor is not None:
         if len(views.anchor) != 2 or not all(math.isfinite(a) for a in views.anchor):

@@ -3,7 +3,7 @@
     mesh.ply, mesh.obj, mesh.glb   the stylized mesh (vertex colours) in the input file's frame
     field.pt                       checkpoint: style weights (incl. the Fourier matrix B), settings,
                                    optimiser, scheduler, RNG state, iteration, log: resumable and
-                                   re-appliable (:func:`load_style`)
+                                   re-appliable (:func:`~text2mesh.pipeline.apply.apply_style`)
     render.png, turntable.gif      renders from the anchor and around it
     log.jsonl                      one JSON object per iteration
     loss.png                       loss and similarity curves
@@ -259,13 +259,20 @@ def save_meshes(mesh, vertices: np.ndarray, colors: np.ndarray, directory: str |
 
 def _uint8(image) -> np.ndarray:
     array = image.detach().cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)
+    if array.dtype == np.uint8:
+        return array
     return np.round(np.clip(array, 0, 1) * 255).astype(np.uint8)
 
 
-def save_png(path: str | os.PathLike, image) -> None:
-    """Write an [H, W, 3] float image in [0, 1] as PNG, atomically."""
+def save_png(path: str | os.PathLike, image) -> Path:
+    """Write an [H, W, 3] image (float in [0, 1], or uint8) as PNG, atomically; parents are created.
+
+    Returns:
+        The path written.
+    """
     with atomic_write(path) as stream:
         Image.fromarray(_uint8(image)).save(stream, format="PNG")
+    return Path(path)
 
 
 def save_gif(path: str | os.PathLike, frames, seconds_per_frame: float = 0.1) -> None:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import torch
 
 from text2mesh.errors import ConfigError, MeshError
+from text2mesh.io.colors import as_rgb
 from text2mesh.pipeline.cameras import Cameras
 from text2mesh.pipeline.rasterizer import Fragments, check_mesh, cross, gather_rows, rasterize, visible_triangles
 
@@ -44,13 +45,12 @@ class Render:
 
 
 def _background(background, dtype, device) -> torch.Tensor:
-    try:
-        colour = torch.as_tensor(background, dtype=dtype, device=device).reshape(-1)
-    except (TypeError, ValueError, RuntimeError):
-        raise ConfigError(f"background must be three numbers in [0, 1], got {background!r}") from None
-    if colour.numel() != 3 or not torch.isfinite(colour).all() or colour.min() < 0 or colour.max() > 1:
+    if isinstance(background, torch.Tensor):
+        background = background.detach().cpu()
+    rgb = as_rgb(background)
+    if rgb is None:
         raise ConfigError(f"background must be three numbers in [0, 1], got {background!r}")
-    return colour
+    return torch.tensor(rgb, dtype=dtype, device=device)
 
 
 def _check_colors(colors, vertices: torch.Tensor, views: int) -> None:

@@ -28,6 +28,7 @@ import torch
 from tqdm import tqdm
 
 from text2mesh.configs import leaf_values
+from text2mesh.devices import resolve_device
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
@@ -40,7 +41,6 @@ from text2mesh.pipeline.stylize_step import (
     Scene,
     iteration_step,
     prepare_scene,
-    resolve_device,
     stylized_geometry,
 )
 from text2mesh.pipeline.views import turntable_views

@@ -35,7 +35,7 @@ from text2mesh.pipeline.shading import render
 from text2mesh.pipeline.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 from text2mesh.pipeline.views import Views, sample_views
 
-__all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "prepare_scene", "resolve_device",
+__all__ = ["Scene", "TermEmbeddings", "StepResult", "Stopwatch", "prepare_scene",
            "stylized_geometry", "embed_terms", "iteration_step", "DEFAULT_IMAGE_ANCHOR"]
 
 _log = logging.getLogger(__name__)
@@ -99,21 +99,6 @@ class Stopwatch:
 @contextmanager
 def _untimed(name: str):
     yield
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` -> cuda when available, else cpu; anything else must name an available device."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except (RuntimeError, TypeError):
-        raise ConfigError(f"--device {name!r} is not a device; use auto, cpu, cuda or cuda:N") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"--device {name}: CUDA is not available here; use --device cpu")
-    if device.type not in ("cpu", "cuda"):
-        raise ConfigError(f"--device {name}: only cpu and cuda devices are supported")
-    return device
 
 
 def _refined(mesh, config: StylizeConfig):

@@ -23,10 +23,11 @@ import torch
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.pipeline.anchor import candidate_cameras
-from text2mesh.pipeline.anchor_report import check_output_path, write_png
+from text2mesh.pipeline.anchor_report import check_output_path
 from text2mesh.pipeline.cameras import fit_in_view
 from text2mesh.pipeline.morph import MORPH_RECORD, morph_frames
 from text2mesh.pipeline.open3d_renderer import raycast_render
+from text2mesh.pipeline.outputs import save_png
 
 __all__ = [
     "ViewTarget",
@@ -354,7 +355,7 @@ def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
         image = window.capture()
     finally:
         window.close()
-    return write_png(image, path)
+    return save_png(path, image)
 
 
 def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azimuth: float | None = None,
@@ -398,4 +399,4 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
     )
     image = rendered.image[0].numpy()
     top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2
-    return write_png(image[top : top + height, left : left + width], path)
+    return save_png(path, image[top : top + height, left : left + width])

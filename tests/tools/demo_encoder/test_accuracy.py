@@ -21,17 +21,21 @@ def fresh_accuracy():
     return zero_shot_accuracy(model, info, data)
 
 
+# measured on these fresh renders: colour 0.909, geometry 0.918, pattern 0.891
 @pytest.mark.slow
+@pytest.mark.acceptance  # margin 0.009
 def test_colour_accuracy_on_fresh_renders(fresh_accuracy):
     assert fresh_accuracy.colour >= 0.90
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # margin 0.068
 def test_geometry_accuracy_target(fresh_accuracy):
     assert fresh_accuracy.geometry >= 0.85
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # margin 0.091
 def test_pattern_accuracy_target(fresh_accuracy):
     assert fresh_accuracy.pattern >= 0.80
 
