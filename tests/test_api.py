@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import text2mesh
 
@@ -22,6 +23,7 @@ def test_the_public_names_resolve_and_are_documented():
     assert "apply_style" in dir(text2mesh)
 
 
+@pytest.mark.slow
 def test_the_readme_python_example_runs(tmp_path):
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## Python API", 1)[1].split("\n## ", 1)[0]

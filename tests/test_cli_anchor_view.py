@@ -51,6 +51,7 @@ def test_anchor_text_output(cache, capsys, striped_ply):
     assert len(lines) == 4 and lines[1].lstrip().startswith("#1")
 
 
+@pytest.mark.slow
 def test_anchor_json_sheet_and_score_map(cache, capsys, tmp_path, striped_ply):
     sheet, score_map = tmp_path / "sheet.png", tmp_path / "maps" / "score.ply"
     status, out, err = _run(capsys, "anchor", str(striped_ply), PROMPT, "--encoder", "demo", "--views", "16",
@@ -73,6 +74,7 @@ def test_anchor_json_sheet_and_score_map(cache, capsys, tmp_path, striped_ply):
     assert colors[facing > 0.3].mean() > colors[facing < -0.3].mean() + 0.1
 
 
+@pytest.mark.slow
 def test_gray_flag_ignores_the_file_colours(cache, capsys, striped_ply):
     status, out, err = _run(capsys, "anchor", str(striped_ply), PROMPT, "--encoder", "demo", "--views", "8", "--json")
     coloured = json.loads(out)["score"]
@@ -105,6 +107,7 @@ def test_anchor_on_an_invisible_mesh_fails(cache, capsys, tmp_path):
     assert not sheet.exists()
 
 
+@pytest.mark.slow
 def test_anchor_exit_status_of_the_process(cache, tmp_path, striped_ply):
     result = subprocess.run([sys.executable, "cli.py", "anchor", str(striped_ply), PROMPT, "--views", "0"],
                             cwd=ROOT, capture_output=True, text=True, timeout=120)

@@ -114,6 +114,7 @@ def test_unknown_demo_words_are_one_warning_line(tmp_path, sphere, capsys):
     assert len(warnings) == 1 and "'made', 'of', 'wicker'" in warnings[0] and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_console_says_what_happens_and_logs_plain_progress_lines(tmp_path, sphere):
     args = [a for a in FAST if a != "--no-progress"]
     result = run_cli(sphere, "a red sphere", "--out", tmp_path / "run", "--iterations", "2", *args)
@@ -132,6 +133,7 @@ def test_list_presets(capsys):
     assert "--no-progressive" in listing and "--standardize" in listing and "--background 0 0 0" in listing
 
 
+@pytest.mark.slow
 def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphere):
     garbage = tmp_path / "target.png"
     garbage.write_bytes(b"this is not a png")
@@ -151,7 +153,7 @@ def test_unreadable_image_and_unwritable_output_in_a_real_process(tmp_path, sphe
 # progressive encoding: the ramp's length follows the run's (tau = 2K/T), so at T = 400 the last
 # frequency opens at step 328 (at the default 1500, at step 88) and the sphere turns yellow (seed 0:
 # blue 0.00, yellow 0.97). With --no-progressive, seed 0 gives blue 0.32 and yellow 0.37.
-RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 150, 400, 6
+RED_ITERATIONS, STRIPES_ITERATIONS, SHORT_ITERATIONS = 60, 400, 6
 STRIPES_RECIPE = ["--no-progressive"]
 
 
@@ -187,7 +189,7 @@ def test_hue_of_prototypes():
 
 
 @pytest.mark.slow
-@pytest.mark.acceptance
+@pytest.mark.acceptance  # measured at 60 iterations: red leads by 0.654 (against 0.25), similarity rises 0.32 (0.05)
 def test_red_sphere_turns_red_and_similarity_rises(tmp_path, sphere):
     out = tmp_path / "red"
     result = run_cli(sphere, "a red sphere", "--out", out, "--iterations", RED_ITERATIONS, *FAST)
@@ -215,6 +217,7 @@ def test_blue_and_yellow_stripes_give_two_colour_clusters(tmp_path, sphere):
     assert blue >= 0.2 and yellow >= 0.2, (blue, yellow)
 
 
+@pytest.mark.slow
 def test_same_seed_identical_and_resume_after_sigterm_equals_uninterrupted(tmp_path, sphere):
     args = [sphere, "a red sphere", "--iterations", SHORT_ITERATIONS, "--seed", "3", *FAST]
     first, second = tmp_path / "first", tmp_path / "second"

@@ -6,7 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "text2mesh"
@@ -76,14 +75,19 @@ def test_no_import_cycles_between_files():
     assert cycles == []
 
 
-@pytest.mark.parametrize("module", ["text2mesh.encoders", "text2mesh.encoders.clip", "text2mesh.encoders.onnx_scorer",
-                                    "text2mesh.encoders.demo", "text2mesh.io"])
-def test_lower_layers_load_without_the_pipeline(module):
-    code = (f"import sys, {module}; import text2mesh.encoders as e; e.load_encoder; e.onnx_scorer_for; "
-            f"print(sorted(m for m in sys.modules if m.startswith('text2mesh.pipeline')))")
+LOWER_MODULES = ["text2mesh.io", "text2mesh.encoders", "text2mesh.encoders.clip", "text2mesh.encoders.onnx_scorer",
+                 "text2mesh.encoders.demo"]
+
+
+def test_lower_layers_load_without_the_pipeline():
+    # one process imports them in turn and reports what of the pipeline each brought in
+    code = ("import importlib, sys, text2mesh.encoders as e\n"
+            f"for name in {LOWER_MODULES!r}:\n"
+            "    importlib.import_module(name); e.load_encoder; e.onnx_scorer_for\n"
+            "    print(name, sorted(m for m in sys.modules if m.startswith('text2mesh.pipeline')))\n")
     shown = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert shown.returncode == 0, shown.stderr
-    assert shown.stdout.strip() == "[]"
+    assert shown.stdout.splitlines() == [f"{name} []" for name in LOWER_MODULES]
 
 
 def test_the_training_tooling_is_not_part_of_the_runtime_package():

@@ -74,6 +74,7 @@ def vit_b32_reference():
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["open_clip", "safetensors", "openai_torchscript", "openai_state_dict"])
 def test_vit_b32_parity(tmp_path, vit_b32_reference, fmt):
     model, images, image_ref, text_ref = vit_b32_reference

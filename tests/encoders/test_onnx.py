@@ -104,6 +104,7 @@ def test_scorer_for_an_encoder_on_any_device(tiny_model_name, tmp_path, device):
     assert encoder.model.visual.conv1.weight.device.type == device  # export left the model in place
 
 
+@pytest.mark.slow
 def test_cache_exports_once_per_weights(tiny_model_name, tmp_path, monkeypatch):
     torch.manual_seed(13)
     encoder = load_encoder(tiny_model_name, None)

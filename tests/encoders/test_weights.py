@@ -100,6 +100,7 @@ def test_offline_error_for_the_default_model_is_fast_and_complete(places):
         assert f"from https://huggingface.co/{source.hf_repo} into {places['weights']} as ViT-B-32-openai." in message
 
 
+@pytest.mark.slow
 def test_hanging_name_lookup_still_fails_within_seconds(places, monkeypatch):
     def hang(*args, **kwargs):
         time.sleep(30)
@@ -219,6 +220,7 @@ def test_network_probe_reports_reachability(monkeypatch):
     assert not weights_module.network_available("example.org")
 
 
+@pytest.mark.slow
 def test_offline_in_a_fresh_process_prints_one_line_and_writes_nothing(tmp_path):
     """The whole path a command takes, imports included, with no weights and no network.
 

@@ -157,9 +157,9 @@ def test_invisible_mesh_raises_before_exporting(tmp_path, monkeypatch, encoder, 
 def test_bad_arguments_raise(encoder, sphere):
     with pytest.raises(ConfigError, match="prompt"):
         search_anchor(sphere, "  ", encoder, AnchorConfig(n_views=4))
-    with pytest.raises(MeshError, match="colours"):
+    with pytest.raises(MeshError, match=r"colors must have shape \[642, 3\]"):
         search_anchor(sphere, "a red sphere", encoder, AnchorConfig(n_views=4), colors=np.zeros((3, 3)))
-    with pytest.raises(MeshError, match="colours"):
+    with pytest.raises(MeshError, match="colors must lie in"):
         search_anchor(sphere, "a red sphere", encoder, AnchorConfig(n_views=4),
                       colors=np.full((len(sphere.vertices), 3), 2.0))
     no_faces = dataclasses.replace(sphere, faces=np.zeros((0, 3), np.int64))

@@ -236,6 +236,7 @@ def test_an_earlier_run_is_kept_unless_overwrite(tmp_path, mesh_file, encoder):
     assert (out / "mesh.ply").read_bytes() != before["mesh.ply"]
 
 
+@pytest.mark.slow
 def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encoder):
     # the progressive ramp depends on the planned length; without it an extension equals a longer run
     steady = FieldConfig(width=32, n_frequencies=16, progressive=False)

@@ -69,6 +69,7 @@ def test_display_is_detected(window_env):
     assert viewer.display_available() is True
 
 
+@pytest.mark.slow
 def test_cli_screenshot_of_the_real_window(window_env, tmp_path, output_folder):
     shot = tmp_path / "window.png"
     result = subprocess.run(
@@ -119,6 +120,7 @@ class _Keyboard:
         self.x11.XCloseDisplay(self.display)
 
 
+@pytest.mark.slow
 def test_keys_toggle_gray_geometry_and_original(window_env, output_folder):
     window = viewer.ViewerWindow(viewer.resolve_target(output_folder), viewer.ViewOptions(size=(320, 240)))
     keyboard = _Keyboard()
@@ -142,6 +144,7 @@ def test_keys_toggle_gray_geometry_and_original(window_env, output_folder):
         window.close()
 
 
+@pytest.mark.slow
 def test_interactive_window_opens_and_waits(window_env, output_folder):
     process = subprocess.Popen(
         [sys.executable, "cli.py", "view", str(output_folder), "--size", "320", "240"],
@@ -177,6 +180,7 @@ def test_the_window_opens_at_the_runs_anchor(window_env, tmp_path, anchor, seen)
     assert (red > 5 * blue) if seen == "red" else (blue > 5 * red), (red, blue)
 
 
+@pytest.mark.slow
 def test_keys_step_through_a_morph_folders_frames(window_env, tmp_path):
     import json
 

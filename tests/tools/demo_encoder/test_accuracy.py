@@ -48,6 +48,7 @@ def test_pattern_confusion_counts_every_pattern_image_once(fresh_accuracy):
     assert np.trace(confusion) / confusion.sum() == pytest.approx(fresh_accuracy.pattern)
 
 
+@pytest.mark.slow
 def test_chance_level_for_an_untrained_model():
     """The measure itself can fail: a randomly initialised model of the same config is near chance."""
     import json

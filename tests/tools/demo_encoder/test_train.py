@@ -29,6 +29,7 @@ TINY = ["--styles", "6", "--views", "1", "--steps", "2", "--batch", "6", "--vali
         "--eval-every", "1"]
 
 
+@pytest.mark.slow
 def test_a_two_step_run_writes_loadable_files_and_repeats_itself(tmp_path, capsys):
     cache = tmp_path / "cache"
     assert main([*TINY, "--output", str(tmp_path / "a"), "--cache", str(cache)]) == 0
