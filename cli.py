@@ -32,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
-_MESH_FORMATS = (".obj .ply .off .stl .glb .gltf .dae .zae .3mf .3dxml .fbx, an archive of them (.zip .tar.gz .tgz "
+_MESH_FORMATS = (".obj .ply .off .stl .glb .gltf .dae .zae .3mf .3dxml .xaml .fbx, an archive of them (.zip .tar.gz .tgz "
                  ".tar.bz2 .tbz2), or any of them compressed (.gz .bz2)")
 
 

@@ -132,6 +132,20 @@ def three_dxml(vertices, faces, matrix=None) -> bytes:
     return buffer.getvalue()
 
 
+def xaml(vertices, faces) -> bytes:
+    """A minimal WPF XAML 3D scene: one MeshGeometry3D with a diffuse material."""
+    positions = " ".join(",".join(repr(float(c)) for c in v) for v in np.asarray(vertices, float))
+    indices = " ".join(str(int(i)) for i in np.asarray(faces).reshape(-1))
+    normals = " ".join("0,0,1" for _ in vertices)
+    return f"""<?xml version="1.0" encoding="utf-8"?>
+<Viewport3D xmlns="http://schemas.microsoft.com/winfx/2006/xaml/presentation"><ModelVisual3D><ModelVisual3D.Content>
+<GeometryModel3D><GeometryModel3D.Geometry>
+<MeshGeometry3D Positions="{positions}" Normals="{normals}" TriangleIndices="{indices}"/>
+</GeometryModel3D.Geometry><GeometryModel3D.Material><DiffuseMaterial><DiffuseMaterial.Brush>
+<SolidColorBrush Color="#FF8040" Opacity="1"/></DiffuseMaterial.Brush></DiffuseMaterial></GeometryModel3D.Material>
+</GeometryModel3D></ModelVisual3D.Content></ModelVisual3D></Viewport3D>""".encode()
+
+
 def collada_polylist(vertices, polygons) -> bytes:
     """A Collada file with one ``<polylist>`` of polygons (any corner count), written by hand."""
     coordinates = " ".join(repr(float(c)) for c in np.asarray(vertices, float).reshape(-1))

@@ -82,6 +82,7 @@ WRITE = {
     ".zae": lambda v, f: _zipped({"mesh.dae": helpers.collada_polylist(v, f)}),
     ".3mf": _3mf,
     ".3dxml": helpers.three_dxml,
+    ".xaml": helpers.xaml,
     ".fbx": lambda v, f: helpers.ascii_fbx(v, f).encode(),
     ".zip": lambda v, f: _zipped({"inner/mesh.obj": helpers.polygon_obj(v, f)}),
     ".tar.gz": _tarred("w:gz"),

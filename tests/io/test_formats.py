@@ -87,6 +87,7 @@ WRITERS = {
     ".zae": (_bytes("m.zae", _zae), False),
     ".3mf": (_bytes("m.3mf", lambda d: trimesh.exchange.threemf.export_3MF(_trimesh())), True),
     ".3dxml": (_bytes("m.3dxml", lambda d: helpers.three_dxml(VERTICES, FACES)), True),
+    ".xaml": (_bytes("m.xaml", lambda d: helpers.xaml(VERTICES, FACES)), True),
     ".fbx": (_bytes("m.fbx", lambda d: helpers.ascii_fbx(VERTICES, FACES).encode()), False),
     ".zip": (_bytes("m.zip", _archive("zip")), True),
     ".tar.gz": (_bytes("m.tar.gz", _archive("gz")), True),

@@ -89,6 +89,7 @@ FORMATS: dict[str, MeshFormat] = {
     ".dae": MeshFormat("Collada", read_collada),
     ".3mf": MeshFormat("3MF", scene_reader("3mf", "3MF")),
     ".3dxml": MeshFormat("3DXML", scene_reader("3dxml", "3DXML")),
+    ".xaml": MeshFormat("XAML", scene_reader("xaml", "XAML")),
     ".fbx": MeshFormat("FBX", open3d_reader(".fbx")),
 }
 _SINGLE = tuple(FORMATS)

@@ -1,4 +1,4 @@
-"""Formats read by trimesh's loaders (glTF, STL, Collada, 3MF, 3DXML), flattened into one RawMesh.
+"""Formats read by trimesh's loaders (glTF, STL, Collada, 3MF, 3DXML, XAML), flattened into one RawMesh.
 
 The loaders are called directly rather than through ``trimesh.load``: they hand over the arrays as
 the file stores them, before a ``Trimesh`` is built, which would quantize vertex colours to 8 bits
