@@ -12,6 +12,7 @@ Prints one JSON object per encoder:
                         batch of the same shape (draws x views)
     ratio               iteration_s / encoder_fwd_bwd_s (target: <= 1.15 for ViT-B-32, 30k faces)
     overhead_s          iteration_s - encoder_fwd_bwd_s: what the loop adds to the encoder
+    iterations_per_s    1 / iteration_s; projected_1500_iterations_min: a default-length run
     breakdown           median seconds of field, render, augment, encoder, backward, step
 ViT-B-32 uses random weights (pretrained=None): the cost does not depend on the weights.
 """
@@ -34,6 +35,7 @@ from text2mesh.encoders import load_encoder  # noqa: E402
 from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
+from text2mesh.io.statistics import outward_closed  # noqa: E402
 from text2mesh.pipeline.config import AugmentConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field import build_field  # noqa: E402
 from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step  # noqa: E402
@@ -65,6 +67,7 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
         targets=encoder.encode_text([config.prompt]),
         anchor=config.views.anchor,
         render_size=encoder.image_size,
+        cull_backfaces=outward_closed(mesh.vertices, mesh.faces),  # as the stylize loop decides it
     )
     model = build_field(config.network, scene.vertices.cpu(), seed=0, iterations=config.optimizer.iterations).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
@@ -118,6 +121,8 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
         "encoder_fwd_bwd_s": round(floor_s, 4),
         "ratio": round(iteration_s / floor_s, 4),
         "overhead_s": round(iteration_s - floor_s, 4),
+        "iterations_per_s": round(1 / iteration_s, 3),
+        "projected_1500_iterations_min": round(1500 * iteration_s / 60, 1),
         "breakdown": {key: round(statistics.median(s[key] for s in sections), 4)
                       for key in ("field", "render", "augment", "encoder", "backward", "step")},
     }

@@ -3,11 +3,14 @@ rasterizer, forward and forward+backward, against Open3D ray casting of the same
 JSON object per line.
 
     python bench/render.py [--max-faces N] [--views 5] [--size 224] [--repeats 5] [--threads T]
-                           [--mesh FILE ...]
+                           [--device cpu|cuda] [--mesh FILE ...]
 
 One line per procedural sphere of about 1k, 10k, 50k, 200k and 1M faces (up to ``--max-faces``),
 then one line per ``--mesh`` file, each with the agreement of the two renderers (face ids on the
-foreground, depth relative to the camera distance). Times are medians over ``--repeats`` in
+foreground, depth relative to the camera distance), and ``split_ms``, the forward + backward
+split into visibility (the z-buffer), interpolation (the rest of rasterizing), shading and the
+backward. Back faces are culled where the stylize loop culls them (closed meshes wound
+outwards: ``cull_backfaces``). Times are medians over ``--repeats`` in
 milliseconds of wall clock (``forward_backward_cpu_ms``: process CPU time of one iteration, less
 sensitive to a busy machine). Each size runs in its own process so that ``peak_mib`` (the highest
 resident memory above the level before the first render, sampled every millisecond) belongs to
@@ -53,11 +56,13 @@ class _PeakMemory:
         self.peak = max(self.peak, _resident_mib() - self.start)
 
 
-def _timed(function, repeats: int) -> list[float]:
+def _timed(function, repeats: int, sync=lambda: None) -> list[float]:
     times = []
     for _ in range(repeats):
+        sync()
         start = time.perf_counter()
         function()
+        sync()
         times.append((time.perf_counter() - start) * 1000)
     return times
 
@@ -80,26 +85,30 @@ def _agreement(ours, oracle, distance: float) -> dict:
             "foreground_fraction": round(foreground.float().mean().item(), 4)}
 
 
-def measure(vertices, faces, views: int, size: int, repeats: int) -> dict:
+def measure(vertices, faces, views: int, size: int, repeats: int, device: str = "cpu") -> dict:
     """Time the torch render (colour + gray shading) and Open3D's for one mesh."""
     import numpy as np
     import torch
 
+    from text2mesh.io.statistics import outward_closed
+    from text2mesh.pipeline import rasterizer
     from text2mesh.pipeline.cameras import look_at_cameras
     from text2mesh.pipeline.open3d_renderer import raycast_render
     from text2mesh.pipeline.rasterizer import rasterize
     from text2mesh.pipeline.shading import shade
 
-    cameras = look_at_cameras(torch.arange(views) * (2 * math.pi / views), torch.full((views,), 0.4))
-    vertex_tensor, face_tensor = torch.tensor(vertices), torch.tensor(faces)
-    colors = torch.tensor(np.random.default_rng(0).uniform(0.2, 0.8, (len(vertices), 3)), dtype=torch.float32)
-    displacement = torch.zeros(len(vertices), 1, requires_grad=True)
+    cameras = look_at_cameras(torch.arange(views) * (2 * math.pi / views), torch.full((views,), 0.4), device=device)
+    vertex_tensor, face_tensor = torch.tensor(vertices, device=device), torch.tensor(faces, device=device)
+    colors = torch.tensor(np.random.default_rng(0).uniform(0.2, 0.8, (len(vertices), 3)), dtype=torch.float32,
+                          device=device)
+    displacement = torch.zeros(len(vertices), 1, requires_grad=True, device=device)
     color_leaf = colors.clone().requires_grad_()
     normals = torch.nn.functional.normalize(vertex_tensor, dim=1)
+    cull = outward_closed(vertices, faces)  # as the stylize loop decides it
 
     def forward():
         displaced = vertex_tensor + displacement * normals
-        fragments = rasterize(displaced, face_tensor, cameras, size)
+        fragments = rasterize(displaced, face_tensor, cameras, size, cull)
         coloured = shade(fragments, displaced, face_tensor, cameras, color_leaf)
         gray = shade(fragments, displaced, face_tensor, cameras, None)
         return coloured, gray
@@ -109,28 +118,44 @@ def measure(vertices, faces, views: int, size: int, repeats: int) -> dict:
         (coloured.image.mean() + gray.image.mean()).backward()
 
     def open3d():
-        return raycast_render(vertices, faces, cameras, size)
+        return raycast_render(vertices, faces, cameras.to("cpu"), size)
+
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
 
     with _PeakMemory() as memory:  # from the first call: later ones reuse the allocator's memory
         forward_backward()
-    backward_times = _timed(forward_backward, repeats)
+    backward_times = _timed(forward_backward, repeats, sync)
     cpu_start = time.process_time()
     forward_backward()
     cpu_ms = (time.process_time() - cpu_start) * 1000
-    forward_times = _timed(forward, repeats)
+    forward_times = _timed(forward, repeats, sync)
+
+    def visibility():
+        with torch.no_grad():
+            view = cameras.world_to_view_points(vertex_tensor)
+            rasterizer._zbuffer(view, face_tensor, torch.tan(cameras.fov.float() / 2), size, cull)
+
+    visibility_ms = float(np.median(_timed(visibility, repeats, sync)))
+    rasterize_ms = float(np.median(_timed(lambda: rasterize(vertex_tensor + displacement * normals, face_tensor,
+                                                            cameras, size, cull), repeats, sync)))
     open3d_times = _timed(open3d, max(1, repeats // 2))
     with torch.no_grad():
         ours = forward()[1]
+        ours = type(ours)(*(tensor.cpu() for tensor in (ours.image, ours.mask, ours.face_ids, ours.depth)))
     return {
-        "faces": len(faces), "views": views, "size": size,
+        "faces": len(faces), "views": views, "size": size, "device": device,
         "forward_ms": round(float(np.median(forward_times)), 1),
         "forward_backward_ms": round(float(np.median(backward_times)), 1),
         "open3d_ms": round(float(np.median(open3d_times)), 1),
+        "split_ms": {"visibility": round(visibility_ms, 1), "interpolation": round(rasterize_ms - visibility_ms, 1),
+                     "shading": round(float(np.median(forward_times)) - rasterize_ms, 1),
+                     "backward": round(float(np.median(backward_times) - np.median(forward_times)), 1)},
         "peak_mib": round(memory.peak, 1),
+        **({"cuda_peak_mib": round(torch.cuda.max_memory_allocated() / 2**20, 1)} if device == "cuda" else {}),
         "forward_backward_ms_min": round(min(backward_times), 1),
         "forward_backward_cpu_ms": round(cpu_ms, 1),
         **_agreement(ours, open3d(), 2.0),
-        "threads": torch.get_num_threads(),
+        "threads": torch.get_num_threads(), "cull_backfaces": cull,
     }
 
 
@@ -143,10 +168,10 @@ def _one(args) -> None:
 
         mesh = load_mesh(args.mesh_file, frame="sphere")  # framed as the stylize loop renders it
         result = {"mesh": Path(args.mesh_file).name, **measure(mesh.vertices, mesh.faces, args.views, args.size,
-                                                                  args.repeats)}
+                                                                  args.repeats, args.device)}
     else:
         vertices, faces = _sphere(args.faces)
-        result = {"mesh": "uv_sphere", **measure(vertices, faces, args.views, args.size, args.repeats)}
+        result = {"mesh": "uv_sphere", **measure(vertices, faces, args.views, args.size, args.repeats, args.device)}
     print(json.dumps(result), flush=True)
 
 
@@ -158,6 +183,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (on a busy 2-core machine a second OpenMP thread spins and is slower)")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where the torch renderer runs")
     parser.add_argument("--mesh", nargs="*", default=[], help="mesh files to time and cross-check as well")
     parser.add_argument("--faces", type=int, help=argparse.SUPPRESS)  # one size, in this process
     parser.add_argument("--mesh-file", help=argparse.SUPPRESS)  # one file, in this process
@@ -167,7 +193,7 @@ def main() -> None:
     if args.faces or args.mesh_file:
         _one(args)
         return
-    common = ["--views", str(args.views), "--size", str(args.size), "--repeats", str(args.repeats),
+    common = ["--device", args.device, "--views", str(args.views), "--size", str(args.size), "--repeats", str(args.repeats),
               "--threads", str(args.threads)]
     jobs = [["--faces", str(n)] for n in SIZES if n <= args.max_faces] + [["--mesh-file", m] for m in args.mesh]
     for job in jobs:

@@ -7,7 +7,7 @@ import pytest
 from tests.common import procedural
 from text2mesh.errors import MeshError
 from text2mesh.io import MeshStatistics, mesh_from_arrays, mesh_statistics
-from text2mesh.io.statistics import run_info
+from text2mesh.io.statistics import outward_closed, run_info
 
 
 def test_cube_statistics_in_the_original_frame():
@@ -54,3 +54,22 @@ def test_run_info_text_and_json(tmp_path):
     document = json.loads(out.getvalue())
     assert document["statistics"]["faces"] == 12 and document["repair"]["file_faces"] == 12
     assert np.isclose(document["normalization"]["scale"], 0.8)
+
+
+def test_outward_closed_accepts_only_closed_meshes_wound_outwards():
+    vertices, faces = procedural.icosphere(subdivisions=1)
+    assert outward_closed(vertices, faces)
+    assert not outward_closed(vertices, faces[:, [0, 2, 1]])  # closed but wound inwards
+    assert not outward_closed(vertices, faces[1:])  # a hole
+    mixed = faces.copy()
+    mixed[0] = mixed[0, [0, 2, 1]]
+    assert not outward_closed(vertices, mixed)  # one face against its neighbours
+    assert not outward_closed(*procedural.nonmanifold_fan())
+    # Two shells: each must be wound outwards on its own (the inner one inverted fails).
+    inner = vertices * 0.5
+    both = np.concatenate([vertices, inner]), np.concatenate([faces, faces + len(vertices)])
+    assert outward_closed(*both)
+    assert not outward_closed(both[0], np.concatenate([faces, faces[:, [0, 2, 1]] + len(vertices)]))
+    # An unused vertex is no shell.
+    assert outward_closed(np.concatenate([vertices, [[5.0, 5.0, 5.0]]]), faces)
+    assert not outward_closed(vertices, faces[:0])

@@ -229,3 +229,56 @@ def test_invalid_inputs_raise():
         interpolate(torch.zeros(2, 8, 2), faces, fragments)
     with pytest.raises(MeshError):
         interpolate(torch.zeros(8, 2, dtype=torch.int64), faces, fragments)
+
+
+def _covered_by_every_pixel_test(coefficients, box, size):
+    """(kept face, row, col) of every pixel centre of every box that passes the three edge tests."""
+    found = set()
+    centre = 0.5 - size / 2
+    for face in range(box.shape[0]):
+        col0, row0, ncols, nrows = box[face].tolist()
+        if ncols <= 0:
+            continue
+        for row in range(row0, row0 + nrows):
+            py = torch.tensor(float(row) + centre)
+            for col in range(col0, col0 + ncols):
+                px = torch.tensor(float(col) + centre)
+                # The row's part first, (C + B py) + A px, as the spans evaluate it.
+                inside = all(bool(torch.addcmul(torch.addcmul(coefficients[6 + i, face:face + 1],
+                                                                coefficients[3 + i, face:face + 1], py),
+                                                  coefficients[i, face:face + 1], px) >= 0) for i in range(3))
+                if inside:
+                    found.add((face, row, col))
+    return found
+
+
+@pytest.mark.parametrize("kind", ["random", "near_horizontal"])
+def test_row_spans_cover_exactly_the_pixels_the_edge_test_accepts(monkeypatch, kind):
+    # The span search (estimate, check, bisect) against testing every pixel of every box.
+    searches = []
+    bisect = rasterizer._bisect
+    monkeypatch.setattr(rasterizer, "_bisect", lambda lo, hi, flips, steps: (searches.append(steps),
+                                                                              bisect(lo, hi, flips, steps)))
+    generator = torch.Generator().manual_seed(3)
+    size, count = 24, 60
+    screen = (torch.rand(3, 3 * count, generator=generator) - 0.5) * torch.tensor([[30.0], [30.0], [0.0]])
+    if kind == "near_horizontal":  # edges within a hair of a pixel row, where the estimate is unreliable
+        screen[1, 0::3] = screen[1, 0::3].round() + 0.5
+        screen[1, 1::3] = screen[1, 0::3] + torch.randn(count, generator=generator) * 1e-6
+    screen[2] = 0.5
+    x, y = screen[0], screen[1]
+    half = size / 2 - 0.5
+    spans = torch.stack([torch.ceil(x + half - 1e-3), torch.ceil(y + half - 1e-3),
+                         torch.ceil(-x - half - 1e-3), torch.ceil(-y - half - 1e-3)], -1)
+    spans = torch.stack([spans[:, 0].clamp(0, size), spans[:, 1].clamp(0, size), spans[:, 2].clamp(1 - size, 1),
+                         spans[:, 3].clamp(1 - size, 1)], -1).to(torch.int16)
+    corners = torch.arange(3 * count).view(count, 3).T.contiguous()
+    kept, coefficients, box = rasterizer._setup_faces(screen, spans, None, corners, False)
+    face, row, first, counts = rasterizer._row_spans(coefficients, box, size)
+    found = {(f, r, c) for f, r, c0, n in zip(face.tolist(), row.tolist(), first.long().tolist(), counts.tolist())
+             for c in range(c0, c0 + n)}
+    expected = _covered_by_every_pixel_test(coefficients, box, size)
+    assert len(expected) > 200
+    assert found == expected
+    # Rows whose estimate missed were searched over the whole row (the path under test).
+    assert (len(searches) > 1) == (kind == "near_horizontal")

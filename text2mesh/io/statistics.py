@@ -15,7 +15,7 @@ from text2mesh.io.files import load_mesh
 from text2mesh.io.mesh import Mesh
 from text2mesh.io.repair import unique_edges
 
-__all__ = ["MeshStatistics", "mesh_statistics", "run_info"]
+__all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info"]
 
 
 @dataclass
@@ -95,6 +95,33 @@ def mesh_statistics(mesh: Mesh) -> MeshStatistics:
         edge_length_max=float(lengths.max()), nonmanifold_edges=int((counts > 2).sum()),
         boundary_edges=int((counts == 1).sum()), components=int(components),
         euler_characteristic=int(n - len(edges) + len(faces)))
+
+
+def outward_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether every component of the mesh is closed, consistently wound and wound outwards.
+
+    Then a camera outside the mesh sees only faces wound counter-clockwise towards it, so a
+    renderer may drop the others (back-face culling) without changing the image.
+
+    Args:
+        vertices: ``[V, 3]`` float positions; faces: ``[F, 3]`` int64 indices.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return False
+    n = int(faces.max()) + 1
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    keys = np.sort(directed[:, 0] * n + directed[:, 1])
+    # Each directed edge exactly once, and its reverse exactly once: closed and consistently wound.
+    if (np.diff(keys) == 0).any() or not np.array_equal(keys, np.sort(directed[:, 1] * n + directed[:, 0])):
+        return False
+    corners = np.asarray(vertices, dtype=np.float64)[faces]
+    volumes = np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))
+    graph = coo_matrix((np.ones(len(directed)), (directed[:, 0], directed[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    # Signed volume per component: positive when that shell is wound outwards.
+    shell = labels[faces[:, 0]]
+    return bool((np.bincount(shell, weights=volumes)[np.unique(shell)] > 0).all())
 
 
 COARSE_VERTICES = 5000

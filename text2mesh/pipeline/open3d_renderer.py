@@ -76,7 +76,7 @@ def raycast_fragments(vertices, faces, cameras: Cameras, image_size: int) -> Fra
     depth = torch.where(mask, t_hit, 0.0)
     bary = torch.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], -1) * mask[..., None]
     pixels = mask.reshape(-1).nonzero().squeeze(1)
-    return Fragments(face_ids, depth, bary, mask, pixels, bary.reshape(-1, 3)[pixels])
+    return Fragments(face_ids, mask, pixels, depth=depth, bary=bary, foreground_bary=bary.reshape(-1, 3)[pixels])
 
 
 def raycast_render(vertices, faces, cameras: Cameras, image_size: int, colors=None, background=(1.0, 1.0, 1.0),

@@ -5,27 +5,42 @@ autograd), then the barycentric coordinates of the visible face at every foregro
 recomputed differentiably from the vertex positions, so gradients reach vertex positions and any
 per-vertex attribute interpolated with them.
 
-The cost grows with the pixels the faces cover, not with faces x pixels: every face enumerates
-only the pixel centres inside its screen bounding box, the (face, pixel) candidates are tested
-with edge functions and the nearest one per pixel wins through a ``scatter_reduce`` minimum over
-an int64 key ``(float32 depth bits << 32) | face id`` (positive float32 values order like their
-bit patterns). Those edge functions live in screen space; a shared edge gives bitwise opposite
-values in its two faces, so a closed mesh leaves no cracks.
+The cost follows the pixels the faces cover, not faces x pixels nor their bounding boxes: each
+face's box is cut into rows, narrow rows test their few pixel centres against the face's edge
+functions and wide rows find the two ends of their covered run (:func:`_row_spans`), so only
+covered pixels are visited. The nearest face per pixel wins through a ``scatter_reduce`` minimum
+over an int64 key ``(float32 depth bits << 32) | face id`` (positive float32 values order like
+their bit patterns). Faces whose box holds no pixel centre, or that face away when the caller
+culls back faces (closed meshes wound outwards), are dropped before any of that. Edge functions
+live in screen space; a shared edge gives opposite values in its two faces, so a closed mesh
+leaves no cracks.
 
-The differentiable barycentrics are those of the point where the view-space ray through the pixel
+The differentiable part works per foreground pixel on planar tensors (one ``[N]`` tensor per
+coordinate): the barycentrics are those of the point where the view-space ray through the pixel
 centre meets the plane of the visible face (perspective-correct by construction).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.cameras import Cameras
+from text2mesh.pipeline.fragments import (
+    Fragments,
+    PixelGeometry,
+    corner_values,
+    mix,
+    pixel_bary,
+    pixel_corner_ids,
+    pixel_directions,
+    pixel_views,
+    ray_hits,
+    visible_triangles,
+)
 
 __all__ = ["Fragments", "rasterize", "interpolate"]
+
 
 # Faces with a vertex closer to the camera plane than this (view-space depth) are not drawn.
 NEAR_PLANE = 1e-3
@@ -33,41 +48,11 @@ NEAR_PLANE = 1e-3
 CANDIDATE_BUDGET = 1 << 22
 # Upper bound on faces set up at once (per view); bounds memory for big meshes.
 FACE_BUDGET = 1 << 20
+# Rows of a face's box up to this many pixels wide are tested pixel by pixel; wider ones have
+# the ends of their covered run searched for.
+NARROW_ROW = 4
 _EMPTY = torch.iinfo(torch.int64).max
 _ID_MASK = 0xFFFFFFFF
-
-
-@dataclass
-class Fragments:
-    """What the rasterizer saw at every pixel of ``B`` square ``S x S`` images.
-
-    Attributes:
-        face_ids: ``[B, S, S]`` int64, index of the visible face, -1 for background.
-        depth: ``[B, S, S]`` float, view-space depth (distance along the optical axis) of the
-            visible surface, 0 for background; differentiable w.r.t. the vertices.
-        bary: ``[B, S, S, 3]`` float, perspective-correct barycentric coordinates of the pixel
-            centre in the visible face (zeros for background); differentiable w.r.t. the vertices.
-        mask: ``[B, S, S]`` bool, True where a face is visible.
-        foreground_pixels: ``[N]`` int64, flat indices (``b * S * S + row * S + col``) of the
-            foreground pixels, in increasing order.
-        foreground_bary: ``[N, 3]`` float, ``bary`` at those pixels (the tensor ``bary`` was made
-            from, so gradients through either reach the vertices).
-    """
-
-    face_ids: torch.Tensor
-    depth: torch.Tensor
-    bary: torch.Tensor
-    mask: torch.Tensor
-    foreground_pixels: torch.Tensor = field(repr=False)
-    foreground_bary: torch.Tensor = field(repr=False)
-    # The vertices tensor rasterized and its visible view-space corners [3, 3, N], so that shading
-    # the same tensor reuses them (and their autograd graph) instead of gathering them again.
-    _source: torch.Tensor | None = field(default=None, repr=False, compare=False)
-    _corners: torch.Tensor | None = field(default=None, repr=False, compare=False)
-
-    @property
-    def image_size(self) -> int:
-        return self.face_ids.shape[-1]
 
 
 def check_mesh(vertices: torch.Tensor, faces: torch.Tensor, views: int) -> None:
@@ -96,11 +81,6 @@ def gather_rows(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 def _check_image_size(image_size) -> None:
     if isinstance(image_size, bool) or not isinstance(image_size, int) or not 1 <= image_size <= 8192:
         raise ConfigError(f"image size must be an integer number of pixels in 1..8192, got {image_size!r}")
-
-
-def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Cross product of planar vectors: ``[3, N]`` x ``[3, N]`` -> ``[3, N]`` (rows x, y, z)."""
-    return torch.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
@@ -196,114 +176,134 @@ def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, si
                                                    corners[:, start:start + FACE_BUDGET], cull_backfaces)
             if kept.numel() == 0:
                 continue
-            counts = box[:, 2].long() * box[:, 3]
+            face, row, first, counts = _row_spans(coefficients, box, size)
+            # Per (face, row) span: its first pixel, the inverse depth at column 0 of the row and
+            # its slope along the row, the face id.
+            centre = 0.5 - size / 2
+            depth_row = torch.addcmul(coefficients[11].index_select(0, face), coefficients[10].index_select(0, face),
+                                      row.to(coefficients.dtype) + centre)
+            slope = coefficients[9].index_select(0, face)
+            depth_row = torch.addcmul(depth_row, slope, first + centre)
+            base = (row * size).long() + first.long() + b * pixels
             ends = counts.cumsum(0)
-            # Per kept face: cols per row, first pixel of its box, face id.
-            base = b * pixels + box[:, 1] * size + box[:, 0]
-            info = torch.stack([box[:, 2], base, (kept + start).int()])
             lo = 0
             while lo < len(counts):
-                # Largest run of faces whose candidates fit the budget (always at least one face).
-                first = ends[lo] - counts[lo]
-                hi = max(int(torch.searchsorted(ends, first + CANDIDATE_BUDGET, right=True)), lo + 1)
-                starts = (ends[lo:hi] - counts[lo:hi] - first).int()[None]
-                _scatter_candidates(zbuf, coefficients[:, lo:hi], torch.cat([starts, info[:, lo:hi]]), counts[lo:hi],
-                                    size)
+                # Largest run of spans whose pixels fit the budget (always at least one span).
+                begin = ends[lo] - counts[lo]
+                hi = max(int(torch.searchsorted(ends, begin + CANDIDATE_BUDGET, right=True)), lo + 1)
+                _scatter_spans(zbuf, ends[lo:hi] - counts[lo:hi] - begin, counts[lo:hi], base[lo:hi],
+                               depth_row[lo:hi], slope[lo:hi], (kept.index_select(0, face[lo:hi]) + start))
                 lo = hi
     return zbuf
 
 
-def _scatter_candidates(zbuf, coefficients, info, counts, size) -> None:
-    """Test each face's box pixels against its edges and keep the nearest hit per pixel."""
+def _row_spans(coefficients: torch.Tensor, box: torch.Tensor, size: int):
+    """The exact run of pixel centres each face covers in each row of its box.
+
+    A face covers the pixel centres where its three edge functions ``(C + B p_y) + A p_x`` are
+    >= 0. Evaluated in float32 in that order (every face alike, so a shared edge still leaves no
+    crack), each is monotone in the column along a row, since rounding is monotone; so each edge
+    admits a half-line of columns; its end is estimated
+    from where the edge crosses the row and confirmed by the exact test on both sides (a
+    bisection over the row where that fails), and the covered run is the intersection of the
+    three. Only covered pixels are then visited, instead of every pixel of the box.
+
+    Returns:
+        ``(face [P] int64 indices into the kept faces, row [P], first column [P], count [P])``,
+        one entry per (face, row) with at least one covered pixel centre.
+    """
+    device, dtype = box.device, coefficients.dtype
+    nrows = torch.where(box[:, 2] > 0, box[:, 3], 0)
+    total = int(nrows.sum())
+    face = torch.repeat_interleave(torch.arange(len(box), device=device), nrows, output_size=total)
+    starts = (nrows.cumsum(0) - nrows).index_select(0, face)
+    row = box[:, 1].index_select(0, face) + (torch.arange(total, device=device) - starts).int()
+    # Columns travel as floats (exact: they are small integers) to test them without conversions.
+    centre = 0.5 - size / 2
+    col0 = coefficients[12].index_select(0, face)
+    col1 = col0 + (box[:, 2].index_select(0, face) - 1).to(dtype)
+    slope = coefficients[0:3].index_select(1, face)  # [3 edges, P]
+    along = torch.addcmul(coefficients[6:9].index_select(1, face), coefficients[3:6].index_select(1, face),
+                          row.to(dtype) + centre)
+    width = box[:, 2].index_select(0, face)
+    narrow = width <= NARROW_ROW
+    # Narrow rows (most rows of small faces): test each pixel centre; wide rows: search the ends.
+    pairs = narrow.nonzero().squeeze(1)
+    widths = width.index_select(0, pairs)
+    count = int(widths.sum())
+    owner = torch.repeat_interleave(pairs, widths, output_size=count)
+    column = col0.index_select(0, owner) + (torch.arange(count, device=device) - (widths.cumsum(0) - widths)
+                                            .repeat_interleave(widths, output_size=count)).to(dtype)
+    covered = torch.ones(count, dtype=torch.bool, device=device)
+    for edge in range(3):
+        covered &= torch.addcmul(along[edge].index_select(0, owner), slope[edge].index_select(0, owner),
+                                 column + centre) >= 0
+    owner, column = owner[covered], column[covered]
+    wide = (~narrow).nonzero().squeeze(1)
+    first, counts = _search_spans(slope[:, wide], along[:, wide], col0[wide], col1[wide], centre,
+                                  int(box[:, 2].max()).bit_length() + 1)
+    wide = wide[counts > 0]
+    pair = torch.cat([owner, wide])
+    return (face.index_select(0, pair), row.index_select(0, pair), torch.cat([column, first[counts > 0]]),
+            torch.cat([torch.ones_like(owner), counts[counts > 0]]))
+
+
+def _search_spans(slope, along, col0, col1, centre: float, steps: int):
+    """First covered column and number of covered columns ``[P]`` of rows given by their edges ``[3, P]``."""
+    rising = slope >= 0  # the covered side of the edge is towards larger columns (or the whole row)
+    low, high = col0.expand(3, -1), (col1 + 1).expand(3, -1)
+
+    def flips(column):
+        """Whether the edge test at ``column`` differs from the row's start (covered if rising)."""
+        return (torch.addcmul(along, slope, column + centre) >= 0) == rising
+
+    # The column where the test flips, from the edge's crossing of the row; its rounding is
+    # only trusted after checking the exact test on both sides of a one-column margin.
+    crossing = (along / slope).neg_().sub_(centre)
+    estimate = torch.where(rising, crossing.ceil(), crossing.floor_().add_(1))
+    estimate = torch.where(slope == 0, torch.where(along >= 0, low, high), estimate.nan_to_num_(0.0))
+    lo, hi = torch.maximum(estimate - 1, low), torch.minimum(estimate + 1, high)
+    good = ((lo == low) | ~flips(lo - 1)) & ((hi == high) | flips(hi))
+    lo, hi = torch.where(good, lo, low), torch.where(good, hi, high)
+    _bisect(lo, hi, flips, 2)
+    unsure = (lo < hi).view(-1).nonzero().squeeze(1)
+    if unsure.numel():  # the margin missed (nearly horizontal edges): bisect those over the whole row
+        part = tuple(t.reshape(-1).index_select(0, unsure) for t in (lo, hi, along, slope, rising))
+
+        def flips_part(column):
+            return (torch.addcmul(part[2], part[3], column + centre) >= 0) == part[4]
+
+        _bisect(part[0], part[1], flips_part, steps)
+        lo.view(-1).index_copy_(0, unsure, part[0])
+    first = torch.where(rising, lo, col0).unbind()
+    last = torch.where(rising, col1, lo - 1).unbind()
+    # Elementwise rather than a reduction over the first dimension, which is slow on CPU.
+    first = torch.maximum(torch.maximum(first[0], first[1]), first[2])
+    last = torch.minimum(torch.minimum(last[0], last[1]), last[2])
+    return first, (last - first + 1).clamp_(min=0).long()
+
+
+def _bisect(lo: torch.Tensor, hi: torch.Tensor, flips, steps: int) -> None:
+    """Narrow brackets ``lo <= first flip <= hi`` in place to ``lo == hi`` (``flips`` monotone)."""
+    for _ in range(steps):
+        mid = (lo + hi).mul_(0.5).floor_()
+        flipped = flips(mid) & (lo < hi)
+        hi.copy_(torch.where(flipped, mid, hi))
+        lo.copy_(torch.where(flipped | (lo >= hi), lo, mid + 1))
+
+
+def _scatter_spans(zbuf, starts, counts, base, depth_start, slope, face) -> None:
+    """Visit every pixel of the spans and keep the nearest per pixel (spans are exact coverage)."""
     total = int(counts.sum())
     if total == 0:
         return
     owner = torch.repeat_interleave(torch.arange(len(counts), device=zbuf.device), counts, output_size=total)
-    c = coefficients.index_select(1, owner)  # [14, n]
-    start, ncols, base, face = info.index_select(1, owner)  # [4, n] int32
-    local = torch.arange(total, dtype=torch.int32, device=zbuf.device) - start
-    row = torch.div(local, ncols, rounding_mode="floor")
-    col = local - row * ncols
-    centre = 0.5 - size / 2
-    px = c[12] + centre + col.to(c.dtype)
-    py = c[13] + centre + row.to(c.dtype)
-    hit = torch.addcmul(torch.addcmul(c[6], c[0], px), c[3], py) >= 0
-    hit &= torch.addcmul(torch.addcmul(c[7], c[1], px), c[4], py) >= 0
-    hit &= torch.addcmul(torch.addcmul(c[8], c[2], px), c[5], py) >= 0
-    inverse_depth = torch.addcmul(torch.addcmul(c[11], c[9], px), c[10], py)
-    hit &= inverse_depth > 0
-    key = ((1 / inverse_depth).view(torch.int32).to(torch.int64) << 32) | face.to(torch.int64)
-    key = torch.where(hit, key, _EMPTY)
-    zbuf.scatter_reduce_(0, (base + row * size + col).to(torch.int64), key, "amin")
-
-
-def pixel_directions(pixels: torch.Tensor, size: int, tan_half: torch.Tensor, dtype) -> torch.Tensor:
-    """View-space rays (z = -1) through the centres of flat pixel indices: ``[N]`` -> ``[3, N]``."""
-    views = torch.div(pixels, size * size, rounding_mode="floor")
-    rest = pixels - views * size * size
-    row = torch.div(rest, size, rounding_mode="floor")
-    col = rest - row * size
-    t = tan_half.to(dtype)[views]
-    x = ((col.to(dtype) + 0.5) * (2.0 / size) - 1) * t
-    y = -((row.to(dtype) + 0.5) * (2.0 / size) - 1) * t
-    return torch.stack([x, y, -torch.ones_like(x)])
-
-
-def visible_triangles(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, pixels: torch.Tensor,
-                      face_ids: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """View-space corners of the face seen at each foreground pixel, and each pixel's view.
-
-    Only the ``N`` visible corners are transformed, so the autograd graph is O(pixels), not
-    O(views x vertices). The corners are planar (a contiguous row per corner and coordinate):
-    row-major ``[N, 3]`` columns are slow to compute with on CPU.
-
-    Args:
-        vertices: ``[V, 3]`` or ``[B, V, 3]`` world-space positions.
-        pixels: ``[N]`` flat foreground pixel indices, sorted; face_ids: ``[N]`` the face seen at each.
-
-    Returns:
-        ``([3 corners, 3 coordinates, N] view-space corners in the vertices' dtype, [N] int64 view)``.
-    """
-    batch = torch.div(pixels, size * size, rounding_mode="floor")
-    corner_ids = gather_rows(faces, face_ids)
-    if vertices.dim() == 3:
-        corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
-    table = vertices.reshape(-1, 3)
-    matrix = cameras.world_to_view.to(vertices.dtype)
-    # Foreground pixels are sorted by view: one small matrix product per view and corner.
-    ends = torch.searchsorted(pixels, torch.arange(1, len(matrix) + 1, device=pixels.device) * (size * size)).tolist()
-    corners = []
-    for ids in corner_ids.T:
-        world = table.index_select(0, ids)  # [N, 3]
-        parts, start = [], 0
-        for b, end in enumerate(ends):
-            if end > start:
-                parts.append(torch.addmm(matrix[b, :3, 3:], matrix[b, :3, :3], world[start:end].T))
-            start = end
-        corners.append(torch.cat(parts, 1) if parts else world.T)
-    return torch.stack(corners), batch
-
-
-def _ray_hits(tri: torch.Tensor, direction: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Barycentrics ``[N, 3]`` and depth ``[N]`` where rays from the origin meet the planes of ``tri``.
-
-    Moller-Trumbore on edge vectors relative to corner 0: well conditioned even for tiny faces
-    (triple products of the corners themselves would cancel most digits). With ``d_z = -1`` the
-    ray parameter is the view-space depth.
-
-    Args:
-        tri: ``[3, 3, N]`` planar view-space corners; direction: ``[3, N]`` planar rays.
-    """
-    v0, v1, v2 = tri
-    e1, e2 = v1 - v0, v2 - v0
-    h = cross(direction, e2)
-    inverse = 1 / (e1 * h).sum(0)
-    s = -v0
-    q = cross(s, e1)
-    u = (s * h).sum(0) * inverse
-    v = (direction * q).sum(0) * inverse
-    depth = (e2 * q).sum(0) * inverse
-    return torch.stack([1 - u - v, u, v], 1), depth
+    local = torch.arange(total, device=zbuf.device) - starts.index_select(0, owner)
+    inverse_depth = torch.addcmul(depth_start.index_select(0, owner), slope.index_select(0, owner),
+                                  local.to(slope.dtype))
+    key = ((1 / inverse_depth).view(torch.int32).to(torch.int64) << 32) | face.index_select(0, owner)
+    key = torch.where(inverse_depth > 0, key, _EMPTY)
+    zbuf.scatter_reduce_(0, base.index_select(0, owner) + local, key, "amin")
 
 
 def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
@@ -343,15 +343,14 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
         face_ids = torch.full((views * size * size,), -1, dtype=torch.int64, device=vertices.device)
         face_ids[pixels] = visible
         mask = face_ids >= 0
-    tri, _ = visible_triangles(vertices, faces, cameras, pixels, visible, size)
-    direction = pixel_directions(pixels, size, tan_half, tri.dtype)
-    bary, depth = _ray_hits(tri, direction)
-    dtype, device = bary.dtype, bary.device
-    full_bary = torch.zeros(views * size * size, 3, dtype=dtype, device=device).index_copy(0, pixels, bary)
-    full_depth = torch.zeros(views * size * size, dtype=dtype, device=device).index_copy(0, pixels, depth)
+        batch = pixel_views(pixels, size, views)
+        corner_ids = pixel_corner_ids(faces, visible)
+    corners = visible_triangles(vertices, faces, cameras, corner_ids, batch)
+    direction = pixel_directions(pixels, batch, size, tan_half, vertices.dtype)
+    corner, edge1, edge2, bary, depth = ray_hits(corners, direction)
     shape = (views, size, size)
-    return Fragments(face_ids.view(shape), full_depth.view(shape), full_bary.view(*shape, 3), mask.view(shape),
-                     pixels, bary, vertices, tri)
+    geometry = PixelGeometry(corner, (edge1, edge2), bary, depth, corner_ids, batch)
+    return Fragments(face_ids.view(shape), mask.view(shape), pixels, geometry=geometry, source=vertices)
 
 
 def interpolate(attributes: torch.Tensor, faces: torch.Tensor, fragments: Fragments) -> torch.Tensor:
@@ -380,12 +379,7 @@ def interpolate(attributes: torch.Tensor, faces: torch.Tensor, fragments: Fragme
     pixels = fragments.foreground_pixels
     if pixels.numel() and faces.numel() and faces.max() >= count:
         raise MeshError(f"faces index vertex {int(faces.max())} but attributes have only {count} rows")
-    corner_ids = gather_rows(faces, gather_rows(fragments.face_ids.reshape(-1), pixels))
-    if attributes.dim() == 3:
-        batch = torch.div(pixels, size * size, rounding_mode="floor")
-        corner_ids = corner_ids + (batch * count)[:, None]
-    values = gather_rows(attributes.reshape(-1, channels), corner_ids)  # [N, 3, C]
-    bary = fragments.foreground_bary.to(values.dtype)
-    mixed = torch.einsum("nk,nkc->nc", bary, values)
+    bary = pixel_bary(fragments, attributes.dtype)
+    mixed = mix(bary, corner_values(attributes, fragments, faces))
     out = torch.zeros(views * size * size, channels, dtype=mixed.dtype, device=mixed.device)
     return out.index_copy(0, pixels, mixed).view(views, size, size, channels)

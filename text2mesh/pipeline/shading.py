@@ -16,7 +16,18 @@ import torch
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.colors import as_rgb
 from text2mesh.pipeline.cameras import Cameras
-from text2mesh.pipeline.rasterizer import Fragments, check_mesh, cross, gather_rows, rasterize, visible_triangles
+from text2mesh.pipeline.fragments import (
+    Fragments,
+    PixelGeometry,
+    corner_values,
+    cross,
+    dot,
+    fragment_corner_ids,
+    mix,
+    pixel_bary,
+    visible_triangles,
+)
+from text2mesh.pipeline.rasterizer import check_mesh, rasterize
 
 __all__ = ["Render", "shade", "render", "GRAY"]
 
@@ -61,33 +72,52 @@ def _check_colors(colors, vertices: torch.Tensor, views: int) -> None:
         raise MeshError(f"colors must have shape [{count}, 3] or [{views}, {count}, 3], got {list(colors.shape)}")
 
 
-def _pixel_normals(tri: torch.Tensor, batch: torch.Tensor, vertices: torch.Tensor, faces: torch.Tensor,
-                   cameras: Cameras, fragments: Fragments, visible: torch.Tensor, smooth: bool) -> torch.Tensor:
-    """Unit view-space normals ``[3, N]`` (planar) at the foreground pixels, turned to the camera.
+def _normal_sum(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
+                fragments: Fragments, smooth: bool) -> torch.Tensor:
+    """``nx + ny + nz`` of the unit view-space normals ``[N]`` at the foreground pixels, turned to the camera.
 
-    Args:
-        tri: ``[3, 3, N]`` planar view-space corners of the visible faces.
+    That sum is all the lighting needs, so the normal itself is never assembled.
     """
-    v0, v1, v2 = tri
-    face_normal = cross(v1 - v0, v2 - v0)
+    corner, (edge1, edge2) = geometry.corner, geometry.edges
+    face_normal = cross(edge1, edge2)
     # The camera is the view-space origin: the face is seen from its CCW side iff v0 . n < 0.
-    towards = torch.where((v0 * face_normal).sum(0) > 0, -1.0, 1.0).to(tri.dtype)
+    towards = torch.where(dot(corner, face_normal) > 0, -1.0, 1.0).to(corner[0].dtype)
     if smooth:
         # Area-weighted vertex normals of the current positions (world space), interpolated, rotated.
         corners = vertices[..., faces, :]  # [(B,) F, 3, 3]
         area_normals = torch.linalg.cross(corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 0, :])
         vertex_normals = torch.zeros_like(vertices).index_add_(-2, faces.reshape(-1),
                                                                area_normals.repeat_interleave(3, -2))
-        corner_ids = gather_rows(faces, visible)
-        if vertices.dim() == 3:
-            corner_ids = corner_ids + (batch * vertices.shape[1])[:, None]
-        world = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(tri.dtype),
-                             gather_rows(vertex_normals.reshape(-1, 3), corner_ids))
-        rotation = cameras.world_to_view[:, :3, :3].to(tri.dtype).index_select(0, batch)
-        normal = torch.bmm(rotation, world[:, :, None]).squeeze(2).T
+        world = mix(geometry.bary, corner_values(vertex_normals, fragments, faces))
+        rotation = cameras.world_to_view[:, :3, :3].to(world.dtype).index_select(0, geometry.batch)
+        normal = torch.bmm(rotation, world[:, :, None]).squeeze(2).unbind(1)
     else:
         normal = face_normal
-    return normal * (towards / normal.square().sum(0).sqrt().clamp(min=1e-20))
+    return (normal[0] + normal[1] + normal[2]) * (towards / dot(normal, normal).sqrt().clamp(min=1e-20))
+
+
+def _planar_albedo(colors: torch.Tensor, fragments: Fragments, faces: torch.Tensor,
+                   geometry: PixelGeometry) -> torch.Tensor:
+    """Interpolated per-vertex colours ``[3, N]`` (channel-planar: its gathers read contiguous rows)."""
+    corner_ids, batch = fragment_corner_ids(fragments, faces)
+    if colors.dim() == 3:
+        table, offset = colors.permute(2, 0, 1).reshape(3, -1), batch * colors.shape[1]
+        corner_ids = tuple(ids + offset for ids in corner_ids)
+    else:
+        table = colors.T.contiguous()
+    b0, b1, b2 = (weight.to(colors.dtype)[None] for weight in geometry.bary)
+    c0, c1, c2 = (table.index_select(1, ids) for ids in corner_ids)
+    return b0 * c0 + b1 * c1 + b2 * c2
+
+
+def _geometry(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> PixelGeometry:
+    """The fragments' own per-pixel geometry when shading the tensor they were rasterized from."""
+    if fragments._source is vertices and fragments._geometry is not None:
+        return fragments._geometry
+    corner_ids, batch = fragment_corner_ids(fragments, faces)
+    v0, v1, v2 = visible_triangles(vertices, faces, cameras, corner_ids, batch)
+    edges = tuple(a - b for a, b in zip(v1, v0)), tuple(a - b for a, b in zip(v2, v0))
+    return PixelGeometry(v0, edges, pixel_bary(fragments, v0[0].dtype), None, corner_ids, batch)
 
 
 def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
@@ -121,28 +151,31 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     colour_bg = _background(background, dtype, vertices.device)
     views, size = fragments.face_ids.shape[0], fragments.image_size
     pixels = fragments.foreground_pixels
-    visible = gather_rows(fragments.face_ids.reshape(-1), pixels)
-    if fragments._source is vertices and fragments._corners is not None:
-        tri, batch = fragments._corners, torch.div(pixels, size * size, rounding_mode="floor")
-    else:
-        tri, batch = visible_triangles(vertices, faces, cameras, pixels, visible, size)
-    normal = _pixel_normals(tri, batch, vertices, faces, cameras, fragments, visible, smooth_normals)
-    light = (_SH_BAND0 + _SH_BAND1 * normal.sum(0)).to(dtype)[:, None]
+    geometry = _geometry(fragments, vertices, faces, cameras)
+    key = ("light", smooth_normals, dtype)
+    light = fragments._shading.get(key) if geometry is fragments._geometry else None
+    if light is None:
+        normal_sum = _normal_sum(geometry, vertices, faces, cameras, fragments, smooth_normals)
+        light = (_SH_BAND0 + _SH_BAND1 * normal_sum).to(dtype)[:, None]
+        if geometry is fragments._geometry:  # the colour and the gray shading of one render share it
+            fragments._shading[key] = light
+    light = light.view(-1)
     if colors is None:
-        rgb = (GRAY * light).expand(-1, 3)
+        rgb = (GRAY * light).clamp(0, 1).expand(3, -1)
     else:
-        corner_ids = gather_rows(faces, visible)
-        if colors.dim() == 3:
-            corner_ids = corner_ids + (batch * colors.shape[1])[:, None]
-        albedo = torch.einsum("nk,nkc->nc", fragments.foreground_bary.to(dtype), gather_rows(colors.reshape(-1, 3), corner_ids))
-        rgb = albedo * light
-    rgb = rgb.clamp(0, 1)
-    image = colour_bg.expand(views * size * size, 3).index_copy(0, pixels, rgb)
+        rgb = (_planar_albedo(colors.to(dtype), fragments, faces, geometry) * light).clamp(0, 1)
+    # One flat scatter of the pixels' channels ([3, N] planar): much faster than copying [N, 3] rows.
+    channels = fragments._shading.get("channels")
+    if channels is None:
+        channels = (pixels[None] * 3 + torch.arange(3, device=pixels.device)[:, None]).view(-1)
+        fragments._shading["channels"] = channels
+    image = colour_bg.repeat(views * size * size).scatter(0, channels, rgb.reshape(-1))
     return Render(image.view(views, size, size, 3), fragments.mask, fragments.face_ids, fragments.depth)
 
 
 def render(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
-           colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False) -> Render:
+           colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False,
+           cull_backfaces: bool = False) -> Render:
     """Rasterize and shade a mesh from ``B`` cameras (see :func:`rasterize` and :func:`shade`).
 
     Args:
@@ -153,9 +186,11 @@ def render(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_
         colors: ``[V, 3]`` or ``[B, V, 3]`` float albedo in [0, 1], or None for plain gray.
         background: three floats in [0, 1].
         smooth_normals: interpolated vertex normals instead of flat face normals.
+        cull_backfaces: skip faces wound clockwise towards the camera (only for closed meshes wound
+            outwards, see :func:`text2mesh.io.statistics.outward_closed`, where it changes nothing).
 
     Returns:
         :class:`Render` with ``[B, S, S, ...]`` tensors, differentiable w.r.t. colours and vertices.
     """
-    fragments = rasterize(vertices, faces, cameras, image_size)
+    fragments = rasterize(vertices, faces, cameras, image_size, cull_backfaces)
     return shade(fragments, vertices, faces, cameras, colors, background, smooth_normals=smooth_normals)

@@ -25,6 +25,7 @@ from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, subdivide_barycentric, subdivide_to_edge_length
 from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
+from text2mesh.io.statistics import outward_closed
 from text2mesh.pipeline.anchor import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.augment import augment_views
 from text2mesh.pipeline.cameras import look_at_cameras
@@ -60,6 +61,8 @@ class Scene:
         target_names: one name per row of ``targets`` ("text: ...", "image: ...").
         frame: the stylize frame ("sphere" or "box") displaced meshes are re-normalized into.
         target_meshes: the mesh targets, rendered every iteration from its views.
+        cull_backfaces: the mesh is closed and wound outwards, so the renders skip its back faces
+            (the same images, about half the rasterization); open meshes are drawn two-sided.
     """
 
     mesh: object
@@ -74,6 +77,7 @@ class Scene:
     target_names: tuple[str, ...] = ()
     frame: str = "sphere"
     target_meshes: tuple[TargetMesh, ...] = ()
+    cull_backfaces: bool = False
 
 
 class Stopwatch:
@@ -158,6 +162,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         target_names=targets.names,
         frame=config.frame,
         target_meshes=target_meshes,
+        cull_backfaces=outward_closed(mesh.vertices, mesh.faces),
     )
 
 
@@ -211,10 +216,11 @@ class TermEmbeddings:
 
 
 def _render_views(vertices: torch.Tensor, faces: torch.Tensor, views: Views, config: StylizeConfig, size: int,
-                  colors: torch.Tensor | None) -> torch.Tensor:
+                  colors: torch.Tensor | None, cull_backfaces: bool = False) -> torch.Tensor:
     """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray)."""
     cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=vertices.device)
-    image = render(vertices, faces, cameras, size, colors, config.views.background).image
+    image = render(vertices, faces, cameras, size, colors, config.views.background,
+                   cull_backfaces=cull_backfaces).image
     return image.permute(0, 3, 1, 2)
 
 
@@ -253,10 +259,11 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
     with watch("render"):
         views = sample_views(scene.anchor, n_views, spread, generator)
         coloured = _render_views(displaced, scene.faces, views, config, scene.render_size,
-                                 None if net.geometry_only else out.colors)
+                                 None if net.geometry_only else out.colors, scene.cull_backfaces)
         coloured_targets = _render_target_meshes(scene, views, config, gray=False)
         displ_views = sample_views(scene.anchor, n_views, spread, generator) if use_displ else None
-        gray = _render_views(displaced, scene.faces, displ_views, config, scene.render_size, None) if use_displ else None
+        gray = (_render_views(displaced, scene.faces, displ_views, config, scene.render_size, None, scene.cull_backfaces)
+                if use_displ else None)
         gray_targets = _render_target_meshes(scene, displ_views, config, gray=True) if use_displ else None
     with watch("augment"):
         if aug.augment:
