@@ -4,6 +4,7 @@
     python cli.py anchor MESH PROMPT     best view of MESH for PROMPT
     python cli.py stylize MESH PROMPT    stylize MESH toward PROMPT
     python cli.py apply RUN MESH --out DIR   apply a finished run's style to another mesh
+    python cli.py bake RUN --texture SIZE   bake a finished run into textured GLB/OBJ and maps
     python cli.py morph RUN_A RUN_B --steps N --out DIR   interpolate two runs on one mesh
     python cli.py view PATH              show a stylized result in an Open3D window
 
@@ -196,6 +197,25 @@ def _add_stylize(sub) -> None:
     parser.set_defaults(run=run)
 
 
+def _texture_size(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 0 or a size in 16..8192 texels, got {text!r}") from None
+    if not (value == 0 or 16 <= value <= 8192):
+        raise argparse.ArgumentTypeError(f"expected 0 (no texture) or a size in 16..8192 texels, got {value}")
+    return value
+
+
+def _add_texture(parser, default: int) -> None:
+    parser.add_argument("--texture", type=_texture_size, default=default, metavar="SIZE",
+                        help=f"side in texels of the baked maps (mesh_textured.glb/.obj, texture.png, normal.png, "
+                        f"displacement.png); 0: none (default: {default})")
+    parser.add_argument("--bake", choices=("interpolate", "field"), default="interpolate",
+                        help="texture colours: interpolate the vertex colours (what training rendered), or evaluate "
+                        "the style field at each texel (default: interpolate)")
+
+
 def _add_apply(sub) -> None:
     parser = sub.add_parser(
         "apply",
@@ -209,14 +229,40 @@ def _add_apply(sub) -> None:
     parser.add_argument("--preview-size", type=_positive_int, default=512, metavar="N",
                         help="size in pixels of render.png (default: 512)")
     _add_max_faces(parser)
+    _add_texture(parser, 1024)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.apply import apply_run
 
         result = apply_run(args.source, args.mesh, args.out, max_faces=args.max_faces, overwrite=args.overwrite,
-                           preview_size=args.preview_size)
+                           preview_size=args.preview_size, texture=args.texture, bake=args.bake)
         print(f"styled mesh ({result.vertices} vertices) written to {result.out_dir}/")
         print(f"open it with: {_invoked()} view {result.out_dir}")
+        return 0
+
+    parser.set_defaults(run=run)
+
+
+def _add_bake(sub) -> None:
+    parser = sub.add_parser(
+        "bake",
+        help="bake a finished run into textured GLB/OBJ files and texture maps",
+        description="Unwrap a finished run's input mesh (xatlas) and bake its style: texture.png (base colour), "
+        "normal.png (tangent-space relief), displacement.png (16-bit, for a displacement modifier), "
+        "mesh_textured.glb and mesh_textured.obj/.mtl (the undisplaced mesh with the maps) and "
+        "render_textured.png, into the run's folder; config.json records it.",
+    )
+    parser.add_argument("source", metavar="RUN", help="stylize output folder (or its field.pt)")
+    _add_texture(parser, 1024)
+
+    def run(args: argparse.Namespace) -> int:
+        from text2mesh.pipeline.textured import bake_run
+
+        if args.texture == 0:
+            raise Text2MeshError("--texture 0 bakes nothing; give a size such as 1024")
+        result = bake_run(args.source, args.texture, args.bake)
+        print(f"{args.texture} x {args.texture} {args.bake} bake ({result.record['charts']} charts) written: "
+              + ", ".join(path.name for path in result.files))
         return 0
 
     parser.set_defaults(run=run)
@@ -286,7 +332,7 @@ def _add_view(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_morph, _add_view):
+    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_morph, _add_view):
         add(sub)
     return parser
 

@@ -21,6 +21,7 @@ setup(
         "onnx",
         "onnxruntime",
         "trimesh",
+        "xatlas",  # UV unwrapping of the textured outputs
         "pycollada",  # trimesh's Collada (.dae, .zae) reader
         "lxml",  # trimesh's 3MF and 3DXML readers
         "networkx",  # trimesh's scene graphs (archives, 3MF)

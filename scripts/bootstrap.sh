@@ -29,3 +29,19 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ]; then
   .venv/bin/pip install -q -e ".[dev]"
   touch "$stamp"
 fi
+
+# Khronos' glTF validator, for the tests that check every GLB written (project-local, no global npm).
+if [ ! -d .tools/node/node_modules/gltf-validator ]; then
+  if ! command -v npm >/dev/null && [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+    echo "installing node and npm for the glTF validator"
+    apt-get install -y -q nodejs npm >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q nodejs npm >/dev/null; }
+  fi
+  if command -v npm >/dev/null; then
+    mkdir -p .tools/node
+    printf '{"name": "text2mesh-tools", "private": true, "dependencies": {"gltf-validator": "2.0.0-dev.3.10"}}\n' \
+      > .tools/node/package.json
+    npm install --prefix .tools/node --no-audit --no-fund --silent >/dev/null
+  else
+    echo "note: node/npm not found: the glTF validator tests will fail; install them (apt-get install -y nodejs npm)" >&2
+  fi
+fi

@@ -1,4 +1,5 @@
-"""The writers: binary PLY, OBJ with ``v x y z r g b`` colours, and GLB with vertex colours.
+"""The writers: binary PLY, OBJ with ``v x y z r g b`` colours, GLB with vertex colours, and the
+textured GLB and OBJ + MTL of a UV-mapped copy.
 
 They stay short and exact rather than going through trimesh's exporters, which are not equal:
 trimesh writes OBJ colours from 8-bit RGBA (losing the float colours), glTF colours as 8-bit sRGB
@@ -15,7 +16,7 @@ import numpy as np
 
 from text2mesh.io.colors import colors_as_uint8, srgb_to_linear
 
-__all__ = ["write_ply", "write_obj", "write_glb"]
+__all__ = ["write_ply", "write_obj", "write_glb", "write_textured_glb", "write_textured_obj"]
 
 _GLB_MAGIC = b"glTF"
 _JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
@@ -60,37 +61,99 @@ def _padded(data: bytes, fill: bytes) -> bytes:
     return data + fill * (-len(data) % 4)
 
 
-def write_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, normals: np.ndarray) -> bytes:
-    """GLB bytes: one mesh with POSITION, NORMAL, COLOR_0 (linear, float) and uint32 indices."""
-    arrays = [vertices.astype("<f4"), normals.astype("<f4")]
-    attributes = {"POSITION": 0, "NORMAL": 1}
-    if colors is not None:
-        arrays.append(srgb_to_linear(colors).astype("<f4"))
-        attributes["COLOR_0"] = 2
-    arrays.append(faces.astype("<u4").reshape(-1))
+def _glb(document: dict, arrays: list[tuple[np.ndarray, int, str]], images: list[bytes] = ()) -> bytes:
+    """Assemble a GLB: ``document`` plus one buffer of vertex/index arrays and embedded PNG images.
+
+    Args:
+        document: the glTF JSON without buffers, bufferViews, accessors and images.
+        arrays: ``(array, target, type)``, one accessor each, numbered in order; ``target`` 34962
+            for vertex attributes, 34963 for indices; the first is POSITION (gets min and max).
+        images: PNG files, one glTF image each (numbered in order), in bufferViews after the arrays.
+    """
     views, accessors, blob = [], [], b""
-    for i, array in enumerate(arrays):
-        is_index = i == len(arrays) - 1
-        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": array.nbytes,
-                      "target": 34963 if is_index else 34962})
-        accessor = {"bufferView": i, "componentType": 5125 if is_index else 5126,
-                    "count": int(len(array)), "type": "SCALAR" if is_index else "VEC3"}
+    for i, (array, target, kind) in enumerate(arrays):
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": array.nbytes, "target": target})
+        accessor = {"bufferView": i, "componentType": 5125 if array.dtype == np.dtype("<u4") else 5126,
+                    "count": int(len(array) if kind != "SCALAR" else array.size), "type": kind}
         if i == 0:
-            accessor["min"] = vertices.min(0).astype(float).tolist() if len(vertices) else [0, 0, 0]
-            accessor["max"] = vertices.max(0).astype(float).tolist() if len(vertices) else [0, 0, 0]
+            accessor["min"] = array.min(0).astype(float).tolist() if len(array) else [0, 0, 0]
+            accessor["max"] = array.max(0).astype(float).tolist() if len(array) else [0, 0, 0]
         accessors.append(accessor)
         blob = _padded(blob + array.tobytes(), b"\0")
-    document = {
-        "asset": {"version": "2.0", "generator": "text2mesh"},
-        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
-        "meshes": [{"primitives": [{"attributes": attributes, "indices": len(arrays) - 1, "material": 0, "mode": 4}]}],
-        # Matte and double-sided: the default glTF material is fully metallic, which renders
-        # vertex colours nearly black; open meshes need both sides.
-        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1], "metallicFactor": 0.0,
-                                                "roughnessFactor": 1.0}, "doubleSided": True}],
-        "buffers": [{"byteLength": len(blob)}], "bufferViews": views, "accessors": accessors,
-    }
+    pictures = []
+    for image in images:
+        pictures.append({"bufferView": len(views), "mimeType": "image/png"})
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(image)})
+        blob = _padded(blob + image, b"\0")
+    document = {"asset": {"version": "2.0", "generator": "text2mesh"}, **document,
+                "buffers": [{"byteLength": len(blob)}], "bufferViews": views, "accessors": accessors}
+    if pictures:
+        document["images"] = pictures
     json_chunk = _padded(json.dumps(document, separators=(",", ":")).encode("utf-8"), b" ")
     total = 12 + 8 + len(json_chunk) + 8 + len(blob)
     return (struct.pack("<4sII", _GLB_MAGIC, 2, total) + struct.pack("<II", len(json_chunk), _JSON_CHUNK) + json_chunk
             + struct.pack("<II", len(blob), _BIN_CHUNK) + blob)
+
+
+def _one_mesh(attributes: dict, indices: int, material: dict) -> dict:
+    return {"scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": attributes, "indices": indices, "material": 0, "mode": 4}]}],
+            "materials": [material]}
+
+
+# Matte and double-sided: the default glTF material is fully metallic, which renders colours
+# nearly black; open meshes need both sides.
+_MATTE = {"metallicFactor": 0.0, "roughnessFactor": 1.0}
+
+
+def write_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, normals: np.ndarray) -> bytes:
+    """GLB bytes: one mesh with POSITION, NORMAL, COLOR_0 (linear, float) and uint32 indices."""
+    arrays = [(vertices.astype("<f4"), 34962, "VEC3"), (normals.astype("<f4"), 34962, "VEC3")]
+    attributes = {"POSITION": 0, "NORMAL": 1}
+    if colors is not None:
+        arrays.append((srgb_to_linear(colors).astype("<f4"), 34962, "VEC3"))
+        attributes["COLOR_0"] = 2
+    arrays.append((faces.astype("<u4").reshape(-1), 34963, "SCALAR"))
+    material = {"pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1], **_MATTE}, "doubleSided": True}
+    return _glb(_one_mesh(attributes, len(arrays) - 1, material), arrays)
+
+
+def write_textured_glb(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, normals: np.ndarray,
+                       tangents: np.ndarray, color_png: bytes, normal_png: bytes) -> bytes:
+    """GLB bytes of a textured mesh: base colour and normal textures embedded (metallic 0, roughness 1).
+
+    Args:
+        vertices, normals: ``[V, 3]``; tangents: ``[V, 4]`` (xyz unit, w = +-1); uvs: ``[V, 2]``
+            glTF texture coordinates; faces: ``[F, 3]``; the two textures as PNG files.
+    """
+    arrays = [(vertices.astype("<f4"), 34962, "VEC3"), (normals.astype("<f4"), 34962, "VEC3"),
+              (tangents.astype("<f4"), 34962, "VEC4"), (uvs.astype("<f4"), 34962, "VEC2"),
+              (faces.astype("<u4").reshape(-1), 34963, "SCALAR")]
+    attributes = {"POSITION": 0, "NORMAL": 1, "TANGENT": 2, "TEXCOORD_0": 3}
+    material = {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, **_MATTE},
+                "normalTexture": {"index": 1}, "doubleSided": True}
+    document = _one_mesh(attributes, 4, material)
+    # Linear filtering with mipmaps, clamped at the edges (the charts are dilated for it).
+    document["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]
+    document["textures"] = [{"sampler": 0, "source": 0}, {"sampler": 0, "source": 1}]
+    return _glb(document, arrays, [color_png, normal_png])
+
+
+def write_textured_obj(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, normals: np.ndarray,
+                       material_file: str, maps: dict[str, str]) -> tuple[bytes, bytes]:
+    """OBJ and MTL bytes of a textured mesh (``vt`` flipped to OBJ's bottom-up ``v``).
+
+    Args:
+        material_file: the MTL file's name, as the OBJ refers to it.
+        maps: MTL statements to file names, e.g. ``{"map_Kd": "texture.png", "norm": "normal.png"}``.
+    """
+    flipped = np.column_stack([uvs[:, 0], 1 - uvs[:, 1]])
+    corners = faces + 1
+    face_rows = np.repeat(corners, 3, axis=1)  # v/vt/vn share their index
+    text = (f"# written by text2mesh\nmtllib {material_file}\n" + _rows(vertices.astype(np.float64), "v", "%.9g")
+            + _rows(flipped.astype(np.float64), "vt", "%.9g") + _rows(normals.astype(np.float64), "vn", "%.6g")
+            + "usemtl styled\n" + "".join(f"f {a}/{b}/{c} {d}/{e}/{f} {g}/{h}/{i}\n" for a, b, c, d, e, f, g, h, i
+                                         in face_rows.tolist()))
+    material = "# written by text2mesh\nnewmtl styled\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nillum 1\n"
+    material += "".join(f"{statement} {name}\n" for statement, name in maps.items())
+    return text.encode("ascii"), material.encode("ascii")

@@ -24,9 +24,10 @@ from text2mesh.io import load_mesh
 from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.config import config_from_dict
-from text2mesh.pipeline.field import build_field
+from text2mesh.pipeline.config import check_texture_size
+from text2mesh.pipeline.field import load_field
 from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.textured import TEXTURE_FILES, texture_style
 from text2mesh.pipeline.views import turntable_views
 
 __all__ = ["StyledMesh", "ApplyResult", "apply_style", "apply_run", "FRAME_TOLERANCE"]
@@ -98,10 +99,7 @@ def apply_style(run, mesh: Mesh) -> StyledMesh:
     Warns:
         UserWarning: ``mesh`` sits off the run's frame (it is probably another object).
     """
-    saved = outputs.load_checkpoint(run)
-    settings = config_from_dict(saved.config)
-    if not settings.network.field:
-        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which cannot be applied to another mesh")
+    saved, settings, model = load_field(run)
     source = _source_normalization(saved.config, run)
     positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     offset = float(np.linalg.norm(positions.mean(axis=0)))
@@ -109,8 +107,6 @@ def apply_style(run, mesh: Mesh) -> StyledMesh:
     if offset > FRAME_TOLERANCE or abs(radius - 1) > FRAME_TOLERANCE:
         warnings.warn(f"the mesh sits off the frame of {run} (centre {offset:.2f} away, radius {radius:.2f} instead "
                       f"of 1): it is probably not the object the run stylized", UserWarning, stacklevel=2)
-    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
-    model.load_state_dict(saved.model)
     vertices = torch.from_numpy(positions)
     with torch.no_grad():
         style = model(vertices, saved.iteration)
@@ -131,7 +127,8 @@ def apply_style(run, mesh: Mesh) -> StyledMesh:
                       tuple(settings.views.background))
 
 
-def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, preview_size: int = 512) -> ApplyResult:
+def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, preview_size: int = 512,
+              texture: int = 0, bake: str = "interpolate") -> ApplyResult:
     """Evaluate the style field of ``run`` on the mesh ``mesh_path`` and write the result into ``out``.
 
     Args:
@@ -141,12 +138,16 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
         max_faces: refuse target meshes with more triangles.
         overwrite: replace an earlier result in ``out``.
         preview_size: side of render.png in pixels.
+        texture: side of baked texture maps of the styled target (0: none); bake: their mode.
 
     Raises:
         Text2MeshError: an unreadable run or mesh, a per-vertex style (``--no-field``) on another
             mesh, an unwritable or occupied ``out``. Nothing is written then.
     """
-    outputs.load_checkpoint(run)  # an unreadable run fails before the mesh is read
+    check_texture_size(texture)
+    saved, settings, model = load_field(run)  # an unreadable run fails before the mesh is read
+    if bake == "field" and not settings.network.field:
+        raise ConfigError(f"{run} has no style field to bake with --bake field; use --bake interpolate")
     target = load_mesh(mesh_path, max_faces=max_faces)
     earlier = outputs.earlier_outputs(out)
     if earlier and not overwrite:
@@ -167,9 +168,15 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
         record = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
                   "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
                   "anchor": list(styled.anchor)}
+        if texture:
+            textured = texture_style(out, target, _source_normalization(saved.config, run), model, saved.iteration,
+                                     settings.network.color_only, texture, bake, styled.anchor, styled.background,
+                                     preview_size)
+            record["texture"] = textured.record
+            files += textured.files
         outputs.write_json(Path(out) / "apply.json", record)
     except BaseException:
-        for name in (*outputs.FILE_NAMES.values(), "apply.json"):
+        for name in (*outputs.FILE_NAMES.values(), *TEXTURE_FILES.values(), "apply.json"):
             (Path(out) / name).unlink(missing_ok=True)
         outputs.release_directory(created)
         raise

@@ -15,6 +15,8 @@ from text2mesh.io.colors import as_rgb
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES
 
 __all__ = [
+    "BAKE_MODES",
+    "check_texture_size",
     "FieldConfig",
     "ViewConfig",
     "AugmentConfig",
@@ -133,6 +135,16 @@ class EncoderConfig:
     """With --encoder demo, run a prompt even when the demo encoder knows none of its words."""
 
 
+BAKE_MODES = ("interpolate", "field")
+"""How texture maps are filled (``--bake``)."""
+
+
+def check_texture_size(size) -> None:
+    """Raise ConfigError unless ``size`` is 0 (no texture) or a side in 16..8192 texels."""
+    if isinstance(size, bool) or not isinstance(size, int) or not (size == 0 or 16 <= size <= 8192):
+        raise ConfigError(f"--texture must be 0 (no texture) or a size in 16..8192 texels, got {size!r}")
+
+
 @dataclass
 class OutputConfig:
     """What is written besides the mesh."""
@@ -143,6 +155,10 @@ class OutputConfig:
     """Frames of turntable.gif (0: no turntable)."""
     turntable_size: int = 256
     """Size in pixels of the turntable frames."""
+    texture: int = 1024
+    """Side in texels of the baked texture maps (mesh_textured.glb/.obj, texture.png, normal.png, displacement.png); 0: none."""
+    bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
+    """Texture colours: 'interpolate' the vertex colours (exactly what training rendered), or evaluate the style 'field' at each texel (smoother detail between vertices, though it was trained at the vertices only)."""
     progress: bool = True
     """Hide the progress (a bar on a terminal, a plain line every 5% otherwise, with the ETA and the similarity)."""
 
@@ -304,6 +320,10 @@ def validate_config(config: StylizeConfig) -> None:
     _positive("--preview-size", out.preview_size)
     _positive("--turntable-size", out.turntable_size)
     _count("--turntable-frames", out.turntable_frames)
+    check_texture_size(out.texture)
+    if out.bake == "field" and not config.network.field:
+        raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
+                          "(use --bake interpolate)")
 
 
 def config_from_dict(data: dict) -> StylizeConfig:

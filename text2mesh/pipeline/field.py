@@ -29,9 +29,10 @@ import torch
 from torch import nn
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import FieldConfig
+from text2mesh.pipeline import outputs
+from text2mesh.pipeline.config import FieldConfig, config_from_dict
 
-__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize", "frame_fit",
+__all__ = ["load_field", "FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize", "frame_fit",
            "progressive_weights"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -306,3 +307,19 @@ def renormalize(vertices: torch.Tensor, frame: str = "sphere") -> torch.Tensor:
     center, scale = frame_fit(vertices, frame)
     return (vertices - center) / scale
 
+
+def load_field(run):
+    """``(checkpoint, settings, style field)`` of a finished run (``model(points, iteration)``).
+
+    Raises:
+        ConfigError: an unreadable run, or a per-vertex style (``--no-field``), which is no
+            function of position.
+    """
+    saved = outputs.load_checkpoint(run)
+    settings = config_from_dict(saved.config)
+    if not settings.network.field:
+        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
+                          f"cannot be applied to another mesh or baked with --bake field")
+    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
+    model.load_state_dict(saved.model)
+    return saved, settings, model

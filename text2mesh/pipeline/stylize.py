@@ -11,7 +11,6 @@ writes the stylized mesh, the checkpoint, renders, the log, the plot and the set
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -23,7 +22,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -40,9 +38,11 @@ from text2mesh.pipeline.shading import render
 from text2mesh.pipeline.stylize_step import (
     Scene,
     iteration_step,
+    mesh_fingerprint,
     prepare_scene,
     stylized_geometry,
 )
+from text2mesh.pipeline.textured import TEXTURE_FILES, texture_style
 from text2mesh.pipeline.views import turntable_views
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize"]
@@ -163,13 +163,6 @@ def _anchor_source(config: StylizeConfig) -> str:
     return "given"
 
 
-def _fingerprint(mesh) -> str:
-    """Hash of the mesh as stylized (positions in the stylize frame and faces): same mesh, same hash."""
-    digest = hashlib.sha256(np.ascontiguousarray(mesh.vertices, dtype=np.float32).tobytes())
-    digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    return digest.hexdigest()
-
-
 def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device) -> dict:
     settings = dataclasses.asdict(config)
     settings["views"]["anchor"] = list(scene.anchor)
@@ -181,7 +174,7 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
         "targets": list(scene.target_names) + [target.name for target in scene.target_meshes],
         "mesh": {"vertices": int(len(scene.mesh.vertices)), "faces": int(len(scene.mesh.faces)),
                  "center": [float(c) for c in scene.mesh.normalization.center],
-                 "scale": float(scene.mesh.normalization.scale), "fingerprint": _fingerprint(scene.mesh)},
+                 "scale": float(scene.mesh.normalization.scale), "fingerprint": mesh_fingerprint(scene.mesh)},
     }
     return settings
 
@@ -278,7 +271,7 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
     except BaseException:
         checkpoint_file = Path(config.out) / outputs.FILE_NAMES["checkpoint"]
         if not continuing and not checkpoint_file.exists():  # nothing to resume: leave nothing behind
-            for name in outputs.FILE_NAMES.values():
+            for name in (*outputs.FILE_NAMES.values(), *TEXTURE_FILES.values()):
                 (Path(config.out) / name).unlink(missing_ok=True)
             outputs.release_directory(created)
         raise
@@ -362,6 +355,12 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
                 return StylizeResult(out_dir, iteration + 1, False, scene.anchor, sims.mean, files)
     rendered, score = _render_outputs(model, scene, config, out_dir, total)
     settings["final_score"] = score.to_json()
+    if config.output.texture:
+        textured = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, total, config.network.color_only,
+                                 config.output.texture, config.output.bake, scene.anchor, config.views.background,
+                                 config.output.preview_size)
+        settings["texture"] = textured.record
+        rendered += textured.files
     files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir) + rendered
     if log:
         outputs.plot_log(out_dir / outputs.FILE_NAMES["plot"], log)

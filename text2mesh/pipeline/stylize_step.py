@@ -12,12 +12,14 @@ shared and displacement layers.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from text2mesh.encoders import load_encoder
@@ -105,6 +107,18 @@ def _untimed(name: str):
     yield
 
 
+def load_source_mesh(config: StylizeConfig):
+    """The mesh a run stylizes: ``config.mesh`` loaded into its frame and refined as it asks."""
+    return _refined(load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame), config)
+
+
+def mesh_fingerprint(mesh) -> str:
+    """Hash of the mesh as stylized (positions in the stylize frame and faces): same mesh, same hash."""
+    digest = hashlib.sha256(np.ascontiguousarray(mesh.vertices, dtype=np.float32).tobytes())
+    digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return digest.hexdigest()
+
+
 def _refined(mesh, config: StylizeConfig):
     """``mesh`` subdivided as ``--subdivide`` and ``--max-edge-length`` ask, within ``--max-faces``."""
     if config.subdivide:
@@ -129,7 +143,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
-    mesh = _refined(load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame), config)
+    mesh = load_source_mesh(config)
     if mesh.report.texture_coordinates_dropped:
         warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":

@@ -1,0 +1,209 @@
+"""Textured copies of a styled mesh: unwrap, bake, and write GLB, OBJ + MTL and the maps.
+
+The textured copy is the *undisplaced* mesh (the input, or ``apply``'s target) in the input file's
+frame, with UVs: its base colour texture holds the style's colours, its normal map the relief the
+displacement makes (so the plain mesh with the normal map looks like the stylized one), and the
+16-bit displacement map, with a displacement modifier, moves it into the stylized shape.
+"""
+
+from __future__ import annotations
+
+import io as _bytes_io
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image, PngImagePlugin
+
+from text2mesh.errors import ConfigError
+from text2mesh.io.files import atomic_write
+from text2mesh.io.mesh import Mesh, Normalization
+from text2mesh.io.uv import DEFAULT_PADDING, unwrap
+from text2mesh.io.writers import write_textured_glb, write_textured_obj
+from text2mesh.pipeline.bake import TextureBake, bake_maps
+from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.config import BAKE_MODES, check_texture_size, config_from_dict
+from text2mesh.pipeline.field import load_field
+from text2mesh.pipeline.outputs import FILE_NAMES, save_png, write_json
+from text2mesh.pipeline.rasterizer import interpolate, rasterize
+from text2mesh.pipeline.shading import GRAY, render
+from text2mesh.pipeline.stylize_step import load_source_mesh, mesh_fingerprint
+from text2mesh.pipeline.views import turntable_views
+
+__all__ = ["TEXTURE_FILES", "TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style",
+           "bake_run"]
+
+_log = logging.getLogger(__name__)
+
+TEXTURE_FILES = {
+    "glb": "mesh_textured.glb", "obj": "mesh_textured.obj", "mtl": "mesh_textured.mtl",
+    "color": "texture.png", "normal": "normal.png", "displacement": "displacement.png",
+    "render": "render_textured.png",
+}
+
+
+@dataclass
+class TexturedResult:
+    """What :func:`write_textured` wrote, and the record ``config.json`` keeps of it.
+
+    Attributes:
+        files: the written paths.
+        record: size, bake mode, charts, the displacement map's ``midlevel`` and ``strength``
+            (file units: ``displacement = (value - midlevel) * strength`` along the normal, with
+            ``value`` in [0, 1]), and the seconds each stage took.
+    """
+
+    files: list[Path]
+    record: dict
+
+
+def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, colors: np.ndarray,
+                displacement: np.ndarray, size: int, mode: str, field_style=None) -> TextureBake:
+    """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.bake.bake_maps`).
+
+    Args:
+        positions: ``[V, 3]`` undisplaced positions in the style field's frame; normals ``[V, 3]``.
+        faces: ``[F, 3]``; colors ``[V, 3]`` and displacement ``[V]``: the style at the vertices.
+        size: side of the maps; mode: one of :data:`BAKE_MODES`.
+        field_style: ``points [N, 3] -> (colours, displacement)``, needed for ``mode="field"``.
+    """
+    check_texture_size(size)
+    if mode not in BAKE_MODES:
+        raise ValueError(f"unknown bake mode {mode!r}")
+    layout = unwrap(positions, faces, size, DEFAULT_PADDING)
+    _log.info(f"unwrapped into {layout.charts} charts in {layout.seconds:.1f} s")
+    return bake_maps(positions, normals, faces, layout, size, colors, displacement,
+                     field_style if mode == "field" else None)
+
+
+def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
+    info = PngImagePlugin.PngInfo()
+    for key, value in (text or {}).items():
+        info.add_text(key, value)
+    stream = _bytes_io.BytesIO()
+    Image.fromarray(image).save(stream, format="PNG", pnginfo=info)
+    return stream.getvalue()
+
+
+def _to_uint8(values: np.ndarray) -> np.ndarray:
+    return np.round(np.clip(values, 0, 1) * 255).astype(np.uint8)
+
+
+def write_textured(directory, bake: TextureBake, positions: np.ndarray, frame: Normalization) -> TexturedResult:
+    """Write the textured copy and its maps into ``directory`` (atomically, file by file).
+
+    Args:
+        bake: from :func:`bake_styled`.
+        positions: ``[V, 3]`` undisplaced positions in the field's frame (as baked).
+        frame: maps that frame to the input file's (the run's source normalization).
+    """
+    directory = Path(directory)
+    layout = bake.layout
+    vertices = frame.to_original(positions[layout.vertex_map]).astype(np.float32)
+    limit = float(np.abs(bake.displacement).max())
+    strength = 2 * max(limit, 1e-12) * frame.scale  # file units over the 16-bit range
+    height = np.round((bake.displacement * frame.scale / strength + 0.5) * 65535)
+    height = np.clip(height, 0, 65535).astype(np.uint16)
+    metadata = {"text2mesh:displacement_midlevel": "0.5", "text2mesh:displacement_strength": f"{strength:.9g}",
+                "text2mesh:units": "input file units along the vertex normal"}
+    maps = {"color": _png(_to_uint8(bake.color)), "normal": _png(_to_uint8(bake.normal * 0.5 + 0.5)),
+            "displacement": _png(height, metadata)}
+    glb = write_textured_glb(vertices, layout.faces, layout.uvs, bake.normals, bake.tangents, maps["color"],
+                             maps["normal"])
+    obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, TEXTURE_FILES["mtl"],
+                                  {"map_Kd": TEXTURE_FILES["color"], "norm": TEXTURE_FILES["normal"],
+                                   "map_Bump": TEXTURE_FILES["normal"], "disp": TEXTURE_FILES["displacement"]})
+    files = []
+    for key, data in (("color", maps["color"]), ("normal", maps["normal"]), ("displacement", maps["displacement"]),
+                      ("glb", glb), ("obj", obj), ("mtl", mtl)):
+        path = directory / TEXTURE_FILES[key]
+        with atomic_write(path) as stream:
+            stream.write(data)
+        files.append(path)
+    record = {"size": int(bake.color.shape[0]), "bake": bake.mode, "charts": layout.charts,
+              "uv_source": layout.source, "vertices": int(len(layout.vertex_map)),
+              "displacement": {"midlevel": 0.5, "strength": strength},
+              "seconds": {"unwrap": round(layout.seconds, 3), **{k: round(v, 3) for k, v in bake.seconds.items()}}}
+    return TexturedResult(files, record)
+
+
+def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[float, float], size: int,
+                    background=(1.0, 1.0, 1.0)) -> torch.Tensor:
+    """``[S, S, 3]`` render of the textured copy from the anchor, the texture sampled per pixel.
+
+    The renderer's own shading: its light over the plain gray mesh, divided by the gray albedo,
+    times the texture's colour bilinearly sampled at each pixel's interpolated UV.
+    """
+    layout = bake.layout
+    vertices = fit_in_view(torch.from_numpy(positions[layout.vertex_map].astype(np.float32)))
+    faces = torch.from_numpy(layout.faces)
+    views = turntable_views(anchor, 1)
+    cameras = look_at_cameras(views.azimuth, views.elevation)
+    with torch.no_grad():
+        fragments = rasterize(vertices, faces, cameras, size)
+        light = render(vertices, faces, cameras, size, None, background).image / GRAY
+        uv = interpolate(torch.from_numpy(layout.uvs), faces, fragments)  # [1, S, S, 2]
+        texture = torch.from_numpy(bake.color).permute(2, 0, 1)[None]
+        albedo = torch.nn.functional.grid_sample(texture, uv * 2 - 1, mode="bilinear", align_corners=False)
+        albedo = albedo[0].permute(1, 2, 0)
+        mask = fragments.mask[0, ..., None]
+        image = torch.where(mask, (light[0] * albedo).clamp(0, 1), torch.tensor(background, dtype=torch.float32))
+    return image
+
+
+def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: int, color_only: bool, size: int,
+                  mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0),
+                  preview_size: int = 512) -> TexturedResult:
+    """Bake a style field on ``mesh`` and write the textured files and ``render_textured.png``.
+
+    Args:
+        out_dir: where to write.
+        mesh: the undisplaced mesh (any normalization).
+        frame: the style field's frame (the run's source normalization).
+        model: the style field, ``model(points, iteration)``; color_only: its displacement is unused.
+        size, mode: the maps' side and the bake mode.
+        anchor, background: the run's anchor view and background, for the check render.
+    """
+    positions = frame.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
+    model = model.cpu()
+
+    def field_style(points: torch.Tensor):
+        style = model(points, iteration)
+        moved = torch.zeros(len(points)) if color_only else style.displacement
+        return style.colors, moved
+
+    with torch.no_grad():
+        colors, displacement = (value.numpy().astype(np.float32) for value in field_style(torch.from_numpy(positions)))
+    with torch.enable_grad():
+        bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors,
+                           displacement, size, mode, field_style)
+    result = write_textured(out_dir, bake, positions, frame)
+    result.files.append(save_png(Path(out_dir) / TEXTURE_FILES["render"],
+                                 render_textured(bake, positions, anchor, preview_size, background)))
+    return result
+
+
+def bake_run(run, size: int, mode: str) -> TexturedResult:
+    """Bake a finished run's style into textures in its folder (``cli.py bake``); config.json records it.
+
+    Raises:
+        ConfigError: an unreadable run, a per-vertex style, or a source mesh file that changed
+            since the run (it no longer matches the run's fingerprint).
+    """
+    check_texture_size(size)
+    saved, settings, model = load_field(run)
+    config = config_from_dict(saved.config)
+    mesh = load_source_mesh(config)
+    recorded = saved.config.get("resolved", {}).get("mesh", {}).get("fingerprint")
+    if len(mesh.vertices) != saved.n_vertices or (recorded is not None and recorded != mesh_fingerprint(mesh)):
+        raise ConfigError(f"{config.mesh} is no longer the mesh {run} was stylized on (it changed since); "
+                          f"bake a run of the current file instead")
+    out_dir = Path(run).parent if Path(run).is_file() else Path(run)
+    result = texture_style(out_dir, mesh, mesh.normalization, model, saved.iteration, settings.network.color_only,
+                           size, mode, tuple(saved.anchor), tuple(settings.views.background),
+                           settings.output.preview_size)
+    saved.config["texture"] = result.record
+    write_json(out_dir / FILE_NAMES["config"], saved.config)
+    return result
