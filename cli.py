@@ -302,7 +302,7 @@ def _add_view(sub) -> None:
         help="open a stylized result in an Open3D window",
         description="Show a stylize output folder (its mesh.ply, and the input mesh its config.json names), "
         "a morph folder (its frames) or any mesh file. Keys: C colour/gray geometry, O original mesh side by "
-        "side, N/B next/previous morph frame, Q quit.",
+        "side, T textured copy/vertex colours, N/B next/previous morph frame, Q quit.",
     )
     parser.add_argument("path", metavar="PATH", help="stylize output folder, morph folder or mesh file")
     parser.add_argument("--frame", type=int, default=0, metavar="K",
@@ -310,13 +310,16 @@ def _add_view(sub) -> None:
     parser.add_argument("--screenshot", metavar="FILE.png", help="save one frame as PNG and exit (offscreen without a display)")
     parser.add_argument("--gray", action="store_true", help="start with plain gray geometry")
     parser.add_argument("--original", action="store_true", help="start with the original mesh beside the result")
+    parser.add_argument("--textured", action="store_true",
+                        help="start with the run's textured copy (mesh_textured.obj) instead of its vertex colours")
     parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline import viewer
 
         target = viewer.resolve_target(args.path, frame=args.frame)
-        options = viewer.ViewOptions(gray=args.gray, show_original=args.original, size=tuple(args.size))
+        options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
+                                     size=tuple(args.size))
         if args.screenshot is None:
             viewer.show(target, options)
         elif viewer.display_available():

@@ -25,7 +25,7 @@ from text2mesh.io import mesh_from_arrays, save_mesh
 ROOT = Path(__file__).resolve().parents[1]
 # Short runs at the demo encoder's resolution; the paper's schedule is 1500 iterations.
 FAST = ["--encoder", "demo", "--anchor", "90", "15", "--no-progress", "--preview-size", "128",
-        "--turntable-frames", "4", "--turntable-size", "64"]
+        "--turntable-frames", "4", "--turntable-size", "64", "--texture", "0"]
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "text2mesh"
 LAYERS = {"io": 0, "encoders": 1, "pipeline": 2}

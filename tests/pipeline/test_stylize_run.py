@@ -49,7 +49,7 @@ def run_config(mesh_file, out, iterations=3, seed=0, **changes) -> StylizeConfig
         network=FieldConfig(width=32, n_frequencies=16),
         views=ViewConfig(anchor=(90.0, 10.0), n_views=2, render_size=SIZE),
         optimizer=OptimConfig(iterations=iterations, seed=seed, lr=5e-3),
-        output=OutputConfig(preview_size=48, turntable_frames=3, turntable_size=32, progress=False),
+        output=OutputConfig(preview_size=48, turntable_frames=3, turntable_size=32, progress=False, texture=0),
     )
     return dataclasses.replace(config, **changes)
 

@@ -1,5 +1,6 @@
 """The viewer without a display: finding what to show, offscreen screenshots, clear errors."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ from tests.pipeline.viewer_fixtures import (
     gray_pixels,
     load_rgb,
     make_output_folder,
+    make_textured_folder,
     red_columns,
     red_fraction,
 )
@@ -126,3 +128,24 @@ def test_a_run_folder_opens_at_its_anchor(no_display, tmp_path, output_folder):
     assert np.array_equal(at_anchor, explicit) and not np.array_equal(at_anchor, front)
     border = np.concatenate([at_anchor[0], at_anchor[-1], at_anchor[:, 0], at_anchor[:, -1]])
     assert (border > 0.98).all()  # framed with a margin
+
+
+def test_offscreen_textured_screenshot_matches_the_vertex_colours(no_display, tmp_path):
+    folder = make_textured_folder(tmp_path)
+    target = viewer.resolve_target(folder)
+    assert target.textured_path == folder / "mesh_textured.obj"
+    options = viewer.ViewOptions(size=(160, 160))
+    plain = load_rgb(viewer.offscreen_screenshot(target, options, tmp_path / "plain.png"))
+    textured = load_rgb(viewer.offscreen_screenshot(target, dataclasses.replace(options, textured=True),
+                                                    tmp_path / "textured.png"))
+    both = foreground(plain) & foreground(textured)
+    assert both.sum() > 0.3 * both.size
+    assert np.abs(plain - textured)[both].mean() < 0.01
+    # The colours vary over the sphere, so a wrong UV orientation could not pass.
+    assert plain[both].std(axis=0).max() > 0.1
+
+
+def test_textured_screenshot_without_a_bake_is_one_error(no_display, tmp_path, output_folder):
+    with pytest.raises(ConfigError, match="bake the run"):
+        viewer.offscreen_screenshot(viewer.resolve_target(output_folder), viewer.ViewOptions(textured=True),
+                                    tmp_path / "shot.png")

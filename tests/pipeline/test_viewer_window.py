@@ -19,6 +19,7 @@ from tests.pipeline.viewer_fixtures import (
     gray_pixels,
     load_rgb,
     make_output_folder,
+    make_textured_folder,
     red_columns,
     red_fraction,
 )
@@ -139,6 +140,31 @@ def test_keys_toggle_gray_geometry_and_original(window_env, output_folder):
         assert red_fraction(beside) > 0.01
         alone = keyboard.press(window, "o", 160, 120)
         assert not window.original_shown and gray_pixels(alone).sum() == 0
+    finally:
+        keyboard.close()
+        window.close()
+
+
+@pytest.mark.slow
+def test_key_t_switches_to_the_textured_copy_and_back(window_env, tmp_path):
+    folder = make_textured_folder(tmp_path)
+    window = viewer.ViewerWindow(viewer.resolve_target(folder), viewer.ViewOptions(size=(320, 240)))
+    keyboard = _Keyboard()
+    try:
+        plain = window.capture()
+        textured = keyboard.press(window, "t", 160, 120)
+        assert window.textured
+        both = foreground(plain) & foreground(textured)
+        assert both.sum() > 0.2 * both.size
+        # The texture shows the vertex colours: Open3D lights textured meshes its own way, so
+        # compare chromaticity (each colour over its brightness); an upside-down texture gives ~0.1.
+        def chroma(image):
+            return image / image.sum(-1, keepdims=True).clip(1e-3)
+
+        assert np.abs(chroma(plain) - chroma(textured))[both].mean() < 0.02
+        assert textured[both].std(axis=0).max() > 0.1  # and it is not a plain colour
+        keyboard.press(window, "t", 160, 120)
+        assert not window.textured
     finally:
         keyboard.close()
         window.close()

@@ -57,3 +57,21 @@ def red_columns(image: np.ndarray) -> np.ndarray:
     """[W] bool: which image columns hold red pixels."""
     r, g, b = image[..., 0], image[..., 1], image[..., 2]
     return ((r > 0.1) & (r > 3 * g) & (r > 3 * b)).any(axis=0)
+
+
+def make_textured_folder(root):
+    """``root/textured``: a sphere whose colours vary over it, as mesh.ply and as a baked textured copy."""
+    from text2mesh.io.mesh import Normalization
+    from text2mesh.io.uv import unwrap
+    from text2mesh.pipeline.bake import bake_maps
+    from text2mesh.pipeline.textured import write_textured
+
+    sphere = mesh_from_arrays(*procedural.icosphere(3), frame=None)
+    colors = np.clip(np.column_stack([0.5 + sphere.vertices[:, 0], 0.3 + 0.0 * sphere.vertices[:, 1],
+                                      0.5 + sphere.vertices[:, 1]]), 0, 1).astype(np.float32)
+    folder = root / "textured"
+    save_mesh(sphere, folder / "mesh.ply", colors)
+    layout = unwrap(sphere.vertices, sphere.faces, 256)
+    bake = bake_maps(sphere.vertices, sphere.normals, sphere.faces, layout, 256, colors, np.zeros(len(colors)))
+    write_textured(folder, bake, sphere.vertices, Normalization())
+    return folder

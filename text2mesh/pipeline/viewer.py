@@ -3,7 +3,8 @@
 ``PATH`` is a stylize output folder (its ``mesh.ply``; the input mesh named by its
 ``config.json``), a morph folder (its frames, stepped through with ``N`` and ``B``) or any mesh
 file. In the window, keys switch between the stylized colours and
-plain gray geometry (``C``) and show the original mesh beside the result (``O``). Without a
+plain gray geometry (``C``), show the original mesh beside the result (``O``) and switch to the
+textured copy (``T``, ``mesh_textured.obj`` of a run baked with ``--texture``). Without a
 display, a screenshot is rendered by Open3D raycasting, which needs no window system at all.
 """
 
@@ -26,7 +27,7 @@ from text2mesh.pipeline.anchor import candidate_cameras
 from text2mesh.pipeline.anchor_report import check_output_path
 from text2mesh.pipeline.cameras import fit_in_view
 from text2mesh.pipeline.morph import MORPH_RECORD, morph_frames
-from text2mesh.pipeline.open3d_renderer import raycast_render
+from text2mesh.pipeline.open3d_renderer import raycast_fragments, raycast_render
 from text2mesh.pipeline.outputs import save_png
 
 __all__ = [
@@ -41,7 +42,8 @@ __all__ = [
 ]
 
 _GRAY = 0.5
-_KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, Q or Esc quit"
+_KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, Q or Esc quit"
+_TEXTURED = "mesh_textured.obj"
 _FRAME_KEY_HELP = "keys: N next frame, B previous frame, C colour/gray geometry, Q or Esc quit"
 
 
@@ -54,12 +56,14 @@ class ViewTarget:
         original_path: the unstylized input mesh, when known and present; else None.
         anchor: (azimuth, elevation) in degrees of the run's anchor view, when known; views open there.
         frames: the frames of a morph folder, in order (``mesh_path`` is the one shown first).
+        textured_path: the run's textured copy (``mesh_textured.obj``), when it was baked.
     """
 
     mesh_path: Path
     original_path: Path | None
     anchor: tuple[float, float] | None = None
     frames: tuple[Path, ...] = ()
+    textured_path: Path | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,11 +73,13 @@ class ViewOptions:
     Attributes:
         gray: start with plain gray geometry instead of the vertex colours.
         show_original: start with the original mesh beside the result.
+        textured: start with the textured copy instead of the vertex colours.
         size: (width, height) of the window or screenshot in pixels.
     """
 
     gray: bool = False
     show_original: bool = False
+    textured: bool = False
     size: tuple[int, int] = (960, 720)
 
     def __post_init__(self) -> None:
@@ -146,7 +152,9 @@ def resolve_target(path, frame: int = 0) -> ViewTarget:
         if not mesh_path.is_file():
             raise MeshError(f"{path} has no mesh.ply: give a stylize output folder or a mesh file")
         settings = _run_settings(path)
-        return ViewTarget(mesh_path, _original_from_config(path, settings), _anchor_from_config(settings))
+        textured = path / _TEXTURED if (path / _TEXTURED).is_file() else None
+        return ViewTarget(mesh_path, _original_from_config(path, settings), _anchor_from_config(settings),
+                          textured_path=textured)
     if not path.is_file():
         raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
     return ViewTarget(path, None)
@@ -195,6 +203,54 @@ def _read_o3d_mesh(path: Path):
     if mesh.colors is not None:
         shown.vertex_colors = o3d.utility.Vector3dVector(np.asarray(mesh.colors, np.float64))
     return shown
+
+
+@dataclasses.dataclass
+class _Textured:
+    """A textured copy: arrays in its file's frame, glTF UVs (v down) per corner, the base colour image."""
+
+    vertices: np.ndarray  # [V, 3]
+    faces: np.ndarray  # [F, 3]
+    corner_uvs: np.ndarray  # [F, 3, 2]
+    texture: np.ndarray  # [H, W, 3] float32 in [0, 1]
+
+
+def _read_textured(path: Path) -> _Textured:
+    # deferred: trimesh reads the OBJ with its material; only the textured view needs it
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False, maintain_order=True)
+        image = loaded.visual.material.image
+    except (OSError, ValueError, AttributeError) as error:
+        raise MeshError(f"{path} is not a readable textured mesh ({error}); bake the run again") from None
+    if image is None:
+        raise MeshError(f"{path} names no readable texture image; bake the run again")
+    uv = np.asarray(loaded.visual.uv, dtype=np.float64)
+    flipped = np.column_stack([uv[:, 0], 1 - uv[:, 1]])  # OBJ's v grows upwards
+    faces = np.asarray(loaded.faces, dtype=np.int64)
+    texture = np.asarray(image.convert("RGB"), dtype=np.float32) / 255
+    return _Textured(np.asarray(loaded.vertices, dtype=np.float64), faces, flipped[faces], texture)
+
+
+def _textured_o3d(textured: _Textured):
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(textured.vertices),
+                                     o3d.utility.Vector3iVector(textured.faces.astype(np.int32)))
+    mesh.compute_vertex_normals()
+    mesh.triangle_uvs = o3d.utility.Vector2dVector(textured.corner_uvs.reshape(-1, 2))
+    mesh.triangle_material_ids = o3d.utility.IntVector(np.zeros(len(textured.faces), dtype=np.int32))
+    mesh.textures = [o3d.geometry.Image(np.ascontiguousarray((textured.texture * 255).astype(np.uint8)))]
+    return mesh
+
+
+def _sample(texture: np.ndarray, uvs: np.ndarray) -> np.ndarray:
+    """Bilinear samples ``[N, 3]`` of ``[H, W, 3]`` at glTF UVs ``[N, 2]`` (texel centres at (i + 0.5) / size)."""
+    image = torch.from_numpy(texture).permute(2, 0, 1)[None]
+    grid = torch.from_numpy(uvs * 2 - 1).float()[None, None]
+    return torch.nn.functional.grid_sample(image, grid, mode="bilinear", align_corners=False)[0, :, 0].T.numpy()
 
 
 def _load_scene(target: ViewTarget) -> _Scene:
@@ -246,6 +302,8 @@ class ViewerWindow:
         self.frame = target.frames.index(target.mesh_path) if target.frames else 0
         self.gray = options.gray
         self.original_shown = False
+        self.textured = False
+        self._textured_path, self._textured_mesh = target.textured_path, None
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         self._window = o3d.visualization.VisualizerWithKeyCallback()
         width, height = options.size
@@ -255,12 +313,15 @@ class ViewerWindow:
         self._window.add_geometry(self._scene.result)
         if options.show_original:
             self.toggle_original()
+        if options.textured:
+            self.toggle_texture()
         if target.anchor is not None:
             self._look_from(*target.anchor)
         self._window.register_key_callback(ord("C"), lambda _: self.toggle_colors())
         self._window.register_key_callback(ord("O"), lambda _: self.toggle_original())
         self._window.register_key_callback(ord("N"), lambda _: self.step_frame(1))
         self._window.register_key_callback(ord("B"), lambda _: self.step_frame(-1))
+        self._window.register_key_callback(ord("T"), lambda _: self.toggle_texture())
 
     def _look_from(self, azimuth: float, elevation: float) -> None:
         """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
@@ -278,6 +339,20 @@ class ViewerWindow:
         self.gray = not self.gray
         _paint(self._scene, self.gray)
         self._window.update_geometry(self._scene.result)
+        return True
+
+    def toggle_texture(self) -> bool:
+        """Switch between the vertex-coloured result and its textured copy (key T); False without one."""
+        if self._textured_path is None:
+            print("no textured copy to show: bake the run (cli.py bake RUN, or stylize --texture SIZE)")
+            return False
+        if self._textured_mesh is None:
+            self._textured_mesh = _textured_o3d(_read_textured(self._textured_path))
+        self.textured = not self.textured
+        shown, hidden = ((self._textured_mesh, self._scene.result) if self.textured
+                         else (self._scene.result, self._textured_mesh))
+        self._window.remove_geometry(hidden, reset_bounding_box=False)
+        self._window.add_geometry(shown, reset_bounding_box=False)
         return True
 
     def toggle_original(self) -> bool:
@@ -374,6 +449,15 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         elevation: camera elevation in degrees.
     """
     path = check_output_path(path, (".png",), "--screenshot")
+    default = target.anchor or (90.0, 20.0)
+    azimuth = default[0] if azimuth is None else azimuth
+    elevation = default[1] if elevation is None else elevation
+    width, height = options.size
+    cameras = candidate_cameras(np.array([azimuth]), np.array([elevation]))
+    if options.textured:
+        image = _textured_screenshot(target, cameras, max(width, height))
+        top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2
+        return save_png(path, image[top : top + height, left : left + width])
     scene = _load_scene(target)
     _paint(scene, options.gray)
     parts = [scene.result]
@@ -386,17 +470,29 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         colors.append(np.asarray(part.vertex_colors) if part.has_vertex_colors() else np.full_like(vertices[-1], _GRAY))
         offset += len(vertices[-1])
     vertices = fit_in_view(torch.as_tensor(np.concatenate(vertices), dtype=torch.float64)).numpy()
-    default = target.anchor or (90.0, 20.0)
-    azimuth = default[0] if azimuth is None else azimuth
-    elevation = default[1] if elevation is None else elevation
-    width, height = options.size
     rendered = raycast_render(
         vertices.astype(np.float32),
         np.concatenate(faces).astype(np.int64),
-        candidate_cameras(np.array([azimuth]), np.array([elevation])),
+        cameras,
         max(width, height),
         colors=np.concatenate(colors).astype(np.float32),
     )
     image = rendered.image[0].numpy()
     top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2
     return save_png(path, image[top : top + height, left : left + width])
+
+
+def _textured_screenshot(target: ViewTarget, cameras, side: int) -> np.ndarray:
+    """``[side, side, 3]`` raycast of the textured copy: the gray shading times the sampled texture."""
+    if target.textured_path is None:
+        raise ConfigError("--textured: this view has no mesh_textured.obj; bake the run first (cli.py bake RUN)")
+    textured = _read_textured(target.textured_path)
+    vertices = fit_in_view(torch.as_tensor(textured.vertices)).numpy().astype(np.float32)
+    fragments = raycast_fragments(vertices, textured.faces, cameras, side)
+    shaded = raycast_render(vertices, textured.faces, cameras, side).image[0].numpy()
+    pixels = fragments.foreground_pixels.numpy()
+    faces = fragments.face_ids.reshape(-1).numpy()[pixels]
+    uvs = (fragments.foreground_bary.numpy()[:, :, None] * textured.corner_uvs[faces]).sum(1)
+    image = shaded.reshape(-1, 3).copy()
+    image[pixels] = np.clip(shaded.reshape(-1, 3)[pixels] / _GRAY * _sample(textured.texture, uvs), 0, 1)
+    return image.reshape(side, side, 3)

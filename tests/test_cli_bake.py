@@ -1,0 +1,109 @@
+"""Textured outputs from the command line: stylize --texture, bake RUN, apply --texture; their refusals."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from PIL import Image
+
+import cli
+from tests.common import procedural
+from tests.gltf import validate_gltf
+from text2mesh.io import mesh_from_arrays, save_mesh
+
+QUICK = ["--encoder", "demo", "--anchor", "90", "15", "--no-progress", "--preview-size", "64",
+         "--turntable-frames", "0", "--iterations", "2"]
+TEXTURED = ["mesh_textured.glb", "mesh_textured.obj", "mesh_textured.mtl", "texture.png", "normal.png",
+            "displacement.png", "render_textured.png"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A short demo-encoder run on a sphere, with 64-texel maps."""
+    root = tmp_path_factory.mktemp("bake")
+    mesh = root / "sphere.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(2)), mesh)
+    out = root / "run"
+    assert cli.main(["stylize", str(mesh), "a red sphere", *QUICK, "--texture", "64", "--out", str(out)]) == 0
+    return mesh, out
+
+
+def test_stylize_writes_the_textured_files_and_records_them(run):
+    mesh, out = run
+    assert all((out / name).is_file() for name in TEXTURED)
+    record = json.loads((out / "config.json").read_text())["texture"]
+    assert record["size"] == 64 and record["bake"] == "interpolate" and record["charts"] >= 1
+    assert Image.open(out / "texture.png").size == (64, 64)
+    height = Image.open(out / "displacement.png")
+    assert height.mode.startswith("I;16")
+    assert float(height.info["text2mesh:displacement_strength"]) == pytest.approx(record["displacement"]["strength"])
+    (report,) = validate_gltf(out / "mesh_textured.glb")
+    assert report["errors"] == 0, report["messages"]
+
+
+def test_bake_a_finished_run_again_with_the_field(run, capsys):
+    _, out = run
+    assert cli.main(["bake", str(out), "--texture", "32", "--bake", "field"]) == 0
+    printed = capsys.readouterr().out
+    assert "32 x 32 field bake" in printed and "mesh_textured.glb" in printed
+    record = json.loads((out / "config.json").read_text())["texture"]
+    assert record["size"] == 32 and record["bake"] == "field"
+    assert Image.open(out / "texture.png").size == (32, 32)
+    for report in validate_gltf(out / "mesh_textured.glb", out / "mesh.glb"):
+        assert report["errors"] == 0, report["messages"]
+
+
+def test_apply_bakes_the_target(run, tmp_path):
+    mesh, out = run
+    target = tmp_path / "finer.ply"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(3)), target)
+    applied = tmp_path / "applied"
+    assert cli.main(["apply", str(out), str(target), "--out", str(applied), "--texture", "32"]) == 0
+    assert all((applied / name).is_file() for name in TEXTURED)
+    assert json.loads((applied / "apply.json").read_text())["texture"]["vertices"] > 642
+
+
+@pytest.mark.parametrize("args, status, words", [
+    (["--texture", "5"], 2, "16..8192"),
+    (["--texture", "big"], 2, "--texture"),
+    (["--texture", "0"], 1, "bakes nothing"),
+    (["--bake", "paint"], 2, "--bake"),
+])
+def test_bad_bake_flags_are_one_line(run, capsys, args, status, words):
+    _, out = run
+    before = sorted(p.name for p in out.iterdir())
+    if status == 2:  # argparse's own refusal
+        with pytest.raises(SystemExit) as exit:
+            cli.main(["bake", str(out), *args])
+        assert exit.value.code == 2
+    else:
+        assert cli.main(["bake", str(out), *args]) == status
+    err = capsys.readouterr().err.strip().splitlines()
+    assert words in err[-1] and "Traceback" not in "\n".join(err)
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_bake_of_a_folder_that_is_no_run_is_one_line(tmp_path, capsys):
+    assert cli.main(["bake", str(tmp_path), "--texture", "32"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and not any(tmp_path.iterdir())
+
+
+def test_bake_refuses_a_source_mesh_that_changed(run, tmp_path, capsys):
+    mesh, out = run
+    # The run's checkpoint, pointed at a file with one vertex moved since.
+    moved = tmp_path / "moved.obj"
+    vertices, faces = procedural.icosphere(2)
+    vertices[0] *= 1.3
+    save_mesh(mesh_from_arrays(vertices, faces), moved)
+    changed = tmp_path / "run"
+    changed.mkdir()
+    checkpoint = torch.load(out / "field.pt", weights_only=False)
+    checkpoint["config"]["mesh"] = str(moved)
+    torch.save(checkpoint, changed / "field.pt")
+    assert cli.main(["bake", str(changed), "--texture", "32"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no longer the mesh" in err[0]
+    assert not (changed / "texture.png").exists()
