@@ -25,6 +25,7 @@ from text2mesh.pipeline.config import check_texture_size
 __all__ = ["TextureBake", "uv_rasterize", "bake_maps"]
 
 _TEXEL_BUDGET = 1 << 22  # (face, texel) candidates tested at once
+_FIELD_CHUNK = 1 << 15  # texels per field evaluation (its activations and their gradients)
 
 
 @dataclass
@@ -214,12 +215,7 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
         color, height = mix("c"), mix("d")[:, 0]
         gradient = _face_gradients(copy["p"], copy["d"], layout.faces).index_select(0, hit)
     else:
-        points = mix("p").to(torch.float32).requires_grad_()
-        field_colors, field_displacement = field_style(points)
-        (gradient,) = torch.autograd.grad(field_displacement.sum(), points, allow_unused=True)
-        gradient = torch.zeros_like(points) if gradient is None else gradient
-        color, height, gradient = (field_colors.detach().double(), field_displacement.detach().double(),
-                                   gradient.double())
+        color, height, gradient = _evaluate_field(field_style, mix("p").to(torch.float32))
     # Bump mapping: the height field's slope along the tangent frame tilts the normal against it.
     slope_t, slope_b = (gradient * tangent).sum(1), (gradient * bitangent).sum(1)
     normal = torch.nn.functional.normalize(torch.stack([-slope_t, -slope_b, torch.ones_like(slope_t)], 1), dim=1)
@@ -238,6 +234,20 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
     return TextureBake(layout, grown[..., :3].contiguous().numpy(), grown[..., 3].contiguous().numpy(),
                        normal_map.numpy(), valid.view(size, size).numpy(), copy["n"].astype(np.float32), tangents,
                        "interpolate" if field_style is None else "field", seconds)
+
+
+def _evaluate_field(field_style, points: torch.Tensor):
+    """Colours ``[N, 3]``, displacement ``[N]`` and its gradient ``[N, 3]`` (float64), in chunks that
+    bound the memory of the field's autograd graph."""
+    colors, heights, gradients = [], [], []
+    for chunk in points.split(_FIELD_CHUNK):
+        chunk = chunk.detach().requires_grad_()
+        chunk_colors, chunk_height = field_style(chunk)
+        (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
+        colors.append(chunk_colors.detach().double())
+        heights.append(chunk_height.detach().double())
+        gradients.append(torch.zeros_like(chunk, dtype=torch.float64) if gradient is None else gradient.double())
+    return torch.cat(colors), torch.cat(heights), torch.cat(gradients)
 
 
 def _face_gradients(positions: np.ndarray, values: np.ndarray, faces: np.ndarray) -> torch.Tensor:

@@ -147,9 +147,12 @@ def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tens
     # coefficient bitwise, so a pixel centre on a shared edge is inside at least one of the faces.
     c0, c1, c2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
     area = c0 + c1 + c2  # twice the signed screen area; negative for faces seen from their CCW side
+    if cull_backfaces:  # drop the faces seen from behind before any more work on them
+        front = (area < 0).nonzero().squeeze(1)
+        kept, box, area, c0, c1, c2, x0, y0, inverse0, x1, y1, inverse1, x2, y2, inverse2 = (
+            t.index_select(0, front) for t in (kept, box, area, c0, c1, c2, x0, y0, inverse0, x1, y1, inverse1,
+                                               x2, y2, inverse2))
     usable = area != 0
-    if cull_backfaces:
-        usable &= area < 0
     scale = torch.where(area < 0, -1.0, 1.0) / area.abs().clamp(min=1e-30)
     edges = torch.stack([y1 - y2, y2 - y0, y0 - y1, x2 - x1, x0 - x2, x1 - x0, c0, c1, c2]) * scale
     # Interpolate inverse depths relative to corner 0 (the barycentrics sum to 1): tiny faces far
