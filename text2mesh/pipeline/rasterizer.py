@@ -241,14 +241,16 @@ def _row_spans(coefficients: torch.Tensor, box: torch.Tensor, size: int):
     for edge in range(3):
         covered &= torch.addcmul(along[edge].index_select(0, owner), slope[edge].index_select(0, owner),
                                  column + centre) >= 0
-    owner, column = owner[covered], column[covered]
+    # (index_select after nonzero: boolean-mask indexing is several times slower on CPU)
+    hits = covered.nonzero().squeeze(1)
+    owner, column = owner.index_select(0, hits), column.index_select(0, hits)
     wide = (~narrow).nonzero().squeeze(1)
-    first, counts = _search_spans(slope[:, wide], along[:, wide], col0[wide], col1[wide], centre,
-                                  int(box[:, 2].max()).bit_length() + 1)
-    wide = wide[counts > 0]
-    pair = torch.cat([owner, wide])
-    return (face.index_select(0, pair), row.index_select(0, pair), torch.cat([column, first[counts > 0]]),
-            torch.cat([torch.ones_like(owner), counts[counts > 0]]))
+    first, counts = _search_spans(slope.index_select(1, wide), along.index_select(1, wide), col0.index_select(0, wide),
+                                  col1.index_select(0, wide), centre, int(box[:, 2].max()).bit_length() + 1)
+    spans = (counts > 0).nonzero().squeeze(1)
+    pair = torch.cat([owner, wide.index_select(0, spans)])
+    return (face.index_select(0, pair), row.index_select(0, pair), torch.cat([column, first.index_select(0, spans)]),
+            torch.cat([torch.ones_like(owner), counts.index_select(0, spans)]))
 
 
 def _search_spans(slope, along, col0, col1, centre: float, steps: int):
