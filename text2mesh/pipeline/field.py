@@ -308,8 +308,13 @@ def renormalize(vertices: torch.Tensor, frame: str = "sphere") -> torch.Tensor:
     return (vertices - center) / scale
 
 
-def load_field(run):
+def load_field(run, per_vertex_ok: bool = False):
     """``(checkpoint, settings, style field)`` of a finished run (``model(points, iteration)``).
+
+    Args:
+        run: a stylize output folder or its ``field.pt``.
+        per_vertex_ok: also load a per-vertex style (``--no-field``), which only the run's own
+            vertices can be given.
 
     Raises:
         ConfigError: an unreadable run, or a per-vertex style (``--no-field``), which is no
@@ -317,7 +322,7 @@ def load_field(run):
     """
     saved = outputs.load_checkpoint(run)
     settings = config_from_dict(saved.config)
-    if not settings.network.field:
+    if not settings.network.field and not per_vertex_ok:
         raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
                           f"cannot be applied to another mesh or baked with --bake field")
     model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)

@@ -167,12 +167,12 @@ def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: i
         anchor, background: the run's anchor view and background, for the check render.
     """
     positions = frame.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
-    model = model.cpu()
+    device = next(model.parameters()).device  # the field stays where it is (the run goes on with it)
 
     def field_style(points: torch.Tensor):
-        style = model(points, iteration)
-        moved = torch.zeros(len(points)) if color_only else style.displacement
-        return style.colors, moved
+        style = model(points.to(device), iteration)
+        moved = torch.zeros(len(points), device=device) if color_only else style.displacement
+        return style.colors.cpu(), moved.cpu()
 
     with torch.no_grad():
         colors, displacement = (value.numpy().astype(np.float32) for value in field_style(torch.from_numpy(positions)))
@@ -193,7 +193,7 @@ def bake_run(run, size: int, mode: str) -> TexturedResult:
             since the run (it no longer matches the run's fingerprint).
     """
     check_texture_size(size)
-    saved, settings, model = load_field(run)
+    saved, settings, model = load_field(run, per_vertex_ok=mode == "interpolate")
     config = config_from_dict(saved.config)
     mesh = load_source_mesh(config)
     recorded = saved.config.get("resolved", {}).get("mesh", {}).get("fingerprint")
