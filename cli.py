@@ -5,6 +5,7 @@
     python cli.py stylize MESH PROMPT    stylize MESH toward PROMPT
     python cli.py apply RUN MESH --out DIR   apply a finished run's style to another mesh
     python cli.py bake RUN --texture SIZE   bake a finished run into textured GLB/OBJ and maps
+    python cli.py evaluate RUN...        multi-view score (MES) and iterations to success of runs
     python cli.py morph RUN_A RUN_B --steps N --out DIR   interpolate two runs on one mesh
     python cli.py view PATH              show a stylized result in an Open3D window
 
@@ -17,6 +18,7 @@ import argparse
 import logging
 import os
 import sys
+from pathlib import Path
 
 from text2mesh.errors import Text2MeshError
 
@@ -268,6 +270,44 @@ def _add_bake(sub) -> None:
     parser.set_defaults(run=run)
 
 
+def _add_evaluate(sub) -> None:
+    parser = sub.add_parser(
+        "evaluate",
+        help="score finished runs by the field's protocol: multi-view score (MES) and iterations to success",
+        description="Render each run's mesh from 24 fixed views (8 azimuths from 0 at elevations -30, 0 and 30), "
+        "embed them with the evaluation encoder (by default ViT-B-32 laion400m_e31, not the guiding encoder) and "
+        "report MES = 100 x the mean cosine with the run's prompt, and ITS, the first logged iteration whose "
+        "eval_similarity (stylize --eval-every) exceeds --its-threshold. Writes RUN/metrics.json, and with "
+        "--out DIR a metrics.csv of every run, the mean per mesh and overall.",
+    )
+    parser.add_argument("runs", metavar="RUN", nargs="+", help="stylize output folders")
+    parser.add_argument("--encoder", default="ViT-B-32", help="evaluation encoder (open_clip name or 'demo')")
+    parser.add_argument("--pretrained", default="laion400m_e31", help="its pretrained tag (default: laion400m_e31)")
+    parser.add_argument("--clip-weights", metavar="FILE", help="a local checkpoint of the evaluation encoder")
+    parser.add_argument("--its-threshold", type=float, default=0.22, metavar="COS",
+                        help="cosine that counts as success (default: 0.22, X-Mesh's)")
+    parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv over all the runs")
+
+    def run(args: argparse.Namespace) -> int:
+        import math
+
+        from text2mesh.encoders import load_encoder
+        from text2mesh.pipeline.evaluate import evaluate_run, write_metrics_table
+
+        if not (math.isfinite(args.its_threshold) and -1 <= args.its_threshold <= 1):
+            raise Text2MeshError(f"--its-threshold must be a cosine in [-1, 1], got {args.its_threshold}")
+        encoder = load_encoder(args.encoder, args.pretrained, weights=args.clip_weights)
+        results = [evaluate_run(path, encoder, its_threshold=args.its_threshold) for path in args.runs]
+        for metrics in results:
+            its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
+            print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
+        if args.out:
+            print(f"table: {write_metrics_table(Path(args.out) / 'metrics.csv', results)}")
+        return 0
+
+    parser.set_defaults(run=run)
+
+
 def _add_morph(sub) -> None:
     parser = sub.add_parser(
         "morph",
@@ -335,7 +375,7 @@ def _add_view(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_morph, _add_view):
+    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_morph, _add_view):
         add(sub)
     return parser
 

@@ -23,7 +23,7 @@ STYLIZE = {
     "--augs": (1, ()), "--local-augs": (1, ("0",)), "--displ-augs": (1, ("0",)), "--crop-scale": (1, ()),
     "--displ-crop-scale": (1, ()), "--iterations": (1, ()), "--lr": (1, ("1.5",)), "--lr-decay": (1, ("1.5",)),
     "--lr-step": (1, ()), "--seed": (1, ("0",)), "--preview-size": (1, ()), "--turntable-frames": (1, ("0",)),
-    "--turntable-size": (1, ()), "--texture": (1, ("0",)),
+    "--turntable-size": (1, ()), "--texture": (1, ("0",)), "--eval-every": (1, ("0",)),
 }
 ANCHOR = {"--views": (1, ()), "--elevation-band": (2, ("-1", "0", "1.5")), "--views-per-batch": (1, ()),
           "--smoothing": (1, ("0", "1.5")), "--max-faces": (1, ()), "--top": (1, ("0",))}
@@ -31,9 +31,10 @@ INFO = {"--max-faces": (1, ())}
 VIEW = {"--size": (2, ()), "--frame": (1, ("0",))}
 APPLY = {"--preview-size": (1, ()), "--max-faces": (1, ()), "--texture": (1, ("0",))}
 BAKE = {"--texture": (1, ())}
+EVALUATE = {"--its-threshold": (1, ("-1", "0"))}
 MORPH = {"--steps": (1, ()), "--frame-size": (1, ())}
 COMMANDS = (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY),
-            ("bake", BAKE), ("morph", MORPH))
+            ("bake", BAKE), ("evaluate", EVALUATE), ("morph", MORPH))
 
 
 def _cases():
@@ -67,6 +68,7 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
             "view": ["view", str(mesh), "--screenshot", str(tmp_path / "shot.png")],
             "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")],
             "bake": ["bake", str(tmp_path / "run")],
+            "evaluate": ["evaluate", str(tmp_path / "run"), "--encoder", "demo"],
             "morph": ["morph", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")]}[command]
     try:
         status = cli.main([*argv, flag, *values])

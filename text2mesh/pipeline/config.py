@@ -159,6 +159,12 @@ class OutputConfig:
     """Side in texels of the baked texture maps (mesh_textured.glb/.obj, texture.png, normal.png, displacement.png); 0: none."""
     bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
     """Texture colours: 'interpolate' the vertex colours (exactly what training rendered), or evaluate the style 'field' at each texel (smoother detail between vertices, though it was trained at the vertices only)."""
+    eval_every: int = 0
+    """Every N iterations, log the evaluation encoder's clean 24-view similarity to the prompt (eval_similarity in log.jsonl: iterations to success, cli.py evaluate); 0: never."""
+    eval_encoder: str = "ViT-B-32"
+    """Evaluation encoder of --eval-every: an open_clip model name, or 'demo'."""
+    eval_pretrained: str = "laion400m_e31"
+    """Pretrained tag of the evaluation encoder (X-Mesh's choice for runs guided by OpenAI's ViT-B/32)."""
     progress: bool = True
     """Hide the progress (a bar on a terminal, a plain line every 5% otherwise, with the ETA and the similarity)."""
 
@@ -321,6 +327,9 @@ def validate_config(config: StylizeConfig) -> None:
     _positive("--turntable-size", out.turntable_size)
     _count("--turntable-frames", out.turntable_frames)
     check_texture_size(out.texture)
+    _count("--eval-every", out.eval_every)
+    if out.eval_every and not config.prompt:
+        raise ConfigError("--eval-every scores the renders against PROMPT; give a prompt or drop --eval-every")
     if out.bake == "field" and not config.network.field:
         raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
                           "(use --bake interpolate)")

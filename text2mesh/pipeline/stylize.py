@@ -27,10 +27,12 @@ from tqdm import tqdm
 
 from text2mesh.configs import leaf_values
 from text2mesh.devices import resolve_device
+from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
+from text2mesh.pipeline.evaluate import multiview_score
 from text2mesh.pipeline.field import build_field, displace, frame_fit
 from text2mesh.pipeline.final_score import FinalScore, final_score
 from text2mesh.pipeline.presets import PRESETS, apply_preset
@@ -210,6 +212,16 @@ def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
     return written, score
 
 
+def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: int) -> float:
+    """The evaluation encoder's mean cosine over the 24 evaluation views of the current result."""
+    with torch.no_grad():
+        out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
+        colors = None if config.network.geometry_only else out.colors
+        mes, _ = multiview_score(displaced, scene.faces, colors, judge, config.prompt, config.views.camera_distance,
+                                 config.views.background)
+    return mes / 100
+
+
 def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir) -> list[Path]:
     """The resumable checkpoint, the current mesh, the log and the settings."""
     with torch.no_grad():
@@ -287,6 +299,7 @@ class _RunState:
     settings: dict
     log: list[dict]
     start: int
+    judge: object = None  # the evaluation encoder of --eval-every
 
 
 def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.Checkpoint | None) -> _RunState:
@@ -298,7 +311,11 @@ def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)
     settings = _resolved_settings(config, scene, device)
-    state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0)
+    judge = None
+    if config.output.eval_every:
+        _log.info(f"loading the evaluation encoder {config.output.eval_encoder}")
+        judge = load_encoder(config.output.eval_encoder, config.output.eval_pretrained, device=device)
+    state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0, judge)
     if saved is not None:
         if saved.n_vertices != len(scene.mesh.vertices):
             raise ConfigError(f"--resume {config.resume}: the mesh now has {len(scene.mesh.vertices)} vertices, "
@@ -345,6 +362,8 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
                       "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
                       "seconds": time.perf_counter() - began, **done.log_fields(settings["resolved"]["targets"])}
+            if state.judge is not None and (iteration + 1) % config.output.eval_every == 0:
+                record["eval_similarity"] = _eval_similarity(model, scene, config, state.judge, iteration + 1)
             log.append(record)
             live_log.write(json.dumps(record, sort_keys=True) + "\n")
             live_log.flush()

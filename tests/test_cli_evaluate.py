@@ -1,0 +1,68 @@
+"""`stylize --eval-every` and `cli.py evaluate` from the command line, with the demo encoder as judge."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+import cli
+from tests.common import procedural
+from text2mesh.io import mesh_from_arrays, save_mesh
+
+QUICK = ["--encoder", "demo", "--anchor", "90", "15", "--no-progress", "--preview-size", "64",
+         "--turntable-frames", "0", "--texture", "0", "--iterations", "4"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("evaluate")
+    mesh = root / "sphere.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(2)), mesh)
+    out = root / "run"
+    assert cli.main(["stylize", str(mesh), "a red sphere", *QUICK, "--eval-every", "2", "--eval-encoder", "demo",
+                     "--out", str(out)]) == 0
+    return out
+
+
+def test_eval_every_logs_the_judges_similarity(run):
+    records = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    logged = {r["iteration"]: r.get("eval_similarity") for r in records}
+    assert logged[1] is None and logged[3] is None
+    assert all(isinstance(logged[i], float) and -1 <= logged[i] <= 1 for i in (2, 4))
+
+
+def test_evaluate_prints_writes_and_tabulates(run, tmp_path, capsys):
+    table = tmp_path / "table"
+    assert cli.main(["evaluate", str(run), "--encoder", "demo", "--its-threshold", "-1", "--out", str(table)]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert f"MES {metrics['mes']:.2f}, ITS 2" in printed  # any similarity beats -1: the first evaluation
+    rows = list(csv.DictReader((table / "metrics.csv").open()))
+    assert rows[0]["run"] == str(run) and rows[-1]["mesh"] == "all"
+    # The last logged evaluation and MES score the same result (the exported mesh, read back).
+    last = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()][-1]["eval_similarity"]
+    assert metrics["mes"] == pytest.approx(100 * last, abs=2.0)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--its-threshold", "2"], "--its-threshold"),
+    (["--encoder", "no-such-model"], "no-such-model"),
+])
+def test_bad_evaluate_flags_are_one_line(run, capsys, args, words):
+    assert cli.main(["evaluate", str(run), *args]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and words in err[0]
+
+
+def test_eval_every_needs_a_prompt(tmp_path, capsys):
+    mesh = tmp_path / "sphere.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    image = tmp_path / "red.png"
+    from PIL import Image
+
+    Image.new("RGB", (16, 16), (200, 0, 0)).save(image)
+    code = cli.main(["stylize", str(mesh), "--image", str(image), *QUICK, "--eval-every", "2", "--out",
+                     str(tmp_path / "out")])
+    assert code == 1 and "--eval-every" in capsys.readouterr().err and not (tmp_path / "out").exists()
