@@ -200,12 +200,13 @@ def _add_stylize(sub) -> None:
 
 
 def _texture_size(text: str) -> int:
+    from text2mesh.pipeline.config import check_texture_size  # light: no torch
+
     try:
         value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 0 or a size in 16..8192 texels, got {text!r}") from None
-    if not (value == 0 or 16 <= value <= 8192):
-        raise argparse.ArgumentTypeError(f"expected 0 (no texture) or a size in 16..8192 texels, got {value}")
+        check_texture_size(value)
+    except (ValueError, Text2MeshError):
+        raise argparse.ArgumentTypeError(f"expected 0 (no texture) or a size in 16..8192 texels, got {text!r}") from None
     return value
 
 
@@ -289,13 +290,10 @@ def _add_evaluate(sub) -> None:
     parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv over all the runs")
 
     def run(args: argparse.Namespace) -> int:
-        import math
-
         from text2mesh.encoders import load_encoder
-        from text2mesh.pipeline.evaluate import evaluate_run, write_metrics_table
+        from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_run, write_metrics_table
 
-        if not (math.isfinite(args.its_threshold) and -1 <= args.its_threshold <= 1):
-            raise Text2MeshError(f"--its-threshold must be a cosine in [-1, 1], got {args.its_threshold}")
+        check_its_threshold(args.its_threshold)  # before the slow encoder load
         encoder = load_encoder(args.encoder, args.pretrained, weights=args.clip_weights)
         results = [evaluate_run(path, encoder, its_threshold=args.its_threshold) for path in args.runs]
         for metrics in results:

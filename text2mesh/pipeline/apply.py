@@ -99,7 +99,12 @@ def apply_style(run, mesh: Mesh) -> StyledMesh:
     Warns:
         UserWarning: ``mesh`` sits off the run's frame (it is probably another object).
     """
-    saved, settings, model = load_field(run)
+    return _apply_loaded(run, load_field(run), mesh)
+
+
+def _apply_loaded(run, loaded, mesh: Mesh) -> StyledMesh:
+    """:func:`apply_style` with the run's ``(checkpoint, settings, field)`` already loaded."""
+    saved, settings, model = loaded
     source = _source_normalization(saved.config, run)
     positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     offset = float(np.linalg.norm(positions.mean(axis=0)))
@@ -145,7 +150,8 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
             mesh, an unwritable or occupied ``out``. Nothing is written then.
     """
     check_texture_size(texture)
-    saved, settings, model = load_field(run)  # an unreadable run fails before the mesh is read
+    loaded = load_field(run)  # an unreadable run fails before the mesh is read
+    saved, settings, model = loaded
     if bake == "field" and not settings.network.field:
         raise ConfigError(f"{run} has no style field to bake with --bake field; use --bake interpolate")
     target = load_mesh(mesh_path, max_faces=max_faces)
@@ -154,7 +160,7 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
         raise ConfigError(f"--out {out} already holds results ({earlier[0].name}, ...); choose another --out or "
                           f"replace them with --overwrite")
     outputs.check_directory(out)
-    styled = apply_style(run, target)
+    styled = _apply_loaded(run, loaded, target)
     views = turntable_views(styled.anchor, 1)
     with torch.no_grad():
         preview = render(fit_in_view(torch.from_numpy(styled.mesh.vertices)), torch.as_tensor(target.faces),

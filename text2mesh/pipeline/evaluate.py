@@ -32,7 +32,7 @@ from text2mesh.pipeline.outputs import FILE_NAMES, read_log, write_json
 from text2mesh.pipeline.shading import render
 
 __all__ = ["EVAL_ELEVATIONS", "EVAL_AZIMUTHS", "DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
-           "evaluation_views", "multiview_score", "iterations_to_success", "evaluate_run", "write_metrics_table"]
+           "check_its_threshold", "evaluation_views", "multiview_score", "iterations_to_success", "evaluate_run", "write_metrics_table"]
 
 EVAL_AZIMUTHS = tuple(45.0 * k for k in range(8))
 EVAL_ELEVATIONS = (-30.0, 0.0, 30.0)
@@ -100,6 +100,12 @@ def iterations_to_success(records: list[dict], threshold: float = ITS_THRESHOLD,
     return int(budget if budget is not None else records[-1]["iteration"])
 
 
+def check_its_threshold(threshold) -> None:
+    """Raise ConfigError unless ``threshold`` is a cosine in [-1, 1]."""
+    if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and -1 <= threshold <= 1):
+        raise ConfigError(f"--its-threshold must be a cosine in [-1, 1], got {threshold!r}")
+
+
 def _run_prompt(settings: dict, run: Path) -> str:
     prompt = settings.get("prompt")
     if not isinstance(prompt, str) or not prompt.strip():
@@ -123,8 +129,7 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD) -> RunMe
     except (OSError, ValueError) as error:
         raise ConfigError(f"{config_file} is not readable JSON ({error}); stylize the run again") from None
     prompt = _run_prompt(settings, run)
-    if not (isinstance(its_threshold, (int, float)) and math.isfinite(its_threshold)):
-        raise ConfigError(f"--its-threshold must be a finite cosine, got {its_threshold!r}")
+    check_its_threshold(its_threshold)
     mesh = load_mesh(mesh_file, frame=settings.get("frame", "sphere"))
     views = settings.get("views", {})
     colors = None if mesh.colors is None else torch.as_tensor(mesh.colors, dtype=torch.float32)
