@@ -206,10 +206,11 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
         return sum(weights[:, k:k + 1] * table.index_select(0, corner_ids[k]) for k in range(3))
 
     surface_normal = torch.nn.functional.normalize(mix("n"), dim=1)
-    tangent = mix("t")[:, :3]
+    frame = mix("t")
+    tangent = frame[:, :3]
     tangent = torch.nn.functional.normalize(tangent - (tangent * surface_normal).sum(1, keepdim=True) * surface_normal,
                                             dim=1)
-    sign = torch.where(mix("t")[:, 3] < 0, -1.0, 1.0).to(torch.float64)[:, None]
+    sign = torch.where(frame[:, 3] < 0, -1.0, 1.0).to(torch.float64)[:, None]
     bitangent = sign * torch.linalg.cross(surface_normal, tangent)
     if field_style is None:
         color, height = mix("c"), mix("d")[:, 0]
