@@ -6,6 +6,7 @@
     python cli.py apply RUN MESH --out DIR   apply a finished run's style to another mesh
     python cli.py bake RUN --texture SIZE   bake a finished run into textured GLB/OBJ and maps
     python cli.py evaluate RUN...        multi-view score (MES) and iterations to success of runs
+    python cli.py batch JOBS --out DIR   many stylize runs on Ray (a local instance or a cluster)
     python cli.py morph RUN_A RUN_B --steps N --out DIR   interpolate two runs on one mesh
     python cli.py view PATH              show a stylized result in an Open3D window
 
@@ -306,6 +307,67 @@ def _add_evaluate(sub) -> None:
     parser.set_defaults(run=run)
 
 
+def _add_batch(sub) -> None:
+    from text2mesh.configs import add_config_arguments, config_from_args, given_fields
+    from text2mesh.pipeline.config import StylizeConfig
+    from text2mesh.pipeline.jobs import BATCH_OWNED
+
+    parser = sub.add_parser(
+        "batch",
+        help="run many stylize jobs on Ray (a local instance, or a cluster with --address)",
+        usage="%(prog)s JOBS --out DIR [options]  |  %(prog)s --from-folder MESHES --prompts FILE [--seeds N ...] "
+        "--out DIR [options]",
+        description="Run the jobs of JOBS (CSV, JSONL or YAML rows of mesh, prompt or image or target_mesh, and any "
+        "stylize setting by name), or every mesh of a folder x every prompt of a file x --seeds, each into "
+        "DIR/<job id>/ (the id follows the job's settings). Stylize options below apply to every job; a row's "
+        "own settings win. Rerunning the command skips finished jobs and continues interrupted ones; Ctrl-C or "
+        "SIGTERM checkpoints the running jobs. Writes DIR/summary.csv and DIR/report.html. Exit status: the "
+        "number of failed jobs (at most 100), 130 when interrupted.",
+    )
+    parser.add_argument("jobs", nargs="?", metavar="JOBS", help="jobs file (.csv, .jsonl, .yaml)")
+    parser.add_argument("--from-folder", metavar="MESHES", help="instead of JOBS: every mesh file in this folder")
+    parser.add_argument("--prompts", metavar="FILE", help="with --from-folder: the prompts, one per line")
+    parser.add_argument("--seeds", type=int, nargs="+", default=(), metavar="N",
+                        help="with --from-folder: run each mesh and prompt once per seed (default: --seed)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="batch folder: one run folder per job")
+    parser.add_argument("--address", metavar="auto|HOST:PORT",
+                        help="join a running Ray cluster (default: start a local instance sized to this machine)")
+    parser.add_argument("--cpus-per-job", type=float, default=1.0, metavar="N",
+                        help="CPUs each job holds, its torch threads (default: 1)")
+    parser.add_argument("--gpus-per-job", type=float, default=None, metavar="N",
+                        help="GPUs each job holds (default: 1 when the cluster has GPUs, else 0)")
+    add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
+
+    def run(args: argparse.Namespace) -> int:
+        from text2mesh.pipeline.batch import run_batch
+        from text2mesh.pipeline.jobs import folder_jobs, read_jobs
+
+        base, given = config_from_args(StylizeConfig, args, mesh="", prompt=None), given_fields(args)
+        if (args.jobs is None) == (args.from_folder is None):
+            raise Text2MeshError("give a jobs file (batch JOBS --out DIR) or --from-folder MESHES --prompts FILE")
+        if args.from_folder is not None:
+            if args.prompts is None:
+                raise Text2MeshError("--from-folder needs --prompts FILE (one prompt per line)")
+            jobs = folder_jobs(args.from_folder, args.prompts, tuple(args.seeds), base, given)
+        else:
+            if args.prompts is not None or args.seeds:
+                raise Text2MeshError("--prompts and --seeds go with --from-folder; a jobs file's rows set them")
+            jobs = read_jobs(args.jobs, base, given)
+        result = run_batch(jobs, args.out, address=args.address, cpus_per_job=args.cpus_per_job,
+                           gpus_per_job=args.gpus_per_job)
+        counts = {status: sum(r.get("status") == status for r in result.outcomes.values())
+                  for status in ("done", "failed", "stopped")}
+        print(f"{len(jobs)} jobs: {counts['done']} done ({result.earlier} earlier), {counts['failed']} failed, "
+              f"{counts['stopped']} stopped; {result.summary}, {result.report}")
+        if result.interrupted:
+            print("interrupted: the running jobs saved checkpoints; rerun the same command to continue",
+                  file=sys.stderr)
+            return 130
+        return min(result.failed, 100)
+
+    parser.set_defaults(run=run)
+
+
 def _add_morph(sub) -> None:
     parser = sub.add_parser(
         "morph",
@@ -373,7 +435,8 @@ def _add_view(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_morph, _add_view):
+    for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_batch, _add_morph,
+                _add_view):
         add(sub)
     return parser
 

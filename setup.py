@@ -32,6 +32,8 @@ setup(
         "matplotlib",
         "pillow",
         "safetensors",
+        "ray",  # batch: many runs across processes and machines
+        "pyyaml",  # batch: YAML jobs files
     ],
     extras_require={"dev": ["pytest", "hypothesis", "pytest-timeout"]},
     entry_points={"console_scripts": ["text2mesh=cli:main"]},

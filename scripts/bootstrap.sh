@@ -30,6 +30,16 @@ if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ]; then
   touch "$stamp"
 fi
 
+# Headless Chromium, for the test that opens a batch's report page and takes a screenshot.
+if ! command -v chromium >/dev/null; then
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+    echo "installing chromium for the report page test"
+    apt-get install -y -q chromium >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; }
+  else
+    echo "note: chromium not found: the report page test will fail; install it (apt-get install -y chromium)" >&2
+  fi
+fi
+
 # Khronos' glTF validator, for the tests that check every GLB written (project-local, no global npm).
 if [ ! -d .tools/node/node_modules/gltf-validator ]; then
   if ! command -v npm >/dev/null && [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then

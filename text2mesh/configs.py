@@ -25,7 +25,7 @@ import typing
 
 __all__ = [
     "field_docs", "add_config_arguments", "config_from_args", "config_to_dict", "leaf_values", "flag_name",
-    "given_fields",
+    "given_fields", "leaf_fields",
 ]
 
 
@@ -62,6 +62,11 @@ def _leaf_fields(cls: type):
             yield from _leaf_fields(kind)
         else:
             yield f, kind, cls
+
+
+def leaf_fields(cls: type) -> dict[str, tuple[dataclasses.Field, object]]:
+    """Map each leaf field name of dataclass ``cls`` to ``(field, type)``, ``Optional`` removed."""
+    return {f.name: (f, _strip_optional(kind)) for f, kind, _ in _leaf_fields(cls)}
 
 
 def _strip_optional(kind):

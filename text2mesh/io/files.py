@@ -17,7 +17,7 @@ from text2mesh.io.colors import colors_as_float
 from text2mesh.io.formats import COMPRESSIONS, FORMATS, READABLE, WRITABLE, format_of, read_file
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
 
-__all__ = ["atomic_write", "load_mesh", "save_mesh", "write_probe_error"]
+__all__ = ["atomic_write", "write_if_changed", "load_mesh", "save_mesh", "write_probe_error"]
 
 def write_probe_error(folder) -> OSError | None:
     """Why a file cannot be created in ``folder`` (a real probe file, removed at once), or None.
@@ -133,6 +133,19 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb"):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(temporary)
         raise
+
+
+def write_if_changed(path: str | os.PathLike, data: bytes) -> bool:
+    """Write ``data`` atomically unless ``path`` already holds exactly it; returns whether it wrote.
+
+    A rerun that computes the same summary leaves the file, and its modification time, alone.
+    """
+    target = Path(path)
+    if target.is_file() and target.read_bytes() == data:
+        return False
+    with atomic_write(target) as stream:
+        stream.write(data)
+    return True
 
 
 def _umask() -> int:

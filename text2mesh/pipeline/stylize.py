@@ -14,10 +14,9 @@ import dataclasses
 import json
 import logging
 import math
-import signal
 import sys
-import threading
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from text2mesh.pipeline.field import build_field, displace, frame_fit
 from text2mesh.pipeline.final_score import FinalScore, final_score
 from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.stylize_step import (
     Scene,
     iteration_step,
@@ -77,29 +77,6 @@ class StylizeResult:
     files: list[Path]
     final_score: FinalScore | None = None
     already_complete: bool = False
-
-
-class _StopRequest:
-    """Turns SIGINT/SIGTERM into a flag checked between iterations; a second signal stops at once."""
-
-    def __init__(self):
-        self.signal: int | None = None
-        self._previous: dict = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        if self.signal is not None:
-            raise KeyboardInterrupt
-        self.signal = signum
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[StylizeConfig, outputs.Checkpoint | None]:
@@ -240,7 +217,8 @@ def _save_state(model, optimizer, scheduler, generator, scene, settings, log, it
     return files + [out_dir / outputs.FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
 
 
-def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = None) -> StylizeResult:
+def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = None,
+            stop: Callable[[], bool] | None = None) -> StylizeResult:
     """Stylize ``config.mesh`` toward ``config.prompt`` and/or ``config.image``; write ``config.out``.
 
     Args:
@@ -250,6 +228,8 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
         given: names of the settings set explicitly (the CLI passes the flags on its command
             line). With ``config.resume`` these extend (``iterations``) or must match the saved
             run. None: the settings that differ from their defaults.
+        stop: polled between iterations; True stops the run as SIGINT/SIGTERM do (a batch
+            worker passes its scheduler's cancellation).
 
     Returns:
         :class:`StylizeResult`; ``completed`` is False when SIGINT/SIGTERM stopped the run, after
@@ -279,7 +259,7 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
     for path in earlier:  # only now: a failed start keeps the earlier run intact
         path.unlink(missing_ok=True)
     try:
-        return _run(config, state)
+        return _run(config, state, stop)
     except BaseException:
         checkpoint_file = Path(config.out) / outputs.FILE_NAMES["checkpoint"]
         if not continuing and not checkpoint_file.exists():  # nothing to resume: leave nothing behind
@@ -339,14 +319,14 @@ def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.
     return state
 
 
-def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
+def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] | None) -> StylizeResult:
     scene, model, optimizer, scheduler, generator = (state.scene, state.model, state.optimizer,
                                                      state.scheduler, state.generator)
     settings, log, start = state.settings, state.log, state.start
     out_dir = Path(config.out)
     total = config.optimizer.iterations
     outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
-    with _StopRequest() as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
+    with StopRequest(requested) as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
             _progress(config, start, total) as bar:
         for iteration in range(start, total):
             began = time.perf_counter()
@@ -369,7 +349,7 @@ def _run(config: StylizeConfig, state: _RunState) -> StylizeResult:
             live_log.flush()
             bar.set_postfix(sim=f"{sims.mean:.4f}")
             bar.update(1)
-            if stop.signal is not None:
+            if stop.stopping:
                 files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration + 1, out_dir)
                 return StylizeResult(out_dir, iteration + 1, False, scene.anchor, sims.mean, files)
     rendered, score = _render_outputs(model, scene, config, out_dir, total)

@@ -153,12 +153,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     check_target_files(config)  # a bad target file fails before the slow encoder load
     target_meshes = read_target_meshes(config, device)
     if encoder is None:
-        _log.info(f"loading the encoder {config.clip.encoder}")
-        pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
-        # randomly initialised weights (--pretrained none) follow the run's seed too
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(config.optimizer.seed)
-            encoder = load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
+        encoder = load_guide_encoder(config, device)
     targets = embed_targets(encoder, config, target_meshes)
     anchor = config.views.anchor
     if anchor is None:
@@ -178,6 +173,24 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         target_meshes=target_meshes,
         cull_backfaces=outward_closed(mesh.vertices, mesh.faces),
     )
+
+
+def guide_encoder_key(config: StylizeConfig, device: torch.device) -> tuple:
+    """What identifies the encoder :func:`load_guide_encoder` loads: equal keys, interchangeable encoders."""
+    clip = config.clip
+    random_weights = clip.pretrained.lower() == "none" and clip.clip_weights is None
+    return (clip.encoder, clip.pretrained, clip.clip_weights, str(device),
+            config.optimizer.seed if random_weights else None)
+
+
+def load_guide_encoder(config: StylizeConfig, device: torch.device):
+    """The encoder that guides a run: ``config.clip`` on ``device``."""
+    _log.info(f"loading the encoder {config.clip.encoder}")
+    pretrained = None if config.clip.pretrained.lower() == "none" else config.clip.pretrained
+    # randomly initialised weights (--pretrained none) follow the run's seed too
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.optimizer.seed)
+        return load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
 
 
 def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:

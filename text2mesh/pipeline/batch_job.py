@@ -1,0 +1,152 @@
+"""One worker of a batch: runs jobs one after another, keeping the encoders it has loaded.
+
+The worker is a plain class; the batch driver (:mod:`text2mesh.pipeline.batch`) places one per
+slot on Ray. A job writes its usual stylize run folder, plus ``job.json`` (its outcome, which the
+driver reads to skip finished jobs) and ``batch.log`` (its messages and warnings). A job whose folder
+holds a checkpoint continues from it; a finished one is not touched.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import time
+import traceback
+import warnings
+from collections.abc import Callable
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+
+from text2mesh.errors import Text2MeshError
+from text2mesh.pipeline.config import OutputConfig, StylizeConfig
+from text2mesh.pipeline.jobs import Job, with_batch_settings
+from text2mesh.pipeline.outputs import FILE_NAMES, write_json
+from text2mesh.pipeline.stylize import stylize
+from text2mesh.pipeline.stylize_step import guide_encoder_key, load_guide_encoder
+
+__all__ = ["JOB_FILE", "JOB_LOG", "JobRunner", "read_outcome"]
+
+JOB_FILE = "job.json"
+JOB_LOG = "batch.log"
+_KEPT_ENCODERS = 2  # a worker alternating between two encoders keeps both
+
+
+def read_outcome(run_dir) -> dict | None:
+    """The ``job.json`` of a job's folder; None when it has none (or an unreadable one)."""
+    try:
+        record = json.loads((Path(run_dir) / JOB_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def _one_line(error: BaseException) -> str:
+    if isinstance(error, Text2MeshError):
+        return str(error).splitlines()[0] if str(error) else type(error).__name__
+    if isinstance(error, (MemoryError, torch.cuda.OutOfMemoryError)):
+        return ("out of memory; give the job fewer --views, a smaller --render-size or --max-faces, or more memory "
+                "(--gpus-per-job, --cpus-per-job)")
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0]}" if text else type(error).__name__
+
+
+def _saved_final_score(folder: Path) -> float | None:
+    try:
+        return float(json.loads((folder / FILE_NAMES["config"]).read_text(encoding="utf-8"))["final_score"]["mean"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+@contextmanager
+def _job_log(path: Path):
+    """The package's messages and warnings go into the job's ``batch.log`` while it runs."""
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(message)s"))
+    package = logging.getLogger("text2mesh")
+    package.setLevel(logging.INFO)
+    package.addHandler(handler)
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        handler.stream.write(f"warning: {message}\n")
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = show
+        try:
+            yield handler.stream
+        finally:
+            package.removeHandler(handler)
+            handler.close()
+
+
+class JobRunner:
+    """Runs batch jobs in this process.
+
+    Args:
+        threads: torch CPU threads (the job's CPUs).
+        device: torch device of the jobs (``cpu`` or ``cuda``: the GPU the scheduler gave this worker).
+        cancelled: polled between iterations; True stops the current job with a checkpoint.
+    """
+
+    def __init__(self, threads: int, device: str, cancelled: Callable[[], bool] | None = None):
+        torch.set_num_threads(max(1, threads))
+        self._device = device
+        self._cancelled = cancelled
+        self._encoders: dict[tuple, object] = {}
+
+    def _encoder(self, config: StylizeConfig) -> tuple[object, bool]:
+        """The job's guiding encoder, and whether it had to be loaded for it."""
+        device = torch.device(self._device)
+        key = guide_encoder_key(config, device)
+        if key in self._encoders:
+            return self._encoders[key], False
+        encoder = load_guide_encoder(config, device)
+        while len(self._encoders) >= _KEPT_ENCODERS:
+            self._encoders.pop(next(iter(self._encoders)))
+        self._encoders[key] = encoder
+        return encoder, True
+
+    def run(self, job: Job, run_dir: str) -> dict:
+        """Run (or continue) ``job`` in ``run_dir``; returns its outcome, also written to ``job.json``.
+
+        The outcome's ``status`` is ``done``, ``stopped`` (cancelled: a checkpoint was saved) or
+        ``failed`` (with a one-line ``error``; the traceback of an unexpected one is in ``batch.log``).
+        """
+        folder = Path(run_dir)
+        earlier = read_outcome(folder) or {}
+        if earlier.get("status") == "done":
+            return earlier
+        folder.mkdir(parents=True, exist_ok=True)
+        began = time.perf_counter()
+        record = {"id": job.id, "mesh": job.config.mesh, "target": job.target, "status": "failed", "error": "",
+                  "iterations": 0, "similarity": None, "final_score": None, "worker": f"{socket.gethostname()}:{os.getpid()}",
+                  "encoder_loaded": False}
+        with _job_log(folder / JOB_LOG) as log:
+            resuming = (folder / FILE_NAMES["checkpoint"]).is_file()
+            log.write(f"--- job {job.id} ({job.source}): {'continuing from its checkpoint' if resuming else 'starting'}\n")
+            try:
+                encoder, record["encoder_loaded"] = self._encoder(job.config)
+                if resuming:
+                    config = StylizeConfig(resume=str(folder), device=self._device, output=OutputConfig(progress=False))
+                    given = {"resume", "device", "progress"}
+                else:
+                    config, given = with_batch_settings(job, folder, self._device), set(job.given)
+                result = stylize(config, encoder=encoder, given=given, stop=self._cancelled)
+                record.update(status="done" if result.completed else "stopped", iterations=result.iterations,
+                              similarity=result.similarity)
+                if result.final_score is not None:
+                    record["final_score"] = result.final_score.mean
+                elif result.already_complete:
+                    record["final_score"] = _saved_final_score(folder)
+            except Exception as error:  # one job's failure, whatever it is, must not stop the others
+                record["error"] = _one_line(error)
+                if not isinstance(error, Text2MeshError):
+                    log.write(traceback.format_exc())
+            record["seconds"] = round(float(earlier.get("seconds") or 0) + time.perf_counter() - began, 3)
+            log.write(f"--- {record['status']}{': ' + record['error'] if record['error'] else ''}\n")
+        write_json(folder / JOB_FILE, record)
+        return record

@@ -1,0 +1,279 @@
+"""The jobs of a batch: read from a CSV, JSONL or YAML file, or the cross product of a folder.
+
+Every row names a ``mesh`` and a target (``prompt``, ``image`` and/or ``target_mesh``) and may set
+any stylize setting by its name (``iterations``, ``seed``, ``preset``, ``encoder``, ``anchor`` ...,
+the flag's name with ``_`` or ``-``). Settings a row leaves out come from the batch's command line,
+then from the defaults. Relative paths are relative to the jobs file.
+
+A job's id is derived from its resolved settings (the mesh file's path included), so the same job
+always lands in the same folder ``DIR/<id>/``; that is what lets a rerun skip finished jobs and
+resume interrupted ones. An optional ``id`` column names a job's folder instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import hashlib
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from text2mesh.configs import config_from_args, config_to_dict, leaf_fields, leaf_values
+from text2mesh.errors import ConfigError, Text2MeshError
+from text2mesh.io.formats import READABLE, format_of
+from text2mesh.pipeline.config import StylizeConfig, validate_config
+from text2mesh.pipeline.presets import apply_preset
+
+__all__ = ["JOB_FORMATS", "BATCH_OWNED", "Job", "read_jobs", "folder_jobs", "make_job", "with_batch_settings"]
+
+JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
+BATCH_OWNED = ("out", "resume", "overwrite", "device", "progress")
+"""Settings the batch decides for every job (where it writes, whether it resumes, on which device)."""
+
+_PATH_FIELDS = ("mesh", "image", "target_meshes", "clip_weights")
+_LEAVES = leaf_fields(StylizeConfig)
+# A row's keys: field names, and the flags' names where they differ (target_mesh -> target_meshes).
+_KEYS = {name: name for name in _LEAVES}
+_KEYS.update({f.metadata["flag"].lstrip("-").replace("-", "_"): name
+              for name, (f, _) in _LEAVES.items() if f.metadata.get("flag")})
+
+
+@dataclass(frozen=True)
+class Job:
+    """One stylize run of a batch.
+
+    Attributes:
+        id: the folder name of its run, stable across invocations.
+        config: its settings, without the batch-owned ones (``out``, ``resume``, ...).
+        given: names of the settings set explicitly (they win over a preset).
+        source: where it was defined, for messages (``jobs.csv row 3``).
+    """
+
+    id: str
+    config: StylizeConfig
+    given: frozenset[str]
+    source: str
+
+    @property
+    def target(self) -> str:
+        """The job's target as a person reads it: its prompt, else its image's or target mesh's name."""
+        config = self.config
+        if config.prompt is not None:
+            return config.prompt
+        return Path(config.image).name if config.image else ", ".join(Path(p).name for p in config.target_meshes)
+
+
+def _slug(text: str, limit: int = 32) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:limit].strip("-") or "job"
+
+
+def _digest(config: StylizeConfig) -> str:
+    settings = config_to_dict(config)
+    for name in BATCH_OWNED:
+        for section in (settings, *(v for v in settings.values() if isinstance(v, dict))):
+            section.pop(name, None)
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def _convert(value, name: str, where: str):
+    """A row's value as the type of setting ``name`` (CSV cells are strings, JSON/YAML values typed)."""
+    f, kind = _LEAVES[name]
+    if value is None:
+        if f.default is None:
+            return None
+        raise ConfigError(f"{where}: {name} cannot be empty")
+    try:
+        if kind is bool:
+            if isinstance(value, bool):
+                return value
+            words = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}
+            return words[str(value).strip().lower()]
+        if kind is int:
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            return int(value)
+        if kind is float:
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        if kind is str:
+            if isinstance(value, (list, dict)):
+                raise ValueError
+            return str(value)
+        items = value if isinstance(value, (list, tuple)) else None
+        (item_type, *_) = kind.__args__
+        if items is None:
+            text = str(value)
+            items = [p.strip() for p in text.split(";")] if item_type is str else text.replace(",", " ").split()
+        return tuple(item_type(item) for item in items)
+    except (ValueError, KeyError, TypeError):
+        shown = {bool: "true or false", int: "an integer", float: "a number", str: "a text"}.get(kind, "a list")
+        raise ConfigError(f"{where}: {name} must be {shown}, got {value!r}") from None
+
+
+def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path, where: str) -> Job:
+    """One job from a row of settings over the batch's command-line settings ``base``.
+
+    Args:
+        row: setting name -> value (strings from a CSV cell, typed values from JSON or YAML).
+        base: the batch's settings (its command line), without mesh and target.
+        base_given: the settings its command line set explicitly.
+        folder: the folder relative paths of the row are relative to.
+        where: the row's place, for messages.
+
+    Raises:
+        ConfigError: an unknown or batch-owned setting, a value of the wrong type, invalid settings.
+    """
+    values = {name: value for name, (_, value) in leaf_values(base).items()}
+    given = set(base_given)
+    job_id = None
+    for key, value in row.items():
+        key = str(key).strip().replace("-", "_")
+        if key == "id":
+            job_id = str(value).strip()
+            if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}", job_id):
+                raise ConfigError(f"{where}: id {job_id!r} is not a folder name (letters, digits, '.', '_', '-')")
+            continue
+        name = _KEYS.get(key)
+        if name is None:
+            raise ConfigError(f"{where}: unknown setting {key!r}; the columns are mesh, prompt, image, target_mesh, "
+                              f"id and stylize settings by name (iterations, seed, preset, ...)")
+        if name in BATCH_OWNED:
+            raise ConfigError(f"{where}: {key} is set by the batch for every job; drop the column")
+        value = _convert(value, name, where)
+        if name in _PATH_FIELDS and value is not None:
+            paths = value if isinstance(value, tuple) else (value,)
+            resolved = tuple(str((folder / Path(p).expanduser()).absolute()) for p in paths)
+            value = resolved if isinstance(value, tuple) else resolved[0]
+        values[name], _ = value, given.add(name)
+    if not values["mesh"]:
+        raise ConfigError(f"{where}: no mesh; every job needs a mesh column")
+    config = config_from_args(StylizeConfig, argparse.Namespace(**values))
+    try:
+        resolved = apply_preset(config, given)
+        validate_config(resolved)
+    except Text2MeshError as error:
+        raise ConfigError(f"{where}: {error}") from None
+    if job_id is None:
+        job_id = f"{_slug(Path(config.mesh).name.split('.')[0], 24)}-{_slug(_target_text(resolved))}-{_digest(resolved)}"
+    return Job(job_id, config, frozenset(given), where)
+
+
+def _target_text(config: StylizeConfig) -> str:
+    if config.prompt:
+        return config.prompt
+    if config.image:
+        return Path(config.image).stem
+    return "-".join(Path(p).name.split(".")[0] for p in config.target_meshes)
+
+
+def _rows(path: Path) -> list[tuple[str, dict]]:
+    """``(where, row)`` of each job in a jobs file."""
+    suffix = path.suffix.lower()
+    text = path.read_text(encoding="utf-8")
+    if suffix == ".csv":
+        reader = csv.DictReader(text.splitlines())
+        if not reader.fieldnames or "mesh" not in [f.strip() for f in reader.fieldnames]:
+            raise ConfigError(f"{path}: a jobs CSV needs a header row with a mesh column (mesh,prompt,...)")
+        rows = []
+        for row in reader:
+            if None in row:
+                raise ConfigError(f"{path} line {reader.line_num}: more cells than the header has columns")
+            cells = {k.strip(): v.strip() for k, v in row.items() if k and v is not None and v.strip()}
+            if cells:
+                rows.append((f"{path.name} line {reader.line_num}", cells))
+        return rows
+    if suffix == ".jsonl":
+        rows = []
+        for number, line in enumerate(text.splitlines(), start=1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError as error:
+                raise ConfigError(f"{path} line {number}: not JSON ({error.msg})") from None
+            if not isinstance(row, dict):
+                raise ConfigError(f"{path} line {number}: each line must be a JSON object of settings")
+            rows.append((f"{path.name} line {number}", row))
+        return rows
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not YAML ({str(error).splitlines()[0]})") from None
+    if isinstance(data, dict) and isinstance(data.get("jobs"), list):
+        data = data["jobs"]
+    if not isinstance(data, list) or not all(isinstance(row, dict) for row in data):
+        raise ConfigError(f"{path}: a jobs YAML is a list of mappings of settings (or jobs: [...])")
+    return [(f"{path.name} job {number}", row) for number, row in enumerate(data, start=1)]
+
+
+def _unique(jobs: list[Job]) -> list[Job]:
+    seen: dict[str, Job] = {}
+    for job in jobs:
+        if job.id in seen:
+            raise ConfigError(f"{seen[job.id].source} and {job.source} are the same job ({job.id}); "
+                              f"drop one, or give them different seeds")
+        seen[job.id] = job
+    if not jobs:
+        raise ConfigError("the batch has no jobs")
+    return jobs
+
+
+def read_jobs(path, base: StylizeConfig, base_given: set[str]) -> list[Job]:
+    """The jobs of a CSV, JSONL or YAML file, over the batch's command-line settings.
+
+    Raises:
+        ConfigError: an unreadable file, an unknown format, a bad row; nothing has run then.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in JOB_FORMATS:
+        raise ConfigError(f"{path}: jobs files are {', '.join(JOB_FORMATS)}; got {path.suffix or 'no extension'}")
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such jobs file")
+    try:
+        rows = _rows(path)
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: not readable as text ({error})") from None
+    folder = path.absolute().parent
+    return _unique([make_job(row, base, base_given, folder, where) for where, row in rows])
+
+
+def folder_jobs(folder, prompts_file, seeds: tuple[int, ...], base: StylizeConfig, base_given: set[str]) -> list[Job]:
+    """The cross product mesh x prompt x seed: every mesh file of ``folder`` (recursively, sorted).
+
+    Args:
+        folder: a folder of mesh files.
+        prompts_file: a text file of prompts, one per line (blank lines and ``#`` comments skipped).
+        seeds: the seeds of each (mesh, prompt); empty: the batch's ``--seed``.
+        base: the batch's command-line settings; base_given: those set explicitly.
+    """
+    folder, prompts_file = Path(folder), Path(prompts_file)
+    if not folder.is_dir():
+        raise ConfigError(f"--from-folder {folder}: no such folder")
+    if not prompts_file.is_file():
+        raise ConfigError(f"--prompts {prompts_file}: no such file (one prompt per line)")
+    meshes = sorted(p for p in folder.rglob("*") if p.is_file() and format_of(p.name)[0] in READABLE)
+    if not meshes:
+        raise ConfigError(f"--from-folder {folder}: no mesh files in it ({', '.join(READABLE)})")
+    prompts = [line.strip() for line in prompts_file.read_text(encoding="utf-8").splitlines()
+               if line.strip() and not line.lstrip().startswith("#")]
+    if not prompts:
+        raise ConfigError(f"--prompts {prompts_file}: no prompts in it (one per line)")
+    rows = []
+    for mesh in meshes:
+        for number, prompt in enumerate(prompts, start=1):
+            for seed in seeds or (base.optimizer.seed,):
+                rows.append((f"{mesh.name} x prompt {number} x seed {seed}",
+                             {"mesh": str(mesh.absolute()), "prompt": prompt, "seed": seed}))
+    return _unique([make_job(row, base, base_given, Path.cwd(), where) for where, row in rows])
+
+
+def with_batch_settings(job: Job, run_dir: Path, device: str) -> StylizeConfig:
+    """The job's settings as its batch runs them: into ``run_dir``, on ``device``, without a progress bar."""
+    output = dataclasses.replace(job.config.output, progress=False)
+    return dataclasses.replace(job.config, out=str(run_dir), overwrite=True, device=device, output=output)
