@@ -280,7 +280,8 @@ def _add_evaluate(sub) -> None:
         "embed them with the evaluation encoder (by default ViT-B-32 laion400m_e31, not the guiding encoder) and "
         "report MES = 100 x the mean cosine with the run's prompt, and ITS, the first logged iteration whose "
         "eval_similarity (stylize --eval-every) exceeds --its-threshold. Writes RUN/metrics.json, and with "
-        "--out DIR a metrics.csv of every run, the mean per mesh and overall.",
+        "--out DIR a metrics.csv of every run, the mean per mesh and overall, and report.html (a sortable grid of "
+        "their renders and scores).",
     )
     parser.add_argument("runs", metavar="RUN", nargs="+", help="stylize output folders")
     parser.add_argument("--encoder", default="ViT-B-32", help="evaluation encoder (open_clip name or 'demo')")
@@ -288,7 +289,7 @@ def _add_evaluate(sub) -> None:
     parser.add_argument("--clip-weights", metavar="FILE", help="a local checkpoint of the evaluation encoder")
     parser.add_argument("--its-threshold", type=float, default=0.22, metavar="COS",
                         help="cosine that counts as success (default: 0.22, X-Mesh's)")
-    parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv over all the runs")
+    parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv and DIR/report.html over all the runs")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
@@ -301,7 +302,10 @@ def _add_evaluate(sub) -> None:
             its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
             print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
         if args.out:
-            print(f"table: {write_metrics_table(Path(args.out) / 'metrics.csv', results)}")
+            from text2mesh.pipeline.report import write_report
+
+            print(f"table: {write_metrics_table(Path(args.out) / 'metrics.csv', results)}, "
+                  f"page: {write_report(args.out, [Path(run) for run in args.runs])}")
         return 0
 
     parser.set_defaults(run=run)

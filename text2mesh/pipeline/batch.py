@@ -21,12 +21,9 @@ from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
-
 from text2mesh.errors import ConfigError
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.batch_job import JobRunner, read_outcome
-from text2mesh.pipeline.jobs import Job
+from text2mesh.pipeline.jobs import JOB_FILE, Job, read_outcome
 from text2mesh.pipeline.outputs import check_directory, write_json
 from text2mesh.pipeline.report import write_report
 from text2mesh.pipeline.signals import StopRequest
@@ -121,8 +118,7 @@ class _Progress:
 
     def __init__(self, total: int, earlier: int, stream):
         self.total, self.earlier, self.stream = total, earlier, stream
-        self.began = time.perf_counter()
-        self.finished = 0  # jobs this invocation ended (done or failed)
+        self.durations: list[float] = []  # seconds of the jobs this invocation ended
         self.last = ""
 
     def show(self, outcomes: dict, running: int, slots: int) -> None:
@@ -130,14 +126,15 @@ class _Progress:
             return
         done = sum(r.get("status") == "done" for r in outcomes.values())
         failed = sum(r.get("status") == "failed" for r in outcomes.values())
-        waiting = self.total - done - failed - running
-        if self.finished:
-            per_job = (time.perf_counter() - self.began) / self.finished
+        stopped = sum(r.get("status") == "stopped" for r in outcomes.values())
+        waiting = self.total - done - failed - running - stopped
+        if self.durations:
+            per_job = sum(self.durations) / len(self.durations)
             eta = f"{per_job * math.ceil((waiting + running) / max(slots, 1)) / 60:.1f} min left"
         else:
             eta = "time left unknown until a job ends"
         line = (f"batch: {done}/{self.total} done ({self.earlier} earlier), {running} running, {failed} failed, "
-                f"{max(waiting, 0)} waiting, {eta}")
+                f"{max(waiting, 0)} waiting, {f'{stopped} stopped, ' if stopped else ''}{eta}")
         if line != self.last:
             terminal = self.stream.isatty()
             self.stream.write(("\r\033[K" if terminal else "") + line + ("" if terminal else "\n"))
@@ -162,6 +159,8 @@ def _start_ray(address: str | None):
     options = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR"}
     try:
         if address is None:  # a private local instance, sized to this machine
+            import torch  # deferred: a batch whose jobs are all done does not need it
+
             gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
             ray.init(address="local", num_cpus=os.cpu_count(), num_gpus=gpus, **options)
         else:
@@ -193,6 +192,10 @@ def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus
     """Run ``pending`` on Ray, updating ``outcomes``; returns whether a signal interrupted it."""
     ray = _start_ray(address)
     from ray.exceptions import RayActorError, RayTaskError, TaskCancelledError  # deferred with ray
+
+    # deferred: the worker's side imports the whole run (torch, torchvision, Open3D), which a batch
+    # whose jobs are all done never needs
+    from text2mesh.pipeline.batch_job import JobRunner
 
     try:
         slots, gpus_per_job = _slots(ray, cpus_per_job, gpus_per_job)
@@ -231,12 +234,13 @@ def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus
                     except RayActorError as error:  # the worker process died (killed, out of memory)
                         record = {**_waiting(job), "status": "failed",
                                   "error": f"the worker running it died ({_first_line(error)})"}
-                        write_json(out_dir / job.id / "job.json", record)
+                        write_json(out_dir / job.id / JOB_FILE, record)
                         worker = start_worker()
                     except RayTaskError as error:
                         record = {**_waiting(job), "status": "failed", "error": _first_line(error)}
                     outcomes[job.id] = record
-                    shown.finished += record.get("status") in ("done", "failed")
+                    if record.get("status") in ("done", "failed") and record.get("seconds") is not None:
+                        shown.durations.append(float(record["seconds"]))
                     idle.append(worker)
                 shown.show(outcomes, len(running), slots)
         for job_id, record in outcomes.items():

@@ -23,25 +23,15 @@ import torch
 
 from text2mesh.errors import Text2MeshError
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
-from text2mesh.pipeline.jobs import Job, with_batch_settings
+from text2mesh.pipeline.jobs import JOB_FILE, Job, read_outcome, with_batch_settings
 from text2mesh.pipeline.outputs import FILE_NAMES, write_json
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.stylize_step import guide_encoder_key, load_guide_encoder
 
-__all__ = ["JOB_FILE", "JOB_LOG", "JobRunner", "read_outcome"]
+__all__ = ["JOB_LOG", "JobRunner"]
 
-JOB_FILE = "job.json"
 JOB_LOG = "batch.log"
 _KEPT_ENCODERS = 2  # a worker alternating between two encoders keeps both
-
-
-def read_outcome(run_dir) -> dict | None:
-    """The ``job.json`` of a job's folder; None when it has none (or an unreadable one)."""
-    try:
-        record = json.loads((Path(run_dir) / JOB_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return record if isinstance(record, dict) else None
 
 
 def _one_line(error: BaseException) -> str:

@@ -29,9 +29,12 @@ from text2mesh.io.formats import READABLE, format_of
 from text2mesh.pipeline.config import StylizeConfig, validate_config
 from text2mesh.pipeline.presets import apply_preset
 
-__all__ = ["JOB_FORMATS", "BATCH_OWNED", "Job", "read_jobs", "folder_jobs", "make_job", "with_batch_settings"]
+__all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder_jobs", "make_job",
+           "with_batch_settings", "read_outcome"]
 
 JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
+JOB_FILE = "job.json"
+"""A job's outcome in its run folder (status done, stopped or failed); done jobs are not run again."""
 BATCH_OWNED = ("out", "resume", "overwrite", "device", "progress")
 """Settings the batch decides for every job (where it writes, whether it resumes, on which device)."""
 
@@ -277,3 +280,12 @@ def with_batch_settings(job: Job, run_dir: Path, device: str) -> StylizeConfig:
     """The job's settings as its batch runs them: into ``run_dir``, on ``device``, without a progress bar."""
     output = dataclasses.replace(job.config.output, progress=False)
     return dataclasses.replace(job.config, out=str(run_dir), overwrite=True, device=device, output=output)
+
+
+def read_outcome(run_dir) -> dict | None:
+    """The ``job.json`` of a job's folder; None when it has none (or an unreadable one)."""
+    try:
+        record = json.loads((Path(run_dir) / JOB_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None

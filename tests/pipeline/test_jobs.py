@@ -1,0 +1,138 @@
+"""A batch's jobs: the three file formats, typed settings, stable ids, the folder cross product, errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from text2mesh.errors import ConfigError
+from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.jobs import folder_jobs, read_jobs
+
+ROWS = [
+    {"mesh": "meshes/vase.obj", "prompt": "a red vase", "seed": 3, "iterations": 7, "anchor": [90, 15],
+     "progressive": False},
+    {"mesh": "meshes/vase.obj", "image": "target.png", "target_mesh": ["cow.ply", "other.obj"], "lr": 0.001},
+]
+CSV = """mesh,prompt,image,target_mesh,seed,iterations,anchor,progressive,lr
+meshes/vase.obj,a red vase,,,3,7,90 15,false,
+meshes/vase.obj,,target.png,cow.ply; other.obj,,,,,0.001
+"""
+YAML = """
+- {mesh: meshes/vase.obj, prompt: a red vase, seed: 3, iterations: 7, anchor: [90, 15], progressive: false}
+- mesh: meshes/vase.obj
+  image: target.png
+  target-mesh: [cow.ply, other.obj]
+  lr: 0.001
+"""
+
+
+def write(folder: Path, name: str, text: str) -> Path:
+    path = folder / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+def job_files(tmp_path) -> dict[str, Path]:
+    return {
+        "csv": write(tmp_path, "jobs.csv", CSV),
+        "jsonl": write(tmp_path, "jobs.jsonl", "\n".join(json.dumps(row) for row in ROWS) + "\n\n"),
+        "yaml": write(tmp_path, "jobs.yaml", YAML),
+    }
+
+
+def test_the_three_formats_give_the_same_jobs(job_files, tmp_path):
+    jobs = {kind: read_jobs(path, StylizeConfig(), set()) for kind, path in job_files.items()}
+    assert [j.id for j in jobs["csv"]] == [j.id for j in jobs["jsonl"]] == [j.id for j in jobs["yaml"]]
+    assert [j.config for j in jobs["csv"]] == [j.config for j in jobs["jsonl"]] == [j.config for j in jobs["yaml"]]
+    first, second = jobs["csv"]
+    assert first.config.mesh == str(tmp_path / "meshes" / "vase.obj")  # relative to the jobs file
+    assert first.config.optimizer.seed == 3 and first.config.optimizer.iterations == 7
+    assert first.config.views.anchor == (90.0, 15.0) and first.config.network.progressive is False
+    assert second.config.image == str(tmp_path / "target.png")
+    assert second.config.target_meshes == (str(tmp_path / "cow.ply"), str(tmp_path / "other.obj"))
+    assert second.config.optimizer.lr == 0.001 and second.config.optimizer.seed == 0
+    assert first.given == {"mesh", "prompt", "seed", "iterations", "anchor", "progressive"}
+    assert first.id.startswith("vase-a-red-vase-") and second.id.startswith("vase-target-")
+    assert first.target == "a red vase" and second.target == "target.png"
+
+
+def test_ids_follow_the_settings_only(tmp_path):
+    base = StylizeConfig()
+    one = write(tmp_path, "a.jsonl", '{"mesh": "m.obj", "prompt": "a red vase"}\n{"mesh": "m.obj", "prompt": "a red vase", "seed": 1}\n')
+    swapped = write(tmp_path, "b.jsonl", '{"seed": 1, "prompt": "a red vase", "mesh": "m.obj"}\n{"prompt": "a red vase", "mesh": "m.obj"}\n')
+    a, b = read_jobs(one, base, set()), read_jobs(swapped, base, set())
+    assert [a[0].id, a[1].id] == [b[1].id, b[0].id]  # row order and key order do not matter
+    assert a[0].id != a[1].id  # the seed does
+    explicit_default = write(tmp_path, "c.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "seed": 0}\n')
+    assert read_jobs(explicit_default, base, set())[0].id == a[0].id  # a default spelt out is the same job
+    longer = read_jobs(one, StylizeConfig(optimizer=base.optimizer.__class__(iterations=20)), {"iterations"})
+    assert longer[0].id != a[0].id  # settings from the command line count
+    renamed = write(tmp_path, "d.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "id": "my-run_1"}\n')
+    assert read_jobs(renamed, base, set())[0].id == "my-run_1"
+
+
+def test_a_row_wins_over_the_command_line_and_keeps_a_preset_from_overriding_it(tmp_path):
+    base = StylizeConfig(optimizer=StylizeConfig().optimizer.__class__(iterations=20, seed=5))
+    path = write(tmp_path, "jobs.jsonl", '{"mesh": "m.obj", "preset": "vase", "seed": 2}\n')
+    job, = read_jobs(path, base, {"iterations", "seed"})
+    assert job.config.optimizer.iterations == 20 and job.config.optimizer.seed == 2
+    assert job.config.preset == "vase" and "preset" in job.given
+
+
+def test_folder_cross_product(tmp_path):
+    folder = tmp_path / "meshes"
+    (folder / "sub").mkdir(parents=True)
+    for name in ("b.obj", "a.ply", "sub/c.off.gz", "notes.txt"):
+        (folder / name).write_text("")
+    prompts = write(tmp_path, "prompts.txt", "a red vase\n\n# a comment\na vase made of wicker\n")
+    jobs = folder_jobs(folder, prompts, (0, 1), StylizeConfig(), set())
+    assert len(jobs) == 3 * 2 * 2
+    assert [Path(j.config.mesh).name for j in jobs[::4]] == ["a.ply", "b.obj", "c.off.gz"]
+    assert [(j.config.prompt, j.config.optimizer.seed) for j in jobs[:4]] == [
+        ("a red vase", 0), ("a red vase", 1), ("a vase made of wicker", 0), ("a vase made of wicker", 1)]
+    assert len({j.id for j in jobs}) == 12
+    single = folder_jobs(folder, prompts, (), StylizeConfig(optimizer=StylizeConfig().optimizer.__class__(seed=4)), {"seed"})
+    assert {j.config.optimizer.seed for j in single} == {4} and len(single) == 6
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("jobs.csv", "mesh,prompt,colour\nm.obj,a red vase,red\n", "jobs.csv line 2: unknown setting 'colour'"),
+    ("jobs.csv", "mesh,prompt,out\nm.obj,a red vase,elsewhere\n", "out is set by the batch"),
+    ("jobs.csv", "mesh,prompt,iterations\nm.obj,a red vase,many\n", "iterations must be an integer, got 'many'"),
+    ("jobs.csv", "mesh,prompt,progressive\nm.obj,a red vase,maybe\n", "progressive must be true or false"),
+    ("jobs.csv", "mesh,prompt\nm.obj,a red vase,extra\n", "more cells than the header"),
+    ("jobs.csv", "prompt\na red vase\n", "needs a header row with a mesh column"),
+    ("jobs.csv", "mesh,prompt\nm.obj,a red vase\nm.obj,a red vase\n", "line 2 and jobs.csv line 3 are the same job"),
+    ("jobs.csv", "mesh,prompt\n", "the batch has no jobs"),
+    ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase"}\n[1, 2]\n', "jobs.jsonl line 2: each line must be a JSON object"),
+    ("jobs.jsonl", '{"mesh": "m.obj", "prompt": \n', "jobs.jsonl line 1: not JSON"),
+    ("jobs.jsonl", '{"prompt": "a red vase"}\n', "no mesh"),
+    ("jobs.jsonl", '{"mesh": "m.obj"}\n', "no target"),
+    ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "iterations": 0}\n', "line 1: --iterations"),
+    ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "id": "../up"}\n', "is not a folder name"),
+    ("jobs.yaml", "mesh: m.obj\n", "a list of mappings"),
+    ("jobs.yaml", "- [unclosed\n", "not YAML"),
+    ("jobs.txt", "m.obj\n", "jobs files are .csv, .jsonl, .yaml, .yml"),
+])
+def test_bad_jobs_files_are_one_line(tmp_path, name, text, message):
+    with pytest.raises(ConfigError) as error:
+        read_jobs(write(tmp_path, name, text), StylizeConfig(), set())
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_missing_files_and_folders(tmp_path):
+    with pytest.raises(ConfigError, match="no such jobs file"):
+        read_jobs(tmp_path / "missing.csv", StylizeConfig(), set())
+    prompts = write(tmp_path, "prompts.txt", "a red vase\n")
+    with pytest.raises(ConfigError, match="no such folder"):
+        folder_jobs(tmp_path / "nowhere", prompts, (), StylizeConfig(), set())
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="no mesh files in it"):
+        folder_jobs(tmp_path / "empty", prompts, (), StylizeConfig(), set())
+    (tmp_path / "empty" / "m.obj").write_text("")
+    with pytest.raises(ConfigError, match="no prompts in it"):
+        folder_jobs(tmp_path / "empty", write(tmp_path, "none.txt", "# only a comment\n"), (), StylizeConfig(), set())
