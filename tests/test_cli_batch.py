@@ -196,6 +196,8 @@ def test_bad_batch_input_is_one_line_and_starts_nothing(tmp_path, capsys, meshes
         (["--from-folder", str(meshes), "--out", str(out)], "--from-folder needs --prompts"),
         ([str(jobs_file(meshes, False)), "--seeds", "1", "--out", str(out)], "--prompts and --seeds go with"),
         ([str(jobs_file(meshes, False)), "--cpus-per-job", "0", "--out", str(out)], "--cpus-per-job must be > 0"),
+        ([str(jobs_file(meshes, False)), "--cpus-per-job", "4096", "--out", str(out)],
+         "a job needs 4096 CPUs and"),
     ]
     for args, message in cases:
         assert cli.main(["batch", *args, *SETTINGS]) == 1

@@ -33,8 +33,10 @@ APPLY = {"--preview-size": (1, ()), "--max-faces": (1, ()), "--texture": (1, ("0
 BAKE = {"--texture": (1, ())}
 EVALUATE = {"--its-threshold": (1, ("-1", "0"))}
 MORPH = {"--steps": (1, ()), "--frame-size": (1, ())}
+# a batch takes every stylize setting for its jobs and refuses a bad one before it starts anything
+BATCH = {**STYLIZE, "--seeds": (1, ("0",)), "--cpus-per-job": (1, ("1.5",)), "--gpus-per-job": (1, ("0",))}
 COMMANDS = (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY),
-            ("bake", BAKE), ("evaluate", EVALUATE), ("morph", MORPH))
+            ("bake", BAKE), ("evaluate", EVALUATE), ("batch", BATCH), ("morph", MORPH))
 
 
 def _cases():
@@ -60,6 +62,7 @@ def test_the_tables_cover_every_numeric_flag():
 def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, capsys, command, flag, values):
     mesh = tmp_path / "mesh.obj"
     save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    (tmp_path / "prompts.txt").write_text("a red sphere\n")
     monkeypatch.chdir(tmp_path)
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     argv = {"stylize": ["stylize", str(mesh), "a red sphere", "--encoder", "demo", "--out", str(tmp_path / "out")],
@@ -69,7 +72,9 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
             "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")],
             "bake": ["bake", str(tmp_path / "run")],
             "evaluate": ["evaluate", str(tmp_path / "run"), "--encoder", "demo"],
-            "morph": ["morph", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")]}[command]
+            "morph": ["morph", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")],
+            "batch": ["batch", "--from-folder", str(tmp_path), "--prompts", str(tmp_path / "prompts.txt"), "--encoder",
+                      "demo", "--out", str(tmp_path / "out")]}[command]
     try:
         status = cli.main([*argv, flag, *values])
     except SystemExit as exit_:  # argparse's own type errors

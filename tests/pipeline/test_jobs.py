@@ -136,3 +136,12 @@ def test_missing_files_and_folders(tmp_path):
     (tmp_path / "empty" / "m.obj").write_text("")
     with pytest.raises(ConfigError, match="no prompts in it"):
         folder_jobs(tmp_path / "empty", write(tmp_path, "none.txt", "# only a comment\n"), (), StylizeConfig(), set())
+
+
+def test_command_line_paths_are_relative_to_where_it_was_typed(tmp_path, monkeypatch):
+    (tmp_path / "jobs").mkdir()
+    path = write(tmp_path / "jobs", "jobs.jsonl", '{"mesh": "m.obj"}\n')
+    monkeypatch.chdir(tmp_path)
+    job, = read_jobs(path, StylizeConfig(image="target.png", target_meshes=("cow.ply",)), {"image", "target_meshes"})
+    assert job.config.mesh == str(tmp_path / "jobs" / "m.obj")  # a row's: relative to the jobs file
+    assert job.config.image == str(tmp_path / "target.png") and job.config.target_meshes == (str(tmp_path / "cow.ply"),)

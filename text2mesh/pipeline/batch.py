@@ -82,13 +82,14 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
         raise ConfigError(f"--cpus-per-job must be > 0, got {cpus_per_job:g}")
     if gpus_per_job is not None and (not math.isfinite(gpus_per_job) or gpus_per_job < 0):
         raise ConfigError(f"--gpus-per-job must be >= 0, got {gpus_per_job:g}")
-    check_directory(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_directory(out_dir)  # creates nothing: the folder is made once the jobs have somewhere to run
     outcomes = {job.id: read_outcome(out_dir / job.id) or _waiting(job) for job in jobs}
     pending = [job for job in jobs if outcomes[job.id].get("status") != "done"]
     earlier = len(jobs) - len(pending)
     interrupted = False
     if pending:
+        if address is None:  # what a local instance will have is known before starting it
+            _slots(_local_resources(), cpus_per_job, gpus_per_job, "this machine")
         interrupted = _run_on_ray(pending, out_dir, outcomes, address, cpus_per_job, gpus_per_job,
                                   _Progress(len(jobs), earlier, progress))
     elif progress is not None:
@@ -153,16 +154,21 @@ def _cancelled() -> bool:
     return ray.get_runtime_context().is_canceled()
 
 
+def _local_resources() -> dict[str, float]:
+    """What a local Ray instance gets: this machine's cores and CUDA devices."""
+    import torch  # deferred: a batch whose jobs are all done does not need it
+
+    return {"CPU": float(os.cpu_count() or 1), "GPU": float(torch.cuda.device_count() if torch.cuda.is_available() else 0)}
+
+
 def _start_ray(address: str | None):
     import ray  # deferred: Ray takes a second to import and only a batch needs it
 
     options = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR"}
     try:
         if address is None:  # a private local instance, sized to this machine
-            import torch  # deferred: a batch whose jobs are all done does not need it
-
-            gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
-            ray.init(address="local", num_cpus=os.cpu_count(), num_gpus=gpus, **options)
+            local = _local_resources()
+            ray.init(address="local", num_cpus=int(local["CPU"]), num_gpus=int(local["GPU"]), **options)
         else:
             ray.init(address=address, **options)
     except (ConnectionError, RuntimeError, ValueError) as error:
@@ -173,13 +179,14 @@ def _start_ray(address: str | None):
     return ray
 
 
-def _slots(ray, cpus_per_job: float, gpus_per_job: float | None) -> tuple[int, float]:
-    resources = ray.cluster_resources()
+def _slots(resources: dict, cpus_per_job: float, gpus_per_job: float | None,
+           where: str = "the Ray cluster") -> tuple[int, float]:
+    """How many jobs run at once on ``resources`` (Ray's CPU and GPU counts), and the GPUs per job."""
     cpus, gpus = float(resources.get("CPU", 0)), float(resources.get("GPU", 0))
     if gpus_per_job is None:
         gpus_per_job = 1.0 if gpus > 0 else 0.0
     if cpus_per_job > cpus or gpus_per_job > gpus:
-        raise ConfigError(f"a job needs {cpus_per_job:g} CPUs and {gpus_per_job:g} GPUs but the Ray cluster has "
+        raise ConfigError(f"a job needs {cpus_per_job:g} CPUs and {gpus_per_job:g} GPUs but {where} has "
                           f"{cpus:g} CPUs and {gpus:g} GPUs; lower --cpus-per-job / --gpus-per-job")
     slots = math.floor(cpus / cpus_per_job + 1e-9)
     if gpus_per_job > 0:
@@ -198,7 +205,8 @@ def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus
     from text2mesh.pipeline.batch_job import JobRunner
 
     try:
-        slots, gpus_per_job = _slots(ray, cpus_per_job, gpus_per_job)
+        slots, gpus_per_job = _slots(ray.cluster_resources(), cpus_per_job, gpus_per_job)
+        out_dir.mkdir(parents=True, exist_ok=True)
         runner = ray.remote(num_cpus=cpus_per_job, num_gpus=gpus_per_job)(JobRunner)
         device = "cuda" if gpus_per_job > 0 else "cpu"
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
 from text2mesh.pipeline.jobs import JOB_FILE, Job, read_outcome, with_batch_settings
@@ -88,17 +89,27 @@ class JobRunner:
         self._cancelled = cancelled
         self._encoders: dict[tuple, object] = {}
 
-    def _encoder(self, config: StylizeConfig) -> tuple[object, bool]:
-        """The job's guiding encoder, and whether it had to be loaded for it."""
-        device = torch.device(self._device)
-        key = guide_encoder_key(config, device)
+    def _cached(self, key: tuple, load) -> tuple[object, bool]:
+        """The encoder ``key`` names, and whether it had to be loaded (``load()``) for this job."""
         if key in self._encoders:
             return self._encoders[key], False
-        encoder = load_guide_encoder(config, device)
+        encoder = load()
         while len(self._encoders) >= _KEPT_ENCODERS:
             self._encoders.pop(next(iter(self._encoders)))
         self._encoders[key] = encoder
         return encoder, True
+
+    def _encoders_of(self, config: StylizeConfig) -> tuple[object, object, bool]:
+        """The job's guiding encoder, its evaluation encoder (None without --eval-every), whether one was loaded."""
+        device = torch.device(self._device)
+        guide, loaded = self._cached(guide_encoder_key(config, device), lambda: load_guide_encoder(config, device))
+        judge = None
+        if config.output.eval_every:
+            out = config.output
+            judge, judge_loaded = self._cached(("judge", out.eval_encoder, out.eval_pretrained, str(device)),
+                                               lambda: load_encoder(out.eval_encoder, out.eval_pretrained, device=device))
+            loaded = loaded or judge_loaded
+        return guide, judge, loaded
 
     def run(self, job: Job, run_dir: str) -> dict:
         """Run (or continue) ``job`` in ``run_dir``; returns its outcome, also written to ``job.json``.
@@ -119,13 +130,13 @@ class JobRunner:
             resuming = (folder / FILE_NAMES["checkpoint"]).is_file()
             log.write(f"--- job {job.id} ({job.source}): {'continuing from its checkpoint' if resuming else 'starting'}\n")
             try:
-                encoder, record["encoder_loaded"] = self._encoder(job.config)
+                encoder, judge, record["encoder_loaded"] = self._encoders_of(job.config)
                 if resuming:
                     config = StylizeConfig(resume=str(folder), device=self._device, output=OutputConfig(progress=False))
                     given = {"resume", "device", "progress"}
                 else:
                     config, given = with_batch_settings(job, folder, self._device), set(job.given)
-                result = stylize(config, encoder=encoder, given=given, stop=self._cancelled)
+                result = stylize(config, encoder=encoder, judge=judge, given=given, stop=self._cancelled)
                 record.update(status="done" if result.completed else "stopped", iterations=result.iterations,
                               similarity=result.similarity)
                 if result.final_score is not None:

@@ -133,6 +133,8 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
         ConfigError: an unknown or batch-owned setting, a value of the wrong type, invalid settings.
     """
     values = {name: value for name, (_, value) in leaf_values(base).items()}
+    for name in _PATH_FIELDS:  # the command line's paths are relative to where it was typed
+        values[name] = _absolute_paths(values[name], Path.cwd())
     given = set(base_given)
     job_id = None
     for key, value in row.items():
@@ -149,11 +151,8 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
         if name in BATCH_OWNED:
             raise ConfigError(f"{where}: {key} is set by the batch for every job; drop the column")
         value = _convert(value, name, where)
-        if name in _PATH_FIELDS and value is not None:
-            paths = value if isinstance(value, tuple) else (value,)
-            resolved = tuple(str((folder / Path(p).expanduser()).absolute()) for p in paths)
-            value = resolved if isinstance(value, tuple) else resolved[0]
-        values[name], _ = value, given.add(name)
+        values[name] = _absolute_paths(value, folder) if name in _PATH_FIELDS else value
+        given.add(name)
     if not values["mesh"]:
         raise ConfigError(f"{where}: no mesh; every job needs a mesh column")
     config = config_from_args(StylizeConfig, argparse.Namespace(**values))
@@ -165,6 +164,15 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
     if job_id is None:
         job_id = f"{_slug(Path(config.mesh).name.split('.')[0], 24)}-{_slug(_target_text(resolved))}-{_digest(resolved)}"
     return Job(job_id, config, frozenset(given), where)
+
+
+def _absolute_paths(value, folder: Path):
+    """A path setting (one path, a tuple of them, or None/empty) made absolute against ``folder``."""
+    if not value:
+        return value
+    paths = value if isinstance(value, tuple) else (value,)
+    resolved = tuple(str((folder / Path(p).expanduser()).absolute()) for p in paths)
+    return resolved if isinstance(value, tuple) else resolved[0]
 
 
 def _target_text(config: StylizeConfig) -> str:
@@ -263,6 +271,8 @@ def folder_jobs(folder, prompts_file, seeds: tuple[int, ...], base: StylizeConfi
     meshes = sorted(p for p in folder.rglob("*") if p.is_file() and format_of(p.name)[0] in READABLE)
     if not meshes:
         raise ConfigError(f"--from-folder {folder}: no mesh files in it ({', '.join(READABLE)})")
+    if any(seed < 0 for seed in seeds):
+        raise ConfigError(f"--seeds must be integers >= 0, got {' '.join(map(str, seeds))}")
     prompts = [line.strip() for line in prompts_file.read_text(encoding="utf-8").splitlines()
                if line.strip() and not line.lstrip().startswith("#")]
     if not prompts:

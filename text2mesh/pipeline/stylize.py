@@ -217,7 +217,7 @@ def _save_state(model, optimizer, scheduler, generator, scene, settings, log, it
     return files + [out_dir / outputs.FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
 
 
-def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = None,
+def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] | None = None,
             stop: Callable[[], bool] | None = None) -> StylizeResult:
     """Stylize ``config.mesh`` toward ``config.prompt`` and/or ``config.image``; write ``config.out``.
 
@@ -225,6 +225,7 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
         config: the run's settings (see :class:`StylizeConfig`).
         encoder: an already loaded encoder to use instead of loading ``config.clip`` (e.g. for
             several runs in one process); it must match ``config.clip``'s intent.
+        judge: likewise, the evaluation encoder of ``config.output.eval_every`` (``eval_encoder``).
         given: names of the settings set explicitly (the CLI passes the flags on its command
             line). With ``config.resume`` these extend (``iterations``) or must match the saved
             run. None: the settings that differ from their defaults.
@@ -254,7 +255,7 @@ def stylize(config: StylizeConfig, *, encoder=None, given: set[str] | None = Non
         raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
                           f"--out, continue it with --resume {config.out}, or replace it with --overwrite")
     outputs.check_directory(config.out)  # before the slow start, and without creating anything
-    state = _start(config, device, encoder, checkpoint)
+    state = _start(config, device, encoder, judge, checkpoint)
     created = outputs.claim_directory(config.out)  # only once the mesh, targets and encoder are accepted
     for path in earlier:  # only now: a failed start keeps the earlier run intact
         path.unlink(missing_ok=True)
@@ -282,7 +283,8 @@ class _RunState:
     judge: object = None  # the evaluation encoder of --eval-every
 
 
-def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.Checkpoint | None) -> _RunState:
+def _start(config: StylizeConfig, device: torch.device, encoder, judge,
+           saved: outputs.Checkpoint | None) -> _RunState:
     """Everything that can fail on user input, before anything is written."""
     scene = prepare_scene(config, device, encoder)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed,
@@ -291,8 +293,9 @@ def _start(config: StylizeConfig, device: torch.device, encoder, saved: outputs.
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)
     settings = _resolved_settings(config, scene, device)
-    judge = None
-    if config.output.eval_every:
+    if not config.output.eval_every:
+        judge = None
+    elif judge is None:
         _log.info(f"loading the evaluation encoder {config.output.eval_encoder}")
         judge = load_encoder(config.output.eval_encoder, config.output.eval_pretrained, device=device)
     state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0, judge)
