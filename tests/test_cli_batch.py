@@ -183,6 +183,13 @@ def test_the_report_page_shows_every_run_in_headless_chromium(reference, tmp_pat
         # the run's own render is at its place on the screenshot, not a blank or another tile
         assert np.abs(shown - expected).mean() < 0.03, src
         assert np.abs(shown - expected).mean() < 0.2 * np.abs(shown - shown.mean(axis=(0, 1))).mean(), src
+    # sorted as the address asks, both ways (distinct similarities: at least one order differs from the page's)
+    rows = summary(reference)
+    assert len({row["similarity"] for row in rows}) == 3
+    for suffix, sign in (("#similarity", 1), ("#similarity-desc", -1)):
+        sorted_dom = chromium("--dump-dom", page + suffix, cwd=tmp_path, profile=tmp_path / "profile")
+        order = re.findall(r'<figure class="run [a-z]+" data-id="([^"]+)"', sorted_dom.stdout)
+        assert order == [row["id"] for row in sorted(rows, key=lambda row: sign * float(row["similarity"]))], suffix
 
 
 def test_bad_batch_input_is_one_line_and_starts_nothing(tmp_path, capsys, meshes):

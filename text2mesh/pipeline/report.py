@@ -94,7 +94,8 @@ dl{display:grid;grid-template-columns:auto 1fr;gap:1px 6px;margin:0}dt{color:#77
 .error{color:#c33;margin:4px 0 0;word-break:break-word}
 """
 
-# Sorting reads the data attributes (numbers as numbers, blanks last); once every image has loaded
+# Sorting reads the data attributes (numbers as numbers, blanks last), also from the address
+# (report.html#similarity-desc); once every image has loaded
 # or failed, each <img> gets data-loaded and data-box (its place on the page) and <body> data-ready.
 _SCRIPT = """
 const grid = document.getElementById('grid');
@@ -111,6 +112,10 @@ function sortCards() {
 order.onclick = () => { order.dataset.dir = order.dataset.dir === 'desc' ? 'asc' : 'desc';
   order.textContent = order.dataset.dir === 'desc' ? 'descending' : 'ascending'; sortCards(); };
 key.onchange = sortCards;
+const wanted = /^#([a-z_]+?)(-desc)?$/.exec(location.hash);  // report.html#mes-desc opens sorted
+if (wanted && Array.from(key.options).some(o => o.value === wanted[1])) {
+  key.value = wanted[1]; if (wanted[2]) { order.dataset.dir = 'desc'; order.textContent = 'descending'; }
+  sortCards(); }
 function place() { for (const img of document.images) { const r = img.getBoundingClientRect();
   img.dataset.box = [r.left + scrollX, r.top + scrollY, r.width, r.height].map(Math.round).join(','); } }
 Promise.all(Array.from(document.images).map(img => img.decode().then(() => img.dataset.loaded = '1',
