@@ -329,7 +329,8 @@ def _add_batch(sub) -> None:
         "number of failed jobs (at most 100), 130 when interrupted.",
     )
     parser.add_argument("jobs", nargs="?", metavar="JOBS", help="jobs file (.csv, .jsonl, .yaml)")
-    parser.add_argument("--from-folder", metavar="MESHES", help="instead of JOBS: every mesh file in this folder")
+    parser.add_argument("--from-folder", metavar="MESHES",
+                        help="instead of JOBS: every mesh file under this folder (subfolders too)")
     parser.add_argument("--prompts", metavar="FILE", help="with --from-folder: the prompts, one per line")
     parser.add_argument("--seeds", type=int, nargs="+", default=(), metavar="N",
                         help="with --from-folder: run each mesh and prompt once per seed (default: --seed)")

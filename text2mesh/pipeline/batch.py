@@ -158,7 +158,8 @@ def _local_resources() -> dict[str, float]:
     """What a local Ray instance gets: this machine's cores and CUDA devices."""
     import torch  # deferred: a batch whose jobs are all done does not need it
 
-    return {"CPU": float(os.cpu_count() or 1), "GPU": float(torch.cuda.device_count() if torch.cuda.is_available() else 0)}
+    gpus = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    return {"CPU": float(os.cpu_count() or 1), "GPU": float(gpus)}
 
 
 def _start_ray(address: str | None):

@@ -106,8 +106,9 @@ class JobRunner:
         judge = None
         if config.output.eval_every:
             out = config.output
-            judge, judge_loaded = self._cached(("judge", out.eval_encoder, out.eval_pretrained, str(device)),
-                                               lambda: load_encoder(out.eval_encoder, out.eval_pretrained, device=device))
+            judge, judge_loaded = self._cached(
+                ("judge", out.eval_encoder, out.eval_pretrained, str(device)),
+                lambda: load_encoder(out.eval_encoder, out.eval_pretrained, device=device))
             loaded = loaded or judge_loaded
         return guide, judge, loaded
 
@@ -124,11 +125,13 @@ class JobRunner:
         folder.mkdir(parents=True, exist_ok=True)
         began = time.perf_counter()
         record = {"id": job.id, "mesh": job.config.mesh, "target": job.target, "status": "failed", "error": "",
-                  "iterations": 0, "similarity": None, "final_score": None, "worker": f"{socket.gethostname()}:{os.getpid()}",
+                  "iterations": 0, "similarity": None, "final_score": None,
+                  "worker": f"{socket.gethostname()}:{os.getpid()}",
                   "encoder_loaded": False}
         with _job_log(folder / JOB_LOG) as log:
             resuming = (folder / FILE_NAMES["checkpoint"]).is_file()
-            log.write(f"--- job {job.id} ({job.source}): {'continuing from its checkpoint' if resuming else 'starting'}\n")
+            how = "continuing from its checkpoint" if resuming else "starting"
+            log.write(f"--- job {job.id} ({job.source}): {how}\n")
             try:
                 encoder, judge, record["encoder_loaded"] = self._encoders_of(job.config)
                 if resuming:

@@ -162,7 +162,8 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
     except Text2MeshError as error:
         raise ConfigError(f"{where}: {error}") from None
     if job_id is None:
-        job_id = f"{_slug(Path(config.mesh).name.split('.')[0], 24)}-{_slug(_target_text(resolved))}-{_digest(resolved)}"
+        mesh_name = Path(config.mesh).name.split(".")[0]
+        job_id = f"{_slug(mesh_name, 24)}-{_slug(_target_text(resolved))}-{_digest(resolved)}"
     return Job(job_id, config, frozenset(given), where)
 
 

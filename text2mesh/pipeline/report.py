@@ -138,8 +138,9 @@ def write_report(out_dir, runs: list[Path], records: list[dict | None] | None = 
     scores = [row["mes"] for row in rows if row["mes"] is not None]
     mean = f", mean MES {sum(scores) / len(scores):.2f} over {len(scores)}" if scores else ""
     options = "".join(f'<option value="{k}">{label}</option>' for k, label in _SORT_KEYS)
-    page = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>text2mesh report: {html.escape(out_dir.name)}'
-            f'</title><style>{_STYLE}</style></head><body><header><h1>{len(rows)} runs</h1>'
+    title = f"text2mesh report: {html.escape(out_dir.name)}"
+    page = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{title}</title>'
+            f'<style>{_STYLE}</style></head><body><header><h1>{len(rows)} runs</h1>'
             f'<span>{done} done, {failed} failed{mean}</span><label>sort by <select id="key">{options}</select></label>'
             f'<button id="order" data-dir="asc">ascending</button></header>'
             f'<main id="grid">{"".join(_card(row) for row in rows)}</main><script>{_SCRIPT}</script></body></html>\n')
