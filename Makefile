@@ -7,13 +7,17 @@ VENV_PY := .venv/bin/python
 setup:
 	@PYTHON=$(PYTHON) bash scripts/bootstrap.sh
 
+# Tests run in one worker per core (pytest-xdist); a test file's tests stay in one worker, so the
+# files that share a module fixture (a Ray batch, a window on the virtual display) run in order.
+PYTEST := $(VENV_PY) -m pytest -n auto --dist loadfile
+
 # Everything, as CI runs it.
 test: setup
-	$(VENV_PY) -m pytest
+	$(PYTEST)
 
 # All but the slow tests and the acceptance checks of the demo encoder's weights: a few minutes.
 test-fast: setup
-	$(VENV_PY) -m pytest -m "not slow and not acceptance"
+	$(PYTEST) -m "not slow and not acceptance"
 
 # The built-in demo encoder on the procedural example vase: about four minutes on a 2-core CPU. One
 # thread: the demo encoder's small ops gain nothing from a second, which a busy machine slows down.

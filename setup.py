@@ -35,6 +35,6 @@ setup(
         "ray",  # batch: many runs across processes and machines
         "pyyaml",  # batch: YAML jobs files
     ],
-    extras_require={"dev": ["pytest", "hypothesis", "pytest-timeout"]},
+    extras_require={"dev": ["pytest", "hypothesis", "pytest-timeout", "pytest-xdist"]},
     entry_points={"console_scripts": ["text2mesh=cli:main"]},
 )
