@@ -283,7 +283,8 @@ def _add_evaluate(sub) -> None:
         "--out DIR a metrics.csv of every run, the mean per mesh and overall, and report.html (a sortable grid of "
         "their renders and scores).",
     )
-    parser.add_argument("runs", metavar="RUN", nargs="+", help="stylize output folders")
+    parser.add_argument("runs", metavar="RUN", nargs="+",
+                        help="stylize output folders, or batch folders (their finished jobs)")
     parser.add_argument("--encoder", default="ViT-B-32", help="evaluation encoder (open_clip name or 'demo')")
     parser.add_argument("--pretrained", default="laion400m_e31", help="its pretrained tag (default: laion400m_e31)")
     parser.add_argument("--clip-weights", metavar="FILE", help="a local checkpoint of the evaluation encoder")
@@ -294,10 +295,14 @@ def _add_evaluate(sub) -> None:
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
         from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_run, write_metrics_table
+        from text2mesh.pipeline.jobs import expand_batch_folders, read_outcome
 
         check_its_threshold(args.its_threshold)  # before the slow encoder load
+        runs = expand_batch_folders(args.runs)
+        if not runs:
+            raise Text2MeshError(f"{', '.join(args.runs)}: no finished runs to evaluate")
         encoder = load_encoder(args.encoder, args.pretrained, weights=args.clip_weights)
-        results = [evaluate_run(path, encoder, its_threshold=args.its_threshold) for path in args.runs]
+        results = [evaluate_run(path, encoder, its_threshold=args.its_threshold) for path in runs]
         for metrics in results:
             its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
             print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
@@ -305,7 +310,7 @@ def _add_evaluate(sub) -> None:
             from text2mesh.pipeline.report import write_report
 
             print(f"table: {write_metrics_table(Path(args.out) / 'metrics.csv', results)}, "
-                  f"page: {write_report(args.out, [Path(run) for run in args.runs])}")
+                  f"page: {write_report(args.out, runs, [read_outcome(run) for run in runs])}")
         return 0
 
     parser.set_defaults(run=run)

@@ -66,3 +66,23 @@ def test_eval_every_needs_a_prompt(tmp_path, capsys):
     code = cli.main(["stylize", str(mesh), "--image", str(image), *QUICK, "--eval-every", "2", "--out",
                      str(tmp_path / "out")])
     assert code == 1 and "--eval-every" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_a_batch_folder_stands_for_its_finished_jobs(run, tmp_path, capsys):
+    import shutil
+
+    batch = tmp_path / "batch"
+    shutil.copytree(run, batch / "sphere-a-red-sphere-1")
+    (batch / "sphere-broken-2").mkdir()
+    (batch / "sphere-broken-2" / "job.json").write_text(json.dumps({"status": "failed", "error": "broken"}))
+    (batch / "summary.csv").write_text("id,status,error\nsphere-a-red-sphere-1,done,\nsphere-broken-2,failed,broken\n")
+    assert cli.main(["evaluate", str(batch), "--encoder", "demo", "--out", str(batch)]) == 0
+    printed = capsys.readouterr().out
+    assert f"{batch / 'sphere-a-red-sphere-1'}: MES" in printed and "sphere-broken-2" not in printed
+    rows = list(csv.DictReader((batch / "metrics.csv").open()))
+    assert [r["run"] for r in rows] == [str(batch / "sphere-a-red-sphere-1"), "mean", "mean"]
+    page = (batch / "report.html").read_text()
+    assert page.count("<figure") == 1 and 'src="sphere-a-red-sphere-1/render.png"' in page
+    (batch / "summary.csv").write_text("id,status,error\nsphere-broken-2,failed,broken\n")
+    assert cli.main(["evaluate", str(batch), "--encoder", "demo"]) == 1
+    assert "no finished runs to evaluate" in capsys.readouterr().err

@@ -30,7 +30,7 @@ from text2mesh.pipeline.config import StylizeConfig, validate_config
 from text2mesh.pipeline.presets import apply_preset
 
 __all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder_jobs", "make_job",
-           "with_batch_settings", "read_outcome"]
+           "with_batch_settings", "read_outcome", "expand_batch_folders"]
 
 JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
 JOB_FILE = "job.json"
@@ -300,3 +300,17 @@ def read_outcome(run_dir) -> dict | None:
     except (OSError, ValueError):
         return None
     return record if isinstance(record, dict) else None
+
+
+def expand_batch_folders(paths) -> list[Path]:
+    """Run folders from ``paths``: a batch folder (it has ``summary.csv``) stands for its finished jobs."""
+    runs = []
+    for path in map(Path, paths):
+        summary = path / "summary.csv"
+        if not summary.is_file():
+            runs.append(path)
+            continue
+        with open(summary, newline="", encoding="utf-8") as stream:
+            rows = list(csv.DictReader(stream))
+        runs += [path / row["id"] for row in rows if row.get("status") == "done" and row.get("id")]
+    return runs
