@@ -350,19 +350,10 @@ def _add_batch(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.batch import run_batch
-        from text2mesh.pipeline.jobs import folder_jobs, read_jobs
+        from text2mesh.pipeline.jobs import batch_jobs
 
-        base, given = config_from_args(StylizeConfig, args, mesh="", prompt=None), given_fields(args)
-        if (args.jobs is None) == (args.from_folder is None):
-            raise Text2MeshError("give a jobs file (batch JOBS --out DIR) or --from-folder MESHES --prompts FILE")
-        if args.from_folder is not None:
-            if args.prompts is None:
-                raise Text2MeshError("--from-folder needs --prompts FILE (one prompt per line)")
-            jobs = folder_jobs(args.from_folder, args.prompts, tuple(args.seeds), base, given)
-        else:
-            if args.prompts is not None or args.seeds:
-                raise Text2MeshError("--prompts and --seeds go with --from-folder; a jobs file's rows set them")
-            jobs = read_jobs(args.jobs, base, given)
+        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds),
+                          config_from_args(StylizeConfig, args, mesh="", prompt=None), given_fields(args))
         result = run_batch(jobs, args.out, address=args.address, cpus_per_job=args.cpus_per_job,
                            gpus_per_job=args.gpus_per_job)
         counts = {status: sum(r.get("status") == status for r in result.outcomes.values())

@@ -30,7 +30,7 @@ from text2mesh.pipeline.config import StylizeConfig, validate_config
 from text2mesh.pipeline.presets import apply_preset
 
 __all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder_jobs", "make_job",
-           "with_batch_settings", "read_outcome", "expand_batch_folders"]
+           "batch_jobs", "with_batch_settings", "read_outcome", "expand_batch_folders"]
 
 JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
 JOB_FILE = "job.json"
@@ -285,6 +285,20 @@ def folder_jobs(folder, prompts_file, seeds: tuple[int, ...], base: StylizeConfi
                 rows.append((f"{mesh.name} x prompt {number} x seed {seed}",
                              {"mesh": str(mesh.absolute()), "prompt": prompt, "seed": seed}))
     return _unique([make_job(row, base, base_given, Path.cwd(), where) for where, row in rows])
+
+
+def batch_jobs(jobs_file, from_folder, prompts_file, seeds: tuple[int, ...], base: StylizeConfig,
+               base_given: set[str]) -> list[Job]:
+    """The jobs of ``batch``'s command line: a jobs file, or ``--from-folder`` with ``--prompts`` (and ``--seeds``)."""
+    if (jobs_file is None) == (from_folder is None):
+        raise ConfigError("give a jobs file (batch JOBS --out DIR) or --from-folder MESHES --prompts FILE")
+    if from_folder is None:
+        if prompts_file is not None or seeds:
+            raise ConfigError("--prompts and --seeds go with --from-folder; a jobs file's rows set them")
+        return read_jobs(jobs_file, base, base_given)
+    if prompts_file is None:
+        raise ConfigError("--from-folder needs --prompts FILE (one prompt per line)")
+    return folder_jobs(from_folder, prompts_file, seeds, base, base_given)
 
 
 def with_batch_settings(job: Job, run_dir: Path, device: str) -> StylizeConfig:
