@@ -57,8 +57,9 @@ class BatchResult:
         return sum(record.get("status") == "failed" for record in self.outcomes.values())
 
 
-def _waiting(job: Job) -> dict:
-    return {"id": job.id, "mesh": job.config.mesh, "target": job.target, "status": "waiting", "error": ""}
+def _record(job: Job, status: str, error: str = "") -> dict:
+    """What the driver knows of a job without its ``job.json``."""
+    return {"id": job.id, "mesh": job.config.mesh, "target": job.target, "status": status, "error": error}
 
 
 def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_job: float = 1.0,
@@ -83,7 +84,7 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     if gpus_per_job is not None and (not math.isfinite(gpus_per_job) or gpus_per_job < 0):
         raise ConfigError(f"--gpus-per-job must be >= 0, got {gpus_per_job:g}")
     check_directory(out_dir)  # creates nothing: the folder is made once the jobs have somewhere to run
-    outcomes = {job.id: read_outcome(out_dir / job.id) or _waiting(job) for job in jobs}
+    outcomes = {job.id: read_outcome(out_dir / job.id) or _record(job, "waiting") for job in jobs}
     pending = [job for job in jobs if outcomes[job.id].get("status") != "done"]
     earlier = len(jobs) - len(pending)
     interrupted = False
@@ -239,14 +240,13 @@ def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus
                     try:
                         record = ray.get(ref)
                     except TaskCancelledError:  # the job saved its checkpoint and wrote its outcome
-                        record = read_outcome(out_dir / job.id) or {**_waiting(job), "status": "stopped"}
+                        record = read_outcome(out_dir / job.id) or _record(job, "stopped")
                     except RayActorError as error:  # the worker process died (killed, out of memory)
-                        record = {**_waiting(job), "status": "failed",
-                                  "error": f"the worker running it died ({_first_line(error)})"}
+                        record = _record(job, "failed", f"the worker running it died ({_first_line(error)})")
                         write_json(out_dir / job.id / JOB_FILE, record)
                         worker = start_worker()
                     except RayTaskError as error:
-                        record = {**_waiting(job), "status": "failed", "error": _first_line(error)}
+                        record = _record(job, "failed", _first_line(error))
                     outcomes[job.id] = record
                     if record.get("status") in ("done", "failed") and record.get("seconds") is not None:
                         shown.durations.append(float(record["seconds"]))

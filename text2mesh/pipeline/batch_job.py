@@ -8,7 +8,6 @@ holds a checkpoint continues from it; a finished one is not touched.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import socket
@@ -25,7 +24,7 @@ from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
 from text2mesh.pipeline.jobs import JOB_FILE, Job, read_outcome, with_batch_settings
-from text2mesh.pipeline.outputs import FILE_NAMES, write_json
+from text2mesh.pipeline.outputs import FILE_NAMES, read_json_object, write_json
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.stylize_step import guide_encoder_key, load_guide_encoder
 
@@ -46,10 +45,8 @@ def _one_line(error: BaseException) -> str:
 
 
 def _saved_final_score(folder: Path) -> float | None:
-    try:
-        return float(json.loads((folder / FILE_NAMES["config"]).read_text(encoding="utf-8"))["final_score"]["mean"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+    score = ((read_json_object(folder / FILE_NAMES["config"]) or {}).get("final_score") or {}).get("mean")
+    return float(score) if isinstance(score, (int, float)) else None
 
 
 @contextmanager

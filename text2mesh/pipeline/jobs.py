@@ -27,6 +27,7 @@ from text2mesh.configs import config_from_args, config_to_dict, leaf_fields, lea
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
 from text2mesh.pipeline.config import StylizeConfig, validate_config
+from text2mesh.pipeline.outputs import read_json_object
 from text2mesh.pipeline.presets import apply_preset
 
 __all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder_jobs", "make_job",
@@ -309,11 +310,7 @@ def with_batch_settings(job: Job, run_dir: Path, device: str) -> StylizeConfig:
 
 def read_outcome(run_dir) -> dict | None:
     """The ``job.json`` of a job's folder; None when it has none (or an unreadable one)."""
-    try:
-        record = json.loads((Path(run_dir) / JOB_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return record if isinstance(record, dict) else None
+    return read_json_object(Path(run_dir) / JOB_FILE)
 
 
 def expand_batch_folders(paths) -> list[Path]:

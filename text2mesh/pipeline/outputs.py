@@ -142,6 +142,15 @@ def write_json(path: str | os.PathLike, data) -> None:
         stream.write("\n")
 
 
+def read_json_object(path: str | os.PathLike) -> dict | None:
+    """The JSON object in ``path``; None when it is missing, unreadable or not an object."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def write_log(path: str | os.PathLike, records: list[dict]) -> None:
     """Write one JSON object per line, atomically."""
     with atomic_write(path, "w") as stream:

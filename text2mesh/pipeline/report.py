@@ -8,13 +8,12 @@ whole and still opens offline.
 from __future__ import annotations
 
 import html
-import json
 import os
 from pathlib import Path
 from urllib.parse import quote
 
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.outputs import FILE_NAMES
+from text2mesh.pipeline.outputs import FILE_NAMES, read_json_object
 
 __all__ = ["REPORT_FILE", "report_rows", "write_report"]
 
@@ -24,21 +23,13 @@ _SORT_KEYS = (("id", "run"), ("mesh", "mesh"), ("target", "prompt"), ("status", 
               ("its", "ITS"), ("similarity", "similarity"), ("final_score", "final score"), ("seconds", "time"))
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def report_rows(out_dir: Path, runs: list[Path], records: list[dict | None]) -> list[dict]:
     """One row per run: what its batch record says, its settings and its ``metrics.json`` when present."""
     rows = []
     for run, record in zip(runs, records):
         record = dict(record or {})
-        settings = _read_json(run / FILE_NAMES["config"])
-        metrics = _read_json(run / _METRICS_FILE)
+        settings = read_json_object(run / FILE_NAMES["config"]) or {}
+        metrics = read_json_object(run / _METRICS_FILE) or {}
         render = run / FILE_NAMES["render"]
         status = record.get("status") or ("done" if "final_score" in settings else "unfinished")
         final = record.get("final_score")
