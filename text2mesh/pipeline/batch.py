@@ -166,6 +166,8 @@ def _local_resources() -> dict[str, float]:
 def _start_ray(address: str | None):
     import ray  # deferred: Ray takes a second to import and only a batch needs it
 
+    # a private instance reports nothing to Ray's usage statistics unless the user turned them on
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     options = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR"}
     try:
         if address is None:  # a private local instance, sized to this machine
