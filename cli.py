@@ -57,6 +57,14 @@ def _add_max_faces(parser) -> None:
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
+_UP_CHOICES = ("+x", "-x", "+y", "-y", "+z", "-z", "x", "y", "z")  # as text2mesh.pipeline.config.UP_CHOICES
+
+
+def _add_up(parser, default: str) -> None:
+    parser.add_argument("--up", choices=_UP_CHOICES, metavar="AXIS",
+                        help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
+
+
 def _add_out(parser, earlier: str) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
     parser.add_argument("--overwrite", action="store_true", help=f"replace {earlier} in --out")
@@ -71,11 +79,12 @@ def _add_info(sub) -> None:
     parser.add_argument("mesh", metavar="MESH", help=f"mesh file ({_MESH_FORMATS})")
     _add_max_faces(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    _add_up(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.io.statistics import run_info
 
-        return run_info(args.mesh, max_faces=args.max_faces, as_json=args.json)
+        return run_info(args.mesh, max_faces=args.max_faces, as_json=args.json, up=args.up)
 
     parser.set_defaults(run=run)
 
@@ -95,6 +104,7 @@ def _add_anchor(sub) -> None:
     add_config_arguments(parser, AnchorConfig)
     add_config_arguments(parser, EncoderConfig)
     _add_max_faces(parser)
+    _add_up(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
     parser.add_argument("--top", type=int, default=5, metavar="K", help="also list the K best views (default: 5)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.add_argument("--sheet", metavar="FILE.png", help="write a contact sheet of all candidate views")
@@ -123,7 +133,7 @@ def _add_anchor(sub) -> None:
             check_output_path(args.sheet, (".png",), "--sheet")
         if args.score_map:
             check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
-        mesh = load_mesh(args.mesh, max_faces=args.max_faces, frame="sphere")  # framed as stylize sees it
+        mesh = load_mesh(args.mesh, max_faces=args.max_faces, frame="sphere", up=args.up)  # framed as stylize sees it
         colors = None if args.gray else mesh.colors
         pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
         encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)
@@ -233,13 +243,14 @@ def _add_apply(sub) -> None:
     parser.add_argument("--preview-size", type=_positive_int, default=512, metavar="N",
                         help="size in pixels of render.png (default: 512)")
     _add_max_faces(parser)
+    _add_up(parser, "the run's (MESH is a copy of its source)")
     _add_texture(parser, 1024)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.apply import apply_run
 
         result = apply_run(args.source, args.mesh, args.out, max_faces=args.max_faces, overwrite=args.overwrite,
-                           preview_size=args.preview_size, texture=args.texture, bake=args.bake)
+                           preview_size=args.preview_size, texture=args.texture, bake=args.bake, up=args.up)
         print(f"styled mesh ({result.vertices} vertices) written to {result.out_dir}/")
         print(f"open it with: {_invoked()} view {result.out_dir}")
         return 0
@@ -291,6 +302,7 @@ def _add_evaluate(sub) -> None:
     parser.add_argument("--its-threshold", type=float, default=0.22, metavar="COS",
                         help="cosine that counts as success (default: 0.22, X-Mesh's)")
     parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv and DIR/report.html over all the runs")
+    _add_up(parser, "each run's own (recorded in its config.json)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
@@ -302,7 +314,7 @@ def _add_evaluate(sub) -> None:
         if not runs:
             raise Text2MeshError(f"{', '.join(args.runs)}: no finished runs to evaluate")
         encoder = load_encoder(args.encoder, args.pretrained, weights=args.clip_weights)
-        results = [evaluate_run(path, encoder, its_threshold=args.its_threshold) for path in runs]
+        results = [evaluate_run(path, encoder, its_threshold=args.its_threshold, up=args.up) for path in runs]
         for metrics in results:
             its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
             print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
@@ -414,11 +426,12 @@ def _add_view(sub) -> None:
     parser.add_argument("--textured", action="store_true",
                         help="start with the run's textured copy (mesh_textured.obj) instead of its vertex colours")
     parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
+    _add_up(parser, "a run's own, or a mesh file's format convention (+z for STL and 3MF, +y otherwise)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline import viewer
 
-        target = viewer.resolve_target(args.path, frame=args.frame)
+        target = viewer.resolve_target(args.path, frame=args.frame, up=args.up)
         options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
                                      size=tuple(args.size))
         if args.screenshot is None:

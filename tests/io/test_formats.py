@@ -163,7 +163,9 @@ def test_ascii_ply_with_texture_coordinates_in_the_face_lists(tmp_path, faces):
     (tmp_path / "uv.ply").write_text("\n".join(header + body) + "\n")
     mesh = load_mesh(tmp_path / "uv.ply", frame=None)
     assert mesh.report.texture_coordinates_dropped and len(mesh.vertices) == (3 if faces == 1 else 4)
-    np.testing.assert_array_equal(mesh.faces[:2], [[0, 1, 2], [1, 3, 2]][:faces])
+    # three rows close a tetrahedron wound inwards, which the winding repair turns outward
+    np.testing.assert_array_equal(np.sort(mesh.faces[:2], 1), np.sort([[0, 1, 2], [1, 3, 2]][:faces], 1))
+    assert mesh.report.faces_rewound == (4 if faces == 3 else 0)
     assert mesh.report.polygons_triangulated == (faces == 3)
 
 

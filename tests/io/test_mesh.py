@@ -69,10 +69,12 @@ def test_cancelling_and_isolated_vertices_get_finite_fallbacks():
 
 
 def test_fan_normals_fall_back_and_are_counted():
-    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0]], np.float32)
-    # two faces sharing vertex 0 with opposite normals of equal area
-    faces = np.array([[0, 1, 2], [0, 3, 2]])
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], np.float32)
+    # two faces touching only at vertex 0 (no shared edge: winding repair leaves each as it is) with
+    # opposite normals of equal area
+    faces = np.array([[0, 1, 2], [0, 4, 3]])
     mesh = mesh_from_arrays(vertices, faces, frame=None)
+    assert mesh.report.faces_rewound == 0
     assert mesh.report.normal_fallbacks >= 1
     assert np.isfinite(mesh.normals).all()
 

@@ -51,7 +51,7 @@ def _suffix(file_type: str | None, name: str, source: str) -> tuple[str, str | N
 
 
 def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DEFAULT_MAX_FACES,
-              frame: str | None = "box") -> Mesh:
+              frame: str | None = "box", up: str | None = "+y") -> Mesh:
     """Read, repair and normalize a triangle mesh.
 
     Args:
@@ -62,6 +62,9 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
         frame: the frame to normalize the mesh into, "box" (the unit bounding box) or "sphere"
             (the stylize frame, see :data:`~text2mesh.io.mesh.FRAMES`); None keeps the file's
             coordinates. The transform is kept in ``mesh.normalization``.
+        up: the file's up axis (``"+x"``, ``"-z"``, ... or ``"y"``, ``"z"``), turned onto +y
+            before the frame is fitted; None: the format's convention (+z for STL and 3MF, +y
+            otherwise; see :func:`~text2mesh.io.formats.file_up`).
 
     Returns:
         The repaired :class:`Mesh`; ``mesh.report`` counts every repair step.
@@ -102,7 +105,7 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
     except _PARSE_ERRORS as error:
         raise MeshError(f"{source}: not a readable {fmt.name} file ({type(error).__name__}: "
                         f"{str(error)[:60]}); check the file or re-export it") from None
-    return build_mesh(raw, source, max_faces=max_faces, frame=frame)
+    return build_mesh(raw, source, max_faces=max_faces, frame=frame, up=FORMATS[suffix].up if up is None else up)
 
 
 @contextlib.contextmanager
@@ -190,7 +193,8 @@ def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> Non
     color_array = None if chosen is None else colors_as_float(chosen, len(vertices))
     if not normalized:
         vertices = mesh.normalization.to_original(vertices)
-    normals, _ = _normals_and_fallbacks(vertices, faces)
+    weld = mesh.weld if mesh.weld is not None and len(mesh.weld) == len(vertices) else None
+    normals, _ = _normals_and_fallbacks(vertices, faces, weld)
     data = FORMATS[suffix].write(vertices, faces, color_array, normals)
     try:
         with atomic_write(target) as stream:

@@ -28,7 +28,7 @@ from text2mesh.io.raw import RawMesh, concatenate
 from text2mesh.io.scenes import damaged, read_collada, read_gltf, read_stl, scene_reader
 from text2mesh.io.writers import write_glb, write_obj, write_ply
 
-__all__ = ["MeshFormat", "FORMATS", "READABLE", "WRITABLE", "COMPRESSIONS", "format_of", "read_file"]
+__all__ = ["MeshFormat", "FORMATS", "READABLE", "WRITABLE", "COMPRESSIONS", "format_of", "read_file", "file_up"]
 
 
 @dataclass(frozen=True)
@@ -42,12 +42,16 @@ class MeshFormat:
         write: ``(vertices [V, 3] float, faces [F, 3] int64, colors [V, 3] float or None,
             normals [V, 3] float32) -> bytes``, or None when the format is read-only.
         archive: the file holds other mesh files.
+        up: the axis the format calls up by convention or by its specification (glTF: +y by
+            its specification, 3MF: +z by its specification, STL: +z by the convention of the
+            3D printing tools that write it).
     """
 
     name: str
     read: Callable[..., RawMesh]
     write: Callable[[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray], bytes] | None = None
     archive: bool = False
+    up: str = "+y"
 
 
 def _without_normals(write):
@@ -85,9 +89,9 @@ FORMATS: dict[str, MeshFormat] = {
     ".glb": MeshFormat("GLB", read_gltf, write_glb),
     ".gltf": MeshFormat("glTF", read_gltf),
     ".off": MeshFormat("OFF", read_off),
-    ".stl": MeshFormat("STL", read_stl),
+    ".stl": MeshFormat("STL", read_stl, up="+z"),
     ".dae": MeshFormat("Collada", read_collada),
-    ".3mf": MeshFormat("3MF", scene_reader("3mf", "3MF")),
+    ".3mf": MeshFormat("3MF", scene_reader("3mf", "3MF"), up="+z"),
     ".3dxml": MeshFormat("3DXML", scene_reader("3dxml", "3DXML")),
     ".xaml": MeshFormat("XAML", scene_reader("xaml", "XAML")),
     ".fbx": MeshFormat("FBX", open3d_reader(".fbx")),
@@ -113,6 +117,12 @@ def format_of(name: str) -> tuple[str, str | None]:
     if compression is not None:
         return PurePosixPath(lower[: -len(compression)]).suffix, compression
     return PurePosixPath(lower).suffix, None
+
+
+def file_up(name) -> str:
+    """The up axis of a mesh file by its format's convention (see :attr:`MeshFormat.up`); +y when unknown."""
+    suffix, _ = format_of(PurePosixPath(str(name)).name)
+    return FORMATS[suffix].up if suffix in FORMATS else "+y"
 
 
 def read_file(data: bytes, suffix: str, compression: str | None, source: str, resolver) -> RawMesh:

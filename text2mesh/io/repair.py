@@ -46,6 +46,11 @@ class RepairReport:
         meshes_merged: surface meshes (scene nodes, archive members) merged into this one with
             their transforms; 0 when the file held one.
         triangle_strips: triangle strips decoded into triangles (PLY ``tristrips``).
+        vertices_welded: vertices that share their position with another (split seams); they keep
+            their entries and share one normal, colour and displacement.
+        welded_positions: the positions those vertices share.
+        faces_rewound: faces whose winding was reversed to agree with their neighbours (and to
+            face outward on closed surfaces).
     """
 
     source: str
@@ -64,6 +69,9 @@ class RepairReport:
     texture_coordinates_dropped: bool = False
     meshes_merged: int = 0
     triangle_strips: int = 0
+    vertices_welded: int = 0
+    welded_positions: int = 0
+    faces_rewound: int = 0
 
     def lines(self) -> list[str]:
         """The report as human-readable lines, one per step."""
@@ -81,6 +89,9 @@ class RepairReport:
             f"removed {self.unreferenced_vertices_removed} unreferenced vertices",
             f"kept {self.nonmanifold_edges} non-manifold edges ({share:.1f}% of {self.edges}) "
             f"and {self.boundary_edges} boundary edges",
+            f"welded {self.vertices_welded} vertices at {self.welded_positions} shared positions for shading "
+            "(kept in the file's order, one normal and one displacement per position)",
+            f"re-wound {self.faces_rewound} faces to agree with their neighbours (outward on closed surfaces)",
             f"normals recomputed (area-weighted); {self.normal_fallbacks} vertices needed a fallback",
         ]
         if self.texture_coordinates_dropped:

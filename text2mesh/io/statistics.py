@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -12,10 +13,12 @@ from scipy.sparse.csgraph import connected_components
 
 from text2mesh.errors import MeshError
 from text2mesh.io.files import load_mesh
-from text2mesh.io.mesh import Mesh
+from text2mesh.io.formats import file_up, format_of
+from text2mesh.io.mesh import Mesh, check_up
 from text2mesh.io.repair import unique_edges
 
-__all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info"]
+__all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info", "coarse_hint", "is_coarse",
+           "midpoint_rounds", "up_hint"]
 
 
 @dataclass
@@ -130,30 +133,100 @@ COARSE_EDGE = 0.1
 """Edges longer than this fraction of the bounding radius (about the vertex mean) are coarse."""
 
 
-def coarse_hint(mesh: Mesh) -> str | None:
-    """A hint naming the subdivision flags when ``mesh`` is too coarse to carry detail, else None."""
+def _longest_edge(mesh: Mesh) -> float:
+    """The longest edge as a fraction of the bounding radius about the vertex mean (frame-free)."""
     vertices = mesh.normalization.to_original(mesh.vertices)
     radius = float(np.linalg.norm(vertices - vertices.mean(0), axis=1).max()) or 1.0
     edges, _, _ = unique_edges(mesh.faces)
-    longest = float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).max()) / radius
-    if len(vertices) >= COARSE_VERTICES and longest <= COARSE_EDGE:
+    return float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).max()) / radius
+
+
+def is_coarse(mesh: Mesh) -> bool:
+    """Fewer than :data:`COARSE_VERTICES` vertices, or an edge longer than :data:`COARSE_EDGE`."""
+    return len(mesh.vertices) < COARSE_VERTICES or _longest_edge(mesh) > COARSE_EDGE
+
+
+def midpoint_rounds(mesh: Mesh) -> int:
+    """The rounds of midpoint subdivision after which ``mesh`` is no longer coarse (0: it is not).
+
+    A round halves every edge and maps (V, E, F) to (V + E, 2E + 3F, 4F), so the count is exact.
+    """
+    vertices, faces = len(mesh.vertices), len(mesh.faces)
+    edges = len(unique_edges(mesh.faces)[0])
+    longest, rounds = _longest_edge(mesh), 0
+    while vertices < COARSE_VERTICES or longest > COARSE_EDGE:
+        vertices, edges, faces, longest, rounds = vertices + edges, 2 * edges + 3 * faces, 4 * faces, longest / 2, rounds + 1
+    return rounds
+
+
+def coarse_hint(mesh: Mesh) -> str | None:
+    """A hint naming the subdivision that makes ``mesh`` fine enough for a style field, else None.
+
+    Following it makes the hint go away: ``info`` on the stylized (subdivided) mesh.ply says nothing.
+    """
+    rounds = midpoint_rounds(mesh)
+    if rounds == 0:
         return None
-    return (f"coarse for a style field ({len(vertices)} vertices, longest edge {longest:.2f} of the bounding radius): "
-            f"stylize it with --subdivide 1 (3x the faces) or --max-edge-length {COARSE_EDGE / 2:g}")
+    faces = len(mesh.faces) * 4 ** rounds
+    return (f"coarse for a style field ({len(mesh.vertices)} vertices, longest edge {_longest_edge(mesh):.2f} of the "
+            f"bounding radius): stylize it with --subdivide {rounds} (midpoint subdivision: {len(mesh.faces)} -> "
+            f"{faces} faces)")
 
 
-def run_info(path: str, *, max_faces: int, as_json: bool, stream=None) -> int:
-    """Load ``path`` and print its statistics and repair report (text or one JSON object).
+FLAT_DEGREES = 10.0
+"""Faces within this angle of an axis count as flat along it (floors, bases, table tops)."""
+
+
+def up_hint(mesh: Mesh, up: str) -> str | None:
+    """A one-line hint when a simple cue of the geometry disagrees with the ``up`` axis assumed, else None.
+
+    The cues, measured in the file's frame: the largest flat area (faces within :data:`FLAT_DEGREES`
+    of an axis: a base, a floor, a seat) lies across another axis, at least twice the flat area
+    across ``up``; or, with no flat area to go by, the bounding box is at least three times taller
+    along another axis than along ``up`` and than along the third.
+    """
+    axis = "xyz".index(check_up(up)[1])
+    vertices = mesh.normalization.to_original(mesh.vertices)
+    corners = vertices[mesh.faces]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    unit = np.divide(cross, area[:, None], out=np.zeros_like(cross), where=area[:, None] > 0)
+    flat = np.array([area[np.abs(unit[:, k]) >= np.cos(np.radians(FLAT_DEGREES))].sum() for k in range(3)])
+    flat = flat / max(float(area.sum()), 1e-300)
+    best = int(np.argmax(flat))
+    if flat[best] >= 0.05 and best != axis and flat[best] >= 2 * flat[axis]:
+        name = "xyz"[best]
+        return (f"{100 * flat[best]:.0f}% of the surface is flat across {name} (a base or a floor?) but only "
+                f"{100 * flat[axis]:.0f}% across the assumed up {up}: if {name} is up, pass --up {name} (or --up -{name})")
+    if flat.max() < 0.05:
+        extent = vertices.max(0) - vertices.min(0)
+        tall = int(np.argmax(extent))
+        third = 3 - tall - axis
+        if tall != axis and extent[tall] >= 3 * max(extent[axis], extent[third]):
+            name = "xyz"[tall]
+            return (f"the bounding box is {extent[tall] / max(extent[axis], 1e-300):.1f}x taller along {name} than "
+                    f"along the assumed up {up}: if {name} is up, pass --up {name} (or --up -{name})")
+    return None
+
+
+def run_info(path: str, *, max_faces: int, as_json: bool, stream=None, up: str | None = None) -> int:
+    """Load ``path`` and print its statistics, repair report, up axis and hints (text or one JSON object).
+
+    Args:
+        up: the up axis to assume; None: the format's convention (:func:`~text2mesh.io.formats.file_up`).
 
     Returns:
         The exit status (0).
     """
     stream = stream or sys.stdout
+    assumed = file_up(path) if up is None else check_up(up)
+    source = f"by the {format_of(Path(str(path)).name)[0][1:].upper()} convention" if up is None else "given"
     mesh = load_mesh(path, max_faces=max_faces, frame="box")
     statistics = mesh_statistics(mesh)
+    upright, coarse = up_hint(mesh, assumed), coarse_hint(mesh)
     if as_json:
         json.dump({"file": str(path), "statistics": asdict(statistics), "repair": asdict(mesh.report),
-                   "hint": coarse_hint(mesh),
+                   "up": assumed, "up_hint": upright, "hint": coarse,
                    "normalization": {"center": mesh.normalization.center.tolist(), "scale": mesh.normalization.scale}},
                   stream, indent=2)
         stream.write("\n")
@@ -161,10 +234,11 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None) -> int:
     stream.write(f"{path}\n")
     for line in statistics.lines():
         stream.write(f"  {line}\n")
+    stream.write(f"  up axis: {assumed} ({source}; stylize turns it onto the camera's +y)\n")
     stream.write("repair:\n")
     for line in mesh.report.lines():
         stream.write(f"  {line}\n")
-    hint = coarse_hint(mesh)
-    if hint is not None:
-        stream.write(f"hint: {hint}\n")
+    for hint in (upright, coarse):
+        if hint is not None:
+            stream.write(f"hint: {hint}\n")
     return 0

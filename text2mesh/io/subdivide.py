@@ -14,6 +14,7 @@ import numpy as np
 from text2mesh.errors import MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks
 from text2mesh.io.repair import unique_edges
+from text2mesh.io.weld import weld_map, welded_counts
 
 __all__ = ["subdivide_barycentric", "subdivide_midpoint", "subdivide_to_edge_length"]
 
@@ -25,8 +26,12 @@ def _check_mesh(mesh) -> None:
 
 def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, note: str) -> Mesh:
     vertices = vertices.astype(np.float32)
-    normals, fallbacks = _normals_and_fallbacks(vertices, faces)
+    # New vertices on split seams coincide as their edges' ends do: the weld is measured again.
+    weld = None if mesh.weld is None else weld_map(vertices)
+    normals, fallbacks = _normals_and_fallbacks(vertices, faces, weld)
     report = copy.deepcopy(mesh.report)
+    if weld is not None:
+        report.vertices_welded, report.welded_positions = welded_counts(weld)
     _, counts, _ = unique_edges(faces)
     report.edges, report.nonmanifold_edges, report.boundary_edges = len(counts), int((counts > 2).sum()), int((counts == 1).sum())
     report.normal_fallbacks = fallbacks
@@ -34,7 +39,7 @@ def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.nda
     added = len(vertices) - len(mesh.vertices)
     vertex_map = np.concatenate([mesh.vertex_map, np.full(added, -1, np.int64)])
     return Mesh(vertices, faces.astype(np.int64), normals, copy.deepcopy(mesh.normalization), vertex_map, report,
-                None if colors is None else colors.astype(np.float32))
+                None if colors is None else colors.astype(np.float32), weld)
 
 
 def _start(mesh: Mesh, iterations) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -21,7 +21,7 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh
-from text2mesh.io.mesh import Mesh, Normalization
+from text2mesh.io.mesh import Mesh, Normalization, check_up
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import check_texture_size
@@ -74,20 +74,24 @@ class ApplyResult:
     vertices: int
 
 
-def _source_normalization(settings: dict, run) -> Normalization:
+def _source_normalization(settings: dict, run, up: str | None = None) -> Normalization:
+    """The run's stylize frame; ``up`` names the up axis of the files mapped into it (default: the run's own)."""
     mesh = settings.get("resolved", {}).get("mesh", {})
     if "center" not in mesh or "scale" not in mesh:
         raise ConfigError(f"{run}: its settings do not record the source mesh's frame; re-run the stylization")
-    return Normalization(center=np.asarray(mesh["center"], dtype=np.float64), scale=float(mesh["scale"]))
+    return Normalization(center=np.asarray(mesh["center"], dtype=np.float64), scale=float(mesh["scale"]),
+                         up=check_up(up or settings.get("up") or "+y"))
 
 
-def apply_style(run, mesh: Mesh) -> StyledMesh:
+def apply_style(run, mesh: Mesh, up: str | None = None) -> StyledMesh:
     """Evaluate the style field of a finished run on ``mesh``, in the run's frame.
 
     Args:
         run: a stylize output folder or its ``field.pt``.
         mesh: a loaded mesh of the same object (``load_mesh``; any normalization), e.g. the run's
             source mesh, a remesh or a subdivided copy of it.
+        up: the up axis of ``mesh``'s file (see :data:`~text2mesh.io.mesh.UP_AXES`); default: the
+            run's, as for a copy of its source.
 
     Returns:
         :class:`StyledMesh`; on the run's own source mesh its vertices and colours are the run's
@@ -99,13 +103,13 @@ def apply_style(run, mesh: Mesh) -> StyledMesh:
     Warns:
         UserWarning: ``mesh`` sits off the run's frame (it is probably another object).
     """
-    return _apply_loaded(run, load_field(run), mesh)
+    return _apply_loaded(run, load_field(run), mesh, up)
 
 
-def _apply_loaded(run, loaded, mesh: Mesh) -> StyledMesh:
+def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
     """:func:`apply_style` with the run's ``(checkpoint, settings, field)`` already loaded."""
     saved, settings, model = loaded
-    source = _source_normalization(saved.config, run)
+    source = _source_normalization(saved.config, run, up)
     positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     offset = float(np.linalg.norm(positions.mean(axis=0)))
     radius = float(np.linalg.norm(positions - positions.mean(axis=0), axis=1).max())
@@ -114,7 +118,7 @@ def _apply_loaded(run, loaded, mesh: Mesh) -> StyledMesh:
                       f"of 1): it is probably not the object the run stylized", UserWarning, stacklevel=2)
     vertices = torch.from_numpy(positions)
     with torch.no_grad():
-        style = model(vertices, saved.iteration)
+        style = model(vertices, saved.iteration).take(torch.from_numpy(mesh.shading_groups()))
         moved, displacement = vertices, torch.zeros(len(vertices))
         if not settings.network.color_only:
             fit = saved.config.get("resolved", {}).get("export_fit")
@@ -122,7 +126,10 @@ def _apply_loaded(run, loaded, mesh: Mesh) -> StyledMesh:
                 raise ConfigError(f"{run} does not record how its result was re-fitted (an earlier version made "
                                   f"it); stylize it again to apply it")
             displacement = style.displacement
-            moved = vertices + displacement[:, None] * torch.as_tensor(mesh.normals)
+            # the normals as the run's frame sees them (mesh may have been loaded with another up)
+            turn = mesh.normalization.rotation @ source.rotation.T
+            normals = torch.from_numpy((np.asarray(mesh.normals, np.float64) @ turn).astype(np.float32))
+            moved = vertices + displacement[:, None] * normals
             moved = (moved - torch.tensor(fit["center"])) / fit["scale"]
     if not math.isfinite(float(style.colors.sum() + moved.sum())):
         raise ConfigError(f"{run}: the saved style produced non-finite values on this mesh")
@@ -133,7 +140,7 @@ def _apply_loaded(run, loaded, mesh: Mesh) -> StyledMesh:
 
 
 def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, preview_size: int = 512,
-              texture: int = 0, bake: str = "interpolate") -> ApplyResult:
+              texture: int = 0, bake: str = "interpolate", up: str | None = None) -> ApplyResult:
     """Evaluate the style field of ``run`` on the mesh ``mesh_path`` and write the result into ``out``.
 
     Args:
@@ -144,6 +151,7 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
         overwrite: replace an earlier result in ``out``.
         preview_size: side of render.png in pixels.
         texture: side of baked texture maps of the styled target (0: none); bake: their mode.
+        up: the target file's up axis; default: the run's (the target is a copy of its source).
 
     Raises:
         Text2MeshError: an unreadable run or mesh, a per-vertex style (``--no-field``) on another
@@ -160,7 +168,7 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
         raise ConfigError(f"--out {out} already holds results ({earlier[0].name}, ...); choose another --out or "
                           f"replace them with --overwrite")
     outputs.check_directory(out)
-    styled = _apply_loaded(run, loaded, target)
+    styled = _apply_loaded(run, loaded, target, up)
     views = turntable_views(styled.anchor, 1)
     with torch.no_grad():
         preview = render(fit_in_view(torch.from_numpy(styled.mesh.vertices)), torch.as_tensor(target.faces),
@@ -175,7 +183,7 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
                   "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
                   "anchor": list(styled.anchor)}
         if texture:
-            textured = texture_style(out, target, _source_normalization(saved.config, run), model, saved.iteration,
+            textured = texture_style(out, target, _source_normalization(saved.config, run, up), model, saved.iteration,
                                      settings.network.color_only, texture, bake, styled.anchor, styled.background,
                                      preview_size)
             record["texture"] = textured.record

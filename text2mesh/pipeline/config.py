@@ -12,11 +12,14 @@ from dataclasses import dataclass, field
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import as_rgb
-from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES
+from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES, UP_AXES
 
 __all__ = [
     "BAKE_MODES",
     "check_texture_size",
+    "check_elevation_band",
+    "UP_CHOICES",
+    "ANCHOR_ELEVATION_BAND",
     "FieldConfig",
     "ViewConfig",
     "AugmentConfig",
@@ -31,6 +34,14 @@ __all__ = [
 ]
 
 SYMMETRY_AXES = ("x", "y", "z")
+UP_CHOICES = (*UP_AXES, "x", "y", "z")
+"""What ``--up`` accepts: a signed axis, or an axis name for its positive direction."""
+ANCHOR_ELEVATION_BAND = (-10.0, 60.0)
+"""Elevations (degrees) the automatic anchor search considers by default: views from a little
+below the horizon to well above it. The reference implementation's demos all train around
+anchors 22 to 37 degrees up, CLIP's training photographs are mostly taken from eye height or
+above, and a view from below shows the underside of a vase, a chair or a lamp, which the
+final render, the turntable and the morph sheet then show."""
 
 
 @dataclass
@@ -81,6 +92,8 @@ class ViewConfig:
     """Distance of the cameras from the origin (the unit sphere just fills the view at 2)."""
     background: tuple[float, float, float] = field(default=(1.0, 1.0, 1.0), metadata={"metavar": ("R", "G", "B")})
     """Background colour of the renders, three numbers in [0, 1]."""
+    elevation_band: tuple[float, float] = field(default=ANCHOR_ELEVATION_BAND, metadata={"metavar": ("LOW", "HIGH")})
+    """Lowest and highest elevation in degrees of the automatic anchor search's views (without --anchor)."""
 
 
 @dataclass
@@ -178,9 +191,11 @@ class StylizeConfig:
     max_faces: int = DEFAULT_MAX_FACES
     """Refuse meshes with more triangles than this (also after --subdivide / --max-edge-length)."""
     subdivide: int = 0
-    """Rounds of barycentric subdivision before training (each splits every triangle into three at its centroid)."""
+    """Rounds of midpoint subdivision before training (each splits every triangle into four, halving every edge)."""
     max_edge_length: float | None = None
     """Before training, split edges longer than this (in the stylize frame: the unit sphere by default) until none is."""
+    up: str | None = field(default=None, metadata={"choices": UP_CHOICES})
+    """The mesh file's up axis, turned onto the camera's +y before the mesh is framed (outputs stay in the file's frame); default: the format's convention, +z for STL and 3MF, +y otherwise."""
     frame: str = field(default="sphere", metadata={"choices": FRAMES})
     """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
     prompt: str | None = None
@@ -218,9 +233,9 @@ class AnchorConfig:
     n_views: int = field(default=64, metadata={"flag": "--views"})
     """Number of candidate views, spread uniformly over the elevation band."""
     elevation_band: tuple[float, float] = field(
-        default=(-60.0, 60.0), metadata={"metavar": ("LOW", "HIGH")}
+        default=ANCHOR_ELEVATION_BAND, metadata={"metavar": ("LOW", "HIGH")}
     )
-    """Lowest and highest camera elevation of the candidates, in degrees (within -90..90)."""
+    """Lowest and highest camera elevation of the candidates, in degrees (within -90..90; views from below show undersides)."""
     views_per_batch: int = 16
     """Candidate views rendered and scored together (memory grows with it)."""
     smoothing: float = 45.0
@@ -236,16 +251,19 @@ class AnchorConfig:
             raise ConfigError(f"--views must be a positive number of candidate views, got {self.n_views}")
         if not isinstance(self.views_per_batch, int) or self.views_per_batch < 1:
             raise ConfigError(f"--views-per-batch must be at least 1, got {self.views_per_batch}")
-        if len(self.elevation_band) != 2:
-            raise ConfigError(f"--elevation-band takes two angles LOW HIGH, got {self.elevation_band}")
-        low, high = (float(x) for x in self.elevation_band)
-        if not (-90.0 <= low <= high <= 90.0):
-            raise ConfigError(
-                f"--elevation-band must satisfy -90 <= LOW <= HIGH <= 90 degrees, got {low} {high}"
-            )
-        self.elevation_band = (low, high)
+        self.elevation_band = check_elevation_band(self.elevation_band)
         if not (isinstance(self.smoothing, (int, float)) and 0.0 <= self.smoothing <= 180.0):
             raise ConfigError(f"--smoothing must be an angle between 0 and 180 degrees, got {self.smoothing}")
+
+
+def check_elevation_band(band) -> tuple[float, float]:
+    """``band`` as (low, high) floats; raise ConfigError unless -90 <= low <= high <= 90 degrees."""
+    if len(band) != 2:
+        raise ConfigError(f"--elevation-band takes two angles LOW HIGH, got {band}")
+    low, high = (float(x) for x in band)
+    if not (-90.0 <= low <= high <= 90.0):
+        raise ConfigError(f"--elevation-band must satisfy -90 <= LOW <= HIGH <= 90 degrees, got {low:g} {high:g}")
+    return low, high
 
 
 def _positive(name: str, value, kind=int) -> None:
@@ -282,6 +300,8 @@ def validate_config(config: StylizeConfig) -> None:
         _positive("--max-edge-length", config.max_edge_length, float)
     if config.frame not in FRAMES:
         raise ConfigError(f"--frame must be one of {', '.join(FRAMES)}, got {config.frame!r}")
+    if config.up is not None and config.up not in UP_CHOICES:
+        raise ConfigError(f"--up must be one of {', '.join(UP_AXES)} (or x, y, z), got {config.up!r}")
     net = config.network
     for name in ("n_frequencies", "width", "depth", "branch_depth"):
         _positive(f"--{name.replace('_', '-')}", getattr(net, name))
@@ -301,6 +321,7 @@ def validate_config(config: StylizeConfig) -> None:
     if views.render_size is not None and not 16 <= views.render_size <= 2048:
         raise ConfigError(f"--render-size must be between 16 and 2048 pixels, got {views.render_size}")
     _positive("--camera-distance", views.camera_distance, float)
+    check_elevation_band(views.elevation_band)
     if as_rgb(views.background) is None:
         raise ConfigError(f"--background takes three numbers in [0, 1] (R G B), got {' '.join(map(str, views.background))}")
     if views.anchor is not None:

@@ -114,7 +114,7 @@ def _run_prompt(settings: dict, run: Path) -> str:
     return prompt
 
 
-def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD) -> RunMetrics:
+def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str | None = None) -> RunMetrics:
     """Score a finished run (its exported ``mesh.ply``) and write ``RUN/metrics.json``.
 
     Raises:
@@ -130,7 +130,8 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD) -> RunMe
         raise ConfigError(f"{config_file} is not readable JSON ({error}); stylize the run again") from None
     prompt = _run_prompt(settings, run)
     check_its_threshold(its_threshold)
-    mesh = load_mesh(mesh_file, frame=settings.get("frame", "sphere"))
+    up = up or (settings.get("up") if isinstance(settings.get("up"), str) else "+y")  # the run's camera up
+    mesh = load_mesh(mesh_file, frame=settings.get("frame", "sphere"), up=up)
     views = settings.get("views", {})
     colors = None if mesh.colors is None else torch.as_tensor(mesh.colors, dtype=torch.float32)
     mes, per_view = multiview_score(torch.as_tensor(mesh.vertices, dtype=torch.float32),

@@ -50,6 +50,11 @@ class FieldOutput:
     colors: torch.Tensor
     displacement: torch.Tensor
 
+    def take(self, index: torch.Tensor) -> FieldOutput:
+        """The outputs of the vertices ``index`` [V'] int64 names, e.g. each vertex's weld group
+        (split seam copies then get exactly their group's colour and displacement)."""
+        return FieldOutput(self.colors[index], self.displacement[index])
+
 
 def _check_positions(positions: torch.Tensor) -> None:
     if not isinstance(positions, torch.Tensor) or positions.ndim != 2 or positions.shape[1] != 3:

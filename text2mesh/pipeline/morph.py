@@ -90,7 +90,8 @@ def _read_run(run, label: str) -> _Run:
         raise ConfigError(f"{settings_file} is not readable JSON ({error}); re-run the stylization") from None
     if "final_score" not in settings:
         raise ConfigError(f"{label} {run} is not finished; complete it with: stylize --resume {run}")
-    return _Run(folder, load_mesh(mesh_file, frame=None), settings)
+    up = settings.get("up") if isinstance(settings.get("up"), str) else "+y"  # rendered upright, saved as the file
+    return _Run(folder, load_mesh(mesh_file, frame=None, up=up), settings)
 
 
 def _check_same_source(a: _Run, b: _Run) -> None:
@@ -198,7 +199,8 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
         outputs.save_gif(out / "morph.gif", there_and_back, seconds_per_frame=0.12)
         outputs.save_png(out / "morph_sheet.png", _contact_sheet(images, times))
         record = {"run_a": str(a.folder.absolute()), "run_b": str(b.folder.absolute()), "steps": steps,
-                  "t": times, "anchor": list(anchor), "frames": [frame_name(k) for k in range(steps + 1)]}
+                  "t": times, "anchor": list(anchor), "up": a.mesh.normalization.up,
+                  "frames": [frame_name(k) for k in range(steps + 1)]}
         outputs.write_json(out / MORPH_RECORD, record)
         written += [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]
     except BaseException:

@@ -28,6 +28,8 @@ from text2mesh.configs import leaf_values
 from text2mesh.devices import resolve_device
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
+from text2mesh.io.formats import file_up
+from text2mesh.io.mesh import check_up
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
@@ -85,6 +87,8 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
     Returns:
         The run's settings and the checkpoint it resumes from (None for a new run).
     """
+    if config.up is not None:
+        config = dataclasses.replace(config, up=check_up(config.up))
     values = leaf_values(config)
     if given is None:
         defaults = leaf_values(StylizeConfig())
@@ -94,10 +98,12 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
         config = apply_preset(config, given)
         out = config.out or str(Path("outputs") / Path(config.mesh).stem)
-        return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out,
+        return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
                                    target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
     checkpoint = outputs.load_checkpoint(config.resume)
     saved = config_from_dict(checkpoint.config)
+    if saved.up is None:  # a run from before the up axis was recorded stylized the file's +y up
+        saved = dataclasses.replace(saved, up="+y")
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
     if config.prompt is not None and config.prompt != saved.prompt:

@@ -25,9 +25,9 @@ import torch
 from text2mesh.encoders import load_encoder
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
-from text2mesh.io import load_mesh, subdivide_barycentric, subdivide_to_edge_length
+from text2mesh.io import load_mesh, subdivide_midpoint, subdivide_to_edge_length
 from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
-from text2mesh.io.statistics import outward_closed
+from text2mesh.io.statistics import coarse_hint, is_coarse, outward_closed
 from text2mesh.pipeline.anchor import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.augment import augment_views
 from text2mesh.pipeline.cameras import look_at_cameras
@@ -65,6 +65,8 @@ class Scene:
         target_meshes: the mesh targets, rendered every iteration from its views.
         cull_backfaces: the mesh is closed and wound outwards, so the renders skip its back faces
             (the same images, about half the rasterization); open meshes are drawn two-sided.
+        weld: [V] int64 each vertex's weld group (``mesh.weld``): the field's output of the group
+            is every member's; None when no two vertices share a position.
     """
 
     mesh: object
@@ -80,6 +82,7 @@ class Scene:
     frame: str = "sphere"
     target_meshes: tuple[TargetMesh, ...] = ()
     cull_backfaces: bool = False
+    weld: torch.Tensor | None = None
 
 
 class Stopwatch:
@@ -107,9 +110,15 @@ def _untimed(name: str):
     yield
 
 
-def load_source_mesh(config: StylizeConfig):
-    """The mesh a run stylizes: ``config.mesh`` loaded into its frame and refined as it asks."""
-    return _refined(load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame), config)
+def load_source_mesh(config: StylizeConfig, *, hint: bool = False):
+    """The mesh a run stylizes: ``config.mesh`` loaded into its frame (``config.up`` turned onto +y)
+    and refined as it asks; ``hint`` logs :func:`coarse_hint` once when the refined mesh is still coarse."""
+    mesh = load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame, up=config.up or "+y")
+    refined = _refined(mesh, config)
+    advice = coarse_hint(mesh) if hint and is_coarse(refined) else None
+    if advice is not None:
+        warnings.warn(f"{config.mesh}: {advice}", UserWarning, stacklevel=2)
+    return refined
 
 
 def mesh_fingerprint(mesh) -> str:
@@ -122,11 +131,11 @@ def mesh_fingerprint(mesh) -> str:
 def _refined(mesh, config: StylizeConfig):
     """``mesh`` subdivided as ``--subdivide`` and ``--max-edge-length`` ask, within ``--max-faces``."""
     if config.subdivide:
-        faces = len(mesh.faces) * 3 ** config.subdivide
+        faces = len(mesh.faces) * 4 ** config.subdivide
         if faces > config.max_faces:
             raise ConfigError(f"--subdivide {config.subdivide} would make {faces} faces of {len(mesh.faces)}, more "
                               f"than --max-faces {config.max_faces}; subdivide less or raise --max-faces")
-        mesh = subdivide_barycentric(mesh, config.subdivide)
+        mesh = subdivide_midpoint(mesh, config.subdivide)
     if config.max_edge_length is not None:
         mesh = subdivide_to_edge_length(mesh, config.max_edge_length, max_faces=config.max_faces)
     if config.subdivide or config.max_edge_length is not None:
@@ -143,7 +152,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
-    mesh = load_source_mesh(config)
+    mesh = load_source_mesh(config, hint=True)
     if mesh.report.texture_coordinates_dropped:
         warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":
@@ -157,7 +166,9 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     targets = embed_targets(encoder, config, target_meshes)
     anchor = config.views.anchor
     if anchor is None:
-        anchor = _search_anchor(mesh, config.prompt, encoder) if config.prompt else DEFAULT_IMAGE_ANCHOR
+        anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
+                  else DEFAULT_IMAGE_ANCHOR)
+    weld = mesh.shading_groups()
     return Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, dtype=torch.float32, device=device),
@@ -171,7 +182,8 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         target_names=targets.names,
         frame=config.frame,
         target_meshes=target_meshes,
-        cull_backfaces=outward_closed(mesh.vertices, mesh.faces),
+        cull_backfaces=outward_closed(mesh.vertices, weld[mesh.faces]),
+        weld=torch.as_tensor(weld, device=device) if (weld != np.arange(len(weld))).any() else None,
     )
 
 
@@ -193,8 +205,8 @@ def load_guide_encoder(config: StylizeConfig, device: torch.device):
         return load_encoder(config.clip.encoder, pretrained, weights=config.clip.clip_weights, device=device)
 
 
-def _search_anchor(mesh, prompt: str, encoder) -> tuple[float, float]:
-    config = AnchorConfig()
+def _search_anchor(mesh, prompt: str, encoder, elevation_band: tuple[float, float]) -> tuple[float, float]:
+    config = AnchorConfig(elevation_band=tuple(elevation_band))
     _log.info(f"searching the anchor view: {config.n_views} views rendered and scored against the prompt")
     result = search_anchor(mesh, prompt, encoder, config)
     if result.flat:
@@ -213,6 +225,8 @@ def stylized_geometry(model, scene: Scene, step: float | None = None,
         color_only: keep the input geometry.
     """
     out = model(scene.vertices, step)
+    if scene.weld is not None:
+        out = out.take(scene.weld)
     if color_only:
         return out, scene.vertices
     return out, renormalize(displace(scene.vertices, scene.normals, out.displacement), scene.frame)

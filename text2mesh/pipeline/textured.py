@@ -175,7 +175,9 @@ def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: i
         return style.colors.cpu(), moved.cpu()
 
     with torch.no_grad():
-        colors, displacement = (value.numpy().astype(np.float32) for value in field_style(torch.from_numpy(positions)))
+        groups = mesh.shading_groups()  # split seam copies: exactly their group's style, as in training
+        colors, displacement = (value.numpy().astype(np.float32)[groups]
+                                for value in field_style(torch.from_numpy(positions)))
     with torch.enable_grad():
         bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors,
                            displacement, size, mode, field_style)

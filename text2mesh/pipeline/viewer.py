@@ -23,6 +23,8 @@ import torch
 
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
 from text2mesh.io import load_mesh
+from text2mesh.io.formats import file_up
+from text2mesh.io.mesh import UP_AXES, check_up, up_rotation
 from text2mesh.pipeline.anchor import candidate_cameras
 from text2mesh.pipeline.anchor_report import check_output_path
 from text2mesh.pipeline.cameras import fit_in_view
@@ -57,6 +59,7 @@ class ViewTarget:
         anchor: (azimuth, elevation) in degrees of the run's anchor view, when known; views open there.
         frames: the frames of a morph folder, in order (``mesh_path`` is the one shown first).
         textured_path: the run's textured copy (``mesh_textured.obj``), when it was baked.
+        up: the files' up axis, shown upwards (+y in the window, as the stylize camera sees it).
     """
 
     mesh_path: Path
@@ -64,6 +67,7 @@ class ViewTarget:
     anchor: tuple[float, float] | None = None
     frames: tuple[Path, ...] = ()
     textured_path: Path | None = None
+    up: str = "+y"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,6 +122,11 @@ def _anchor_from_config(config: dict) -> tuple[float, float] | None:
     return None
 
 
+def _up_from_config(config: dict) -> str:
+    up = config.get("up")
+    return up if isinstance(up, str) and up in UP_AXES else "+y"
+
+
 def _morph_target(path: Path, frame: int) -> ViewTarget:
     frames = tuple(morph_frames(path))  # checks the record
     record = json.loads((path / MORPH_RECORD).read_text(encoding="utf-8"))
@@ -128,21 +137,25 @@ def _morph_target(path: Path, frame: int) -> ViewTarget:
         raise ConfigError(f"--frame {frame}: {path} has frames 0 to {len(frames) - 1}")
     anchor = record.get("anchor")
     anchor = (float(anchor[0]), float(anchor[1])) if isinstance(anchor, list) and len(anchor) == 2 else None
-    return ViewTarget(frames[frame], None, anchor, frames)
+    return ViewTarget(frames[frame], None, anchor, frames, up=_up_from_config(record))
 
 
-def resolve_target(path, frame: int = 0) -> ViewTarget:
+def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
     """Find the mesh to show (and its original, or a morph's frames) from a folder or a mesh file path.
 
     Args:
         path: a stylize output folder holding ``mesh.ply``, a morph folder or a mesh file.
         frame: the morph frame shown first.
+        up: the up axis of the files; default: the run's (recorded in its config.json), or for a
+            mesh file its format's convention (+z for STL and 3MF, +y otherwise).
 
     Raises:
         MeshError: the path does not exist or the folder holds no ``mesh.ply`` and no morph.
         ConfigError: ``frame`` given for something other than a morph, or out of its range.
     """
     path = Path(path)
+    if up is not None:
+        return dataclasses.replace(resolve_target(path, frame), up=check_up(up))
     if path.is_dir() and (path / MORPH_RECORD).is_file():
         return _morph_target(path, frame)
     if frame != 0:
@@ -154,10 +167,10 @@ def resolve_target(path, frame: int = 0) -> ViewTarget:
         settings = _run_settings(path)
         textured = path / _TEXTURED if (path / _TEXTURED).is_file() else None
         return ViewTarget(mesh_path, _original_from_config(path, settings), _anchor_from_config(settings),
-                          textured_path=textured)
+                          textured_path=textured, up=_up_from_config(settings))
     if not path.is_file():
         raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
-    return ViewTarget(path, None)
+    return ViewTarget(path, None, up=file_up(path))
 
 
 def display_available() -> bool:
@@ -189,12 +202,13 @@ class _Scene:
     original: object | None  # open3d.geometry.TriangleMesh placed to the right of the result
 
 
-def _read_o3d_mesh(path: Path):
-    """The file through the project's reader (same formats, repairs and errors), in its own frame."""
+def _read_o3d_mesh(path: Path, up: str):
+    """The file through the project's reader (same formats, repairs and errors), in its own frame
+    turned so that ``up`` points along +y."""
     # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d
 
-    mesh = load_mesh(path, frame=None)
+    mesh = load_mesh(path, frame=None, up=up)
     shown = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(np.asarray(mesh.vertices, np.float64)),
         o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
@@ -215,7 +229,7 @@ class _Textured:
     texture: np.ndarray  # [H, W, 3] float32 in [0, 1]
 
 
-def _read_textured(path: Path) -> _Textured:
+def _read_textured(path: Path, up: str) -> _Textured:
     # deferred: trimesh reads the OBJ with its material; only the textured view needs it
     import trimesh
 
@@ -230,7 +244,8 @@ def _read_textured(path: Path) -> _Textured:
     flipped = np.column_stack([uv[:, 0], 1 - uv[:, 1]])  # OBJ's v grows upwards
     faces = np.asarray(loaded.faces, dtype=np.int64)
     texture = np.asarray(image.convert("RGB"), dtype=np.float32) / 255
-    return _Textured(np.asarray(loaded.vertices, dtype=np.float64), faces, flipped[faces], texture)
+    vertices = np.asarray(loaded.vertices, dtype=np.float64) @ up_rotation(up).T
+    return _Textured(vertices, faces, flipped[faces], texture)
 
 
 def _textured_o3d(textured: _Textured):
@@ -254,14 +269,14 @@ def _sample(texture: np.ndarray, uvs: np.ndarray) -> np.ndarray:
 
 
 def _load_scene(target: ViewTarget) -> _Scene:
-    result = _read_o3d_mesh(target.mesh_path)
+    result = _read_o3d_mesh(target.mesh_path, target.up)
     if result.has_vertex_colors():
         colors = np.asarray(result.vertex_colors).copy()
     else:
         colors = np.full((len(result.vertices), 3), _GRAY)
     original = None
     if target.original_path is not None:
-        original = _read_o3d_mesh(target.original_path)
+        original = _read_o3d_mesh(target.original_path, target.up)
         original.paint_uniform_color([_GRAY] * 3)
         low, high = result.get_min_bound(), result.get_max_bound()
         gap = 0.15 * float(np.max(high - low))
@@ -298,7 +313,7 @@ class ViewerWindow:
                 "no display available (DISPLAY is unset or unreachable): pass --screenshot FILE.png to render offscreen"
             )
         self._scene = _load_scene(target)
-        self._frames = target.frames
+        self._frames, self._up = target.frames, target.up
         self.frame = target.frames.index(target.mesh_path) if target.frames else 0
         self.gray = options.gray
         self.original_shown = False
@@ -347,7 +362,7 @@ class ViewerWindow:
             print("no textured copy to show: bake the run (cli.py bake RUN, or stylize --texture SIZE)")
             return False
         if self._textured_mesh is None:
-            self._textured_mesh = _textured_o3d(_read_textured(self._textured_path))
+            self._textured_mesh = _textured_o3d(_read_textured(self._textured_path, self._up))
         self.textured = not self.textured
         shown, hidden = ((self._textured_mesh, self._scene.result) if self.textured
                          else (self._scene.result, self._textured_mesh))
@@ -374,7 +389,7 @@ class ViewerWindow:
             print("no frames to step through: view a morph folder")
             return False
         self.frame = (self.frame + delta) % len(self._frames)
-        shown = _read_o3d_mesh(self._frames[self.frame])
+        shown = _read_o3d_mesh(self._frames[self.frame], self._up)
         result = self._scene.result
         result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
         self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
@@ -486,7 +501,7 @@ def _textured_screenshot(target: ViewTarget, cameras, side: int) -> np.ndarray:
     """``[side, side, 3]`` raycast of the textured copy: the gray shading times the sampled texture."""
     if target.textured_path is None:
         raise ConfigError("--textured: this view has no mesh_textured.obj; bake the run first (cli.py bake RUN)")
-    textured = _read_textured(target.textured_path)
+    textured = _read_textured(target.textured_path, target.up)
     vertices = fit_in_view(torch.as_tensor(textured.vertices)).numpy().astype(np.float32)
     fragments = raycast_fragments(vertices, textured.faces, cameras, side)
     shaded = raycast_render(vertices, textured.faces, cameras, side).image[0].numpy()
