@@ -24,6 +24,7 @@ STYLIZE = {
     "--displ-crop-scale": (1, ()), "--iterations": (1, ()), "--lr": (1, ("1.5",)), "--lr-decay": (1, ("1.5",)),
     "--lr-step": (1, ()), "--seed": (1, ("0",)), "--preview-size": (1, ()), "--turntable-frames": (1, ("0",)),
     "--turntable-size": (1, ()), "--texture": (1, ("0",)), "--eval-every": (1, ("0",)),
+    "--elevation-band": (2, ("-1", "0", "1.5")),
 }
 ANCHOR = {"--views": (1, ()), "--elevation-band": (2, ("-1", "0", "1.5")), "--views-per-batch": (1, ()),
           "--smoothing": (1, ("0", "1.5")), "--max-faces": (1, ()), "--top": (1, ("0",))}

@@ -111,7 +111,11 @@ def test_unknown_demo_words_are_one_warning_line(tmp_path, sphere, capsys):
     err = capsys.readouterr().err
     assert code == 0 and (out / "mesh.ply").exists()
     warnings = [line for line in err.splitlines() if line.startswith("warning: ")]
-    assert len(warnings) == 1 and "'made', 'of', 'wicker'" in warnings[0] and "Traceback" not in err
+    words = [line for line in warnings if "wicker" in line]
+    assert len(words) == 1 and "'made', 'of', 'wicker'" in words[0] and "Traceback" not in err
+    # the only other warning: the small sphere is coarse, said once with the flag that fixes it
+    assert [line for line in warnings if line not in words] == [
+        line for line in warnings if "coarse for a style field" in line and "--subdivide 2 " in line]
 
 
 @pytest.mark.slow

@@ -351,14 +351,15 @@ def test_subdivision_before_training_and_its_limits(tmp_path, mesh_file, encoder
     out = tmp_path / "sub"
     stylize(run_config(mesh_file, out, 1, subdivide=1), encoder=encoder)
     stylized = load_mesh(out / "mesh.ply", frame=None)
-    # barycentric: a vertex per face, three faces per face; the outputs are the subdivided mesh
-    assert len(stylized.vertices) == len(base.vertices) + len(base.faces) and len(stylized.faces) == 3 * len(base.faces)
+    # midpoint: a vertex per edge, four faces per face; the outputs are the subdivided mesh
+    edges = len(base.faces) * 3 // 2  # a closed triangle mesh
+    assert len(stylized.vertices) == len(base.vertices) + edges and len(stylized.faces) == 4 * len(base.faces)
     settings = json.loads((out / "config.json").read_text())
-    assert settings["subdivide"] == 1 and settings["resolved"]["mesh"]["faces"] == 3 * len(base.faces)
+    assert settings["subdivide"] == 1 and settings["resolved"]["mesh"]["faces"] == 4 * len(base.faces)
     split = stylize(run_config(mesh_file, tmp_path / "split", 1, max_edge_length=0.2), encoder=encoder).out_dir
     longest = load_mesh(split / "mesh.ply")
     assert len(longest.faces) > len(base.faces)
-    with pytest.raises(ConfigError, match=r"--subdivide 3 would make 8640 faces of 320, more than --max-faces 5000"):
+    with pytest.raises(ConfigError, match=r"--subdivide 3 would make 20480 faces of 320, more than --max-faces 5000"):
         stylize(run_config(mesh_file, tmp_path / "new" / "a", 1, subdivide=3, max_faces=5000), encoder=encoder)
     with pytest.raises(Text2MeshError, match="raise --max-faces"):
         stylize(run_config(mesh_file, tmp_path / "new" / "b", 1, max_edge_length=0.01, max_faces=5000), encoder=encoder)
