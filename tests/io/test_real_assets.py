@@ -21,14 +21,15 @@ from text2mesh.io.winding import orient_faces
 
 def split_along_seam(vertices, faces, side=0):
     """A copy split along a seam as an exporter splits it along a UV seam: each vertex shared by the
-    faces on both sides of x = 0 gets a copy (appended) that the faces with centroid x > 0 use.
+    faces on both sides of the plane x = mean x gets a copy (appended) that the faces beyond it use.
 
     Returns:
         (vertices, faces, seam): ``seam[i]`` is the original of appended copy ``len(vertices) + i``.
     """
     faces = faces.copy()
-    right = vertices[faces].mean(1)[:, side] > 0
+    right = vertices[faces].mean(1)[:, side] > vertices[:, side].mean()
     seam = np.intersect1d(faces[right], faces[~right])
+    assert len(seam) > 0
     copies = np.arange(len(vertices))
     copies[seam] = len(vertices) + np.arange(len(seam))
     faces[right] = copies[faces[right]]
