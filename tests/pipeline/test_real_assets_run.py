@@ -42,17 +42,23 @@ def ply_arrays(path):
     return np.asarray(loaded.vertices, np.float32), np.asarray(loaded.visual.vertex_colors)[:, :3]
 
 
-def test_split_seams_stay_closed_in_the_result_and_in_apply(tmp_path, encoder):
+@pytest.mark.parametrize("field", [True, False], ids=["field", "per-vertex"])
+def test_split_seams_stay_closed_in_the_result_and_in_apply(tmp_path, encoder, field):
+    """With --no-field every copy has parameters of its own: only the weld keeps them together."""
     vertices, faces = ellipsoid()
     split, split_faces, seam = split_along_seam(vertices, faces)
     path = write_obj(tmp_path / "split.obj", split, split_faces)
-    out = stylize(run_config(path, tmp_path / "run", 3), encoder=encoder).out_dir
+    config = run_config(path, tmp_path / "run", 3)
+    config = dataclasses.replace(config, network=dataclasses.replace(config.network, field=field))
+    out = stylize(config, encoder=encoder).out_dir
     result, colors = ply_arrays(out / "mesh.ply")
     assert len(result) == len(split)  # the file's vertex list, in its order
     copies = slice(len(vertices), None)
     np.testing.assert_array_equal(result[copies], result[seam])  # exactly, in float32
     np.testing.assert_array_equal(colors[copies], colors[seam])
     assert np.abs(result - split.astype(np.float32)).max() > 1e-4  # the field did move the surface
+    if not field:
+        return  # a per-vertex style applies to its own mesh only
     styled = apply_style(out, load_mesh(path))
     np.testing.assert_array_equal(styled.mesh.vertices[copies], styled.mesh.vertices[seam])
     np.testing.assert_array_equal(styled.displacement[copies], styled.displacement[seam])
