@@ -246,13 +246,16 @@ def test_info_prints_the_up_axis_and_hints_at_a_better_one(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["up_hint"] is None
 
 
-def test_up_hint_reads_a_flat_base():
-    # a wide, low box lying on its base in a Z-up file: flat faces across z, the box widest along x
+def test_up_hint_reads_a_flat_base_or_a_tall_box():
+    # a wide, low slab lying on its base in a Z-up file: 65% of its surface is flat across z, 26% across y
     vertices, faces = procedural.cube()
-    slab = vertices * [3.0, 1.0, 0.5]
-    assert up_hint(mesh_from_arrays(slab, faces, frame=None), "+z") is None
+    slab = mesh_from_arrays(vertices * [3.0, 1.0, 0.4], faces, frame=None)
+    assert up_hint(slab, "+z") is None
+    assert "65% of the surface is a flat side across z" in up_hint(slab, "+y") and "--up z" in up_hint(slab, "+y")
     sphere = mesh_from_arrays(*procedural.icosphere(3), frame=None)
     assert up_hint(sphere, "+y") is None  # nothing flat, nothing tall: no hint
+    pole = mesh_from_arrays(procedural.icosphere(3)[0] * [0.2, 0.2, 1.0], procedural.icosphere(3)[1], frame=None)
+    assert "5.0x taller along z" in up_hint(pole, "+y") and up_hint(pole, "+z") is None
 
 
 # --- subdivision and the coarse hint ---------------------------------------------------------------

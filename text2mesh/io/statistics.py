@@ -174,16 +174,22 @@ def coarse_hint(mesh: Mesh) -> str | None:
 
 
 FLAT_DEGREES = 10.0
-"""Faces within this angle of an axis count as flat along it (floors, bases, table tops)."""
+"""Faces within this angle of an axis count as flat across it."""
+BASE_SHARE = 0.025
+"""The share of the surface a flat base must have for the up-axis hint. On the paper's own Y-up meshes
+the flat area at the box's extremes across another axis is at most 2.0% (a horse's flank), across
++y 3-21% where they stand on a base (vase, lamp, candle)."""
 
 
 def up_hint(mesh: Mesh, up: str) -> str | None:
     """A one-line hint when a simple cue of the geometry disagrees with the ``up`` axis assumed, else None.
 
-    The cues, measured in the file's frame: the largest flat area (faces within :data:`FLAT_DEGREES`
-    of an axis: a base, a floor, a seat) lies across another axis, at least twice the flat area
-    across ``up``; or, with no flat area to go by, the bounding box is at least three times taller
-    along another axis than along ``up`` and than along the third.
+    The cues, measured in the file's frame: a flat base (faces within :data:`FLAT_DEGREES` of an
+    axis, lying at the bounding box's side across it: the foot of a lamp, the bottom of a vase) of at
+    least :data:`BASE_SHARE` of the surface and twice the one across ``up``, unless the box is twice
+    as tall along ``up`` as along either other axis (then the flat faces are the sides of a post); else, unless ``up``'s
+    base is twice any other, a bounding box three times taller along another axis than along ``up``
+    and the third.
     """
     axis = "xyz".index(check_up(up)[1])
     vertices = mesh.normalization.to_original(mesh.vertices)
@@ -191,21 +197,31 @@ def up_hint(mesh: Mesh, up: str) -> str | None:
     cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     area = np.linalg.norm(cross, axis=1)
     unit = np.divide(cross, area[:, None], out=np.zeros_like(cross), where=area[:, None] > 0)
-    flat = np.array([area[np.abs(unit[:, k]) >= np.cos(np.radians(FLAT_DEGREES))].sum() for k in range(3)])
-    flat = flat / max(float(area.sum()), 1e-300)
-    best = int(np.argmax(flat))
-    if flat[best] >= 0.05 and best != axis and flat[best] >= 2 * flat[axis]:
+    low, high = vertices.min(0), vertices.max(0)
+    extent = high - low
+    near = 0.02 * float(extent.max())
+    centre = corners.mean(1)
+    base = np.zeros(3)
+    for k in range(3):
+        flat = np.abs(unit[:, k]) >= np.cos(np.radians(FLAT_DEGREES))
+        side = (centre[:, k] - low[k] <= near) | (high[k] - centre[:, k] <= near)
+        base[k] = area[flat & side].sum() / max(float(area.sum()), 1e-300)
+    best = int(np.argmax(base))
+    # a thing twice as tall along up as across (a post, a bottle) stands as assumed: its flat faces are sides
+    tall_as_assumed = extent[axis] >= 2 * max(extent[k] for k in range(3) if k != axis)
+    if base[best] >= BASE_SHARE and best != axis and base[best] >= 2 * base[axis] and not tall_as_assumed:
         name = "xyz"[best]
-        return (f"{100 * flat[best]:.0f}% of the surface is flat across {name} (a base or a floor?) but only "
-                f"{100 * flat[axis]:.0f}% across the assumed up {up}: if {name} is up, pass --up {name} (or --up -{name})")
-    if flat.max() < 0.05:
-        extent = vertices.max(0) - vertices.min(0)
-        tall = int(np.argmax(extent))
-        third = 3 - tall - axis
-        if tall != axis and extent[tall] >= 3 * max(extent[axis], extent[third]):
-            name = "xyz"[tall]
-            return (f"the bounding box is {extent[tall] / max(extent[axis], 1e-300):.1f}x taller along {name} than "
-                    f"along the assumed up {up}: if {name} is up, pass --up {name} (or --up -{name})")
+        return (f"{100 * base[best]:.0f}% of the surface is a flat side across {name} (a base?) against "
+                f"{100 * base[axis]:.0f}% across the assumed up {up}: if {name} is up, pass --up {name} (or --up -{name})")
+    others = max(base[k] for k in range(3) if k != axis)
+    if base[axis] >= BASE_SHARE and base[axis] >= 2 * others:  # it stands on a base across the assumed up
+        return None
+    tall = int(np.argmax(extent))
+    third = 3 - tall - axis
+    if tall != axis and extent[tall] >= 3 * max(extent[axis], extent[third]):
+        name = "xyz"[tall]
+        return (f"the bounding box is {extent[tall] / max(extent[axis], 1e-300):.1f}x taller along {name} than "
+                f"along the assumed up {up}: if {name} is up, pass --up {name} (or --up -{name})")
     return None
 
 
