@@ -149,3 +149,43 @@ def test_textured_screenshot_without_a_bake_is_one_error(no_display, tmp_path, o
     with pytest.raises(ConfigError, match="bake the run"):
         viewer.offscreen_screenshot(viewer.resolve_target(output_folder), viewer.ViewOptions(textured=True),
                                     tmp_path / "shot.png")
+
+
+def _pole_extent(image):
+    """(height, width) in pixels of the foreground of a screenshot."""
+    rows, cols = np.nonzero(foreground(image))
+    return rows.max() - rows.min() + 1, cols.max() - cols.min() + 1
+
+
+def test_a_z_up_stl_is_shown_upright_and_up_overrides_it(no_display, tmp_path):
+    import trimesh
+
+    from text2mesh.io import procedural
+
+    vertices, faces = procedural.icosphere(3)
+    stl = tmp_path / "post.stl"  # a post standing along z, as a Z-up tool writes it
+    trimesh.Trimesh(vertices * [0.15, 0.15, 1.0], faces, process=False).export(stl)
+    options = viewer.ViewOptions(size=(160, 160))
+    upright = viewer.resolve_target(stl)
+    assert upright.up == "+z"
+    height, width = _pole_extent(load_rgb(viewer.offscreen_screenshot(upright, options, tmp_path / "a.png",
+                                                                      azimuth=90.0, elevation=0.0)))
+    assert height > 3 * width
+    lying = viewer.resolve_target(stl, up="y")  # as the file's raw coordinates: the post lies down
+    assert lying.up == "+y"
+    height, width = _pole_extent(load_rgb(viewer.offscreen_screenshot(lying, options, tmp_path / "b.png",
+                                                                      azimuth=0.0, elevation=0.0)))
+    assert width > 3 * height
+
+
+def test_a_run_folder_is_shown_with_its_recorded_up(tmp_path, output_folder):
+    import shutil
+
+    folder = tmp_path / "run"
+    shutil.copytree(output_folder, folder)
+    settings = json.loads((folder / "config.json").read_text())
+    assert viewer.resolve_target(folder).up == settings.get("up", "+y")
+    settings["up"] = "-x"
+    (folder / "config.json").write_text(json.dumps(settings))
+    assert viewer.resolve_target(folder).up == "-x"
+    assert viewer.resolve_target(folder, up="z").up == "+z"

@@ -110,15 +110,14 @@ def _untimed(name: str):
     yield
 
 
-def load_source_mesh(config: StylizeConfig, *, hint: bool = False):
+def load_source_mesh(config: StylizeConfig):
     """The mesh a run stylizes: ``config.mesh`` loaded into its frame (``config.up`` turned onto +y)
-    and refined as it asks; ``hint`` logs :func:`coarse_hint` once when the refined mesh is still coarse."""
-    mesh = load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame, up=config.up or "+y")
-    refined = _refined(mesh, config)
-    advice = coarse_hint(mesh) if hint and is_coarse(refined) else None
-    if advice is not None:
-        warnings.warn(f"{config.mesh}: {advice}", UserWarning, stacklevel=2)
-    return refined
+    and refined as it asks."""
+    return _refined(_loaded(config), config)
+
+
+def _loaded(config: StylizeConfig):
+    return load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame, up=config.up or "+y")
 
 
 def mesh_fingerprint(mesh) -> str:
@@ -152,7 +151,8 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``.
     """
-    mesh = load_source_mesh(config, hint=True)
+    loaded = _loaded(config)
+    mesh = _refined(loaded, config)
     if mesh.report.texture_coordinates_dropped:
         warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":
@@ -169,6 +169,10 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
                   else DEFAULT_IMAGE_ANCHOR)
     weld = mesh.shading_groups()
+    # once everything the user gave has been accepted: the rounds of subdivision to add, if any
+    advice = coarse_hint(loaded) if is_coarse(mesh) else None
+    if advice is not None:
+        warnings.warn(f"{config.mesh}: {advice}", UserWarning, stacklevel=2)
     return Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, dtype=torch.float32, device=device),
