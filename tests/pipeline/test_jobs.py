@@ -83,6 +83,15 @@ def test_a_row_wins_over_the_command_line_and_keeps_a_preset_from_overriding_it(
     assert job.config.preset == "vase" and "preset" in job.given
 
 
+def test_rows_give_the_up_axis_and_the_anchor_band(tmp_path):
+    path = write(tmp_path, "jobs.csv", "mesh,prompt,up,elevation_band\nscan.obj,a red vase,z,20 45\npart.stl,a red vase,,\n")
+    z_up, stl = read_jobs(path, StylizeConfig(), set())
+    assert z_up.config.up == "z" and z_up.config.views.elevation_band == (20.0, 45.0)
+    assert stl.config.up is None and stl.config.views.elevation_band == (-10.0, 60.0)  # the STL convention, later
+    plain = read_jobs(write(tmp_path, "plain.csv", "mesh,prompt\nscan.obj,a red vase\n"), StylizeConfig(), set())
+    assert plain[0].id != z_up.id
+
+
 def test_folder_cross_product(tmp_path):
     folder = tmp_path / "meshes"
     (folder / "sub").mkdir(parents=True)
@@ -114,6 +123,8 @@ def test_folder_cross_product(tmp_path):
     ("jobs.jsonl", '{"mesh": "m.obj"}\n', "no target"),
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "iterations": 0}\n', "line 1: --iterations"),
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "id": "../up"}\n', "is not a folder name"),
+    ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "up": "w"}\n', "line 1: --up must be one of +x, -x"),
+    ("jobs.csv", "mesh,prompt,elevation_band\nm.obj,a red vase,50 20\n", "line 2: --elevation-band must satisfy"),
     ("jobs.yaml", "mesh: m.obj\n", "a list of mappings"),
     ("jobs.yaml", "- [unclosed\n", "not YAML"),
     ("jobs.txt", "m.obj\n", "jobs files are .csv, .jsonl, .yaml, .yml"),

@@ -17,6 +17,7 @@ from text2mesh.io.mesh import up_rotation
 from text2mesh.io.statistics import run_info
 from text2mesh.pipeline.apply import apply_style
 from text2mesh.pipeline.config import AnchorConfig, OptimConfig, OutputConfig, StylizeConfig
+from text2mesh.pipeline.evaluate import evaluate_run
 from text2mesh.pipeline.stylize import stylize
 
 
@@ -90,6 +91,16 @@ def test_up_z_on_a_z_up_copy_is_the_y_up_run_turned(tmp_path, encoder):
     np.testing.assert_array_equal(z_colors, y_colors)
     settings = json.loads((z_run / "config.json").read_text())
     assert settings["up"] == "+z" and json.loads((y_run / "config.json").read_text())["up"] == "+y"
+
+    # evaluate renders each run upright (the same 24 views, the same scores); apply maps a copy of
+    # the source through the run's up and writes it back in the file's frame
+    y_score, z_score = (evaluate_run(run, encoder) for run in (y_run, z_run))
+    np.testing.assert_allclose(z_score.per_view, y_score.per_view, atol=1e-3)
+    lying = evaluate_run(z_run, encoder, up="y")
+    assert np.abs(np.asarray(lying.per_view) - np.asarray(y_score.per_view)).max() > 1e-3
+    styled = apply_style(z_run, load_mesh(z_file))
+    np.testing.assert_allclose(styled.mesh.normalization.to_original(styled.mesh.vertices), z_result,
+                               atol=1e-4 * radius)
 
     with pytest.raises(ConfigError, match=r"--up \+y would change its \+z"):
         stylize(StylizeConfig(resume=str(z_run), up="y", output=OutputConfig(progress=False)), encoder=encoder)
