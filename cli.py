@@ -57,11 +57,10 @@ def _add_max_faces(parser) -> None:
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
-_UP_CHOICES = ("+x", "-x", "+y", "-y", "+z", "-z", "x", "y", "z")  # as text2mesh.pipeline.config.UP_CHOICES
-
-
 def _add_up(parser, default: str) -> None:
-    parser.add_argument("--up", choices=_UP_CHOICES, metavar="AXIS",
+    from text2mesh.pipeline.config import UP_CHOICES
+
+    parser.add_argument("--up", choices=UP_CHOICES, metavar="AXIS",
                         help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
 
 

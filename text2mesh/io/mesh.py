@@ -10,8 +10,6 @@ from text2mesh.errors import MeshError
 from text2mesh.io.colors import colors_as_float
 from text2mesh.io.raw import RawMesh, polygons_from_rows
 from text2mesh.io.repair import RepairReport, repair
-from text2mesh.io.weld import weld_map, welded_counts
-from text2mesh.io.winding import orient_faces
 
 __all__ = [
     "FRAMES", "UP_AXES", "Normalization", "Mesh", "mesh_from_arrays", "frame_normalization", "reframe",
@@ -242,6 +240,10 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None, 
     (see :data:`FRAMES`; None: keep the file's) with ``up`` turned onto +y, compute its normals."""
     if not isinstance(max_faces, (int, np.integer)) or isinstance(max_faces, bool) or max_faces < 1:
         raise MeshError(f"max_faces must be a positive integer, got {max_faces!r}")
+    # deferred: scipy's graph and tree modules take half a second to import, and --help reads this module
+    from text2mesh.io.weld import weld_map, welded_counts
+    from text2mesh.io.winding import orient_faces
+
     _check_frame(frame)
     up = check_up(up)
     repaired = repair(raw, source, int(max_faces))

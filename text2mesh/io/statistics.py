@@ -184,12 +184,12 @@ the flat area at the box's extremes across another axis is at most 2.0% (a horse
 def up_hint(mesh: Mesh, up: str) -> str | None:
     """A one-line hint when a simple cue of the geometry disagrees with the ``up`` axis assumed, else None.
 
-    The cues, measured in the file's frame: a flat base (faces within :data:`FLAT_DEGREES` of an
-    axis, lying at the bounding box's side across it: the foot of a lamp, the bottom of a vase) of at
-    least :data:`BASE_SHARE` of the surface and twice the one across ``up``, unless the box is twice
-    as tall along ``up`` as along either other axis (then the flat faces are the sides of a post); else, unless ``up``'s
-    base is twice any other, a bounding box three times taller along another axis than along ``up``
-    and the third.
+    Measured in the file's frame. The first cue is a flat base: faces within :data:`FLAT_DEGREES` of
+    an axis that lie at the bounding box's side across it (the foot of a lamp, the bottom of a vase).
+    A base across another axis of at least :data:`BASE_SHARE` of the surface and twice ``up``'s is a
+    hint, unless the box is twice as tall along ``up`` as along either other axis (a post's flat
+    faces are its sides). Then, unless ``up``'s base is twice any other, the second cue: a box three
+    times taller along another axis than along ``up`` and the third.
     """
     axis = "xyz".index(check_up(up)[1])
     vertices = mesh.normalization.to_original(mesh.vertices)
