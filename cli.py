@@ -193,8 +193,9 @@ def _add_stylize(sub) -> None:
                   f"longer with: {_invoked()} stylize --resume {result.out_dir} --iterations N (N > {result.iterations})")
             return 0
         if not result.completed:
+            left = "every iteration is done, make the outputs with: " if result.outputs_missing else "continue with: "
             print(f"stopped after iteration {result.iterations}; checkpoint and current mesh in {result.out_dir}; "
-                  f"continue with: {_invoked()} stylize --resume {result.out_dir}", file=sys.stderr)
+                  f"{left}{_invoked()} stylize --resume {result.out_dir}", file=sys.stderr)
             return 130
         similarity = "n/a" if result.similarity is None else f"{result.similarity:.4f}"
         print(f"stylized mesh ({result.iterations} iterations, similarity {similarity}, anchor "

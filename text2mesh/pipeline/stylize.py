@@ -31,13 +31,12 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.pipeline import outputs
-from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
 from text2mesh.pipeline.evaluate import multiview_score
 from text2mesh.pipeline.field import build_field, displace, frame_fit
-from text2mesh.pipeline.final_score import FinalScore, final_score
+from text2mesh.pipeline.final_score import FinalScore
+from text2mesh.pipeline.finishing import make_outputs
 from text2mesh.pipeline.presets import PRESETS, apply_preset
-from text2mesh.pipeline.shading import render
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.stylize_step import (
     Scene,
@@ -46,14 +45,11 @@ from text2mesh.pipeline.stylize_step import (
     prepare_scene,
     stylized_geometry,
 )
-from text2mesh.pipeline.textured import TEXTURE_FILES, texture_style
-from text2mesh.pipeline.views import turntable_views
+from text2mesh.pipeline.textured import TEXTURE_FILES
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize"]
 
 _log = logging.getLogger(__name__)
-
-_FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
 
 
 @dataclass
@@ -69,6 +65,8 @@ class StylizeResult:
         files: the files written.
         final_score: the clean score of the finished result (None when the run was stopped).
         already_complete: ``--resume`` of a run that had done all its iterations: nothing was done.
+        outputs_missing: every iteration is done and saved, but a signal stopped the run before or
+            while its outputs were made; ``--resume`` makes them without retraining.
     """
 
     out_dir: Path
@@ -79,6 +77,7 @@ class StylizeResult:
     files: list[Path]
     final_score: FinalScore | None = None
     already_complete: bool = False
+    outputs_missing: bool = False
 
 
 def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[StylizeConfig, outputs.Checkpoint | None]:
@@ -164,37 +163,6 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
     return settings
 
 
-def _render_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path,
-                    step: int) -> tuple[list[Path], FinalScore]:
-    """render.png and turntable.gif of the result, and its clean final score."""
-    with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
-        framed = fit_in_view(displaced)
-        colors = None if config.network.geometry_only else out.colors
-        score = final_score(displaced, scene.faces, colors, scene.encoder, scene.targets, scene.target_names,
-                            scene.anchor, scene.render_size, config.views.camera_distance, config.views.background,
-                            scene.target_meshes)
-
-        def frames(views, size):
-            images = []
-            for start in range(0, len(views.azimuth), _FRAMES_PER_BATCH):
-                part = slice(start, start + _FRAMES_PER_BATCH)
-                cameras = look_at_cameras(views.azimuth[part], views.elevation[part], device=displaced.device)
-                images.append(render(framed, scene.faces, cameras, size, out.colors,
-                                     config.views.background).image.cpu())
-            return torch.cat(images)
-
-        written = []
-        preview = frames(turntable_views(scene.anchor, 1), config.output.preview_size)[0]
-        outputs.save_png(out_dir / outputs.FILE_NAMES["render"], preview)
-        written.append(out_dir / outputs.FILE_NAMES["render"])
-        if config.output.turntable_frames:
-            orbit = frames(turntable_views(scene.anchor, config.output.turntable_frames), config.output.turntable_size)
-            outputs.save_gif(out_dir / outputs.FILE_NAMES["turntable"], orbit)
-            written.append(out_dir / outputs.FILE_NAMES["turntable"])
-    return written, score
-
-
 def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: int) -> float:
     """The evaluation encoder's mean cosine over the 24 evaluation views of the current result."""
     with torch.no_grad():
@@ -205,14 +173,12 @@ def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: in
     return mes / 100
 
 
-def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir) -> list[Path]:
-    """The resumable checkpoint, the current mesh, the log and the settings."""
-    with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, iteration, settings["network"]["color_only"])
-        if not settings["network"]["color_only"]:  # the re-normalization of the exported mesh, for `apply`
-            center, scale = frame_fit(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
-            settings["resolved"]["export_fit"] = {"center": center.cpu().tolist(), "scale": float(scale)}
-    files = outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
+def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir,
+                meshes: bool = True) -> list[Path]:
+    """The resumable checkpoint, the current mesh (unless ``meshes`` is False), the log and the settings."""
+    files = []
+    if meshes:
+        files = _save_meshes(model, scene, settings, iteration, out_dir)
     checkpoint = outputs.Checkpoint(
         config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),
         optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), generator=generator.get_state(),
@@ -221,6 +187,16 @@ def _save_state(model, optimizer, scheduler, generator, scene, settings, log, it
     outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
     outputs.write_json(out_dir / outputs.FILE_NAMES["config"], settings)
     return files + [out_dir / outputs.FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
+
+
+def _save_meshes(model, scene, settings, iteration, out_dir) -> list[Path]:
+    """mesh.ply/.obj/.glb of the current style; records the exported mesh's re-normalization for `apply`."""
+    with torch.no_grad():
+        out, displaced = stylized_geometry(model, scene, iteration, settings["network"]["color_only"])
+        if not settings["network"]["color_only"]:  # the re-normalization of the exported mesh, for `apply`
+            center, scale = frame_fit(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
+            settings["resolved"]["export_fit"] = {"center": center.cpu().tolist(), "scale": float(scale)}
+    return outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
 
 
 def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] | None = None,
@@ -252,10 +228,15 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
     config = dataclasses.replace(config, views=dataclasses.replace(config.views, view_sigma=view_spread(config.views)))
     device = resolve_device(config.device)
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
-    if continuing and checkpoint.iteration >= config.optimizer.iterations:  # nothing to do: say so, redo nothing
-        last = checkpoint.log[-1]["similarity"] if checkpoint.log else None
-        return StylizeResult(Path(config.out), checkpoint.iteration, True, tuple(checkpoint.anchor), last, [],
-                             already_complete=True)
+    if continuing and checkpoint.iteration >= config.optimizer.iterations:
+        if "final_score" in checkpoint.config:  # nothing to do: say so, redo nothing
+            last = checkpoint.log[-1]["similarity"] if checkpoint.log else None
+            return StylizeResult(Path(config.out), checkpoint.iteration, True, tuple(checkpoint.anchor), last, [],
+                                 already_complete=True)
+        _log.info(f"resuming {config.out}: all {checkpoint.iteration} iterations are done; making the missing "
+                  f"outputs (no retraining)")
+    elif checkpoint is not None:
+        _log.info(f"resuming {config.resume} from iteration {checkpoint.iteration} of {config.optimizer.iterations}")
     earlier = [] if continuing else outputs.earlier_outputs(config.out)
     if earlier and not config.overwrite:
         raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
@@ -335,6 +316,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     out_dir = Path(config.out)
     total = config.optimizer.iterations
     outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
+    done = start
     with StopRequest(requested) as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
             _progress(config, start, total) as bar:
         for iteration in range(start, total):
@@ -358,22 +340,27 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             live_log.flush()
             bar.set_postfix(sim=f"{sims.mean:.4f}")
             bar.update(1)
+            done = iteration + 1
             if stop.stopping:
-                files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration + 1, out_dir)
-                return StylizeResult(out_dir, iteration + 1, False, scene.anchor, sims.mean, files)
-    rendered, score = _render_outputs(model, scene, config, out_dir, total)
-    settings["final_score"] = score.to_json()
-    if config.output.texture:
-        textured = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, total, config.network.color_only,
-                                 config.output.texture, config.output.bake, scene.anchor, config.views.background,
-                                 config.output.preview_size)
-        settings["texture"] = textured.record
-        rendered += textured.files
-    files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir) + rendered
-    if log:
-        outputs.plot_log(out_dir / outputs.FILE_NAMES["plot"], log)
-        files.append(out_dir / outputs.FILE_NAMES["plot"])
-    return StylizeResult(out_dir, total, True, scene.anchor, log[-1]["similarity"] if log else None, files, score)
+                break
+        stopped = stop.stopping  # also a request that came while the last iteration was logged
+    # The trained state first: an interrupt while the outputs are made loses nothing (--resume makes them).
+    files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, done, out_dir)
+    similarity = log[-1]["similarity"] if log else None
+    if stopped:
+        return StylizeResult(out_dir, done, False, scene.anchor, similarity, files, outputs_missing=done >= total)
+    try:
+        finished = make_outputs(model, scene, config, out_dir, total, log)
+    except KeyboardInterrupt:  # a signal while the outputs were made: the run is saved, only they are missing
+        return StylizeResult(out_dir, total, False, scene.anchor, similarity, files, outputs_missing=True)
+    settings["final_score"] = finished.score.to_json()
+    if finished.texture is not None:
+        settings["texture"] = finished.texture
+    if finished.skipped:
+        settings["skipped_outputs"] = finished.skipped
+    files += _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir, meshes=False)
+    return StylizeResult(out_dir, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),
+                         finished.score)
 
 
 class _PlainProgress:

@@ -1,0 +1,118 @@
+"""The finishing phase: the trained state is saved first, an interrupt in any output stage is resumable,
+and a failed optional output is named while the rest are made."""
+
+import dataclasses
+import json
+import os
+import signal
+
+import pytest
+
+from tests.common import make_tiny_encoder
+from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 - the module's mesh fixture
+from text2mesh.pipeline import finishing, outputs
+from text2mesh.pipeline.config import OutputConfig, StylizeConfig
+from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint
+from text2mesh.pipeline.stylize import stylize
+from text2mesh.pipeline.textured import TEXTURE_FILES
+
+MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    return make_tiny_encoder()
+
+
+def textured_config(mesh_file, out, iterations=3):
+    config = run_config(mesh_file, out, iterations)
+    return dataclasses.replace(config, output=dataclasses.replace(config.output, texture=32))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, mesh_file, encoder):
+    """An uninterrupted run: what every interrupted-and-resumed run must equal."""
+    out = tmp_path_factory.mktemp("reference") / "run"
+    result = stylize(textured_config(mesh_file, out), encoder=encoder)
+    assert result.completed
+    return out
+
+
+def resume(out, encoder):
+    return stylize(StylizeConfig(resume=str(out), output=OutputConfig(progress=False)), encoder=encoder)
+
+
+def interrupting(real):
+    """``real`` with a real SIGINT delivered while it runs (the stage's work is then abandoned)."""
+    def wrapper(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(*args, **kwargs)
+    return wrapper
+
+
+STAGES = {  # where each finishing stage can be interrupted
+    "final score": (finishing, "final_score"),
+    "turntable": (outputs, "save_gif"),
+    "textured copy": (finishing, "texture_style"),
+    "plot": (outputs, "plot_log"),
+}
+
+
+@pytest.mark.parametrize("stage", list(STAGES))
+def test_an_interrupt_while_finishing_keeps_the_run_and_resume_makes_only_the_outputs(
+        tmp_path, mesh_file, encoder, reference, monkeypatch, stage, caplog):
+    module, name = STAGES[stage]
+    monkeypatch.setattr(module, name, interrupting(getattr(module, name)))
+    out = tmp_path / "run"
+    stopped = stylize(textured_config(mesh_file, out), encoder=encoder)
+    monkeypatch.undo()
+    assert not stopped.completed and stopped.outputs_missing and stopped.iterations == 3
+    saved = load_checkpoint(out)
+    assert saved.iteration == 3 and "final_score" not in saved.config
+    for mesh in MESHES:  # saved before the outputs were begun
+        assert (out / mesh).read_bytes() == (reference / mesh).read_bytes()
+
+    calls = []
+    monkeypatch.setattr(encoder, "encode_image", lambda images, real=encoder.encode_image: calls.append(1) or real(images))
+    with caplog.at_level("INFO", logger="text2mesh"):
+        finished = resume(out, encoder)
+    monkeypatch.undo()
+    assert finished.completed and finished.iterations == 3
+    assert "all 3 iterations are done; making the missing outputs (no retraining)" in caplog.text
+    assert len(calls) == 1  # the final score's one batch: no training iteration ran
+    for name in (*MESHES, "render.png", "turntable.gif", *(TEXTURE_FILES[k] for k in ("glb", "color"))):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    settings = json.loads((out / "config.json").read_text())
+    assert settings["final_score"] == json.loads((reference / "config.json").read_text())["final_score"]
+    assert resume(out, encoder).already_complete
+
+
+def test_a_stop_request_during_the_last_iteration_is_honoured(tmp_path, mesh_file, encoder, reference):
+    polls = []
+
+    def stop_on_the_last():
+        polls.append(1)
+        return len(polls) >= 3  # polled once per iteration: the third is the last
+
+    stopped = stylize(textured_config(mesh_file, tmp_path / "run"), encoder=encoder, stop=stop_on_the_last)
+    assert not stopped.completed and stopped.outputs_missing and stopped.iterations == 3
+    assert not (tmp_path / "run" / "render.png").exists()
+    finished = resume(tmp_path / "run", encoder)
+    assert finished.completed
+    assert (tmp_path / "run" / "mesh.ply").read_bytes() == (reference / "mesh.ply").read_bytes()
+
+
+def test_a_failed_optional_output_is_named_and_the_rest_are_made(tmp_path, mesh_file, encoder, monkeypatch):
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outputs, "save_gif", full_disk)
+    with pytest.warns(UserWarning, match=r"turntable.gif was not made \(OSError: .*No space left on device\); "
+                                          r"the other outputs are"):
+        result = stylize(textured_config(mesh_file, tmp_path / "run"), encoder=encoder)
+    out = tmp_path / "run"
+    assert result.completed and not (out / "turntable.gif").exists()
+    assert all((out / name).is_file() for name in (*MESHES, "render.png", "field.pt", "loss.png", TEXTURE_FILES["glb"]))
+    settings = json.loads((out / "config.json").read_text())
+    assert "OSError" in settings["skipped_outputs"]["turntable.gif"] and "final_score" in settings
+    assert set(FILE_NAMES.values()) - {p.name for p in out.iterdir()} == {"turntable.gif"}

@@ -1,0 +1,136 @@
+"""The outputs of a trained run: the final score, render.png, turntable.gif, the textured copy and the plot.
+
+The loop saves the trained state (meshes, ``field.pt``, log, settings) before it calls
+:func:`make_outputs`, so an interrupt here loses nothing: ``--resume`` makes the outputs again
+without retraining. The clean final score and ``render.png`` are the run's result; the turntable,
+the textured copy and the plot are optional: one that fails is named in a warning and the others
+are still made. Each step that can take seconds says what it is doing.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from text2mesh.pipeline import outputs
+from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.final_score import FinalScore, final_score
+from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.stylize_step import Scene, stylized_geometry
+from text2mesh.pipeline.textured import texture_style
+from text2mesh.pipeline.views import turntable_views
+
+__all__ = ["FinishedOutputs", "make_outputs", "UNWRAP_SECONDS_PER_FACE"]
+
+_log = logging.getLogger(__name__)
+
+_FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
+
+UNWRAP_SECONDS_PER_FACE = 1e-3
+"""xatlas's unwrap time per face on a 2-core CPU (0.74 ms at 50k faces, 0.97 ms at 268k: README,
+Performance), for the estimate said before a long unwrap."""
+
+
+@dataclass
+class FinishedOutputs:
+    """What :func:`make_outputs` made.
+
+    Attributes:
+        files: the files written.
+        score: the clean final score of the result.
+        texture: the textured copy's record for config.json (None: none was made).
+        skipped: ``{output: why}`` for each optional output that failed.
+    """
+
+    files: list[Path]
+    score: FinalScore
+    texture: dict | None = None
+    skipped: dict[str, str] = field(default_factory=dict)
+
+
+def _optional(name: str, make: Callable[[], list[Path]], skipped: dict[str, str]) -> list[Path]:
+    """``make()``, or [] with a warning naming ``name`` when it fails (the other outputs are still made)."""
+    try:
+        return make()
+    except Exception as error:  # noqa: BLE001 - any failure of an optional output is reported, not fatal
+        why = f"{type(error).__name__}: {str(error)[:160]}"
+        skipped[name] = why
+        warnings.warn(f"{name} was not made ({why}); the other outputs are", UserWarning, stacklevel=3)
+        return []
+
+
+def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int,
+                 log: list[dict]) -> FinishedOutputs:
+    """Make a trained run's outputs in ``out_dir`` from the style ``model`` after ``step`` iterations.
+
+    Args:
+        model: the trained style model.
+        scene: the run's scene.
+        config: the run's settings.
+        out_dir: the run folder.
+        step: the iterations done (for the progressive encoding).
+        log: the run's log records, for loss.png.
+    """
+    skipped: dict[str, str] = {}
+    with torch.no_grad():
+        out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
+        framed = fit_in_view(displaced)
+        colors = None if config.network.geometry_only else out.colors
+        _log.info("finishing: the final score (8 clean views) and render.png")
+        score = final_score(displaced, scene.faces, colors, scene.encoder, scene.targets, scene.target_names,
+                            scene.anchor, scene.render_size, config.views.camera_distance, config.views.background,
+                            scene.target_meshes)
+
+        def frames(views, size):
+            images = []
+            for start in range(0, len(views.azimuth), _FRAMES_PER_BATCH):
+                part = slice(start, start + _FRAMES_PER_BATCH)
+                cameras = look_at_cameras(views.azimuth[part], views.elevation[part], device=displaced.device)
+                images.append(render(framed, scene.faces, cameras, size, out.colors,
+                                     config.views.background).image.cpu())
+            return torch.cat(images)
+
+        files = [outputs.save_png(out_dir / outputs.FILE_NAMES["render"],
+                                  frames(turntable_views(scene.anchor, 1), config.output.preview_size)[0])]
+        count = config.output.turntable_frames
+        if count:
+            _log.info(f"finishing: turntable.gif ({count} frames)")
+            gif = out_dir / outputs.FILE_NAMES["turntable"]
+
+            def turntable() -> list[Path]:
+                outputs.save_gif(gif, frames(turntable_views(scene.anchor, count), config.output.turntable_size))
+                return [gif]
+
+            files += _optional(gif.name, turntable, skipped)
+    texture = None
+    if config.output.texture:
+        faces = len(scene.mesh.faces)
+        estimate = faces * UNWRAP_SECONDS_PER_FACE
+        about = f"; the unwrap of {faces} faces takes about {estimate:.0f} s, --texture 0 skips it" if estimate > 10 else ""
+        _log.info(f"finishing: the textured copy ({config.output.texture} texels, {config.output.bake} bake{about})")
+        made = []
+
+        def textured() -> list[Path]:
+            result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, step,
+                                   config.network.color_only, config.output.texture, config.output.bake,
+                                   scene.anchor, config.views.background, config.output.preview_size)
+            made.append(result.record)
+            return result.files
+
+        files += _optional("the textured copy", textured, skipped)
+        texture = made[0] if made else None
+    if log:
+        plot = out_dir / outputs.FILE_NAMES["plot"]
+
+        def plotted() -> list[Path]:
+            outputs.plot_log(plot, log)
+            return [plot]
+
+        files += _optional(plot.name, plotted, skipped)
+    return FinishedOutputs(files, score, texture, skipped)
