@@ -330,8 +330,7 @@ def _add_evaluate(sub) -> None:
 
 def _add_batch(sub) -> None:
     from text2mesh.configs import add_config_arguments, config_from_args, given_fields
-    from text2mesh.pipeline.config import StylizeConfig
-    from text2mesh.pipeline.jobs import BATCH_OWNED
+    from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig
 
     parser = sub.add_parser(
         "batch",

@@ -19,6 +19,7 @@ __all__ = [
     "check_texture_size",
     "check_elevation_band",
     "UP_CHOICES",
+    "BATCH_OWNED",
     "ANCHOR_ELEVATION_BAND",
     "FieldConfig",
     "ViewConfig",
@@ -34,6 +35,8 @@ __all__ = [
 ]
 
 SYMMETRY_AXES = ("x", "y", "z")
+BATCH_OWNED = ("out", "resume", "overwrite", "device", "progress")
+"""Settings a batch decides for every job (where it writes, whether it resumes, on which device)."""
 UP_CHOICES = (*UP_AXES, "x", "y", "z")
 """What ``--up`` accepts: a signed axis, or an axis name for its positive direction."""
 ANCHOR_ELEVATION_BAND = (-10.0, 60.0)

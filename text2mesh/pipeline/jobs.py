@@ -26,7 +26,7 @@ import yaml
 from text2mesh.configs import config_from_args, config_to_dict, leaf_fields, leaf_values
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
-from text2mesh.pipeline.config import StylizeConfig, validate_config
+from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, validate_config
 from text2mesh.pipeline.outputs import read_json_object
 from text2mesh.pipeline.presets import apply_preset
 
@@ -36,8 +36,6 @@ __all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder
 JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
 JOB_FILE = "job.json"
 """A job's outcome in its run folder (status done, stopped or failed); done jobs are not run again."""
-BATCH_OWNED = ("out", "resume", "overwrite", "device", "progress")
-"""Settings the batch decides for every job (where it writes, whether it resumes, on which device)."""
 
 _PATH_FIELDS = ("mesh", "image", "target_meshes", "clip_weights")
 _LEAVES = leaf_fields(StylizeConfig)
