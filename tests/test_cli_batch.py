@@ -142,6 +142,7 @@ def test_an_interrupted_batch_continues_to_the_uninterrupted_result(reference, m
     broken = [row for row in rows.values() if row["mesh"].endswith("broken.obj")]
     assert len(rows) == 4 and len(broken) == 1
     assert broken[0]["status"] == "failed" and "broken.obj" in broken[0]["error"] and "\n" not in broken[0]["error"]
+    assert f"batch: job {broken[0]['id']} failed: {broken[0]['error']}" in result.stderr.splitlines()
     for job in (row["id"] for row in summary(reference)):
         assert rows[job]["status"] == "done"
         for name in ("mesh.ply", "mesh.obj", "mesh.glb"):  # CPU, same seeds: byte for byte

@@ -86,3 +86,22 @@ def test_a_batch_folder_stands_for_its_finished_jobs(run, tmp_path, capsys):
     (batch / "summary.csv").write_text("id,status,error\nsphere-broken-2,failed,broken\n")
     assert cli.main(["evaluate", str(batch), "--encoder", "demo"]) == 1
     assert "no finished runs to evaluate" in capsys.readouterr().err
+
+
+def test_a_missing_judge_is_refused_first_and_names_its_flag(tmp_path, capsys, monkeypatch):
+    from text2mesh.pipeline import stylize_step
+
+    def never(*args, **kwargs):
+        raise AssertionError("the mesh or the guide encoder was loaded before the judge was checked")
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr(stylize_step, "load_mesh", never)
+    monkeypatch.setattr(stylize_step, "load_guide_encoder", never)
+    mesh = tmp_path / "sphere.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    status = cli.main(["stylize", str(mesh), "a red sphere", *QUICK, "--eval-every", "2", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 1 and err == ["loading the evaluation encoder ViT-B-32", err[-1]], err
+    assert err[-1].startswith("error: CLIP weights for ViT-B-32 (laion400m_e31)")
+    assert err[-1].endswith("--eval-encoder demo") and "--clip-weights" not in err[-1]
+    assert not (tmp_path / "o").exists()

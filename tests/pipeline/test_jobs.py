@@ -125,6 +125,8 @@ def test_folder_cross_product(tmp_path):
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "id": "../up"}\n', "is not a folder name"),
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "up": "w"}\n', "line 1: --up must be one of +x, -x"),
     ("jobs.csv", "mesh,prompt,elevation_band\nm.obj,a red vase,50 20\n", "line 2: --elevation-band must satisfy"),
+    ("jobs.csv", "mesh,prompt,encoder\nm.obj,a red vase,demo\nm.obj,quantum chromodynamics,demo\n",
+     "jobs.csv line 3: prompt 'quantum chromodynamics': the demo encoder knows none of its words"),
     ("jobs.yaml", "mesh: m.obj\n", "a list of mappings"),
     ("jobs.yaml", "- [unclosed\n", "not YAML"),
     ("jobs.txt", "m.obj\n", "jobs files are .csv, .jsonl, .yaml, .yml"),

@@ -167,7 +167,8 @@ def _load_demo(weights, device: torch.device) -> Encoder:
 
 
 def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
-                 weights: str | os.PathLike | None = None, device: str | torch.device = "cpu") -> Encoder:
+                 weights: str | os.PathLike | None = None, device: str | torch.device = "cpu",
+                 flag: str = "--encoder") -> Encoder:
     """Load a CLIP encoder with frozen weights.
 
     Args:
@@ -182,6 +183,8 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
             TorchScript archive or state dict, safetensors) or a folder downloaded from an
             open_clip repository of the Hugging Face hub; overrides the tag's download.
         device: torch device for the model and its outputs.
+        flag: the command-line option that chose this encoder, named in the messages (e.g.
+            ``--eval-encoder`` for the evaluation encoder).
 
     Returns:
         An :class:`Encoder` in eval mode with ``requires_grad`` off on every parameter.
@@ -203,7 +206,7 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
 
     if open_clip.get_model_config(name) is None:
         raise EncoderError(f"unknown CLIP model {name!r}; use one of open_clip's models "
-                           f"(e.g. ViT-B-32, ViT-B-16, ViT-L-14, RN50) or --encoder demo")
+                           f"(e.g. ViT-B-32, ViT-B-16, ViT-L-14, RN50) or {flag} demo")
     tag_config = get_pretrained_cfg(name, pretrained) if pretrained else {}
     if pretrained and not tag_config:
         if weights is None and Path(pretrained).expanduser().is_file():
@@ -215,7 +218,7 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
             raise EncoderError(f"unknown pretrained tag {pretrained!r} for {name}; known tags: {tags}; "
                                f"or pass --clip-weights FILE")
     if weights is None and tag_config:
-        weights = resolve_weights(weight_source(name, pretrained, tag_config))
+        weights = resolve_weights(weight_source(name, pretrained, tag_config), flag)
     checkpoint = read_checkpoint(weights) if weights is not None else None
     quick_gelu = bool(tag_config.get("quick_gelu", False)) or bool(checkpoint and checkpoint.is_openai)
     with quiet_package_logs(open_clip):

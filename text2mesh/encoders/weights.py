@@ -157,20 +157,23 @@ def _download_host(source: WeightSource) -> str:
     return urlparse(source.url).hostname or ""
 
 
-def _missing_message(source: WeightSource, why: str) -> str:
+def _missing_message(source: WeightSource, why: str, flag: str = "--encoder") -> str:
     target = os.environ.get(WEIGHTS_ENV) or "a directory named by $" + WEIGHTS_ENV
     if source.url:
         fetch = f"download {source.url} into {target}"
     else:
         fetch = f"download {source.hf_files[-1]} from https://huggingface.co/{source.hf_repo} into {target} " \
                 f"as {source.model}-{source.tag}{os.path.splitext(source.hf_files[-1])[1]}"
+    local = " (or pass --clip-weights FILE)" if flag == "--encoder" else ""
     return (f"CLIP weights for {source.model} ({source.tag}) are not on this machine and {why}; "
-            f"looked in {', '.join(_places(source))}; to get them, {fetch} (or pass --clip-weights FILE), "
-            f"or use the built-in offline encoder with --encoder demo")
+            f"looked in {', '.join(_places(source))}; to get them, {fetch}{local}, "
+            f"or use the built-in offline encoder with {flag} demo")
 
 
-def resolve_weights(source: WeightSource) -> Path:
+def resolve_weights(source: WeightSource, flag: str = "--encoder") -> Path:
     """Return a local file with the tag's weights, downloading through open_clip when online.
+
+    ``flag`` is the option that chose the encoder, for the message when the weights are missing.
 
     Raises:
         EncoderError: not found locally and the network is off or the download failed.
@@ -180,10 +183,10 @@ def resolve_weights(source: WeightSource) -> Path:
         return found
     offline_flag = _offline_by_env()
     if offline_flag:
-        raise EncoderError(_missing_message(source, f"downloads are off (${offline_flag} is set)"))
+        raise EncoderError(_missing_message(source, f"downloads are off (${offline_flag} is set)", flag))
     host = _download_host(source)
     if not host or not network_available(host):
-        raise EncoderError(_missing_message(source, f"cannot be downloaded ({host or 'no URL'} is unreachable)"))
+        raise EncoderError(_missing_message(source, f"cannot be downloaded ({host or 'no URL'} is unreachable)", flag))
     # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     from open_clip.pretrained import download_pretrained, get_pretrained_cfg
 
@@ -191,7 +194,7 @@ def resolve_weights(source: WeightSource) -> Path:
         path = download_pretrained(get_pretrained_cfg(source.model, source.tag))
     except Exception as error:  # network errors of urllib, requests and huggingface_hub alike
         reason = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
-        raise EncoderError(_missing_message(source, f"the download failed ({reason})")) from None
+        raise EncoderError(_missing_message(source, f"the download failed ({reason})", flag)) from None
     if not path or not os.path.isfile(path):
-        raise EncoderError(_missing_message(source, "the download produced no file"))
+        raise EncoderError(_missing_message(source, "the download produced no file", flag))
     return Path(path)

@@ -143,6 +143,15 @@ class _Progress:
             self.stream.flush()
             self.last = line
 
+    def failed(self, job_id: str, error: str) -> None:
+        """One line for a job that failed, with its error (on a terminal, above the progress line)."""
+        if self.stream is None:
+            return
+        terminal = self.stream.isatty()
+        self.stream.write(("\r\033[K" if terminal else "") + f"batch: job {job_id} failed: {error}\n")
+        self.stream.flush()
+        self.last = ""  # redraw the progress line below it
+
     def close(self) -> None:
         if self.stream is not None and self.stream.isatty() and self.last:
             self.stream.write("\n")
@@ -250,6 +259,8 @@ def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus
                     except RayTaskError as error:
                         record = _record(job, "failed", _first_line(error))
                     outcomes[job.id] = record
+                    if record.get("status") == "failed":
+                        shown.failed(job.id, str(record.get("error") or "no reason recorded"))
                     if record.get("status") in ("done", "failed") and record.get("seconds") is not None:
                         shown.durations.append(float(record["seconds"]))
                     idle.append(worker)

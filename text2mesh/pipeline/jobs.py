@@ -18,12 +18,14 @@ import dataclasses
 import hashlib
 import json
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
 from text2mesh.configs import config_from_args, config_to_dict, leaf_fields, leaf_values
+from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
 from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, validate_config
@@ -158,12 +160,24 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
     try:
         resolved = apply_preset(config, given)
         validate_config(resolved)
+        _check_prompts(resolved)
     except Text2MeshError as error:
         raise ConfigError(f"{where}: {error}") from None
     if job_id is None:
         mesh_name = Path(config.mesh).name.split(".")[0]
         job_id = f"{_slug(mesh_name, 24)}-{_slug(_target_text(resolved))}-{_digest(resolved)}"
     return Job(job_id, config, frozenset(given), where)
+
+
+def _check_prompts(config: StylizeConfig) -> None:
+    """Refuse, before any job runs, a prompt the demo encoder guiding the job cannot read."""
+    if config.clip.encoder != "demo":
+        return  # an open_clip tokenizer reads any text
+    with warnings.catch_warnings():  # unknown words are said by the job itself when it runs
+        warnings.simplefilter("ignore")
+        for flag, text in (("prompt", config.prompt), ("geometry_prompt", config.geometry_prompt)):
+            if text is not None:
+                check_demo_prompt(text, flag, config.clip.allow_unknown_words)
 
 
 def _absolute_paths(value, folder: Path):

@@ -273,6 +273,12 @@ class _RunState:
 def _start(config: StylizeConfig, device: torch.device, encoder, judge,
            saved: outputs.Checkpoint | None) -> _RunState:
     """Everything that can fail on user input, before anything is written."""
+    if not config.output.eval_every:
+        judge = None
+    elif judge is None:  # before the mesh: missing weights are refused first, naming --eval-encoder
+        _log.info(f"loading the evaluation encoder {config.output.eval_encoder}")
+        judge = load_encoder(config.output.eval_encoder, config.output.eval_pretrained, device=device,
+                             flag="--eval-encoder")
     scene = prepare_scene(config, device, encoder)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed,
                         config.optimizer.iterations).to(device)
@@ -280,11 +286,6 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)
     settings = _resolved_settings(config, scene, device)
-    if not config.output.eval_every:
-        judge = None
-    elif judge is None:
-        _log.info(f"loading the evaluation encoder {config.output.eval_encoder}")
-        judge = load_encoder(config.output.eval_encoder, config.output.eval_pretrained, device=device)
     state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0, judge)
     if saved is not None:
         if saved.n_vertices != len(scene.mesh.vertices):
