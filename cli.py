@@ -123,6 +123,8 @@ def _add_anchor(sub) -> None:
         clip = config_from_args(EncoderConfig, args)
         if args.top < 0:
             raise ConfigError(f"--top must be >= 0, got {args.top}")
+        if not args.prompt.strip():
+            raise ConfigError('PROMPT is empty: give a text such as "a red vase"')
         if clip.encoder == "demo":
             from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 

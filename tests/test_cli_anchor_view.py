@@ -131,3 +131,22 @@ def test_view_without_display(capsys, monkeypatch, tmp_path):
 def test_view_missing_path(capsys, tmp_path):
     status, out, err = _run(capsys, "view", str(tmp_path / "nothing"))
     assert status == 1 and err.startswith("error: ") and "does not exist" in err
+
+
+@pytest.mark.parametrize("encoder", ["demo", "ViT-B-32"])
+@pytest.mark.parametrize("prompt", ["", "   "])
+def test_an_empty_prompt_is_refused_as_empty_before_any_encoder(capsys, striped_ply, encoder, prompt, monkeypatch):
+    import text2mesh.encoders
+
+    monkeypatch.setattr(text2mesh.encoders, "load_encoder", lambda *a, **k: pytest.fail("an encoder was loaded"))
+    status, out, err = _run(capsys, "anchor", str(striped_ply), prompt, "--encoder", encoder)
+    assert status == 1 and out == ""
+    assert err == 'error: PROMPT is empty: give a text such as "a red vase"\n'
+
+
+def test_apply_and_bake_of_a_missing_run_say_what_to_give(capsys, tmp_path, striped_ply):
+    for argv in (["apply", str(tmp_path / "none"), str(striped_ply), "--out", str(tmp_path / "o")],
+                 ["bake", str(tmp_path / "none")]):
+        status, out, err = _run(capsys, *argv)
+        assert status == 1 and "--resume" not in err
+        assert err.startswith("error: ") and err.endswith("give the folder of a stylize run (its --out), or its field.pt\n")

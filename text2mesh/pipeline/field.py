@@ -325,7 +325,7 @@ def load_field(run, per_vertex_ok: bool = False):
         ConfigError: an unreadable run, or a per-vertex style (``--no-field``), which is no
             function of position.
     """
-    saved = outputs.load_checkpoint(run)
+    saved = outputs.load_checkpoint(run, "give the folder of a stylize run (its --out), or its field.pt")
     settings = config_from_dict(saved.config)
     if not settings.network.field and not per_vertex_ok:
         raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "

@@ -216,11 +216,13 @@ def _to_cpu(value):
     return value
 
 
-def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
+def load_checkpoint(path: str | os.PathLike,
+                    missing: str = "--resume takes the --out directory of an earlier run") -> Checkpoint:
     """Read a ``field.pt`` written by :func:`save_checkpoint`.
 
     Args:
         path: the file, or a run directory that holds one.
+        missing: what the message says to do when there is none.
 
     Raises:
         ConfigError: missing, unreadable or not a text2mesh checkpoint.
@@ -229,7 +231,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     if path.is_dir():
         path = path / FILE_NAMES["checkpoint"]
     if not path.is_file():
-        raise ConfigError(f"{path}: no such checkpoint; --resume takes the --out directory of an earlier run")
+        raise ConfigError(f"{path}: no such checkpoint; {missing}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many kinds for a damaged or foreign file

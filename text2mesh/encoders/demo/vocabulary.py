@@ -68,6 +68,8 @@ def check_demo_prompt(prompt: str, flag: str = "PROMPT", allow_unknown: bool = F
         EncoderError: no word of ``prompt`` carries content the demo encoder knows, and
             ``allow_unknown`` is False.
     """
+    if not prompt.strip():
+        raise EncoderError(f"{flag} is empty: give a text such as \"a red vase\"")
     words = re.findall(r"[a-z]+", prompt.lower())
     unknown = [w for w in dict.fromkeys(words) if w not in CONTENT_WORDS and w not in FUNCTION_WORDS]
     if not any(w in CONTENT_WORDS for w in words) and not allow_unknown:
