@@ -308,7 +308,7 @@ def _add_evaluate(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
-        from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_run, write_metrics_table
+        from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_runs, judge_note, write_metrics_table
         from text2mesh.pipeline.jobs import expand_batch_folders, read_outcome
 
         check_its_threshold(args.its_threshold)  # before the slow encoder load
@@ -316,17 +316,24 @@ def _add_evaluate(sub) -> None:
         if not runs:
             raise Text2MeshError(f"{', '.join(args.runs)}: no finished runs to evaluate")
         encoder = load_encoder(args.encoder, args.pretrained, weights=args.clip_weights)
-        results = [evaluate_run(path, encoder, its_threshold=args.its_threshold, up=args.up) for path in runs]
+        results, skipped = evaluate_runs(runs, encoder, its_threshold=args.its_threshold, up=args.up,
+                                         progress=lambda line: print(line, file=sys.stderr, flush=True))
         for metrics in results:
             its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
             print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
-        if args.out:
+        for run, why in skipped.items():
+            print(f"skipped {run}: {why}", file=sys.stderr)
+        note = judge_note(encoder)
+        if note:
+            print(f"note: {note}")
+        if args.out and results:
             from text2mesh.pipeline.report import write_report
 
             print(f"table: {write_metrics_table(Path(args.out) / 'metrics.csv', results)}, "
-                  f"page: {write_report(args.out, runs, [read_outcome(run) for run in runs])}")
-        return 0
-
+                  f"page: {write_report(args.out, runs, [read_outcome(run) for run in runs], note=note)}")
+        if not results:
+            raise Text2MeshError(f"none of the {len(runs)} runs could be scored (see the lines above)")
+        return 1 if skipped else 0
     parser.set_defaults(run=run)
 
 

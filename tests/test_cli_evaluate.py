@@ -105,3 +105,36 @@ def test_a_missing_judge_is_refused_first_and_names_its_flag(tmp_path, capsys, m
     assert err[-1].startswith("error: CLIP weights for ViT-B-32 (laion400m_e31)")
     assert err[-1].endswith("--eval-encoder demo") and "--clip-weights" not in err[-1]
     assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_scores_what_it_can_and_names_each_run_it_cannot(run, tmp_path, capsys):
+    import shutil
+
+    image_only = tmp_path / "image-only"  # a run without a text prompt
+    shutil.copytree(run, image_only)
+    settings = json.loads((image_only / "config.json").read_text())
+    (image_only / "config.json").write_text(json.dumps({**settings, "prompt": None}))
+    unfinished = tmp_path / "unfinished"  # stopped before its outputs: no final score yet
+    shutil.copytree(run, unfinished)
+    (unfinished / "config.json").write_text(json.dumps({k: v for k, v in settings.items() if k != "final_score"}))
+    table = tmp_path / "table"
+    status = cli.main(["evaluate", str(image_only), str(run), str(unfinished), str(tmp_path / "missing"),
+                       "--encoder", "demo", "--out", str(table)])
+    captured = capsys.readouterr()
+    assert status == 1  # something was skipped
+    skipped = [line for line in captured.err.splitlines() if line.startswith("skipped ")]
+    assert len(skipped) == 3
+    assert f"skipped {image_only}: " in skipped[0] and "no text prompt" in skipped[0]
+    assert f"skipped {unfinished}: " in skipped[1] and f"is not finished" in skipped[1] and "--resume" in skipped[1]
+    assert "is not a finished stylize run" in skipped[2]
+    assert [line for line in captured.err.splitlines() if line.startswith("evaluate: ")][0] == f"evaluate: 1/4 {image_only}"
+    rows = list(csv.DictReader((table / "metrics.csv").open()))
+    assert [row["run"] for row in rows if row["run"] != "mean"] == [str(run)]  # the table of the rest
+    note = "the judge is the built-in demo encoder, not CLIP"
+    assert f"note: {note}" in captured.out and note in (table / "report.html").read_text()
+
+
+def test_evaluate_with_nothing_to_score_is_an_error(run, tmp_path, capsys):
+    assert cli.main(["evaluate", str(tmp_path / "missing"), "--encoder", "demo"]) == 1
+    err = capsys.readouterr().err
+    assert "skipped " in err and "error: none of the 1 runs could be scored" in err

@@ -19,12 +19,14 @@ import csv
 import io
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
-from text2mesh.errors import ConfigError
+from text2mesh.encoders.clip import DEMO_NAME
+from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.io.files import atomic_write
 from text2mesh.pipeline.cameras import look_at_cameras
@@ -32,7 +34,8 @@ from text2mesh.pipeline.outputs import FILE_NAMES, read_log, write_json
 from text2mesh.pipeline.shading import render
 
 __all__ = ["EVAL_ELEVATIONS", "EVAL_AZIMUTHS", "DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
-           "check_its_threshold", "evaluation_views", "multiview_score", "iterations_to_success", "evaluate_run", "write_metrics_table"]
+           "check_its_threshold", "evaluation_views", "multiview_score", "iterations_to_success", "evaluate_run",
+           "evaluate_runs", "judge_note", "write_metrics_table"]
 
 EVAL_AZIMUTHS = tuple(45.0 * k for k in range(8))
 EVAL_ELEVATIONS = (-30.0, 0.0, 30.0)
@@ -129,6 +132,9 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     except (OSError, ValueError) as error:
         raise ConfigError(f"{config_file} is not readable JSON ({error}); stylize the run again") from None
     prompt = _run_prompt(settings, run)
+    if "final_score" not in settings:  # written with the outputs, once every iteration is done
+        raise ConfigError(f"{run} is not finished (stopped, still running, or its outputs were interrupted); "
+                          f"finish it with: stylize --resume {run}")
     check_its_threshold(its_threshold)
     up = up or (settings.get("up") if isinstance(settings.get("up"), str) else "+y")  # the run's camera up
     mesh = load_mesh(mesh_file, frame=settings.get("frame", "sphere"), up=up)
@@ -146,6 +152,39 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
                          encoder.identity)
     write_json(run / METRICS_FILE, metrics.to_json())
     return metrics
+
+
+def evaluate_runs(runs, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str | None = None,
+                  progress: Callable[[str], None] | None = None) -> tuple[list[RunMetrics], dict[Path, str]]:
+    """Score every run that can be scored; the others are reported, not fatal.
+
+    Args:
+        runs: run folders.
+        encoder: the evaluation encoder.
+        its_threshold, up: as :func:`evaluate_run`.
+        progress: called with a line before each run is scored (None: silent).
+
+    Returns:
+        ``(metrics of the scored runs, {run: why} of those that could not be scored)``.
+    """
+    scored, skipped = [], {}
+    for index, run in enumerate(map(Path, runs), start=1):
+        if progress is not None:
+            progress(f"evaluate: {index}/{len(runs)} {run}")
+        try:
+            scored.append(evaluate_run(run, encoder, its_threshold=its_threshold, up=up))
+        except Text2MeshError as error:
+            skipped[run] = str(error)
+    return scored, skipped
+
+
+def judge_note(encoder) -> str | None:
+    """What a reader of the scores must know about the judge: the demo encoder is no CLIP (None for CLIP)."""
+    if encoder.name != DEMO_NAME:
+        return None
+    return ("the judge is the built-in demo encoder, not CLIP: its scores only rank the colours, patterns and "
+            "smooth/bumpy it knows, so an unstyled mesh can score well; judge with a CLIP model for MES that "
+            "compares with published numbers")
 
 
 def write_metrics_table(path, metrics: list[RunMetrics]) -> Path:

@@ -114,13 +114,14 @@ Promise.all(Array.from(document.images).map(img => img.decode().then(() => img.d
 """
 
 
-def write_report(out_dir, runs: list[Path], records: list[dict | None] | None = None) -> Path:
+def write_report(out_dir, runs: list[Path], records: list[dict | None] | None = None, note: str | None = None) -> Path:
     """Write ``out_dir/report.html`` over ``runs``; rewritten only when its content changes.
 
     Args:
         out_dir: the folder the page goes in; image links are relative to it.
         runs: the run folders, in the page's initial order.
         records: the batch's outcome of each run (None: only what the run folders say).
+        note: a line every reader of the scores must see (e.g. that the judge is the demo encoder).
     """
     out_dir = Path(out_dir)
     rows = report_rows(out_dir, [Path(r) for r in runs], records or [None] * len(runs))
@@ -134,6 +135,7 @@ def write_report(out_dir, runs: list[Path], records: list[dict | None] | None = 
             f'<style>{_STYLE}</style></head><body><header><h1>{len(rows)} runs</h1>'
             f'<span>{done} done, {failed} failed{mean}</span><label>sort by <select id="key">{options}</select></label>'
             f'<button id="order" data-dir="asc">ascending</button></header>'
+            + (f'<p class="note">{html.escape(note)}</p>' if note else "") +
             f'<main id="grid">{"".join(_card(row) for row in rows)}</main><script>{_SCRIPT}</script></body></html>\n')
     path = out_dir / REPORT_FILE
     write_if_changed(path, page.encode("utf-8"))
