@@ -107,3 +107,27 @@ def test_bake_refuses_a_source_mesh_that_changed(run, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no longer the mesh" in err[0]
     assert not (changed / "texture.png").exists()
+
+
+def test_a_long_bake_says_what_it_is_doing(run, tmp_path):
+    """The unwrap is announced (xatlas reports no progress), the field bake's chunks are counted in plain
+    lines when stderr is not a terminal."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    _, out = run
+    copy = tmp_path / "run"
+    shutil.copytree(out, copy)
+    done = subprocess.run([sys.executable, "cli.py", "bake", str(copy), "--texture", "512", "--bake", "field"],
+                          cwd=Path(cli.__file__).parent, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.splitlines()
+    assert any(line.startswith("unwrapping 320 faces with xatlas for the 512 x 512 texture maps") for line in lines)
+    chunks = [line for line in lines if line.startswith("bake: the field at every texel: ")]
+    import re
+
+    counts = [re.match(r"bake: the field at every texel: (\d+)/(\d+) chunks, [\d.]+ min left$", line) for line in chunks]
+    assert chunks and all(counts), chunks
+    assert counts[-1][1] == counts[-1][2] and int(counts[-1][2]) > 1, chunks

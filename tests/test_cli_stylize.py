@@ -113,9 +113,13 @@ def test_unknown_demo_words_are_one_warning_line(tmp_path, sphere, capsys):
     warnings = [line for line in err.splitlines() if line.startswith("warning: ")]
     words = [line for line in warnings if "wicker" in line]
     assert len(words) == 1 and "'made', 'of', 'wicker'" in words[0] and "Traceback" not in err
-    # the only other warning: the small sphere is coarse, said once with the flag that fixes it
-    assert [line for line in warnings if line not in words] == [
-        line for line in warnings if "coarse for a style field" in line and "--subdivide 2 " in line]
+    # the others: the small sphere is coarse, and one iteration is short for the progressive ramp, each
+    # said once with the flag that fixes it
+    others = [line for line in warnings if line not in words]
+    assert len(others) == 2
+    assert "coarse for a style field" in others[0] and "--subdivide 2 " in others[0]
+    assert others[1].startswith("warning: --iterations 1 is short for the progressive encoding: by its end it "
+                                "has opened 0 of its 256 frequencies") and "--no-progressive" in others[1]
 
 
 @pytest.mark.slow

@@ -29,7 +29,8 @@ def _fake_run(folder, prompt="a red sphere", log=()):
                      0, 1).astype(np.float32)
     save_mesh(mesh_from_arrays(vertices * 3 + 1, faces), folder / "mesh.ply", colors)
     settings = {"mesh": "sphere.obj", "prompt": prompt, "frame": "sphere", "optimizer": {"iterations": 40},
-                "views": {"camera_distance": 2.0, "background": [1.0, 1.0, 1.0]}}
+                "views": {"camera_distance": 2.0, "background": [1.0, 1.0, 1.0]},
+                "final_score": {"targets": {f"text: {prompt}": 0.3}}}  # written with the finished outputs
     (folder / "config.json").write_text(json.dumps(settings))
     (folder / "log.jsonl").write_text("".join(json.dumps(record) + "\n" for record in log))
     return folder

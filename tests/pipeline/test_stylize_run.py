@@ -508,3 +508,22 @@ def test_text_and_mesh_targets_are_named_logged_and_scored(tmp_path, mesh_file, 
     only_mesh = stylize(run_config(mesh_file, tmp_path / "mesh", 1, prompt=None, target_meshes=(str(target),),
                                    views=ViewConfig(n_views=2, render_size=SIZE)), encoder=encoder)
     assert only_mesh.anchor == DEFAULT_IMAGE_ANCHOR and list(only_mesh.final_score.targets) == names[1:]
+
+
+@pytest.mark.parametrize("iterations, said", [
+    (512, None), (1500, None),  # the last frequency opens by half the run: nothing to say
+    (511, "it opens its 256 frequencies over the first 257 of the 511 iterations"),
+    (300, "by its end it has opened 175 of its 256 frequencies"),
+])
+def test_a_run_too_short_for_the_progressive_ramp_is_warned_once(iterations, said):
+    import warnings
+
+    from text2mesh.pipeline.stylize import _warn_short_ramp
+
+    config = StylizeConfig(optimizer=OptimConfig(iterations=iterations))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _warn_short_ramp(config)
+        _warn_short_ramp(dataclasses.replace(config, network=FieldConfig(progressive=False)))
+    assert [str(w.message) for w in caught if said and said in str(w.message)] == [str(w.message) for w in caught]
+    assert len(caught) == (0 if said is None else 1)

@@ -21,6 +21,7 @@ import torch
 
 from text2mesh.io.uv import DEFAULT_PADDING, UVLayout
 from text2mesh.pipeline.config import check_texture_size
+from text2mesh.pipeline.progress import progress_bar
 
 __all__ = ["TextureBake", "uv_rasterize", "bake_maps"]
 
@@ -165,7 +166,7 @@ def _dilate(values: torch.Tensor, valid: torch.Tensor, texels: int) -> tuple[tor
 def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, layout: UVLayout, size: int,
               colors: np.ndarray, displacement: np.ndarray,
               field_style: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
-              padding: int = DEFAULT_PADDING) -> TextureBake:
+              padding: int = DEFAULT_PADDING, *, progress: bool = False) -> TextureBake:
     """Bake colour, displacement and normal maps of a styled mesh.
 
     Args:
@@ -180,6 +181,7 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
             set by the caller as needed) returning ``(colours [N, 3], displacement [N])``; None
             interpolates the vertex values.
         padding: texels of dilation beyond each chart.
+        progress: show the field bake's progress over its chunks of texels (it takes minutes at 2048).
 
     Returns:
         :class:`TextureBake`.
@@ -216,7 +218,7 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
         color, height = mix("c"), mix("d")[:, 0]
         gradient = _face_gradients(copy["p"], copy["d"], layout.faces).index_select(0, hit)
     else:
-        color, height, gradient = _evaluate_field(field_style, mix("p").to(torch.float32))
+        color, height, gradient = _evaluate_field(field_style, mix("p").to(torch.float32), progress)
     # Bump mapping: the height field's slope along the tangent frame tilts the normal against it.
     slope_t, slope_b = (gradient * tangent).sum(1), (gradient * bitangent).sum(1)
     normal = torch.nn.functional.normalize(torch.stack([-slope_t, -slope_b, torch.ones_like(slope_t)], 1), dim=1)
@@ -237,17 +239,21 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
                        "interpolate" if field_style is None else "field", seconds)
 
 
-def _evaluate_field(field_style, points: torch.Tensor):
+def _evaluate_field(field_style, points: torch.Tensor, progress: bool = False):
     """Colours ``[N, 3]``, displacement ``[N]`` and its gradient ``[N, 3]`` (float64), in chunks that
     bound the memory of the field's autograd graph."""
     colors, heights, gradients = [], [], []
-    for chunk in points.split(_FIELD_CHUNK):
-        chunk = chunk.detach().requires_grad_()
-        chunk_colors, chunk_height = field_style(chunk)
-        (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
-        colors.append(chunk_colors.detach().double())
-        heights.append(chunk_height.detach().double())
-        gradients.append(torch.zeros_like(chunk, dtype=torch.float64) if gradient is None else gradient.double())
+    chunks = points.split(_FIELD_CHUNK)
+    with progress_bar(len(chunks), description="bake: the field at every texel", units="chunks",
+                      enabled=progress and len(chunks) > 1) as bar:
+        for chunk in chunks:
+            chunk = chunk.detach().requires_grad_()
+            chunk_colors, chunk_height = field_style(chunk)
+            (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
+            colors.append(chunk_colors.detach().double())
+            heights.append(chunk_height.detach().double())
+            gradients.append(torch.zeros_like(chunk, dtype=torch.float64) if gradient is None else gradient.double())
+            bar.update(1)
     return torch.cat(colors), torch.cat(heights), torch.cat(gradients)
 
 

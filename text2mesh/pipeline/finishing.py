@@ -26,16 +26,11 @@ from text2mesh.pipeline.stylize_step import Scene, stylized_geometry
 from text2mesh.pipeline.textured import texture_style
 from text2mesh.pipeline.views import turntable_views
 
-__all__ = ["FinishedOutputs", "make_outputs", "UNWRAP_SECONDS_PER_FACE"]
+__all__ = ["FinishedOutputs", "make_outputs"]
 
 _log = logging.getLogger(__name__)
 
 _FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
-
-UNWRAP_SECONDS_PER_FACE = 1e-3
-"""xatlas's unwrap time per face on a 2-core CPU (0.74 ms at 50k faces, 0.97 ms at 268k: README,
-Performance), for the estimate said before a long unwrap."""
-
 
 @dataclass
 class FinishedOutputs:
@@ -110,16 +105,14 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
             files += _optional(gif.name, turntable, skipped)
     texture = None
     if config.output.texture:
-        faces = len(scene.mesh.faces)
-        estimate = faces * UNWRAP_SECONDS_PER_FACE
-        about = f"; the unwrap of {faces} faces takes about {estimate:.0f} s, --texture 0 skips it" if estimate > 10 else ""
-        _log.info(f"finishing: the textured copy ({config.output.texture} texels, {config.output.bake} bake{about})")
+        _log.info(f"finishing: the textured copy ({config.output.texture} texels, {config.output.bake} bake)")
         made = []
 
         def textured() -> list[Path]:
             result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, step,
                                    config.network.color_only, config.output.texture, config.output.bake,
-                                   scene.anchor, config.views.background, config.output.preview_size)
+                                   scene.anchor, config.views.background, config.output.preview_size,
+                                   progress=config.output.progress)
             made.append(result.record)
             return result.files
 

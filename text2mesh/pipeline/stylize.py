@@ -14,15 +14,13 @@ import dataclasses
 import json
 import logging
 import math
-import sys
 import time
+import warnings
 from collections.abc import Callable
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from text2mesh.configs import leaf_values
 from text2mesh.devices import resolve_device
@@ -37,6 +35,7 @@ from text2mesh.pipeline.field import build_field, displace, frame_fit
 from text2mesh.pipeline.final_score import FinalScore
 from text2mesh.pipeline.finishing import make_outputs
 from text2mesh.pipeline.presets import PRESETS, apply_preset
+from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.stylize_step import (
     Scene,
@@ -257,6 +256,24 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
         raise
 
 
+def _warn_short_ramp(config: StylizeConfig) -> None:
+    """Warn when the progressive encoding would still be opening frequencies in the second half of the run."""
+    net = config.network
+    if not (net.progressive and net.fourier and net.field):
+        return
+    iterations, frequencies = config.optimizer.iterations, net.n_frequencies
+    opened_by = 2 * frequencies**2 / iterations  # the ramp's tau K: the step the last frequency opens
+    if opened_by <= iterations / 2:
+        return
+    if opened_by >= iterations:
+        pace = f"by its end it has opened {min(frequencies, iterations**2 // (2 * frequencies))} of its {frequencies} frequencies"
+    else:
+        pace = f"it opens its {frequencies} frequencies over the first {opened_by:.0f} of the {iterations} iterations"
+    warnings.warn(f"--iterations {iterations} is short for the progressive encoding: {pace} (2K^2/T), so the result "
+                  f"shows little detail; give at least {2 * frequencies} iterations, or --no-progressive for a short "
+                  f"run (as make demo does)", UserWarning, stacklevel=3)
+
+
 @dataclass
 class _RunState:
     scene: Scene
@@ -280,6 +297,8 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
         judge = load_encoder(config.output.eval_encoder, config.output.eval_pretrained, device=device,
                              flag="--eval-encoder")
     scene = prepare_scene(config, device, encoder)
+    if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
+        _warn_short_ramp(config)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed,
                         config.optimizer.iterations).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
@@ -319,7 +338,8 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
     done = start
     with StopRequest(requested) as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
-            _progress(config, start, total) as bar:
+            progress_bar(total, start=start, description="stylize", units="iterations",
+                         enabled=config.output.progress) as bar:
         for iteration in range(start, total):
             began = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
@@ -339,7 +359,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             log.append(record)
             live_log.write(json.dumps(record, sort_keys=True) + "\n")
             live_log.flush()
-            bar.set_postfix(sim=f"{sims.mean:.4f}")
+            bar.set_postfix(similarity=f"{sims.mean:.4f}")
             bar.update(1)
             done = iteration + 1
             if stop.stopping:
@@ -362,40 +382,3 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     files += _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir, meshes=False)
     return StylizeResult(out_dir, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),
                          finished.score)
-
-
-class _PlainProgress:
-    """Progress as a plain line every ``every`` iterations, for logs and pipes (no carriage returns)."""
-
-    def __init__(self, total: int, start: int, every: int):
-        self.total, self.done, self.every = total, start, every
-        self.began, self.first = time.perf_counter(), start
-        self.similarity = ""
-
-    def set_postfix(self, sim: str) -> None:
-        self.similarity = sim
-
-    def update(self, count: int) -> None:
-        self.done += count
-        if self.done % self.every and self.done != self.total:
-            return
-        rate = (time.perf_counter() - self.began) / max(self.done - self.first, 1)
-        left = rate * (self.total - self.done) / 60
-        print(f"stylize: {self.done}/{self.total} iterations, similarity {self.similarity}, {left:.1f} min left",
-              file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        pass
-
-
-@contextmanager
-def _progress(config: StylizeConfig, start: int, total: int):
-    if config.output.progress and not sys.stderr.isatty():
-        bar = _PlainProgress(total, start, every=max(1, total // 20))
-    else:
-        bar = tqdm(total=total, initial=start, desc="stylize", unit="it", disable=not config.output.progress,
-                   dynamic_ncols=True)
-    try:
-        yield bar
-    finally:
-        bar.close()

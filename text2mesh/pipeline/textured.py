@@ -59,8 +59,14 @@ class TexturedResult:
     record: dict
 
 
+UNWRAP_SECONDS_PER_FACE = 1e-3
+"""xatlas's unwrap time per face on a 2-core CPU (0.74 ms at 50k faces, 0.97 ms at 268k: README,
+Performance), for the estimate said before a long unwrap (xatlas reports no progress)."""
+
+
 def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, colors: np.ndarray,
-                displacement: np.ndarray, size: int, mode: str, field_style=None) -> TextureBake:
+                displacement: np.ndarray, size: int, mode: str, field_style=None, *,
+                progress: bool = False) -> TextureBake:
     """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.bake.bake_maps`).
 
     Args:
@@ -68,14 +74,18 @@ def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, c
         faces: ``[F, 3]``; colors ``[V, 3]`` and displacement ``[V]``: the style at the vertices.
         size: side of the maps; mode: one of :data:`BAKE_MODES`.
         field_style: ``points [N, 3] -> (colours, displacement)``, needed for ``mode="field"``.
+        progress: show the field bake's progress.
     """
     check_texture_size(size)
     if mode not in BAKE_MODES:
         raise ValueError(f"unknown bake mode {mode!r}")
+    estimate = len(faces) * UNWRAP_SECONDS_PER_FACE
+    about = f" (about {estimate:.0f} s; --texture 0 makes no textured copy)" if estimate >= 5 else ""
+    _log.info(f"unwrapping {len(faces)} faces with xatlas for the {size} x {size} texture maps{about}")
     layout = unwrap(positions, faces, size, DEFAULT_PADDING)
-    _log.info(f"unwrapped into {layout.charts} charts in {layout.seconds:.1f} s")
+    _log.info(f"unwrapped into {layout.charts} charts in {layout.seconds:.1f} s; baking the maps ({mode})")
     return bake_maps(positions, normals, faces, layout, size, colors, displacement,
-                     field_style if mode == "field" else None)
+                     field_style if mode == "field" else None, progress=progress)
 
 
 def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
@@ -155,7 +165,7 @@ def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[floa
 
 def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: int, color_only: bool, size: int,
                   mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0),
-                  preview_size: int = 512) -> TexturedResult:
+                  preview_size: int = 512, *, progress: bool = True) -> TexturedResult:
     """Bake a style field on ``mesh`` and write the textured files and ``render_textured.png``.
 
     Args:
@@ -165,6 +175,7 @@ def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: i
         model: the style field, ``model(points, iteration)``; color_only: its displacement is unused.
         size, mode: the maps' side and the bake mode.
         anchor, background: the run's anchor view and background, for the check render.
+        progress: show the progress of the long steps.
     """
     positions = frame.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     device = next(model.parameters()).device  # the field stays where it is (the run goes on with it)
@@ -180,7 +191,7 @@ def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: i
                                 for value in field_style(torch.from_numpy(positions)))
     with torch.enable_grad():
         bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors,
-                           displacement, size, mode, field_style)
+                           displacement, size, mode, field_style, progress=progress)
     result = write_textured(out_dir, bake, positions, frame)
     result.files.append(save_png(Path(out_dir) / TEXTURE_FILES["render"],
                                  render_textured(bake, positions, anchor, preview_size, background)))
