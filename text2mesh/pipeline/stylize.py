@@ -3,9 +3,11 @@
 :func:`stylize` settles the run (settings, resume, output directory), then repeats the paper's
 iteration (:mod:`text2mesh.pipeline.stylize_step`): Adam on the field, the learning rate decayed
 by ``lr_decay`` every ``lr_step`` iterations. SIGINT/SIGTERM stop it between iterations after
-saving a checkpoint and the current mesh; ``--resume`` continues bit for bit. At the end it
-writes the stylized mesh, the checkpoint, renders, the log, the plot and the settings
-(:mod:`text2mesh.pipeline.outputs`).
+saving a checkpoint and the current mesh; ``--resume`` continues bit for bit. After the last
+iteration it saves the trained state (meshes, checkpoint, log, settings:
+:mod:`text2mesh.pipeline.outputs`) before anything else, then makes the outputs
+(:mod:`text2mesh.pipeline.finishing`); an interrupt there leaves a run ``--resume`` finishes
+without retraining.
 """
 
 from __future__ import annotations
@@ -336,7 +338,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     out_dir = Path(config.out)
     total = config.optimizer.iterations
     outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
-    done = start
+    trained = start
     with StopRequest(requested) as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
             progress_bar(total, start=start, description="stylize", units="iterations",
                          enabled=config.output.progress) as bar:
@@ -344,16 +346,16 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             began = time.perf_counter()
             lr = optimizer.param_groups[0]["lr"]
             optimizer.zero_grad(set_to_none=True)
-            done = iteration_step(model, scene, config, generator, step=iteration)
+            step = iteration_step(model, scene, config, generator, step=iteration)
             optimizer.step()
             scheduler.step()
-            sims = done.similarities
+            sims = step.similarities
             if not math.isfinite(float(sims.loss.detach())):
                 raise ConfigError(f"the optimisation diverged at iteration {iteration + 1} (the loss is not finite); "
                                   f"lower --lr (it was {lr:g}) and start again")
             record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
                       "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
-                      "seconds": time.perf_counter() - began, **done.log_fields(settings["resolved"]["targets"])}
+                      "seconds": time.perf_counter() - began, **step.log_fields(settings["resolved"]["targets"])}
             if state.judge is not None and (iteration + 1) % config.output.eval_every == 0:
                 record["eval_similarity"] = _eval_similarity(model, scene, config, state.judge, iteration + 1)
             log.append(record)
@@ -361,24 +363,27 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             live_log.flush()
             bar.set_postfix(similarity=f"{sims.mean:.4f}")
             bar.update(1)
-            done = iteration + 1
+            trained = iteration + 1
             if stop.stopping:
                 break
-        stopped = stop.stopping  # also a request that came while the last iteration was logged
-    # The trained state first: an interrupt while the outputs are made loses nothing (--resume makes them).
-    files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, done, out_dir)
+        # The trained state first, still under the stop request (a signal now waits for it): an
+        # interrupt while the outputs are made then loses nothing, --resume makes them.
+        files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, trained, out_dir)
+        stopped = stop.stopping  # also a request that came during the last iteration's bookkeeping
     similarity = log[-1]["similarity"] if log else None
     if stopped:
-        return StylizeResult(out_dir, done, False, scene.anchor, similarity, files, outputs_missing=done >= total)
+        return StylizeResult(out_dir, trained, False, scene.anchor, similarity, files,
+                             outputs_missing=trained >= total)
     try:
         finished = make_outputs(model, scene, config, out_dir, total, log)
+        settings["final_score"] = finished.score.to_json()
+        if finished.texture is not None:
+            settings["texture"] = finished.texture
+        if finished.skipped:
+            settings["skipped_outputs"] = finished.skipped
+        files += _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir,
+                             meshes=False)
     except KeyboardInterrupt:  # a signal while the outputs were made: the run is saved, only they are missing
         return StylizeResult(out_dir, total, False, scene.anchor, similarity, files, outputs_missing=True)
-    settings["final_score"] = finished.score.to_json()
-    if finished.texture is not None:
-        settings["texture"] = finished.texture
-    if finished.skipped:
-        settings["skipped_outputs"] = finished.skipped
-    files += _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir, meshes=False)
     return StylizeResult(out_dir, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),
                          finished.score)
