@@ -308,32 +308,13 @@ def _add_evaluate(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
-        from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_runs, judge_note, write_metrics_table
-        from text2mesh.pipeline.jobs import expand_batch_folders, read_outcome
+        from text2mesh.pipeline.evaluate import check_its_threshold
+        from text2mesh.pipeline.evaluate_command import evaluate_command
 
         check_its_threshold(args.its_threshold)  # before the slow encoder load
-        runs = expand_batch_folders(args.runs)
-        if not runs:
-            raise Text2MeshError(f"{', '.join(args.runs)}: no finished runs to evaluate")
-        encoder = load_encoder(args.encoder, args.pretrained, weights=args.clip_weights)
-        results, skipped = evaluate_runs(runs, encoder, its_threshold=args.its_threshold, up=args.up,
-                                         progress=lambda line: print(line, file=sys.stderr, flush=True))
-        for metrics in results:
-            its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
-            print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
-        for run, why in skipped.items():
-            print(f"skipped {run}: {why}", file=sys.stderr)
-        note = judge_note(encoder)
-        if note:
-            print(f"note: {note}")
-        if args.out and results:
-            from text2mesh.pipeline.report import write_report
+        return evaluate_command(args.runs, lambda: load_encoder(args.encoder, args.pretrained, weights=args.clip_weights),
+                                its_threshold=args.its_threshold, out=args.out, up=args.up)
 
-            print(f"table: {write_metrics_table(Path(args.out) / 'metrics.csv', results)}, "
-                  f"page: {write_report(args.out, runs, [read_outcome(run) for run in runs], note=note)}")
-        if not results:
-            raise Text2MeshError(f"none of the {len(runs)} runs could be scored (see the lines above)")
-        return 1 if skipped else 0
     parser.set_defaults(run=run)
 
 
