@@ -50,6 +50,14 @@ def interrupting(real):
     return wrapper
 
 
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT raises KeyboardInterrupt, as in a command-line process (a test worker may have changed it)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 STAGES = {  # where each finishing stage can be interrupted
     "final score": (finishing, "final_score"),
     "turntable": (outputs, "save_gif"),
@@ -60,7 +68,7 @@ STAGES = {  # where each finishing stage can be interrupted
 
 @pytest.mark.parametrize("stage", list(STAGES))
 def test_an_interrupt_while_finishing_keeps_the_run_and_resume_makes_only_the_outputs(
-        tmp_path, mesh_file, encoder, reference, monkeypatch, stage, caplog):
+        tmp_path, mesh_file, encoder, reference, monkeypatch, stage, caplog, ctrl_c_raises):
     module, name = STAGES[stage]
     monkeypatch.setattr(module, name, interrupting(getattr(module, name)))
     out = tmp_path / "run"
