@@ -10,11 +10,13 @@ import pytest
 
 from tests.common import make_tiny_encoder
 from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 - the module's mesh fixture
+from text2mesh.io import load_mesh
 from text2mesh.pipeline import finishing, outputs
+from text2mesh.pipeline.apply import apply_style
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
 from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint
 from text2mesh.pipeline.stylize import stylize
-from text2mesh.pipeline.textured import TEXTURE_FILES
+from text2mesh.pipeline.textured import TEXTURE_FILES, bake_run
 
 MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")
 
@@ -108,6 +110,10 @@ def test_a_stop_request_during_the_last_iteration_is_honoured(tmp_path, mesh_fil
     finished = resume(tmp_path / "run", encoder)
     assert finished.completed
     assert (tmp_path / "run" / "mesh.ply").read_bytes() == (reference / "mesh.ply").read_bytes()
+    # the finished run is a run like any other: apply and bake take it
+    styled = apply_style(tmp_path / "run", load_mesh(mesh_file))
+    assert styled.mesh.colors.shape == (len(styled.mesh.vertices), 3)
+    assert bake_run(tmp_path / "run", 16, "interpolate").record["size"] == 16
 
 
 def test_a_failed_optional_output_is_named_and_the_rest_are_made(tmp_path, mesh_file, encoder, monkeypatch):
