@@ -60,8 +60,9 @@ class TexturedResult:
 
 
 UNWRAP_SECONDS_PER_FACE = 1e-3
-"""xatlas's unwrap time per face on a 2-core CPU (0.74 ms at 50k faces, 0.97 ms at 268k: README,
-Performance), for the estimate said before a long unwrap (xatlas reports no progress)."""
+"""The slowest xatlas unwrap time per face measured on a 2-core CPU, for the bound said before a long
+unwrap (xatlas reports no progress). It depends on the charts more than on the faces: 0.05 ms a face
+for procedural tori of 5k-80k faces, 0.74 ms for a 50k-face vase, 0.97 ms for a 268k-face scan."""
 
 
 def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, colors: np.ndarray,
@@ -80,7 +81,7 @@ def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, c
     if mode not in BAKE_MODES:
         raise ValueError(f"unknown bake mode {mode!r}")
     estimate = len(faces) * UNWRAP_SECONDS_PER_FACE
-    about = f" (about {estimate:.0f} s; --texture 0 makes no textured copy)" if estimate >= 5 else ""
+    about = f" (up to about {estimate:.0f} s; --texture 0 makes no textured copy)" if estimate >= 5 else ""
     _log.info(f"unwrapping {len(faces)} faces with xatlas for the {size} x {size} texture maps{about}")
     layout = unwrap(positions, faces, size, DEFAULT_PADDING)
     _log.info(f"unwrapped into {layout.charts} charts in {layout.seconds:.1f} s; baking the maps ({mode})")
