@@ -130,3 +130,19 @@ def test_a_failed_optional_output_is_named_and_the_rest_are_made(tmp_path, mesh_
     settings = json.loads((out / "config.json").read_text())
     assert "OSError" in settings["skipped_outputs"]["turntable.gif"] and "final_score" in settings
     assert set(FILE_NAMES.values()) - {p.name for p in out.iterdir()} == {"turntable.gif"}
+
+
+def test_the_command_line_says_only_the_outputs_are_left(tmp_path, mesh_file, monkeypatch, capsys):
+    import cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(finishing, "final_score", interrupted)
+    out = tmp_path / "run"
+    status = cli.main(["stylize", str(mesh_file), "a red sphere", "--encoder", "demo", "--anchor", "90", "10",
+                       "--iterations", "2", "--no-progress", "--texture", "0", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 130
+    assert err[-1] == (f"stopped after iteration 2; checkpoint and current mesh in {out}; every iteration is done, "
+                       f"make the outputs with: {cli._invoked()} stylize --resume {out}")
