@@ -6,6 +6,8 @@ naming the flag, without a traceback and without creating any file or folder.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 import cli
@@ -38,6 +40,16 @@ MORPH = {"--steps": (1, ()), "--frame-size": (1, ())}
 BATCH = {**STYLIZE, "--seeds": (1, ("0",)), "--cpus-per-job": (1, ("1.5",)), "--gpus-per-job": (1, ("0",))}
 COMMANDS = (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY),
             ("bake", BAKE), ("evaluate", EVALUATE), ("batch", BATCH), ("morph", MORPH))
+
+
+def names(flag: str, line: str) -> bool:
+    """Whether ``line`` names ``flag`` itself, not a longer flag it begins (--lr in --lr-decay)."""
+    return re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", line) is not None
+
+
+def test_names_matches_whole_flags_only():
+    assert names("--lr", "error: --lr must be a positive number") and names("--lr", "argument --lr: expected")
+    assert not names("--lr", "error: --lr-decay must be a positive number") and not names("--views", "--views-per-batch")
 
 
 def _cases():
@@ -83,7 +95,7 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
     err = capsys.readouterr().err
     assert status != 0
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and flag in lines[0], err
+    assert len(lines) == 1 and lines[0].startswith("error: ") and names(flag, lines[0]), err
     assert "Traceback" not in err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
@@ -105,5 +117,5 @@ def test_unwritable_output_path_is_one_line_before_any_work(tmp_path, monkeypatc
     status = cli.main([*argv, flag, path.format(tmp=tmp_path)])
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
-    assert status == 1 and len(lines) == 1 and flag in lines[0] and "Traceback" not in err, err
+    assert status == 1 and len(lines) == 1 and names(flag, lines[0]) and "Traceback" not in err, err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
