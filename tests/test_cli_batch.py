@@ -91,9 +91,13 @@ def test_a_batch_runs_every_job_and_reuses_each_workers_encoder(reference):
         assert len((run / "log.jsonl").read_text().splitlines()) == ITERATIONS
         outcomes.append(json.loads((run / "job.json").read_text()))
         assert json.loads((run / "config.json").read_text())["optimizer"]["seed"] == dict(GOOD)[row["target"]]
-    # 3 jobs on 2 one-CPU slots: a worker that ran two jobs loaded the demo encoder once
+    # one-CPU jobs get a slot per core of the local Ray instance: each worker loaded the demo encoder
+    # once, and with fewer slots than jobs (2 cores here) a worker that ran two jobs loaded it once
+    slots = int(os.cpu_count() or 1)
     workers = {outcome["worker"] for outcome in outcomes}
-    assert sum(outcome["encoder_loaded"] for outcome in outcomes) == len(workers) < len(outcomes)
+    assert sum(outcome["encoder_loaded"] for outcome in outcomes) == len(workers) <= min(slots, len(outcomes))
+    if slots < len(outcomes):
+        assert len(workers) < len(outcomes)
 
 
 @pytest.mark.slow
