@@ -298,3 +298,22 @@ def test_split_seams_stay_welded_through_subdivision():
     # every extra vertex of the split copy is the one copy of a position the whole mesh has once
     assert finer.report.welded_positions == len(finer.vertices) - len(whole.vertices)
     assert finer.report.vertices_welded == 2 * finer.report.welded_positions
+
+
+def test_double_sided_layers_are_not_welded_and_split_hard_edges_are():
+    # a card stored as two coincident layers, the back wound the other way: each side keeps its own
+    # normal (they would cancel into nothing if welded) and moves apart along it
+    front = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    card = mesh_from_arrays(np.concatenate([front, front]), np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]]),
+                            frame=None)
+    assert card.report.vertices_welded == 0 and card.report.faces_rewound == 0
+    np.testing.assert_allclose(card.normals[:4], [[0, 0, 1]] * 4, atol=1e-6)
+    np.testing.assert_allclose(card.normals[4:], [[0, 0, -1]] * 4, atol=1e-6)
+    # a cube with split normals (flat-shaded export: 24 vertices): the corners' copies, 90 degrees
+    # apart, are welded and the cube does not open
+    vertices, faces = procedural.cube()
+    soup = vertices[faces].reshape(-1, 3)
+    cube = mesh_from_arrays(soup, np.arange(len(soup)).reshape(-1, 3), frame=None)
+    assert cube.report.welded_positions == 8
+    corner = np.flatnonzero(cube.weld == cube.weld[0])
+    assert len(corner) > 1 and (cube.normals[corner] == cube.normals[corner[0]]).all()

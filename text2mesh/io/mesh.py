@@ -247,9 +247,12 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None, 
     _check_frame(frame)
     up = check_up(up)
     repaired = repair(raw, source, int(max_faces))
-    weld = weld_map(repaired.vertices)
+    # Winding is repaired across split seams (the weld by position), then the weld is final: the
+    # copies whose repaired faces point apart (two sides of a double-sided layer) are kept apart.
+    repaired.faces, repaired.report.faces_rewound = orient_faces(repaired.vertices, repaired.faces,
+                                                                 weld_map(repaired.vertices))
+    weld = weld_map(repaired.vertices, repaired.faces)
     repaired.report.vertices_welded, repaired.report.welded_positions = welded_counts(weld)
-    repaired.faces, repaired.report.faces_rewound = orient_faces(repaired.vertices, repaired.faces, weld)
     normalization = frame_normalization(repaired.vertices, frame, up)
     vertices = normalization.to_normalized(repaired.vertices)
     if np.abs(vertices).max() > np.finfo(np.float32).max:

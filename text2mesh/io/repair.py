@@ -46,8 +46,8 @@ class RepairReport:
         meshes_merged: surface meshes (scene nodes, archive members) merged into this one with
             their transforms; 0 when the file held one.
         triangle_strips: triangle strips decoded into triangles (PLY ``tristrips``).
-        vertices_welded: vertices that share their position with another (split seams); they keep
-            their entries and share one normal, colour and displacement.
+        vertices_welded: vertices that share their position with another (split seams) and face
+            the same way; they keep their entries and share one normal, colour and displacement.
         welded_positions: the positions those vertices share.
         faces_rewound: faces whose winding was reversed to agree with their neighbours (and to
             face outward on closed surfaces).

@@ -27,7 +27,7 @@ def _check_mesh(mesh) -> None:
 def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, note: str) -> Mesh:
     vertices = vertices.astype(np.float32)
     # New vertices on split seams coincide as their edges' ends do: the weld is measured again.
-    weld = None if mesh.weld is None else weld_map(vertices)
+    weld = None if mesh.weld is None else weld_map(vertices, faces)
     normals, fallbacks = _normals_and_fallbacks(vertices, faces, weld)
     report = copy.deepcopy(mesh.report)
     if weld is not None:
