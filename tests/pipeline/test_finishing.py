@@ -116,6 +116,20 @@ def test_a_stop_request_during_the_last_iteration_is_honoured(tmp_path, mesh_fil
     assert bake_run(tmp_path / "run", 16, "interpolate").record["size"] == 16
 
 
+def test_a_textured_copy_that_fails_halfway_leaves_none_of_its_files(tmp_path, mesh_file, encoder, monkeypatch):
+    from text2mesh.pipeline import textured
+
+    def no_render(*args, **kwargs):  # the maps and meshes are written, then the check render fails
+        raise MemoryError("out of memory")
+
+    monkeypatch.setattr(textured, "render_textured", no_render)
+    with pytest.warns(UserWarning, match=r"the textured copy was not made \(MemoryError: out of memory\)"):
+        result = stylize(textured_config(mesh_file, tmp_path / "run"), encoder=encoder)
+    assert result.completed and not [name for name in TEXTURE_FILES.values() if (tmp_path / "run" / name).exists()]
+    assert (tmp_path / "run" / "turntable.gif").is_file() and "texture" not in json.loads(
+        (tmp_path / "run" / "config.json").read_text())
+
+
 def test_a_failed_optional_output_is_named_and_the_rest_are_made(tmp_path, mesh_file, encoder, monkeypatch):
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")

@@ -23,7 +23,7 @@ from text2mesh.pipeline.config import StylizeConfig
 from text2mesh.pipeline.final_score import FinalScore, final_score
 from text2mesh.pipeline.shading import render
 from text2mesh.pipeline.stylize_step import Scene, stylized_geometry
-from text2mesh.pipeline.textured import texture_style
+from text2mesh.pipeline.textured import TEXTURE_FILES, texture_style
 from text2mesh.pipeline.views import turntable_views
 
 __all__ = ["FinishedOutputs", "make_outputs"]
@@ -109,10 +109,15 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
         made = []
 
         def textured() -> list[Path]:
-            result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, step,
-                                   config.network.color_only, config.output.texture, config.output.bake,
-                                   scene.anchor, config.views.background, config.output.preview_size,
-                                   progress=config.output.progress)
+            try:
+                result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, step,
+                                       config.network.color_only, config.output.texture, config.output.bake,
+                                       scene.anchor, config.views.background, config.output.preview_size,
+                                       progress=config.output.progress)
+            except Exception:  # no half of a textured copy: its files go or stay together
+                for name in TEXTURE_FILES.values():
+                    (out_dir / name).unlink(missing_ok=True)
+                raise
             made.append(result.record)
             return result.files
 
