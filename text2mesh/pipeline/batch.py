@@ -86,6 +86,7 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     check_directory(out_dir)  # creates nothing: the folder is made once the jobs have somewhere to run
     outcomes = {job.id: read_outcome(out_dir / job.id) or _record(job, "waiting") for job in jobs}
     pending = [job for job in jobs if outcomes[job.id].get("status") != "done"]
+    _check_files(pending)
     earlier = len(jobs) - len(pending)
     interrupted = False
     if pending:
@@ -99,6 +100,16 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     summary = write_summary(out_dir / SUMMARY_FILE, ordered.values())
     report = write_report(out_dir, [out_dir / job.id for job in jobs], list(ordered.values()))
     return BatchResult(ordered, earlier, interrupted, summary, report)
+
+
+def _check_files(jobs: list[Job]) -> None:
+    """Refuse, before Ray starts, a job whose mesh, image or target mesh is not a file."""
+    for job in jobs:
+        named = [("mesh", job.config.mesh), ("image", job.config.image)]
+        named += [("target_mesh", path) for path in job.config.target_meshes]
+        for column, path in named:
+            if path and not Path(path).is_file():
+                raise ConfigError(f"{job.source}: {column} {path}: no such file; check the path")
 
 
 def write_summary(path: Path, records) -> Path:
