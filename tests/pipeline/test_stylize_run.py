@@ -221,7 +221,9 @@ def test_explicit_flags_count_on_resume_even_at_their_default(tmp_path, mesh_fil
 
 def test_an_earlier_run_is_kept_unless_overwrite(tmp_path, mesh_file, encoder):
     out = tmp_path / "run"
-    stylize(run_config(mesh_file, out, 1), encoder=encoder)
+    first = run_config(mesh_file, out, 1)
+    stylize(dataclasses.replace(first, output=dataclasses.replace(first.output, texture=16)), encoder=encoder)
+    assert (out / "texture.png").is_file()
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     with pytest.raises(ConfigError, match=r"already holds a stylize run .* --resume .* --overwrite"):
         stylize(run_config(mesh_file, out, 1, seed=1), encoder=encoder)
@@ -230,9 +232,10 @@ def test_an_earlier_run_is_kept_unless_overwrite(tmp_path, mesh_file, encoder):
         stylize(run_config(mesh_file, out, 1, overwrite=True, clip=EncoderConfig(encoder="NoSuchNet")))
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     no_turntable = dataclasses.replace(run_config(mesh_file, out, 1, seed=1, overwrite=True),
-                                       output=OutputConfig(turntable_frames=0, progress=False))
+                                       output=OutputConfig(turntable_frames=0, texture=0, progress=False))
     stylize(no_turntable, encoder=encoder)
     assert not (out / "turntable.gif").exists()  # no stale file of the earlier run
+    assert not (out / "texture.png").exists() and not (out / "mesh_textured.glb").exists()  # nor of its textures
     assert (out / "mesh.ply").read_bytes() != before["mesh.ply"]
 
 

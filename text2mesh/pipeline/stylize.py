@@ -245,8 +245,9 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
     outputs.check_directory(config.out)  # before the slow start, and without creating anything
     state = _start(config, device, encoder, judge, checkpoint)
     created = outputs.claim_directory(config.out)  # only once the mesh, targets and encoder are accepted
-    for path in earlier:  # only now: a failed start keeps the earlier run intact
-        path.unlink(missing_ok=True)
+    if earlier:  # only now: a failed start keeps the earlier run intact
+        for path in [*earlier, *(Path(config.out) / name for name in TEXTURE_FILES.values())]:
+            path.unlink(missing_ok=True)  # its textured copy too: no stale texture beside the new run
     try:
         return _run(config, state, stop)
     except BaseException:
