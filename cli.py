@@ -19,7 +19,6 @@ import argparse
 import logging
 import os
 import sys
-from pathlib import Path
 
 from text2mesh.errors import Text2MeshError
 

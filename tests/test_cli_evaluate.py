@@ -125,7 +125,7 @@ def test_evaluate_scores_what_it_can_and_names_each_run_it_cannot(run, tmp_path,
     skipped = [line for line in captured.err.splitlines() if line.startswith("skipped ")]
     assert len(skipped) == 3
     assert f"skipped {image_only}: " in skipped[0] and "no text prompt" in skipped[0]
-    assert f"skipped {unfinished}: " in skipped[1] and f"is not finished" in skipped[1] and "--resume" in skipped[1]
+    assert f"skipped {unfinished}: " in skipped[1] and "is not finished" in skipped[1] and "--resume" in skipped[1]
     assert "is not a finished stylize run" in skipped[2]
     assert [line for line in captured.err.splitlines() if line.startswith("evaluate: ")][0] == f"evaluate: 1/4 {image_only}"
     rows = list(csv.DictReader((table / "metrics.csv").open()))
