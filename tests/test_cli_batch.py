@@ -162,7 +162,7 @@ def test_an_interrupted_batch_continues_to_the_uninterrupted_result(reference, m
 def chromium(*args: str, cwd: Path, profile: Path) -> subprocess.CompletedProcess:
     command = [shutil.which("chromium") or "chromium", "--headless", "--no-sandbox", "--disable-gpu",
                "--hide-scrollbars", "--force-device-scale-factor=1", "--window-size=1000,900",
-               "--virtual-time-budget=5000", f"--user-data-dir={profile}", *args]
+               "--virtual-time-budget=15000", f"--user-data-dir={profile}", *args]
     return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=120)
 
 
