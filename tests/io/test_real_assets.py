@@ -317,3 +317,20 @@ def test_double_sided_layers_are_not_welded_and_split_hard_edges_are():
     assert cube.report.welded_positions == 8
     corner = np.flatnonzero(cube.weld == cube.weld[0])
     assert len(corner) > 1 and (cube.normals[corner] == cube.normals[corner[0]]).all()
+
+
+def test_a_collada_file_declares_its_up_axis(tmp_path, capsys):
+    vertices, faces = procedural.vase(rows=8, segments=12)
+    text = trimesh.exchange.dae.export_collada(trimesh.Trimesh(vertices @ up_rotation("+z"), faces, process=False))
+    text = text.decode() if isinstance(text, bytes) else text
+    assert "<up_axis>Y_UP</up_axis>" in text
+    y_file, z_file = tmp_path / "y.dae", tmp_path / "z.dae"
+    y_file.write_text(text)
+    z_file.write_text(text.replace("<up_axis>Y_UP</up_axis>", "<up_axis>Z_UP</up_axis>"))
+    assert file_up(y_file) == "+y" and file_up(z_file) == "+z"
+    declared = load_mesh(z_file, frame="sphere", up=None)
+    assert declared.normalization.up == "+z"
+    np.testing.assert_array_equal(declared.vertices, load_mesh(z_file, frame="sphere", up="z").vertices)
+    assert load_mesh(y_file, frame="sphere", up=None).normalization.up == "+y"
+    run_info(str(z_file), max_faces=10**6, as_json=False)
+    assert "up axis: +z (as the file declares" in capsys.readouterr().out

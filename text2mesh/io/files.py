@@ -14,7 +14,7 @@ from trimesh.resolvers import FilePathResolver
 
 from text2mesh.errors import MeshError
 from text2mesh.io.colors import colors_as_float
-from text2mesh.io.formats import COMPRESSIONS, FORMATS, READABLE, WRITABLE, format_of, read_file
+from text2mesh.io.formats import COMPRESSIONS, FORMATS, READABLE, WRITABLE, declared_up, format_of, read_file
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
 
 __all__ = ["atomic_write", "write_if_changed", "load_mesh", "save_mesh", "write_probe_error"]
@@ -63,8 +63,9 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
             (the stylize frame, see :data:`~text2mesh.io.mesh.FRAMES`); None keeps the file's
             coordinates. The transform is kept in ``mesh.normalization``.
         up: the file's up axis (``"+x"``, ``"-z"``, ... or ``"y"``, ``"z"``), turned onto +y
-            before the frame is fitted; None: the format's convention (+z for STL and 3MF, +y
-            otherwise; see :func:`~text2mesh.io.formats.file_up`).
+            before the frame is fitted; None: the file's own (a Collada ``<up_axis>``) or its
+            format's convention (+z for STL and 3MF, +y otherwise; see
+            :func:`~text2mesh.io.formats.declared_up`).
 
     Returns:
         The repaired :class:`Mesh`; ``mesh.report`` counts every repair step.
@@ -105,7 +106,8 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
     except _PARSE_ERRORS as error:
         raise MeshError(f"{source}: not a readable {fmt.name} file ({type(error).__name__}: "
                         f"{str(error)[:60]}); check the file or re-export it") from None
-    return build_mesh(raw, source, max_faces=max_faces, frame=frame, up=FORMATS[suffix].up if up is None else up)
+    up = declared_up(suffix, data if compression is None else b"") if up is None else up
+    return build_mesh(raw, source, max_faces=max_faces, frame=frame, up=up)
 
 
 @contextlib.contextmanager

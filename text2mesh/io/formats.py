@@ -10,9 +10,10 @@ from __future__ import annotations
 import bz2
 import gzip
 import io
+import re
 import zlib
 from dataclasses import dataclass
-from pathlib import PurePosixPath
+from pathlib import Path, PurePosixPath
 from typing import Callable
 
 import numpy as np
@@ -28,7 +29,7 @@ from text2mesh.io.raw import RawMesh, concatenate
 from text2mesh.io.scenes import damaged, read_collada, read_gltf, read_stl, scene_reader
 from text2mesh.io.writers import write_glb, write_obj, write_ply
 
-__all__ = ["MeshFormat", "FORMATS", "READABLE", "WRITABLE", "COMPRESSIONS", "format_of", "read_file", "file_up"]
+__all__ = ["MeshFormat", "FORMATS", "READABLE", "WRITABLE", "COMPRESSIONS", "format_of", "read_file", "file_up", "declared_up"]
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,7 @@ class MeshFormat:
         archive: the file holds other mesh files.
         up: the axis the format calls up by convention or by its specification (glTF: +y by
             its specification, 3MF: +z by its specification, STL: +z by the convention of the
-            3D printing tools that write it).
+            3D printing tools that write it; Collada files declare theirs, see :func:`declared_up`).
     """
 
     name: str
@@ -119,10 +120,28 @@ def format_of(name: str) -> tuple[str, str | None]:
     return PurePosixPath(lower).suffix, None
 
 
-def file_up(name) -> str:
-    """The up axis of a mesh file by its format's convention (see :attr:`MeshFormat.up`); +y when unknown."""
-    suffix, _ = format_of(PurePosixPath(str(name)).name)
+_COLLADA_UP = re.compile(rb"<up_axis>\s*([XYZ])_UP\s*</up_axis>")
+
+
+def declared_up(suffix: str, data: bytes) -> str:
+    """The up axis of a file's ``data``: the one a Collada file declares (``<up_axis>Z_UP</up_axis>``,
+    in its header), else its format's convention (:attr:`MeshFormat.up`); +y for an unknown format."""
+    if suffix == ".dae":
+        found = _COLLADA_UP.search(data[:65536])
+        if found:
+            return "+" + found.group(1).decode().lower()
     return FORMATS[suffix].up if suffix in FORMATS else "+y"
+
+
+def file_up(name) -> str:
+    """The up axis of the mesh file ``name`` (see :func:`declared_up`); a Collada file's header is read."""
+    path = Path(str(name))
+    suffix, compression = format_of(path.name)
+    data = b""
+    if suffix == ".dae" and compression is None and path.is_file():
+        with open(path, "rb") as stream:
+            data = stream.read(65536)
+    return declared_up(suffix, data)
 
 
 def read_file(data: bytes, suffix: str, compression: str | None, source: str, resolver) -> RawMesh:

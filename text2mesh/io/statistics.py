@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import connected_components
 
 from text2mesh.errors import MeshError
 from text2mesh.io.files import load_mesh
-from text2mesh.io.formats import file_up, format_of
+from text2mesh.io.formats import FORMATS, file_up, format_of
 from text2mesh.io.mesh import Mesh, check_up
 from text2mesh.io.repair import unique_edges
 
@@ -236,7 +236,10 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None, up: str |
     """
     stream = stream or sys.stdout
     assumed = file_up(path) if up is None else check_up(up)
-    source = f"by the {format_of(Path(str(path)).name)[0][1:].upper()} convention" if up is None else "given"
+    kind = format_of(Path(str(path)).name)[0]
+    declared = kind == ".dae" and assumed != FORMATS[kind].up
+    source = "given" if up is not None else ("as the file declares" if declared else
+                                             f"by the {kind[1:].upper()} convention")
     mesh = load_mesh(path, max_faces=max_faces, frame="box")
     statistics = mesh_statistics(mesh)
     upright, coarse = up_hint(mesh, assumed), coarse_hint(mesh)

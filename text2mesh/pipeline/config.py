@@ -198,7 +198,7 @@ class StylizeConfig:
     max_edge_length: float | None = None
     """Before training, split edges longer than this (in the stylize frame: the unit sphere by default) until none is."""
     up: str | None = field(default=None, metadata={"choices": UP_CHOICES})
-    """The mesh file's up axis, turned onto the camera's +y before the mesh is framed (outputs stay in the file's frame); default: the format's convention, +z for STL and 3MF, +y otherwise."""
+    """The mesh file's up axis, turned onto the camera's +y before the mesh is framed (outputs stay in the file's frame); default: the file's own (a Collada up_axis) or its format's convention, +z for STL and 3MF, +y otherwise."""
     frame: str = field(default="sphere", metadata={"choices": FRAMES})
     """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
     prompt: str | None = None
