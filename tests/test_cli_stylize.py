@@ -137,7 +137,7 @@ def test_console_says_what_happens_and_logs_plain_progress_lines(tmp_path, spher
 def test_list_presets(capsys):
     assert cli.main(["stylize", "--list-presets"]) == 0
     listing = capsys.readouterr().out
-    assert listing.count(": \"") == 8 and "ninja: \"a 3D rendering of a ninja in unreal engine\"" in listing
+    assert listing.count(": \"") == 9 and "ninja: \"a 3D rendering of a ninja in unreal engine\"" in listing
     assert "--no-progressive" in listing and "--standardize" in listing and "--background 0 0 0" in listing
 
 

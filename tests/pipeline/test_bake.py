@@ -6,7 +6,7 @@ import torch
 
 from tests.common import procedural
 from text2mesh.io import mesh_from_arrays
-from text2mesh.io.uv import unwrap
+from text2mesh.io.uv import UVLayout, unwrap
 from text2mesh.pipeline.bake import bake_maps, uv_rasterize
 from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.shading import render
@@ -147,3 +147,35 @@ def test_textured_render_matches_the_vertex_colour_render(sphere):
     assert foreground.mean() > 0.3
     mse = float(((textured[foreground] - plain.image[0].numpy()[foreground]) ** 2).mean())
     assert 10 * np.log10(1 / mse) >= 35
+
+
+def _plane(count: int = 9):
+    """A flat square patch in z = 0 of ``count x count`` vertices over [-1, 1]^2, normals +z."""
+    x, y = np.meshgrid(np.linspace(-1, 1, count), np.linspace(-1, 1, count), indexing="xy")
+    vertices = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    index = np.arange(count * count).reshape(count, count)
+    a, b, c, d = index[:-1, :-1].ravel(), index[:-1, 1:].ravel(), index[1:, :-1].ravel(), index[1:, 1:].ravel()
+    faces = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])]).astype(np.int64)
+    return vertices, faces
+
+
+@pytest.mark.parametrize("mirror, handedness", [((1, 1), 1.0), ((-1, 1), -1.0), ((1, -1), -1.0), ((-1, -1), 1.0)])
+def test_the_normal_map_shades_the_displaced_slope_in_an_engine_for_either_handedness(mirror, handedness):
+    """An engine's glTF shading, n = normalize(x T + y B + z N) with B = w (N x T), must give the normal of
+    the displaced surface, whichever way the charts are mirrored (w = -1 on a mirrored chart)."""
+    vertices, faces = _plane()
+    normals = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
+    uvs = 0.5 + 0.45 * vertices[:, :2] * np.array(mirror, float)  # the UVs' own frame: u along +-x, v along +-y
+    layout = UVLayout(np.arange(len(vertices)), faces, uvs.astype(np.float32), "test")
+    direction, slope = np.array([0.6, 0.8, 0.0]), 0.1
+    bake = bake_maps(vertices, normals, faces, layout, 64, np.full((len(vertices), 3), 0.5), slope * vertices @ direction)
+    assert (bake.tangents[:, 3] == handedness).all()
+    tangent, sign = bake.tangents[:, :3].astype(np.float64), bake.tangents[:, 3:].astype(np.float64)
+    np.testing.assert_allclose(tangent, np.tile([mirror[0], 0.0, 0.0], (len(vertices), 1)), atol=1e-6)  # along +u
+    bitangent = sign * np.cross(normals, tangent)
+    texels = bake.normal[bake.coverage].astype(np.float64)  # [N, 3], one frame everywhere on the flat patch
+    shaded = texels[:, :1] * tangent[0] + texels[:, 1:2] * bitangent[0] + texels[:, 2:] * normals[0]
+    shaded /= np.linalg.norm(shaded, axis=1, keepdims=True)
+    displaced_normal = np.array([-slope * direction[0], -slope * direction[1], 1.0])
+    displaced_normal /= np.linalg.norm(displaced_normal)
+    assert np.abs(shaded - displaced_normal).max() < 1e-4

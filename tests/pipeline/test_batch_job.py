@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -57,11 +58,15 @@ def test_a_cancelled_job_checkpoints_and_continues_to_the_uninterrupted_result(j
     stopped = JobRunner(1, "cpu", cancelled).run(job, str(tmp_path / "split"))
     assert stopped["status"] == "stopped" and stopped["iterations"] == 3
     assert (tmp_path / "split" / "field.pt").is_file()
+    began = time.perf_counter()
     resumed = JobRunner(1, "cpu").run(job, str(tmp_path / "split"))
+    second_part = time.perf_counter() - began
     assert resumed["status"] == "done" and resumed["iterations"] == ITERATIONS == whole["iterations"]
     for name in ("mesh.ply", "mesh.glb"):
         assert (tmp_path / "split" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
     text = (tmp_path / "split" / "batch.log").read_text()
     assert "--- stopped" in text and "continuing from its checkpoint" in text
-    assert resumed["seconds"] > stopped["seconds"]  # the time of both parts
+    # the report's time is the job's: both parts summed (the second one timed here, less the file reads)
+    assert stopped["seconds"] > 0.1
+    assert stopped["seconds"] + second_part - 0.05 <= resumed["seconds"] <= stopped["seconds"] + second_part + 0.001
     assert Path(tmp_path / "split" / "job.json").is_file()

@@ -36,26 +36,47 @@ def _fake_run(folder, prompt="a red sphere", log=()):
     return folder
 
 
-def test_mes_is_the_mean_cosine_over_the_24_views_times_100(tmp_path, demo):
-    run = _fake_run(tmp_path)
-    metrics = evaluate_run(run, demo)
-    # The oracle: each of the 24 views rendered on its own, embedded, compared, averaged.
-    mesh = load_mesh(run / "mesh.ply", frame="sphere")
-    text = torch.nn.functional.normalize(demo.encode_text(["a red sphere"]), dim=-1)[0]
+def _oracle_cosines(mesh, encoder, prompt, distance=2.0, background=(1.0, 1.0, 1.0)) -> list[float]:
+    """Each of the 24 views rendered on its own, embedded and compared with the prompt."""
+    text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)[0]
     cosines = []
     for elevation in (-30.0, 0.0, 30.0):
         for azimuth in (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0):
-            camera = look_at_cameras([math.radians(azimuth)], [math.radians(elevation)], 2.0)
+            camera = look_at_cameras([math.radians(azimuth)], [math.radians(elevation)], distance)
             with torch.no_grad():
-                image = render(torch.tensor(mesh.vertices), torch.tensor(mesh.faces), camera, demo.image_size,
-                               torch.tensor(mesh.colors)).image.permute(0, 3, 1, 2)
-                embedding = torch.nn.functional.normalize(demo.encode_image(image), dim=-1)[0]
+                image = render(torch.tensor(mesh.vertices), torch.tensor(mesh.faces), camera, encoder.image_size,
+                               torch.tensor(mesh.colors), background).image.permute(0, 3, 1, 2)
+                embedding = torch.nn.functional.normalize(encoder.encode_image(image), dim=-1)[0]
             cosines.append(float(embedding @ text))
+    return cosines
+
+
+def test_mes_is_the_mean_cosine_over_the_24_views_times_100(tmp_path, demo):
+    run = _fake_run(tmp_path)
+    metrics = evaluate_run(run, demo)
+    cosines = _oracle_cosines(load_mesh(run / "mesh.ply", frame="sphere"), demo, "a red sphere")
     assert len(metrics.per_view) == 24
     np.testing.assert_allclose(metrics.per_view, cosines, atol=1e-5)
     assert metrics.mes == pytest.approx(100 * np.mean(cosines), abs=1e-3)
     saved = json.loads((run / "metrics.json").read_text())
     assert saved["mes"] == pytest.approx(metrics.mes) and saved["its"] is None and saved["encoder"] == demo.identity
+
+
+def test_a_run_is_scored_as_it_was_seen_its_background_distance_frame_and_up(tmp_path, demo):
+    """A run on a dark blue background, from 2.6 away, box-framed, Z-up: the renders evaluate makes are those."""
+    run = _fake_run(tmp_path)
+    settings = json.loads((run / "config.json").read_text())
+    background = (0.1, 0.15, 0.6)
+    settings.update(frame="box", up="+z")
+    settings["views"] = {"camera_distance": 2.6, "background": list(background)}
+    (run / "config.json").write_text(json.dumps(settings))
+    metrics = evaluate_run(run, demo)
+    mesh = load_mesh(run / "mesh.ply", frame="box", up="+z")
+    cosines = _oracle_cosines(mesh, demo, "a red sphere", 2.6, background)
+    np.testing.assert_allclose(metrics.per_view, cosines, atol=1e-5)
+    # and the settings matter: the default ones score these views otherwise
+    default = _oracle_cosines(load_mesh(run / "mesh.ply", frame="sphere"), demo, "a red sphere")
+    assert np.abs(np.array(cosines) - default).max() > 1e-3
 
 
 def test_iterations_to_success_from_a_log():
@@ -66,6 +87,11 @@ def test_iterations_to_success_from_a_log():
     assert iterations_to_success(log, 0.20, 40) == 20
     assert iterations_to_success(log, 0.5, 40) == 40  # never: the budget
     assert iterations_to_success([{"iteration": 1}], 0.22, 40) is None  # nothing logged
+    # success is exceeding the threshold: a similarity equal to it is not yet success
+    assert iterations_to_success(log, 0.25, 50) == 40 and iterations_to_success(log, 0.30, 50) == 50
+    assert iterations_to_success(log, 0.2499, 50) == 30
+    # without a budget, a run that never succeeds counts its last logged iteration
+    assert iterations_to_success(log[:35], 0.5) == 35
 
 
 def test_metrics_table_has_every_run_and_the_means(tmp_path, demo):

@@ -129,3 +129,60 @@ def test_cli_morph_and_view_steps_through_its_frames(tmp_path, runs, capsys):
         assert cli.main(["view", str(out), "--frame", str(frame), "--screenshot", str(shot), "--size", "64", "64"]) == 0
         shots.append(np.asarray(Image.open(shot).convert("RGB"), dtype=np.int16))
     assert np.abs(shots[0] - shots[1]).mean() > 0.5  # run A's colours, then run B's
+
+
+def _gif_frames(path) -> list[np.ndarray]:
+    gif = Image.open(path)
+    frames = []
+    for index in range(gif.n_frames):
+        gif.seek(index)
+        frames.append(np.asarray(gif.convert("RGB"), dtype=np.float64))
+    return frames
+
+
+def test_a_quarter_frame_is_three_quarters_a_and_the_gif_walks_a_to_b_and_back(tmp_path, runs):
+    """Frames weigh A by 1 - t (an asymmetric t tells 1 - t from t), and the GIF plays them in order."""
+    result = morph_runs(runs["a"], runs["b"], tmp_path / "morph", steps=4, frame_size=48)
+    a, b = (load_mesh(runs[k] / "mesh.ply", frame=None) for k in ("a", "b"))
+    quarter = load_mesh(result.frames[1], frame=None)
+    expected = 0.75 * a.vertices.astype(np.float64) + 0.25 * b.vertices
+    np.testing.assert_allclose(quarter.vertices, expected, rtol=0, atol=1e-6 * np.abs(expected).max())
+    colours = 0.75 * a.colors.astype(np.float64) + 0.25 * b.colors
+    assert np.abs(quarter.colors - colours).max() <= 0.5 / 255 + 1e-6
+    assert np.abs(quarter.colors - (0.25 * a.colors.astype(np.float64) + 0.75 * b.colors)).max() > 2 / 255
+    # Each GIF frame drifts further from A's render until B's, then comes back: 0 1 2 3 4 3 2 1.
+    frames = _gif_frames(result.out_dir / "morph.gif")
+    distance = [np.abs(frame - frames[0]).mean() for frame in frames]
+    assert all(distance[k] < distance[k + 1] for k in range(4)), distance
+    assert all(distance[k] > distance[k + 1] for k in range(4, 7)), distance
+    # The sheet's tiles, row by row in a 3-column grid, are the same frames in the same order.
+    sheet = np.asarray(Image.open(result.out_dir / "morph_sheet.png").convert("RGB"), dtype=np.float64)
+    for index in range(5):
+        row, column = divmod(index, 3)
+        tile = sheet[row * (48 + 14):row * (48 + 14) + 48, column * 48:(column + 1) * 48]
+        errors = [np.abs(tile - frame).mean() for frame in frames[:5]]
+        assert int(np.argmin(errors)) == index and errors[index] < 3, (index, errors)
+
+
+def test_the_frames_are_seen_on_run_a_s_background_from_its_anchor(tmp_path, runs):
+    """Run A's background and anchor (azimuth 270: the camera on -z) frame every render."""
+    mesh = load_mesh(runs["a"] / "mesh.ply", frame=None)
+    red, green = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    painted = np.where(mesh.vertices[:, 2:] < 0, red, green)  # the side the camera sees is red
+    settings = json.loads((runs["a"] / "config.json").read_text())
+    settings["views"].update(background=[0.0, 0.0, 1.0], anchor=[270.0, 10.0])
+    folders = []
+    for name in ("a", "b"):
+        folder = tmp_path / name
+        folder.mkdir()
+        save_mesh(mesh, folder / "mesh.ply", colors=painted)
+        (folder / "config.json").write_text(json.dumps(settings))
+        folders.append(folder)
+    result = morph_runs(*folders, tmp_path / "morph", steps=1, frame_size=48)
+    first = _gif_frames(result.out_dir / "morph.gif")[0]
+    np.testing.assert_allclose(first[0, 0], [0, 0, 255], atol=2)  # a corner shows the background
+    surface = np.abs(first - [0, 0, 255]).sum(-1) > 60
+    assert surface.mean() > 0.2
+    reds, greens = first[surface][:, 0], first[surface][:, 1]
+    assert (reds > greens + 30).mean() > 0.95, "the render does not face the anchor's side"
+    assert json.loads((result.out_dir / "morph.json").read_text())["anchor"] == [270.0, 10.0]

@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import shlex
 
 import pytest
 
@@ -10,23 +11,76 @@ from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import StylizeConfig, validate_config
 from text2mesh.pipeline.presets import PRESETS, apply_preset, describe_presets
 
-# The table of the demo scripts (threedle/text2mesh demo/run_*.sh), written out: anchor in the
-# scripts' radians (azimuth, elevation), background, seed, and what differs from the common recipe.
-TABLE = {
-    "alien_cobble": ((1.96349, 0.6283), (1.0, 1.0, 1.0), 41, {}),
-    "alien_wood": ((1.96349, 0.6283), (1.0, 1.0, 1.0), 44, {}),
-    "candle": ((1.96349, 0.6283), (1.0, 1.0, 1.0), 102, {}),
-    "vase": ((1.96349, 0.6283), (1.0, 1.0, 1.0), 131, {}),
-    "lamp": ((1.96349, 0.6283), (0.0, 0.0, 0.0), 78942387, {}),
-    "horse": ((5.4, 0.4), (0.0, 0.0, 0.0), 48240889, {}),
-    "shoe": ((0.5, 0.6283), (1.0, 1.0, 1.0), 11, {}),
-    "ninja": ((0.0, 0.0), (1.0, 1.0, 1.0), 29, {"sigma": 12.0, "crop_scale": 0.4, "standardize": True,
-                                                  "progressive": False, "symmetry": "z"}),
+# The reference's demo commands (threedle/text2mesh demo/run_all.sh), written out flag for flag but for
+# the paths and the flags every line shares (--run branch --clamp tanh --normclamp tanh --clipavg view
+# --frontview --save_render --maxcrop 1.0 --normal_learning_rate), and the defaults of its main.py.
+DEMOS = {
+    "horse": "--prompt an image of a horse in an astronaut suit --sigma 5.0 --geoloss --n_normaugs 4 --n_augs 1 "
+             "--normmincrop 0.1 --normmaxcrop 0.1 --colordepth 2 --normdepth 2 --frontview_std 4 --lr_decay 0.9 "
+             "--seed 48240889 --n_iter 1500 --frontview_center 5.4 0.4",
+    "hulk": '--prompt "a 3D rendering of the Hulk in unreal engine" --sigma 12.0 --n_normaugs 4 --n_augs 1 '
+            "--normmincrop 0.1 --normmaxcrop 0.4 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 "
+            "--lr_decay 0.9 --seed 23 --n_iter 1500 --learning_rate 0.0005 --standardize --no_pe --symmetry "
+            "--background 1 1 1",
+    "lamp": "--prompt an image of a lamp made of brick --sigma 5.0 --geoloss --n_normaugs 4 --n_augs 1 --normmincrop 0.1 "
+            "--normmaxcrop 0.1 --colordepth 2 --normdepth 2 --frontview_std 4 --lr_decay 0.9 --seed 78942387 "
+            "--n_iter 1500 --learning_rate 0.0005 --frontview_center 1.96349 0.6283",
+    "ninja": '--prompt "a 3D rendering of a ninja in unreal engine" --sigma 12.0 --n_normaugs 4 --n_augs 1 '
+             "--normmincrop 0.1 --normmaxcrop 0.4 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 "
+             "--lr_decay 0.9 --seed 29 --n_iter 1500 --learning_rate 0.0005 --standardize --no_pe --symmetry "
+             "--background 1 1 1",
+    "shoe": '--prompt "an image of a shoe made of cactus" --sigma 5.0 --n_normaugs 4 --n_augs 1 --normmincrop 0.1 '
+            "--normmaxcrop 0.1 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 --lr_decay 0.9 --seed 11 "
+            "--n_iter 1500 --learning_rate 0.0005 --background 1 1 1 --frontview_center 0.5 0.6283",
+    "vase": "--prompt an image of a vase made of wicker --sigma 5.0 --n_normaugs 4 --n_augs 1 --normmincrop 0.1 "
+            "--normmaxcrop 0.1 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 --lr_decay 0.9 --seed 131 "
+            "--n_iter 1500 --learning_rate 0.0005 --background 1 1 1 --frontview_center 1.96349 0.6283",
+    "alien_cobble": "--prompt an image of an alien made of cobblestone --sigma 5.0 --n_normaugs 4 --n_augs 1 "
+                    "--normmincrop 0.1 --normmaxcrop 0.1 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 "
+                    "--lr_decay 0.9 --seed 41 --n_iter 1500 --learning_rate 0.0005 --background 1 1 1 "
+                    "--frontview_center 1.96349 0.6283",
+    "alien_wood": "--prompt an image of an alien made of wood --sigma 5.0 --n_normaugs 4 --n_augs 1 --normmincrop 0.1 "
+                  "--normmaxcrop 0.1 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 --lr_decay 0.9 "
+                  "--seed 44 --n_iter 1500 --learning_rate 0.0005 --background 1 1 1 --frontview_center 1.96349 0.6283",
+    "candle": "--prompt an image of a candle made of colorful crochet --sigma 5.0 --n_normaugs 4 --n_augs 1 "
+              "--normmincrop 0.1 --normmaxcrop 0.1 --geoloss --colordepth 2 --normdepth 2 --frontview_std 4 "
+              "--lr_decay 0.9 --seed 102 --n_iter 1500 --learning_rate 0.0005 --background 1 1 1 "
+              "--frontview_center 1.96349 0.6283",
 }
-COMMON = {"sigma": 5.0, "n_augs": 1, "local_augs": 4, "displ_augs": 4, "crop_scale": 0.1, "displ_crop_scale": 0.1,
-          "branch_depth": 2, "depth": 4, "width": 256, "lr": 5e-4, "lr_decay": 0.9, "lr_step": 100, "iterations": 1500,
-          "view_sigma": (45.0, 90.0), "n_views": 5, "max_displacement": 0.1, "progressive": True,
-          "standardize": False, "symmetry": None}
+REFERENCE_DEFAULTS = {"learning_rate": 0.0005, "decay_step": 100, "n_views": 5, "depth": 4, "width": 256,
+                      "normratio": 0.1, "frontview_center": (0.0, 0.0), "background": None}
+
+
+def _reference_settings(command: str) -> tuple[str, dict]:
+    """A demo command as the prompt and the settings it means here, each reference flag translated."""
+    words, flags, key = shlex.split(command), {}, None
+    for word in words:
+        if word.startswith("--"):
+            key = word[2:]
+            flags[key] = []
+        else:
+            flags[key].append(word)
+    number = lambda name: float(flags[name][0]) if name in flags else REFERENCE_DEFAULTS[name]  # noqa: E731
+    assert "geoloss" in flags and flags["colordepth"] == flags["normdepth"]
+    std = float(flags["frontview_std"][0])
+    center = tuple(map(float, flags["frontview_center"])) if "frontview_center" in flags else (0.0, 0.0)
+    # the reference renders on black when a demo gives no --background (its renderer's default)
+    background = tuple(map(float, flags["background"])) if "background" in flags else (0.0, 0.0, 0.0)
+    settings = {
+        "sigma": float(flags["sigma"][0]), "n_augs": int(flags["n_augs"][0]),
+        "local_augs": int(flags["n_normaugs"][0]), "displ_augs": int(flags["n_normaugs"][0]),  # --geoloss: its own draws
+        "crop_scale": float(flags["normmaxcrop"][0]),  # the local crops' fixed scale
+        "displ_crop_scale": float(flags["normmincrop"][0]),  # the displacement-only crops'
+        "branch_depth": int(flags["colordepth"][0]), "depth": REFERENCE_DEFAULTS["depth"],
+        "width": REFERENCE_DEFAULTS["width"], "n_frequencies": REFERENCE_DEFAULTS["width"],
+        "max_displacement": REFERENCE_DEFAULTS["normratio"], "n_views": REFERENCE_DEFAULTS["n_views"],
+        "view_sigma": (180 / std, 360 / std), "lr": number("learning_rate"), "lr_decay": float(flags["lr_decay"][0]),
+        "lr_step": REFERENCE_DEFAULTS["decay_step"], "iterations": int(flags["n_iter"][0]),
+        "seed": int(flags["seed"][0]), "progressive": "no_pe" not in flags, "standardize": "standardize" in flags,
+        "symmetry": "z" if "symmetry" in flags else None,  # the reference folds |z|
+        "anchor": (math.degrees(center[0]), math.degrees(center[1])), "background": background,
+    }
+    return " ".join(flags["prompt"]), settings
 
 
 def _resolved(name, given=frozenset(), **changes):
@@ -34,17 +88,19 @@ def _resolved(name, given=frozenset(), **changes):
     return apply_preset(config, set(given))
 
 
-@pytest.mark.parametrize("name", sorted(TABLE))
-def test_every_preset_resolves_to_the_table(name):
-    anchor, background, seed, other = TABLE[name]
+def test_the_presets_are_the_demos_and_nothing_else():
+    assert sorted(PRESETS) == sorted(DEMOS)
+
+
+@pytest.mark.parametrize("name", sorted(DEMOS))
+def test_every_preset_resolves_to_its_demo_command(name):
+    prompt, expected = _reference_settings(DEMOS[name])
     config = _resolved(name)
     validate_config(config)
     values = {key: value for key, (_, value) in leaf_values(config).items()}
-    for key, expected in {**COMMON, **other}.items():
-        assert values[key] == expected, key
-    assert config.views.anchor == pytest.approx((math.degrees(anchor[0]), math.degrees(anchor[1])), abs=1e-3)
-    assert config.views.background == background and config.optimizer.seed == seed
-    assert config.prompt == PRESETS[name].prompt and config.preset == name
+    for key, value in expected.items():
+        assert values[key] == pytest.approx(value, abs=1e-3) if key == "anchor" else values[key] == value, key
+    assert config.prompt == prompt and config.preset == name
 
 
 def test_flags_given_override_the_preset_and_a_prompt_wins():

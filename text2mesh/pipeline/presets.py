@@ -50,6 +50,10 @@ _COMMON = {
 }
 
 
+# the person demos: sharper features, wider local crops, standardized and z-folded input, no encoding ramp
+_PERSON = {"sigma": 12.0, "crop_scale": 0.4, "standardize": True, "progressive": False, "symmetry": "z"}
+
+
 def _preset(prompt: str, anchor, background, seed: int, **changes) -> Preset:
     return Preset(prompt, {**_COMMON, "anchor": anchor, "background": background, "seed": seed, **changes})
 
@@ -62,8 +66,8 @@ PRESETS: dict[str, Preset] = {
     "lamp": _preset("an image of a lamp made of brick", _FRONT, _BLACK, 78942387),
     "horse": _preset("an image of a horse in an astronaut suit", _anchor(5.4, 0.4), _BLACK, 48240889),
     "shoe": _preset("an image of a shoe made of cactus", _anchor(0.5, 0.6283), _WHITE, 11),
-    "ninja": _preset("a 3D rendering of a ninja in unreal engine", (0.0, 0.0), _WHITE, 29, sigma=12.0,
-                     crop_scale=0.4, standardize=True, progressive=False, symmetry="z"),
+    "ninja": _preset("a 3D rendering of a ninja in unreal engine", (0.0, 0.0), _WHITE, 29, **_PERSON),
+    "hulk": _preset("a 3D rendering of the Hulk in unreal engine", (0.0, 0.0), _WHITE, 23, **_PERSON),
 }
 """The demos of the reference implementation (the shoe and alien meshes are not in its repository)."""
 

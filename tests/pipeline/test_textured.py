@@ -1,0 +1,70 @@
+"""The textured copy's files, read back as a user's tools read them: which image is which, and what it holds."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from tests.common import procedural
+from text2mesh.io import mesh_from_arrays
+from text2mesh.io.mesh import Normalization
+from text2mesh.io.uv import unwrap
+from text2mesh.pipeline.bake import bake_maps
+from text2mesh.pipeline.textured import TEXTURE_FILES, write_textured
+
+SIZE = 64
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    """A baked sphere with a colour ramp and a displacement ramp, written in a file frame (scale 3, moved)."""
+    mesh = mesh_from_arrays(*procedural.icosphere(2), frame="sphere")
+    layout = unwrap(mesh.vertices, mesh.faces, SIZE)
+    colors = np.clip(0.5 + 0.4 * mesh.vertices * [1.0, -1.0, 0.5], 0, 1)
+    height = 0.04 * mesh.vertices[:, 1]
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, SIZE, colors, height)
+    frame = Normalization(center=np.array([1.0, -2.0, 0.5]), scale=3.0)
+    folder = tmp_path_factory.mktemp("textured")
+    result = write_textured(folder, bake, mesh.vertices, frame)
+    return folder, bake, mesh, frame, result
+
+
+def _rgb(image) -> np.ndarray:
+    return np.asarray(image.convert("RGB"), dtype=np.int16)
+
+
+def test_the_glb_carries_the_colour_as_base_colour_and_the_relief_as_its_normal_map(written):
+    folder, bake, mesh, frame, _ = written
+    loaded = trimesh.load(folder / TEXTURE_FILES["glb"], force="mesh", process=False)
+    material = loaded.visual.material
+    base, normal = _rgb(material.baseColorTexture), _rgb(material.normalTexture)
+    np.testing.assert_array_equal(base, np.round(bake.color * 255))
+    # a normal map: unit vectors in [-1, 1] around +z, and the bake's relief (the ramp tilts it)
+    decoded = normal / 255.0 * 2 - 1
+    assert np.abs(np.linalg.norm(decoded, axis=-1) - 1).max() < 0.02 and (decoded[..., 2] > 0.5).all()
+    np.testing.assert_allclose(decoded, bake.normal, atol=1.5 / 255 * 2)
+    assert np.abs(decoded[..., :2]).max() > 0.02
+    # the same images as the files beside it, which the OBJ's material names
+    np.testing.assert_array_equal(base, _rgb(Image.open(folder / TEXTURE_FILES["color"])))
+    np.testing.assert_array_equal(normal, _rgb(Image.open(folder / TEXTURE_FILES["normal"])))
+    mtl = (folder / TEXTURE_FILES["mtl"]).read_text().split()
+    assert mtl[mtl.index("map_Kd") + 1] == TEXTURE_FILES["color"] and mtl[mtl.index("norm") + 1] == TEXTURE_FILES["normal"]
+    assert mtl[mtl.index("disp") + 1] == TEXTURE_FILES["displacement"]
+    # the textured copy sits where the input file had the mesh
+    np.testing.assert_allclose(loaded.vertices, frame.to_original(mesh.vertices[bake.layout.vertex_map]), atol=1e-5)
+
+
+def test_the_displacement_map_decodes_to_file_units_with_its_recorded_midlevel_and_strength(written):
+    folder, bake, mesh, frame, result = written
+    image = Image.open(folder / TEXTURE_FILES["displacement"])
+    values = np.asarray(image, dtype=np.float64) / 65535
+    assert image.mode.startswith("I")  # 16 bits, not 8
+    strength, midlevel = float(image.text["text2mesh:displacement_strength"]), 0.5
+    assert result.record["displacement"] == {"midlevel": 0.5, "strength": pytest.approx(strength, rel=1e-8)}
+    decoded = (values - midlevel) * strength
+    expected = bake.displacement * frame.scale  # file units: the frame's unit is 3 file units
+    assert np.abs(decoded - expected).max() <= strength / 65535
+    assert decoded.max() > 0.9 * np.abs(expected).max() and decoded.min() < -0.9 * np.abs(expected).max()
+    json.dumps(result.record)  # the record is what config.json keeps
