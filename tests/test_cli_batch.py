@@ -123,10 +123,15 @@ def logged(out: Path) -> dict[str, int]:
 
 @pytest.mark.slow
 def test_an_interrupted_batch_continues_to_the_uninterrupted_result(reference, meshes, tmp_path):
-    """Ctrl-C to the driver (SIGTERM takes the same path: tests/pipeline/test_signals.py)."""
+    """Ctrl-C to the driver (SIGTERM takes the same path: tests/pipeline/test_signals.py).
+
+    Each job waits before its third iteration until the driver cancels it (tests/batch_gate), so
+    the stop lands at the same iteration on any machine, however fast.
+    """
     jobs, out = jobs_file(meshes, with_broken=True), tmp_path / "batch"
+    gated = {**ENV, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests" / "batch_gate"), ENV.get("PYTHONPATH", "")])}
     process = subprocess.Popen(batch_command(jobs, out), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, env=ENV)
+                               text=True, env=gated)
     wait_for(lambda: any(n >= 2 for n in logged(out).values()), process, "a job trained two iterations")
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=600)
@@ -137,9 +142,10 @@ def test_an_interrupted_batch_continues_to_the_uninterrupted_result(reference, m
     assert stopped, err
     for outcome in stopped:  # each stopped job saved a checkpoint of the iterations it had done
         run = out / outcome["id"]
-        assert (run / "field.pt").is_file() and 0 < outcome["iterations"] < ITERATIONS
+        assert (run / "field.pt").is_file() and outcome["iterations"] == 3
         assert outcome["iterations"] == len((run / "log.jsonl").read_text().splitlines())
-    assert len(outcomes) < 4  # the jobs not started yet were left alone
+    if int(os.cpu_count() or 1) < 4:  # fewer slots than jobs: the jobs not started yet were left alone
+        assert len(outcomes) < 4
     result = run_batch(jobs, out)
     assert result.returncode == 1, result.stderr  # the exit status counts the failed jobs
     rows = {row["id"]: row for row in summary(out)}
