@@ -119,3 +119,52 @@ def test_unwritable_output_path_is_one_line_before_any_work(tmp_path, monkeypatc
     lines = err.strip().splitlines()
     assert status == 1 and len(lines) == 1 and names(flag, lines[0]) and "Traceback" not in err, err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+class _Reached(Exception):
+    """Raised where a command's work would begin: every check of its settings has passed."""
+
+
+# where each command's checks end and its work begins (patched to raise _Reached)
+WORK_BEGINS = {"stylize": "text2mesh.pipeline.stylize._run", "batch": "text2mesh.pipeline.batch._run_on_ray",
+               "anchor": "text2mesh.pipeline.anchor.search_anchor"}
+
+
+def _accepted():
+    for command, flags in COMMANDS:
+        for flag, (count, accepted) in flags.items():
+            for value in accepted:
+                yield pytest.param(command, flag, [value] * count, id=f"{command}{flag}={value}")
+
+
+@pytest.mark.parametrize("command, flag, values", list(_accepted()))
+def test_the_values_listed_as_accepted_are_accepted(tmp_path, monkeypatch, capsys, command, flag, values):
+    """The tables above claim these values are fine: the parser takes them, and where a command checks its
+    settings before working (stylize, batch, anchor), every check passes and the work is reached."""
+    mesh = tmp_path / "mesh.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    (tmp_path / "prompts.txt").write_text("a red sphere\n")
+    monkeypatch.chdir(tmp_path)
+    anchor = [] if flag == "--anchor" else ["--anchor", "0", "0"]
+    argv = {"stylize": ["stylize", str(mesh), "a red sphere", "--encoder", "demo", "--out", str(tmp_path / "out"),
+                        *anchor],
+            "anchor": ["anchor", str(mesh), "a red sphere", "--encoder", "demo"],
+            "view": ["view", str(mesh)],
+            "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")],
+            "evaluate": ["evaluate", str(tmp_path / "run"), "--encoder", "demo"],
+            "batch": ["batch", "--from-folder", str(tmp_path), "--prompts", str(tmp_path / "prompts.txt"), "--encoder",
+                      "demo", "--out", str(tmp_path / "out"), *anchor]}[command]
+    arguments = cli.build_parser().parse_args([*argv, flag, *values])  # argparse's own types take it
+    assert getattr(arguments, flag[2:].replace("-", "_")) is not None
+    if command not in WORK_BEGINS:
+        return
+    reached = []
+
+    def work(*args, **kwargs):
+        reached.append(True)
+        raise _Reached
+
+    monkeypatch.setattr(WORK_BEGINS[command], work)
+    with pytest.raises(_Reached):
+        cli.main([*argv, flag, *values])
+    assert reached and "error" not in capsys.readouterr().err
