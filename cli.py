@@ -285,6 +285,8 @@ def _add_bake(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
+    from text2mesh.encoders.precision import PRECISIONS  # light: no torch
+
     parser = sub.add_parser(
         "evaluate",
         help="score finished runs by the field's protocol: multi-view score (MES) and iterations to success",
@@ -302,6 +304,9 @@ def _add_evaluate(sub) -> None:
     parser.add_argument("--clip-weights", metavar="FILE", help="a local checkpoint of the evaluation encoder")
     parser.add_argument("--its-threshold", type=float, default=0.22, metavar="COS",
                         help="cosine that counts as success (default: 0.22, X-Mesh's)")
+    parser.add_argument("--precision", choices=PRECISIONS, default="auto",
+                        help="arithmetic of the evaluation encoder's towers: auto (bf16 on CPUs with bf16 "
+                        "instructions, fp32 otherwise), fp32, fp16, bf16 (default: auto)")
     parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv and DIR/report.html over all the runs")
     _add_up(parser, "each run's own (recorded in its config.json)")
 
@@ -311,7 +316,8 @@ def _add_evaluate(sub) -> None:
         from text2mesh.pipeline.evaluate_command import evaluate_command
 
         check_its_threshold(args.its_threshold)  # before the slow encoder load
-        return evaluate_command(args.runs, lambda: load_encoder(args.encoder, args.pretrained, weights=args.clip_weights),
+        return evaluate_command(args.runs, lambda: load_encoder(args.encoder, args.pretrained, weights=args.clip_weights,
+                                                                precision=args.precision),
                                 its_threshold=args.its_threshold, out=args.out, up=args.up)
 
     parser.set_defaults(run=run)

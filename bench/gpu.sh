@@ -30,5 +30,5 @@ PY
 step 150 "CUDA-marked tests" "$PYTHON" -m pytest -m cuda -p no:cacheprovider -q --durations=5
 step 90 "render benchmark (CUDA)" "$PYTHON" bench/render.py --device cuda --repeats 10
 step 90 "encoder benchmark (CUDA)" "$PYTHON" bench/encoder.py --device cuda --repeats 5
-step 120 "iteration benchmark (CUDA)" "$PYTHON" bench/iteration.py --device cuda --iterations 10 --encoders ViT-B-32 demo
+step 180 "iteration benchmark (CUDA)" "$PYTHON" bench/iteration.py --device cuda --iterations 10 --encoders ViT-B-32 demo --precision fp32 fp16 bf16
 exit "$failed"

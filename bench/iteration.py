@@ -1,10 +1,11 @@
 """Cost of one stylize iteration against its floor, the encoder's forward + backward.
 
     python bench/iteration.py [--faces 30000] [--iterations 5] [--encoders ViT-B-32 demo] [--device auto]
-                              [--threads N] [--draws FULL LOCAL DISPL]
+                              [--threads N] [--draws FULL LOCAL DISPL] [--precision auto fp32 bf16 fp16]
 
-Prints one JSON object per encoder:
-    encoder, faces, vertices, views, draws, images, image_size, device, threads,
+Prints one JSON object per encoder and precision:
+    encoder, precision (as resolved on the device), faces, vertices, views, draws, images, image_size,
+    device, threads,
     iteration_s         median wall time of a whole iteration (field, render, augment, encoder,
                         backward, Adam step) with the default recipe (5 views; 1 full, 4 local and
                         4 displacement draws: 45 encoder images), or the --draws given
@@ -36,7 +37,8 @@ from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
-from text2mesh.pipeline.config import AugmentConfig, StylizeConfig, ViewConfig  # noqa: E402
+from text2mesh.encoders.precision import PRECISIONS  # noqa: E402
+from text2mesh.pipeline.config import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field import build_field  # noqa: E402
 from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step  # noqa: E402
 
@@ -53,11 +55,12 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws: tuple[int, int, int]) -> dict:
-    encoder = load_encoder(name, None, device=device)
+def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws: tuple[int, int, int],
+                  precision: str = "fp32") -> dict:
+    encoder = load_encoder(name, None, device=device, precision=precision)
     augmentation = AugmentConfig(n_augs=draws[0], local_augs=draws[1], displ_augs=draws[2])
     config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)),
-                           augmentation=augmentation)
+                           augmentation=augmentation, clip=EncoderConfig(precision=encoder.precision))
     scene = Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, device=device),
@@ -108,6 +111,7 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
     iteration_s, floor_s = statistics.median(totals), statistics.median(floor)
     return {
         "encoder": name,
+        "precision": encoder.precision,
         "faces": int(len(mesh.faces)),
         "vertices": int(len(mesh.vertices)),
         "views": config.views.n_views,
@@ -138,17 +142,20 @@ def main(argv: list[str] | None = None) -> int:
                         help="torch CPU threads (default: torch's choice; on a busy machine 1 can be faster)")
     parser.add_argument("--draws", type=int, nargs=3, default=(1, 4, 4), metavar=("FULL", "LOCAL", "DISPL"),
                         help="augmentation draws per term (default: the reference recipe's 1 4 4)")
+    parser.add_argument("--precision", nargs="+", default=["fp32"], choices=PRECISIONS,
+                        help="the encoder's arithmetic, each timed in turn (default: fp32)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     device = resolve_device(args.device)
     mesh = bench_mesh(args.faces)
     for name in args.encoders:
-        try:
-            result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws))
-        except Text2MeshError as error:
-            result = {"encoder": name, "faces": int(len(mesh.faces)), "error": str(error)}
-        print(json.dumps(result), flush=True)
+        for precision in args.precision:
+            try:
+                result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision)
+            except Text2MeshError as error:
+                result = {"encoder": name, "precision": precision, "faces": int(len(mesh.faces)), "error": str(error)}
+            print(json.dumps(result), flush=True)
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import json
@@ -15,6 +16,7 @@ from text2mesh.devices import resolve_device
 from text2mesh.encoders._logs import quiet_package_logs
 from text2mesh.encoders.checkpoints import load_into, read_checkpoint
 from text2mesh.encoders.demo import load_demo_model
+from text2mesh.encoders.precision import autocast, resolve_precision
 from text2mesh.encoders.preprocess import check_images, check_prompts, fit_images, normalize_images, tokenize_prompts
 from text2mesh.encoders.weights import resolve_weights, weight_source
 from text2mesh.errors import EncoderError
@@ -39,6 +41,8 @@ class Encoder:
         device: where the model lives; outputs are on this device.
         model: the underlying open_clip model (eval mode, ``requires_grad`` off on every parameter).
         source: where the weights came from (a file path, "random initialization", "demo").
+        precision: the arithmetic of both towers, "fp32", "fp16" or "bf16" (autocast; the weights
+            stay fp32 and the embeddings come out fp32): see :meth:`at_precision`.
     """
 
     def __init__(self, model: torch.nn.Module, *, name: str, image_size: int, mean: Sequence[float],
@@ -55,10 +59,29 @@ class Encoder:
         self._tokenizer = tokenizer
         self._config = config
         self._text_cache: dict[str, torch.Tensor] = {}
+        self.precision = "fp32"
+
+    def at_precision(self, precision: str) -> "Encoder":
+        """This encoder running at ``precision`` (auto, fp32, fp16, bf16; auto as on its device).
+
+        The copy shares the model and its weights (nothing is converted or loaded); only the text
+        embeddings are cached apart, as they depend on the arithmetic. Returns ``self`` when the
+        precision is already that one.
+
+        Raises:
+            ConfigError: an unknown precision.
+        """
+        resolved = resolve_precision(precision, self.device)
+        if resolved == self.precision:
+            return self
+        other = copy.copy(self)
+        other.precision = resolved
+        other._text_cache = {}
+        return other
 
     def __repr__(self) -> str:
         return (f"Encoder(name={self.name!r}, image_size={self.image_size}, embed_dim={self.embed_dim}, "
-                f"device={self.device}, source={self.source!r})")
+                f"device={self.device}, source={self.source!r}, precision={self.precision!r})")
 
     @functools.cached_property
     def identity(self) -> str:
@@ -105,9 +128,11 @@ class Encoder:
 
         Returns:
             [B, D] float32 embeddings on ``device``, not L2-normalized, differentiable w.r.t.
-            ``images`` (the weights stay frozen).
+            ``images`` (the weights stay frozen); computed at :attr:`precision`.
         """
-        return self.model.encode_image(self.preprocess(images)).float()
+        inputs = self.preprocess(images)  # resized and normalized in fp32
+        with autocast(self.precision, self.device):
+            return self.model.encode_image(inputs).float()
 
     def encode_text(self, prompts: Sequence[str]) -> torch.Tensor:
         """Embed prompts, computing each distinct prompt once per encoder.
@@ -122,7 +147,7 @@ class Encoder:
         missing = list(dict.fromkeys(p for p in prompts if p not in self._text_cache))
         if missing:
             ids = self.tokenize(missing).to(self.device)
-            with torch.no_grad():
+            with torch.no_grad(), autocast(self.precision, self.device):
                 embeddings = self.model.encode_text(ids).float()
             self._text_cache.update(zip(missing, embeddings))
         return torch.stack([self._text_cache[p] for p in prompts])
@@ -168,7 +193,7 @@ def _load_demo(weights, device: torch.device) -> Encoder:
 
 def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
                  weights: str | os.PathLike | None = None, device: str | torch.device = "cpu",
-                 flag: str = "--encoder") -> Encoder:
+                 flag: str = "--encoder", precision: str = "fp32") -> Encoder:
     """Load a CLIP encoder with frozen weights.
 
     Args:
@@ -185,6 +210,8 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
         device: torch device for the model and its outputs.
         flag: the command-line option that chose this encoder, named in the messages (e.g.
             ``--eval-encoder`` for the evaluation encoder).
+        precision: the towers' arithmetic (:meth:`Encoder.at_precision`): fp32, fp16, bf16, or
+            auto (fp16 on CUDA, bf16 on CPUs with bf16 instructions, fp32 otherwise).
 
     Returns:
         An :class:`Encoder` in eval mode with ``requires_grad`` off on every parameter.
@@ -196,8 +223,9 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     if not isinstance(name, str) or not name:
         raise EncoderError(f"encoder name must be a non-empty string, got {name!r}")
     device = resolve_device(device)
+    resolve_precision(precision, device)  # a bad name is refused before the slow load
     if name == DEMO_NAME:
-        return _load_demo(weights, device)
+        return _load_demo(weights, device).at_precision(precision)
     # deferred: open_clip takes about 5 s to import; only loading a CLIP model needs it
     import open_clip
 
@@ -243,4 +271,4 @@ def load_encoder(name: str = "ViT-B-32", pretrained: str | None = "openai", *,
     return Encoder(model, name=name, image_size=image_size, mean=mean, std=std, tokenizer=tokenizer,
                    context_length=context_length,
                    source=str(checkpoint.path) if checkpoint else "random initialization",
-                   config={"open_clip": name, "quick_gelu": quick_gelu})
+                   config={"open_clip": name, "quick_gelu": quick_gelu}).at_precision(precision)

@@ -10,6 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from text2mesh.encoders.precision import PRECISIONS
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import as_rgb
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES, UP_AXES
@@ -149,6 +150,8 @@ class EncoderConfig:
     """Local CLIP checkpoint file to load instead of the pretrained tag."""
     allow_unknown_words: bool = False
     """With --encoder demo, run a prompt even when the demo encoder knows none of its words."""
+    precision: str = field(default="auto", metadata={"choices": PRECISIONS})
+    """Arithmetic of the encoder's image and text towers (autocast; the field, renderer and loss stay fp32): auto is fp16 on CUDA (as the reference runs CLIP there, with TF32 for the fp32 parts), bf16 on CPUs with bf16 instructions, fp32 otherwise."""
 
 
 BAKE_MODES = ("interpolate", "field")
@@ -220,7 +223,7 @@ class StylizeConfig:
     resume: str | None = None
     """Continue the run saved in this directory with its settings; --iterations N extends it, --out and --device may change."""
     device: str = "auto"
-    """Torch device: auto (cuda when available), cpu, cuda, cuda:1, ..."""
+    """Torch device: auto (cuda when available), cpu, cuda, cuda:1, ..., or mps (Apple GPUs; untested)."""
     network: FieldConfig = field(default_factory=FieldConfig)
     views: ViewConfig = field(default_factory=ViewConfig)
     augmentation: AugmentConfig = field(default_factory=AugmentConfig)
@@ -346,6 +349,8 @@ def validate_config(config: StylizeConfig) -> None:
     _count("--seed", opt.seed)
     if not config.clip.encoder.strip():
         raise ConfigError("--encoder is empty: give an open_clip model name such as ViT-B-32, or 'demo'")
+    if config.clip.precision not in PRECISIONS:
+        raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got {config.clip.precision!r}")
     out = config.output
     _positive("--preview-size", out.preview_size)
     _positive("--turntable-size", out.turntable_size)

@@ -58,7 +58,7 @@ class RunMetrics:
         run: the run folder; mesh: its input mesh file; prompt: the text it was scored against.
         mes: 100 x the mean cosine over the 24 views; per_view: the 24 cosines.
         its: iterations to success, None when the run logged no evaluation similarity.
-        encoder: the evaluation encoder's identity.
+        encoder: the evaluation encoder's identity; precision: the arithmetic it ran at.
     """
 
     run: str
@@ -69,6 +69,7 @@ class RunMetrics:
     its: int | None
     its_threshold: float
     encoder: str
+    precision: str = "fp32"
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -149,7 +150,7 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     budget = settings.get("optimizer", {}).get("iterations")
     metrics = RunMetrics(str(run), str(settings.get("mesh", "")), prompt, mes, per_view,
                          iterations_to_success(records, its_threshold, budget), float(its_threshold),
-                         encoder.identity)
+                         encoder.identity, getattr(encoder, "precision", "fp32"))
     write_json(run / METRICS_FILE, metrics.to_json())
     return metrics
 

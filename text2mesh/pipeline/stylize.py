@@ -29,6 +29,7 @@ from text2mesh.devices import resolve_device
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
+from text2mesh.encoders.precision import matmul_precision
 from text2mesh.io.mesh import check_up
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
@@ -104,6 +105,8 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
     saved = config_from_dict(checkpoint.config)
     if saved.up is None:  # a run from before the up axis was recorded stylized the file's +y up
         saved = dataclasses.replace(saved, up="+y")
+    if "precision" not in checkpoint.config.get("clip", {}):  # runs from before --precision ran in fp32
+        saved = dataclasses.replace(saved, clip=dataclasses.replace(saved.clip, precision="fp32"))
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
     if config.prompt is not None and config.prompt != saved.prompt:
@@ -154,6 +157,7 @@ def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device
     settings["views"]["render_size"] = scene.render_size
     settings["resolved"] = {
         "device": str(device),
+        "precision": scene.encoder.precision,
         "anchor_source": _anchor_source(config),
         "encoder": {**scene.encoder.describe(), "identity": scene.encoder.identity},
         "targets": list(scene.target_names) + [target.name for target in scene.target_meshes],
@@ -249,7 +253,8 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
         for path in [*earlier, *(Path(config.out) / name for name in TEXTURE_FILES.values())]:
             path.unlink(missing_ok=True)  # its textured copy too: no stale texture beside the new run
     try:
-        return _run(config, state, stop)
+        with matmul_precision(state.scene.encoder.precision, device):
+            return _run(config, state, stop)
     except BaseException:
         checkpoint_file = Path(config.out) / outputs.FILE_NAMES["checkpoint"]
         if not continuing and not checkpoint_file.exists():  # nothing to resume: leave nothing behind
@@ -299,6 +304,8 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
         _log.info(f"loading the evaluation encoder {config.output.eval_encoder}")
         judge = load_encoder(config.output.eval_encoder, config.output.eval_pretrained, device=device,
                              flag="--eval-encoder")
+    if judge is not None:
+        judge = judge.at_precision(config.clip.precision)
     scene = prepare_scene(config, device, encoder)
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)

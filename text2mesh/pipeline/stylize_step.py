@@ -149,7 +149,8 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         config: validated settings; ``views.anchor`` None means: search it (with a text target)
             or :data:`DEFAULT_IMAGE_ANCHOR` (image and mesh targets only).
         device: where the run computes.
-        encoder: an already loaded encoder to use instead of loading ``config.clip``.
+        encoder: an already loaded encoder to use instead of loading ``config.clip``; it runs at
+            ``config.clip.precision`` (a copy sharing its weights when that differs).
     """
     loaded = _loaded(config)
     mesh = _refined(loaded, config)
@@ -163,6 +164,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     target_meshes = read_target_meshes(config, device)
     if encoder is None:
         encoder = load_guide_encoder(config, device)
+    encoder = encoder.at_precision(config.clip.precision)
     targets = embed_targets(encoder, config, target_meshes)
     anchor = config.views.anchor
     if anchor is None:
