@@ -227,3 +227,18 @@ def test_shared_draw_gradcheck_and_errors():
             augment_views(torch.rand(1, 3, 8, 8), _gen(), bad)
     with pytest.raises(ConfigError):
         augment_views(torch.rand(3, 8, 8), _gen(), 0.5)
+
+
+@pytest.mark.parametrize("height, width", [(10, 200), (200, 10), (64, 64)])
+def test_a_crop_that_fits_no_drawn_ratio_falls_back_as_torchvision_does(height, width):
+    """Whole-image crops of a very wide or tall image fit none of the 10 drawn ratios; the fallback is
+    the central crop of the nearest ratio in range (torchvision's RandomResizedCrop.get_params)."""
+    from torchvision.transforms import RandomResizedCrop
+
+    from text2mesh.pipeline.augment import _shared_crop_box
+
+    torch.manual_seed(0)
+    expected = RandomResizedCrop.get_params(torch.zeros(3, height, width), scale=(1.0, 1.0), ratio=(3 / 4, 4 / 3))
+    assert _shared_crop_box(height, width, 1.0, _gen()) == list(expected)
+    top, left, h, w = _shared_crop_box(height, width, 1.0, _gen())
+    assert 0 <= top and top + h <= height and 0 <= left and left + w <= width  # inside the image

@@ -139,8 +139,14 @@ def _shared_crop_box(height: int, width: int, area_fraction: float, generator: t
             top = int(float(_uniform((), generator)) * (height - h + 1))
             left = int(float(_uniform((), generator)) * (width - w + 1))
             return [top, left, h, w]
-    ratio = min(max(width / height, _CROP_RATIO[0]), _CROP_RATIO[1])
-    w, h = (width, round(width / ratio)) if width / height >= ratio else (round(height * ratio), height)
+    # torchvision's fallback: the largest central crop whose ratio is in range
+    in_ratio = width / height
+    if in_ratio < _CROP_RATIO[0]:
+        w, h = width, round(width / _CROP_RATIO[0])
+    elif in_ratio > _CROP_RATIO[1]:
+        w, h = round(height * _CROP_RATIO[1]), height
+    else:
+        w, h = width, height
     return [(height - h) // 2, (width - w) // 2, h, w]
 
 
