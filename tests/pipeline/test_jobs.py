@@ -92,6 +92,13 @@ def test_rows_give_the_up_axis_and_the_anchor_band(tmp_path):
     assert plain[0].id != z_up.id
 
 
+def test_a_row_sets_the_encoder_s_precision(tmp_path):
+    path = write(tmp_path, "jobs.csv", "mesh,prompt,precision\nscan.obj,a red vase,bf16\nscan.obj,a red vase,\n")
+    reduced, default = read_jobs(path, StylizeConfig(), set())
+    assert reduced.config.clip.precision == "bf16" and default.config.clip.precision == "auto"
+    assert reduced.id != default.id
+
+
 def test_folder_cross_product(tmp_path):
     folder = tmp_path / "meshes"
     (folder / "sub").mkdir(parents=True)
@@ -125,6 +132,7 @@ def test_folder_cross_product(tmp_path):
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "id": "../up"}\n', "is not a folder name"),
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "up": "w"}\n', "line 1: --up must be one of +x, -x"),
     ("jobs.csv", "mesh,prompt,elevation_band\nm.obj,a red vase,50 20\n", "line 2: --elevation-band must satisfy"),
+    ("jobs.csv", "mesh,prompt,precision\nm.obj,a red vase,half\n", "line 2: --precision must be one of auto, fp32"),
     ("jobs.csv", "mesh,prompt,encoder\nm.obj,a red vase,demo\nm.obj,quantum chromodynamics,demo\n",
      "jobs.csv line 3: prompt 'quantum chromodynamics': the demo encoder knows none of its words"),
     ("jobs.yaml", "mesh: m.obj\n", "a list of mappings"),
