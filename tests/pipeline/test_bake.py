@@ -179,3 +179,13 @@ def test_the_normal_map_shades_the_displaced_slope_in_an_engine_for_either_hande
     displaced_normal = np.array([-slope * direction[0], -slope * direction[1], 1.0])
     displaced_normal /= np.linalg.norm(displaced_normal)
     assert np.abs(shaded - displaced_normal).max() < 1e-4
+
+
+@pytest.mark.parametrize("progress", [False, True])
+def test_the_field_bake_shows_its_progress_only_when_asked(sphere, capsys, progress):
+    """A batch job or `--no-progress` must not print a bar into its log; `bake` asks for one."""
+    mesh, layout, colors = sphere
+    bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 512, colors, np.zeros(len(colors)),
+              lambda points: (torch.sigmoid(points), points[:, 0] * 0), progress=progress)  # several chunks
+    err = capsys.readouterr().err
+    assert ("bake: the field at every texel" in err) == progress

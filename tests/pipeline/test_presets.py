@@ -123,3 +123,21 @@ def test_the_ninja_anchor_faces_the_front_and_the_listing_shows_what_differs():
     ninja = listing[listing.index("ninja:"):]
     assert "--sigma 12" in ninja and "--crop-scale 0.4" in ninja and "--symmetry z" in ninja
     assert "--seed 29" in ninja and "--anchor 0 0" in ninja
+
+
+def test_the_listing_s_flags_given_back_to_stylize_make_the_preset(tmp_path):
+    """--list-presets prints, per preset, its prompt and the flags that differ from the defaults: typed on
+    a command line without --preset, those flags give the preset's settings."""
+    import cli
+    from text2mesh.configs import config_from_args
+
+    lines = describe_presets().splitlines()
+    assert len(lines) == 2 * len(PRESETS)
+    for name_line, flags_line in zip(lines[::2], lines[1::2]):
+        name, prompt = name_line.split(": ", 1)
+        assert prompt == f'"{PRESETS[name].prompt}"' and flags_line.startswith("    ")
+        arguments = cli.build_parser().parse_args(["stylize", "m.obj", *flags_line.split()])
+        typed = config_from_args(StylizeConfig, arguments, mesh="m.obj")
+        values = {key: value for key, (_, value) in leaf_values(typed).items()}
+        for key, expected in PRESETS[name].settings.items():
+            assert values[key] == expected, (name, key)

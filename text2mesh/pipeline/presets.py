@@ -124,7 +124,8 @@ def describe_presets() -> str:
             if isinstance(value, bool):
                 flags.append(flag)
             else:
-                shown = " ".join(f"{v:g}" for v in value) if isinstance(value, tuple) else str(value)
+                # every digit the preset holds, so that the listing typed back gives the same run
+                shown = " ".join(f"{v:.10g}" for v in value) if isinstance(value, tuple) else str(value)
                 flags.append(f"{flag} {shown}")
         blocks.append(f"{name}: \"{preset.prompt}\"\n    {' '.join(flags)}")
     return "\n".join(blocks)
