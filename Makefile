@@ -2,7 +2,7 @@
 PYTHON ?= python3.11
 VENV_PY := .venv/bin/python
 
-.PHONY: setup test test-fast demo bench clean
+.PHONY: setup test test-fast demo bench mutate mutate-sample clean
 
 setup:
 	@PYTHON=$(PYTHON) bash scripts/bootstrap.sh
@@ -28,6 +28,26 @@ demo: setup
 		--encoder demo --iterations 300 --no-progressive --out outputs/demo --overwrite
 	@echo "outputs: outputs/demo (mesh.ply, mesh.obj, mesh.glb, mesh_textured.glb/.obj with texture.png, normal.png and displacement.png, render.png, render_textured.png, turntable.gif, loss.png, log.jsonl, config.json, field.pt)"
 	@echo "view it: $(VENV_PY) cli.py view outputs/demo"
+
+# Mutation testing of the modules whose output a user sees (setup.cfg [mutmut] lists them and their
+# tests); not in CI. mutate: every mutant, hours on 2 cores. mutate-sample: 40 mutants of each module
+# drawn with a fixed seed (about half an hour), the figures the README quotes.
+MUTMUT := $(VENV_PY) -m mutmut
+MUTATION := $(VENV_PY) scripts/mutation.py
+
+mutate: setup
+	$(VENV_PY) -m pip install -q mutmut==3.10.0
+	rm -rf mutants
+	$(MUTMUT) run || true
+	$(MUTATION) report
+
+mutate-sample: setup
+	$(VENV_PY) -m pip install -q mutmut==3.10.0
+	rm -rf mutants
+	$(MUTMUT) run 'text2mesh.pipeline.presets.x_apply_preset__mutmut_1' > /dev/null || true  # makes every mutant
+	$(MUTATION) sample --per-module 40 --seed 0 > mutants/sample.txt
+	$(MUTMUT) run $$(cat mutants/sample.txt) || true
+	$(MUTATION) report --names mutants/sample.txt
 
 bench: setup
 	$(VENV_PY) bench/render.py

@@ -61,7 +61,7 @@ class Encoder:
         self._text_cache: dict[str, torch.Tensor] = {}
         self.precision = "fp32"
 
-    def at_precision(self, precision: str) -> "Encoder":
+    def at_precision(self, precision: str) -> Encoder:
         """This encoder running at ``precision`` (auto, fp32, fp16, bf16; auto as on its device).
 
         The copy shares the model and its weights (nothing is converted or loaded); only the text

@@ -27,9 +27,9 @@ import torch
 from text2mesh.configs import leaf_values
 from text2mesh.devices import resolve_device
 from text2mesh.encoders import load_encoder
+from text2mesh.encoders.precision import matmul_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
-from text2mesh.encoders.precision import matmul_precision
 from text2mesh.io.mesh import check_up
 from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
