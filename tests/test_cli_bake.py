@@ -131,3 +131,18 @@ def test_a_long_bake_says_what_it_is_doing(run, tmp_path):
     counts = [re.match(r"bake: the field at every texel: (\d+)/(\d+) chunks, [\d.]+ min left$", line) for line in chunks]
     assert chunks and all(counts), chunks
     assert counts[-1][1] == counts[-1][2] and int(counts[-1][2]) > 1, chunks
+
+
+def test_a_per_vertex_run_bakes_its_colours_and_refuses_the_field_bake(run, tmp_path, capsys):
+    """A --no-field run has a colour per vertex only: interpolating those into a texture works; evaluating a
+    field at each texel cannot, and says why."""
+    mesh, _ = run
+    out = tmp_path / "per_vertex"
+    assert cli.main(["stylize", str(mesh), "a red sphere", *QUICK, "--no-field", "--texture", "0", "--out",
+                     str(out)]) == 0
+    capsys.readouterr()
+    assert cli.main(["bake", str(out), "--texture", "32", "--bake", "field"]) == 1
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--no-field" in error[0] and not (out / "texture.png").exists()
+    assert cli.main(["bake", str(out), "--texture", "32"]) == 0
+    assert all((out / name).is_file() for name in TEXTURED)

@@ -97,6 +97,11 @@ def test_unfinished_runs_bad_steps_and_occupied_folders(tmp_path, runs):
         morph_runs(unfinished, runs["b"], tmp_path / "m1", steps=2)
     with pytest.raises(ConfigError, match="not a stylize output folder"):
         morph_runs(tmp_path / "nowhere", runs["b"], tmp_path / "m2", steps=2)
+    settings_only = tmp_path / "settings_only"  # config.json without its mesh.ply
+    settings_only.mkdir()
+    (settings_only / "config.json").write_bytes((runs["a"] / "config.json").read_bytes())
+    with pytest.raises(ConfigError, match="not a stylize output folder"):
+        morph_runs(runs["a"], settings_only, tmp_path / "m2", steps=2)
     with pytest.raises(ConfigError, match="--steps must be an integer from 1"):
         morph_runs(runs["a"], runs["b"], tmp_path / "m3", steps=0)
     assert not any((tmp_path / name).exists() for name in ("m1", "m2", "m3"))
