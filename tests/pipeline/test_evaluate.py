@@ -106,6 +106,26 @@ def test_metrics_table_has_every_run_and_the_means(tmp_path, demo):
     assert [row["run"] for row in rows] == [str(tmp_path / "a"), str(tmp_path / "b"), "mean", "mean"]
     assert float(rows[-1]["mes"]) == pytest.approx((runs[0].mes + runs[1].mes) / 2, abs=1e-3)
     assert rows[-1]["mesh"] == "all" and rows[-2]["mesh"] == "sphere.obj"
+    assert float(rows[-2]["mes"]) == pytest.approx((runs[0].mes + runs[1].mes) / 2, abs=1e-3)  # the mesh's mean
+    assert rows[-2]["prompt"] == "2 runs" and rows[0]["its"] == "10"
+
+
+def test_the_table_means_each_mesh_over_its_own_runs(tmp_path, demo):
+    runs = []
+    for name, prompt, mesh in (("a", "a red sphere", "one.obj"), ("b", "a blue sphere", "one.obj"),
+                               ("c", "a red sphere", "two.obj")):
+        folder = tmp_path / name
+        folder.mkdir()
+        _fake_run(folder, prompt)
+        settings = json.loads((folder / "config.json").read_text())
+        (folder / "config.json").write_text(json.dumps({**settings, "mesh": mesh}))
+        runs.append(evaluate_run(folder, demo))
+    rows = list(csv.DictReader(write_metrics_table(tmp_path / "metrics.csv", runs).open()))
+    means = {row["mesh"]: (float(row["mes"]), row["prompt"]) for row in rows if row["run"] == "mean"}
+    assert means["one.obj"] == (pytest.approx((runs[0].mes + runs[1].mes) / 2, abs=1e-3), "2 runs")
+    assert means["two.obj"] == (pytest.approx(runs[2].mes, abs=1e-3), "1 runs")
+    assert means["all"] == (pytest.approx(sum(m.mes for m in runs) / 3, abs=1e-3), "3 runs")
+    assert rows[0]["its"] == ""  # no eval_similarity logged: no ITS, an empty cell
 
 
 def test_runs_that_cannot_be_scored_are_one_error(tmp_path, demo):

@@ -191,3 +191,40 @@ def test_the_frames_are_seen_on_run_a_s_background_from_its_anchor(tmp_path, run
     reds, greens = first[surface][:, 0], first[surface][:, 1]
     assert (reds > greens + 30).mean() > 0.95, "the render does not face the anchor's side"
     assert json.loads((result.out_dir / "morph.json").read_text())["anchor"] == [270.0, 10.0]
+
+
+def test_the_result_and_the_record_name_exactly_the_files_written(tmp_path, runs):
+    result = morph_runs(runs["a"], runs["b"], tmp_path / "morph", steps=3, frame_size=32)
+    on_disk = sorted(p.name for p in result.out_dir.iterdir())
+    assert sorted(p.name for p in result.files) == on_disk and len(set(result.files)) == len(result.files)
+    record = json.loads((result.out_dir / "morph.json").read_text())
+    assert record["frames"] == [p.name for p in result.frames] == [f"morph_00{k}.ply" for k in range(4)]
+    assert all(p.is_file() for p in result.frames)
+
+
+def test_a_morph_that_fails_while_writing_leaves_nothing_and_says_why(tmp_path, runs, monkeypatch):
+    from text2mesh.pipeline import outputs
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outputs, "save_png", full_disk)  # the sheet, after the frames and the GIF
+    with pytest.raises(OSError, match="No space left"):
+        morph_runs(runs["a"], runs["b"], tmp_path / "morph", steps=2, frame_size=32)
+    assert not (tmp_path / "morph").exists()
+
+
+def test_runs_whose_frames_differ_by_rounding_only_are_the_same_mesh(tmp_path, runs):
+    """The check of the two runs' frames is relative to the mesh's size: a 1000-unit mesh whose recorded
+    centres differ by 5e-4 (float rounding at that size) is one mesh."""
+    folders = []
+    for name, shift in (("a", 0.0), ("b", 5e-4)):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "mesh.ply").write_bytes((runs[name] / "mesh.ply").read_bytes())
+        settings = json.loads((runs[name] / "config.json").read_text())
+        mesh = settings["resolved"]["mesh"]
+        mesh.update(scale=1000.0, center=[c * 1000 + shift for c in mesh["center"]])
+        (folder / "config.json").write_text(json.dumps(settings))
+        folders.append(folder)
+    assert len(morph_runs(*folders, tmp_path / "morph", steps=1, frame_size=32).frames) == 2

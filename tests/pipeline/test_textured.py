@@ -1,9 +1,11 @@
 """The textured copy's files, read back as a user's tools read them: which image is which, and what it holds."""
 
 import json
+import math
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 from PIL import Image
 
@@ -65,6 +67,28 @@ def test_the_displacement_map_decodes_to_file_units_with_its_recorded_midlevel_a
     assert result.record["displacement"] == {"midlevel": 0.5, "strength": pytest.approx(strength, rel=1e-8)}
     decoded = (values - midlevel) * strength
     expected = bake.displacement * frame.scale  # file units: the frame's unit is 3 file units
-    assert np.abs(decoded - expected).max() <= strength / 65535
-    assert decoded.max() > 0.9 * np.abs(expected).max() and decoded.min() < -0.9 * np.abs(expected).max()
+    reach = np.abs(expected).max()
+    # the 16 bits span the displacement's range: the largest one is at an end, the steps are 2 reach / 65535
+    assert min(values.min(), 1 - values.max()) < 1e-4 and strength == pytest.approx(2 * reach, rel=1e-6)
+    assert np.abs(decoded - expected).max() <= 1.01 * strength / 65535
+    assert set(result.record["seconds"]) == {"unwrap", "rasterize", "evaluate", "dilate"}
     json.dumps(result.record)  # the record is what config.json keeps
+
+
+def test_the_bake_is_silent_unless_asked_and_a_white_texture_renders_at_most_white(capsys):
+    from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
+    from text2mesh.pipeline.shading import render
+    from text2mesh.pipeline.textured import bake_styled, render_textured
+
+    mesh = mesh_from_arrays(*procedural.icosphere(2), frame="sphere")
+    white = np.ones((len(mesh.vertices), 3), np.float32)
+    bake = bake_styled(mesh.vertices, mesh.normals, mesh.faces, white, np.zeros(len(white), np.float32), 128,
+                       "interpolate")
+    assert capsys.readouterr().err == ""
+    image = render_textured(bake, mesh.vertices, (30.0, 20.0), 96)
+    assert float(image.max()) == 1.0  # the light is brighter than the albedo in places: clamped, as training renders
+    with torch.no_grad():
+        plain = render(fit_in_view(torch.as_tensor(mesh.vertices)), torch.as_tensor(mesh.faces),
+                       look_at_cameras([math.radians(30.0)], [math.radians(20.0)]), 96, torch.as_tensor(white))
+    foreground = plain.mask[0]
+    assert float((image[foreground] - plain.image[0][foreground]).abs().mean()) < 0.01
