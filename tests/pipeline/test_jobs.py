@@ -73,6 +73,26 @@ def test_ids_follow_the_settings_only(tmp_path):
     assert longer[0].id != a[0].id  # settings from the command line count
     renamed = write(tmp_path, "d.jsonl", '{"mesh": "m.obj", "prompt": "a red vase", "id": "my-run_1"}\n')
     assert read_jobs(renamed, base, set())[0].id == "my-run_1"
+    # where and how the batch runs a job is not the job: the same id on another device, without progress
+    elsewhere = StylizeConfig(device="cpu", output=base.output.__class__(progress=False))
+    assert read_jobs(one, elsewhere, {"device", "progress"})[0].id == a[0].id
+    quoted = write(tmp_path, "e.jsonl", '{"mesh": "m.obj", "prompt": "\\"a red vase\\" (v2)"}\n')
+    slug = read_jobs(quoted, base, set())[0].id
+    assert slug.startswith("m-a-red-vase-v2-") and "--" not in slug  # punctuation leaves no dash behind
+
+
+@pytest.mark.parametrize("word, value", [("true", True), ("Yes", True), ("1", True), ("false", False), ("no", False),
+                                         ("0", False)])
+def test_a_csv_boolean_cell_reads_as_its_word_says(tmp_path, word, value):
+    job, = read_jobs(write(tmp_path, "jobs.csv", f"mesh,prompt,progressive\nm.obj,a red vase,{word}\n"),
+                     StylizeConfig(), set())
+    assert job.config.network.progressive is value
+
+
+def test_a_yaml_file_may_hold_its_list_under_jobs(tmp_path):
+    job, = read_jobs(write(tmp_path, "jobs.yaml", "jobs:\n  - mesh: m.obj\n    prompt: a red vase\n    seed: 3\n"),
+                     StylizeConfig(), set())
+    assert job.config.optimizer.seed == 3 and job.config.prompt == "a red vase"
 
 
 def test_a_row_wins_over_the_command_line_and_keeps_a_preset_from_overriding_it(tmp_path):
