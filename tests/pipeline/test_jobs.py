@@ -79,6 +79,8 @@ def test_ids_follow_the_settings_only(tmp_path):
     quoted = write(tmp_path, "e.jsonl", '{"mesh": "m.obj", "prompt": "\\"a red vase\\" (v2)"}\n')
     slug = read_jobs(quoted, base, set())[0].id
     assert slug.startswith("m-a-red-vase-v2-") and "--" not in slug  # punctuation leaves no dash behind
+    long_name = write(tmp_path, "f.jsonl", '{"mesh": "an_unusually_long_scan_name_v12.obj", "prompt": "a red vase"}\n')
+    assert read_jobs(long_name, base, set())[0].id.startswith("an-unusually-long-scan-n-a-red-vase-")  # 24 of the name
 
 
 @pytest.mark.parametrize("word, value", [("true", True), ("Yes", True), ("1", True), ("false", False), ("no", False),
