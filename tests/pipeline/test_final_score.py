@@ -69,3 +69,10 @@ def test_a_mesh_target_is_its_own_ring_s_mean_embedding(demo, sphere):
     mean = _ring_embedding(demo, vertices, faces, colors, anchor, 2.0, (1.0, 1.0, 1.0))
     expected = float(torch.nn.functional.cosine_similarity(mean, goal, dim=0))
     assert score.targets["mesh: other.ply"] == pytest.approx(expected, abs=1e-5)
+
+
+def test_the_views_are_recorded_in_degrees_to_four_decimals(demo, sphere):
+    vertices, faces, colors = sphere
+    score = final_score(vertices, faces, colors, demo, demo.encode_text(["a red sphere"]), ["a red sphere"],
+                        (30.123456, 12.345678), demo.image_size)
+    assert score.views[0] == (30.1235, 12.3457) and score.views[2] == (120.1235, 12.3457)
