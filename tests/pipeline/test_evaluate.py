@@ -143,3 +143,8 @@ def test_the_scores_say_the_precision_they_were_computed_at(tmp_path, demo):
     assert json.loads((tmp_path / "metrics.json").read_text())["precision"] == "bf16"
     # bf16 moves the cosines in their third decimal, not more (measured: at most 0.002)
     np.testing.assert_allclose(reduced.per_view, exact.per_view, atol=0.01)
+
+
+def test_a_run_that_never_succeeds_counts_its_whole_budget(tmp_path, demo):
+    run = _fake_run(tmp_path, log=[{"iteration": 10, "eval_similarity": 0.1}])  # the budget is 40 iterations
+    assert evaluate_run(run, demo).its == 40
