@@ -84,6 +84,8 @@ def test_the_bake_is_silent_unless_asked_and_a_white_texture_renders_at_most_whi
     white = np.ones((len(mesh.vertices), 3), np.float32)
     bake = bake_styled(mesh.vertices, mesh.normals, mesh.faces, white, np.zeros(len(white), np.float32), 128,
                        "interpolate")
+    bake_styled(mesh.vertices, mesh.normals, mesh.faces, white, np.zeros(len(white), np.float32), 512, "field",
+                lambda points: (torch.ones_like(points), points[:, 0] * 0))  # several chunks of texels
     assert capsys.readouterr().err == ""
     image = render_textured(bake, mesh.vertices, (30.0, 20.0), 96)
     assert float(image.max()) == 1.0  # the light is brighter than the albedo in places: clamped, as training renders
