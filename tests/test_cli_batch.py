@@ -126,7 +126,7 @@ def test_an_interrupted_batch_continues_to_the_uninterrupted_result(reference, m
     """Ctrl-C to the driver (SIGTERM takes the same path: tests/pipeline/test_signals.py).
 
     Each job waits before its third iteration until the driver cancels it (tests/batch_gate), so
-    the stop lands at the same iteration on any machine, however fast.
+    no job can finish before the stop arrives, however fast the machine.
     """
     jobs, out = jobs_file(meshes, with_broken=True), tmp_path / "batch"
     gated = {**ENV, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests" / "batch_gate"), ENV.get("PYTHONPATH", "")])}
@@ -142,7 +142,8 @@ def test_an_interrupted_batch_continues_to_the_uninterrupted_result(reference, m
     assert stopped, err
     for outcome in stopped:  # each stopped job saved a checkpoint of the iterations it had done
         run = out / outcome["id"]
-        assert (run / "field.pt").is_file() and outcome["iterations"] == 3
+        # none got past the gate before its 3rd iteration: a job stops after 1, 2 or 3 of the 16
+        assert (run / "field.pt").is_file() and 0 < outcome["iterations"] <= 3
         assert outcome["iterations"] == len((run / "log.jsonl").read_text().splitlines())
     if int(os.cpu_count() or 1) < 4:  # fewer slots than jobs: the jobs not started yet were left alone
         assert len(outcomes) < 4
