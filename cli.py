@@ -316,9 +316,10 @@ def _add_evaluate(sub) -> None:
         from text2mesh.pipeline.evaluate_command import evaluate_command
 
         check_its_threshold(args.its_threshold)  # before the slow encoder load
-        return evaluate_command(args.runs, lambda: load_encoder(args.encoder, args.pretrained, weights=args.clip_weights,
-                                                                precision=args.precision),
-                                its_threshold=args.its_threshold, out=args.out, up=args.up)
+        def judge():
+            return load_encoder(args.encoder, args.pretrained, weights=args.clip_weights, precision=args.precision)
+
+        return evaluate_command(args.runs, judge, its_threshold=args.its_threshold, out=args.out, up=args.up)
 
     parser.set_defaults(run=run)
 
