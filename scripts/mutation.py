@@ -17,8 +17,13 @@ import sys
 from pathlib import Path
 
 MUTANTS = Path(__file__).resolve().parents[1] / "mutants"
-STATUS = {1: "killed", 3: "killed", 0: "survived", 33: "no tests", 5: "no tests", None: "not run",
-          -24: "timeout", 24: "timeout", 36: "timeout", 152: "timeout", 255: "timeout"}
+
+
+def _status(code) -> str:
+    """mutmut's own name for an exit status ("killed", "survived", "no tests", "timeout", ...)."""
+    from mutmut.stats import status_by_exit_code  # deferred: installed by make mutate
+
+    return "not run" if code is None else status_by_exit_code[code]
 
 
 def _results() -> dict[str, dict[str, int | None]]:
@@ -47,7 +52,7 @@ def report(names: set[str] | None) -> dict:
         chosen = {k: v for k, v in statuses.items() if names is None or k in names}
         counts: dict[str, int] = {}
         for status in chosen.values():
-            label = STATUS.get(status, "suspicious")
+            label = _status(status)
             counts[label] = counts.get(label, 0) + 1
         killed = counts.get("killed", 0) + counts.get("timeout", 0)
         ran = killed + counts.get("survived", 0)

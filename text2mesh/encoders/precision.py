@@ -15,10 +15,16 @@ import contextlib
 
 from text2mesh.errors import ConfigError
 
-__all__ = ["PRECISIONS", "resolve_precision", "native_bf16_cpu", "autocast", "matmul_precision"]
+__all__ = ["PRECISIONS", "check_precision", "resolve_precision", "native_bf16_cpu", "autocast", "matmul_precision"]
 
 PRECISIONS = ("auto", "fp32", "fp16", "bf16")
 """The choices of ``--precision`` (importable without torch: the command line's help lists them)."""
+
+
+def check_precision(name) -> None:
+    """Raise ConfigError unless ``name`` is one of :data:`PRECISIONS` (light: no torch)."""
+    if name not in PRECISIONS:
+        raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
 
 
 def native_bf16_cpu() -> bool:
@@ -41,8 +47,7 @@ def resolve_precision(name: str, device) -> str:
     """
     import torch
 
-    if name not in PRECISIONS:
-        raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got {name!r}")
+    check_precision(name)
     kind = torch.device(device).type
     if name == "auto":
         if kind == "cuda":

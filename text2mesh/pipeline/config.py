@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from text2mesh.encoders.precision import PRECISIONS
+from text2mesh.encoders.precision import PRECISIONS, check_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import as_rgb
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES, UP_AXES
@@ -349,8 +349,7 @@ def validate_config(config: StylizeConfig) -> None:
     _count("--seed", opt.seed)
     if not config.clip.encoder.strip():
         raise ConfigError("--encoder is empty: give an open_clip model name such as ViT-B-32, or 'demo'")
-    if config.clip.precision not in PRECISIONS:
-        raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got {config.clip.precision!r}")
+    check_precision(config.clip.precision)
     out = config.output
     _positive("--preview-size", out.preview_size)
     _positive("--turntable-size", out.turntable_size)
