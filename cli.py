@@ -115,8 +115,8 @@ def _add_anchor(sub) -> None:
         from text2mesh.encoders import load_encoder
         from text2mesh.errors import ConfigError
         from text2mesh.io import load_mesh
-        from text2mesh.pipeline.anchor import flat_warning, search_anchor
-        from text2mesh.pipeline.anchor_report import check_output_path, write_contact_sheet, write_score_map
+        from text2mesh.pipeline.anchor.report import check_output_path, write_contact_sheet, write_score_map
+        from text2mesh.pipeline.anchor.search import flat_warning, search_anchor
 
         config = config_from_args(AnchorConfig, args)
         clip = config_from_args(EncoderConfig, args)
@@ -272,7 +272,7 @@ def _add_bake(sub) -> None:
     _add_texture(parser, 1024)
 
     def run(args: argparse.Namespace) -> int:
-        from text2mesh.pipeline.textured import bake_run
+        from text2mesh.pipeline.bake import bake_run
 
         if args.texture == 0:
             raise Text2MeshError("--texture 0 bakes nothing; give a size such as 1024")
@@ -312,8 +312,7 @@ def _add_evaluate(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
-        from text2mesh.pipeline.evaluate import check_its_threshold
-        from text2mesh.pipeline.evaluate_command import evaluate_command
+        from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_command
 
         check_its_threshold(args.its_threshold)  # before the slow encoder load
         def judge():
@@ -356,8 +355,8 @@ def _add_batch(sub) -> None:
     add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
 
     def run(args: argparse.Namespace) -> int:
-        from text2mesh.pipeline.batch import run_batch
-        from text2mesh.pipeline.jobs import batch_jobs
+        from text2mesh.pipeline.batch.driver import run_batch
+        from text2mesh.pipeline.batch.jobs import batch_jobs
 
         jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds),
                           config_from_args(StylizeConfig, args, mesh="", prompt=None), given_fields(args))

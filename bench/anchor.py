@@ -46,8 +46,8 @@ def main() -> None:
     import torch
 
     from text2mesh.encoders import load_encoder, onnx_scorer_for
-    from text2mesh.pipeline.anchor import AnchorConfig, candidate_cameras, candidate_views, search_anchor
-    from text2mesh.pipeline.open3d_renderer import raycast_render
+    from text2mesh.pipeline.anchor.search import AnchorConfig, candidate_cameras, candidate_views, search_anchor
+    from text2mesh.pipeline.render.raycast import raycast_render
 
     cache = Path(args.cache) if args.cache else Path(tempfile.mkdtemp(prefix="t2m-bench-"))
     os.environ["TEXT2MESH_CACHE"] = str(cache)

@@ -33,14 +33,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from text2mesh.devices import resolve_device  # noqa: E402
 from text2mesh.encoders import load_encoder  # noqa: E402
+from text2mesh.encoders.precision import PRECISIONS  # noqa: E402
 from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
-from text2mesh.encoders.precision import PRECISIONS  # noqa: E402
 from text2mesh.pipeline.config import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
-from text2mesh.pipeline.field import build_field  # noqa: E402
-from text2mesh.pipeline.stylize_step import Scene, Stopwatch, iteration_step  # noqa: E402
+from text2mesh.pipeline.field.network import build_field  # noqa: E402
+from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.step import iteration_step  # noqa: E402
+from text2mesh.pipeline.train.stopwatch import Stopwatch
 
 
 def bench_mesh(faces: int):

@@ -91,11 +91,11 @@ def measure(vertices, faces, views: int, size: int, repeats: int, device: str = 
     import torch
 
     from text2mesh.io.statistics import outward_closed
-    from text2mesh.pipeline import rasterizer
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.open3d_renderer import raycast_render
-    from text2mesh.pipeline.rasterizer import rasterize
-    from text2mesh.pipeline.shading import shade
+    from text2mesh.pipeline.render import rasterizer
+    from text2mesh.pipeline.render.cameras import look_at_cameras
+    from text2mesh.pipeline.render.rasterizer import rasterize
+    from text2mesh.pipeline.render.raycast import raycast_render
+    from text2mesh.pipeline.render.shading import shade
 
     cameras = look_at_cameras(torch.arange(views) * (2 * math.pi / views), torch.full((views,), 0.4), device=device)
     vertex_tensor, face_tensor = torch.tensor(vertices, device=device), torch.tensor(faces, device=device)

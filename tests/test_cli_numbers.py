@@ -126,8 +126,8 @@ class _Reached(Exception):
 
 
 # where each command's checks end and its work begins (patched to raise _Reached)
-WORK_BEGINS = {"stylize": "text2mesh.pipeline.stylize._run", "batch": "text2mesh.pipeline.batch._run_on_ray",
-               "anchor": "text2mesh.pipeline.anchor.search_anchor"}
+WORK_BEGINS = {"stylize": "text2mesh.pipeline.stylize._run", "batch": "text2mesh.pipeline.batch.driver._run_on_ray",
+               "anchor": "text2mesh.pipeline.anchor.search.search_anchor"}
 
 
 def _accepted():

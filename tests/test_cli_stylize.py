@@ -170,8 +170,8 @@ def final_pixels(out: Path) -> np.ndarray:
     import torch
 
     from text2mesh.io import load_mesh
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.shading import render
+    from text2mesh.pipeline.render.cameras import look_at_cameras
+    from text2mesh.pipeline.render.shading import render
 
     mesh = load_mesh(out / "mesh.ply")
     assert mesh.colors is not None

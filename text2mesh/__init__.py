@@ -39,14 +39,14 @@ _HOMES = {
     "load_encoder": "text2mesh.encoders",
     "StylizeConfig": "text2mesh.pipeline.config",
     "stylize": "text2mesh.pipeline.stylize",
-    "search_anchor": "text2mesh.pipeline.anchor",
+    "search_anchor": "text2mesh.pipeline.anchor.search",
     "apply_style": "text2mesh.pipeline.apply",
 }
 
 if TYPE_CHECKING:
     from text2mesh.encoders import load_encoder
     from text2mesh.io import load_mesh, save_mesh
-    from text2mesh.pipeline.anchor import search_anchor
+    from text2mesh.pipeline.anchor.search import search_anchor
     from text2mesh.pipeline.apply import apply_style
     from text2mesh.pipeline.config import StylizeConfig
     from text2mesh.pipeline.stylize import stylize

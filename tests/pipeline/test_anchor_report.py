@@ -9,14 +9,14 @@ from PIL import Image
 from tests.common import procedural
 from text2mesh.errors import ConfigError
 from text2mesh.io import mesh_from_arrays
-from text2mesh.pipeline.anchor import AnchorResult, ViewScore
-from text2mesh.pipeline.anchor_report import (
+from text2mesh.pipeline.anchor.report import (
     check_output_path,
     contact_sheet,
     score_map_colors,
     write_contact_sheet,
     write_score_map,
 )
+from text2mesh.pipeline.anchor.search import AnchorResult, ViewScore
 
 VIRIDIS = colormaps["viridis"]
 

@@ -11,8 +11,8 @@ from tests.pipeline.anchor_meshes import angle_between, bumpy_on_one_side, direc
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io import mesh_from_arrays
-from text2mesh.pipeline.anchor import FLAT_SPREAD, AnchorConfig, candidate_cameras, flat_warning, search_anchor
-from text2mesh.pipeline.open3d_renderer import raycast_render
+from text2mesh.pipeline.anchor.search import FLAT_SPREAD, AnchorConfig, candidate_cameras, flat_warning, search_anchor
+from text2mesh.pipeline.render.raycast import raycast_render
 
 
 @pytest.fixture(scope="module")

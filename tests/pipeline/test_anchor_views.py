@@ -8,9 +8,9 @@ import torch
 
 from tests.common import DEVICES, procedural
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.anchor import AnchorConfig, AnchorResult, ViewScore, candidate_cameras, candidate_views
-from text2mesh.pipeline.open3d_renderer import raycast_render
-from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.anchor.search import AnchorConfig, AnchorResult, ViewScore, candidate_cameras, candidate_views
+from text2mesh.pipeline.render.raycast import raycast_render
+from text2mesh.pipeline.render.shading import render
 
 
 def _unit_directions(azimuth, elevation):

@@ -3,7 +3,7 @@ import torch
 
 from tests.common import DEVICES
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.augment import (
+from text2mesh.pipeline.train.augment import (
     CROP_AREA,
     PERSPECTIVE_PROBABILITY,
     augment_views,
@@ -235,7 +235,7 @@ def test_a_crop_that_fits_no_drawn_ratio_falls_back_as_torchvision_does(height, 
     the central crop of the nearest ratio in range (torchvision's RandomResizedCrop.get_params)."""
     from torchvision.transforms import RandomResizedCrop
 
-    from text2mesh.pipeline.augment import _shared_crop_box
+    from text2mesh.pipeline.train.augment import _shared_crop_box
 
     torch.manual_seed(0)
     expected = RandomResizedCrop.get_params(torch.zeros(3, height, width), scale=(1.0, 1.0), ratio=(3 / 4, 4 / 3))

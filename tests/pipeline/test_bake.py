@@ -7,10 +7,10 @@ import torch
 from tests.common import procedural
 from text2mesh.io import mesh_from_arrays
 from text2mesh.io.uv import UVLayout, unwrap
-from text2mesh.pipeline.bake import bake_maps, uv_rasterize
-from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.shading import render
-from text2mesh.pipeline.textured import render_textured
+from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.run.texture_bake import bake_maps, uv_rasterize
+from text2mesh.pipeline.run.textured import render_textured
 
 SIZE = 512
 

@@ -12,9 +12,9 @@ import pytest
 from tests.common import procedural
 from text2mesh.encoders import load_encoder
 from text2mesh.io import mesh_from_arrays, save_mesh
-from text2mesh.pipeline.batch_job import JobRunner
+from text2mesh.pipeline.batch.jobs import read_jobs
+from text2mesh.pipeline.batch.worker import JobRunner
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.jobs import read_jobs
 
 ITERATIONS = 6
 QUICK = {"encoder": "demo", "anchor": [90, 15], "iterations": ITERATIONS, "views": 2, "local_augs": 1,
@@ -90,7 +90,8 @@ def test_a_job_whose_outcome_was_lost_reports_its_saved_score(jobs, tmp_path):
 def test_the_worker_s_encoders_are_the_ones_each_job_runs_with(jobs, tmp_path, monkeypatch):
     """Each distinct guide is loaded once and handed to the run (which then loads none); the judge is loaded
     with the job's own pretrained tag."""
-    from text2mesh.pipeline import batch_job, stylize_step
+    from text2mesh.pipeline.batch import worker as batch_job
+    from text2mesh.pipeline.train import scene as train_scene
 
     judges = []
 
@@ -99,7 +100,7 @@ def test_the_worker_s_encoders_are_the_ones_each_job_runs_with(jobs, tmp_path, m
         return load_encoder("demo")
 
     monkeypatch.setattr(batch_job, "load_encoder", judge_loader)
-    monkeypatch.setattr(stylize_step, "load_guide_encoder", lambda *args: pytest.fail("the run loaded its own guide"))
+    monkeypatch.setattr(train_scene, "load_guide_encoder", lambda *args: pytest.fail("the run loaded its own guide"))
     runner = JobRunner(1, "cpu")
     config = jobs[0].config
     other_guide = dataclasses.replace(config, clip=dataclasses.replace(config.clip, pretrained="another tag"))
@@ -111,7 +112,7 @@ def test_the_worker_s_encoders_are_the_ones_each_job_runs_with(jobs, tmp_path, m
 
 
 def test_an_unexpected_failure_is_one_line_in_the_record_and_its_traceback_in_the_log(jobs, tmp_path, monkeypatch):
-    from text2mesh.pipeline import batch_job
+    from text2mesh.pipeline.batch import worker as batch_job
 
     def broken_run(*args, **kwargs):
         raise RuntimeError("something no user did")

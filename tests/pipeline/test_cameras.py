@@ -5,7 +5,7 @@ import torch
 
 from tests.common import DEVICES
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.cameras import Cameras, look_at_cameras
+from text2mesh.pipeline.render.cameras import Cameras, look_at_cameras
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -12,9 +12,9 @@ from tests.common import procedural
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
-from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.evaluate import evaluate_run, iterations_to_success, write_metrics_table
-from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.shading import render
 
 
 @pytest.fixture(scope="module")

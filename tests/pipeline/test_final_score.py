@@ -9,10 +9,10 @@ import torch
 from tests.common import procedural
 from text2mesh.encoders import load_encoder
 from text2mesh.io import mesh_from_arrays
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.final_score import RING_VIEWS, final_score
-from text2mesh.pipeline.shading import render
-from text2mesh.pipeline.targets import TargetMesh
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.run.score import RING_VIEWS, final_score
+from text2mesh.pipeline.train.targets import TargetMesh
 
 
 @pytest.fixture(scope="module")

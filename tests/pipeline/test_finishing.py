@@ -11,12 +11,14 @@ import pytest
 from tests.common import make_tiny_encoder
 from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 - the module's mesh fixture
 from text2mesh.io import load_mesh
-from text2mesh.pipeline import finishing, outputs
 from text2mesh.pipeline.apply import apply_style
+from text2mesh.pipeline.bake import bake_run
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
-from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint
+from text2mesh.pipeline.run import finishing
+from text2mesh.pipeline.run.checkpoint import load_checkpoint
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.textured import TEXTURE_FILES
 from text2mesh.pipeline.stylize import stylize
-from text2mesh.pipeline.textured import TEXTURE_FILES, bake_run
 
 MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")
 
@@ -62,9 +64,9 @@ def ctrl_c_raises():
 
 STAGES = {  # where each finishing stage can be interrupted
     "final score": (finishing, "final_score"),
-    "turntable": (outputs, "save_gif"),
+    "turntable": (finishing, "save_gif"),
     "textured copy": (finishing, "texture_style"),
-    "plot": (outputs, "plot_log"),
+    "plot": (finishing, "plot_log"),
 }
 
 
@@ -117,7 +119,7 @@ def test_a_stop_request_during_the_last_iteration_is_honoured(tmp_path, mesh_fil
 
 
 def test_a_textured_copy_that_fails_halfway_leaves_none_of_its_files(tmp_path, mesh_file, encoder, monkeypatch):
-    from text2mesh.pipeline import textured
+    from text2mesh.pipeline.run import textured
 
     def no_render(*args, **kwargs):  # the maps and meshes are written, then the check render fails
         raise MemoryError("out of memory")
@@ -134,7 +136,7 @@ def test_a_failed_optional_output_is_named_and_the_rest_are_made(tmp_path, mesh_
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(outputs, "save_gif", full_disk)
+    monkeypatch.setattr(finishing, "save_gif", full_disk)
     with pytest.warns(UserWarning, match=r"turntable.gif was not made \(OSError: .*No space left on device\); "
                                           r"the other outputs are"):
         result = stylize(textured_config(mesh_file, tmp_path / "run"), encoder=encoder)

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from text2mesh.errors import ConfigError
+from text2mesh.pipeline.batch.jobs import folder_jobs, read_jobs
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.jobs import folder_jobs, read_jobs
 
 ROWS = [
     {"mesh": "meshes/vase.obj", "prompt": "a red vase", "seed": 3, "iterations": 7, "anchor": [90, 15],
@@ -191,7 +191,7 @@ def test_command_line_paths_are_relative_to_where_it_was_typed(tmp_path, monkeyp
 
 
 def test_batch_folders_stand_for_their_finished_jobs_and_plain_folders_for_themselves(tmp_path):
-    from text2mesh.pipeline.jobs import expand_batch_folders
+    from text2mesh.pipeline.batch.jobs import expand_batch_folders
 
     for batch, rows in (("first", [("a", "done"), ("b", "failed")]), ("second", [("c", "done"), ("d", "done")])):
         (tmp_path / batch).mkdir()

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.losses import draw_matched_similarity, stylize_loss, view_averaged_similarity
+from text2mesh.pipeline.train.losses import draw_matched_similarity, stylize_loss, view_averaged_similarity
 
 
 def _cos(a, b):

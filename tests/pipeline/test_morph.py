@@ -203,12 +203,12 @@ def test_the_result_and_the_record_name_exactly_the_files_written(tmp_path, runs
 
 
 def test_a_morph_that_fails_while_writing_leaves_nothing_and_says_why(tmp_path, runs, monkeypatch):
-    from text2mesh.pipeline import outputs
+    from text2mesh.pipeline import morph
 
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(outputs, "save_png", full_disk)  # the sheet, after the frames and the GIF
+    monkeypatch.setattr(morph, "save_png", full_disk)  # the sheet, after the frames and the GIF
     with pytest.raises(OSError, match="No space left"):
         morph_runs(runs["a"], runs["b"], tmp_path / "morph", steps=2, frame_size=32)
     assert not (tmp_path / "morph").exists()

@@ -4,10 +4,10 @@ import torch
 
 from tests.common import DEVICES, procedural
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.open3d_renderer import raycast_fragments, raycast_render
-from text2mesh.pipeline.rasterizer import Fragments, rasterize
-from text2mesh.pipeline.shading import Render, render
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.rasterizer import Fragments, rasterize
+from text2mesh.pipeline.render.raycast import raycast_fragments, raycast_render
+from text2mesh.pipeline.render.shading import Render, render
 
 SHAPES = {
     "sphere": lambda: procedural.uv_sphere(rings=32, segments=64),

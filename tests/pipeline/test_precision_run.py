@@ -8,7 +8,7 @@ from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig
-from text2mesh.pipeline.outputs import load_checkpoint, save_checkpoint
+from text2mesh.pipeline.run.checkpoint import load_checkpoint, save_checkpoint
 from text2mesh.pipeline.stylize import stylize
 
 ITERATIONS = 24

@@ -7,9 +7,9 @@ import torch
 from tests.common import DEVICES, procedural
 from tests.pipeline.reference_rasterizer import reference_raycast
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.pipeline import rasterizer
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.rasterizer import Fragments, interpolate, rasterize
+from text2mesh.pipeline.render import rasterizer
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.rasterizer import Fragments, interpolate, rasterize
 
 
 def mesh(name, device="cpu", dtype=torch.float32, **kwargs):

@@ -6,9 +6,9 @@ import torch
 from tests.common import DEVICES, procedural
 from tests.pipeline.test_rasterizer import pyramid, quad
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.rasterizer import rasterize
-from text2mesh.pipeline.shading import GRAY, Render, render, shade
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.rasterizer import rasterize
+from text2mesh.pipeline.render.shading import GRAY, Render, render, shade
 
 SH0, SH1 = 0.5 / math.sqrt(math.pi), math.sqrt(3) / (2 * math.sqrt(math.pi))
 

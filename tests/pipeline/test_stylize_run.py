@@ -24,10 +24,12 @@ from text2mesh.pipeline.config import (
     ViewConfig,
     config_from_dict,
 )
-from text2mesh.pipeline.field import renormalize
-from text2mesh.pipeline.outputs import FILE_NAMES, load_checkpoint, read_log
+from text2mesh.pipeline.field.geometry import renormalize
+from text2mesh.pipeline.run.checkpoint import load_checkpoint
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.logs import read_log
 from text2mesh.pipeline.stylize import stylize
-from text2mesh.pipeline.stylize_step import DEFAULT_IMAGE_ANCHOR
+from text2mesh.pipeline.train.scene import DEFAULT_IMAGE_ANCHOR
 
 
 @pytest.fixture(scope="module")
@@ -255,8 +257,8 @@ def test_resume_with_more_iterations_extends_the_run(tmp_path, mesh_file, encode
 
 
 def test_final_score_equals_an_independent_scoring_of_the_exported_mesh(tmp_path, mesh_file, encoder):
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.shading import render
+    from text2mesh.pipeline.render.cameras import look_at_cameras
+    from text2mesh.pipeline.render.shading import render
 
     out = tmp_path / "scored"
     result = stylize(run_config(mesh_file, out, 2), encoder=encoder)
@@ -396,7 +398,7 @@ def test_a_diverging_run_says_so_and_leaves_nothing_behind(tmp_path, mesh_file, 
 
 @pytest.mark.slow
 def test_anchor_is_searched_when_not_given(tmp_path, mesh_file, encoder):
-    from text2mesh.pipeline.anchor import AnchorConfig, search_anchor
+    from text2mesh.pipeline.anchor.search import AnchorConfig, search_anchor
 
     config = run_config(mesh_file, tmp_path / "searched", 1, views=ViewConfig(n_views=2, render_size=SIZE))
     result = stylize(config, encoder=encoder)
@@ -427,8 +429,8 @@ def test_learning_rate_decays_by_its_factor_every_step(tmp_path, mesh_file, enco
 def test_sphere_frame_fills_the_view_and_bounds_displacement_by_its_radius(tmp_path, mesh_file, encoder):
     box, sphere = load_mesh(mesh_file), load_mesh(mesh_file, frame="sphere")
     coverage, offsets = {}, {}
-    from text2mesh.pipeline.cameras import look_at_cameras
-    from text2mesh.pipeline.shading import render
+    from text2mesh.pipeline.render.cameras import look_at_cameras
+    from text2mesh.pipeline.render.shading import render
 
     for frame in ("box", "sphere"):
         out = stylize(run_config(mesh_file, tmp_path / frame, 3, frame=frame), encoder=encoder).out_dir

@@ -8,20 +8,16 @@ import torch
 
 from tests.common import DEVICES, make_tiny_encoder, procedural
 from text2mesh.io import mesh_from_arrays
-from text2mesh.pipeline import rasterizer, shading, stylize_step
-from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
-from text2mesh.pipeline.field import build_field
-from text2mesh.pipeline.losses import draw_matched_similarity, view_averaged_similarity
-from text2mesh.pipeline.stylize_step import (
-    Scene,
-    StepResult,
-    Stopwatch,
-    embed_terms,
-    iteration_step,
-    stylized_geometry,
-)
-from text2mesh.pipeline.targets import TargetMesh
+from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.render import rasterizer, shading
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.train import step as stylize_step
+from text2mesh.pipeline.train.losses import draw_matched_similarity, view_averaged_similarity
+from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.step import StepResult, embed_terms, iteration_step, stylized_geometry
+from text2mesh.pipeline.train.stopwatch import Stopwatch
+from text2mesh.pipeline.train.targets import TargetMesh
 
 SIZE = 32
 

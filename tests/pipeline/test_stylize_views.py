@@ -1,4 +1,4 @@
-"""View sampling of the stylize loop (text2mesh.pipeline.views)."""
+"""View sampling of the stylize loop (text2mesh.pipeline.render.views)."""
 
 import math
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.views import sample_views, turntable_views
+from text2mesh.pipeline.render.views import sample_views, turntable_views
 
 
 def _eye(views):

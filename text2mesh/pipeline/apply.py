@@ -21,14 +21,23 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh
+from text2mesh.io.images import save_png
 from text2mesh.io.mesh import Mesh, Normalization, check_up
-from text2mesh.pipeline import outputs
-from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.config import check_texture_size
-from text2mesh.pipeline.field import load_field
-from text2mesh.pipeline.shading import render
-from text2mesh.pipeline.textured import TEXTURE_FILES, texture_style
-from text2mesh.pipeline.views import turntable_views
+from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.run.checkpoint import load_field
+from text2mesh.pipeline.run.files import (
+    FILE_NAMES,
+    check_directory,
+    claim_directory,
+    earlier_outputs,
+    release_directory,
+)
+from text2mesh.pipeline.run.logs import write_json
+from text2mesh.pipeline.run.meshes import save_meshes
+from text2mesh.pipeline.run.textured import TEXTURE_FILES, texture_style
 
 __all__ = ["StyledMesh", "ApplyResult", "apply_style", "apply_run", "FRAME_TOLERANCE"]
 
@@ -163,11 +172,11 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
     if bake == "field" and not settings.network.field:
         raise ConfigError(f"{run} has no style field to bake with --bake field; use --bake interpolate")
     target = load_mesh(mesh_path, max_faces=max_faces)
-    earlier = outputs.earlier_outputs(out)
+    earlier = earlier_outputs(out)
     if earlier and not overwrite:
         raise ConfigError(f"--out {out} already holds results ({earlier[0].name}, ...); choose another --out or "
                           f"replace them with --overwrite")
-    outputs.check_directory(out)
+    check_directory(out)
     styled = _apply_loaded(run, loaded, target, up)
     views = turntable_views(styled.anchor, 1)
     with torch.no_grad():
@@ -175,10 +184,10 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
                          look_at_cameras(views.azimuth, views.elevation), preview_size,
                          torch.from_numpy(styled.mesh.colors), styled.background).image[0]
 
-    created = outputs.claim_directory(out)
+    created = claim_directory(out)
     try:
-        files = outputs.save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, out)
-        outputs.save_png(Path(out) / outputs.FILE_NAMES["render"], preview)
+        files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, out)
+        save_png(Path(out) / FILE_NAMES["render"], preview)
         record = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
                   "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
                   "anchor": list(styled.anchor)}
@@ -188,12 +197,12 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
                                      preview_size)
             record["texture"] = textured.record
             files += textured.files
-        outputs.write_json(Path(out) / "apply.json", record)
+        write_json(Path(out) / "apply.json", record)
     except BaseException:
-        for name in (*outputs.FILE_NAMES.values(), *TEXTURE_FILES.values(), "apply.json"):
+        for name in (*FILE_NAMES.values(), *TEXTURE_FILES.values(), "apply.json"):
             (Path(out) / name).unlink(missing_ok=True)
-        outputs.release_directory(created)
+        release_directory(created)
         raise
     _log.info(f"applied {run} to {len(target.vertices)} vertices of {mesh_path}")
-    return ApplyResult(Path(out), files + [Path(out) / outputs.FILE_NAMES["render"], Path(out) / "apply.json"],
+    return ApplyResult(Path(out), files + [Path(out) / FILE_NAMES["render"], Path(out) / "apply.json"],
                        int(len(target.vertices)))

@@ -19,6 +19,7 @@ import csv
 import io
 import json
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,25 +30,19 @@ from text2mesh.encoders.clip import DEMO_NAME
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.io.files import atomic_write
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.outputs import FILE_NAMES, read_log, write_json
-from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
+from text2mesh.pipeline.report import write_report
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.logs import read_log, write_json
+from text2mesh.pipeline.run.score import multiview_score
 
-__all__ = ["EVAL_ELEVATIONS", "EVAL_AZIMUTHS", "DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
-           "check_its_threshold", "evaluation_views", "multiview_score", "iterations_to_success", "evaluate_run",
-           "evaluate_runs", "judge_note", "write_metrics_table"]
+__all__ = ["DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
+           "check_its_threshold", "iterations_to_success", "evaluate_run",
+           "evaluate_runs", "judge_note", "write_metrics_table", "evaluate_command"]
 
-EVAL_AZIMUTHS = tuple(45.0 * k for k in range(8))
-EVAL_ELEVATIONS = (-30.0, 0.0, 30.0)
 DEFAULT_EVAL_ENCODER = ("ViT-B-32", "laion400m_e31")
 ITS_THRESHOLD = 0.22
 METRICS_FILE = "metrics.json"
-
-
-def evaluation_views() -> tuple[torch.Tensor, torch.Tensor]:
-    """The 24 views ``(azimuth [24], elevation [24])`` in radians, elevation-major."""
-    elevation, azimuth = torch.meshgrid(torch.tensor(EVAL_ELEVATIONS), torch.tensor(EVAL_AZIMUTHS), indexing="ij")
-    return torch.deg2rad(azimuth.reshape(-1)), torch.deg2rad(elevation.reshape(-1))
 
 
 @dataclass
@@ -73,19 +68,6 @@ class RunMetrics:
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
-
-
-def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, prompt: str,
-                    camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> tuple[float, list[float]]:
-    """MES and the per-view cosines of a mesh (in its stylize frame) against ``prompt``."""
-    azimuth, elevation = evaluation_views()
-    cameras = look_at_cameras(azimuth, elevation, camera_distance, device=vertices.device)
-    with torch.no_grad():
-        images = render(vertices, faces, cameras, encoder.image_size, colors, background).image.permute(0, 3, 1, 2)
-        image = torch.nn.functional.normalize(encoder.encode_image(images.to(encoder.device)), dim=-1)
-        text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)
-    cosines = (image @ text.T)[:, 0].cpu()
-    return 100 * float(cosines.mean()), [float(c) for c in cosines]
 
 
 def iterations_to_success(records: list[dict], threshold: float = ITS_THRESHOLD,
@@ -205,3 +187,39 @@ def write_metrics_table(path, metrics: list[RunMetrics]) -> Path:
     with atomic_write(path) as stream:  # parents are created
         stream.write(text.getvalue().encode("utf-8"))
     return Path(path)
+
+
+def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_threshold: float,
+                     out: str | None = None, up: str | None = None) -> int:
+    """Score every run of ``paths`` (run folders, or batch folders for their finished jobs) with the
+    encoder ``load_judge()`` returns (loaded once there is something to score).
+
+    Prints a line per scored run on stdout, a ``skipped RUN: why`` line per run it cannot score and
+    its progress on stderr; with ``out``, writes ``out/metrics.csv`` and ``out/report.html``.
+
+    Returns:
+        The exit status: 0, or 1 when a run was skipped.
+
+    Raises:
+        Text2MeshError: nothing to score.
+    """
+    runs = expand_batch_folders(paths)
+    if not runs:
+        raise Text2MeshError(f"{', '.join(paths)}: no finished runs to evaluate")
+    encoder = load_judge()
+    results, skipped = evaluate_runs(runs, encoder, its_threshold=its_threshold, up=up,
+                                     progress=lambda line: print(line, file=sys.stderr, flush=True))
+    for metrics in results:
+        its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
+        print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
+    for run, why in skipped.items():
+        print(f"skipped {run}: {why}", file=sys.stderr)
+    note = judge_note(encoder)
+    if note:
+        print(f"note: {note}")
+    if out and results:
+        print(f"table: {write_metrics_table(Path(out) / 'metrics.csv', results)}, "
+              f"page: {write_report(out, runs, [read_outcome(run) for run in runs], note=note)}")
+    if not results:
+        raise Text2MeshError(f"none of the {len(runs)} runs could be scored (see the lines above)")
+    return 1 if skipped else 0

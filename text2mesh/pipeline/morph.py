@@ -27,10 +27,12 @@ from PIL import Image, ImageDraw
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import Mesh, load_mesh, save_mesh
-from text2mesh.pipeline import outputs
-from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.shading import render
-from text2mesh.pipeline.views import turntable_views
+from text2mesh.io.images import save_gif, save_png
+from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.run.files import FILE_NAMES, check_directory, claim_directory, release_directory
+from text2mesh.pipeline.run.logs import write_json
 
 __all__ = ["MorphResult", "MORPH_RECORD", "MAX_STEPS", "morph_runs", "frame_name", "morph_frames"]
 
@@ -81,7 +83,7 @@ def morph_frames(folder) -> list[Path]:
 
 def _read_run(run, label: str) -> _Run:
     folder = Path(run)
-    settings_file, mesh_file = folder / outputs.FILE_NAMES["config"], folder / outputs.FILE_NAMES["ply"]
+    settings_file, mesh_file = folder / FILE_NAMES["config"], folder / FILE_NAMES["ply"]
     if not folder.is_dir() or not settings_file.is_file() or not mesh_file.is_file():
         raise ConfigError(f"{label} {run} is not a stylize output folder (it needs config.json and mesh.ply)")
     try:
@@ -172,7 +174,7 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     if earlier and not overwrite:
         raise ConfigError(f"--out {out} already holds a morph ({earlier[0].name}, ...); choose another --out or "
                           f"replace it with --overwrite")
-    outputs.check_directory(out)
+    check_directory(out)
 
     times = [k / steps for k in range(steps + 1)]
     positions_a, positions_b = (np.asarray(run.mesh.vertices, np.float64) for run in (a, b))
@@ -185,7 +187,7 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     background = tuple(a.settings.get("views", {}).get("background", (1.0, 1.0, 1.0)))
     images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background)
 
-    created = outputs.claim_directory(out)
+    created = claim_directory(out)
     for path in earlier:
         path.unlink(missing_ok=True)
     written: list[Path] = []
@@ -196,17 +198,17 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
                 save_mesh(frame, out / frame_name(index, suffix), colors=color)
                 written.append(out / frame_name(index, suffix))
         there_and_back = np.concatenate([images, images[-2:0:-1]])
-        outputs.save_gif(out / "morph.gif", there_and_back, seconds_per_frame=0.12)
-        outputs.save_png(out / "morph_sheet.png", _contact_sheet(images, times))
+        save_gif(out / "morph.gif", there_and_back, seconds_per_frame=0.12)
+        save_png(out / "morph_sheet.png", _contact_sheet(images, times))
         record = {"run_a": str(a.folder.absolute()), "run_b": str(b.folder.absolute()), "steps": steps,
                   "t": times, "anchor": list(anchor), "up": a.mesh.normalization.up,
                   "frames": [frame_name(k) for k in range(steps + 1)]}
-        outputs.write_json(out / MORPH_RECORD, record)
+        write_json(out / MORPH_RECORD, record)
         written += [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]
     except BaseException:
         for path in written + [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]:
             path.unlink(missing_ok=True)
-        outputs.release_directory(created)
+        release_directory(created)
         raise
     _log.info(f"morphed {a.folder} into {b.folder} in {steps + 1} frames")
     frames = [out / frame_name(k) for k in range(steps + 1)]

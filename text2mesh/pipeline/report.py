@@ -13,7 +13,8 @@ from pathlib import Path
 from urllib.parse import quote
 
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.outputs import FILE_NAMES, read_json_object
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.logs import read_json_object
 
 __all__ = ["REPORT_FILE", "report_rows", "write_report"]
 

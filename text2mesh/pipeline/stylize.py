@@ -1,12 +1,12 @@
 """The stylize loop: optimise a neural style field so that renders of the mesh match a target.
 
 :func:`stylize` settles the run (settings, resume, output directory), then repeats the paper's
-iteration (:mod:`text2mesh.pipeline.stylize_step`): Adam on the field, the learning rate decayed
+iteration (:mod:`text2mesh.pipeline.train.step`): Adam on the field, the learning rate decayed
 by ``lr_decay`` every ``lr_step`` iterations. SIGINT/SIGTERM stop it between iterations after
 saving a checkpoint and the current mesh; ``--resume`` continues bit for bit. After the last
 iteration it saves the trained state (meshes, checkpoint, log, settings:
-:mod:`text2mesh.pipeline.outputs`) before anything else, then makes the outputs
-(:mod:`text2mesh.pipeline.finishing`); an interrupt there leaves a run ``--resume`` finishes
+:mod:`text2mesh.pipeline.run.files`) before anything else, then makes the outputs
+(:mod:`text2mesh.pipeline.run.finishing`); an interrupt there leaves a run ``--resume`` finishes
 without retraining.
 """
 
@@ -31,23 +31,27 @@ from text2mesh.encoders.precision import matmul_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
-from text2mesh.pipeline import outputs
 from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
-from text2mesh.pipeline.evaluate import multiview_score
-from text2mesh.pipeline.field import build_field, displace, frame_fit
-from text2mesh.pipeline.final_score import FinalScore
-from text2mesh.pipeline.finishing import make_outputs
+from text2mesh.pipeline.field.geometry import displace, frame_fit
+from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.progress import progress_bar
-from text2mesh.pipeline.signals import StopRequest
-from text2mesh.pipeline.stylize_step import (
-    Scene,
-    iteration_step,
-    mesh_fingerprint,
-    prepare_scene,
-    stylized_geometry,
+from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from text2mesh.pipeline.run.files import (
+    FILE_NAMES,
+    check_directory,
+    claim_directory,
+    earlier_outputs,
+    release_directory,
 )
-from text2mesh.pipeline.textured import TEXTURE_FILES
+from text2mesh.pipeline.run.finishing import make_outputs
+from text2mesh.pipeline.run.logs import write_json, write_log
+from text2mesh.pipeline.run.meshes import save_meshes
+from text2mesh.pipeline.run.score import FinalScore, multiview_score
+from text2mesh.pipeline.run.textured import TEXTURE_FILES
+from text2mesh.pipeline.signals import StopRequest
+from text2mesh.pipeline.train.scene import Scene, mesh_fingerprint, prepare_scene
+from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize"]
 
@@ -82,7 +86,7 @@ class StylizeResult:
     outputs_missing: bool = False
 
 
-def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[StylizeConfig, outputs.Checkpoint | None]:
+def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[StylizeConfig, Checkpoint | None]:
     """Merge --resume: the saved settings win, except where the output goes and on which device.
 
     Returns:
@@ -101,7 +105,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         out = config.out or str(Path("outputs") / Path(config.mesh).stem)
         return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
                                    target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
-    checkpoint = outputs.load_checkpoint(config.resume)
+    checkpoint = load_checkpoint(config.resume)
     saved = config_from_dict(checkpoint.config)
     if saved.up is None:  # a run from before the up axis was recorded stylized the file's +y up
         saved = dataclasses.replace(saved, up="+y")
@@ -184,14 +188,14 @@ def _save_state(model, optimizer, scheduler, generator, scene, settings, log, it
     files = []
     if meshes:
         files = _save_meshes(model, scene, settings, iteration, out_dir)
-    checkpoint = outputs.Checkpoint(
+    checkpoint = Checkpoint(
         config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),
         optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), generator=generator.get_state(),
         log=log, n_vertices=int(len(scene.mesh.vertices)), encoder=scene.encoder.identity)
-    outputs.save_checkpoint(out_dir / outputs.FILE_NAMES["checkpoint"], checkpoint)
-    outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
-    outputs.write_json(out_dir / outputs.FILE_NAMES["config"], settings)
-    return files + [out_dir / outputs.FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
+    save_checkpoint(out_dir / FILE_NAMES["checkpoint"], checkpoint)
+    write_log(out_dir / FILE_NAMES["log"], log)
+    write_json(out_dir / FILE_NAMES["config"], settings)
+    return files + [out_dir / FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
 
 
 def _save_meshes(model, scene, settings, iteration, out_dir) -> list[Path]:
@@ -201,7 +205,7 @@ def _save_meshes(model, scene, settings, iteration, out_dir) -> list[Path]:
         if not settings["network"]["color_only"]:  # the re-normalization of the exported mesh, for `apply`
             center, scale = frame_fit(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
             settings["resolved"]["export_fit"] = {"center": center.cpu().tolist(), "scale": float(scale)}
-    return outputs.save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
+    return save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
 
 
 def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] | None = None,
@@ -242,13 +246,13 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
                   f"outputs (no retraining)")
     elif checkpoint is not None:
         _log.info(f"resuming {config.resume} from iteration {checkpoint.iteration} of {config.optimizer.iterations}")
-    earlier = [] if continuing else outputs.earlier_outputs(config.out)
+    earlier = [] if continuing else earlier_outputs(config.out)
     if earlier and not config.overwrite:
         raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
                           f"--out, continue it with --resume {config.out}, or replace it with --overwrite")
-    outputs.check_directory(config.out)  # before the slow start, and without creating anything
+    check_directory(config.out)  # before the slow start, and without creating anything
     state = _start(config, device, encoder, judge, checkpoint)
-    created = outputs.claim_directory(config.out)  # only once the mesh, targets and encoder are accepted
+    created = claim_directory(config.out)  # only once the mesh, targets and encoder are accepted
     if earlier:  # only now: a failed start keeps the earlier run intact
         for path in [*earlier, *(Path(config.out) / name for name in TEXTURE_FILES.values())]:
             path.unlink(missing_ok=True)  # its textured copy too: no stale texture beside the new run
@@ -256,11 +260,11 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
         with matmul_precision(state.scene.encoder.precision, device):
             return _run(config, state, stop)
     except BaseException:
-        checkpoint_file = Path(config.out) / outputs.FILE_NAMES["checkpoint"]
+        checkpoint_file = Path(config.out) / FILE_NAMES["checkpoint"]
         if not continuing and not checkpoint_file.exists():  # nothing to resume: leave nothing behind
-            for name in (*outputs.FILE_NAMES.values(), *TEXTURE_FILES.values()):
+            for name in (*FILE_NAMES.values(), *TEXTURE_FILES.values()):
                 (Path(config.out) / name).unlink(missing_ok=True)
-            outputs.release_directory(created)
+            release_directory(created)
         raise
 
 
@@ -296,7 +300,7 @@ class _RunState:
 
 
 def _start(config: StylizeConfig, device: torch.device, encoder, judge,
-           saved: outputs.Checkpoint | None) -> _RunState:
+           saved: Checkpoint | None) -> _RunState:
     """Everything that can fail on user input, before anything is written."""
     if not config.output.eval_every:
         judge = None
@@ -345,9 +349,9 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     settings, log, start = state.settings, state.log, state.start
     out_dir = Path(config.out)
     total = config.optimizer.iterations
-    outputs.write_log(out_dir / outputs.FILE_NAMES["log"], log)
+    write_log(out_dir / FILE_NAMES["log"], log)
     trained = start
-    with StopRequest(requested) as stop, open(out_dir / outputs.FILE_NAMES["log"], "a") as live_log, \
+    with StopRequest(requested) as stop, open(out_dir / FILE_NAMES["log"], "a") as live_log, \
             progress_bar(total, start=start, description="stylize", units="iterations",
                          enabled=config.output.progress) as bar:
         for iteration in range(start, total):

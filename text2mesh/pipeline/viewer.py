@@ -24,13 +24,13 @@ import torch
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.io.formats import file_up
+from text2mesh.io.images import save_png
 from text2mesh.io.mesh import UP_AXES, check_up, up_rotation
-from text2mesh.pipeline.anchor import candidate_cameras
-from text2mesh.pipeline.anchor_report import check_output_path
-from text2mesh.pipeline.cameras import fit_in_view
+from text2mesh.pipeline.anchor.report import check_output_path
+from text2mesh.pipeline.anchor.search import candidate_cameras
 from text2mesh.pipeline.morph import MORPH_RECORD, morph_frames
-from text2mesh.pipeline.open3d_renderer import raycast_fragments, raycast_render
-from text2mesh.pipeline.outputs import save_png
+from text2mesh.pipeline.render.cameras import fit_in_view
+from text2mesh.pipeline.render.raycast import raycast_fragments, raycast_render
 
 __all__ = [
     "ViewTarget",
@@ -453,7 +453,7 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
     """Render the view without any window system (Open3D raycasting) and save it as PNG.
 
     The result (and the original beside it, when asked) is framed as the stylize previews are
-    (:func:`~text2mesh.pipeline.cameras.fit_in_view`) and seen by the stylize loop's camera from
+    (:func:`~text2mesh.pipeline.render.cameras.fit_in_view`) and seen by the stylize loop's camera from
     the given angles (degrees); by default from the run's anchor, else azimuth 90, elevation 20.
 
     Args:

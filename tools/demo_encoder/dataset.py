@@ -20,9 +20,9 @@ from torchvision.transforms.v2 import functional as TF
 
 from text2mesh.io import vertex_normals
 from text2mesh.io.mesh import frame_normalization
-from text2mesh.pipeline.augment import global_augment, local_augment
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.shading import render
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.train.augment import global_augment, local_augment
 from tools.demo_encoder.data import Style, caption, sample_style, training_mesh, twin_style, vertex_fields
 
 __all__ = ["RenderSet", "render_styles", "make_render_set", "augment_batch", "CAPTIONS_PER_STYLE"]

@@ -1,8 +1,8 @@
 """Non-differentiable renders by Open3D ray casting (Embree, CPU), laid out like the torch renderer.
 
 Rays leave the camera through the same pixel centres as the rasterizer samples; hits become
-:class:`~text2mesh.pipeline.rasterizer.Fragments` and are shaded by the same
-:func:`~text2mesh.pipeline.shading.shade`, so the two renderers differ only in how they find the
+:class:`~text2mesh.pipeline.render.rasterizer.Fragments` and are shaded by the same
+:func:`~text2mesh.pipeline.render.shading.shade`, so the two renderers differ only in how they find the
 visible surface. It serves the anchor-view search and is the rasterizer's test oracle.
 """
 
@@ -13,9 +13,9 @@ import open3d as o3d
 import torch
 
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.pipeline.cameras import Cameras
-from text2mesh.pipeline.rasterizer import Fragments
-from text2mesh.pipeline.shading import Render, shade
+from text2mesh.pipeline.render.cameras import Cameras
+from text2mesh.pipeline.render.rasterizer import Fragments
+from text2mesh.pipeline.render.shading import Render, shade
 
 __all__ = ["raycast_render", "raycast_fragments"]
 
@@ -81,7 +81,7 @@ def raycast_fragments(vertices, faces, cameras: Cameras, image_size: int) -> Fra
 
 def raycast_render(vertices, faces, cameras: Cameras, image_size: int, colors=None, background=(1.0, 1.0, 1.0),
                    *, smooth_normals: bool = False) -> Render:
-    """Render like :func:`~text2mesh.pipeline.shading.render`, finding visibility by ray casting.
+    """Render like :func:`~text2mesh.pipeline.render.shading.render`, finding visibility by ray casting.
 
     Args:
         vertices: ``[V, 3]`` float numpy array or tensor, world space.

@@ -15,8 +15,8 @@ import torch
 
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.colors import as_rgb
-from text2mesh.pipeline.cameras import Cameras
-from text2mesh.pipeline.fragments import (
+from text2mesh.pipeline.render.cameras import Cameras
+from text2mesh.pipeline.render.fragments import (
     Fragments,
     PixelGeometry,
     corner_values,
@@ -27,7 +27,7 @@ from text2mesh.pipeline.fragments import (
     pixel_bary,
     visible_triangles,
 )
-from text2mesh.pipeline.rasterizer import check_mesh, rasterize
+from text2mesh.pipeline.render.rasterizer import check_mesh, rasterize
 
 __all__ = ["Render", "shade", "render", "GRAY"]
 
@@ -125,7 +125,7 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     """Shade rasterized fragments: ``clamp(albedo * (0.282 + 0.489 (nx + ny + nz)), 0, 1)``.
 
     Args:
-        fragments: from :func:`~text2mesh.pipeline.rasterizer.rasterize` of these vertices/faces.
+        fragments: from :func:`~text2mesh.pipeline.render.rasterizer.rasterize` of these vertices/faces.
         vertices: ``[V, 3]`` or ``[B, V, 3]`` float world-space positions (the displaced mesh).
         faces: ``[F, 3]`` int64.
         cameras: the ``B`` cameras the fragments were rasterized with.

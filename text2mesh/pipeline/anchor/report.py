@@ -20,13 +20,13 @@ from PIL import Image, ImageDraw
 from text2mesh.errors import ConfigError
 from text2mesh.io import save_mesh
 from text2mesh.io.files import write_probe_error
-from text2mesh.pipeline.anchor import candidate_cameras
-from text2mesh.pipeline.open3d_renderer import raycast_render
-from text2mesh.pipeline.outputs import save_png
+from text2mesh.io.images import save_png
+from text2mesh.pipeline.anchor.search import candidate_cameras
+from text2mesh.pipeline.render.raycast import raycast_render
 
 if TYPE_CHECKING:
     from text2mesh.io import Mesh
-    from text2mesh.pipeline.anchor import AnchorResult
+    from text2mesh.pipeline.anchor.search import AnchorResult
 
 __all__ = ["check_output_path", "score_map_colors", "write_score_map", "contact_sheet", "write_contact_sheet"]
 

@@ -1,7 +1,7 @@
 """Many stylize runs at once on Ray: a local instance sized to this machine, or a cluster.
 
 :func:`run_batch` skips the jobs whose folder says they are done, places one
-:class:`~text2mesh.pipeline.batch_job.JobRunner` per slot (a Ray actor holding ``--cpus-per-job``
+:class:`~text2mesh.pipeline.batch.worker.JobRunner` per slot (a Ray actor holding ``--cpus-per-job``
 CPUs and ``--gpus-per-job`` GPUs, which keeps its encoders from job to job), feeds each the next
 job, and writes ``summary.csv`` and ``report.html`` at the end. SIGINT or SIGTERM cancels the
 running jobs, which save a checkpoint at their next iteration, and leaves the others untouched:
@@ -23,9 +23,10 @@ from pathlib import Path
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.jobs import JOB_FILE, Job, read_outcome
-from text2mesh.pipeline.outputs import check_directory, write_json
+from text2mesh.pipeline.batch.jobs import JOB_FILE, Job, read_outcome
 from text2mesh.pipeline.report import write_report
+from text2mesh.pipeline.run.files import check_directory
+from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.signals import StopRequest
 
 __all__ = ["SUMMARY_FILE", "BatchResult", "run_batch", "write_summary"]
@@ -67,7 +68,7 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     """Run every job not done yet into ``out_dir/<job id>/``; write the summary and the report.
 
     Args:
-        jobs: the jobs (:func:`~text2mesh.pipeline.jobs.read_jobs`), with distinct ids.
+        jobs: the jobs (:func:`~text2mesh.pipeline.batch.jobs.read_jobs`), with distinct ids.
         out_dir: the batch folder.
         address: None starts a local Ray instance sized to this machine; ``auto`` or ``HOST:PORT``
             joins a running cluster.
@@ -226,7 +227,7 @@ def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus
 
     # deferred: the worker's side imports the whole run (torch, torchvision, Open3D), which a batch
     # whose jobs are all done never needs
-    from text2mesh.pipeline.batch_job import JobRunner
+    from text2mesh.pipeline.batch.worker import JobRunner
 
     try:
         slots, gpus_per_job = _slots(ray.cluster_resources(), cpus_per_job, gpus_per_job)

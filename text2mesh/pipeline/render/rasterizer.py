@@ -25,8 +25,8 @@ from __future__ import annotations
 import torch
 
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.pipeline.cameras import Cameras
-from text2mesh.pipeline.fragments import (
+from text2mesh.pipeline.render.cameras import Cameras
+from text2mesh.pipeline.render.fragments import (
     Fragments,
     PixelGeometry,
     corner_values,
@@ -319,7 +319,7 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
         vertices: ``[V, 3]`` float (shared by all views) or ``[B, V, 3]`` float (one per view),
             world space; float32 or float64 (the barycentrics follow this dtype).
         faces: ``[F, 3]`` int64 vertex indices, counter-clockwise seen from outside.
-        cameras: ``B`` cameras (:func:`~text2mesh.pipeline.cameras.look_at_cameras`), on the
+        cameras: ``B`` cameras (:func:`~text2mesh.pipeline.render.cameras.look_at_cameras`), on the
             vertices' device.
         image_size: side ``S`` of the square images in pixels.
         cull_backfaces: skip faces whose counter-clockwise side faces away from the camera.

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from text2mesh.pipeline.cameras import Cameras
+from text2mesh.pipeline.render.cameras import Cameras
 
 __all__ = ["Fragments", "PixelGeometry", "Vector", "cross", "dot", "mix", "pixel_views", "pixel_directions",
            "pixel_corner_ids", "visible_triangles", "ray_hits", "fragment_corner_ids", "pixel_bary", "corner_values"]

@@ -29,8 +29,8 @@ from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
 from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, validate_config
-from text2mesh.pipeline.outputs import read_json_object
 from text2mesh.pipeline.presets import apply_preset
+from text2mesh.pipeline.run.logs import read_json_object
 
 __all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder_jobs", "make_job",
            "batch_jobs", "with_batch_settings", "read_outcome", "expand_batch_folders"]

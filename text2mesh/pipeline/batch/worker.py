@@ -1,6 +1,6 @@
 """One worker of a batch: runs jobs one after another, keeping the encoders it has loaded.
 
-The worker is a plain class; the batch driver (:mod:`text2mesh.pipeline.batch`) places one per
+The worker is a plain class; the batch driver (:mod:`text2mesh.pipeline.batch.driver`) places one per
 slot on Ray. A job writes its usual stylize run folder, plus ``job.json`` (its outcome, which the
 driver reads to skip finished jobs) and ``batch.log`` (its messages and warnings). A job whose folder
 holds a checkpoint continues from it; a finished one is not touched.
@@ -22,11 +22,12 @@ import torch
 
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
+from text2mesh.pipeline.batch.jobs import JOB_FILE, Job, read_outcome, with_batch_settings
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
-from text2mesh.pipeline.jobs import JOB_FILE, Job, read_outcome, with_batch_settings
-from text2mesh.pipeline.outputs import FILE_NAMES, read_json_object, write_json
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.logs import read_json_object, write_json
 from text2mesh.pipeline.stylize import stylize
-from text2mesh.pipeline.stylize_step import guide_encoder_key, load_guide_encoder
+from text2mesh.pipeline.train.scene import guide_encoder_key, load_guide_encoder
 
 __all__ = ["JOB_LOG", "JobRunner"]
 

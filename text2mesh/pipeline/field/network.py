@@ -29,11 +29,9 @@ import torch
 from torch import nn
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline import outputs
-from text2mesh.pipeline.config import FieldConfig, config_from_dict
+from text2mesh.pipeline.config import FieldConfig
 
-__all__ = ["load_field", "FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "displace", "renormalize", "frame_fit",
-           "progressive_weights"]
+__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -258,78 +256,3 @@ def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iteratio
     return model
 
 
-def displace(vertices: torch.Tensor, normals: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
-    """Move each vertex along its normal.
-
-    Args:
-        vertices: [V, 3] float.
-        normals: [V, 3] float, unit length.
-        displacement: [V] float.
-
-    Returns:
-        [V, 3] ``vertices + displacement[:, None] * normals``.
-    """
-    if vertices.shape != normals.shape or vertices.ndim != 2 or displacement.shape != vertices.shape[:1]:
-        raise ConfigError(
-            f"displace takes vertices [V, 3], normals [V, 3] and displacement [V], got "
-            f"{tuple(vertices.shape)}, {tuple(normals.shape)}, {tuple(displacement.shape)}"
-        )
-    return vertices + displacement[:, None] * normals
-
-
-def frame_fit(vertices: torch.Tensor, frame: str = "sphere") -> tuple[torch.Tensor, torch.Tensor]:
-    """The similarity that fits ``vertices`` into the stylize frame: ``(v - center) / scale``.
-
-    Args:
-        vertices: [V, 3] float.
-        frame: "sphere": the vertex mean and the largest distance from it (the unit sphere);
-            "box": the bounding box's centre and its largest side (the unit box).
-
-    Returns:
-        (center [3], scale []) in the dtype and device of ``vertices``.
-    """
-    tiny = torch.finfo(vertices.dtype).tiny
-    if frame == "box":
-        low, high = vertices.min(dim=0).values, vertices.max(dim=0).values
-        return (low + high) / 2, (high - low).max().clamp_min(tiny)
-    center = vertices.mean(dim=0)
-    return center, (vertices - center).norm(dim=1).max().clamp_min(tiny)
-
-
-def renormalize(vertices: torch.Tensor, frame: str = "sphere") -> torch.Tensor:
-    """Fit displaced vertices back into the stylize frame, differentiably (see :func:`frame_fit`).
-
-    The reference implementation does this every iteration: without it an outward displacement
-    grows the mesh out of the camera's view (the unit sphere just fills it) and is rewarded for it.
-
-    Args:
-        vertices: [V, 3] float.
-        frame: "sphere" (the unit sphere about the vertex mean) or "box" (the unit box).
-
-    Returns:
-        [V, 3] float, same dtype and device.
-    """
-    center, scale = frame_fit(vertices, frame)
-    return (vertices - center) / scale
-
-
-def load_field(run, per_vertex_ok: bool = False):
-    """``(checkpoint, settings, style field)`` of a finished run (``model(points, iteration)``).
-
-    Args:
-        run: a stylize output folder or its ``field.pt``.
-        per_vertex_ok: also load a per-vertex style (``--no-field``), which only the run's own
-            vertices can be given.
-
-    Raises:
-        ConfigError: an unreadable run, or a per-vertex style (``--no-field``), which is no
-            function of position.
-    """
-    saved = outputs.load_checkpoint(run, "give the folder of a stylize run (its --out), or its field.pt")
-    settings = config_from_dict(saved.config)
-    if not settings.network.field and not per_vertex_ok:
-        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
-                          f"cannot be applied to another mesh or baked with --bake field")
-    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
-    model.load_state_dict(saved.model)
-    return saved, settings, model

@@ -1,4 +1,6 @@
-"""The clean final score of a run: how well the result matches each target, without augmentation.
+"""Scores of a finished mesh: the run's clean final score, and ``evaluate``'s multi-view score.
+
+The final score says how well the result matches each target, without augmentation.
 
 The per-iteration similarities of the log are measured on augmented renders from random views,
 so they are noisy and depend on the recipe. This score renders the stylized mesh from a fixed ring
@@ -13,12 +15,13 @@ from dataclasses import dataclass
 
 import torch
 
-from text2mesh.pipeline.cameras import look_at_cameras
-from text2mesh.pipeline.losses import view_averaged_similarity
-from text2mesh.pipeline.shading import render
-from text2mesh.pipeline.views import turntable_views
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.train.losses import view_averaged_similarity
 
-__all__ = ["FinalScore", "final_score", "RING_VIEWS"]
+__all__ = ["FinalScore", "final_score", "RING_VIEWS", "EVAL_AZIMUTHS", "EVAL_ELEVATIONS", "evaluation_views",
+           "multiview_score"]
 
 RING_VIEWS = 8
 """Views of the ring: the anchor and 7 more at 45-degree steps of azimuth."""
@@ -61,7 +64,7 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
         image_size: render size S.
         camera_distance: distance of the cameras from the origin.
         background: the renders' background colour.
-        target_meshes: :class:`~text2mesh.pipeline.targets.TargetMesh` targets, scored after ``targets``.
+        target_meshes: :class:`~text2mesh.pipeline.train.targets.TargetMesh` targets, scored after ``targets``.
     """
     views = turntable_views(anchor, RING_VIEWS)
     with torch.no_grad():
@@ -78,3 +81,27 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
     degrees = [(round(float(a), 4), round(float(e), 4))
                for a, e in zip(torch.rad2deg(views.azimuth), torch.rad2deg(views.elevation))]
     return FinalScore({name: float(s) for name, s in zip(names, similarity)}, degrees)
+
+
+EVAL_AZIMUTHS = tuple(45.0 * k for k in range(8))
+EVAL_ELEVATIONS = (-30.0, 0.0, 30.0)
+"""The 24 views of ``evaluate``'s multi-view score (MES): 8 azimuths at each of 3 elevations, in degrees."""
+
+
+def evaluation_views() -> tuple[torch.Tensor, torch.Tensor]:
+    """The 24 views ``(azimuth [24], elevation [24])`` in radians, elevation-major."""
+    elevation, azimuth = torch.meshgrid(torch.tensor(EVAL_ELEVATIONS), torch.tensor(EVAL_AZIMUTHS), indexing="ij")
+    return torch.deg2rad(azimuth.reshape(-1)), torch.deg2rad(elevation.reshape(-1))
+
+
+def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, prompt: str,
+                    camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> tuple[float, list[float]]:
+    """MES and the per-view cosines of a mesh (in its stylize frame) against ``prompt``."""
+    azimuth, elevation = evaluation_views()
+    cameras = look_at_cameras(azimuth, elevation, camera_distance, device=vertices.device)
+    with torch.no_grad():
+        images = render(vertices, faces, cameras, encoder.image_size, colors, background).image.permute(0, 3, 1, 2)
+        image = torch.nn.functional.normalize(encoder.encode_image(images.to(encoder.device)), dim=-1)
+        text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)
+    cosines = (image @ text.T)[:, 0].cpu()
+    return 100 * float(cosines.mean()), [float(c) for c in cosines]

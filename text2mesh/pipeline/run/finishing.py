@@ -17,14 +17,17 @@ from pathlib import Path
 
 import torch
 
-from text2mesh.pipeline import outputs
-from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
+from text2mesh.io.images import save_gif, save_png
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.final_score import FinalScore, final_score
-from text2mesh.pipeline.shading import render
-from text2mesh.pipeline.stylize_step import Scene, stylized_geometry
-from text2mesh.pipeline.textured import TEXTURE_FILES, texture_style
-from text2mesh.pipeline.views import turntable_views
+from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.logs import plot_log
+from text2mesh.pipeline.run.score import FinalScore, final_score
+from text2mesh.pipeline.run.textured import TEXTURE_FILES, texture_style
+from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.step import stylized_geometry
 
 __all__ = ["FinishedOutputs", "make_outputs"]
 
@@ -91,15 +94,15 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
                                      config.views.background).image.cpu())
             return torch.cat(images)
 
-        files = [outputs.save_png(out_dir / outputs.FILE_NAMES["render"],
+        files = [save_png(out_dir / FILE_NAMES["render"],
                                   frames(turntable_views(scene.anchor, 1), config.output.preview_size)[0])]
         count = config.output.turntable_frames
         if count:
             _log.info(f"finishing: turntable.gif ({count} frames)")
-            gif = out_dir / outputs.FILE_NAMES["turntable"]
+            gif = out_dir / FILE_NAMES["turntable"]
 
             def turntable() -> list[Path]:
-                outputs.save_gif(gif, frames(turntable_views(scene.anchor, count), config.output.turntable_size))
+                save_gif(gif, frames(turntable_views(scene.anchor, count), config.output.turntable_size))
                 return [gif]
 
             files += _optional(gif.name, turntable, skipped)
@@ -124,10 +127,10 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
         files += _optional("the textured copy", textured, skipped)
         texture = made[0] if made else None
     if log:
-        plot = out_dir / outputs.FILE_NAMES["plot"]
+        plot = out_dir / FILE_NAMES["plot"]
 
         def plotted() -> list[Path]:
-            outputs.plot_log(plot, log)
+            plot_log(plot, log)
             return [plot]
 
         files += _optional(plot.name, plotted, skipped)

@@ -9,7 +9,7 @@ sphere (``AnchorConfig.smoothing``, by default the loop's own 45-degree spread):
 shows only the edge of a pattern scores about as well as one facing it, and the single best view
 (the paper's choice, ``smoothing=0``) can then land anywhere on the side that shows it.
 
-The cameras are the same :func:`text2mesh.pipeline.cameras.look_at_cameras` the torch rasterizer
+The cameras are the same :func:`text2mesh.pipeline.render.cameras.look_at_cameras` the torch rasterizer
 uses (distance 2, vertical field of view pi/3, +y up, azimuth 0 on +x), so an anchor found here is
 the view the stylize loop trains around.
 """
@@ -26,14 +26,14 @@ import torch
 from text2mesh.encoders import onnx_scorer_for
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.colors import colors_as_float
-from text2mesh.pipeline.cameras import look_at_cameras
 from text2mesh.pipeline.config import AnchorConfig
-from text2mesh.pipeline.open3d_renderer import raycast_render
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.raycast import raycast_render
 
 if TYPE_CHECKING:
     from text2mesh.encoders import Encoder, OnnxScorer
     from text2mesh.io import Mesh
-    from text2mesh.pipeline.cameras import Cameras
+    from text2mesh.pipeline.render.cameras import Cameras
 
 __all__ = ["AnchorConfig", "ViewScore", "AnchorResult", "candidate_views", "candidate_cameras", "search_anchor",
            "FLAT_SPREAD", "flat_warning"]

@@ -17,20 +17,17 @@ import numpy as np
 import torch
 from PIL import Image, PngImagePlugin
 
-from text2mesh.errors import ConfigError
 from text2mesh.io.files import atomic_write
+from text2mesh.io.images import save_png
 from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.io.uv import DEFAULT_PADDING, unwrap
 from text2mesh.io.writers import write_textured_glb, write_textured_obj
-from text2mesh.pipeline.bake import TextureBake, bake_maps
-from text2mesh.pipeline.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.config import BAKE_MODES, check_texture_size, config_from_dict
-from text2mesh.pipeline.field import load_field
-from text2mesh.pipeline.outputs import FILE_NAMES, save_png, write_json
-from text2mesh.pipeline.rasterizer import interpolate, rasterize
-from text2mesh.pipeline.shading import GRAY, render
-from text2mesh.pipeline.stylize_step import load_source_mesh, mesh_fingerprint
-from text2mesh.pipeline.views import turntable_views
+from text2mesh.pipeline.config import BAKE_MODES, check_texture_size
+from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.rasterizer import interpolate, rasterize
+from text2mesh.pipeline.render.shading import GRAY, render
+from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.run.texture_bake import TextureBake, bake_maps
 
 __all__ = ["TEXTURE_FILES", "TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style",
            "bake_run"]
@@ -68,7 +65,7 @@ for procedural tori of 5k-80k faces, 0.74 ms for a 50k-face vase, 0.97 ms for a 
 def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, colors: np.ndarray,
                 displacement: np.ndarray, size: int, mode: str, field_style=None, *,
                 progress: bool = False) -> TextureBake:
-    """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.bake.bake_maps`).
+    """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.run.texture_bake.bake_maps`).
 
     Args:
         positions: ``[V, 3]`` undisplaced positions in the style field's frame; normals ``[V, 3]``.
@@ -199,25 +196,3 @@ def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: i
     return result
 
 
-def bake_run(run, size: int, mode: str) -> TexturedResult:
-    """Bake a finished run's style into textures in its folder (``cli.py bake``); config.json records it.
-
-    Raises:
-        ConfigError: an unreadable run, a per-vertex style, or a source mesh file that changed
-            since the run (it no longer matches the run's fingerprint).
-    """
-    check_texture_size(size)
-    saved, settings, model = load_field(run, per_vertex_ok=mode == "interpolate")
-    config = config_from_dict(saved.config)
-    mesh = load_source_mesh(config)
-    recorded = saved.config.get("resolved", {}).get("mesh", {}).get("fingerprint")
-    if len(mesh.vertices) != saved.n_vertices or (recorded is not None and recorded != mesh_fingerprint(mesh)):
-        raise ConfigError(f"{config.mesh} is no longer the mesh {run} was stylized on (it changed since); "
-                          f"bake a run of the current file instead")
-    out_dir = Path(run).parent if Path(run).is_file() else Path(run)
-    result = texture_style(out_dir, mesh, mesh.normalization, model, saved.iteration, settings.network.color_only,
-                           size, mode, tuple(saved.anchor), tuple(settings.views.background),
-                           settings.output.preview_size)
-    saved.config["texture"] = result.record
-    write_json(out_dir / FILE_NAMES["config"], saved.config)
-    return result

@@ -1,0 +1,1 @@
+"""The neural style field: the network, and the geometry of its displacement and re-normalization."""

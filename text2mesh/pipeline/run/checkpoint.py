@@ -1,0 +1,128 @@
+"""The checkpoint format (``field.pt``): a run's resumable state, and its style field loaded back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from text2mesh.errors import ConfigError
+from text2mesh.io.files import atomic_write
+from text2mesh.pipeline.config import config_from_dict
+from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.run.files import FILE_NAMES
+
+__all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "load_field", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
+
+
+CHECKPOINT_FORMAT = "text2mesh-style-field"
+
+
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class Checkpoint:
+    """The resumable state of a run (``field.pt``).
+
+    Attributes:
+        config: the resolved settings (``dataclasses.asdict`` of a StylizeConfig).
+        anchor: (azimuth, elevation) in degrees.
+        iteration: optimisation steps done.
+        model: state dict of the style model (the Fourier matrix B is the buffer ``encoding.B``).
+        optimizer, scheduler: their state dicts.
+        generator: state of the view/augmentation generator (uint8 tensor).
+        log: the per-iteration records so far.
+        n_vertices: vertex count of the mesh the style was trained on.
+        encoder: identity (weights hash) of the encoder the run used.
+    """
+
+    config: dict
+    anchor: tuple[float, float]
+    iteration: int
+    model: dict
+    optimizer: dict
+    scheduler: dict
+    generator: torch.Tensor
+    log: list[dict]
+    n_vertices: int
+    encoder: str
+
+
+def save_checkpoint(path: str | os.PathLike, checkpoint: Checkpoint) -> None:
+    """Write ``checkpoint`` atomically with torch.save (tensors moved to the CPU)."""
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **dataclasses.asdict(checkpoint)}
+    buffer = io.BytesIO()
+    torch.save(_to_cpu(payload), buffer)
+    with atomic_write(path) as stream:
+        stream.write(buffer.getvalue())
+
+
+def _to_cpu(value):
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu()
+    if isinstance(value, dict):
+        return {k: _to_cpu(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_to_cpu(v) for v in value)
+    return value
+
+
+def load_checkpoint(path: str | os.PathLike,
+                    missing: str = "--resume takes the --out directory of an earlier run") -> Checkpoint:
+    """Read a ``field.pt`` written by :func:`save_checkpoint`.
+
+    Args:
+        path: the file, or a run directory that holds one.
+        missing: what the message says to do when there is none.
+
+    Raises:
+        ConfigError: missing, unreadable or not a text2mesh checkpoint.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / FILE_NAMES["checkpoint"]
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such checkpoint; {missing}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # torch raises many kinds for a damaged or foreign file
+        raise ConfigError(f"{path}: not a readable checkpoint ({str(error).splitlines()[0][:120]})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ConfigError(f"{path} is not a text2mesh style checkpoint")
+    if payload.get("version") != CHECKPOINT_VERSION:
+        raise ConfigError(f"{path} has checkpoint version {payload.get('version')}; this text2mesh reads {CHECKPOINT_VERSION}")
+    fields = {f.name for f in dataclasses.fields(Checkpoint)}
+    try:
+        checkpoint = Checkpoint(**{k: v for k, v in payload.items() if k in fields})
+    except TypeError as error:
+        raise ConfigError(f"{path} is an incomplete checkpoint ({error})") from None
+    checkpoint.anchor = tuple(float(a) for a in checkpoint.anchor)
+    return checkpoint
+
+
+def load_field(run, per_vertex_ok: bool = False):
+    """``(checkpoint, settings, style field)`` of a finished run (``model(points, iteration)``).
+
+    Args:
+        run: a stylize output folder or its ``field.pt``.
+        per_vertex_ok: also load a per-vertex style (``--no-field``), which only the run's own
+            vertices can be given.
+
+    Raises:
+        ConfigError: an unreadable run, or a per-vertex style (``--no-field``), which is no
+            function of position.
+    """
+    saved = load_checkpoint(run, "give the folder of a stylize run (its --out), or its field.pt")
+    settings = config_from_dict(saved.config)
+    if not settings.network.field and not per_vertex_ok:
+        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
+                          f"cannot be applied to another mesh or baked with --bake field")
+    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
+    model.load_state_dict(saved.model)
+    return saved, settings, model

@@ -1,0 +1,270 @@
+"""Bake a style into texture maps: base colour, displacement and a tangent-space normal map.
+
+Every texel inside a chart of a :class:`~text2mesh.io.uv.UVLayout` is a point on the undisplaced
+surface (found by rasterizing the layout's triangles in UV space). Its colour and displacement are
+either interpolated from the vertices' (``interpolate``: exactly what training rendered) or the
+style field's at that point (``field``: a smooth extension between the vertices the field was
+trained at). The normal map holds the displaced surface's normal in the undisplaced surface's
+tangent frame, from the surface gradient of the displacement (bump mapping): flat ``(0, 0, 1)``
+where nothing moves. Each chart is then dilated a few texels beyond its border, so that
+mipmapping and bilinear filtering do not pull in the empty gutter.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import torch
+
+from text2mesh.io.uv import DEFAULT_PADDING, UVLayout
+from text2mesh.pipeline.config import check_texture_size
+from text2mesh.pipeline.progress import progress_bar
+
+__all__ = ["TextureBake", "uv_rasterize", "bake_maps"]
+
+_TEXEL_BUDGET = 1 << 22  # (face, texel) candidates tested at once
+_FIELD_CHUNK = 1 << 15  # texels per field evaluation (its activations and their gradients)
+
+
+@dataclass
+class TextureBake:
+    """Texture maps of a mesh and the textured copy's per-vertex frame.
+
+    Attributes:
+        layout: the UV layout the maps belong to.
+        color: ``[S, S, 3]`` float32 base colour in [0, 1] (row 0 is ``v = 0``, the top).
+        displacement: ``[S, S]`` float32 displacement along the normal, in the stylize frame's units.
+        normal: ``[S, S, 3]`` float32 unit tangent-space normals (x along the tangent, y along the
+            bitangent, z along the surface normal).
+        coverage: ``[S, S]`` bool, texels whose centre lies in a chart (the rest are dilation or empty).
+        normals: ``[V', 3]`` float32 unit normals of the textured copy's vertices.
+        tangents: ``[V', 4]`` float32 unit tangents and handedness ``w`` (glTF ``TANGENT``): the
+            bitangent is ``w * cross(normal, tangent)``.
+        mode: the bake mode.
+        seconds: wall time per stage (rasterize, evaluate, dilate).
+    """
+
+    layout: UVLayout
+    color: np.ndarray
+    displacement: np.ndarray
+    normal: np.ndarray
+    coverage: np.ndarray
+    normals: np.ndarray
+    tangents: np.ndarray
+    mode: str
+    seconds: dict = field(default_factory=dict)
+
+
+def uv_rasterize(uvs: torch.Tensor, faces: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The face and barycentrics at every texel centre of an ``S x S`` map.
+
+    Args:
+        uvs: ``[V, 2]`` float texture coordinates (glTF convention, in [0, 1]).
+        faces: ``[F, 3]`` int64.
+        size: ``S``.
+
+    Returns:
+        ``(face_ids [S * S] int64, -1 outside every chart; bary [S * S, 3] float64)``, texels in
+        row-major order.
+    """
+    points = uvs.to(torch.float64) * size
+    corners = [points.index_select(0, faces[:, k]) for k in range(3)]
+    low = torch.minimum(torch.minimum(corners[0], corners[1]), corners[2])
+    high = torch.maximum(torch.maximum(corners[0], corners[1]), corners[2])
+    first = torch.ceil(low - 0.5).clamp(0, size).long()  # the texel centres (index + 0.5) inside the box
+    last = torch.floor(high - 0.5).clamp(-1, size - 1).long()
+    extent = (last - first + 1).clamp(min=0)
+    counts = extent[:, 0] * extent[:, 1]
+    face_ids = torch.full((size * size,), -1, dtype=torch.int64)
+    bary = torch.zeros(size * size, 3, dtype=torch.float64)
+    area = _cross2(corners[1] - corners[0], corners[2] - corners[0])
+    ends = counts.cumsum(0)
+    start = 0
+    while start < len(faces):
+        begin = ends[start] - counts[start]
+        stop = max(int(torch.searchsorted(ends, begin + _TEXEL_BUDGET, right=True)), start + 1)
+        chunk = torch.arange(start, stop)
+        total = int(counts[start:stop].sum())
+        start = stop
+        if total == 0:
+            continue
+        owner = torch.repeat_interleave(chunk, counts[chunk], output_size=total)
+        local = torch.arange(total) - (ends[owner] - counts[owner] - begin)
+        width = extent[owner, 0]
+        row = torch.div(local, width, rounding_mode="floor")
+        col = local - row * width
+        row, col = row + first[owner, 1], col + first[owner, 0]
+        centre = torch.stack([col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5], 1)
+        a, b, c = (corner.index_select(0, owner) for corner in corners)
+        twice = area.index_select(0, owner)
+        weights = torch.stack([_cross2(b - centre, c - centre), _cross2(c - centre, a - centre),
+                               _cross2(a - centre, b - centre)], 1) / twice[:, None]
+        inside = (weights >= -1e-9).all(1) & (twice.abs() > 1e-18)
+        texel = (row * size + col)[inside]
+        face_ids[texel] = owner[inside]
+        bary[texel] = weights[inside]
+    return face_ids, bary
+
+
+def _cross2(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+
+def _tangent_frames(positions: np.ndarray, normals: np.ndarray, layout: UVLayout) -> np.ndarray:
+    """Per textured vertex ``[V', 4]``: the direction of increasing ``u`` on the surface, and ``w``."""
+    p = positions[layout.vertex_map].astype(np.float64)
+    n = normals[layout.vertex_map].astype(np.float64)
+    uv, faces = layout.uvs.astype(np.float64), layout.faces
+    e1, e2 = p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]]
+    d1, d2 = uv[faces[:, 1]] - uv[faces[:, 0]], uv[faces[:, 2]] - uv[faces[:, 0]]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    det = np.where(np.abs(det) < 1e-20, 1e-20, det)
+    tangent = (e1 * d2[:, 1:] - e2 * d1[:, 1:]) / det[:, None]
+    bitangent = (e2 * d1[:, :1] - e1 * d2[:, :1]) / det[:, None]
+    t_sum, b_sum = np.zeros_like(p), np.zeros_like(p)
+    for k in range(3):
+        np.add.at(t_sum, faces[:, k], tangent)
+        np.add.at(b_sum, faces[:, k], bitangent)
+    t_sum -= n * (t_sum * n).sum(1, keepdims=True)
+    length = np.linalg.norm(t_sum, axis=1, keepdims=True)
+    # Degenerate UVs: any direction in the tangent plane.
+    fallback = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    t_sum = np.where(length > 1e-12, t_sum / np.maximum(length, 1e-12), fallback)
+    t_sum /= np.linalg.norm(t_sum, axis=1, keepdims=True)
+    handedness = np.where((np.cross(n, t_sum) * b_sum).sum(1) < 0, -1.0, 1.0)
+    return np.concatenate([t_sum, handedness[:, None]], 1).astype(np.float32)
+
+
+def _dilate(values: torch.Tensor, valid: torch.Tensor, texels: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Grow every chart ``texels`` texels into the empty ones, each copying a neighbour already filled.
+
+    The growth runs on texel indices (one channel), and all channels are gathered once at the end.
+
+    Args:
+        values: ``[C, S, S]`` float32; valid: ``[S, S]`` bool.
+
+    Returns:
+        ``(values [C, S, S], reached [S, S] bool)``.
+    """
+    rows, cols = valid.shape
+    source = torch.where(valid, torch.arange(rows * cols).view(rows, cols), -1)
+    for _ in range(texels):
+        padded = torch.nn.functional.pad(source, (1, 1, 1, 1), value=-1)
+        grown = source.clone()
+        for dr, dc in ((0, 1), (1, 0), (1, 2), (2, 1), (0, 0), (0, 2), (2, 0), (2, 2)):  # edges, then corners
+            neighbour = padded[dr:dr + rows, dc:dc + cols]
+            grown = torch.where((grown < 0) & (neighbour >= 0), neighbour, grown)
+        source = grown
+    reached = source >= 0
+    flat = values.reshape(values.shape[0], -1)
+    return flat.index_select(1, source.clamp(min=0).view(-1)).view_as(values), reached
+
+
+def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, layout: UVLayout, size: int,
+              colors: np.ndarray, displacement: np.ndarray,
+              field_style: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
+              padding: int = DEFAULT_PADDING, *, progress: bool = False) -> TextureBake:
+    """Bake colour, displacement and normal maps of a styled mesh.
+
+    Args:
+        positions: ``[V, 3]`` float undisplaced positions in the frame the style lives in.
+        normals: ``[V, 3]`` float unit vertex normals (the displacement directions).
+        faces: ``[F, 3]`` int64, the mesh's faces (``layout.faces`` re-index them).
+        layout: the UV layout.
+        size: side of the square maps in texels.
+        colors: ``[V, 3]`` float per-vertex colours in [0, 1]; displacement: ``[V]`` float along
+            the normals (the ``interpolate`` bake).
+        field_style: for the ``field`` bake, a function of ``[N, 3]`` float32 points (requires_grad
+            set by the caller as needed) returning ``(colours [N, 3], displacement [N])``; None
+            interpolates the vertex values.
+        padding: texels of dilation beyond each chart.
+        progress: show the field bake's progress over its chunks of texels (it takes minutes at 2048).
+
+    Returns:
+        :class:`TextureBake`.
+    """
+    check_texture_size(size)
+    seconds = {}
+    start = time.perf_counter()
+    uvs, copy_faces = torch.from_numpy(layout.uvs), torch.from_numpy(layout.faces)
+    face_ids, bary = uv_rasterize(uvs, copy_faces, size)
+    texels = (face_ids >= 0).nonzero().squeeze(1)
+    seconds["rasterize"] = time.perf_counter() - start
+    start = time.perf_counter()
+    tangents = _tangent_frames(positions, normals, layout)
+    vmap = layout.vertex_map
+    copy = {"p": positions[vmap], "n": normals[vmap], "c": colors[vmap], "d": displacement[vmap], "t": tangents}
+    hit = face_ids.index_select(0, texels)
+    weights = bary.index_select(0, texels)
+    corner_ids = [copy_faces[:, k].index_select(0, hit) for k in range(3)]
+
+    def mix(name: str) -> torch.Tensor:
+        table = torch.from_numpy(np.asarray(copy[name], dtype=np.float64))
+        if table.dim() == 1:
+            table = table[:, None]
+        return sum(weights[:, k:k + 1] * table.index_select(0, corner_ids[k]) for k in range(3))
+
+    surface_normal = torch.nn.functional.normalize(mix("n"), dim=1)
+    frame = mix("t")
+    tangent = frame[:, :3]
+    tangent = torch.nn.functional.normalize(tangent - (tangent * surface_normal).sum(1, keepdim=True) * surface_normal,
+                                            dim=1)
+    sign = torch.where(frame[:, 3] < 0, -1.0, 1.0).to(torch.float64)[:, None]
+    bitangent = sign * torch.linalg.cross(surface_normal, tangent)
+    if field_style is None:
+        color, height = mix("c"), mix("d")[:, 0]
+        gradient = _face_gradients(copy["p"], copy["d"], layout.faces).index_select(0, hit)
+    else:
+        color, height, gradient = _evaluate_field(field_style, mix("p").to(torch.float32), progress)
+    # Bump mapping: the height field's slope along the tangent frame tilts the normal against it.
+    slope_t, slope_b = (gradient * tangent).sum(1), (gradient * bitangent).sum(1)
+    normal = torch.nn.functional.normalize(torch.stack([-slope_t, -slope_b, torch.ones_like(slope_t)], 1), dim=1)
+    seconds["evaluate"] = time.perf_counter() - start
+    start = time.perf_counter()
+    maps = torch.zeros(size * size, 7).index_copy_(0, texels, torch.cat([color.clamp(0, 1), height[:, None], normal],
+                                                                       1).float()).T.contiguous()
+    valid = torch.zeros(size * size, dtype=torch.bool)
+    valid[texels] = True
+    grown, reached = _dilate(maps.view(7, size, size), valid.view(size, size), padding)
+    # Texels no chart reaches: black, no displacement, flat.
+    grown = torch.where(reached, grown, torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])[:, None, None])
+    grown = grown.permute(1, 2, 0)
+    normal_map = torch.nn.functional.normalize(grown[..., 4:7], dim=-1)
+    seconds["dilate"] = time.perf_counter() - start
+    return TextureBake(layout, grown[..., :3].contiguous().numpy(), grown[..., 3].contiguous().numpy(),
+                       normal_map.numpy(), valid.view(size, size).numpy(), copy["n"].astype(np.float32), tangents,
+                       "interpolate" if field_style is None else "field", seconds)
+
+
+def _evaluate_field(field_style, points: torch.Tensor, progress: bool = False):
+    """Colours ``[N, 3]``, displacement ``[N]`` and its gradient ``[N, 3]`` (float64), in chunks that
+    bound the memory of the field's autograd graph."""
+    colors, heights, gradients = [], [], []
+    chunks = points.split(_FIELD_CHUNK)
+    with progress_bar(len(chunks), description="bake: the field at every texel", units="chunks",
+                      enabled=progress and len(chunks) > 1) as bar:
+        for chunk in chunks:
+            chunk = chunk.detach().requires_grad_()
+            chunk_colors, chunk_height = field_style(chunk)
+            (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
+            colors.append(chunk_colors.detach().double())
+            heights.append(chunk_height.detach().double())
+            gradients.append(torch.zeros_like(chunk, dtype=torch.float64) if gradient is None else gradient.double())
+            bar.update(1)
+    return torch.cat(colors), torch.cat(heights), torch.cat(gradients)
+
+
+def _face_gradients(positions: np.ndarray, values: np.ndarray, faces: np.ndarray) -> torch.Tensor:
+    """Surface gradient ``[F, 3]`` of the piecewise-linear interpolation of per-vertex ``values``."""
+    p = torch.from_numpy(np.asarray(positions, dtype=np.float64))
+    f = torch.from_numpy(np.asarray(faces, dtype=np.int64))
+    v = torch.from_numpy(np.asarray(values, dtype=np.float64))
+    a, b, c = (p.index_select(0, f[:, k]) for k in range(3))
+    normal = torch.linalg.cross(b - a, c - a)
+    twice_area_sq = (normal * normal).sum(1).clamp(min=1e-30)
+    # grad b_i = n x (opposite edge) / |n|^2, with n the unnormalized face normal.
+    grads = [torch.linalg.cross(normal, c - b), torch.linalg.cross(normal, a - c), torch.linalg.cross(normal, b - a)]
+    return sum(v.index_select(0, f[:, k])[:, None] * grads[k] for k in range(3)) / twice_area_sq[:, None]

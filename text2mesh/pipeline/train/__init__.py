@@ -1,0 +1,1 @@
+"""Training: the scene a run reads, augmentations, targets, losses and one iteration."""
