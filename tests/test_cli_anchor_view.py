@@ -10,7 +10,7 @@ import open3d as o3d
 import pytest
 
 import cli
-from tests.pipeline.anchor_meshes import angle_between, direction, striped_on_one_side
+from tests.pipeline.anchor.anchor_meshes import angle_between, direction, striped_on_one_side
 from tests.pipeline.viewer_fixtures import foreground, load_rgb, make_output_folder, red_fraction
 from text2mesh.io import mesh_from_arrays, save_mesh
 

@@ -1,4 +1,5 @@
-"""The package's shape: layers io <- encoders <- pipeline <- cli, and no import cycles between files."""
+"""The package's shape: layers io <- encoders <- pipeline <- cli, ranked concepts inside the pipeline, and no
+import cycles between files."""
 
 import ast
 import re
@@ -48,6 +49,35 @@ def _layer(module: str) -> int | None:
 def test_no_layer_imports_from_a_layer_above_it():
     upward = [(source, target) for source, targets in _graph().items() for target in targets
               if _layer(source) is not None and _layer(target) is not None and _layer(target) > _layer(source)]
+    assert upward == []
+
+
+PIPELINE_LAYERS = {
+    "config": 0, "presets": 0, "progress": 0, "signals": 0,  # settings and the console, used everywhere
+    "render": 1,  # cameras, views, the rasterizer, shading, ray casting, previews
+    "field": 2, "anchor": 2,  # the style field; the anchor search (renders through render/)
+    "train": 3,  # the scene, augmentations, targets, losses, one step
+    "run": 4,  # the run folder: names, record, checkpoint, logs, scores, outputs
+    "stylize": 5,  # the loop
+    "apply": 6, "bake": 6, "evaluate": 6, "morph": 6, "report": 6, "viewer": 6, "batch": 6,  # the other commands
+}
+"""Inside the pipeline, a concept imports only from concepts of its rank or below."""
+
+
+def _concept(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 and parts[1] == "pipeline" else None
+
+
+def test_every_pipeline_module_belongs_to_a_concept_of_known_rank():
+    unplaced = sorted({_concept(m) for m in _modules() if _concept(m) is not None} - set(PIPELINE_LAYERS))
+    assert unplaced == []
+
+
+def test_no_pipeline_concept_imports_one_above_it():
+    upward = [(source, target) for source, targets in _graph().items() for target in targets
+              if _concept(source) in PIPELINE_LAYERS and _concept(target) in PIPELINE_LAYERS
+              and PIPELINE_LAYERS[_concept(target)] > PIPELINE_LAYERS[_concept(source)]]
     assert upward == []
 
 

@@ -11,7 +11,7 @@ import torch
 from PIL import Image
 
 from tests.common import make_tiny_encoder, procedural
-from tests.pipeline.test_stylize_step import SIZE
+from tests.pipeline.train.test_step import SIZE
 from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline.apply import apply_style

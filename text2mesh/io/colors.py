@@ -6,7 +6,11 @@ import numpy as np
 
 from text2mesh.errors import MeshError
 
-__all__ = ["colors_as_float", "colors_as_uint8", "as_rgb", "srgb_to_linear", "linear_to_srgb"]
+__all__ = ["GRAY", "colors_as_float", "colors_as_uint8", "as_rgb", "srgb_to_linear", "linear_to_srgb"]
+
+GRAY = 0.5
+"""Albedo of the plain (uncoloured) mesh: the colour the style field starts from, and the one shown
+where a mesh has no colours."""
 
 
 def colors_as_float(colors, count: int) -> np.ndarray:

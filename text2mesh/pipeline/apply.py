@@ -24,20 +24,12 @@ from text2mesh.io import load_mesh
 from text2mesh.io.images import save_png
 from text2mesh.io.mesh import Mesh, Normalization, check_up
 from text2mesh.pipeline.config import check_texture_size
-from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.render.shading import render
-from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.render.preview import anchor_preview
 from text2mesh.pipeline.run.checkpoint import load_field
-from text2mesh.pipeline.run.files import (
-    FILE_NAMES,
-    check_directory,
-    claim_directory,
-    earlier_outputs,
-    release_directory,
-)
+from text2mesh.pipeline.run.files import APPLY_FILES, APPLY_RECORD, FILE_NAMES, OutputFolder, earlier_outputs
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.meshes import save_meshes
-from text2mesh.pipeline.run.textured import TEXTURE_FILES, texture_style
+from text2mesh.pipeline.run.textured import texture_style
 
 __all__ = ["StyledMesh", "ApplyResult", "apply_style", "apply_run", "FRAME_TOLERANCE"]
 
@@ -172,20 +164,14 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
     if bake == "field" and not settings.network.field:
         raise ConfigError(f"{run} has no style field to bake with --bake field; use --bake interpolate")
     target = load_mesh(mesh_path, max_faces=max_faces)
-    earlier = earlier_outputs(out)
-    if earlier and not overwrite:
-        raise ConfigError(f"--out {out} already holds results ({earlier[0].name}, ...); choose another --out or "
-                          f"replace them with --overwrite")
-    check_directory(out)
+    folder = OutputFolder(out, earlier_outputs(out, APPLY_FILES), holds="results",
+                          advice="choose another --out or replace them with --overwrite")
+    folder.check(overwrite)
     styled = _apply_loaded(run, loaded, target, up)
-    views = turntable_views(styled.anchor, 1)
-    with torch.no_grad():
-        preview = render(fit_in_view(torch.from_numpy(styled.mesh.vertices)), torch.as_tensor(target.faces),
-                         look_at_cameras(views.azimuth, views.elevation), preview_size,
-                         torch.from_numpy(styled.mesh.colors), styled.background).image[0]
+    preview = anchor_preview(torch.from_numpy(styled.mesh.vertices), torch.as_tensor(target.faces),
+                             torch.from_numpy(styled.mesh.colors), styled.anchor, preview_size, styled.background)
 
-    created = claim_directory(out)
-    try:
+    with folder.writing(owned=APPLY_FILES):  # an earlier result goes whole: no stale texture beside the new one
         files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, out)
         save_png(Path(out) / FILE_NAMES["render"], preview)
         record = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
@@ -197,12 +183,7 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
                                      preview_size)
             record["texture"] = textured.record
             files += textured.files
-        write_json(Path(out) / "apply.json", record)
-    except BaseException:
-        for name in (*FILE_NAMES.values(), *TEXTURE_FILES.values(), "apply.json"):
-            (Path(out) / name).unlink(missing_ok=True)
-        release_directory(created)
-        raise
+        write_json(Path(out) / APPLY_RECORD, record)
     _log.info(f"applied {run} to {len(target.vertices)} vertices of {mesh_path}")
-    return ApplyResult(Path(out), files + [Path(out) / FILE_NAMES["render"], Path(out) / "apply.json"],
+    return ApplyResult(Path(out), files + [Path(out) / FILE_NAMES["render"], Path(out) / APPLY_RECORD],
                        int(len(target.vertices)))

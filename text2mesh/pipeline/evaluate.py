@@ -32,7 +32,7 @@ from text2mesh.io import load_mesh
 from text2mesh.io.files import atomic_write
 from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
 from text2mesh.pipeline.report import write_report
-from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
 from text2mesh.pipeline.run.logs import read_log, write_json
 from text2mesh.pipeline.run.score import multiview_score
 
@@ -42,7 +42,6 @@ __all__ = ["DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
 
 DEFAULT_EVAL_ENCODER = ("ViT-B-32", "laion400m_e31")
 ITS_THRESHOLD = 0.22
-METRICS_FILE = "metrics.json"
 
 
 @dataclass
@@ -125,8 +124,8 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     colors = None if mesh.colors is None else torch.as_tensor(mesh.colors, dtype=torch.float32)
     mes, per_view = multiview_score(torch.as_tensor(mesh.vertices, dtype=torch.float32),
                                     torch.as_tensor(mesh.faces, dtype=torch.int64), colors, encoder, prompt,
-                                    float(views.get("camera_distance", 2.0)),
-                                    tuple(views.get("background", (1.0, 1.0, 1.0))))
+                                    camera_distance=float(views.get("camera_distance", 2.0)),
+                                    background=tuple(views.get("background", (1.0, 1.0, 1.0))))
     log_file = run / FILE_NAMES["log"]
     records = read_log(log_file) if log_file.is_file() else []
     budget = settings.get("optimizer", {}).get("iterations")
@@ -218,7 +217,7 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
     if note:
         print(f"note: {note}")
     if out and results:
-        print(f"table: {write_metrics_table(Path(out) / 'metrics.csv', results)}, "
+        print(f"table: {write_metrics_table(Path(out) / METRICS_TABLE, results)}, "
               f"page: {write_report(out, runs, [read_outcome(run) for run in runs], note=note)}")
     if not results:
         raise Text2MeshError(f"none of the {len(runs)} runs could be scored (see the lines above)")

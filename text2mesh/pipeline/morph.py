@@ -17,28 +17,25 @@ from __future__ import annotations
 import json
 import logging
 import math
-import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image, ImageDraw
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import Mesh, load_mesh, save_mesh
-from text2mesh.io.images import save_gif, save_png
-from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.render.shading import render
-from text2mesh.pipeline.render.views import turntable_views
-from text2mesh.pipeline.run.files import FILE_NAMES, check_directory, claim_directory, release_directory
+from text2mesh.io.colors import GRAY
+from text2mesh.io.images import save_gif, save_png, tile_sheet
+from text2mesh.pipeline.render.cameras import fit_in_view
+from text2mesh.pipeline.render.preview import anchor_preview
+from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, OutputFolder, is_morph_file, morph_frame_name
 from text2mesh.pipeline.run.logs import write_json
 
-__all__ = ["MorphResult", "MORPH_RECORD", "MAX_STEPS", "morph_runs", "frame_name", "morph_frames"]
+__all__ = ["MorphResult", "MAX_STEPS", "morph_runs", "morph_frames"]
 
 _log = logging.getLogger(__name__)
 
-MORPH_RECORD = "morph.json"
 MAX_STEPS = 999
 _LABEL_HEIGHT = 14
 
@@ -65,20 +62,16 @@ class _Run:
     settings: dict
 
 
-def frame_name(index: int, suffix: str = ".ply") -> str:
-    return f"morph_{index:03d}{suffix}"
-
-
 def morph_frames(folder) -> list[Path]:
     """The frames of a morph folder in order (from its morph.json), or [] when it is not one."""
-    record = Path(folder) / MORPH_RECORD
+    record = Path(folder) / MORPH_FILES["record"]
     if not record.is_file():
         return []
     try:
         steps = int(json.loads(record.read_text())["steps"])
     except (OSError, ValueError, KeyError, TypeError):
         raise ConfigError(f"{record} is not a readable morph record; make the morph again") from None
-    return [Path(folder) / frame_name(k) for k in range(steps + 1)]
+    return [Path(folder) / morph_frame_name(k) for k in range(steps + 1)]
 
 
 def _read_run(run, label: str) -> _Run:
@@ -115,39 +108,27 @@ def _render_frames(positions: list[np.ndarray], colors: list[np.ndarray], faces:
                    background) -> np.ndarray:
     """[K, S, S, 3] float renders of the frames from ``anchor``, all framed alike (no jumps)."""
     stacked = fit_in_view(torch.as_tensor(np.concatenate(positions), dtype=torch.float32))
-    views = turntable_views(anchor, 1)
-    cameras = look_at_cameras(views.azimuth, views.elevation)
     faces_t = torch.as_tensor(faces, dtype=torch.int64)
-    images = []
-    with torch.no_grad():
-        for vertices, color in zip(stacked.split([len(p) for p in positions]), colors):
-            images.append(render(vertices, faces_t, cameras, size, torch.as_tensor(color, dtype=torch.float32),
-                                 background).image[0].numpy())
+    images = [anchor_preview(vertices, faces_t, torch.as_tensor(color, dtype=torch.float32), anchor, size, background,
+                             fit=False).numpy()
+              for vertices, color in zip(stacked.split([len(p) for p in positions]), colors)]
     return np.stack(images)
 
 
 def _contact_sheet(images: np.ndarray, times: list[float]) -> np.ndarray:
     """[H, W, 3] float grid of the frames, each labelled with its t."""
-    count, size = len(images), images.shape[1]
-    columns = math.ceil(math.sqrt(count))
-    rows = math.ceil(count / columns)
-    sheet = Image.new("RGB", (columns * size, rows * (size + _LABEL_HEIGHT)), (255, 255, 255))
-    draw = ImageDraw.Draw(sheet)
-    for index, (image, t) in enumerate(zip(images, times)):
-        x, y = (index % columns) * size, (index // columns) * (size + _LABEL_HEIGHT)
-        sheet.paste(Image.fromarray(np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)), (x, y))
+    sheet, draw, corners = tile_sheet(images, _LABEL_HEIGHT)
+    size = images.shape[1]
+    for (x, y), t in zip(corners, times):
         draw.text((x + 3, y + size + 1), f"t = {t:.3g}", fill=(0, 0, 0))
     return np.asarray(sheet, dtype=np.float32) / 255
-
-
-_MORPH_FILE = re.compile(r"morph(_\d{3,}\.(ply|glb)|\.gif|_sheet\.png|\.json)")
 
 
 def _earlier(out: Path) -> list[Path]:
     """The files of an earlier morph in ``out``."""
     if not out.is_dir():
         return []
-    return sorted(p for p in out.iterdir() if _MORPH_FILE.fullmatch(p.name))
+    return sorted(p for p in out.iterdir() if is_morph_file(p.name))
 
 
 def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_size: int = 256) -> MorphResult:
@@ -170,15 +151,12 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     a, b = _read_run(run_a, "RUN_A"), _read_run(run_b, "RUN_B")
     _check_same_source(a, b)
     out = Path(out)
-    earlier = _earlier(out)
-    if earlier and not overwrite:
-        raise ConfigError(f"--out {out} already holds a morph ({earlier[0].name}, ...); choose another --out or "
-                          f"replace it with --overwrite")
-    check_directory(out)
+    folder = OutputFolder(out, _earlier(out), holds="a morph")
+    folder.check(overwrite)
 
     times = [k / steps for k in range(steps + 1)]
     positions_a, positions_b = (np.asarray(run.mesh.vertices, np.float64) for run in (a, b))
-    colors_a, colors_b = (np.full((len(run.mesh.vertices), 3), 0.5) if run.mesh.colors is None
+    colors_a, colors_b = (np.full((len(run.mesh.vertices), 3), GRAY) if run.mesh.colors is None
                           else np.asarray(run.mesh.colors, np.float64) for run in (a, b))
     # the ends are the runs' own arrays, not (1 - t) A + t B, which would turn a -0.0 into 0.0
     positions = [positions_a] + [(1 - t) * positions_a + t * positions_b for t in times[1:-1]] + [positions_b]
@@ -187,29 +165,21 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     background = tuple(a.settings.get("views", {}).get("background", (1.0, 1.0, 1.0)))
     images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background)
 
-    created = claim_directory(out)
-    for path in earlier:
-        path.unlink(missing_ok=True)
-    written: list[Path] = []
-    try:
+    frame_files = [morph_frame_name(k, suffix) for k in range(steps + 1) for suffix in (".ply", ".glb")]
+    gif, sheet, record_file = (out / MORPH_FILES[key] for key in ("gif", "sheet", "record"))
+    with folder.writing(owned=[*frame_files, *MORPH_FILES.values()]):
         for index, (vertices, color) in enumerate(zip(positions, colors)):
             frame = replace(a.mesh, vertices=vertices.astype(np.float32), colors=None)
             for suffix in (".ply", ".glb"):
-                save_mesh(frame, out / frame_name(index, suffix), colors=color)
-                written.append(out / frame_name(index, suffix))
+                save_mesh(frame, out / morph_frame_name(index, suffix), colors=color)
         there_and_back = np.concatenate([images, images[-2:0:-1]])
-        save_gif(out / "morph.gif", there_and_back, seconds_per_frame=0.12)
-        save_png(out / "morph_sheet.png", _contact_sheet(images, times))
+        save_gif(gif, there_and_back, seconds_per_frame=0.12)
+        save_png(sheet, _contact_sheet(images, times))
         record = {"run_a": str(a.folder.absolute()), "run_b": str(b.folder.absolute()), "steps": steps,
                   "t": times, "anchor": list(anchor), "up": a.mesh.normalization.up,
-                  "frames": [frame_name(k) for k in range(steps + 1)]}
-        write_json(out / MORPH_RECORD, record)
-        written += [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]
-    except BaseException:
-        for path in written + [out / "morph.gif", out / "morph_sheet.png", out / MORPH_RECORD]:
-            path.unlink(missing_ok=True)
-        release_directory(created)
-        raise
+                  "frames": [morph_frame_name(k) for k in range(steps + 1)]}
+        write_json(record_file, record)
+    written = [out / name for name in frame_files] + [gif, sheet, record_file]
     _log.info(f"morphed {a.folder} into {b.folder} in {steps + 1} frames")
-    frames = [out / frame_name(k) for k in range(steps + 1)]
+    frames = [out / morph_frame_name(k) for k in range(steps + 1)]
     return MorphResult(out, frames, written)

@@ -13,13 +13,11 @@ from pathlib import Path
 from urllib.parse import quote
 
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, REPORT_PAGE
 from text2mesh.pipeline.run.logs import read_json_object
 
-__all__ = ["REPORT_FILE", "report_rows", "write_report"]
+__all__ = ["report_rows", "write_report"]
 
-REPORT_FILE = "report.html"
-_METRICS_FILE = "metrics.json"
 _SORT_KEYS = (("id", "run"), ("mesh", "mesh"), ("target", "prompt"), ("status", "status"), ("mes", "MES"),
               ("its", "ITS"), ("similarity", "similarity"), ("final_score", "final score"), ("seconds", "time"))
 
@@ -30,7 +28,7 @@ def report_rows(out_dir: Path, runs: list[Path], records: list[dict | None]) -> 
     for run, record in zip(runs, records):
         record = dict(record or {})
         settings = read_json_object(run / FILE_NAMES["config"]) or {}
-        metrics = read_json_object(run / _METRICS_FILE) or {}
+        metrics = read_json_object(run / METRICS_FILE) or {}
         render = run / FILE_NAMES["render"]
         status = record.get("status") or ("done" if "final_score" in settings else "unfinished")
         final = record.get("final_score")
@@ -138,6 +136,6 @@ def write_report(out_dir, runs: list[Path], records: list[dict | None] | None = 
             f'<button id="order" data-dir="asc">ascending</button></header>'
             + (f'<p class="note">{html.escape(note)}</p>' if note else "") +
             f'<main id="grid">{"".join(_card(row) for row in rows)}</main><script>{_SCRIPT}</script></body></html>\n')
-    path = out_dir / REPORT_FILE
+    path = out_dir / REPORT_PAGE
     write_if_changed(path, page.encode("utf-8"))
     return path

@@ -37,18 +37,11 @@ from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from text2mesh.pipeline.run.files import (
-    FILE_NAMES,
-    check_directory,
-    claim_directory,
-    earlier_outputs,
-    release_directory,
-)
+from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES, OutputFolder, earlier_outputs
 from text2mesh.pipeline.run.finishing import make_outputs
 from text2mesh.pipeline.run.logs import write_json, write_log
 from text2mesh.pipeline.run.meshes import save_meshes
 from text2mesh.pipeline.run.score import FinalScore, multiview_score
-from text2mesh.pipeline.run.textured import TEXTURE_FILES
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.scene import Scene, mesh_fingerprint, prepare_scene
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
@@ -177,8 +170,8 @@ def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: in
     with torch.no_grad():
         out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         colors = None if config.network.geometry_only else out.colors
-        mes, _ = multiview_score(displaced, scene.faces, colors, judge, config.prompt, config.views.camera_distance,
-                                 config.views.background)
+        mes, _ = multiview_score(displaced, scene.faces, colors, judge, config.prompt,
+                                 camera_distance=config.views.camera_distance, background=config.views.background)
     return mes / 100
 
 
@@ -246,27 +239,21 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
                   f"outputs (no retraining)")
     elif checkpoint is not None:
         _log.info(f"resuming {config.resume} from iteration {checkpoint.iteration} of {config.optimizer.iterations}")
-    earlier = [] if continuing else earlier_outputs(config.out)
-    if earlier and not config.overwrite:
-        raise ConfigError(f"--out {config.out} already holds a stylize run ({earlier[0].name}, ...); choose another "
-                          f"--out, continue it with --resume {config.out}, or replace it with --overwrite")
-    check_directory(config.out)  # before the slow start, and without creating anything
+    folder = OutputFolder(config.out, [] if continuing else earlier_outputs(config.out), holds="a stylize run",
+                          advice=f"choose another --out, continue it with --resume {config.out}, or replace it with "
+                                 f"--overwrite")
+    folder.check(config.overwrite)  # before the slow start, and without creating anything
     state = _start(config, device, encoder, judge, checkpoint)
-    created = claim_directory(config.out)  # only once the mesh, targets and encoder are accepted
-    if earlier:  # only now: a failed start keeps the earlier run intact
-        for path in [*earlier, *(Path(config.out) / name for name in TEXTURE_FILES.values())]:
-            path.unlink(missing_ok=True)  # its textured copy too: no stale texture beside the new run
-    try:
-        with matmul_precision(state.scene.encoder.precision, device):
-            return _run(config, state, stop)
-    except BaseException:
-        checkpoint_file = Path(config.out) / FILE_NAMES["checkpoint"]
-        if not continuing and not checkpoint_file.exists():  # nothing to resume: leave nothing behind
-            for name in (*FILE_NAMES.values(), *TEXTURE_FILES.values()):
-                (Path(config.out) / name).unlink(missing_ok=True)
-            release_directory(created)
-        raise
 
+    def resumable() -> bool:  # a failed run leaves nothing behind unless there is something to resume
+        return continuing or (folder.path / FILE_NAMES["checkpoint"]).exists()
+
+    # claimed only once the mesh, targets and encoder are accepted: a failed start keeps an earlier
+    # run intact; replacing one removes its textured copy too (no stale texture beside the new run)
+    with folder.writing(owned=(*FILE_NAMES.values(), *TEXTURE_FILES.values()),
+                        replaced=TEXTURE_FILES.values() if folder.earlier else (), keep=resumable), \
+            matmul_precision(state.scene.encoder.precision, device):
+        return _run(config, state, stop)
 
 def _warn_short_ramp(config: StylizeConfig) -> None:
     """Warn when the progressive encoding would still be opening frequencies in the second half of the run."""

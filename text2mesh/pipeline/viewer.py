@@ -23,14 +23,16 @@ import torch
 
 from text2mesh.errors import ConfigError, MeshError, Text2MeshError
 from text2mesh.io import load_mesh
+from text2mesh.io.colors import GRAY
 from text2mesh.io.formats import file_up
 from text2mesh.io.images import save_png
 from text2mesh.io.mesh import UP_AXES, check_up, up_rotation
 from text2mesh.pipeline.anchor.report import check_output_path
 from text2mesh.pipeline.anchor.search import candidate_cameras
-from text2mesh.pipeline.morph import MORPH_RECORD, morph_frames
-from text2mesh.pipeline.render.cameras import fit_in_view
+from text2mesh.pipeline.morph import morph_frames
+from text2mesh.pipeline.render.cameras import fit_in_view, view_direction
 from text2mesh.pipeline.render.raycast import raycast_fragments, raycast_render
+from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, TEXTURE_FILES
 
 __all__ = [
     "ViewTarget",
@@ -43,9 +45,7 @@ __all__ = [
     "offscreen_screenshot",
 ]
 
-_GRAY = 0.5
 _KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, Q or Esc quit"
-_TEXTURED = "mesh_textured.obj"
 _FRAME_KEY_HELP = "keys: N next frame, B previous frame, C colour/gray geometry, Q or Esc quit"
 
 
@@ -93,7 +93,7 @@ class ViewOptions:
 
 
 def _run_settings(folder: Path) -> dict:
-    config_file = folder / "config.json"
+    config_file = folder / FILE_NAMES["config"]
     if not config_file.is_file():
         return {}
     try:
@@ -129,7 +129,7 @@ def _up_from_config(config: dict) -> str:
 
 def _morph_target(path: Path, frame: int) -> ViewTarget:
     frames = tuple(morph_frames(path))  # checks the record
-    record = json.loads((path / MORPH_RECORD).read_text(encoding="utf-8"))
+    record = json.loads((path / MORPH_FILES["record"]).read_text(encoding="utf-8"))
     missing = [f.name for f in frames if not f.is_file()]
     if missing:
         raise MeshError(f"{path} lacks {missing[0]} of its {len(frames)} frames; make the morph again")
@@ -156,16 +156,16 @@ def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
     path = Path(path)
     if up is not None:
         return dataclasses.replace(resolve_target(path, frame), up=check_up(up))
-    if path.is_dir() and (path / MORPH_RECORD).is_file():
+    if path.is_dir() and (path / MORPH_FILES["record"]).is_file():
         return _morph_target(path, frame)
     if frame != 0:
         raise ConfigError(f"--frame is for a morph folder; {path} is not one")
     if path.is_dir():
-        mesh_path = path / "mesh.ply"
+        mesh_path = path / FILE_NAMES["ply"]
         if not mesh_path.is_file():
             raise MeshError(f"{path} has no mesh.ply: give a stylize output folder or a mesh file")
         settings = _run_settings(path)
-        textured = path / _TEXTURED if (path / _TEXTURED).is_file() else None
+        textured = path / TEXTURE_FILES["obj"] if (path / TEXTURE_FILES["obj"]).is_file() else None
         return ViewTarget(mesh_path, _original_from_config(path, settings), _anchor_from_config(settings),
                           textured_path=textured, up=_up_from_config(settings))
     if not path.is_file():
@@ -273,11 +273,11 @@ def _load_scene(target: ViewTarget) -> _Scene:
     if result.has_vertex_colors():
         colors = np.asarray(result.vertex_colors).copy()
     else:
-        colors = np.full((len(result.vertices), 3), _GRAY)
+        colors = np.full((len(result.vertices), 3), GRAY)
     original = None
     if target.original_path is not None:
         original = _read_o3d_mesh(target.original_path, target.up)
-        original.paint_uniform_color([_GRAY] * 3)
+        original.paint_uniform_color([GRAY] * 3)
         low, high = result.get_min_bound(), result.get_max_bound()
         gap = 0.15 * float(np.max(high - low))
         shift = high[0] + gap - original.get_min_bound()[0]
@@ -289,7 +289,7 @@ def _paint(scene: _Scene, gray: bool) -> None:
     # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d
 
-    shown = np.full_like(scene.colors, _GRAY) if gray else scene.colors
+    shown = np.full_like(scene.colors, GRAY) if gray else scene.colors
     scene.result.vertex_colors = o3d.utility.Vector3dVector(shown)
 
 
@@ -340,9 +340,9 @@ class ViewerWindow:
 
     def _look_from(self, azimuth: float, elevation: float) -> None:
         """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
-        a, e = np.radians(azimuth), np.radians(elevation)
+        towards = view_direction(*torch.deg2rad(torch.tensor([azimuth, elevation], dtype=torch.float64)))
         control = self._window.get_view_control()
-        control.set_front([np.cos(e) * np.cos(a), np.sin(e), np.cos(e) * np.sin(a)])  # towards the camera
+        control.set_front(towards.tolist())
         control.set_up([0.0, 1.0, 0.0])
 
     @property
@@ -393,7 +393,7 @@ class ViewerWindow:
         result = self._scene.result
         result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
         self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
-                              else np.full((len(shown.vertices), 3), _GRAY))
+                              else np.full((len(shown.vertices), 3), GRAY))
         _paint(self._scene, self.gray)
         self._window.update_geometry(result)
         print(f"frame {self.frame} of {len(self._frames) - 1}", flush=True)
@@ -482,7 +482,7 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
     for part in parts:
         vertices.append(np.asarray(part.vertices))
         faces.append(np.asarray(part.triangles) + offset)
-        colors.append(np.asarray(part.vertex_colors) if part.has_vertex_colors() else np.full_like(vertices[-1], _GRAY))
+        colors.append(np.asarray(part.vertex_colors) if part.has_vertex_colors() else np.full_like(vertices[-1], GRAY))
         offset += len(vertices[-1])
     vertices = fit_in_view(torch.as_tensor(np.concatenate(vertices), dtype=torch.float64)).numpy()
     rendered = raycast_render(
@@ -509,5 +509,5 @@ def _textured_screenshot(target: ViewTarget, cameras, side: int) -> np.ndarray:
     faces = fragments.face_ids.reshape(-1).numpy()[pixels]
     uvs = (fragments.foreground_bary.numpy()[:, :, None] * textured.corner_uvs[faces]).sum(1)
     image = shaded.reshape(-1, 3).copy()
-    image[pixels] = np.clip(shaded.reshape(-1, 3)[pixels] / _GRAY * _sample(textured.texture, uvs), 0, 1)
+    image[pixels] = np.clip(shaded.reshape(-1, 3)[pixels] / GRAY * _sample(textured.texture, uvs), 0, 1)
     return image.reshape(side, side, 3)

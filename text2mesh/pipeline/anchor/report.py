@@ -10,17 +10,15 @@ shows where the prompt is best seen from, as in the paper's appendix figure.
 from __future__ import annotations
 
 import errno
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from PIL import Image, ImageDraw
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import save_mesh
 from text2mesh.io.files import write_probe_error
-from text2mesh.io.images import save_png
+from text2mesh.io.images import save_png, tile_sheet
 from text2mesh.pipeline.anchor.search import candidate_cameras
 from text2mesh.pipeline.render.raycast import raycast_render
 
@@ -132,16 +130,9 @@ def contact_sheet(
     rendered = raycast_render(
         np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int64), cameras, tile_size, colors=colors
     )
-    tiles = (rendered.image.clamp(0, 1).numpy() * 255).round().astype(np.uint8)
-
-    columns = math.ceil(math.sqrt(len(views)))
-    rows = math.ceil(len(views) / columns)
+    sheet, draw, corners = tile_sheet(rendered.image.clamp(0, 1).numpy(), _LABEL_HEIGHT)
     cell_h = tile_size + _LABEL_HEIGHT
-    sheet = Image.new("RGB", (columns * tile_size, rows * cell_h), (255, 255, 255))
-    draw = ImageDraw.Draw(sheet)
-    for rank, (view, tile) in enumerate(zip(views, tiles)):
-        x, y = (rank % columns) * tile_size, (rank // columns) * cell_h
-        sheet.paste(Image.fromarray(tile), (x, y))
+    for rank, (view, (x, y)) in enumerate(zip(views, corners)):
         winner = rank == 0
         text_rgb = _WINNER_RGB if winner else (0, 0, 0)
         draw.text((x + 3, y + tile_size + 1), f"#{rank + 1} az {view.azimuth:.0f} el {view.elevation:.0f}", fill=text_rgb)

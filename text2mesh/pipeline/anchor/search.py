@@ -27,7 +27,7 @@ from text2mesh.encoders import onnx_scorer_for
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.colors import colors_as_float
 from text2mesh.pipeline.config import AnchorConfig
-from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.cameras import cameras_from_degrees
 from text2mesh.pipeline.render.raycast import raycast_render
 
 if TYPE_CHECKING:
@@ -138,7 +138,7 @@ def candidate_cameras(azimuth: np.ndarray, elevation: np.ndarray) -> Cameras:
     Returns:
         Cameras for a batch of N views (CPU).
     """
-    return look_at_cameras(np.radians(azimuth).tolist(), np.radians(elevation).tolist())
+    return cameras_from_degrees(azimuth, elevation)
 
 
 def search_anchor(

@@ -23,15 +23,14 @@ from pathlib import Path
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.batch.jobs import JOB_FILE, Job, read_outcome
+from text2mesh.pipeline.batch.jobs import Job, read_outcome
 from text2mesh.pipeline.report import write_report
-from text2mesh.pipeline.run.files import check_directory
+from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE, check_directory
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.signals import StopRequest
 
-__all__ = ["SUMMARY_FILE", "BatchResult", "run_batch", "write_summary"]
+__all__ = ["BatchResult", "run_batch", "write_summary"]
 
-SUMMARY_FILE = "summary.csv"
 _SUMMARY_COLUMNS = ("id", "status", "error", "mesh", "target", "iterations", "similarity", "final_score", "seconds")
 _STOP_WAIT_S = 600  # how long the stopped jobs get to save their checkpoints
 

@@ -30,13 +30,13 @@ from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
 from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, validate_config
 from text2mesh.pipeline.presets import apply_preset
+from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE
 from text2mesh.pipeline.run.logs import read_json_object
 
-__all__ = ["JOB_FORMATS", "BATCH_OWNED", "JOB_FILE", "Job", "read_jobs", "folder_jobs", "make_job",
+__all__ = ["JOB_FORMATS", "BATCH_OWNED", "Job", "read_jobs", "folder_jobs", "make_job",
            "batch_jobs", "with_batch_settings", "read_outcome", "expand_batch_folders"]
 
 JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
-JOB_FILE = "job.json"
 """A job's outcome in its run folder (status done, stopped or failed); done jobs are not run again."""
 
 _PATH_FIELDS = ("mesh", "image", "target_meshes", "clip_weights")
@@ -329,7 +329,7 @@ def expand_batch_folders(paths) -> list[Path]:
     """Run folders from ``paths``: a batch folder (it has ``summary.csv``) stands for its finished jobs."""
     runs = []
     for path in map(Path, paths):
-        summary = path / "summary.csv"
+        summary = path / SUMMARY_FILE
         if not summary.is_file():
             runs.append(path)
             continue

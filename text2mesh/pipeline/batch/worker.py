@@ -22,16 +22,15 @@ import torch
 
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
-from text2mesh.pipeline.batch.jobs import JOB_FILE, Job, read_outcome, with_batch_settings
+from text2mesh.pipeline.batch.jobs import Job, read_outcome, with_batch_settings
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
-from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, JOB_LOG
 from text2mesh.pipeline.run.logs import read_json_object, write_json
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.train.scene import guide_encoder_key, load_guide_encoder
 
-__all__ = ["JOB_LOG", "JobRunner"]
+__all__ = ["JobRunner"]
 
-JOB_LOG = "batch.log"
 _KEPT_ENCODERS = 2  # a worker alternating between two encoders keeps both
 
 

@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from text2mesh.errors import ConfigError
+from text2mesh.io.colors import GRAY
 from text2mesh.pipeline.config import FieldConfig
 
 __all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights"]
@@ -201,7 +202,7 @@ class StyleField(nn.Module):
         if self.color_branch is not None:
             colors = 0.5 + torch.tanh(self.color_branch(hidden)) / 2
         else:
-            colors = positions.new_full((count, 3), 0.5)
+            colors = positions.new_full((count, 3), GRAY)
         if self.displacement_branch is not None:
             displacement = self.config.max_displacement * torch.tanh(self.displacement_branch(hidden)[:, 0])
         else:
@@ -230,7 +231,7 @@ class VertexStyle(nn.Module):
         if self.color_logits is not None:
             colors = 0.5 + torch.tanh(self.color_logits) / 2
         else:
-            colors = positions.new_full((count, 3), 0.5)
+            colors = positions.new_full((count, 3), GRAY)
         if self.displacement_logits is not None:
             displacement = self.config.max_displacement * torch.tanh(self.displacement_logits)
         else:

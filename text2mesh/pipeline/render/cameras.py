@@ -16,7 +16,7 @@ import torch
 
 from text2mesh.errors import ConfigError
 
-__all__ = ["Cameras", "look_at_cameras", "fit_in_view", "PREVIEW_MARGIN"]
+__all__ = ["view_direction", "cameras_from_degrees", "Cameras", "look_at_cameras", "fit_in_view", "PREVIEW_MARGIN"]
 
 
 @dataclass(frozen=True)
@@ -117,8 +117,7 @@ def look_at_cameras(azimuth, elevation, distance: float = 2.0, fov: float = math
     if not (0 < fov < math.pi):
         raise ConfigError(f"field of view must be in (0, pi) radians, got {fov}")
     azimuth, elevation = torch.broadcast_tensors(azimuth, elevation)
-    cos_e = torch.cos(elevation)
-    eye = distance * torch.stack([cos_e * torch.cos(azimuth), torch.sin(elevation), cos_e * torch.sin(azimuth)], -1)
+    eye = distance * view_direction(azimuth, elevation)
     forward = -eye / distance
     # forward x (0, 1, 0), normalised, in closed form: well defined even when looking straight down.
     right = torch.stack([torch.sin(azimuth), torch.zeros_like(azimuth), -torch.cos(azimuth)], -1)
@@ -129,6 +128,23 @@ def look_at_cameras(azimuth, elevation, distance: float = 2.0, fov: float = math
     matrix[:, :3, 3] = -torch.einsum("bij,bj->bi", rotation, eye)
     matrix[:, 3, 3] = 1
     return Cameras(matrix, torch.full((len(eye),), float(fov), device=device), eye)
+
+
+def view_direction(azimuth: torch.Tensor, elevation: torch.Tensor) -> torch.Tensor:
+    """``[..., 3]`` unit vectors from the origin towards cameras at these angles.
+
+    Args:
+        azimuth: float tensor, radians, 0 on +x, turning towards +z.
+        elevation: float tensor of the same shape, radians, positive towards +y.
+    """
+    cos_e = torch.cos(elevation)
+    return torch.stack([cos_e * torch.cos(azimuth), torch.sin(elevation), cos_e * torch.sin(azimuth)], -1)
+
+
+def cameras_from_degrees(azimuth, elevation, distance: float = 2.0, *, device=None) -> Cameras:
+    """:func:`look_at_cameras` with the angles in degrees (sequences of floats, or arrays, of one length)."""
+    radians = [torch.deg2rad(torch.as_tensor(values, dtype=torch.float64)).float() for values in (azimuth, elevation)]
+    return look_at_cameras(*radians, distance, device=device)
 
 
 PREVIEW_MARGIN = 0.1

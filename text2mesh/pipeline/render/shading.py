@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.io.colors import as_rgb
+from text2mesh.io.colors import GRAY, as_rgb
 from text2mesh.pipeline.render.cameras import Cameras
 from text2mesh.pipeline.render.fragments import (
     Fragments,
@@ -30,9 +30,6 @@ from text2mesh.pipeline.render.fragments import (
 from text2mesh.pipeline.render.rasterizer import check_mesh, rasterize
 
 __all__ = ["Render", "shade", "render", "GRAY"]
-
-GRAY = 0.5
-"""Albedo of the plain (uncoloured) mesh: the colour the style field starts from."""
 
 _SH_BAND0 = 0.28209479177387814  # 1 / (2 sqrt(pi))
 _SH_BAND1 = 0.4886025119029199  # sqrt(3) / (2 sqrt(pi))

@@ -19,21 +19,18 @@ import torch
 
 from text2mesh.io.images import save_gif, save_png
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.preview import anchor_preview, previews
 from text2mesh.pipeline.render.views import turntable_views
-from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
 from text2mesh.pipeline.run.logs import plot_log
 from text2mesh.pipeline.run.score import FinalScore, final_score
-from text2mesh.pipeline.run.textured import TEXTURE_FILES, texture_style
+from text2mesh.pipeline.run.textured import texture_style
 from text2mesh.pipeline.train.scene import Scene
 from text2mesh.pipeline.train.step import stylized_geometry
 
 __all__ = ["FinishedOutputs", "make_outputs"]
 
 _log = logging.getLogger(__name__)
-
-_FRAMES_PER_BATCH = 6  # turntable frames rendered together (bounds the rasterizer's memory)
 
 @dataclass
 class FinishedOutputs:
@@ -78,31 +75,23 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
     skipped: dict[str, str] = {}
     with torch.no_grad():
         out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
-        framed = fit_in_view(displaced)
         colors = None if config.network.geometry_only else out.colors
         _log.info("finishing: the final score (8 clean views) and render.png")
-        score = final_score(displaced, scene.faces, colors, scene.encoder, scene.targets, scene.target_names,
-                            scene.anchor, scene.render_size, config.views.camera_distance, config.views.background,
-                            scene.target_meshes)
-
-        def frames(views, size):
-            images = []
-            for start in range(0, len(views.azimuth), _FRAMES_PER_BATCH):
-                part = slice(start, start + _FRAMES_PER_BATCH)
-                cameras = look_at_cameras(views.azimuth[part], views.elevation[part], device=displaced.device)
-                images.append(render(framed, scene.faces, cameras, size, out.colors,
-                                     config.views.background).image.cpu())
-            return torch.cat(images)
-
-        files = [save_png(out_dir / FILE_NAMES["render"],
-                                  frames(turntable_views(scene.anchor, 1), config.output.preview_size)[0])]
+        score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
+                            names=scene.target_names, anchor=scene.anchor, image_size=scene.render_size,
+                            camera_distance=config.views.camera_distance, background=config.views.background,
+                            target_meshes=scene.target_meshes)
+        background = config.views.background
+        files = [save_png(out_dir / FILE_NAMES["render"], anchor_preview(
+            displaced, scene.faces, out.colors, scene.anchor, config.output.preview_size, background))]
         count = config.output.turntable_frames
         if count:
             _log.info(f"finishing: turntable.gif ({count} frames)")
             gif = out_dir / FILE_NAMES["turntable"]
 
             def turntable() -> list[Path]:
-                save_gif(gif, frames(turntable_views(scene.anchor, count), config.output.turntable_size))
+                save_gif(gif, previews(displaced, scene.faces, out.colors, turntable_views(scene.anchor, count),
+                                       config.output.turntable_size, background))
                 return [gif]
 
             files += _optional(gif.name, turntable, skipped)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
-from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.cameras import Cameras, look_at_cameras
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.train.losses import view_averaged_similarity
@@ -48,7 +48,14 @@ class FinalScore:
                 "augmentation": None}
 
 
-def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder,
+def _view_embeddings(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder,
+                     cameras: Cameras, size: int, background) -> torch.Tensor:
+    """``[N, D]`` the encoder's embeddings of the mesh's renders through ``cameras`` (no gradient)."""
+    images = render(vertices, faces, cameras, size, colors, background).image.permute(0, 3, 1, 2)
+    return encoder.encode_image(images.to(encoder.device))
+
+
+def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, *,
                 targets: torch.Tensor, names, anchor: tuple[float, float], image_size: int,
                 camera_distance: float = 2.0, background=(1.0, 1.0, 1.0), target_meshes=()) -> FinalScore:
     """Score a stylized mesh against its targets from a fixed ring of views.
@@ -71,8 +78,8 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
         cameras = look_at_cameras(views.azimuth, views.elevation, camera_distance, device=vertices.device)
 
         def embedded(mesh_vertices, mesh_faces, mesh_colors):
-            images = render(mesh_vertices, mesh_faces, cameras, image_size, mesh_colors, background).image
-            return encoder.encode_image(images.permute(0, 3, 1, 2)).float()
+            return _view_embeddings(mesh_vertices, mesh_faces, mesh_colors, encoder, cameras, image_size,
+                                    background).float()
 
         goals = [targets.float()] + [embedded(t.vertices, t.faces, t.colors).mean(dim=0, keepdim=True)
                                      for t in target_meshes]
@@ -94,14 +101,14 @@ def evaluation_views() -> tuple[torch.Tensor, torch.Tensor]:
     return torch.deg2rad(azimuth.reshape(-1)), torch.deg2rad(elevation.reshape(-1))
 
 
-def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, prompt: str,
+def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, prompt: str, *,
                     camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> tuple[float, list[float]]:
     """MES and the per-view cosines of a mesh (in its stylize frame) against ``prompt``."""
     azimuth, elevation = evaluation_views()
     cameras = look_at_cameras(azimuth, elevation, camera_distance, device=vertices.device)
     with torch.no_grad():
-        images = render(vertices, faces, cameras, encoder.image_size, colors, background).image.permute(0, 3, 1, 2)
-        image = torch.nn.functional.normalize(encoder.encode_image(images.to(encoder.device)), dim=-1)
+        embeddings = _view_embeddings(vertices, faces, colors, encoder, cameras, encoder.image_size, background)
+        image = torch.nn.functional.normalize(embeddings, dim=-1)
         text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)
     cosines = (image @ text.T)[:, 0].cpu()
     return 100 * float(cosines.mean()), [float(c) for c in cosines]

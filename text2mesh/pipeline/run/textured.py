@@ -17,29 +17,24 @@ import numpy as np
 import torch
 from PIL import Image, PngImagePlugin
 
+from text2mesh.io.colors import GRAY
 from text2mesh.io.files import atomic_write
-from text2mesh.io.images import save_png
+from text2mesh.io.images import save_png, to_uint8
 from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.io.uv import DEFAULT_PADDING, unwrap
 from text2mesh.io.writers import write_textured_glb, write_textured_obj
 from text2mesh.pipeline.config import BAKE_MODES, check_texture_size
-from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.cameras import fit_in_view
+from text2mesh.pipeline.render.preview import anchor_cameras
 from text2mesh.pipeline.render.rasterizer import interpolate, rasterize
-from text2mesh.pipeline.render.shading import GRAY, render
-from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.run.files import TEXTURE_FILES
 from text2mesh.pipeline.run.texture_bake import TextureBake, bake_maps
 
-__all__ = ["TEXTURE_FILES", "TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style",
+__all__ = ["TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style",
            "bake_run"]
 
 _log = logging.getLogger(__name__)
-
-TEXTURE_FILES = {
-    "glb": "mesh_textured.glb", "obj": "mesh_textured.obj", "mtl": "mesh_textured.mtl",
-    "color": "texture.png", "normal": "normal.png", "displacement": "displacement.png",
-    "render": "render_textured.png",
-}
-
 
 @dataclass
 class TexturedResult:
@@ -95,10 +90,6 @@ def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
     return stream.getvalue()
 
 
-def _to_uint8(values: np.ndarray) -> np.ndarray:
-    return np.round(np.clip(values, 0, 1) * 255).astype(np.uint8)
-
-
 def write_textured(directory, bake: TextureBake, positions: np.ndarray, frame: Normalization) -> TexturedResult:
     """Write the textured copy and its maps into ``directory`` (atomically, file by file).
 
@@ -116,7 +107,7 @@ def write_textured(directory, bake: TextureBake, positions: np.ndarray, frame: N
     height = np.clip(height, 0, 65535).astype(np.uint16)
     metadata = {"text2mesh:displacement_midlevel": "0.5", "text2mesh:displacement_strength": f"{strength:.9g}",
                 "text2mesh:units": "input file units along the vertex normal"}
-    maps = {"color": _png(_to_uint8(bake.color)), "normal": _png(_to_uint8(bake.normal * 0.5 + 0.5)),
+    maps = {"color": _png(to_uint8(bake.color)), "normal": _png(to_uint8(bake.normal * 0.5 + 0.5)),
             "displacement": _png(height, metadata)}
     glb = write_textured_glb(vertices, layout.faces, layout.uvs, bake.normals, bake.tangents, maps["color"],
                              maps["normal"])
@@ -147,8 +138,7 @@ def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[floa
     layout = bake.layout
     vertices = fit_in_view(torch.from_numpy(positions[layout.vertex_map].astype(np.float32)))
     faces = torch.from_numpy(layout.faces)
-    views = turntable_views(anchor, 1)
-    cameras = look_at_cameras(views.azimuth, views.elevation)
+    cameras = anchor_cameras(anchor)
     with torch.no_grad():
         fragments = rasterize(vertices, faces, cameras, size)
         light = render(vertices, faces, cameras, size, None, background).image / GRAY

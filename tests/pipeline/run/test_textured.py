@@ -13,8 +13,9 @@ from tests.common import procedural
 from text2mesh.io import mesh_from_arrays
 from text2mesh.io.mesh import Normalization
 from text2mesh.io.uv import unwrap
+from text2mesh.pipeline.run.files import TEXTURE_FILES
 from text2mesh.pipeline.run.texture_bake import bake_maps
-from text2mesh.pipeline.run.textured import TEXTURE_FILES, write_textured
+from text2mesh.pipeline.run.textured import write_textured
 
 SIZE = 64
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from tests.common import DEVICES, procedural
-from tests.pipeline.reference_rasterizer import reference_raycast
+from tests.pipeline.render.reference_rasterizer import reference_raycast
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.render import rasterizer
 from text2mesh.pipeline.render.cameras import look_at_cameras

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from tests.common import DEVICES, procedural
-from tests.pipeline.test_rasterizer import pyramid, quad
+from tests.pipeline.render.test_rasterizer import pyramid, quad
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.render.rasterizer import rasterize

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from tests.common import procedural
-from tests.pipeline.anchor_meshes import angle_between, bumpy_on_one_side, direction, striped_on_one_side
+from tests.pipeline.anchor.anchor_meshes import angle_between, bumpy_on_one_side, direction, striped_on_one_side
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io import mesh_from_arrays

@@ -16,8 +16,7 @@ from text2mesh.pipeline.bake import bake_run
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
 from text2mesh.pipeline.run import finishing
 from text2mesh.pipeline.run.checkpoint import load_checkpoint
-from text2mesh.pipeline.run.files import FILE_NAMES
-from text2mesh.pipeline.run.textured import TEXTURE_FILES
+from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
 from text2mesh.pipeline.stylize import stylize
 
 MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")

@@ -44,7 +44,8 @@ def test_the_score_is_the_cosine_of_the_ring_s_mean_embedding_with_each_target(d
     anchor, distance, background = (30.0, 20.0), 2.4, (0.2, 0.2, 0.6)  # none of them the defaults
     prompts = ["a red sphere", "a blue sphere"]
     targets = demo.encode_text(prompts)
-    score = final_score(vertices, faces, colors, demo, targets, prompts, anchor, demo.image_size, distance, background)
+    score = final_score(vertices, faces, colors, demo, targets=targets, names=prompts, anchor=anchor,
+                        image_size=demo.image_size, camera_distance=distance, background=background)
     mean = _ring_embedding(demo, vertices, faces, colors, anchor, distance, background)
     expected = torch.nn.functional.cosine_similarity(mean[None], targets).tolist()
     assert RING_VIEWS == 8 and list(score.targets) == prompts
@@ -53,7 +54,8 @@ def test_the_score_is_the_cosine_of_the_ring_s_mean_embedding_with_each_target(d
     assert score.views[0] == (30.0, 20.0) and score.views[1] == (75.0, 20.0)
     assert len(score.views) == 8 and {e for _, e in score.views} == {20.0}
     # the settings are used: from the default distance and background the cosines differ
-    default = final_score(vertices, faces, colors, demo, targets, prompts, anchor, demo.image_size)
+    default = final_score(vertices, faces, colors, demo, targets=targets, names=prompts, anchor=anchor,
+                          image_size=demo.image_size)
     assert np.abs(np.array(list(default.targets.values())) - expected).max() > 1e-3
     assert score.to_json()["mean"] == score.mean and score.to_json()["augmentation"] is None
 
@@ -62,8 +64,8 @@ def test_a_mesh_target_is_its_own_ring_s_mean_embedding(demo, sphere):
     vertices, faces, colors = sphere
     anchor = (90.0, 10.0)
     other = TargetMesh(name="mesh: other.ply", vertices=vertices * 0.8, faces=faces, colors=1 - colors)
-    score = final_score(vertices, faces, colors, demo, demo.encode_text(["a red sphere"]), ["a red sphere"], anchor,
-                        demo.image_size, target_meshes=[other])
+    score = final_score(vertices, faces, colors, demo, targets=demo.encode_text(["a red sphere"]), names=["a red sphere"],
+                        anchor=anchor, image_size=demo.image_size, target_meshes=[other])
     assert list(score.targets) == ["a red sphere", "mesh: other.ply"]
     goal = _ring_embedding(demo, other.vertices, faces, other.colors, anchor, 2.0, (1.0, 1.0, 1.0))
     mean = _ring_embedding(demo, vertices, faces, colors, anchor, 2.0, (1.0, 1.0, 1.0))
@@ -73,6 +75,6 @@ def test_a_mesh_target_is_its_own_ring_s_mean_embedding(demo, sphere):
 
 def test_the_views_are_recorded_in_degrees_to_four_decimals(demo, sphere):
     vertices, faces, colors = sphere
-    score = final_score(vertices, faces, colors, demo, demo.encode_text(["a red sphere"]), ["a red sphere"],
-                        (30.123456, 12.345678), demo.image_size)
+    score = final_score(vertices, faces, colors, demo, targets=demo.encode_text(["a red sphere"]), names=["a red sphere"],
+                        anchor=(30.123456, 12.345678), image_size=demo.image_size)
     assert score.views[0] == (30.1235, 12.3457) and score.views[2] == (120.1235, 12.3457)
