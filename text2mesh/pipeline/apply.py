@@ -22,7 +22,7 @@ import torch
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh
 from text2mesh.io.images import save_png
-from text2mesh.io.mesh import Mesh, Normalization, check_up
+from text2mesh.io.mesh import Mesh
 from text2mesh.pipeline.config import check_texture_size
 from text2mesh.pipeline.render.preview import anchor_preview
 from text2mesh.pipeline.run.checkpoint import load_field
@@ -75,15 +75,6 @@ class ApplyResult:
     vertices: int
 
 
-def _source_normalization(settings: dict, run, up: str | None = None) -> Normalization:
-    """The run's stylize frame; ``up`` names the up axis of the files mapped into it (default: the run's own)."""
-    mesh = settings.get("resolved", {}).get("mesh", {})
-    if "center" not in mesh or "scale" not in mesh:
-        raise ConfigError(f"{run}: its settings do not record the source mesh's frame; re-run the stylization")
-    return Normalization(center=np.asarray(mesh["center"], dtype=np.float64), scale=float(mesh["scale"]),
-                         up=check_up(up or settings.get("up") or "+y"))
-
-
 def apply_style(run, mesh: Mesh, up: str | None = None) -> StyledMesh:
     """Evaluate the style field of a finished run on ``mesh``, in the run's frame.
 
@@ -108,9 +99,10 @@ def apply_style(run, mesh: Mesh, up: str | None = None) -> StyledMesh:
 
 
 def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
-    """:func:`apply_style` with the run's ``(checkpoint, settings, field)`` already loaded."""
-    saved, settings, model = loaded
-    source = _source_normalization(saved.config, run, up)
+    """:func:`apply_style` with the run's ``(checkpoint, record, field)`` already loaded."""
+    saved, record, model = loaded
+    settings = record.config
+    source = record.source_normalization(run, up)
     positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     offset = float(np.linalg.norm(positions.mean(axis=0)))
     radius = float(np.linalg.norm(positions - positions.mean(axis=0), axis=1).max())
@@ -122,7 +114,7 @@ def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
         style = model(vertices, saved.iteration).take(torch.from_numpy(mesh.shading_groups()))
         moved, displacement = vertices, torch.zeros(len(vertices))
         if not settings.network.color_only:
-            fit = saved.config.get("resolved", {}).get("export_fit")
+            fit = record.resolved.export_fit
             if fit is None:
                 raise ConfigError(f"{run} does not record how its result was re-fitted (an earlier version made "
                                   f"it); stylize it again to apply it")
@@ -160,8 +152,8 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
     """
     check_texture_size(texture)
     loaded = load_field(run)  # an unreadable run fails before the mesh is read
-    saved, settings, model = loaded
-    if bake == "field" and not settings.network.field:
+    saved, record, model = loaded
+    if bake == "field" and not record.config.network.field:
         raise ConfigError(f"{run} has no style field to bake with --bake field; use --bake interpolate")
     target = load_mesh(mesh_path, max_faces=max_faces)
     folder = OutputFolder(out, earlier_outputs(out, APPLY_FILES), holds="results",
@@ -178,9 +170,10 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
                   "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
                   "anchor": list(styled.anchor)}
         if texture:
-            textured = texture_style(out, target, _source_normalization(saved.config, run, up), model, saved.iteration,
-                                     settings.network.color_only, texture, bake, styled.anchor, styled.background,
-                                     preview_size)
+            textured = texture_style(out, target, record.source_normalization(run, up), model,
+                                     iteration=saved.iteration, color_only=record.config.network.color_only,
+                                     size=texture, mode=bake, anchor=styled.anchor, background=styled.background,
+                                     preview_size=preview_size)
             record["texture"] = textured.record
             files += textured.files
         write_json(Path(out) / APPLY_RECORD, record)

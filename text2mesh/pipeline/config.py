@@ -10,6 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from text2mesh.configs import leaf_fields
 from text2mesh.encoders.precision import PRECISIONS, check_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import as_rgb
@@ -36,7 +37,6 @@ __all__ = [
 ]
 
 SYMMETRY_AXES = ("x", "y", "z")
-BATCH_OWNED = ("out", "resume", "overwrite", "device", "progress")
 """Settings a batch decides for every job (where it writes, whether it resumes, on which device)."""
 UP_CHOICES = (*UP_AXES, "x", "y", "z")
 """What ``--up`` accepts: a signed axis, or an axis name for its positive direction."""
@@ -126,7 +126,7 @@ class AugmentConfig:
 class OptimConfig:
     """The optimiser."""
 
-    iterations: int = 1500
+    iterations: int = field(default=1500, metadata={"resume": "extends"})
     """Optimisation steps."""
     lr: float = 5e-4
     """Adam learning rate."""
@@ -184,7 +184,7 @@ class OutputConfig:
     """Evaluation encoder of --eval-every: an open_clip model name, or 'demo'."""
     eval_pretrained: str = "laion400m_e31"
     """Pretrained tag of the evaluation encoder (X-Mesh's choice for runs guided by OpenAI's ViT-B/32)."""
-    progress: bool = True
+    progress: bool = field(default=True, metadata={"resume": "may change", "batch": "owned"})
     """Hide the progress (a bar on a terminal, a plain line every 5% otherwise, with the ETA and the similarity)."""
 
 
@@ -192,7 +192,7 @@ class OutputConfig:
 class StylizeConfig:
     """A whole stylize run."""
 
-    mesh: str = ""
+    mesh: str = field(default="", metadata={"resume": "checked"})
     """Input mesh file (.obj, .ply, .off, .stl, .glb, .gltf, .dae, .3mf, .fbx, ... or an archive of them)."""
     max_faces: int = DEFAULT_MAX_FACES
     """Refuse meshes with more triangles than this (also after --subdivide / --max-edge-length)."""
@@ -204,7 +204,7 @@ class StylizeConfig:
     """The mesh file's up axis, turned onto the camera's +y before the mesh is framed (outputs stay in the file's frame); default: the file's own (a Collada up_axis) or its format's convention, +z for STL and 3MF, +y otherwise."""
     frame: str = field(default="sphere", metadata={"choices": FRAMES})
     """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
-    prompt: str | None = None
+    prompt: str | None = field(default=None, metadata={"resume": "checked"})
     """Target text."""
     geometry_prompt: str | None = None
     """Text the local colour and displacement terms compare with instead of PROMPT (the reference's normprompt)."""
@@ -216,13 +216,13 @@ class StylizeConfig:
     """Target mesh files: each iteration the renders of the mesh from the same views and augmentations are its target (with or instead of the text and image; losses are summed)."""
     target_gray: bool = False
     """Render the target meshes plain gray even when their files have vertex colours."""
-    out: str | None = None
+    out: str | None = field(default=None, metadata={"resume": "may change", "batch": "owned"})
     """Output directory; default: outputs/<mesh name> (with --resume: the resumed directory)."""
-    overwrite: bool = False
+    overwrite: bool = field(default=False, metadata={"resume": "may change", "batch": "owned"})
     """Replace the outputs of an earlier run in --out (without it such a directory is refused)."""
-    resume: str | None = None
+    resume: str | None = field(default=None, metadata={"resume": "may change", "batch": "owned"})
     """Continue the run saved in this directory with its settings; --iterations N extends it, --out and --device may change."""
-    device: str = "auto"
+    device: str = field(default="auto", metadata={"resume": "may change", "batch": "owned"})
     """Torch device: auto (cuda when available), cpu, cuda, cuda:1, ..., or mps (Apple GPUs; untested)."""
     network: FieldConfig = field(default_factory=FieldConfig)
     views: ViewConfig = field(default_factory=ViewConfig)
@@ -385,3 +385,17 @@ def config_from_dict(data: dict) -> StylizeConfig:
         return build(StylizeConfig, data)
     except TypeError as error:
         raise ConfigError(f"saved settings do not match this version of text2mesh: {error}") from None
+
+
+def marked_settings(key: str) -> frozenset[str]:
+    """Names of the run settings whose field metadata carries ``key``.
+
+    ``"resume"``: a resumed run takes the setting from its command line ("may change"), extends the
+    run with it ("extends") or checks it against the saved run ("checked"); every other setting
+    must match the saved run. ``"batch"``: the batch sets it for every job ("owned").
+    """
+    return frozenset(name for name, (f, _) in leaf_fields(StylizeConfig).items() if key in f.metadata)
+
+
+BATCH_OWNED = marked_settings("batch")
+"""Settings the batch sets for every job (a job row may not)."""

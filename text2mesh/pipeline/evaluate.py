@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import sys
 from collections.abc import Callable
@@ -34,6 +33,7 @@ from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
 from text2mesh.pipeline.report import write_report
 from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
 from text2mesh.pipeline.run.logs import read_log, write_json
+from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.score import multiview_score
 
 __all__ = ["DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
@@ -91,8 +91,8 @@ def check_its_threshold(threshold) -> None:
         raise ConfigError(f"--its-threshold must be a cosine in [-1, 1], got {threshold!r}")
 
 
-def _run_prompt(settings: dict, run: Path) -> str:
-    prompt = settings.get("prompt")
+def _run_prompt(record: RunRecord, run: Path) -> str:
+    prompt = record.config.prompt
     if not isinstance(prompt, str) or not prompt.strip():
         raise ConfigError(f"{run} has no text prompt to score against (image or mesh targets only); "
                           f"evaluate runs made with a prompt")
@@ -109,27 +109,22 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     config_file, mesh_file = run / FILE_NAMES["config"], run / FILE_NAMES["ply"]
     if not (config_file.is_file() and mesh_file.is_file()):
         raise ConfigError(f"{run} is not a finished stylize run (it needs {mesh_file.name} and {config_file.name})")
-    try:
-        settings = json.loads(config_file.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"{config_file} is not readable JSON ({error}); stylize the run again") from None
-    prompt = _run_prompt(settings, run)
-    if "final_score" not in settings:  # written with the outputs, once every iteration is done
+    record = RunRecord.read(run)
+    prompt = _run_prompt(record, run)
+    if not record.finished:  # the final score is written with the outputs, once every iteration is done
         raise ConfigError(f"{run} is not finished (stopped, still running, or its outputs were interrupted); "
                           f"finish it with: stylize --resume {run}")
     check_its_threshold(its_threshold)
-    up = up or (settings.get("up") if isinstance(settings.get("up"), str) else "+y")  # the run's camera up
-    mesh = load_mesh(mesh_file, frame=settings.get("frame", "sphere"), up=up)
-    views = settings.get("views", {})
+    mesh = load_mesh(mesh_file, frame=record.config.frame, up=up or record.up)  # the run's camera up
     colors = None if mesh.colors is None else torch.as_tensor(mesh.colors, dtype=torch.float32)
     mes, per_view = multiview_score(torch.as_tensor(mesh.vertices, dtype=torch.float32),
                                     torch.as_tensor(mesh.faces, dtype=torch.int64), colors, encoder, prompt,
-                                    camera_distance=float(views.get("camera_distance", 2.0)),
-                                    background=tuple(views.get("background", (1.0, 1.0, 1.0))))
+                                    camera_distance=float(record.config.views.camera_distance),
+                                    background=record.background)
     log_file = run / FILE_NAMES["log"]
     records = read_log(log_file) if log_file.is_file() else []
-    budget = settings.get("optimizer", {}).get("iterations")
-    metrics = RunMetrics(str(run), str(settings.get("mesh", "")), prompt, mes, per_view,
+    budget = record.config.optimizer.iterations
+    metrics = RunMetrics(str(run), str(record.config.mesh or ""), prompt, mes, per_view,
                          iterations_to_success(records, its_threshold, budget), float(its_threshold),
                          encoder.identity, getattr(encoder, "precision", "fp32"))
     write_json(run / METRICS_FILE, metrics.to_json())

@@ -31,6 +31,7 @@ from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.preview import anchor_preview
 from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, OutputFolder, is_morph_file, morph_frame_name
 from text2mesh.pipeline.run.logs import write_json
+from text2mesh.pipeline.run.record import RunRecord
 
 __all__ = ["MorphResult", "MAX_STEPS", "morph_runs", "morph_frames"]
 
@@ -59,7 +60,7 @@ class MorphResult:
 class _Run:
     folder: Path
     mesh: Mesh  # the exported mesh.ply, in the source file's frame (not normalized)
-    settings: dict
+    record: RunRecord
 
 
 def morph_frames(folder) -> list[Path]:
@@ -79,26 +80,23 @@ def _read_run(run, label: str) -> _Run:
     settings_file, mesh_file = folder / FILE_NAMES["config"], folder / FILE_NAMES["ply"]
     if not folder.is_dir() or not settings_file.is_file() or not mesh_file.is_file():
         raise ConfigError(f"{label} {run} is not a stylize output folder (it needs config.json and mesh.ply)")
-    try:
-        settings = json.loads(settings_file.read_text())
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"{settings_file} is not readable JSON ({error}); re-run the stylization") from None
-    if "final_score" not in settings:
+    record = RunRecord.read(folder, fix="re-run the stylization")
+    if not record.finished:
         raise ConfigError(f"{label} {run} is not finished; complete it with: stylize --resume {run}")
-    up = settings.get("up") if isinstance(settings.get("up"), str) else "+y"  # rendered upright, saved as the file
-    return _Run(folder, load_mesh(mesh_file, frame=None, up=up), settings)
+    # rendered upright, saved as the file
+    return _Run(folder, load_mesh(mesh_file, frame=None, up=record.up), record)
 
 
 def _check_same_source(a: _Run, b: _Run) -> None:
-    source_a, source_b = (run.settings.get("resolved", {}).get("mesh", {}) for run in (a, b))
+    source_a, source_b = (run.record.resolved.mesh for run in (a, b))
     counts = [(len(run.mesh.vertices), len(run.mesh.faces)) for run in (a, b)]
     if counts[0] != counts[1] or not np.array_equal(a.mesh.faces, b.mesh.faces):
         raise ConfigError(f"{a.folder} and {b.folder} were stylized on different meshes ({counts[0][0]} and "
                           f"{counts[1][0]} vertices); morph needs two runs of the same mesh")
-    fingerprints = source_a.get("fingerprint"), source_b.get("fingerprint")
-    same_frame = all(key in source_a and key in source_b for key in ("center", "scale")) and np.allclose(
-        source_a["center"], source_b["center"], rtol=0, atol=1e-6 * source_a["scale"]) and math.isclose(
-        source_a["scale"], source_b["scale"], rel_tol=1e-6)
+    fingerprints = [None if source is None else source.fingerprint for source in (source_a, source_b)]
+    same_frame = None not in (source_a, source_b) and np.allclose(
+        source_a.center, source_b.center, rtol=0, atol=1e-6 * source_a.scale) and math.isclose(
+        source_a.scale, source_b.scale, rel_tol=1e-6)
     if (None not in fingerprints and fingerprints[0] != fingerprints[1]) or not same_frame:
         raise ConfigError(f"{a.folder} and {b.folder} were stylized on meshes whose vertex positions differ; morph "
                           f"needs two runs of the same mesh")
@@ -161,8 +159,7 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     # the ends are the runs' own arrays, not (1 - t) A + t B, which would turn a -0.0 into 0.0
     positions = [positions_a] + [(1 - t) * positions_a + t * positions_b for t in times[1:-1]] + [positions_b]
     colors = [colors_a] + [(1 - t) * colors_a + t * colors_b for t in times[1:-1]] + [colors_b]
-    anchor = tuple(a.settings["views"]["anchor"])
-    background = tuple(a.settings.get("views", {}).get("background", (1.0, 1.0, 1.0)))
+    anchor, background = a.record.anchor, a.record.background
     images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background)
 
     frame_files = [morph_frame_name(k, suffix) for k in range(steps + 1) for suffix in (".ply", ".glb")]

@@ -15,6 +15,7 @@ from urllib.parse import quote
 from text2mesh.io.files import write_if_changed
 from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, REPORT_PAGE
 from text2mesh.pipeline.run.logs import read_json_object
+from text2mesh.pipeline.run.record import RunRecord
 
 __all__ = ["report_rows", "write_report"]
 
@@ -27,17 +28,17 @@ def report_rows(out_dir: Path, runs: list[Path], records: list[dict | None]) -> 
     rows = []
     for run, record in zip(runs, records):
         record = dict(record or {})
-        settings = read_json_object(run / FILE_NAMES["config"]) or {}
+        saved = RunRecord.read_or_none(run)
         metrics = read_json_object(run / METRICS_FILE) or {}
         render = run / FILE_NAMES["render"]
-        status = record.get("status") or ("done" if "final_score" in settings else "unfinished")
+        status = record.get("status") or ("done" if saved is not None and saved.finished else "unfinished")
         final = record.get("final_score")
-        if final is None:
-            final = (settings.get("final_score") or {}).get("mean")
+        if final is None and saved is not None:
+            final = (saved.final_score or {}).get("mean")
         rows.append({
             "id": run.name,
-            "mesh": Path(record.get("mesh") or settings.get("mesh") or "").name,
-            "target": record.get("target") or settings.get("prompt") or settings.get("image") or "",
+            "mesh": Path(record.get("mesh") or (saved and saved.config.mesh) or "").name,
+            "target": record.get("target") or (saved and (saved.config.prompt or saved.config.image)) or "",
             "status": status,
             "error": record.get("error") or "",
             "similarity": record.get("similarity"),

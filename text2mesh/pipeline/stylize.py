@@ -31,7 +31,7 @@ from text2mesh.encoders.precision import matmul_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
-from text2mesh.pipeline.config import StylizeConfig, config_from_dict, validate_config, view_spread
+from text2mesh.pipeline.config import StylizeConfig, marked_settings, validate_config, view_spread
 from text2mesh.pipeline.field.geometry import displace, frame_fit
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.presets import PRESETS, apply_preset
@@ -39,8 +39,9 @@ from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES, OutputFolder, earlier_outputs
 from text2mesh.pipeline.run.finishing import make_outputs
-from text2mesh.pipeline.run.logs import write_json, write_log
+from text2mesh.pipeline.run.logs import write_log
 from text2mesh.pipeline.run.meshes import save_meshes
+from text2mesh.pipeline.run.record import MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.run.score import FinalScore, multiview_score
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.scene import Scene, mesh_fingerprint, prepare_scene
@@ -99,11 +100,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
                                    target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
     checkpoint = load_checkpoint(config.resume)
-    saved = config_from_dict(checkpoint.config)
-    if saved.up is None:  # a run from before the up axis was recorded stylized the file's +y up
-        saved = dataclasses.replace(saved, up="+y")
-    if "precision" not in checkpoint.config.get("clip", {}):  # runs from before --precision ran in fp32
-        saved = dataclasses.replace(saved, clip=dataclasses.replace(saved.clip, precision="fp32"))
+    saved = RunRecord.from_json(checkpoint.config, config.resume).config  # old runs: +y up, fp32
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
     if config.prompt is not None and config.prompt != saved.prompt:
@@ -131,7 +128,7 @@ def _absolute(path: str) -> str:
     return str(Path(path).expanduser().absolute())
 
 
-_RESUME_MAY_SET = {"mesh", "prompt", "out", "resume", "device", "progress", "iterations", "overwrite"}
+_RESUME_MAY_SET = marked_settings("resume")
 """Settings a resumed run takes from the command line; the others must match the saved run."""
 
 
@@ -148,21 +145,15 @@ def _anchor_source(config: StylizeConfig) -> str:
     return "given"
 
 
-def _resolved_settings(config: StylizeConfig, scene: Scene, device: torch.device) -> dict:
-    settings = dataclasses.asdict(config)
-    settings["views"]["anchor"] = list(scene.anchor)
-    settings["views"]["render_size"] = scene.render_size
-    settings["resolved"] = {
-        "device": str(device),
-        "precision": scene.encoder.precision,
-        "anchor_source": _anchor_source(config),
-        "encoder": {**scene.encoder.describe(), "identity": scene.encoder.identity},
-        "targets": list(scene.target_names) + [target.name for target in scene.target_meshes],
-        "mesh": {"vertices": int(len(scene.mesh.vertices)), "faces": int(len(scene.mesh.faces)),
-                 "center": [float(c) for c in scene.mesh.normalization.center],
-                 "scale": float(scene.mesh.normalization.scale), "fingerprint": mesh_fingerprint(scene.mesh)},
-    }
-    return settings
+def _new_record(config: StylizeConfig, scene: Scene, device: torch.device) -> RunRecord:
+    views = dataclasses.replace(config.views, anchor=scene.anchor, render_size=scene.render_size)
+    mesh = MeshFrame(vertices=int(len(scene.mesh.vertices)), faces=int(len(scene.mesh.faces)),
+                     center=[float(c) for c in scene.mesh.normalization.center],
+                     scale=float(scene.mesh.normalization.scale), fingerprint=mesh_fingerprint(scene.mesh))
+    resolved = Resolved(device=str(device), precision=scene.encoder.precision, anchor_source=_anchor_source(config),
+                        encoder={**scene.encoder.describe(), "identity": scene.encoder.identity},
+                        targets=list(scene.target_names) + [target.name for target in scene.target_meshes], mesh=mesh)
+    return RunRecord(dataclasses.replace(config, views=views), resolved)
 
 
 def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: int) -> float:
@@ -175,29 +166,28 @@ def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: in
     return mes / 100
 
 
-def _save_state(model, optimizer, scheduler, generator, scene, settings, log, iteration, out_dir,
-                meshes: bool = True) -> list[Path]:
-    """The resumable checkpoint, the current mesh (unless ``meshes`` is False), the log and the settings."""
-    files = []
-    if meshes:
-        files = _save_meshes(model, scene, settings, iteration, out_dir)
+def _save_state(state: _RunState, iteration: int, out_dir: Path, *, meshes: bool = True) -> list[Path]:
+    """The resumable checkpoint, the current mesh (unless ``meshes`` is False), the log and the record."""
+    files = _save_meshes(state, iteration, out_dir) if meshes else []
     checkpoint = Checkpoint(
-        config=settings, anchor=scene.anchor, iteration=iteration, model=model.state_dict(),
-        optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(), generator=generator.get_state(),
-        log=log, n_vertices=int(len(scene.mesh.vertices)), encoder=scene.encoder.identity)
+        config=state.record.to_json(), anchor=state.scene.anchor, iteration=iteration, model=state.model.state_dict(),
+        optimizer=state.optimizer.state_dict(), scheduler=state.scheduler.state_dict(),
+        generator=state.generator.get_state(), log=state.log, n_vertices=int(len(state.scene.mesh.vertices)),
+        encoder=state.scene.encoder.identity)
     save_checkpoint(out_dir / FILE_NAMES["checkpoint"], checkpoint)
-    write_log(out_dir / FILE_NAMES["log"], log)
-    write_json(out_dir / FILE_NAMES["config"], settings)
+    write_log(out_dir / FILE_NAMES["log"], state.log)
+    state.record.write(out_dir)
     return files + [out_dir / FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
 
 
-def _save_meshes(model, scene, settings, iteration, out_dir) -> list[Path]:
+def _save_meshes(state: _RunState, iteration: int, out_dir: Path) -> list[Path]:
     """mesh.ply/.obj/.glb of the current style; records the exported mesh's re-normalization for `apply`."""
+    scene, color_only = state.scene, state.record.config.network.color_only
     with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, iteration, settings["network"]["color_only"])
-        if not settings["network"]["color_only"]:  # the re-normalization of the exported mesh, for `apply`
+        out, displaced = stylized_geometry(state.model, scene, iteration, color_only)
+        if not color_only:  # the re-normalization of the exported mesh, for `apply`
             center, scale = frame_fit(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
-            settings["resolved"]["export_fit"] = {"center": center.cpu().tolist(), "scale": float(scale)}
+            state.record.resolved.export_fit = {"center": center.cpu().tolist(), "scale": float(scale)}
     return save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
 
 
@@ -231,7 +221,7 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
     device = resolve_device(config.device)
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
     if continuing and checkpoint.iteration >= config.optimizer.iterations:
-        if "final_score" in checkpoint.config:  # nothing to do: say so, redo nothing
+        if RunRecord.from_json(checkpoint.config, config.resume).finished:  # nothing to do: say so, redo nothing
             last = checkpoint.log[-1]["similarity"] if checkpoint.log else None
             return StylizeResult(Path(config.out), checkpoint.iteration, True, tuple(checkpoint.anchor), last, [],
                                  already_complete=True)
@@ -280,7 +270,7 @@ class _RunState:
     optimizer: torch.optim.Optimizer
     scheduler: torch.optim.lr_scheduler.LRScheduler
     generator: torch.Generator
-    settings: dict
+    record: RunRecord
     log: list[dict]
     start: int
     judge: object = None  # the evaluation encoder of --eval-every
@@ -305,8 +295,8 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)
-    settings = _resolved_settings(config, scene, device)
-    state = _RunState(scene, model, optimizer, scheduler, generator, settings, [], 0, judge)
+    record = _new_record(config, scene, device)
+    state = _RunState(scene, model, optimizer, scheduler, generator, record, [], 0, judge)
     if saved is not None:
         if saved.n_vertices != len(scene.mesh.vertices):
             raise ConfigError(f"--resume {config.resume}: the mesh now has {len(scene.mesh.vertices)} vertices, "
@@ -321,9 +311,9 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
         optimizer.load_state_dict(saved.optimizer)
         scheduler.load_state_dict(saved.scheduler)
         generator.set_state(saved.generator)
-        settings["resolved"]["anchor_source"] = saved.config.get("resolved", {}).get("anchor_source", "given")
+        record.resolved.anchor_source = RunRecord.from_json(saved.config, config.resume).resolved.anchor_source
         state.log, state.start = list(saved.log), saved.iteration
-    source = settings["resolved"]["anchor_source"]
+    source = record.resolved.anchor_source
     if source == "default front view":
         source += " of a run without a text target; give --anchor AZIM ELEV for another"
     _log.info(f"anchor: azimuth {scene.anchor[0]:.1f}, elevation {scene.anchor[1]:.1f} ({source})")
@@ -333,7 +323,7 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
 def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] | None) -> StylizeResult:
     scene, model, optimizer, scheduler, generator = (state.scene, state.model, state.optimizer,
                                                      state.scheduler, state.generator)
-    settings, log, start = state.settings, state.log, state.start
+    log, start = state.log, state.start
     out_dir = Path(config.out)
     total = config.optimizer.iterations
     write_log(out_dir / FILE_NAMES["log"], log)
@@ -352,13 +342,13 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             if not math.isfinite(float(sims.loss.detach())):
                 raise ConfigError(f"the optimisation diverged at iteration {iteration + 1} (the loss is not finite); "
                                   f"lower --lr (it was {lr:g}) and start again")
-            record = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
-                      "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
-                      "seconds": time.perf_counter() - began, **step.log_fields(settings["resolved"]["targets"])}
+            entry = {"iteration": iteration + 1, "loss": float(sims.loss.detach()), "sim_full": sims.full,
+                     "sim_local": sims.local, "sim_displ": sims.displ, "similarity": sims.mean, "lr": lr,
+                     "seconds": time.perf_counter() - began, **step.log_fields(state.record.resolved.targets)}
             if state.judge is not None and (iteration + 1) % config.output.eval_every == 0:
-                record["eval_similarity"] = _eval_similarity(model, scene, config, state.judge, iteration + 1)
-            log.append(record)
-            live_log.write(json.dumps(record, sort_keys=True) + "\n")
+                entry["eval_similarity"] = _eval_similarity(model, scene, config, state.judge, iteration + 1)
+            log.append(entry)
+            live_log.write(json.dumps(entry, sort_keys=True) + "\n")
             live_log.flush()
             bar.set_postfix(similarity=f"{sims.mean:.4f}")
             bar.update(1)
@@ -367,7 +357,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
                 break
         # The trained state first, still under the stop request (a signal now waits for it): an
         # interrupt while the outputs are made then loses nothing, --resume makes them.
-        files = _save_state(model, optimizer, scheduler, generator, scene, settings, log, trained, out_dir)
+        files = _save_state(state, trained, out_dir)
         stopped = stop.stopping  # also a request that came during the last iteration's bookkeeping
     similarity = log[-1]["similarity"] if log else None
     if stopped:
@@ -375,13 +365,10 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
                              outputs_missing=trained >= total)
     try:
         finished = make_outputs(model, scene, config, out_dir, total, log)
-        settings["final_score"] = finished.score.to_json()
-        if finished.texture is not None:
-            settings["texture"] = finished.texture
-        if finished.skipped:
-            settings["skipped_outputs"] = finished.skipped
-        files += _save_state(model, optimizer, scheduler, generator, scene, settings, log, total, out_dir,
-                             meshes=False)
+        state.record.final_score = finished.score.to_json()
+        state.record.texture = finished.texture
+        state.record.skipped_outputs = finished.skipped or None
+        files += _save_state(state, total, out_dir, meshes=False)
     except KeyboardInterrupt:  # a signal while the outputs were made: the run is saved, only they are missing
         return StylizeResult(out_dir, total, False, scene.anchor, similarity, files, outputs_missing=True)
     return StylizeResult(out_dir, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),

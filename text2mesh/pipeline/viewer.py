@@ -33,6 +33,7 @@ from text2mesh.pipeline.morph import morph_frames
 from text2mesh.pipeline.render.cameras import fit_in_view, view_direction
 from text2mesh.pipeline.render.raycast import raycast_fragments, raycast_render
 from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, TEXTURE_FILES
+from text2mesh.pipeline.run.record import RunRecord
 
 __all__ = [
     "ViewTarget",
@@ -92,33 +93,13 @@ class ViewOptions:
             raise ConfigError(f"--size must be between 16 and 8192 pixels per side, got {width} {height}")
 
 
-def _run_settings(folder: Path) -> dict:
-    config_file = folder / FILE_NAMES["config"]
-    if not config_file.is_file():
-        return {}
-    try:
-        config = json.loads(config_file.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"{config_file} is not readable JSON ({error}); remove or fix it") from None
-    return config if isinstance(config, dict) else {}
-
-
-def _original_from_config(folder: Path, config: dict) -> Path | None:
-    mesh = config.get("mesh")
+def _original_mesh(folder: Path, mesh: str | None) -> Path | None:
     if not isinstance(mesh, str) or not mesh:
         return None
     # A relative path was given relative to where stylize ran; try there and next to the folder.
     for candidate in (Path(mesh), folder / mesh, folder.parent / mesh):
         if candidate.is_file():
             return candidate
-    return None
-
-
-def _anchor_from_config(config: dict) -> tuple[float, float] | None:
-    views = config.get("views")
-    anchor = views.get("anchor") if isinstance(views, dict) else None
-    if isinstance(anchor, list) and len(anchor) == 2 and all(isinstance(a, (int, float)) for a in anchor):
-        return float(anchor[0]), float(anchor[1])
     return None
 
 
@@ -164,10 +145,12 @@ def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
         mesh_path = path / FILE_NAMES["ply"]
         if not mesh_path.is_file():
             raise MeshError(f"{path} has no mesh.ply: give a stylize output folder or a mesh file")
-        settings = _run_settings(path)
+        record = RunRecord.read(path, fix="remove or fix it")  # None: a folder with only a mesh.ply
         textured = path / TEXTURE_FILES["obj"] if (path / TEXTURE_FILES["obj"]).is_file() else None
-        return ViewTarget(mesh_path, _original_from_config(path, settings), _anchor_from_config(settings),
-                          textured_path=textured, up=_up_from_config(settings))
+        if record is None:
+            return ViewTarget(mesh_path, None, None, textured_path=textured)
+        return ViewTarget(mesh_path, _original_mesh(path, record.config.mesh), record.anchor, textured_path=textured,
+                          up=record.up)
     if not path.is_file():
         raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
     return ViewTarget(path, None, up=file_up(path))

@@ -25,7 +25,8 @@ from text2mesh.errors import Text2MeshError
 from text2mesh.pipeline.batch.jobs import Job, read_outcome, with_batch_settings
 from text2mesh.pipeline.config import OutputConfig, StylizeConfig
 from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, JOB_LOG
-from text2mesh.pipeline.run.logs import read_json_object, write_json
+from text2mesh.pipeline.run.logs import write_json
+from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.train.scene import guide_encoder_key, load_guide_encoder
 
@@ -45,7 +46,8 @@ def _one_line(error: BaseException) -> str:
 
 
 def _saved_final_score(folder: Path) -> float | None:
-    score = ((read_json_object(folder / FILE_NAMES["config"]) or {}).get("final_score") or {}).get("mean")
+    record = RunRecord.read_or_none(folder)
+    score = ((record.final_score if record is not None else None) or {}).get("mean")
     return float(score) if isinstance(score, (int, float)) else None
 
 

@@ -76,6 +76,15 @@ class Fragments:
     def image_size(self) -> int:
         return self.face_ids.shape[-1]
 
+    def geometry_of(self, vertices: torch.Tensor) -> PixelGeometry | None:
+        """The per-pixel geometry made while rasterizing this very ``vertices`` tensor (None for another)."""
+        return self._geometry if self._source is vertices else None
+
+    @property
+    def shading_cache(self) -> dict:
+        """What a first shading of this render computed for a second one (the light, the channel indices)."""
+        return self._shading
+
     @property
     def foreground_bary(self) -> torch.Tensor:
         if self._foreground_bary is None:

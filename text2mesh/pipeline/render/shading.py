@@ -109,8 +109,9 @@ def _planar_albedo(colors: torch.Tensor, fragments: Fragments, faces: torch.Tens
 
 def _geometry(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> PixelGeometry:
     """The fragments' own per-pixel geometry when shading the tensor they were rasterized from."""
-    if fragments._source is vertices and fragments._geometry is not None:
-        return fragments._geometry
+    own = fragments.geometry_of(vertices)
+    if own is not None:
+        return own
     corner_ids, batch = fragment_corner_ids(fragments, faces)
     v0, v1, v2 = visible_triangles(vertices, faces, cameras, corner_ids, batch)
     edges = tuple(a - b for a, b in zip(v1, v0)), tuple(a - b for a, b in zip(v2, v0))
@@ -149,23 +150,24 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     views, size = fragments.face_ids.shape[0], fragments.image_size
     pixels = fragments.foreground_pixels
     geometry = _geometry(fragments, vertices, faces, cameras)
+    shared = geometry is fragments.geometry_of(vertices)  # the colour and the gray shading of one render
     key = ("light", smooth_normals, dtype)
-    light = fragments._shading.get(key) if geometry is fragments._geometry else None
+    light = fragments.shading_cache.get(key) if shared else None
     if light is None:
         normal_sum = _normal_sum(geometry, vertices, faces, cameras, fragments, smooth_normals)
         light = (_SH_BAND0 + _SH_BAND1 * normal_sum).to(dtype)[:, None]
-        if geometry is fragments._geometry:  # the colour and the gray shading of one render share it
-            fragments._shading[key] = light
+        if shared:
+            fragments.shading_cache[key] = light
     light = light.view(-1)
     if colors is None:
         rgb = (GRAY * light).clamp(0, 1).expand(3, -1)
     else:
         rgb = (_planar_albedo(colors.to(dtype), fragments, faces, geometry) * light).clamp(0, 1)
     # One flat scatter of the pixels' channels ([3, N] planar): much faster than copying [N, 3] rows.
-    channels = fragments._shading.get("channels")
+    channels = fragments.shading_cache.get("channels")
     if channels is None:
         channels = (pixels[None] * 3 + torch.arange(3, device=pixels.device)[:, None]).view(-1)
-        fragments._shading["channels"] = channels
+        fragments.shading_cache["channels"] = channels
     image = colour_bg.repeat(views * size * size).scatter(0, channels, rgb.reshape(-1))
     return Render(image.view(views, size, size, 3), fragments.mask, fragments.face_ids, fragments.depth)
 

@@ -13,9 +13,9 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.files import atomic_write
-from text2mesh.pipeline.config import config_from_dict
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.record import RunRecord
 
 __all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "load_field", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
@@ -107,7 +107,7 @@ def load_checkpoint(path: str | os.PathLike,
 
 
 def load_field(run, per_vertex_ok: bool = False):
-    """``(checkpoint, settings, style field)`` of a finished run (``model(points, iteration)``).
+    """``(checkpoint, record, style field)`` of a finished run (``model(points, iteration)``).
 
     Args:
         run: a stylize output folder or its ``field.pt``.
@@ -119,10 +119,11 @@ def load_field(run, per_vertex_ok: bool = False):
             function of position.
     """
     saved = load_checkpoint(run, "give the folder of a stylize run (its --out), or its field.pt")
-    settings = config_from_dict(saved.config)
+    record = RunRecord.from_json(saved.config, run)
+    settings = record.config
     if not settings.network.field and not per_vertex_ok:
         raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
                           f"cannot be applied to another mesh or baked with --bake field")
     model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
     model.load_state_dict(saved.model)
-    return saved, settings, model
+    return saved, record, model

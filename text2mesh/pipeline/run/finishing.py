@@ -102,9 +102,10 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
 
         def textured() -> list[Path]:
             try:
-                result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, step,
-                                       config.network.color_only, config.output.texture, config.output.bake,
-                                       scene.anchor, config.views.background, config.output.preview_size,
+                result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, iteration=step,
+                                       color_only=config.network.color_only, size=config.output.texture,
+                                       mode=config.output.bake, anchor=scene.anchor,
+                                       background=config.views.background, preview_size=config.output.preview_size,
                                        progress=config.output.progress)
             except Exception:  # no half of a textured copy: its files go or stay together
                 for name in TEXTURE_FILES.values():

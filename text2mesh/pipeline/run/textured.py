@@ -151,9 +151,9 @@ def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[floa
     return image
 
 
-def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, iteration: int, color_only: bool, size: int,
-                  mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0),
-                  preview_size: int = 512, *, progress: bool = True) -> TexturedResult:
+def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, *, iteration: int, color_only: bool, size: int,
+                  mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0), preview_size: int = 512,
+                  progress: bool = True) -> TexturedResult:
     """Bake a style field on ``mesh`` and write the textured files and ``render_textured.png``.
 
     Args:

@@ -1,0 +1,76 @@
+"""config.json as a typed record: round trip, the records written before the schema key, later schemas refused."""
+
+import json
+
+import pytest
+import torch
+
+from text2mesh.errors import ConfigError
+from text2mesh.pipeline.config import StylizeConfig, ViewConfig
+from text2mesh.pipeline.run.checkpoint import Checkpoint, save_checkpoint
+from text2mesh.pipeline.run.record import RECORD_SCHEMA, MeshFrame, Resolved, RunRecord
+from text2mesh.pipeline.stylize import stylize
+
+
+def _record() -> RunRecord:
+    config = StylizeConfig(mesh="/data/vase.obj", prompt="a vase made of brick", up="+z",
+                           views=ViewConfig(anchor=(30.0, 10.0), render_size=64))
+    resolved = Resolved(device="cpu", precision="bf16", anchor_source="searched", encoder={"name": "demo"},
+                        targets=["text: a vase made of brick"],
+                        mesh=MeshFrame(vertices=12, faces=20, center=[0.5, 0.0, -1.0], scale=2.5, fingerprint="ab"),
+                        export_fit={"center": [0.0, 0.1, 0.0], "scale": 1.02})
+    return RunRecord(config, resolved, final_score={"mean": 0.3, "targets": {"a": 0.3}}, texture={"size": 256})
+
+
+def test_a_record_written_and_read_back_is_the_same(tmp_path):
+    record = _record()
+    path = record.write(tmp_path)
+    data = json.loads(path.read_text())
+    assert data["schema"] == RECORD_SCHEMA and data["prompt"] == "a vase made of brick"
+    assert data["resolved"]["mesh"]["center"] == [0.5, 0.0, -1.0] and data["views"]["anchor"] == [30.0, 10.0]
+    again = RunRecord.read(tmp_path)
+    assert again.to_json() == record.to_json()
+    assert again.finished and again.anchor == (30.0, 10.0) and again.up == "+z" and again.texture == {"size": 256}
+    normalization = again.source_normalization(tmp_path)
+    assert normalization.scale == 2.5 and list(normalization.center) == [0.5, 0.0, -1.0] and normalization.up == "+z"
+    assert "skipped_outputs" not in data  # an outcome that did not happen is not written
+
+
+def test_a_record_from_before_the_schema_key_reads_with_the_defaults_it_implies(tmp_path):
+    data = _record().to_json()
+    for key in ("schema", "up", "final_score"):
+        del data[key]
+    del data["clip"]["precision"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    record = RunRecord.read(tmp_path)
+    assert record.schema == 1 and record.up == "+y" and record.config.clip.precision == "fp32"
+    assert not record.finished and record.resolved.mesh.fingerprint == "ab"
+
+
+def test_a_record_of_a_later_schema_is_refused_in_one_line(tmp_path):
+    data = _record().to_json()
+    data["schema"] = RECORD_SCHEMA + 1
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match=rf"record schema {RECORD_SCHEMA + 1}; this version reads 1 to "
+                                          rf"{RECORD_SCHEMA}\); use that version") as raised:
+        RunRecord.read(tmp_path)
+    assert "\n" not in str(raised.value)
+    assert RunRecord.read_or_none(tmp_path) is None
+
+
+def test_resuming_a_run_of_a_later_schema_is_refused_before_anything_is_written(tmp_path):
+    data = _record().to_json()
+    data["schema"] = RECORD_SCHEMA + 1
+    checkpoint = Checkpoint(config=data, anchor=(30.0, 10.0), iteration=1, model={}, optimizer={}, scheduler={},
+                            generator=torch.Generator().get_state(), log=[], n_vertices=12, encoder="x")
+    save_checkpoint(tmp_path / "field.pt", checkpoint)
+    with pytest.raises(ConfigError, match="record schema"):
+        stylize(StylizeConfig(resume=str(tmp_path)))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["field.pt"]
+
+
+def test_an_unreadable_record_names_the_file_and_the_fix(tmp_path):
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(ConfigError, match=r"config.json is not readable JSON .*; remove it"):
+        RunRecord.read(tmp_path, fix="remove it")
+    assert RunRecord.read(tmp_path / "missing") is None

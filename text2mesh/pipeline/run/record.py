@@ -1,0 +1,207 @@
+"""``config.json``: the record of a run, typed.
+
+A run folder's record holds every resolved setting (the layout of :class:`StylizeConfig`, with the
+anchor and render size the run settled), what the run resolved (device, precision, encoder, the
+source mesh's frame), and, once it is finished, its final score and the textured copy. The
+checkpoint carries the same record, so ``--resume`` reads it back from either.
+
+Schema versions: 2 adds the ``schema`` key to the layout that version 1 files (written before
+the key existed) already have, so both are read alike; a record of a later schema is refused in
+one line. Readers get the defaults the oldest records imply: no ``up`` means +y, no precision fp32.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from text2mesh.errors import ConfigError
+from text2mesh.io.mesh import UP_AXES, Normalization, check_up
+from text2mesh.pipeline.config import StylizeConfig, config_from_dict
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.logs import write_json
+
+__all__ = ["RECORD_SCHEMA", "MeshFrame", "Resolved", "RunRecord"]
+
+RECORD_SCHEMA = 2
+"""The layout version this text2mesh writes, and the newest it reads."""
+
+_OUTCOME_KEYS = ("final_score", "texture", "skipped_outputs")
+
+
+@dataclass
+class MeshFrame:
+    """The source mesh as the run stylized it.
+
+    Attributes:
+        vertices, faces: its counts after repair and refinement.
+        center, scale: the normalization from the file's frame into the stylize frame.
+        fingerprint: hash of the mesh as stylized (None in records that predate it).
+    """
+
+    vertices: int
+    faces: int
+    center: list[float]
+    scale: float
+    fingerprint: str | None = None
+
+
+@dataclass
+class Resolved:
+    """What a run settled beyond its settings.
+
+    Attributes:
+        device, precision: where and at which arithmetic the encoder ran.
+        anchor_source: where the anchor came from ("searched", "given", "preset ...", ...).
+        encoder: the encoder's description and weights identity.
+        targets: one name per target row (the text, image and mesh targets).
+        mesh: the source mesh's frame (None in records that lack it).
+        export_fit: the similarity that fitted the exported, displaced mesh (None for colour-only runs).
+    """
+
+    device: str = "cpu"
+    precision: str = "fp32"
+    anchor_source: str = "given"
+    encoder: dict = field(default_factory=dict)
+    targets: list[str] = field(default_factory=list)
+    mesh: MeshFrame | None = None
+    export_fit: dict | None = None
+
+    @classmethod
+    def from_json(cls, data) -> Resolved:
+        data = data if isinstance(data, dict) else {}
+        known = {f.name for f in dataclasses.fields(cls)} - {"mesh"}
+        mesh = data.get("mesh")
+        try:
+            frame = MeshFrame(**mesh) if isinstance(mesh, dict) else None
+        except TypeError:
+            frame = None
+        return cls(**{k: v for k, v in data.items() if k in known}, mesh=frame)
+
+    def to_json(self) -> dict:
+        data = dataclasses.asdict(self)
+        return {k: v for k, v in data.items() if v is not None}
+
+
+@dataclass
+class RunRecord:
+    """A run's ``config.json``.
+
+    Attributes:
+        config: the resolved settings (``views.anchor`` and ``views.render_size`` as the run settled them).
+        resolved: what the run resolved (:class:`Resolved`).
+        final_score: the finished run's score (``FinalScore.to_json``); None while unfinished.
+        texture: the textured copy's record, when one was made.
+        skipped_outputs: ``{output: why}`` of the optional outputs that failed.
+        schema: the layout version the record was read with.
+    """
+
+    config: StylizeConfig
+    resolved: Resolved = field(default_factory=Resolved)
+    final_score: dict | None = None
+    texture: dict | None = None
+    skipped_outputs: dict | None = None
+    schema: int = RECORD_SCHEMA
+
+    @property
+    def finished(self) -> bool:
+        """Every iteration and the outputs are done (the final score is written last)."""
+        return self.final_score is not None
+
+    @property
+    def up(self) -> str:
+        """The up axis the run's file was read with (+y for records that predate the setting)."""
+        return self.config.up if isinstance(self.config.up, str) and self.config.up in UP_AXES else "+y"
+
+    @property
+    def anchor(self) -> tuple[float, float] | None:
+        anchor = self.config.views.anchor
+        if anchor is None or len(anchor) != 2 or not all(isinstance(a, (int, float)) for a in anchor):
+            return None
+        return float(anchor[0]), float(anchor[1])
+
+    @property
+    def background(self) -> tuple[float, float, float]:
+        return tuple(float(c) for c in self.config.views.background)
+
+    def source_normalization(self, where, up: str | None = None) -> Normalization:
+        """The run's stylize frame; ``up`` names the up axis of the files mapped into it (default: the run's).
+
+        Raises:
+            ConfigError: the record does not hold the source mesh's frame (``where`` names the run).
+        """
+        if self.resolved.mesh is None:
+            raise ConfigError(f"{where}: its settings do not record the source mesh's frame; re-run the stylization")
+        return Normalization(center=np.asarray(self.resolved.mesh.center, dtype=np.float64),
+                             scale=float(self.resolved.mesh.scale), up=check_up(up or self.up))
+
+    def to_json(self) -> dict:
+        data = dataclasses.asdict(self.config)
+        data["resolved"] = self.resolved.to_json()
+        for key in _OUTCOME_KEYS:
+            if getattr(self, key) is not None:
+                data[key] = getattr(self, key)
+        data["schema"] = RECORD_SCHEMA
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict, where) -> RunRecord:
+        """Read a record (a ``config.json`` object, or a checkpoint's copy of it).
+
+        Raises:
+            ConfigError: a record of a later schema, or settings this version cannot rebuild.
+        """
+        schema = data.get("schema", 1)
+        if not isinstance(schema, int) or not 1 <= schema <= RECORD_SCHEMA:
+            raise ConfigError(f"{where} was written by another version of text2mesh (record schema {schema!r}; this "
+                              f"version reads 1 to {RECORD_SCHEMA}); use that version, or stylize it again")
+        settings = {k: v for k, v in data.items() if k not in ("resolved", "schema", *_OUTCOME_KEYS)}
+        config = config_from_dict(settings)
+        if config.up is None:  # a run from before the up axis was recorded stylized the file's +y up
+            config = dataclasses.replace(config, up="+y")
+        clip = settings.get("clip")
+        if not (isinstance(clip, dict) and "precision" in clip):  # runs from before --precision ran in fp32
+            config = dataclasses.replace(config, clip=dataclasses.replace(config.clip, precision="fp32"))
+        return cls(config, Resolved.from_json(data.get("resolved")),
+                   **{key: data.get(key) for key in _OUTCOME_KEYS}, schema=schema)
+
+    @classmethod
+    def read(cls, folder, fix: str = "stylize the run again") -> RunRecord | None:
+        """The record of a run folder; None when it has none.
+
+        Args:
+            folder: the run folder.
+            fix: what the message says to do about an unreadable record.
+
+        Raises:
+            ConfigError: the file is not readable JSON, or not a record this version reads.
+        """
+        path = Path(folder) / FILE_NAMES["config"]
+        if not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as error:
+            raise ConfigError(f"{path} is not readable JSON ({error}); {fix}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path} is not a run record (a JSON object); {fix}")
+        return cls.from_json(data, path)
+
+    @classmethod
+    def read_or_none(cls, folder) -> RunRecord | None:
+        """:meth:`read`, or None for a record that is missing or unreadable (for summaries that show what they can)."""
+        try:
+            return cls.read(folder)
+        except ConfigError:
+            return None
+
+    def write(self, folder: str | os.PathLike) -> Path:
+        """Write ``config.json`` into ``folder``, atomically."""
+        path = Path(folder) / FILE_NAMES["config"]
+        write_json(path, self.to_json())
+        return path
