@@ -166,17 +166,17 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
     with folder.writing(owned=APPLY_FILES):  # an earlier result goes whole: no stale texture beside the new one
         files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, out)
         save_png(Path(out) / FILE_NAMES["render"], preview)
-        record = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
-                  "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
-                  "anchor": list(styled.anchor)}
+        applied = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
+                   "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
+                   "anchor": list(styled.anchor)}
         if texture:
             textured = texture_style(out, target, record.source_normalization(run, up), model,
                                      iteration=saved.iteration, color_only=record.config.network.color_only,
                                      size=texture, mode=bake, anchor=styled.anchor, background=styled.background,
                                      preview_size=preview_size)
-            record["texture"] = textured.record
+            applied["texture"] = textured.record
             files += textured.files
-        write_json(Path(out) / APPLY_RECORD, record)
+        write_json(Path(out) / APPLY_RECORD, applied)
     _log.info(f"applied {run} to {len(target.vertices)} vertices of {mesh_path}")
     return ApplyResult(Path(out), files + [Path(out) / FILE_NAMES["render"], Path(out) / APPLY_RECORD],
                        int(len(target.vertices)))

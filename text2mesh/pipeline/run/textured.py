@@ -31,8 +31,7 @@ from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.run.files import TEXTURE_FILES
 from text2mesh.pipeline.run.texture_bake import TextureBake, bake_maps
 
-__all__ = ["TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style",
-           "bake_run"]
+__all__ = ["TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style"]
 
 _log = logging.getLogger(__name__)
 
@@ -90,20 +89,20 @@ def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
     return stream.getvalue()
 
 
-def write_textured(directory, bake: TextureBake, positions: np.ndarray, frame: Normalization) -> TexturedResult:
+def write_textured(directory, bake: TextureBake, positions: np.ndarray, normalization: Normalization) -> TexturedResult:
     """Write the textured copy and its maps into ``directory`` (atomically, file by file).
 
     Args:
         bake: from :func:`bake_styled`.
         positions: ``[V, 3]`` undisplaced positions in the field's frame (as baked).
-        frame: maps that frame to the input file's (the run's source normalization).
+        normalization: maps that frame to the input file's (the run's source normalization).
     """
     directory = Path(directory)
     layout = bake.layout
-    vertices = frame.to_original(positions[layout.vertex_map]).astype(np.float32)
+    vertices = normalization.to_original(positions[layout.vertex_map]).astype(np.float32)
     limit = float(np.abs(bake.displacement).max())
-    strength = 2 * max(limit, 1e-12) * frame.scale  # file units over the 16-bit range
-    height = np.round((bake.displacement * frame.scale / strength + 0.5) * 65535)
+    strength = 2 * max(limit, 1e-12) * normalization.scale  # file units over the 16-bit range
+    height = np.round((bake.displacement * normalization.scale / strength + 0.5) * 65535)
     height = np.clip(height, 0, 65535).astype(np.uint16)
     metadata = {"text2mesh:displacement_midlevel": "0.5", "text2mesh:displacement_strength": f"{strength:.9g}",
                 "text2mesh:units": "input file units along the vertex normal"}
@@ -151,21 +150,21 @@ def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[floa
     return image
 
 
-def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, *, iteration: int, color_only: bool, size: int,
-                  mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0), preview_size: int = 512,
-                  progress: bool = True) -> TexturedResult:
+def texture_style(out_dir, mesh: Mesh, normalization: Normalization, model, *, iteration: int, color_only: bool,
+                  size: int, mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0),
+                  preview_size: int = 512, progress: bool = True) -> TexturedResult:
     """Bake a style field on ``mesh`` and write the textured files and ``render_textured.png``.
 
     Args:
         out_dir: where to write.
         mesh: the undisplaced mesh (any normalization).
-        frame: the style field's frame (the run's source normalization).
+        normalization: the style field's frame (the run's source normalization).
         model: the style field, ``model(points, iteration)``; color_only: its displacement is unused.
         size, mode: the maps' side and the bake mode.
         anchor, background: the run's anchor view and background, for the check render.
         progress: show the progress of the long steps.
     """
-    positions = frame.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
+    positions = normalization.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     device = next(model.parameters()).device  # the field stays where it is (the run goes on with it)
 
     def field_style(points: torch.Tensor):
@@ -180,7 +179,7 @@ def texture_style(out_dir, mesh: Mesh, frame: Normalization, model, *, iteration
     with torch.enable_grad():
         bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors,
                            displacement, size, mode, field_style, progress=progress)
-    result = write_textured(out_dir, bake, positions, frame)
+    result = write_textured(out_dir, bake, positions, normalization)
     result.files.append(save_png(Path(out_dir) / TEXTURE_FILES["render"],
                                  render_textured(bake, positions, anchor, preview_size, background)))
     return result
