@@ -39,20 +39,11 @@ _MESH_FORMATS = (".obj .ply .off .stl .glb .gltf .dae .zae .3mf .3dxml .xaml .fb
                  ".tar.bz2 .tbz2), or any of them compressed (.gz .bz2)")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def _add_max_faces(parser) -> None:
     from text2mesh.io.mesh import DEFAULT_MAX_FACES
+    from text2mesh.pipeline.commands import positive_int
 
-    parser.add_argument("--max-faces", type=_positive_int, default=DEFAULT_MAX_FACES, metavar="N",
+    parser.add_argument("--max-faces", type=positive_int, default=DEFAULT_MAX_FACES, metavar="N",
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
@@ -61,11 +52,6 @@ def _add_up(parser, default: str) -> None:
 
     parser.add_argument("--up", choices=UP_CHOICES, metavar="AXIS",
                         help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
-
-
-def _add_out(parser, earlier: str) -> None:
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    parser.add_argument("--overwrite", action="store_true", help=f"replace {earlier} in --out")
 
 
 # Each subcommand registers its flags and returns the function that runs it; the heavy imports
@@ -211,47 +197,25 @@ def _add_stylize(sub) -> None:
     parser.set_defaults(run=run)
 
 
-def _texture_size(text: str) -> int:
-    from text2mesh.pipeline.config import check_texture_size  # light: no torch
-
-    try:
-        value = int(text)
-        check_texture_size(value)
-    except (ValueError, Text2MeshError):
-        raise argparse.ArgumentTypeError(f"expected 0 (no texture) or a size in 16..8192 texels, got {text!r}") from None
-    return value
-
-
-def _add_texture(parser, default: int) -> None:
-    parser.add_argument("--texture", type=_texture_size, default=default, metavar="SIZE",
-                        help=f"side in texels of the baked maps (mesh_textured.glb/.obj, texture.png, normal.png, "
-                        f"displacement.png); 0: none (default: {default})")
-    parser.add_argument("--bake", choices=("interpolate", "field"), default="interpolate",
-                        help="texture colours: interpolate the vertex colours (what training rendered), or evaluate "
-                        "the style field at each texel (default: interpolate)")
-
-
 def _add_apply(sub) -> None:
+    from text2mesh.configs import add_config_arguments, config_from_args
+    from text2mesh.pipeline.commands import ApplyConfig
+
     parser = sub.add_parser(
         "apply",
         help="apply a finished run's style to another mesh of the same object",
         description="Evaluate the style field of a stylize run on another mesh of the same object (a remesh, a "
         "subdivided copy, a part) in the run's frame, and write mesh.ply/.obj/.glb, render.png and apply.json.",
     )
-    parser.add_argument("source", metavar="RUN", help="stylize output folder (or its field.pt)")
-    parser.add_argument("mesh", metavar="MESH", help="the mesh to style")
-    _add_out(parser, "earlier results")
-    parser.add_argument("--preview-size", type=_positive_int, default=512, metavar="N",
-                        help="size in pixels of render.png (default: 512)")
-    _add_max_faces(parser)
-    _add_up(parser, "the run's (MESH is a copy of its source)")
-    _add_texture(parser, 1024)
+    add_config_arguments(parser, ApplyConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.apply import apply_run
 
-        result = apply_run(args.source, args.mesh, args.out, max_faces=args.max_faces, overwrite=args.overwrite,
-                           preview_size=args.preview_size, texture=args.texture, bake=args.bake, up=args.up)
+        config = config_from_args(ApplyConfig, args)
+        result = apply_run(config.source, config.mesh, config.out, max_faces=config.max_faces,
+                           overwrite=config.overwrite, preview_size=config.preview_size, texture=config.texture,
+                           bake=config.bake, up=config.up)
         print(f"styled mesh ({result.vertices} vertices) written to {result.out_dir}/")
         print(f"open it with: {_invoked()} view {result.out_dir}")
         return 0
@@ -260,6 +224,9 @@ def _add_apply(sub) -> None:
 
 
 def _add_bake(sub) -> None:
+    from text2mesh.configs import add_config_arguments, config_from_args
+    from text2mesh.pipeline.commands import BakeConfig
+
     parser = sub.add_parser(
         "bake",
         help="bake a finished run into textured GLB/OBJ files and texture maps",
@@ -268,16 +235,16 @@ def _add_bake(sub) -> None:
         "mesh_textured.glb and mesh_textured.obj/.mtl (the undisplaced mesh with the maps) and "
         "render_textured.png, into the run's folder; config.json records it.",
     )
-    parser.add_argument("source", metavar="RUN", help="stylize output folder (or its field.pt)")
-    _add_texture(parser, 1024)
+    add_config_arguments(parser, BakeConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.bake import bake_run
 
-        if args.texture == 0:
+        config = config_from_args(BakeConfig, args)
+        if config.texture == 0:
             raise Text2MeshError("--texture 0 bakes nothing; give a size such as 1024")
-        result = bake_run(args.source, args.texture, args.bake)
-        print(f"{args.texture} x {args.texture} {args.bake} bake ({result.record['charts']} charts) written: "
+        result = bake_run(config.source, config.texture, config.bake)
+        print(f"{config.texture} x {config.texture} {config.bake} bake ({result.record['charts']} charts) written: "
               + ", ".join(path.name for path in result.files))
         return 0
 
@@ -285,7 +252,8 @@ def _add_bake(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
-    from text2mesh.encoders.precision import PRECISIONS  # light: no torch
+    from text2mesh.configs import add_config_arguments, config_from_args
+    from text2mesh.pipeline.commands import EvaluateConfig
 
     parser = sub.add_parser(
         "evaluate",
@@ -297,28 +265,21 @@ def _add_evaluate(sub) -> None:
         "--out DIR a metrics.csv of every run, the mean per mesh and overall, and report.html (a sortable grid of "
         "their renders and scores).",
     )
-    parser.add_argument("runs", metavar="RUN", nargs="+",
-                        help="stylize output folders, or batch folders (their finished jobs)")
-    parser.add_argument("--encoder", default="ViT-B-32", help="evaluation encoder (open_clip name or 'demo')")
-    parser.add_argument("--pretrained", default="laion400m_e31", help="its pretrained tag (default: laion400m_e31)")
-    parser.add_argument("--clip-weights", metavar="FILE", help="a local checkpoint of the evaluation encoder")
-    parser.add_argument("--its-threshold", type=float, default=0.22, metavar="COS",
-                        help="cosine that counts as success (default: 0.22, X-Mesh's)")
-    parser.add_argument("--precision", choices=PRECISIONS, default="auto",
-                        help="arithmetic of the evaluation encoder's towers: auto (bf16 on CPUs with bf16 "
-                        "instructions, fp32 otherwise), fp32, fp16, bf16 (default: auto)")
-    parser.add_argument("--out", metavar="DIR", help="write DIR/metrics.csv and DIR/report.html over all the runs")
-    _add_up(parser, "each run's own (recorded in its config.json)")
+    add_config_arguments(parser, EvaluateConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
         from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_command
 
-        check_its_threshold(args.its_threshold)  # before the slow encoder load
-        def judge():
-            return load_encoder(args.encoder, args.pretrained, weights=args.clip_weights, precision=args.precision)
+        config = config_from_args(EvaluateConfig, args)
+        check_its_threshold(config.its_threshold)  # before the slow encoder load
 
-        return evaluate_command(args.runs, judge, its_threshold=args.its_threshold, out=args.out, up=args.up)
+        def judge():
+            return load_encoder(config.encoder, config.pretrained, weights=config.clip_weights,
+                                precision=config.precision)
+
+        return evaluate_command(list(config.runs), judge, its_threshold=config.its_threshold, out=config.out,
+                                up=config.up)
 
     parser.set_defaults(run=run)
 
@@ -376,6 +337,9 @@ def _add_batch(sub) -> None:
 
 
 def _add_morph(sub) -> None:
+    from text2mesh.configs import add_config_arguments, config_from_args
+    from text2mesh.pipeline.commands import MorphConfig
+
     parser = sub.add_parser(
         "morph",
         help="interpolate two finished runs on the same mesh",
@@ -383,19 +347,14 @@ def _add_morph(sub) -> None:
         "same mesh, as the paper's morphing figure: writes morph_000.ply ... morph_N.ply (and .glb), morph.gif "
         "(A -> B -> A from A's anchor), morph_sheet.png and morph.json. Frame 0 is A's mesh, frame N is B's.",
     )
-    parser.add_argument("run_a", metavar="RUN_A", help="stylize output folder of t = 0")
-    parser.add_argument("run_b", metavar="RUN_B", help="stylize output folder of t = 1")
-    parser.add_argument("--steps", type=_positive_int, default=8, metavar="N",
-                        help="intervals between A and B: N + 1 frames (default: 8)")
-    _add_out(parser, "an earlier morph")
-    parser.add_argument("--frame-size", type=_positive_int, default=256, metavar="N",
-                        help="size in pixels of the GIF frames and the sheet's tiles (default: 256)")
+    add_config_arguments(parser, MorphConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.morph import morph_runs
 
-        result = morph_runs(args.run_a, args.run_b, args.out, steps=args.steps, overwrite=args.overwrite,
-                            frame_size=args.frame_size)
+        config = config_from_args(MorphConfig, args)
+        result = morph_runs(config.run_a, config.run_b, config.out, steps=config.steps, overwrite=config.overwrite,
+                            frame_size=config.frame_size)
         print(f"{len(result.frames)} frames written to {result.out_dir}/ (morph.gif, morph_sheet.png)")
         print(f"step through them with: {_invoked()} view {result.out_dir}")
         return 0

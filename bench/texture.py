@@ -53,7 +53,8 @@ def main() -> None:
         layout = unwrap(mesh.vertices, mesh.faces, size)
         unwrap_s = time.perf_counter() - start
         start = time.perf_counter()
-        bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, size, colors, displacement)
+        bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                         size=size, colors=colors, displacement=displacement)
         bake_s = time.perf_counter() - start
         start = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
@@ -62,7 +63,8 @@ def main() -> None:
         field_s = None
         if size == args.sizes[0]:  # the paper's MLP at every texel: minutes on a CPU at the larger sizes
             start = time.perf_counter()
-            bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, size, colors, displacement, field_style)
+            bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                      size=size, colors=colors, displacement=displacement, field_style=field_style)
             field_s = round(time.perf_counter() - start, 2)
         print(json.dumps({"faces": int(len(mesh.faces)), "size": size, "charts": layout.charts,
                           "copy_vertices": int(len(layout.vertex_map)), "texels_covered": float(bake.coverage.mean()),

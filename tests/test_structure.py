@@ -53,7 +53,7 @@ def test_no_layer_imports_from_a_layer_above_it():
 
 
 PIPELINE_LAYERS = {
-    "config": 0, "presets": 0, "progress": 0, "signals": 0,  # settings and the console, used everywhere
+    "config": 0, "commands": 0, "presets": 0, "progress": 0, "signals": 0,  # settings and the console
     "render": 1,  # cameras, views, the rasterizer, shading, ray casting, previews
     "field": 2, "anchor": 2,  # the style field; the anchor search (renders through render/)
     "train": 3,  # the scene, augmentations, targets, losses, one step

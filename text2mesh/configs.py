@@ -9,7 +9,10 @@ Flag naming: ``n_views`` -> ``--n-views``; a ``bool`` defaulting to ``True`` bec
 ``--no-<name>``, one defaulting to ``False`` becomes ``--<name>``. ``metadata={"flag": "--views"}``
 overrides the name; ``metadata={"choices": (...)}`` restricts values; ``tuple[float, float]``
 fields take two values (``nargs=2``); ``metadata={"nargs": "+"}`` lets a ``tuple[float, ...]``
-take one or more.
+take one or more. ``"parse"`` names the function argparse reads the value with, ``"metavar"`` its
+placeholder, ``"required": True`` makes the flag mandatory, and ``"positional": True`` makes the
+field a positional argument instead of a flag. A ``bool`` field on by default documents what it
+does; its ``"off"`` metadata is the help of its ``--no-<name>`` flag.
 """
 
 from __future__ import annotations
@@ -157,9 +160,15 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
             continue
         help_text = field_docs(owner).get(f.name, "").replace("%", "%%")  # argparse formats help with %
         default = _default(f)
+        if f.metadata.get("positional"):
+            parser.add_argument(f.name, metavar=f.metadata.get("metavar", f.name.upper()),
+                                nargs=f.metadata.get("nargs"), help=help_text)
+            continue
         flag = flag_name(f, kind)
         kind = _strip_optional(kind)
         if kind is bool:
+            if default and "off" in f.metadata:  # the --no-X flag's help says what turning it off does
+                help_text = f.metadata["off"].replace("%", "%%")
             parser.add_argument(flag, dest=f.name, action=_StoreConstGiven, const=not default, default=default,
                                 help=help_text)
             continue
@@ -170,12 +179,14 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
             if "metavar" in f.metadata:
                 options["metavar"] = f.metadata["metavar"]
         else:
-            options["type"] = kind
-            if kind is int:
+            options["type"] = f.metadata.get("parse", kind)
+            if kind is int or "metavar" in f.metadata:
                 options["metavar"] = f.metadata.get("metavar", "N")
         if "choices" in f.metadata:
             options["choices"] = f.metadata["choices"]
-        shown = "" if default in (None, ()) else f" (default: {default})"
+        if f.metadata.get("required"):
+            options["required"] = True
+        shown = "" if default in (None, (), "") else f" (default: {default})"
         parser.add_argument(flag, help=help_text + shown, **options)
 
 

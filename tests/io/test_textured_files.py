@@ -50,7 +50,8 @@ def _check_open3d_reads(path, color, normal, faces):
 def test_textured_glb_reads_back_and_passes_the_validator(tmp_path, textured):
     vertices, layout, normals, tangents, color, flat = textured
     path = tmp_path / "mesh.glb"
-    path.write_bytes(write_textured_glb(vertices, layout.faces, layout.uvs, normals, tangents, _png(color), _png(flat)))
+    path.write_bytes(write_textured_glb(vertices, layout.faces, layout.uvs, normals=normals, tangents=tangents,
+                                        color_png=_png(color), normal_png=_png(flat)))
     (report,) = validate_gltf(path)
     assert report["errors"] == 0 and report["warnings"] == 0, report["messages"]
     loaded = trimesh.load(path, force="mesh", process=False)

@@ -72,6 +72,7 @@ def make_textured_folder(root):
     folder = root / "textured"
     save_mesh(sphere, folder / "mesh.ply", colors)
     layout = unwrap(sphere.vertices, sphere.faces, 256)
-    bake = bake_maps(sphere.vertices, sphere.normals, sphere.faces, layout, 256, colors, np.zeros(len(colors)))
+    bake = bake_maps(sphere.vertices, sphere.normals, sphere.faces, layout,
+                     size=256, colors=colors, displacement=np.zeros(len(colors)))
     write_textured(folder, bake, sphere.vertices, Normalization())
     return folder

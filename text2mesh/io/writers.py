@@ -118,7 +118,7 @@ def write_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
     return _glb(_one_mesh(attributes, len(arrays) - 1, material), arrays)
 
 
-def write_textured_glb(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, normals: np.ndarray,
+def write_textured_glb(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, *, normals: np.ndarray,
                        tangents: np.ndarray, color_png: bytes, normal_png: bytes) -> bytes:
     """GLB bytes of a textured mesh: base colour and normal textures embedded (metallic 0, roughness 1).
 

@@ -66,18 +66,35 @@ class FieldConfig:
     """Largest displacement along the vertex normal, in units of the stylize frame (the unit sphere by default)."""
     symmetry: str | None = field(default=None, metadata={"choices": SYMMETRY_AXES})
     """Symmetry prior: feed |coordinate| of this axis to the field, mirroring the style across it."""
-    fourier: bool = True
-    """Feed the raw positions to the MLP instead of random Fourier features (ablation)."""
-    progressive: bool = True
-    """Open every Fourier frequency from the first iteration instead of progressively (the ramp opens them all after 2K^2/T steps: 88 of 1500, 328 of 400)."""
+    fourier: bool = dataclasses.field(default=True, metadata={
+        "off": "Feed the raw positions to the MLP instead of random Fourier features (ablation)."})
+    """Random Fourier features of the positions feed the MLP."""
+    progressive: bool = dataclasses.field(default=True, metadata={
+        "off": "Open every Fourier frequency from the first iteration instead of progressively (the ramp opens them "
+               "all after 2K^2/T steps: 88 of 1500, 328 of 400)."})
+    """The progressive encoding: frequency k opens over the ramp of the reference implementation."""
     standardize: bool = False
     """Z-score each input coordinate over the vertices before the encoding (the ninja demo)."""
-    field: bool = True
-    """Optimise a free colour and displacement per vertex instead of the neural field (ablation)."""
+    field: bool = dataclasses.field(default=True, metadata={
+        "off": "Optimise a free colour and displacement per vertex instead of the neural field (ablation)."})
+    """The neural style field gives the colours and displacements (a function of position)."""
     color_only: bool = False
     """Stylize colours only; the geometry stays the input's."""
     geometry_only: bool = False
     """Stylize geometry only; the colour stays plain gray."""
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting."""
+        for name in ("n_frequencies", "width", "depth", "branch_depth"):
+            _positive(f"--{name.replace('_', '-')}", getattr(self, name))
+        _positive("--sigma", self.sigma, float)
+        if not (isinstance(self.max_displacement, float) and self.max_displacement >= 0
+                and math.isfinite(self.max_displacement)):
+            raise ConfigError(f"--max-displacement must be a finite number >= 0, got {self.max_displacement!r}")
+        if self.symmetry is not None and self.symmetry not in SYMMETRY_AXES:
+            raise ConfigError(f"--symmetry must be one of x, y, z, got {self.symmetry!r}")
+        if self.color_only and self.geometry_only:
+            raise ConfigError("--color-only and --geometry-only exclude each other: pick one")
 
 
 @dataclass
@@ -99,6 +116,26 @@ class ViewConfig:
     elevation_band: tuple[float, float] = field(default=ANCHOR_ELEVATION_BAND, metadata={"metavar": ("LOW", "HIGH")})
     """Lowest and highest elevation in degrees of the automatic anchor search's views (without --anchor)."""
 
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting."""
+        _positive("--views", self.n_views)
+        sigma = tuple(self.view_sigma)
+        if not 1 <= len(sigma) <= 2 or not all(math.isfinite(s) and s >= 0 for s in sigma):
+            raise ConfigError(f"--view-sigma takes one or two finite numbers of degrees >= 0 (ELEV [AZIM]), got "
+                              f"{' '.join(map(str, sigma))}")
+        if self.render_size is not None and not 16 <= self.render_size <= 2048:
+            raise ConfigError(f"--render-size must be between 16 and 2048 pixels, got {self.render_size}")
+        _positive("--camera-distance", self.camera_distance, float)
+        check_elevation_band(self.elevation_band)
+        if as_rgb(self.background) is None:
+            raise ConfigError(f"--background takes three numbers in [0, 1] (R G B), got "
+                              f"{' '.join(map(str, self.background))}")
+        if self.anchor is not None:
+            if len(self.anchor) != 2 or not all(math.isfinite(a) for a in self.anchor):
+                raise ConfigError(f"--anchor takes two finite angles in degrees (AZIM ELEV), got {self.anchor!r}")
+            if not -90 <= self.anchor[1] <= 90:
+                raise ConfigError(f"--anchor elevation must lie in [-90, 90] degrees, got {self.anchor[1]}")
+
 
 @dataclass
 class AugmentConfig:
@@ -114,12 +151,23 @@ class AugmentConfig:
     """Fraction of the image area the local colour term's crop keeps."""
     displ_crop_scale: float = 0.1
     """Fraction of the image area the displacement term's crop keeps."""
-    augment: bool = True
-    """Show the encoder each plain render once, without augmentations (ablation)."""
-    crop: bool = True
-    """Do not crop for the local and displacement terms: they warp the whole image only (ablation)."""
-    displ_loss: bool = True
-    """Drop the displacement term (gray renders of the displaced geometry) from the loss (ablation)."""
+    augment: bool = field(default=True, metadata={
+        "off": "Show the encoder each plain render once, without augmentations (ablation)."})
+    """The encoder sees augmented draws of the renders."""
+    crop: bool = field(default=True, metadata={
+        "off": "Do not crop for the local and displacement terms: they warp the whole image only (ablation)."})
+    """The local and displacement terms see cropped draws."""
+    displ_loss: bool = field(default=True, metadata={
+        "off": "Drop the displacement term (gray renders of the displaced geometry) from the loss (ablation)."})
+    """The loss includes the displacement term (gray renders of the displaced geometry)."""
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting."""
+        _positive("--augs", self.n_augs)
+        _count("--local-augs", self.local_augs)
+        _count("--displ-augs", self.displ_augs)
+        _fraction("--crop-scale", self.crop_scale)
+        _fraction("--displ-crop-scale", self.displ_crop_scale)
 
 
 @dataclass
@@ -137,6 +185,14 @@ class OptimConfig:
     seed: int = 0
     """Seed of the field initialisation, the views and the augmentations."""
 
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting."""
+        _positive("--iterations", self.iterations)
+        _positive("--lr", self.lr, float)
+        _positive("--lr-decay", self.lr_decay, float)
+        _positive("--lr-step", self.lr_step)
+        _count("--seed", self.seed)
+
 
 @dataclass
 class EncoderConfig:
@@ -152,6 +208,12 @@ class EncoderConfig:
     """With --encoder demo, run a prompt even when the demo encoder knows none of its words."""
     precision: str = field(default="auto", metadata={"choices": PRECISIONS})
     """Arithmetic of the encoder's image and text towers (autocast; the field, renderer and loss stay fp32): auto is fp16 on CUDA (as the reference runs CLIP there, with TF32 for the fp32 parts), bf16 on CPUs with bf16 instructions, fp32 otherwise."""
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting."""
+        if not self.encoder.strip():
+            raise ConfigError("--encoder is empty: give an open_clip model name such as ViT-B-32, or 'demo'")
+        check_precision(self.precision)
 
 
 BAKE_MODES = ("interpolate", "field")
@@ -184,8 +246,19 @@ class OutputConfig:
     """Evaluation encoder of --eval-every: an open_clip model name, or 'demo'."""
     eval_pretrained: str = "laion400m_e31"
     """Pretrained tag of the evaluation encoder (X-Mesh's choice for runs guided by OpenAI's ViT-B/32)."""
-    progress: bool = field(default=True, metadata={"resume": "may change", "batch": "owned"})
-    """Hide the progress (a bar on a terminal, a plain line every 5% otherwise, with the ETA and the similarity)."""
+    progress: bool = field(default=True, metadata={
+        "resume": "may change", "batch": "owned",
+        "off": "Hide the progress (a bar on a terminal, a plain line every 5% otherwise, with the ETA and the "
+               "similarity)."})
+    """Show the progress of the run."""
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting."""
+        _positive("--preview-size", self.preview_size)
+        _positive("--turntable-size", self.turntable_size)
+        _count("--turntable-frames", self.turntable_frames)
+        check_texture_size(self.texture)
+        _count("--eval-every", self.eval_every)
 
 
 @dataclass
@@ -231,6 +304,30 @@ class StylizeConfig:
     clip: EncoderConfig = field(default_factory=EncoderConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting: its own, then each section's, then
+        the settings that depend on one another."""
+        for flag, text in (("PROMPT", self.prompt), ("--geometry-prompt", self.geometry_prompt)):
+            if text is not None and not text.strip():
+                raise ConfigError(f"{flag} is empty: give a text such as \"a red vase\" (or use --image FILE)")
+        if self.prompt is None and self.image is None and not self.target_meshes:
+            raise ConfigError("no target: give a PROMPT, --image FILE and/or --target-mesh FILE")
+        _positive("--max-faces", self.max_faces)
+        _count("--subdivide", self.subdivide)
+        if self.max_edge_length is not None:
+            _positive("--max-edge-length", self.max_edge_length, float)
+        if self.frame not in FRAMES:
+            raise ConfigError(f"--frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
+        if self.up is not None and self.up not in UP_CHOICES:
+            raise ConfigError(f"--up must be one of {', '.join(UP_AXES)} (or x, y, z), got {self.up!r}")
+        for section in (self.network, self.views, self.augmentation, self.optimizer, self.clip, self.output):
+            section.validate()
+        if self.output.eval_every and not self.prompt:
+            raise ConfigError("--eval-every scores the renders against PROMPT; give a prompt or drop --eval-every")
+        if self.output.bake == "field" and not self.network.field:
+            raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
+                              "(use --bake interpolate)")
+
 
 @dataclass
 class AnchorConfig:
@@ -252,7 +349,11 @@ class AnchorConfig:
     quantized: bool = False
     """Score with the int8-quantized image tower: faster on CPU, scores differ slightly."""
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # the search is given this config directly: checked when made
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid setting (the band is kept as floats)."""
         if not isinstance(self.n_views, int) or self.n_views < 1:
             raise ConfigError(f"--views must be a positive number of candidate views, got {self.n_views}")
         if not isinstance(self.views_per_batch, int) or self.views_per_batch < 1:
@@ -294,73 +395,8 @@ def view_spread(views: ViewConfig) -> tuple[float, float]:
 
 
 def validate_config(config: StylizeConfig) -> None:
-    """Raise :class:`ConfigError` naming the first invalid setting of ``config``."""
-    for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
-        if text is not None and not text.strip():
-            raise ConfigError(f"{flag} is empty: give a text such as \"a red vase\" (or use --image FILE)")
-    if config.prompt is None and config.image is None and not config.target_meshes:
-        raise ConfigError("no target: give a PROMPT, --image FILE and/or --target-mesh FILE")
-    _positive("--max-faces", config.max_faces)
-    _count("--subdivide", config.subdivide)
-    if config.max_edge_length is not None:
-        _positive("--max-edge-length", config.max_edge_length, float)
-    if config.frame not in FRAMES:
-        raise ConfigError(f"--frame must be one of {', '.join(FRAMES)}, got {config.frame!r}")
-    if config.up is not None and config.up not in UP_CHOICES:
-        raise ConfigError(f"--up must be one of {', '.join(UP_AXES)} (or x, y, z), got {config.up!r}")
-    net = config.network
-    for name in ("n_frequencies", "width", "depth", "branch_depth"):
-        _positive(f"--{name.replace('_', '-')}", getattr(net, name))
-    _positive("--sigma", net.sigma, float)
-    if not (isinstance(net.max_displacement, float) and net.max_displacement >= 0 and math.isfinite(net.max_displacement)):
-        raise ConfigError(f"--max-displacement must be a finite number >= 0, got {net.max_displacement!r}")
-    if net.symmetry is not None and net.symmetry not in SYMMETRY_AXES:
-        raise ConfigError(f"--symmetry must be one of x, y, z, got {net.symmetry!r}")
-    if net.color_only and net.geometry_only:
-        raise ConfigError("--color-only and --geometry-only exclude each other: pick one")
-    views = config.views
-    _positive("--views", views.n_views)
-    sigma = tuple(views.view_sigma)
-    if not 1 <= len(sigma) <= 2 or not all(math.isfinite(s) and s >= 0 for s in sigma):
-        raise ConfigError(f"--view-sigma takes one or two finite numbers of degrees >= 0 (ELEV [AZIM]), got "
-                          f"{' '.join(map(str, sigma))}")
-    if views.render_size is not None and not 16 <= views.render_size <= 2048:
-        raise ConfigError(f"--render-size must be between 16 and 2048 pixels, got {views.render_size}")
-    _positive("--camera-distance", views.camera_distance, float)
-    check_elevation_band(views.elevation_band)
-    if as_rgb(views.background) is None:
-        raise ConfigError(f"--background takes three numbers in [0, 1] (R G B), got {' '.join(map(str, views.background))}")
-    if views.anchor is not None:
-        if len(views.anchor) != 2 or not all(math.isfinite(a) for a in views.anchor):
-            raise ConfigError(f"--anchor takes two finite angles in degrees (AZIM ELEV), got {views.anchor!r}")
-        if not -90 <= views.anchor[1] <= 90:
-            raise ConfigError(f"--anchor elevation must lie in [-90, 90] degrees, got {views.anchor[1]}")
-    aug = config.augmentation
-    _positive("--augs", aug.n_augs)
-    _count("--local-augs", aug.local_augs)
-    _count("--displ-augs", aug.displ_augs)
-    _fraction("--crop-scale", aug.crop_scale)
-    _fraction("--displ-crop-scale", aug.displ_crop_scale)
-    opt = config.optimizer
-    _positive("--iterations", opt.iterations)
-    _positive("--lr", opt.lr, float)
-    _positive("--lr-decay", opt.lr_decay, float)
-    _positive("--lr-step", opt.lr_step)
-    _count("--seed", opt.seed)
-    if not config.clip.encoder.strip():
-        raise ConfigError("--encoder is empty: give an open_clip model name such as ViT-B-32, or 'demo'")
-    check_precision(config.clip.precision)
-    out = config.output
-    _positive("--preview-size", out.preview_size)
-    _positive("--turntable-size", out.turntable_size)
-    _count("--turntable-frames", out.turntable_frames)
-    check_texture_size(out.texture)
-    _count("--eval-every", out.eval_every)
-    if out.eval_every and not config.prompt:
-        raise ConfigError("--eval-every scores the renders against PROMPT; give a prompt or drop --eval-every")
-    if out.bake == "field" and not config.network.field:
-        raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
-                          "(use --bake interpolate)")
+    """Raise :class:`ConfigError` naming the first invalid setting of ``config`` (:meth:`StylizeConfig.validate`)."""
+    config.validate()
 
 
 def config_from_dict(data: dict) -> StylizeConfig:

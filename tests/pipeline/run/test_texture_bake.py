@@ -63,7 +63,8 @@ def test_uv_rasterize_finds_each_texel_centre_in_its_face(sphere):
 
 def test_interpolate_bake_samples_to_the_vertex_colours(sphere):
     mesh, layout, colors = sphere
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, SIZE, colors, np.zeros(len(colors)))
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                     size=SIZE, colors=colors, displacement=np.zeros(len(colors)))
     assert bake.mode == "interpolate" and bake.color.shape == (SIZE, SIZE, 3)
     seam = np.bincount(layout.vertex_map)[layout.vertex_map] > 1
     usable = ~seam & _stencil_covered(bake.coverage, layout.uvs)
@@ -75,7 +76,8 @@ def test_interpolate_bake_samples_to_the_vertex_colours(sphere):
 
 def test_zero_displacement_gives_a_flat_normal_map_everywhere(sphere):
     mesh, layout, colors = sphere
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 128, colors, np.zeros(len(colors)))
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                     size=128, colors=colors, displacement=np.zeros(len(colors)))
     np.testing.assert_allclose(bake.normal.reshape(-1, 3), np.tile([0.0, 0.0, 1.0], (128 * 128, 1)), atol=1e-6)
     assert (bake.displacement == 0).all()
 
@@ -86,7 +88,7 @@ def test_a_linear_height_tilts_the_normal_map_by_its_slope(sphere):
     mesh, layout, colors = sphere
     direction, slope = np.array([0.6, 0.0, 0.8]), 0.05
     height = slope * mesh.vertices @ direction
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 128, colors, height)
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, size=128, colors=colors, displacement=height)
     tangent = bake.tangents[:, :3].astype(np.float64)
     bitangent = bake.tangents[:, 3:] * np.cross(bake.normals, tangent)
     expected = np.stack([-slope * tangent @ direction, -slope * bitangent @ direction, np.ones(len(tangent))], 1)
@@ -106,7 +108,8 @@ def test_field_bake_is_the_field_at_each_texel(sphere):
     def field(points):  # a smooth function of position, as a style field is
         return torch.sigmoid(points @ weights), 0.02 * torch.sin(3 * points[:, 0]) * points[:, 1]
 
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 128, colors, np.zeros(len(colors)), field)
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                     size=128, colors=colors, displacement=np.zeros(len(colors)), field_style=field)
     assert bake.mode == "field"
     face_ids, bary = uv_rasterize(torch.from_numpy(layout.uvs), torch.from_numpy(layout.faces), 128)
     hit = (face_ids >= 0).nonzero().squeeze(1)
@@ -121,7 +124,8 @@ def test_field_bake_is_the_field_at_each_texel(sphere):
 
 def test_dilation_fills_the_gutter_from_the_charts(sphere):
     mesh, layout, colors = sphere
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 128, colors, np.zeros(len(colors)), padding=3)
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                     size=128, colors=colors, displacement=np.zeros(len(colors)), padding=3)
     grown = np.zeros_like(bake.coverage)
     # Texels within 3 steps (8-neighbourhood) of a chart texel: the dilation's reach.
     frontier = bake.coverage.copy()
@@ -136,7 +140,8 @@ def test_dilation_fills_the_gutter_from_the_charts(sphere):
 
 def test_textured_render_matches_the_vertex_colour_render(sphere):
     mesh, layout, colors = sphere
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 1024, colors, np.zeros(len(colors)))
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+                     size=1024, colors=colors, displacement=np.zeros(len(colors)))
     anchor, size = (30.0, 20.0), 256
     textured = render_textured(bake, mesh.vertices, anchor, size).numpy()
     cameras = look_at_cameras(torch.tensor([np.radians(anchor[0])]), torch.tensor([np.radians(anchor[1])]))
@@ -168,7 +173,8 @@ def test_the_normal_map_shades_the_displaced_slope_in_an_engine_for_either_hande
     uvs = 0.5 + 0.45 * vertices[:, :2] * np.array(mirror, float)  # the UVs' own frame: u along +-x, v along +-y
     layout = UVLayout(np.arange(len(vertices)), faces, uvs.astype(np.float32), "test")
     direction, slope = np.array([0.6, 0.8, 0.0]), 0.1
-    bake = bake_maps(vertices, normals, faces, layout, 64, np.full((len(vertices), 3), 0.5), slope * vertices @ direction)
+    bake = bake_maps(vertices, normals, faces, layout,
+                     size=64, colors=np.full((len(vertices), 3), 0.5), displacement=slope * vertices @ direction)
     assert (bake.tangents[:, 3] == handedness).all()
     tangent, sign = bake.tangents[:, :3].astype(np.float64), bake.tangents[:, 3:].astype(np.float64)
     np.testing.assert_allclose(tangent, np.tile([mirror[0], 0.0, 0.0], (len(vertices), 1)), atol=1e-6)  # along +u
@@ -185,7 +191,8 @@ def test_the_normal_map_shades_the_displaced_slope_in_an_engine_for_either_hande
 def test_the_field_bake_shows_its_progress_only_when_asked(sphere, capsys, progress):
     """A batch job or `--no-progress` must not print a bar into its log; `bake` asks for one."""
     mesh, layout, colors = sphere
-    bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, 512, colors, np.zeros(len(colors)),
-              lambda points: (torch.sigmoid(points), points[:, 0] * 0), progress=progress)  # several chunks
+    bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout,
+              size=512, colors=colors, displacement=np.zeros(len(colors)),
+              field_style=lambda points: (torch.sigmoid(points), points[:, 0] * 0), progress=progress)  # several chunks
     err = capsys.readouterr().err
     assert ("bake: the field at every texel" in err) == progress

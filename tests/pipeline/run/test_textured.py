@@ -27,7 +27,7 @@ def written(tmp_path_factory):
     layout = unwrap(mesh.vertices, mesh.faces, SIZE)
     colors = np.clip(0.5 + 0.4 * mesh.vertices * [1.0, -1.0, 0.5], 0, 1)
     height = 0.04 * mesh.vertices[:, 1]
-    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, SIZE, colors, height)
+    bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, size=SIZE, colors=colors, displacement=height)
     frame = Normalization(center=np.array([1.0, -2.0, 0.5]), scale=3.0)
     folder = tmp_path_factory.mktemp("textured")
     result = write_textured(folder, bake, mesh.vertices, frame)
@@ -83,10 +83,12 @@ def test_the_bake_is_silent_unless_asked_and_a_white_texture_renders_at_most_whi
 
     mesh = mesh_from_arrays(*procedural.icosphere(2), frame="sphere")
     white = np.ones((len(mesh.vertices), 3), np.float32)
-    bake = bake_styled(mesh.vertices, mesh.normals, mesh.faces, white, np.zeros(len(white), np.float32), 128,
-                       "interpolate")
-    bake_styled(mesh.vertices, mesh.normals, mesh.faces, white, np.zeros(len(white), np.float32), 512, "field",
-                lambda points: (torch.ones_like(points), points[:, 0] * 0))  # several chunks of texels
+    bake = bake_styled(mesh.vertices, mesh.normals, mesh.faces,
+                       colors=white, displacement=np.zeros(len(white), np.float32), size=128,
+                       mode="interpolate")
+    bake_styled(mesh.vertices, mesh.normals, mesh.faces,
+                colors=white, displacement=np.zeros(len(white), np.float32), size=512, mode="field",
+                field_style=lambda points: (torch.ones_like(points), points[:, 0] * 0))  # several chunks of texels
     assert capsys.readouterr().err == ""
     image = render_textured(bake, mesh.vertices, (30.0, 20.0), 96)
     assert float(image.max()) == 1.0  # the light is brighter than the albedo in places: clamped, as training renders

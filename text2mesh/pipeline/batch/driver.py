@@ -92,8 +92,8 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     if pending:
         if address is None:  # what a local instance will have is known before starting it
             _slots(_local_resources(), cpus_per_job, gpus_per_job, "this machine")
-        interrupted = _run_on_ray(pending, out_dir, outcomes, address, cpus_per_job, gpus_per_job,
-                                  _Progress(len(jobs), earlier, progress))
+        interrupted = _run_on_ray(pending, out_dir, outcomes=outcomes, address=address, cpus_per_job=cpus_per_job,
+                                  gpus_per_job=gpus_per_job, shown=_Progress(len(jobs), earlier, progress))
     elif progress is not None:
         print(f"batch: all {len(jobs)} jobs were done earlier; nothing to run", file=progress, flush=True)
     ordered = {job.id: outcomes[job.id] for job in jobs}
@@ -218,7 +218,7 @@ def _slots(resources: dict, cpus_per_job: float, gpus_per_job: float | None,
     return max(slots, 1), gpus_per_job
 
 
-def _run_on_ray(pending: list[Job], out_dir: Path, outcomes: dict, address, cpus_per_job, gpus_per_job,
+def _run_on_ray(pending: list[Job], out_dir: Path, *, outcomes: dict, address, cpus_per_job, gpus_per_job,
                 shown: _Progress) -> bool:
     """Run ``pending`` on Ray, updating ``outcomes``; returns whether a signal interrupted it."""
     ray = _start_ray(address)

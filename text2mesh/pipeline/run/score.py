@@ -48,7 +48,7 @@ class FinalScore:
                 "augmentation": None}
 
 
-def _view_embeddings(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder,
+def _view_embeddings(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, *,
                      cameras: Cameras, size: int, background) -> torch.Tensor:
     """``[N, D]`` the encoder's embeddings of the mesh's renders through ``cameras`` (no gradient)."""
     images = render(vertices, faces, cameras, size, colors, background).image.permute(0, 3, 1, 2)
@@ -78,8 +78,8 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
         cameras = look_at_cameras(views.azimuth, views.elevation, camera_distance, device=vertices.device)
 
         def embedded(mesh_vertices, mesh_faces, mesh_colors):
-            return _view_embeddings(mesh_vertices, mesh_faces, mesh_colors, encoder, cameras, image_size,
-                                    background).float()
+            return _view_embeddings(mesh_vertices, mesh_faces, mesh_colors, encoder, cameras=cameras, size=image_size,
+                                    background=background).float()
 
         goals = [targets.float()] + [embedded(t.vertices, t.faces, t.colors).mean(dim=0, keepdim=True)
                                      for t in target_meshes]
@@ -107,7 +107,8 @@ def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.T
     azimuth, elevation = evaluation_views()
     cameras = look_at_cameras(azimuth, elevation, camera_distance, device=vertices.device)
     with torch.no_grad():
-        embeddings = _view_embeddings(vertices, faces, colors, encoder, cameras, encoder.image_size, background)
+        embeddings = _view_embeddings(vertices, faces, colors, encoder, cameras=cameras, size=encoder.image_size,
+                                      background=background)
         image = torch.nn.functional.normalize(embeddings, dim=-1)
         text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)
     cosines = (image @ text.T)[:, 0].cpu()

@@ -163,10 +163,10 @@ def _dilate(values: torch.Tensor, valid: torch.Tensor, texels: int) -> tuple[tor
     return flat.index_select(1, source.clamp(min=0).view(-1)).view_as(values), reached
 
 
-def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, layout: UVLayout, size: int,
+def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, layout: UVLayout, *, size: int,
               colors: np.ndarray, displacement: np.ndarray,
               field_style: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
-              padding: int = DEFAULT_PADDING, *, progress: bool = False) -> TextureBake:
+              padding: int = DEFAULT_PADDING, progress: bool = False) -> TextureBake:
     """Bake colour, displacement and normal maps of a styled mesh.
 
     Args:

@@ -56,8 +56,8 @@ unwrap (xatlas reports no progress). It depends on the charts more than on the f
 for procedural tori of 5k-80k faces, 0.74 ms for a 50k-face vase, 0.97 ms for a 268k-face scan."""
 
 
-def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, colors: np.ndarray,
-                displacement: np.ndarray, size: int, mode: str, field_style=None, *,
+def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, *, colors: np.ndarray,
+                displacement: np.ndarray, size: int, mode: str, field_style=None,
                 progress: bool = False) -> TextureBake:
     """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.run.texture_bake.bake_maps`).
 
@@ -76,8 +76,8 @@ def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, c
     _log.info(f"unwrapping {len(faces)} faces with xatlas for the {size} x {size} texture maps{about}")
     layout = unwrap(positions, faces, size, DEFAULT_PADDING)
     _log.info(f"unwrapped into {layout.charts} charts in {layout.seconds:.1f} s; baking the maps ({mode})")
-    return bake_maps(positions, normals, faces, layout, size, colors, displacement,
-                     field_style if mode == "field" else None, progress=progress)
+    return bake_maps(positions, normals, faces, layout, size=size, colors=colors, displacement=displacement,
+                     field_style=field_style if mode == "field" else None, progress=progress)
 
 
 def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
@@ -108,8 +108,9 @@ def write_textured(directory, bake: TextureBake, positions: np.ndarray, normaliz
                 "text2mesh:units": "input file units along the vertex normal"}
     maps = {"color": _png(to_uint8(bake.color)), "normal": _png(to_uint8(bake.normal * 0.5 + 0.5)),
             "displacement": _png(height, metadata)}
-    glb = write_textured_glb(vertices, layout.faces, layout.uvs, bake.normals, bake.tangents, maps["color"],
-                             maps["normal"])
+    glb = write_textured_glb(vertices, layout.faces, layout.uvs,
+                             normals=bake.normals, tangents=bake.tangents, color_png=maps["color"],
+                             normal_png=maps["normal"])
     obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, TEXTURE_FILES["mtl"],
                                   {"map_Kd": TEXTURE_FILES["color"], "norm": TEXTURE_FILES["normal"],
                                    "map_Bump": TEXTURE_FILES["normal"], "disp": TEXTURE_FILES["displacement"]})
@@ -177,8 +178,8 @@ def texture_style(out_dir, mesh: Mesh, normalization: Normalization, model, *, i
         colors, displacement = (value.numpy().astype(np.float32)[groups]
                                 for value in field_style(torch.from_numpy(positions)))
     with torch.enable_grad():
-        bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors,
-                           displacement, size, mode, field_style, progress=progress)
+        bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors=colors,
+                           displacement=displacement, size=size, mode=mode, field_style=field_style, progress=progress)
     result = write_textured(out_dir, bake, positions, normalization)
     result.files.append(save_png(Path(out_dir) / TEXTURE_FILES["render"],
                                  render_textured(bake, positions, anchor, preview_size, background)))

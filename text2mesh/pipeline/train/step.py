@@ -73,7 +73,7 @@ class TermEmbeddings:
     mesh_targets: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
-def _render_views(vertices: torch.Tensor, faces: torch.Tensor, views: Views, config: StylizeConfig, size: int,
+def _render_views(vertices: torch.Tensor, faces: torch.Tensor, views: Views, *, config: StylizeConfig, size: int,
                   colors: torch.Tensor | None, cull_backfaces: bool = False) -> torch.Tensor:
     """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray)."""
     cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=vertices.device)
@@ -87,8 +87,8 @@ def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gra
     if not scene.target_meshes:
         return None
     with torch.no_grad():
-        return torch.cat([_render_views(target.vertices, target.faces, views, config, scene.render_size,
-                                        None if gray else target.colors) for target in scene.target_meshes])
+        return torch.cat([_render_views(target.vertices, target.faces, views, config=config, size=scene.render_size,
+                                        colors=None if gray else target.colors) for target in scene.target_meshes])
 
 
 def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
@@ -116,12 +116,12 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
                               "lower --lr and start again")
     with watch("render"):
         views = sample_views(scene.anchor, n_views, spread, generator)
-        coloured = _render_views(displaced, scene.faces, views, config, scene.render_size,
-                                 None if net.geometry_only else out.colors, scene.cull_backfaces)
+        coloured = _render_views(displaced, scene.faces, views, config=config, size=scene.render_size,
+                                 colors=None if net.geometry_only else out.colors, cull_backfaces=scene.cull_backfaces)
         coloured_targets = _render_target_meshes(scene, views, config, gray=False)
         displ_views = sample_views(scene.anchor, n_views, spread, generator) if use_displ else None
-        gray = (_render_views(displaced, scene.faces, displ_views, config, scene.render_size, None, scene.cull_backfaces)
-                if use_displ else None)
+        gray = (_render_views(displaced, scene.faces, displ_views, config=config, size=scene.render_size, colors=None,
+                              cull_backfaces=scene.cull_backfaces) if use_displ else None)
         gray_targets = _render_target_meshes(scene, displ_views, config, gray=True) if use_displ else None
     with watch("augment"):
         if aug.augment:

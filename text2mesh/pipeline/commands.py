@@ -1,0 +1,118 @@
+"""Settings of the commands beside stylize: apply, bake, evaluate and morph.
+
+Each is a dataclass whose field docstrings are its flags' help, turned into flags by
+:func:`~text2mesh.configs.add_config_arguments` as stylize's are. A field's ``parse`` metadata is
+the function argparse reads its value with, so a malformed value is refused before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+
+from text2mesh.encoders.precision import PRECISIONS
+from text2mesh.errors import Text2MeshError
+from text2mesh.io.mesh import DEFAULT_MAX_FACES
+from text2mesh.pipeline.config import BAKE_MODES, UP_CHOICES, check_texture_size
+
+__all__ = ["positive_int", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
+
+
+def positive_int(text: str) -> int:
+    """argparse reader of a positive integer."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def texture_size(text: str) -> int:
+    """argparse reader of a texture side: 0 (none) or 16..8192 texels."""
+    try:
+        value = int(text)
+        check_texture_size(value)
+    except (ValueError, Text2MeshError):
+        raise argparse.ArgumentTypeError(f"expected 0 (no texture) or a size in 16..8192 texels, got {text!r}") from None
+    return value
+
+
+_UP = {"choices": UP_CHOICES, "metavar": "AXIS"}
+
+
+@dataclass
+class BakeConfig:
+    """``bake``: a finished run's textured copy."""
+
+    source: str = field(default="", metadata={"positional": True, "metavar": "RUN"})
+    """Stylize output folder (or its field.pt)."""
+    texture: int = field(default=1024, metadata={"parse": texture_size, "metavar": "SIZE"})
+    """Side in texels of the baked maps (mesh_textured.glb/.obj, texture.png, normal.png, displacement.png); 0: none."""
+    bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
+    """Texture colours: interpolate the vertex colours (what training rendered), or evaluate the style field at each texel."""
+
+
+@dataclass
+class ApplyConfig:
+    """``apply``: a finished run's style on another mesh of the same object."""
+
+    source: str = field(default="", metadata={"positional": True, "metavar": "RUN"})
+    """Stylize output folder (or its field.pt)."""
+    mesh: str = field(default="", metadata={"positional": True, "metavar": "MESH"})
+    """The mesh to style."""
+    out: str = field(default="", metadata={"required": True, "metavar": "DIR"})
+    """Output directory."""
+    overwrite: bool = False
+    """Replace earlier results in --out."""
+    preview_size: int = field(default=512, metadata={"parse": positive_int})
+    """Size in pixels of render.png."""
+    max_faces: int = field(default=DEFAULT_MAX_FACES, metadata={"parse": positive_int})
+    """Refuse meshes with more triangles than this."""
+    up: str | None = field(default=None, metadata=_UP)
+    """The mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: the run's (MESH is a copy of its source)."""
+    texture: int = field(default=1024, metadata={"parse": texture_size, "metavar": "SIZE"})
+    """Side in texels of the baked maps of the styled mesh (mesh_textured.glb/.obj and the maps); 0: none."""
+    bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
+    """Texture colours: interpolate the vertex colours (what training rendered), or evaluate the style field at each texel."""
+
+
+@dataclass
+class EvaluateConfig:
+    """``evaluate``: the field's protocol over finished runs."""
+
+    runs: tuple[str, ...] = field(default=(), metadata={"positional": True, "metavar": "RUN", "nargs": "+"})
+    """Stylize output folders, or batch folders (their finished jobs)."""
+    encoder: str = "ViT-B-32"
+    """Evaluation encoder (open_clip name or 'demo')."""
+    pretrained: str = "laion400m_e31"
+    """Its pretrained tag."""
+    clip_weights: str | None = field(default=None, metadata={"metavar": "FILE"})
+    """A local checkpoint of the evaluation encoder."""
+    its_threshold: float = field(default=0.22, metadata={"metavar": "COS"})
+    """Cosine that counts as success (X-Mesh's)."""
+    precision: str = field(default="auto", metadata={"choices": PRECISIONS})
+    """Arithmetic of the evaluation encoder's towers: auto (bf16 on CPUs with bf16 instructions, fp32 otherwise), fp32, fp16, bf16."""
+    out: str | None = field(default=None, metadata={"metavar": "DIR"})
+    """Write DIR/metrics.csv and DIR/report.html over all the runs."""
+    up: str | None = field(default=None, metadata=_UP)
+    """The mesh files' up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: each run's own (recorded in its config.json)."""
+
+
+@dataclass
+class MorphConfig:
+    """``morph``: two finished runs on one mesh, interpolated."""
+
+    run_a: str = field(default="", metadata={"positional": True, "metavar": "RUN_A"})
+    """Stylize output folder of t = 0."""
+    run_b: str = field(default="", metadata={"positional": True, "metavar": "RUN_B"})
+    """Stylize output folder of t = 1."""
+    steps: int = field(default=8, metadata={"parse": positive_int})
+    """Intervals between A and B: N + 1 frames."""
+    out: str = field(default="", metadata={"required": True, "metavar": "DIR"})
+    """Output directory."""
+    overwrite: bool = False
+    """Replace an earlier morph in --out."""
+    frame_size: int = field(default=256, metadata={"parse": positive_int})
+    """Size in pixels of the GIF frames and the sheet's tiles."""
