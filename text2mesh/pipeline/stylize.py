@@ -159,8 +159,8 @@ def _new_record(config: StylizeConfig, scene: Scene, device: torch.device) -> Ru
 def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: int) -> float:
     """The evaluation encoder's mean cosine over the 24 evaluation views of the current result."""
     with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
-        colors = None if config.network.geometry_only else out.colors
+        style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
+        colors = None if config.network.geometry_only else style.colors
         mes, _ = multiview_score(displaced, scene.faces, colors, judge, config.prompt,
                                  camera_distance=config.views.camera_distance, background=config.views.background)
     return mes / 100
@@ -184,11 +184,11 @@ def _save_meshes(state: _RunState, iteration: int, out_dir: Path) -> list[Path]:
     """mesh.ply/.obj/.glb of the current style; records the exported mesh's re-normalization for `apply`."""
     scene, color_only = state.scene, state.record.config.network.color_only
     with torch.no_grad():
-        out, displaced = stylized_geometry(state.model, scene, iteration, color_only)
+        style, displaced = stylized_geometry(state.model, scene, iteration, color_only)
         if not color_only:  # the re-normalization of the exported mesh, for `apply`
-            center, scale = frame_fit(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
+            center, scale = frame_fit(displace(scene.vertices, scene.normals, style.displacement), scene.frame)
             state.record.resolved.export_fit = {"center": center.cpu().tolist(), "scale": float(scale)}
-    return save_meshes(scene.mesh, displaced.cpu().numpy(), out.colors.cpu().numpy(), out_dir)
+    return save_meshes(scene.mesh, displaced.cpu().numpy(), style.colors.cpu().numpy(), out_dir)
 
 
 def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] | None = None,

@@ -74,8 +74,8 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
     """
     skipped: dict[str, str] = {}
     with torch.no_grad():
-        out, displaced = stylized_geometry(model, scene, step, config.network.color_only)
-        colors = None if config.network.geometry_only else out.colors
+        style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
+        colors = None if config.network.geometry_only else style.colors
         _log.info("finishing: the final score (8 clean views) and render.png")
         score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
                             names=scene.target_names, anchor=scene.anchor, image_size=scene.render_size,
@@ -83,14 +83,14 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
                             target_meshes=scene.target_meshes)
         background = config.views.background
         files = [save_png(out_dir / FILE_NAMES["render"], anchor_preview(
-            displaced, scene.faces, out.colors, scene.anchor, config.output.preview_size, background))]
+            displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))]
         count = config.output.turntable_frames
         if count:
             _log.info(f"finishing: turntable.gif ({count} frames)")
             gif = out_dir / FILE_NAMES["turntable"]
 
             def turntable() -> list[Path]:
-                save_gif(gif, previews(displaced, scene.faces, out.colors, turntable_views(scene.anchor, count),
+                save_gif(gif, previews(displaced, scene.faces, style.colors, turntable_views(scene.anchor, count),
                                        config.output.turntable_size, background))
                 return [gif]
 

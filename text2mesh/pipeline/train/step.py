@@ -41,12 +41,12 @@ def stylized_geometry(model, scene: Scene, step: float | None = None,
         step: iterations done, for the progressive encoding (None: every frequency open).
         color_only: keep the input geometry.
     """
-    out = model(scene.vertices, step)
+    style = model(scene.vertices, step)
     if scene.weld is not None:
-        out = out.take(scene.weld)
+        style = style.take(scene.weld)
     if color_only:
-        return out, scene.vertices
-    return out, renormalize(displace(scene.vertices, scene.normals, out.displacement), scene.frame)
+        return style, scene.vertices
+    return style, renormalize(displace(scene.vertices, scene.normals, style.displacement), scene.frame)
 
 
 @dataclass
@@ -109,15 +109,16 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
     use_displ = aug.displ_loss and not net.color_only and aug.displ_augs > 0
     spread = view_spread(config.views)
     with watch("field"):
-        out, displaced = stylized_geometry(model, scene, step, net.color_only)
-        if not (torch.isfinite(displaced).all() and torch.isfinite(out.colors).all()):
+        style, displaced = stylized_geometry(model, scene, step, net.color_only)
+        if not (torch.isfinite(displaced).all() and torch.isfinite(style.colors).all()):
             # weights blown up by too large a step: say so, rather than let the renderer blame the mesh
             raise ConfigError("the style field's output is no longer finite: the optimisation diverged; "
                               "lower --lr and start again")
     with watch("render"):
         views = sample_views(scene.anchor, n_views, spread, generator)
         coloured = _render_views(displaced, scene.faces, views, config=config, size=scene.render_size,
-                                 colors=None if net.geometry_only else out.colors, cull_backfaces=scene.cull_backfaces)
+                                 colors=None if net.geometry_only else style.colors,
+                                 cull_backfaces=scene.cull_backfaces)
         coloured_targets = _render_target_meshes(scene, views, config, gray=False)
         displ_views = sample_views(scene.anchor, n_views, spread, generator) if use_displ else None
         gray = (_render_views(displaced, scene.faces, displ_views, config=config, size=scene.render_size, colors=None,
