@@ -25,7 +25,7 @@ from text2mesh.errors import ConfigError, MeshError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.io.colors import GRAY
 from text2mesh.io.formats import file_up
-from text2mesh.io.images import save_png
+from text2mesh.io.images import save_png, to_uint8
 from text2mesh.io.mesh import UP_AXES, check_up, up_rotation
 from text2mesh.pipeline.anchor.report import check_output_path
 from text2mesh.pipeline.anchor.search import candidate_cameras
@@ -240,7 +240,7 @@ def _textured_o3d(textured: _Textured):
     mesh.compute_vertex_normals()
     mesh.triangle_uvs = o3d.utility.Vector2dVector(textured.corner_uvs.reshape(-1, 2))
     mesh.triangle_material_ids = o3d.utility.IntVector(np.zeros(len(textured.faces), dtype=np.int32))
-    mesh.textures = [o3d.geometry.Image(np.ascontiguousarray((textured.texture * 255).astype(np.uint8)))]
+    mesh.textures = [o3d.geometry.Image(np.ascontiguousarray(to_uint8(textured.texture)))]
     return mesh
 
 

@@ -5,9 +5,12 @@ import json
 import pytest
 import torch
 
+from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 (a fixture)
+from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import StylizeConfig, ViewConfig
-from text2mesh.pipeline.run.checkpoint import Checkpoint, save_checkpoint
+from text2mesh.pipeline.config import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig, ViewConfig
+from text2mesh.pipeline.evaluate import evaluate_run
+from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.record import RECORD_SCHEMA, MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.stylize import stylize
 
@@ -74,3 +77,20 @@ def test_an_unreadable_record_names_the_file_and_the_fix(tmp_path):
     with pytest.raises(ConfigError, match=r"config.json is not readable JSON .*; remove it"):
         RunRecord.read(tmp_path, fix="remove it")
     assert RunRecord.read(tmp_path / "missing") is None
+
+
+def test_a_run_written_before_the_schema_key_resumes_and_is_evaluated(tmp_path, mesh_file):  # noqa: F811
+    demo = load_encoder("demo")
+    out = tmp_path / "run"
+    stylize(run_config(mesh_file, out, 2, prompt="a red sphere", clip=EncoderConfig(encoder="demo")), encoder=demo)
+    checkpoint = load_checkpoint(out)
+    del checkpoint.config["schema"]  # both copies of the record as a version-1 run wrote them
+    save_checkpoint(out / "field.pt", checkpoint)
+    written = json.loads((out / "config.json").read_text())
+    del written["schema"]
+    (out / "config.json").write_text(json.dumps(written))
+    assert evaluate_run(out, demo).prompt == "a red sphere"  # read as it is
+    resumed = stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=3),
+                                    output=OutputConfig(progress=False)), encoder=demo, given={"resume", "iterations"})
+    assert resumed.completed and resumed.iterations == 3
+    assert json.loads((out / "config.json").read_text())["schema"] == RECORD_SCHEMA  # and rewritten as schema 2
