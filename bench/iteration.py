@@ -40,7 +40,7 @@ from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
 from text2mesh.pipeline.config import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
-from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import iteration_step  # noqa: E402
 from text2mesh.pipeline.train.stopwatch import Stopwatch
 

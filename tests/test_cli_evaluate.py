@@ -89,14 +89,14 @@ def test_a_batch_folder_stands_for_its_finished_jobs(run, tmp_path, capsys):
 
 
 def test_a_missing_judge_is_refused_first_and_names_its_flag(tmp_path, capsys, monkeypatch):
-    from text2mesh.pipeline.train import scene as train_scene
+    from text2mesh.pipeline.train import prepare as train_prepare
 
     def never(*args, **kwargs):
         raise AssertionError("the mesh or the guide encoder was loaded before the judge was checked")
 
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setattr(train_scene, "load_mesh", never)
-    monkeypatch.setattr(train_scene, "load_guide_encoder", never)
+    monkeypatch.setattr(train_prepare, "load_mesh", never)
+    monkeypatch.setattr(train_prepare, "load_guide_encoder", never)
     mesh = tmp_path / "sphere.obj"
     save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
     status = cli.main(["stylize", str(mesh), "a red sphere", *QUICK, "--eval-every", "2", "--out", str(tmp_path / "o")])

@@ -24,12 +24,12 @@ from text2mesh.pipeline.config import (
     ViewConfig,
     config_from_dict,
 )
-from text2mesh.pipeline.field.geometry import renormalize
+from text2mesh.pipeline.field.displacement import renormalize
 from text2mesh.pipeline.run.checkpoint import load_checkpoint
 from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.logs import read_log
 from text2mesh.pipeline.stylize import stylize
-from text2mesh.pipeline.train.scene import DEFAULT_IMAGE_ANCHOR
+from text2mesh.pipeline.train.prepare import DEFAULT_IMAGE_ANCHOR
 
 
 @pytest.fixture(scope="module")

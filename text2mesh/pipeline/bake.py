@@ -8,7 +8,7 @@ from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import check_texture_size
 from text2mesh.pipeline.run.checkpoint import load_field
 from text2mesh.pipeline.run.textured import TexturedResult, texture_style
-from text2mesh.pipeline.train.scene import load_source_mesh, mesh_fingerprint
+from text2mesh.pipeline.train.prepare import load_source_mesh, mesh_fingerprint
 
 __all__ = ["bake_run"]
 

@@ -32,7 +32,7 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.pipeline.config import StylizeConfig, marked_settings, validate_config, view_spread
-from text2mesh.pipeline.field.geometry import displace, frame_fit
+from text2mesh.pipeline.field.displacement import displace, frame_fit
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.progress import progress_bar
@@ -44,7 +44,7 @@ from text2mesh.pipeline.run.meshes import save_meshes
 from text2mesh.pipeline.run.record import MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.run.score import FinalScore, multiview_score
 from text2mesh.pipeline.signals import StopRequest
-from text2mesh.pipeline.train.scene import Scene, mesh_fingerprint, prepare_scene
+from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize"]

@@ -91,7 +91,7 @@ def test_the_worker_s_encoders_are_the_ones_each_job_runs_with(jobs, tmp_path, m
     """Each distinct guide is loaded once and handed to the run (which then loads none); the judge is loaded
     with the job's own pretrained tag."""
     from text2mesh.pipeline.batch import worker as batch_job
-    from text2mesh.pipeline.train import scene as train_scene
+    from text2mesh.pipeline.train import prepare as train_prepare
 
     judges = []
 
@@ -100,7 +100,7 @@ def test_the_worker_s_encoders_are_the_ones_each_job_runs_with(jobs, tmp_path, m
         return load_encoder("demo")
 
     monkeypatch.setattr(batch_job, "load_encoder", judge_loader)
-    monkeypatch.setattr(train_scene, "load_guide_encoder", lambda *args: pytest.fail("the run loaded its own guide"))
+    monkeypatch.setattr(train_prepare, "load_guide_encoder", lambda *args: pytest.fail("the run loaded its own guide"))
     runner = JobRunner(1, "cpu")
     config = jobs[0].config
     other_guide = dataclasses.replace(config, clip=dataclasses.replace(config.clip, pretrained="another tag"))

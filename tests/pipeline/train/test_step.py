@@ -14,7 +14,7 @@ from text2mesh.pipeline.render import rasterizer, shading
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.train import step as stylize_step
 from text2mesh.pipeline.train.losses import draw_matched_similarity, view_averaged_similarity
-from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import StepResult, embed_terms, iteration_step, stylized_geometry
 from text2mesh.pipeline.train.stopwatch import Stopwatch
 from text2mesh.pipeline.train.targets import TargetMesh

@@ -28,7 +28,7 @@ from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, JOB_LOG
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.stylize import stylize
-from text2mesh.pipeline.train.scene import guide_encoder_key, load_guide_encoder
+from text2mesh.pipeline.train.prepare import guide_encoder_key, load_guide_encoder
 
 __all__ = ["JobRunner"]
 

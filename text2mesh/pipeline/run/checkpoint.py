@@ -1,5 +1,4 @@
-"""The checkpoint format (``field.pt``): a run's resumable state, and its style field loaded back.
-"""
+"""The checkpoint format (``field.pt``): a run's resumable state, and its style field loaded back."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
 from text2mesh.pipeline.run.logs import plot_log
 from text2mesh.pipeline.run.score import FinalScore, final_score
 from text2mesh.pipeline.run.textured import texture_style
-from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import stylized_geometry
 
 __all__ = ["FinishedOutputs", "make_outputs"]

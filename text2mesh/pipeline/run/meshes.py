@@ -1,5 +1,4 @@
-"""The stylized mesh of a run, written as mesh.ply, mesh.obj and mesh.glb in the input file's frame.
-"""
+"""The stylized mesh of a run, written as mesh.ply, mesh.obj and mesh.glb in the input file's frame."""
 
 from __future__ import annotations
 

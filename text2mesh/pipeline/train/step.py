@@ -7,7 +7,7 @@ fresh draw of cameras sees it in plain gray; the coloured renders get ``--augs``
 draws and ``--local-augs`` cropped draws, the gray ones ``--displ-augs`` cropped draws, each draw
 shared by all views; every image goes through the encoder in one batch. :func:`iteration_step`
 adds the loss and its backward. The gray render carries no colour, so its term reaches only the
-shared and displacement layers. The scene it reads is :mod:`text2mesh.pipeline.train.scene`.
+shared and displacement layers. The scene it reads is :mod:`text2mesh.pipeline.train.prepare`.
 """
 
 from __future__ import annotations
@@ -18,14 +18,14 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.config import StylizeConfig, view_spread
-from text2mesh.pipeline.field.geometry import displace, renormalize
+from text2mesh.pipeline.field.displacement import displace, renormalize
 from text2mesh.pipeline.field.network import FieldOutput
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import Views, sample_views
 from text2mesh.pipeline.train.augment import augment_views
 from text2mesh.pipeline.train.losses import Similarities, stylize_loss
-from text2mesh.pipeline.train.scene import Scene
+from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.stopwatch import untimed
 
 __all__ = ["TermEmbeddings", "StepResult", "stylized_geometry", "embed_terms", "iteration_step"]

@@ -1,5 +1,4 @@
-"""The scene a run reads, prepared once: the mesh as stylized, its targets, the encoder and the anchor.
-"""
+"""The scene a run reads, prepared once: the mesh as stylized, its targets, the encoder and the anchor."""
 
 from __future__ import annotations
 
