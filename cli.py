@@ -366,7 +366,8 @@ def _add_view(sub) -> None:
     parser = sub.add_parser(
         "view",
         help="open a stylized result in an Open3D window",
-        description="Show a stylize output folder (its mesh.ply, and the input mesh its config.json names), "
+        description="Show a stylize output folder (its mesh.ply, or while it trains its live preview.ply, and the "
+        "input mesh its config.json names), "
         "a morph folder (its frames) or any mesh file. Keys: C colour/gray geometry, O original mesh side by "
         "side, T textured copy/vertex colours, N/B next/previous morph frame, Q quit.",
     )
@@ -379,6 +380,9 @@ def _add_view(sub) -> None:
     parser.add_argument("--textured", action="store_true",
                         help="start with the run's textured copy (mesh_textured.obj) instead of its vertex colours")
     parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
+    parser.add_argument("--follow", action="store_true",
+                        help="with a run folder: reload its live preview (stylize --preview-every) whenever it "
+                        "changes, keeping the camera, and print the iteration, similarity and state")
     _add_up(parser, "a run's own, or a mesh file's format convention (+z for STL and 3MF, +y otherwise)")
 
     def run(args: argparse.Namespace) -> int:
@@ -386,7 +390,7 @@ def _add_view(sub) -> None:
 
         target = viewer.resolve_target(args.path, frame=args.frame, up=args.up)
         options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
-                                     size=tuple(args.size))
+                                     size=tuple(args.size), follow=args.follow and args.screenshot is None)
         if args.screenshot is None:
             viewer.show(target, options)
         elif viewer.display_available():

@@ -17,3 +17,15 @@ def test_gpu_script_refuses_a_machine_without_cuda():
     assert done.returncode == 1
     assert done.stderr.strip().splitlines()[-1] == "no CUDA device visible to torch; nothing to measure"
     assert "== CUDA-marked tests" not in done.stderr  # nothing ran
+
+
+def test_the_preview_benchmark_prints_its_measures():
+    import json
+
+    done = subprocess.run([sys.executable, "bench/preview.py", "--faces", "2000", "--repeats", "1"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    (row,) = [json.loads(line) for line in done.stdout.splitlines()]
+    assert row["faces"] >= 1900 and row["preview_s"] > 0 and row["iteration_s"] > 0
+    assert row["default_interval"] == 30 and row["share_at_default"] == pytest.approx(
+        row["preview_s"] / (30 * row["iteration_s"]), rel=0.1)

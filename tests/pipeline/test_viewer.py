@@ -189,3 +189,43 @@ def test_a_run_folder_is_shown_with_its_recorded_up(tmp_path, output_folder):
     (folder / "config.json").write_text(json.dumps(settings))
     assert viewer.resolve_target(folder).up == "-x"
     assert viewer.resolve_target(folder, up="z").up == "+z"
+
+
+def _blue_fraction(image: np.ndarray) -> float:
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return float(np.mean((b > 0.1) & (b > 3 * r) & (b > 3 * g)))
+
+
+def test_a_running_run_is_shown_by_its_live_preview_and_a_finished_one_by_its_mesh(no_display, tmp_path,
+                                                                                  output_folder):
+    import shutil
+
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+    from text2mesh.pipeline.run.watch import set_preview_state
+
+    folder = tmp_path / "run"
+    shutil.copytree(output_folder, folder)  # mesh.ply red: the run's last checkpointed mesh
+    sphere = mesh_from_arrays(*procedural.icosphere(3))
+    save_mesh(sphere, folder / "preview.ply", np.tile(np.float32((0.1, 0.1, 0.9)), (len(sphere.vertices), 1)))
+    set_preview_state(folder, "running", iteration=30, iterations=90, similarity=0.3)
+    shot = tmp_path / "running.png"
+    viewer.offscreen_screenshot(viewer.resolve_target(folder), viewer.ViewOptions(size=(160, 120)), shot)
+    assert _blue_fraction(load_rgb(shot)) > 0.05 and red_fraction(load_rgb(shot)) == 0  # the preview, now
+    set_preview_state(folder, "finished", iteration=90, iterations=90, similarity=0.3)
+    assert viewer.resolve_target(folder).mesh_path == folder / "mesh.ply"
+    (folder / "mesh.ply").unlink()  # a run before its first checkpoint: only the preview exists
+    set_preview_state(folder, "stopped", iteration=30, iterations=90, similarity=0.3)
+    assert viewer.resolve_target(folder).mesh_path == folder / "preview.ply"
+
+
+def test_follow_of_a_mesh_file_is_one_line(tmp_path, capsys):
+    import cli
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+
+    mesh = tmp_path / "sphere.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    assert cli.main(["view", str(mesh), "--follow"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--follow" in err[0] and "run folder" in err[0]

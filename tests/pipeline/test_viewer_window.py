@@ -234,3 +234,40 @@ def test_keys_step_through_a_morph_folders_frames(window_env, tmp_path):
     finally:
         keyboard.close()
         window.close()
+
+
+def _blue_fraction(image: np.ndarray) -> float:
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return float(np.mean((b > 0.1) & (b > 3 * r) & (b > 3 * g)))
+
+
+@pytest.mark.slow
+def test_follow_shows_each_new_preview_of_a_running_run_and_keeps_the_camera(window_env, tmp_path, capsys):
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+    from text2mesh.pipeline.run.watch import set_preview_state
+
+    folder = tmp_path / "run"
+    sphere = mesh_from_arrays(*procedural.icosphere(3))
+    red, blue = (np.tile(np.float32(colour), (len(sphere.vertices), 1)) for colour in ((0.9, 0.1, 0.1), (0.1, 0.1, 0.9)))
+    save_mesh(sphere, folder / "preview.ply", red)
+    set_preview_state(folder, "running", iteration=10, iterations=100, similarity=0.2)
+    target = viewer.resolve_target(folder)
+    assert target.mesh_path == folder / "preview.ply"  # no mesh.ply yet: the run's preview is shown
+    window = viewer.ViewerWindow(target, viewer.ViewOptions(size=(320, 240), follow=True))
+    try:
+        first = window.capture()
+        assert red_fraction(first) > 0.05 and _blue_fraction(first) == 0
+        assert not window.follow_step()  # nothing new
+        save_mesh(sphere, folder / "preview.ply", blue)  # the run writes its next preview
+        set_preview_state(folder, "running", iteration=20, iterations=100, similarity=0.25)
+        deadline = time.monotonic() + 10
+        shown = window.capture()
+        while _blue_fraction(shown) == 0 and time.monotonic() < deadline:  # the window's own polling
+            time.sleep(0.05)
+            shown = window.capture()
+        assert _blue_fraction(shown) > 0.05 and red_fraction(shown) == 0
+        assert foreground(shown).sum() == pytest.approx(foreground(first).sum(), rel=0.02)  # the same view
+        assert f"{folder}: iteration 20 of 100, similarity 0.2500, running" in capsys.readouterr().out
+    finally:
+        window.close()

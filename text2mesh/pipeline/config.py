@@ -240,6 +240,8 @@ class OutputConfig:
     """Side in texels of the baked texture maps (mesh_textured.glb/.obj, texture.png, normal.png, displacement.png); 0: none."""
     bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
     """Texture colours: 'interpolate' the vertex colours (exactly what training rendered), or evaluate the style 'field' at each texel (smoother detail between vertices, though it was trained at the vertices only)."""
+    preview_every: int | None = field(default=None, metadata={"resume": "may change"})
+    """Every N iterations, replace preview.ply (the current stylized mesh) and preview.json (iteration, similarity, state), which cli.py view --follow shows live; default: about every 2% of the run; 0: never."""
     eval_every: int = 0
     """Every N iterations, log the evaluation encoder's clean 24-view similarity to the prompt (eval_similarity in log.jsonl: iterations to success, cli.py evaluate); 0: never."""
     eval_encoder: str = "ViT-B-32"
@@ -259,6 +261,8 @@ class OutputConfig:
         _count("--turntable-frames", self.turntable_frames)
         check_texture_size(self.texture)
         _count("--eval-every", self.eval_every)
+        if self.preview_every is not None:
+            _count("--preview-every", self.preview_every)
 
 
 @dataclass

@@ -43,6 +43,7 @@ from text2mesh.pipeline.run.logs import write_log
 from text2mesh.pipeline.run.meshes import save_meshes
 from text2mesh.pipeline.run.record import MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.run.score import FinalScore, multiview_score
+from text2mesh.pipeline.run.watch import copy_preview, preview_interval, set_preview_state, write_preview
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
@@ -191,6 +192,15 @@ def _save_meshes(state: _RunState, iteration: int, out_dir: Path) -> list[Path]:
     return save_meshes(scene.mesh, displaced.cpu().numpy(), style.colors.cpu().numpy(), out_dir)
 
 
+def _write_preview(state: _RunState, iteration: int, total: int, out_dir: Path) -> None:
+    """preview.ply and preview.json of the style after ``iteration`` (the live preview of view --follow)."""
+    with torch.no_grad():
+        style, displaced = stylized_geometry(state.model, state.scene, iteration,
+                                             state.record.config.network.color_only)
+    write_preview(out_dir, state.scene.mesh, displaced.cpu().numpy(), style.colors.cpu().numpy(),
+                  iteration=iteration, iterations=total, similarity=state.log[-1]["similarity"])
+
+
 def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] | None = None,
             stop: Callable[[], bool] | None = None) -> StylizeResult:
     """Stylize ``config.mesh`` toward ``config.prompt`` and/or ``config.image``; write ``config.out``.
@@ -328,6 +338,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     total = config.optimizer.iterations
     write_log(out_dir / FILE_NAMES["log"], log)
     trained = start
+    every = preview_interval(config.output.preview_every, total)
     with StopRequest(requested) as stop, open(out_dir / FILE_NAMES["log"], "a") as live_log, \
             progress_bar(total, start=start, description="stylize", units="iterations",
                          enabled=config.output.progress) as bar:
@@ -353,6 +364,8 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             bar.set_postfix(similarity=f"{sims.mean:.4f}")
             bar.update(1)
             trained = iteration + 1
+            if every and trained % every == 0 and trained < total:  # the last one is mesh.ply's copy
+                _write_preview(state, trained, total, out_dir)
             if stop.stopping:
                 break
         # The trained state first, still under the stop request (a signal now waits for it): an
@@ -360,6 +373,9 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
         files = _save_state(state, trained, out_dir)
         stopped = stop.stopping  # also a request that came during the last iteration's bookkeeping
     similarity = log[-1]["similarity"] if log else None
+    shown = {"iteration": trained, "iterations": total, "similarity": similarity}
+    if every:
+        copy_preview(out_dir, "stopped" if stopped else "finishing", **shown)
     if stopped:
         return StylizeResult(out_dir, trained, False, scene.anchor, similarity, files,
                              outputs_missing=trained >= total)
@@ -370,6 +386,10 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
         state.record.skipped_outputs = finished.skipped or None
         files += _save_state(state, total, out_dir, meshes=False)
     except KeyboardInterrupt:  # a signal while the outputs were made: the run is saved, only they are missing
+        if every:
+            set_preview_state(out_dir, "stopped", **shown)
         return StylizeResult(out_dir, total, False, scene.anchor, similarity, files, outputs_missing=True)
+    if every:
+        set_preview_state(out_dir, "finished", **shown)
     return StylizeResult(out_dir, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),
                          finished.score)

@@ -10,6 +10,7 @@ A stylize run folder (:data:`FILE_NAMES`, :data:`TEXTURE_FILES`)::
     log.jsonl                      one JSON object per iteration
     loss.png                       loss and similarity curves
     config.json                    every resolved setting, the anchor included (:mod:`.record`)
+    preview.ply, preview.json      the live preview while it runs (:mod:`.watch`); at the end mesh.ply
     mesh_textured.*, *.png maps    the textured copy (``--texture``, ``bake``)
     metrics.json                   ``evaluate``'s scores of the run
 
@@ -49,6 +50,8 @@ FILE_NAMES = {
     "log": "log.jsonl",
     "plot": "loss.png",
     "config": "config.json",
+    "preview": "preview.ply",
+    "preview_state": "preview.json",
 }
 """A stylize run's own files, by kind."""
 

@@ -1,0 +1,122 @@
+"""The meshes the viewer shows, read into Open3D: the result, the original beside it, the textured copy."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from text2mesh.errors import MeshError
+from text2mesh.io import load_mesh
+from text2mesh.io.colors import GRAY
+from text2mesh.io.images import to_uint8
+from text2mesh.io.mesh import up_rotation
+
+if TYPE_CHECKING:
+    from text2mesh.pipeline.viewer.target import ViewTarget
+
+__all__ = ["ShownScene", "TexturedMesh", "load_scene", "paint", "read_o3d_mesh", "read_textured", "textured_o3d",
+           "sample_texture"]
+
+
+@dataclasses.dataclass
+class ShownScene:
+    """The Open3D geometry of a view: the result, its colours, and the original beside it."""
+
+    result: object  # open3d.geometry.TriangleMesh
+    colors: np.ndarray  # [V, 3] float64, the result's own vertex colours (gray when it has none)
+    original: object | None  # open3d.geometry.TriangleMesh placed to the right of the result
+
+
+def read_o3d_mesh(path: Path, up: str):
+    """The file through the project's reader (same formats, repairs and errors), in its own frame
+    turned so that ``up`` points along +y."""
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
+    import open3d as o3d
+
+    mesh = load_mesh(path, frame=None, up=up)
+    shown = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.asarray(mesh.vertices, np.float64)),
+        o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
+    )
+    shown.vertex_normals = o3d.utility.Vector3dVector(np.asarray(mesh.normals, np.float64))
+    if mesh.colors is not None:
+        shown.vertex_colors = o3d.utility.Vector3dVector(np.asarray(mesh.colors, np.float64))
+    return shown
+
+
+@dataclasses.dataclass
+class TexturedMesh:
+    """A textured copy: arrays in its file's frame, glTF UVs (v down) per corner, the base colour image."""
+
+    vertices: np.ndarray  # [V, 3]
+    faces: np.ndarray  # [F, 3]
+    corner_uvs: np.ndarray  # [F, 3, 2]
+    texture: np.ndarray  # [H, W, 3] float32 in [0, 1]
+
+
+def read_textured(path: Path, up: str) -> TexturedMesh:
+    # deferred: trimesh reads the OBJ with its material; only the textured view needs it
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False, maintain_order=True)
+        image = loaded.visual.material.image
+    except (OSError, ValueError, AttributeError) as error:
+        raise MeshError(f"{path} is not a readable textured mesh ({error}); bake the run again") from None
+    if image is None:
+        raise MeshError(f"{path} names no readable texture image; bake the run again")
+    uv = np.asarray(loaded.visual.uv, dtype=np.float64)
+    flipped = np.column_stack([uv[:, 0], 1 - uv[:, 1]])  # OBJ's v grows upwards
+    faces = np.asarray(loaded.faces, dtype=np.int64)
+    texture = np.asarray(image.convert("RGB"), dtype=np.float32) / 255
+    vertices = np.asarray(loaded.vertices, dtype=np.float64) @ up_rotation(up).T
+    return TexturedMesh(vertices, faces, flipped[faces], texture)
+
+
+def textured_o3d(textured: TexturedMesh):
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(textured.vertices),
+                                     o3d.utility.Vector3iVector(textured.faces.astype(np.int32)))
+    mesh.compute_vertex_normals()
+    mesh.triangle_uvs = o3d.utility.Vector2dVector(textured.corner_uvs.reshape(-1, 2))
+    mesh.triangle_material_ids = o3d.utility.IntVector(np.zeros(len(textured.faces), dtype=np.int32))
+    mesh.textures = [o3d.geometry.Image(np.ascontiguousarray(to_uint8(textured.texture)))]
+    return mesh
+
+
+def sample_texture(texture: np.ndarray, uvs: np.ndarray) -> np.ndarray:
+    """Bilinear samples ``[N, 3]`` of ``[H, W, 3]`` at glTF UVs ``[N, 2]`` (texel centres at (i + 0.5) / size)."""
+    image = torch.from_numpy(texture).permute(2, 0, 1)[None]
+    grid = torch.from_numpy(uvs * 2 - 1).float()[None, None]
+    return torch.nn.functional.grid_sample(image, grid, mode="bilinear", align_corners=False)[0, :, 0].T.numpy()
+
+
+def load_scene(target: ViewTarget) -> ShownScene:
+    result = read_o3d_mesh(target.mesh_path, target.up)
+    if result.has_vertex_colors():
+        colors = np.asarray(result.vertex_colors).copy()
+    else:
+        colors = np.full((len(result.vertices), 3), GRAY)
+    original = None
+    if target.original_path is not None:
+        original = read_o3d_mesh(target.original_path, target.up)
+        original.paint_uniform_color([GRAY] * 3)
+        low, high = result.get_min_bound(), result.get_max_bound()
+        gap = 0.15 * float(np.max(high - low))
+        shift = high[0] + gap - original.get_min_bound()[0]
+        original.translate([shift, low[1] - original.get_min_bound()[1], 0.0])
+    return ShownScene(result, colors, original)
+
+
+def paint(scene: ShownScene, gray: bool) -> None:
+    # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
+    import open3d as o3d
+
+    shown = np.full_like(scene.colors, GRAY) if gray else scene.colors
+    scene.result.vertex_colors = o3d.utility.Vector3dVector(shown)

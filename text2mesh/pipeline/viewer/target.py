@@ -1,0 +1,170 @@
+"""What the viewer shows: a run folder (its result, or its live preview), a morph folder or a mesh file.
+
+``PATH`` is a stylize output folder (its ``mesh.ply``; the input mesh named by its
+``config.json``), a morph folder (its frames, stepped through with ``N`` and ``B``) or any mesh
+file. In the window, keys switch between the stylized colours and
+plain gray geometry (``C``), show the original mesh beside the result (``O``) and switch to the
+textured copy (``T``, ``mesh_textured.obj`` of a run baked with ``--texture``). Without a
+display, a screenshot is rendered by Open3D raycasting, which needs no window system at all.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import dataclasses
+import json
+import os
+import sys
+from pathlib import Path
+
+from text2mesh.errors import ConfigError, MeshError
+from text2mesh.io.formats import file_up
+from text2mesh.io.mesh import UP_AXES, check_up
+from text2mesh.pipeline.morph import morph_frames
+from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, TEXTURE_FILES
+from text2mesh.pipeline.run.record import RunRecord
+from text2mesh.pipeline.run.watch import read_preview_state
+
+__all__ = ["ViewTarget", "ViewOptions", "resolve_target", "display_available"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewTarget:
+    """What to show.
+
+    Attributes:
+        mesh_path: the stylized (or any) mesh file.
+        original_path: the unstylized input mesh, when known and present; else None.
+        anchor: (azimuth, elevation) in degrees of the run's anchor view, when known; views open there.
+        frames: the frames of a morph folder, in order (``mesh_path`` is the one shown first).
+        textured_path: the run's textured copy (``mesh_textured.obj``), when it was baked.
+        up: the files' up axis, shown upwards (+y in the window, as the stylize camera sees it).
+        run_folder: the stylize run folder shown, whose live preview ``--follow`` reloads (None otherwise).
+    """
+
+    mesh_path: Path
+    original_path: Path | None
+    anchor: tuple[float, float] | None = None
+    frames: tuple[Path, ...] = ()
+    textured_path: Path | None = None
+    up: str = "+y"
+    run_folder: Path | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewOptions:
+    """How to show it.
+
+    Attributes:
+        gray: start with plain gray geometry instead of the vertex colours.
+        show_original: start with the original mesh beside the result.
+        textured: start with the textured copy instead of the vertex colours.
+        size: (width, height) of the window or screenshot in pixels.
+        follow: reload a run folder's live preview whenever it changes (the camera stays).
+    """
+
+    gray: bool = False
+    show_original: bool = False
+    textured: bool = False
+    size: tuple[int, int] = (960, 720)
+    follow: bool = False
+
+    def __post_init__(self) -> None:
+        width, height = self.size
+        if not (16 <= width <= 8192 and 16 <= height <= 8192):
+            raise ConfigError(f"--size must be between 16 and 8192 pixels per side, got {width} {height}")
+
+
+def _shown_mesh(folder: Path) -> Path:
+    """A run folder's mesh to show: the live preview while it trains (or before its first mesh.ply), else mesh.ply."""
+    mesh, preview = folder / FILE_NAMES["ply"], folder / FILE_NAMES["preview"]
+    state = read_preview_state(folder)
+    training = state is not None and state["state"] in ("running", "finishing")
+    return preview if preview.is_file() and (training or not mesh.is_file()) else mesh
+
+
+def _original_mesh(folder: Path, mesh: str | None) -> Path | None:
+    if not isinstance(mesh, str) or not mesh:
+        return None
+    # A relative path was given relative to where stylize ran; try there and next to the folder.
+    for candidate in (Path(mesh), folder / mesh, folder.parent / mesh):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _up_from_config(config: dict) -> str:
+    up = config.get("up")
+    return up if isinstance(up, str) and up in UP_AXES else "+y"
+
+
+def _morph_target(path: Path, frame: int) -> ViewTarget:
+    frames = tuple(morph_frames(path))  # checks the record
+    record = json.loads((path / MORPH_FILES["record"]).read_text(encoding="utf-8"))
+    missing = [f.name for f in frames if not f.is_file()]
+    if missing:
+        raise MeshError(f"{path} lacks {missing[0]} of its {len(frames)} frames; make the morph again")
+    if not 0 <= frame < len(frames):
+        raise ConfigError(f"--frame {frame}: {path} has frames 0 to {len(frames) - 1}")
+    anchor = record.get("anchor")
+    anchor = (float(anchor[0]), float(anchor[1])) if isinstance(anchor, list) and len(anchor) == 2 else None
+    return ViewTarget(frames[frame], None, anchor, frames, up=_up_from_config(record))
+
+
+def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
+    """Find the mesh to show (and its original, or a morph's frames) from a folder or a mesh file path.
+
+    Args:
+        path: a stylize output folder holding ``mesh.ply``, a morph folder or a mesh file.
+        frame: the morph frame shown first.
+        up: the up axis of the files; default: the run's (recorded in its config.json), or for a
+            mesh file its format's convention (+z for STL and 3MF, +y otherwise).
+
+    Raises:
+        MeshError: the path does not exist or the folder holds no ``mesh.ply`` and no morph.
+        ConfigError: ``frame`` given for something other than a morph, or out of its range.
+    """
+    path = Path(path)
+    if up is not None:
+        return dataclasses.replace(resolve_target(path, frame), up=check_up(up))
+    if path.is_dir() and (path / MORPH_FILES["record"]).is_file():
+        return _morph_target(path, frame)
+    if frame != 0:
+        raise ConfigError(f"--frame is for a morph folder; {path} is not one")
+    if path.is_dir():
+        mesh_path = _shown_mesh(path)
+        if not mesh_path.is_file():
+            raise MeshError(f"{path} has no mesh.ply (nor the preview.ply of a running run): give a stylize output "
+                            f"folder or a mesh file")
+        record = RunRecord.read(path, fix="remove or fix it")  # None: a folder with only a mesh.ply
+        textured = path / TEXTURE_FILES["obj"] if (path / TEXTURE_FILES["obj"]).is_file() else None
+        if record is None:
+            return ViewTarget(mesh_path, None, None, textured_path=textured, run_folder=path)
+        return ViewTarget(mesh_path, _original_mesh(path, record.config.mesh), record.anchor, textured_path=textured,
+                          up=record.up, run_folder=path)
+    if not path.is_file():
+        raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
+    return ViewTarget(path, None, up=file_up(path))
+
+
+def display_available() -> bool:
+    """Whether a window can be opened: on Linux an X server must answer on $DISPLAY."""
+    if not sys.platform.startswith("linux"):
+        return True
+    if not os.environ.get("DISPLAY"):
+        return False
+    library = ctypes.util.find_library("X11")
+    if library is None:
+        return True  # cannot ask without Xlib; let the window system decide
+    xlib = ctypes.CDLL(library)
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    connection = xlib.XOpenDisplay(None)
+    if not connection:
+        return False
+    xlib.XCloseDisplay(connection)
+    return True
+
+

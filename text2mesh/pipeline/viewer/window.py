@@ -1,0 +1,238 @@
+"""The Open3D window: the keys, the live preview of ``--follow``, and its screenshots."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from text2mesh.errors import ConfigError, Text2MeshError
+from text2mesh.io.colors import GRAY
+from text2mesh.io.images import save_png
+from text2mesh.pipeline.anchor.report import check_output_path
+from text2mesh.pipeline.render.cameras import view_direction
+from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
+from text2mesh.pipeline.viewer.scene import load_scene, paint, read_o3d_mesh, read_textured, textured_o3d
+from text2mesh.pipeline.viewer.target import ViewOptions, ViewTarget, display_available
+
+__all__ = ["ViewerWindow", "show", "window_screenshot"]
+
+_KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, Q or Esc quit"
+_FOLLOW_POLL_S = 0.25  # how often --follow looks at the run's preview.json
+_FRAME_KEY_HELP = "keys: N next frame, B previous frame, C colour/gray geometry, Q or Esc quit"
+
+
+class ViewerWindow:
+    """An Open3D window on a scene, with the colour and original-mesh toggles the keys drive.
+
+    Args:
+        target: the meshes to show.
+        options: starting colour mode, original mesh on/off, window size.
+
+    Raises:
+        Text2MeshError: no display, or Open3D cannot open a window on it.
+    """
+
+    def __init__(self, target: ViewTarget, options: ViewOptions) -> None:
+        # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
+        import open3d as o3d
+
+        if options.follow and target.run_folder is None:
+            raise ConfigError("--follow reloads a stylize run folder's live preview; give a run folder, not a file")
+        if not display_available():
+            raise Text2MeshError(
+                "no display available (DISPLAY is unset or unreachable): pass --screenshot FILE.png to render offscreen"
+            )
+        self._scene = load_scene(target)
+        self._frames, self._up = target.frames, target.up
+        self.frame = target.frames.index(target.mesh_path) if target.frames else 0
+        self.gray = options.gray
+        self.original_shown = False
+        self.textured = False
+        self._textured_path, self._textured_mesh = target.textured_path, None
+        self._followed, self._preview_stamp, self._polled = None, None, 0.0
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+        self._window = o3d.visualization.VisualizerWithKeyCallback()
+        width, height = options.size
+        if not self._window.create_window("text2mesh", width=width, height=height, visible=True):
+            raise Text2MeshError("Open3D could not open a window on this display; use --screenshot FILE.png")
+        paint(self._scene, self.gray)
+        self._window.add_geometry(self._scene.result)
+        if options.show_original:
+            self.toggle_original()
+        if options.textured:
+            self.toggle_texture()
+        if target.anchor is not None:
+            self._look_from(*target.anchor)
+        self._window.register_key_callback(ord("C"), lambda _: self.toggle_colors())
+        self._window.register_key_callback(ord("O"), lambda _: self.toggle_original())
+        self._window.register_key_callback(ord("N"), lambda _: self.step_frame(1))
+        self._window.register_key_callback(ord("B"), lambda _: self.step_frame(-1))
+        self._window.register_key_callback(ord("T"), lambda _: self.toggle_texture())
+        if options.follow:
+            self._followed = target.run_folder
+            self._preview_stamp = _preview_stamp(self._followed)
+
+    def _look_from(self, azimuth: float, elevation: float) -> None:
+        """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
+        towards = view_direction(*torch.deg2rad(torch.tensor([azimuth, elevation], dtype=torch.float64)))
+        control = self._window.get_view_control()
+        control.set_front(towards.tolist())
+        control.set_up([0.0, 1.0, 0.0])
+
+    @property
+    def has_original(self) -> bool:
+        return self._scene.original is not None
+
+    def toggle_colors(self) -> bool:
+        """Switch between the vertex colours and plain gray geometry (key C)."""
+        self.gray = not self.gray
+        paint(self._scene, self.gray)
+        self._window.update_geometry(self._scene.result)
+        return True
+
+    def toggle_texture(self) -> bool:
+        """Switch between the vertex-coloured result and its textured copy (key T); False without one."""
+        if self._textured_path is None:
+            print("no textured copy to show: bake the run (cli.py bake RUN, or stylize --texture SIZE)")
+            return False
+        if self._textured_mesh is None:
+            self._textured_mesh = textured_o3d(read_textured(self._textured_path, self._up))
+        self.textured = not self.textured
+        shown, hidden = ((self._textured_mesh, self._scene.result) if self.textured
+                         else (self._scene.result, self._textured_mesh))
+        self._window.remove_geometry(hidden, reset_bounding_box=False)
+        self._window.add_geometry(shown, reset_bounding_box=False)
+        return True
+
+    def toggle_original(self) -> bool:
+        """Show or hide the original mesh beside the result (key O); False when there is none."""
+        if self._scene.original is None:
+            print("no original mesh to show: view a stylize output folder whose config.json names it")
+            return False
+        self.original_shown = not self.original_shown
+        if self.original_shown:
+            self._window.add_geometry(self._scene.original, reset_bounding_box=True)
+        else:
+            self._window.remove_geometry(self._scene.original, reset_bounding_box=True)
+        return True
+
+    def step_frame(self, delta: int) -> bool:
+        """Show the next (``delta`` 1, key N) or previous (-1, key B) morph frame, wrapping around;
+        False when the view is not of a morph folder."""
+        if not self._frames:
+            print("no frames to step through: view a morph folder")
+            return False
+        self.frame = (self.frame + delta) % len(self._frames)
+        shown = read_o3d_mesh(self._frames[self.frame], self._up)
+        result = self._scene.result
+        result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
+        self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
+                              else np.full((len(shown.vertices), 3), GRAY))
+        paint(self._scene, self.gray)
+        self._window.update_geometry(result)
+        print(f"frame {self.frame} of {len(self._frames) - 1}", flush=True)
+        return True
+
+    def follow_step(self) -> bool:
+        """Show the run's preview again if ``preview.json`` changed since it was last read (the camera
+        stays as the user set it) and print what it shows; True when it reloaded."""
+        stamp = _preview_stamp(self._followed)
+        if self._followed is None or stamp is None or stamp == self._preview_stamp:
+            return False
+        state = read_preview_state(self._followed)
+        preview = self._followed / FILE_NAMES["preview"]
+        if state is None or not preview.is_file():
+            return False
+        self._preview_stamp = stamp
+        shown = read_o3d_mesh(preview, self._up)
+        result = self._scene.result
+        result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
+        result.triangles = shown.triangles
+        self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
+                              else np.full((len(shown.vertices), 3), GRAY))
+        paint(self._scene, self.gray)
+        self._window.update_geometry(result)
+        print(f"{self._followed}: {describe_preview(state)}", flush=True)
+        return True
+
+    def _poll_preview(self) -> bool:
+        now = time.monotonic()
+        if now - self._polled < _FOLLOW_POLL_S:  # the window redraws far more often than a run writes
+            return False
+        self._polled = now
+        return self.follow_step()
+
+    def _frame(self) -> bool:
+        """Handle the window's events (keys, mouse), reload a followed preview that changed, draw;
+        False once the window was closed."""
+        alive = self._window.poll_events()
+        if self._followed is not None:
+            self._poll_preview()
+        self._window.update_renderer()
+        return alive
+
+    def capture(self) -> np.ndarray:
+        """Draw one frame and return it: [H, W, 3] float32 in [0, 1]."""
+        self._frame()
+        return np.asarray(self._window.capture_screen_float_buffer(do_render=True), dtype=np.float32)
+
+    def run(self) -> None:
+        """Hand control to the user until the window is closed."""
+        print(_FRAME_KEY_HELP if self._frames else _KEY_HELP, flush=True)
+        if self._followed is None:
+            self._window.run()
+            return
+        print(f"following {self._followed}: the view reloads as the run writes its preview", flush=True)
+        while self._frame():
+            time.sleep(1 / 60)  # the events and redraws of a 60 Hz window, without spinning a core
+
+    def close(self) -> None:
+        self._window.destroy_window()
+
+
+def _preview_stamp(folder: Path | None) -> tuple[int, int, int] | None:
+    """What identifies the run's current ``preview.json`` (each write renames a new file into place, so
+    its inode changes even within one tick of the clock); None when there is none."""
+    try:
+        stat = (folder / FILE_NAMES["preview_state"]).stat()
+    except (OSError, TypeError):
+        return None
+    return stat.st_mtime_ns, stat.st_ino, stat.st_size
+
+
+def show(target: ViewTarget, options: ViewOptions) -> None:
+    """Open the interactive window and block until it is closed.
+
+    Args:
+        target: the meshes to show.
+        options: starting colour mode, original mesh on/off and window size.
+
+    Raises:
+        Text2MeshError: no display, or the window cannot be opened.
+    """
+    window = ViewerWindow(target, options)
+    try:
+        window.run()
+    finally:
+        window.close()
+
+
+def window_screenshot(target: ViewTarget, options: ViewOptions, path) -> Path:
+    """Open the real window on the current display, draw one frame, save it as PNG and close.
+
+    Args:
+        target: the meshes to show.
+        options: colour mode, original mesh on/off, window size.
+        path: the .png file to write.
+    """
+    path = check_output_path(path, (".png",), "--screenshot")
+    window = ViewerWindow(target, options)
+    try:
+        image = window.capture()
+    finally:
+        window.close()
+    return save_png(path, image)
