@@ -363,6 +363,8 @@ def _add_morph(sub) -> None:
 
 
 def _add_view(sub) -> None:
+    from text2mesh.pipeline.commands import tcp_port
+
     parser = sub.add_parser(
         "view",
         help="open a stylized result in an Open3D window",
@@ -380,6 +382,9 @@ def _add_view(sub) -> None:
     parser.add_argument("--textured", action="store_true",
                         help="start with the run's textured copy (mesh_textured.obj) instead of its vertex colours")
     parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
+    parser.add_argument("--web", type=tcp_port, nargs="?", const=8888, default=None, metavar="PORT",
+                        help="serve the viewer to a browser at http://localhost:PORT (default 8888) through Open3D's "
+                        "WebRTC visualizer, for a server without a display (with --follow: live)")
     parser.add_argument("--follow", action="store_true",
                         help="with a run folder: reload its live preview (stylize --preview-every) whenever it "
                         "changes, keeping the camera, and print the iteration, similarity and state")
@@ -391,7 +396,11 @@ def _add_view(sub) -> None:
         target = viewer.resolve_target(args.path, frame=args.frame, up=args.up)
         options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
                                      size=tuple(args.size), follow=args.follow and args.screenshot is None)
-        if args.screenshot is None:
+        if args.web is not None:
+            if args.screenshot is not None:
+                raise Text2MeshError("--web serves the view to a browser; --screenshot saves one frame: give one of them")
+            viewer.serve_web(target, options, args.web)
+        elif args.screenshot is None:
             viewer.show(target, options)
         elif viewer.display_available():
             viewer.window_screenshot(target, options, args.screenshot)

@@ -25,13 +25,13 @@ STYLIZE = {
     "--augs": (1, ()), "--local-augs": (1, ("0",)), "--displ-augs": (1, ("0",)), "--crop-scale": (1, ()),
     "--displ-crop-scale": (1, ()), "--iterations": (1, ()), "--lr": (1, ("1.5",)), "--lr-decay": (1, ("1.5",)),
     "--lr-step": (1, ()), "--seed": (1, ("0",)), "--preview-size": (1, ()), "--turntable-frames": (1, ("0",)),
-    "--turntable-size": (1, ()), "--texture": (1, ("0",)), "--eval-every": (1, ("0",)),
+    "--turntable-size": (1, ()), "--texture": (1, ("0",)), "--eval-every": (1, ("0",)), "--preview-every": (1, ("0",)),
     "--elevation-band": (2, ("-1", "0", "1.5")),
 }
 ANCHOR = {"--views": (1, ()), "--elevation-band": (2, ("-1", "0", "1.5")), "--views-per-batch": (1, ()),
           "--smoothing": (1, ("0", "1.5")), "--max-faces": (1, ()), "--top": (1, ("0",))}
 INFO = {"--max-faces": (1, ())}
-VIEW = {"--size": (2, ()), "--frame": (1, ("0",))}
+VIEW = {"--size": (2, ()), "--frame": (1, ("0",)), "--web": (1, ())}
 APPLY = {"--preview-size": (1, ()), "--max-faces": (1, ()), "--texture": (1, ("0",))}
 BAKE = {"--texture": (1, ())}
 EVALUATE = {"--its-threshold": (1, ("-1", "0"))}
@@ -67,7 +67,7 @@ def test_the_tables_cover_every_numeric_flag():
     for command, table in COMMANDS:
         numeric = {action.option_strings[-1] for action in sub[command]._actions
                    if action.option_strings and action.type in (int, float) or
-                   (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "texture_size"))}
+                   (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "tcp_port", "texture_size"))}
         assert numeric == set(table), command
 
 

@@ -15,7 +15,7 @@ from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
 from text2mesh.pipeline.config import BAKE_MODES, UP_CHOICES, check_texture_size
 
-__all__ = ["positive_int", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
+__all__ = ["positive_int", "tcp_port", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
 
 
 def positive_int(text: str) -> int:
@@ -26,6 +26,17 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def tcp_port(text: str) -> int:
+    """argparse reader of a TCP port, 1..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a TCP port in 1..65535, got {text!r}") from None
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port in 1..65535, got {value}")
     return value
 
 

@@ -18,7 +18,7 @@ from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
 from text2mesh.pipeline.viewer.scene import load_scene, paint, read_o3d_mesh, read_textured, textured_o3d
 from text2mesh.pipeline.viewer.target import ViewOptions, ViewTarget, display_available
 
-__all__ = ["ViewerWindow", "show", "window_screenshot"]
+__all__ = ["ViewerWindow", "show", "window_screenshot", "preview_stamp"]
 
 _KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, Q or Esc quit"
 _FOLLOW_POLL_S = 0.25  # how often --follow looks at the run's preview.json
@@ -74,7 +74,7 @@ class ViewerWindow:
         self._window.register_key_callback(ord("T"), lambda _: self.toggle_texture())
         if options.follow:
             self._followed = target.run_folder
-            self._preview_stamp = _preview_stamp(self._followed)
+            self._preview_stamp = preview_stamp(self._followed)
 
     def _look_from(self, azimuth: float, elevation: float) -> None:
         """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
@@ -140,7 +140,7 @@ class ViewerWindow:
     def follow_step(self) -> bool:
         """Show the run's preview again if ``preview.json`` changed since it was last read (the camera
         stays as the user set it) and print what it shows; True when it reloaded."""
-        stamp = _preview_stamp(self._followed)
+        stamp = preview_stamp(self._followed)
         if self._followed is None or stamp is None or stamp == self._preview_stamp:
             return False
         state = read_preview_state(self._followed)
@@ -194,7 +194,7 @@ class ViewerWindow:
         self._window.destroy_window()
 
 
-def _preview_stamp(folder: Path | None) -> tuple[int, int, int] | None:
+def preview_stamp(folder: Path | None) -> tuple[int, int, int] | None:
     """What identifies the run's current ``preview.json`` (each write renames a new file into place, so
     its inode changes even within one tick of the clock); None when there is none."""
     try:
