@@ -164,6 +164,9 @@ def _add_stylize(sub) -> None:
                         help='target text, e.g. "a vase made of wicker" (optional with --image, --target-mesh or --resume)')
     add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt"))
     parser.add_argument("--list-presets", action="store_true", help="print the presets' prompts and settings, and exit")
+    parser.add_argument("--live", action="store_true",
+                        help="open the viewer on the run as it trains (view DIR --follow in a process of its own: "
+                        "closing it does not stop the run, Ctrl-C here still checkpoints it)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.stylize import stylize
@@ -173,8 +176,14 @@ def _add_stylize(sub) -> None:
 
             print(describe_presets())
             return 0
-        result = stylize(config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt),
-                         given=given_fields(args))
+        config = config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt)
+        live = _open_live_view(config) if args.live else None
+        try:
+            result = stylize(config, given=given_fields(args))
+        except BaseException:
+            if live is not None:  # the run did not start, or failed: nothing more will be shown
+                live.terminate()
+            raise
         if result.already_complete:
             print(f"{result.out_dir} is complete ({result.iterations} iterations); nothing was redone. Train it "
                   f"longer with: {_invoked()} stylize --resume {result.out_dir} --iterations N (N > {result.iterations})")
@@ -195,6 +204,24 @@ def _add_stylize(sub) -> None:
         return 0
 
     parser.set_defaults(run=run)
+
+
+def _open_live_view(config):
+    """Start ``view OUT --follow`` beside the run: the window in its own process (its main thread is the GUI's)."""
+    import subprocess
+
+    from text2mesh.pipeline import viewer
+    from text2mesh.pipeline.stylize import run_folder
+
+    if not viewer.display_available():
+        raise Text2MeshError("--live opens a window and there is no display; watch the run from here with "
+                             f"{_invoked()} view DIR --follow --web (a browser), or drop --live")
+    if config.output.preview_every == 0:
+        raise Text2MeshError("--live shows the run's preview, which --preview-every 0 turns off; drop one of them")
+    folder = run_folder(config)
+    child = subprocess.Popen([sys.executable, os.path.abspath(__file__), "view", folder, "--follow"])
+    print(f"live view of {folder} opened (pid {child.pid}); closing it does not stop the run", flush=True)
+    return child
 
 
 def _add_apply(sub) -> None:
@@ -393,6 +420,8 @@ def _add_view(sub) -> None:
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline import viewer
 
+        if args.follow and args.screenshot is None and args.frame == 0:
+            viewer.wait_for_first_preview(args.path)  # opened as the run starts: its first preview is to come
         target = viewer.resolve_target(args.path, frame=args.frame, up=args.up)
         options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
                                      size=tuple(args.size), follow=args.follow and args.screenshot is None)

@@ -229,3 +229,18 @@ def test_follow_of_a_mesh_file_is_one_line(tmp_path, capsys):
     assert cli.main(["view", str(mesh), "--follow"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--follow" in err[0] and "run folder" in err[0]
+
+
+def test_live_without_a_display_is_one_line_and_writes_nothing(no_display, tmp_path, capsys):
+    import cli
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+
+    mesh = tmp_path / "sphere.obj"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
+    before = sorted(tmp_path.rglob("*"))
+    assert cli.main(["stylize", str(mesh), "a red sphere", "--encoder", "demo", "--live", "--out",
+                     str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--live" in err[0] and "--web" in err[0]
+    assert sorted(tmp_path.rglob("*")) == before

@@ -271,3 +271,58 @@ def test_follow_shows_each_new_preview_of_a_running_run_and_keeps_the_camera(win
         assert f"{folder}: iteration 20 of 100, similarity 0.2500, running" in capsys.readouterr().out
     finally:
         window.close()
+
+
+@pytest.mark.slow
+def test_live_opens_the_window_beside_the_run_closing_it_keeps_training_and_ctrl_c_checkpoints(window_env, tmp_path):
+    import json
+    import re
+    import selectors
+    import signal
+
+    from tests.common import procedural
+    from text2mesh.io import mesh_from_arrays, save_mesh
+
+    mesh, out = tmp_path / "sphere.obj", tmp_path / "run"
+    save_mesh(mesh_from_arrays(*procedural.icosphere(3)), mesh)
+    run = subprocess.Popen(
+        [sys.executable, "cli.py", "stylize", str(mesh), "a red sphere", "--encoder", "demo", "--anchor", "90", "15",
+         "--iterations", "2000", "--preview-every", "2", "--no-progress", "--texture", "0", "--turntable-frames", "0",
+         "--no-progressive", "--out", str(out), "--live"],
+        cwd=ROOT, env=window_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    selector = selectors.DefaultSelector()
+    selector.register(run.stdout, selectors.EVENT_READ)
+
+    def line_matching(pattern: str, timeout: float = 120) -> re.Match:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if selector.select(timeout=0.5):
+                line = run.stdout.readline()
+                found = re.search(pattern, line)
+                if found:
+                    return found
+            elif run.poll() is not None:
+                break
+        pytest.fail(f"no line matching {pattern!r} (the run's exit: {run.poll()}, stderr: {run.stderr.read()[-500:]})")
+
+    viewer_pid = None
+    try:
+        viewer_pid = int(line_matching(rf"live view of {re.escape(str(out))} opened \(pid (\d+)\)").group(1))
+        line_matching(rf"{re.escape(str(out))}: iteration \d+ of 2000, similarity [\d.]+, running")  # the window's
+        os.kill(viewer_pid, signal.SIGTERM)  # the user closes the window
+        shown = json.loads((out / "preview.json").read_text())["iteration"]
+        deadline = time.monotonic() + 60
+        while json.loads((out / "preview.json").read_text())["iteration"] <= shown + 4 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert run.poll() is None and json.loads((out / "preview.json").read_text())["iteration"] > shown + 4
+        run.send_signal(signal.SIGINT)  # Ctrl-C in the terminal
+        assert run.wait(timeout=120) == 130
+        assert "stopped after iteration" in run.stderr.read()
+        assert (out / "field.pt").is_file() and json.loads((out / "preview.json").read_text())["state"] == "stopped"
+    finally:
+        run.kill()
+        if viewer_pid is not None:
+            try:
+                os.kill(viewer_pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

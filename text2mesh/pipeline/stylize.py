@@ -48,7 +48,7 @@ from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
 
-__all__ = ["StylizeConfig", "StylizeResult", "stylize"]
+__all__ = ["StylizeConfig", "StylizeResult", "stylize", "run_folder"]
 
 _log = logging.getLogger(__name__)
 
@@ -97,7 +97,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         if not config.mesh:
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
         config = apply_preset(config, given)
-        out = config.out or str(Path("outputs") / Path(config.mesh).stem)
+        out = run_folder(config)
         return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
                                    target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
     checkpoint = load_checkpoint(config.resume)
@@ -120,9 +120,16 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
                               f"{config.resume} has done; give at least {checkpoint.iteration}")
     output = dataclasses.replace(saved.output, progress=config.output.progress)
     optimizer = dataclasses.replace(saved.optimizer, iterations=iterations)
-    resolved = dataclasses.replace(saved, out=config.out or config.resume, resume=config.resume,
+    resolved = dataclasses.replace(saved, out=run_folder(config), resume=config.resume,
                                    device=config.device, output=output, optimizer=optimizer)
     return resolved, checkpoint
+
+
+def run_folder(config: StylizeConfig) -> str:
+    """Where a run writes: ``--out``, else the folder it resumes, else ``outputs/<mesh name>``."""
+    if config.out:
+        return config.out
+    return config.resume or str(Path("outputs") / Path(config.mesh).stem)
 
 
 def _absolute(path: str) -> str:
@@ -197,6 +204,8 @@ def _write_preview(state: _RunState, iteration: int, total: int, out_dir: Path) 
     with torch.no_grad():
         style, displaced = stylized_geometry(state.model, state.scene, iteration,
                                              state.record.config.network.color_only)
+    if not (torch.isfinite(displaced).all() and torch.isfinite(style.colors).all()):
+        return  # a diverged step: the next iteration stops the run and says so; the preview keeps the last good one
     write_preview(out_dir, state.scene.mesh, displaced.cpu().numpy(), style.colors.cpu().numpy(),
                   iteration=iteration, iterations=total, similarity=state.log[-1]["similarity"])
 

@@ -10,9 +10,16 @@ Open3D raycasting, which needs no window system at all.
 """
 
 from text2mesh.pipeline.viewer.offscreen import offscreen_screenshot
-from text2mesh.pipeline.viewer.target import ViewOptions, ViewTarget, display_available, resolve_target
+from text2mesh.pipeline.viewer.target import (
+                                              ViewOptions,
+                                              ViewTarget,
+                                              display_available,
+                                              resolve_target,
+                                              wait_for_first_preview,
+)
 from text2mesh.pipeline.viewer.web import DEFAULT_WEB_PORT, serve_web
 from text2mesh.pipeline.viewer.window import ViewerWindow, show, window_screenshot
 
 __all__ = ["ViewTarget", "ViewOptions", "resolve_target", "display_available", "ViewerWindow", "show",
-           "window_screenshot", "offscreen_screenshot", "serve_web", "DEFAULT_WEB_PORT"]
+           "window_screenshot", "offscreen_screenshot", "serve_web", "DEFAULT_WEB_PORT",
+           "wait_for_first_preview"]

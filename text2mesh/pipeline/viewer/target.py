@@ -16,6 +16,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 from text2mesh.errors import ConfigError, MeshError
@@ -26,7 +27,7 @@ from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, TEXTURE_FILES
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.watch import read_preview_state
 
-__all__ = ["ViewTarget", "ViewOptions", "resolve_target", "display_available"]
+__all__ = ["ViewTarget", "ViewOptions", "resolve_target", "display_available", "wait_for_first_preview"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,6 +147,29 @@ def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
     if not path.is_file():
         raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
     return ViewTarget(path, None, up=file_up(path))
+
+
+def wait_for_first_preview(folder, poll_s: float = 0.25, timeout_s: float | None = None) -> None:
+    """Block until the run folder ``folder`` has something to show (a preview or a mesh.ply), for
+    ``--follow`` opened as a run starts (its first preview comes after the set-up and a few iterations).
+
+    Raises:
+        MeshError: ``folder`` is a file, or nothing appeared within ``timeout_s`` seconds.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise MeshError(f"--follow takes a stylize run folder; {folder} is a file")
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    announced = False
+    while not _shown_mesh(folder).is_file():
+        if not announced:
+            print(f"waiting for the first preview of {folder} (stylize writes it every --preview-every "
+                  f"iterations)", flush=True)
+            announced = True
+        if deadline is not None and time.monotonic() > deadline:
+            raise MeshError(f"{folder}: no preview.ply or mesh.ply appeared within {timeout_s:g} s; is a run writing "
+                            f"there (with --preview-every above 0)?")
+        time.sleep(poll_s)
 
 
 def display_available() -> bool:
