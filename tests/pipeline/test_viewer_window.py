@@ -326,3 +326,26 @@ def test_live_opens_the_window_beside_the_run_closing_it_keeps_training_and_ctrl
                 os.kill(viewer_pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+@pytest.mark.slow
+def test_the_window_looks_like_the_offscreen_render_and_prints_no_stray_line(display, tmp_path, output_folder):
+    """Same camera, same framing, the renderer's own light: the window's screenshot is the offscreen one."""
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}  # a bare X server's session
+    env["DISPLAY"] = display
+    shots = {}
+    for name, extra in (("window", env), ("offscreen", {k: v for k, v in env.items() if k != "DISPLAY"})):
+        shots[name] = tmp_path / f"{name}.png"
+        done = subprocess.run([sys.executable, "cli.py", "view", str(output_folder), "--screenshot", str(shots[name]),
+                               "--size", "320", "240"], cwd=ROOT, env=extra, capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 0, done.stderr
+        assert "XDG_RUNTIME_DIR" not in done.stdout + done.stderr
+        assert ("no display" in done.stdout) == (name == "offscreen")
+    window, offscreen = load_rgb(shots["window"]), load_rgb(shots["offscreen"])
+    shown, expected = foreground(window), foreground(offscreen)
+    assert (shown & expected).sum() / (shown | expected).sum() > 0.98  # the same silhouette
+    both = shown & expected
+    assert window[..., 0][both].std() > 0.1  # shaded, not a flat silhouette
+    assert np.corrcoef(window[..., 0][both], offscreen[..., 0][both])[0, 1] > 0.95  # lit from the same side
+    assert np.abs(window - offscreen)[both].mean() < 0.03

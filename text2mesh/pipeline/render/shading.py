@@ -29,7 +29,7 @@ from text2mesh.pipeline.render.fragments import (
 )
 from text2mesh.pipeline.render.rasterizer import check_mesh, rasterize
 
-__all__ = ["Render", "shade", "render", "GRAY"]
+__all__ = ["Render", "shade", "render", "light", "GRAY"]
 
 _SH_BAND0 = 0.28209479177387814  # 1 / (2 sqrt(pi))
 _SH_BAND1 = 0.4886025119029199  # sqrt(3) / (2 sqrt(pi))
@@ -67,6 +67,12 @@ def _check_colors(colors, vertices: torch.Tensor, views: int) -> None:
     count = vertices.shape[-2]
     if colors.shape not in ((count, 3), (views, count, 3)):
         raise MeshError(f"colors must have shape [{count}, 3] or [{views}, {count}, 3], got {list(colors.shape)}")
+
+
+def light(normal_sum):
+    """The renderer's light for a unit view-space normal turned to the camera, given ``nx + ny + nz``
+    (a tensor or an array of any shape): one light from the viewer's upper right, as the renderer shades."""
+    return _SH_BAND0 + _SH_BAND1 * normal_sum
 
 
 def _normal_sum(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,

@@ -15,7 +15,7 @@ from text2mesh.pipeline.anchor.search import candidate_cameras
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.raycast import raycast_fragments, raycast_render
 from text2mesh.pipeline.viewer.scene import load_scene, paint, read_textured, sample_texture
-from text2mesh.pipeline.viewer.target import ViewOptions, ViewTarget
+from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget
 
 __all__ = ["offscreen_screenshot"]
 
@@ -35,7 +35,7 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         elevation: camera elevation in degrees.
     """
     path = check_output_path(path, (".png",), "--screenshot")
-    default = target.anchor or (90.0, 20.0)
+    default = target.anchor or DEFAULT_VIEW
     azimuth = default[0] if azimuth is None else azimuth
     elevation = default[1] if elevation is None else elevation
     width, height = options.size

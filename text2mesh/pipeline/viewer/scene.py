@@ -45,6 +45,7 @@ def read_o3d_mesh(path: Path, up: str):
     shown.vertex_normals = o3d.utility.Vector3dVector(np.asarray(mesh.normals, np.float64))
     if mesh.colors is not None:
         shown.vertex_colors = o3d.utility.Vector3dVector(np.asarray(mesh.colors, np.float64))
+    shown.compute_triangle_normals()  # without them the window's renderer draws the mesh unlit
     return shown
 
 

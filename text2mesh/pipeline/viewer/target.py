@@ -27,7 +27,7 @@ from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, TEXTURE_FILES
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.watch import read_preview_state
 
-__all__ = ["ViewTarget", "ViewOptions", "resolve_target", "display_available", "wait_for_first_preview"]
+__all__ = ["DEFAULT_VIEW", "ViewTarget", "ViewOptions", "resolve_target", "display_available", "wait_for_first_preview"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +75,10 @@ class ViewOptions:
         width, height = self.size
         if not (16 <= width <= 8192 and 16 <= height <= 8192):
             raise ConfigError(f"--size must be between 16 and 8192 pixels per side, got {width} {height}")
+
+
+DEFAULT_VIEW = (90.0, 20.0)
+"""Azimuth and elevation (degrees) of the view of a mesh that records no anchor."""
 
 
 def _shown_mesh(folder: Path) -> Path:

@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
+import math
+import os
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import save_png
 from text2mesh.pipeline.anchor.report import check_output_path
-from text2mesh.pipeline.render.cameras import view_direction
+from text2mesh.pipeline.render.cameras import PREVIEW_MARGIN, cameras_from_degrees
+from text2mesh.pipeline.render.shading import light
 from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
-from text2mesh.pipeline.viewer.scene import load_scene, paint, read_o3d_mesh, read_textured, textured_o3d
-from text2mesh.pipeline.viewer.target import ViewOptions, ViewTarget, display_available
+from text2mesh.pipeline.viewer.scene import load_scene, read_o3d_mesh, read_textured, textured_o3d
+from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget, display_available
 
 __all__ = ["ViewerWindow", "show", "window_screenshot", "preview_stamp"]
 
@@ -55,18 +59,22 @@ class ViewerWindow:
         self._textured_path, self._textured_mesh = target.textured_path, None
         self._followed, self._preview_stamp, self._polled = None, None, 0.0
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+        self._runtime = _private_runtime_dir()
         self._window = o3d.visualization.VisualizerWithKeyCallback()
         width, height = options.size
         if not self._window.create_window("text2mesh", width=width, height=height, visible=True):
             raise Text2MeshError("Open3D could not open a window on this display; use --screenshot FILE.png")
-        paint(self._scene, self.gray)
+        # lit as the renderer lights it (_relight), not by the window's own lights: it looks as --screenshot renders
+        self._window.get_render_option().light_on = False
+        self._lit_from, self._view_angles, self._size = None, target.anchor or DEFAULT_VIEW, (width, height)
         self._window.add_geometry(self._scene.result)
         if options.show_original:
             self.toggle_original()
         if options.textured:
             self.toggle_texture()
-        if target.anchor is not None:
-            self._look_from(*target.anchor)
+        self._place_camera()
+        self._relight(force=True)
+        self._window.register_animation_callback(lambda _: self._relight())  # the user turned the view
         self._window.register_key_callback(ord("C"), lambda _: self.toggle_colors())
         self._window.register_key_callback(ord("O"), lambda _: self.toggle_original())
         self._window.register_key_callback(ord("N"), lambda _: self.step_frame(1))
@@ -76,12 +84,55 @@ class ViewerWindow:
             self._followed = target.run_folder
             self._preview_stamp = preview_stamp(self._followed)
 
-    def _look_from(self, azimuth: float, elevation: float) -> None:
-        """Turn the camera to the direction of the stylize camera at these angles (degrees)."""
-        towards = view_direction(*torch.deg2rad(torch.tensor([azimuth, elevation], dtype=torch.float64)))
-        control = self._window.get_view_control()
-        control.set_front(towards.tolist())
-        control.set_up([0.0, 1.0, 0.0])
+    def _relight(self, force: bool = False) -> bool:
+        """Colour the meshes with the renderer's light for the current camera (it moves with the view, as
+        the stylize camera's light does); only when the camera moved, unless ``force``. True when it did."""
+        import open3d as o3d  # deferred: about 2 s to import (loaded by the window already)
+
+        extrinsic = np.asarray(self._window.get_view_control().convert_to_pinhole_camera_parameters().extrinsic)
+        if not force and self._lit_from is not None and np.array_equal(extrinsic, self._lit_from):
+            return False
+        self._lit_from = extrinsic
+        rotation, translation = extrinsic[:3, :3], extrinsic[:3, 3]
+        parts = [(self._scene.result, GRAY if self.gray else self._scene.colors)]
+        if self._scene.original is not None:
+            parts.append((self._scene.original, GRAY))
+        for mesh, albedo in parts:
+            normals = np.asarray(mesh.vertex_normals) @ rotation.T  # in the camera's axes (y down, z forward)
+            points = np.asarray(mesh.vertices) @ rotation.T + translation
+            towards = np.where(np.einsum("ij,ij->i", points, normals) > 0, -1.0, 1.0)  # turned to the camera
+            # the renderer's view space has y up and looks down -z: its nx + ny + nz is x - y - z here
+            shade = light(towards * (normals[:, 0] - normals[:, 1] - normals[:, 2]))
+            colours = np.broadcast_to(np.asarray(albedo, np.float64), normals.shape) * shade[:, None]
+            mesh.vertex_colors = o3d.utility.Vector3dVector(np.ascontiguousarray(np.clip(colours, 0, 1)))
+            self._window.update_geometry(mesh)
+        return True
+
+    def _place_camera(self) -> None:
+        """The stylize loop's camera at the view's angles on the shown meshes framed as the offscreen
+        screenshot frames them (:func:`fit_in_view`), so the window opens on what ``--screenshot``
+        renders without a display."""
+        import open3d as o3d
+
+        parts = [self._scene.result] + ([self._scene.original] if self.original_shown else [])
+        points = np.concatenate([np.asarray(part.vertices) for part in parts])
+        low, high = points.min(axis=0), points.max(axis=0)
+        center = (low + high) / 2
+        scale = (1 - PREVIEW_MARGIN) / max(float(np.linalg.norm(points - center, axis=1).max()), 1e-12)
+        camera = cameras_from_degrees([self._view_angles[0]], [self._view_angles[1]])  # in the framed space
+        # the same rotation in the file's space, the eye moved back there; OpenGL's view axes (y up,
+        # looking down -z) turned into Open3D's pinhole ones (y down, looking down +z)
+        rotation = np.diag([1.0, -1.0, -1.0]) @ camera.world_to_view[0, :3, :3].double().numpy()
+        eye = center + camera.eye[0].double().numpy() / scale
+        extrinsic = np.eye(4)
+        extrinsic[:3, :3], extrinsic[:3, 3] = rotation, -rotation @ eye
+        width, height = self._size
+        focal = max(width, height) / 2 / math.tan(float(camera.fov[0]) / 2)  # the offscreen render's square
+        parameters = o3d.camera.PinholeCameraParameters()
+        parameters.intrinsic = o3d.camera.PinholeCameraIntrinsic(width, height, focal, focal, width / 2 - 0.5,
+                                                                 height / 2 - 0.5)
+        parameters.extrinsic = extrinsic
+        self._window.get_view_control().convert_from_pinhole_camera_parameters(parameters, allow_arbitrary=True)
 
     @property
     def has_original(self) -> bool:
@@ -90,7 +141,7 @@ class ViewerWindow:
     def toggle_colors(self) -> bool:
         """Switch between the vertex colours and plain gray geometry (key C)."""
         self.gray = not self.gray
-        paint(self._scene, self.gray)
+        self._relight(force=True)
         self._window.update_geometry(self._scene.result)
         return True
 
@@ -118,6 +169,8 @@ class ViewerWindow:
             self._window.add_geometry(self._scene.original, reset_bounding_box=True)
         else:
             self._window.remove_geometry(self._scene.original, reset_bounding_box=True)
+        self._place_camera()  # both framed, as the offscreen screenshot frames them
+        self._relight(force=True)
         return True
 
     def step_frame(self, delta: int) -> bool:
@@ -130,9 +183,10 @@ class ViewerWindow:
         shown = read_o3d_mesh(self._frames[self.frame], self._up)
         result = self._scene.result
         result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
+        result.triangle_normals = shown.triangle_normals
         self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
                               else np.full((len(shown.vertices), 3), GRAY))
-        paint(self._scene, self.gray)
+        self._relight(force=True)
         self._window.update_geometry(result)
         print(f"frame {self.frame} of {len(self._frames) - 1}", flush=True)
         return True
@@ -151,10 +205,10 @@ class ViewerWindow:
         shown = read_o3d_mesh(preview, self._up)
         result = self._scene.result
         result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
-        result.triangles = shown.triangles
+        result.triangles, result.triangle_normals = shown.triangles, shown.triangle_normals
         self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
                               else np.full((len(shown.vertices), 3), GRAY))
-        paint(self._scene, self.gray)
+        self._relight(force=True)
         self._window.update_geometry(result)
         print(f"{self._followed}: {describe_preview(state)}", flush=True)
         return True
@@ -172,6 +226,7 @@ class ViewerWindow:
         alive = self._window.poll_events()
         if self._followed is not None:
             self._poll_preview()
+        self._relight()
         self._window.update_renderer()
         return alive
 
@@ -192,6 +247,19 @@ class ViewerWindow:
 
     def close(self) -> None:
         self._window.destroy_window()
+        if self._runtime is not None:
+            shutil.rmtree(self._runtime, ignore_errors=True)
+
+
+def _private_runtime_dir() -> str | None:
+    """Give the window's libraries a valid ``XDG_RUNTIME_DIR`` when the session has none (a bare X
+    server, ``ssh -X``), a private folder of ours: without one they print an error line. Returns it,
+    None when the session's own is used."""
+    current = os.environ.get("XDG_RUNTIME_DIR")
+    if current and Path(current).is_dir() and os.access(current, os.W_OK | os.X_OK):
+        return None
+    os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="text2mesh-runtime-")  # mode 0700
+    return os.environ["XDG_RUNTIME_DIR"]
 
 
 def preview_stamp(folder: Path | None) -> tuple[int, int, int] | None:
