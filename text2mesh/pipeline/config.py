@@ -37,7 +37,6 @@ __all__ = [
 ]
 
 SYMMETRY_AXES = ("x", "y", "z")
-"""Settings a batch decides for every job (where it writes, whether it resumes, on which device)."""
 UP_CHOICES = (*UP_AXES, "x", "y", "z")
 """What ``--up`` accepts: a signed axis, or an axis name for its positive direction."""
 ANCHOR_ELEVATION_BAND = (-10.0, 60.0)
@@ -240,7 +239,7 @@ class OutputConfig:
     """Side in texels of the baked texture maps (mesh_textured.glb/.obj, texture.png, normal.png, displacement.png); 0: none."""
     bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
     """Texture colours: 'interpolate' the vertex colours (exactly what training rendered), or evaluate the style 'field' at each texel (smoother detail between vertices, though it was trained at the vertices only)."""
-    preview_every: int | None = field(default=None, metadata={"resume": "may change"})
+    preview_every: int | None = field(default=None, metadata={"resume": "may change", "job id": "ignored"})
     """Every N iterations, replace preview.ply (the current stylized mesh) and preview.json (iteration, similarity, state), which cli.py view --follow shows live; default: about every 2% of the run; 0: never."""
     eval_every: int = 0
     """Every N iterations, log the evaluation encoder's clean 24-view similarity to the prompt (eval_similarity in log.jsonl: iterations to success, cli.py evaluate); 0: never."""
@@ -432,10 +431,11 @@ def marked_settings(key: str) -> frozenset[str]:
 
     ``"resume"``: a resumed run takes the setting from its command line ("may change"), extends the
     run with it ("extends") or checks it against the saved run ("checked"); every other setting
-    must match the saved run. ``"batch"``: the batch sets it for every job ("owned").
+    must match the saved run. ``"batch"``: the batch sets it for every job ("owned"). ``"job id"``: how a
+    run is shown, which does not make it another job ("ignored": left out of a batch job's id).
     """
     return frozenset(name for name, (f, _) in leaf_fields(StylizeConfig).items() if key in f.metadata)
 
 
 BATCH_OWNED = marked_settings("batch")
-"""Settings the batch sets for every job (a job row may not)."""
+"""Settings a batch decides for every job (where it writes, whether it resumes, on which device)."""

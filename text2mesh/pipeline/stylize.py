@@ -43,7 +43,13 @@ from text2mesh.pipeline.run.logs import write_log
 from text2mesh.pipeline.run.meshes import save_meshes
 from text2mesh.pipeline.run.record import MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.run.score import FinalScore, multiview_score
-from text2mesh.pipeline.run.watch import copy_preview, preview_interval, set_preview_state, write_preview
+from text2mesh.pipeline.run.watch import (
+    copy_preview,
+    mark_preview_stopped,
+    preview_interval,
+    set_preview_state,
+    write_preview,
+)
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
@@ -118,7 +124,9 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         if iterations < checkpoint.iteration:
             raise ConfigError(f"--iterations {iterations} is fewer than the {checkpoint.iteration} iterations "
                               f"{config.resume} has done; give at least {checkpoint.iteration}")
-    output = dataclasses.replace(saved.output, progress=config.output.progress)
+    output = dataclasses.replace(saved.output, progress=config.output.progress,  # how the run is shown
+                                 preview_every=(config.output.preview_every if "preview_every" in given
+                                                else saved.output.preview_every))
     optimizer = dataclasses.replace(saved.optimizer, iterations=iterations)
     resolved = dataclasses.replace(saved, out=run_folder(config), resume=config.resume,
                                    device=config.device, output=output, optimizer=optimizer)
@@ -262,7 +270,11 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
     with folder.writing(owned=(*FILE_NAMES.values(), *TEXTURE_FILES.values()),
                         replaced=TEXTURE_FILES.values() if folder.earlier else (), keep=resumable), \
             matmul_precision(state.scene.encoder.precision, device):
-        return _run(config, state, stop)
+        try:
+            return _run(config, state, stop)
+        except BaseException:
+            mark_preview_stopped(folder.path)  # a failed run's preview does not claim it still runs
+            raise
 
 def _warn_short_ramp(config: StylizeConfig) -> None:
     """Warn when the progressive encoding would still be opening frequencies in the second half of the run."""
@@ -346,6 +358,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     out_dir = Path(config.out)
     total = config.optimizer.iterations
     write_log(out_dir / FILE_NAMES["log"], log)
+    state.record.write(out_dir)  # from the start: a live view of the run reads its up axis and anchor
     trained = start
     every = preview_interval(config.output.preview_every, total)
     with StopRequest(requested) as stop, open(out_dir / FILE_NAMES["log"], "a") as live_log, \

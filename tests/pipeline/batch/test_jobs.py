@@ -76,6 +76,8 @@ def test_ids_follow_the_settings_only(tmp_path):
     # where and how the batch runs a job is not the job: the same id on another device, without progress
     elsewhere = StylizeConfig(device="cpu", output=base.output.__class__(progress=False))
     assert read_jobs(one, elsewhere, {"device", "progress"})[0].id == a[0].id
+    watched = StylizeConfig(output=base.output.__class__(preview_every=5))  # how a run is shown is not the job
+    assert read_jobs(one, watched, {"preview_every"})[0].id == a[0].id
     quoted = write(tmp_path, "e.jsonl", '{"mesh": "m.obj", "prompt": "\\"a red vase\\" (v2)"}\n')
     slug = read_jobs(quoted, base, set())[0].id
     assert slug.startswith("m-a-red-vase-v2-") and "--" not in slug  # punctuation leaves no dash behind

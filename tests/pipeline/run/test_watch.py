@@ -88,3 +88,58 @@ def test_a_negative_interval_is_refused_in_one_line(tmp_path, mesh_file):  # noq
         stylize(_with_previews(run_config(mesh_file, tmp_path / "run"), -1), encoder=make_tiny_encoder())
     assert not (tmp_path / "run").exists()
 
+
+
+def test_a_live_view_of_a_fresh_run_reads_its_up_axis_and_anchor(tmp_path, mesh_file):  # noqa: F811
+    from text2mesh.pipeline import viewer
+
+    out = tmp_path / "run"
+    config = _with_previews(dataclasses.replace(run_config(mesh_file, out, iterations=8), up="+z"), 1)
+    seen, done = [], threading.Event()
+
+    def view_while_it_runs():
+        while not done.is_set():
+            if (out / "preview.json").is_file() and read_preview_state(out)["state"] == "running":
+                target = viewer.resolve_target(out)
+                seen.append((target.mesh_path.name, target.up, target.anchor))
+
+    reader = threading.Thread(target=view_while_it_runs)
+    reader.start()
+    try:
+        stylize(config, encoder=make_tiny_encoder())
+    finally:
+        done.set()
+        reader.join()
+    assert seen and set(seen) == {("preview.ply", "+z", (90.0, 10.0))}  # the run's record, from the start
+
+
+def test_a_resumed_run_takes_preview_every_from_its_command_line(tmp_path, mesh_file):  # noqa: F811
+    from text2mesh.pipeline.config import OptimConfig, OutputConfig, StylizeConfig
+
+    out = tmp_path / "run"
+    stylize(_with_previews(run_config(mesh_file, out, iterations=2), 0), encoder=make_tiny_encoder())
+    assert not (out / "preview.json").exists()
+    stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=4),
+                          output=OutputConfig(preview_every=1, progress=False)),
+            encoder=make_tiny_encoder(), given={"resume", "iterations", "preview_every"})
+    assert read_preview_state(out)["state"] == "finished"
+    assert json.loads((out / "config.json").read_text())["output"]["preview_every"] == 1
+
+
+def test_a_failed_run_s_preview_says_stopped(tmp_path, mesh_file, monkeypatch):  # noqa: F811
+    from text2mesh.pipeline import stylize as stylize_module
+
+    out = tmp_path / "run"
+    stylize(_with_previews(run_config(mesh_file, out, iterations=2), 1), encoder=make_tiny_encoder())
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("out of memory")
+
+    monkeypatch.setattr(stylize_module, "make_outputs", broken)
+    from text2mesh.pipeline.config import OptimConfig, OutputConfig, StylizeConfig
+
+    with pytest.raises(RuntimeError, match="out of memory"):
+        stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=3),
+                              output=OutputConfig(progress=False)), encoder=make_tiny_encoder(),
+                given={"resume", "iterations"})
+    assert read_preview_state(out)["state"] == "stopped" and read_preview_state(out)["iteration"] == 3

@@ -28,7 +28,7 @@ from text2mesh.configs import config_from_args, config_to_dict, leaf_fields, lea
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
-from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, validate_config
+from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, marked_settings, validate_config
 from text2mesh.pipeline.presets import apply_preset
 from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE
 from text2mesh.pipeline.run.logs import read_json_object
@@ -78,7 +78,7 @@ def _slug(text: str, limit: int = 32) -> str:
 
 def _digest(config: StylizeConfig) -> str:
     settings = config_to_dict(config)
-    for name in BATCH_OWNED:
+    for name in BATCH_OWNED | marked_settings("job id"):  # what the batch decides, how a run is shown
         for section in (settings, *(v for v in settings.values() if isinstance(v, dict))):
             section.pop(name, None)
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]

@@ -23,7 +23,8 @@ from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.logs import read_json_object, write_json
 
 __all__ = ["PREVIEW_STATES", "preview_interval", "write_preview", "copy_preview", "set_preview_state",
-           "read_preview_state", "describe_preview"]
+           "read_preview_state", "describe_preview",
+           "mark_preview_stopped"]
 
 PREVIEW_STATES = ("running", "finishing", "stopped", "finished")
 """running: training; finishing: trained, the outputs being made; stopped: a signal stopped it
@@ -71,6 +72,14 @@ def set_preview_state(directory: str | os.PathLike, state: str, *, iteration: in
         raise ValueError(f"unknown preview state {state!r}")
     write_json(Path(directory) / FILE_NAMES["preview_state"],
                {"iteration": iteration, "iterations": iterations, "similarity": similarity, "state": state})
+
+
+def mark_preview_stopped(directory: str | os.PathLike) -> None:
+    """Say ``stopped`` in a preview that still says running or finishing (the run failed or was stopped)."""
+    state = read_preview_state(directory)
+    if state is not None and state["state"] in ("running", "finishing"):
+        set_preview_state(directory, "stopped", iteration=state.get("iteration"), iterations=state.get("iterations"),
+                          similarity=state.get("similarity"))
 
 
 def read_preview_state(directory: str | os.PathLike) -> dict | None:
