@@ -180,16 +180,20 @@ class ViewerWindow:
             print("no frames to step through: view a morph folder")
             return False
         self.frame = (self.frame + delta) % len(self._frames)
-        shown = read_o3d_mesh(self._frames[self.frame], self._up)
+        self._show_mesh(self._frames[self.frame])
+        print(f"frame {self.frame} of {len(self._frames) - 1}", flush=True)
+        return True
+
+    def _show_mesh(self, path: Path) -> None:
+        """Put the mesh of ``path`` in place of the result (a morph frame, a new preview); the camera stays."""
+        shown = read_o3d_mesh(path, self._up)
         result = self._scene.result
         result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
-        result.triangle_normals = shown.triangle_normals
+        result.triangles, result.triangle_normals = shown.triangles, shown.triangle_normals
         self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
                               else np.full((len(shown.vertices), 3), GRAY))
         self._relight(force=True)
         self._window.update_geometry(result)
-        print(f"frame {self.frame} of {len(self._frames) - 1}", flush=True)
-        return True
 
     def follow_step(self) -> bool:
         """Show the run's preview again if ``preview.json`` changed since it was last read (the camera
@@ -202,14 +206,7 @@ class ViewerWindow:
         if state is None or not preview.is_file():
             return False
         self._preview_stamp = stamp
-        shown = read_o3d_mesh(preview, self._up)
-        result = self._scene.result
-        result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
-        result.triangles, result.triangle_normals = shown.triangles, shown.triangle_normals
-        self._scene.colors = (np.asarray(shown.vertex_colors).copy() if shown.has_vertex_colors()
-                              else np.full((len(shown.vertices), 3), GRAY))
-        self._relight(force=True)
-        self._window.update_geometry(result)
+        self._show_mesh(preview)
         print(f"{self._followed}: {describe_preview(state)}", flush=True)
         return True
 
