@@ -26,7 +26,7 @@ test-fast: setup
 demo: setup
 	OMP_NUM_THREADS=1 $(VENV_PY) cli.py stylize examples/vase.obj "a blue and yellow striped vase" \
 		--encoder demo --iterations 300 --no-progressive --out outputs/demo --overwrite
-	@echo "outputs: outputs/demo (mesh.ply, mesh.obj, mesh.glb, mesh_textured.glb/.obj with texture.png, normal.png and displacement.png, render.png, render_textured.png, turntable.gif, loss.png, log.jsonl, config.json, field.pt)"
+	@echo "outputs: outputs/demo (mesh.ply, mesh.obj, mesh.glb, mesh_textured.glb/.obj with texture.png, normal.png and displacement.png, render.png, render_textured.png, turntable.gif, loss.png, log.jsonl, config.json, field.pt, preview.ply/.json)"
 	@echo "view it: $(VENV_PY) cli.py view outputs/demo"
 
 # Mutation testing of the modules whose output a user sees (setup.cfg [mutmut] lists them and their
