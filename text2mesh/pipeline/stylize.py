@@ -4,10 +4,12 @@
 iteration (:mod:`text2mesh.pipeline.train.step`): Adam on the field, the learning rate decayed
 by ``lr_decay`` every ``lr_step`` iterations. SIGINT/SIGTERM stop it between iterations after
 saving a checkpoint and the current mesh; ``--resume`` continues bit for bit. After the last
-iteration it saves the trained state (meshes, checkpoint, log, settings:
-:mod:`text2mesh.pipeline.run.files`) before anything else, then makes the outputs
+iteration it saves the trained state (meshes, :mod:`~text2mesh.pipeline.run.checkpoint`, log,
+:mod:`~text2mesh.pipeline.run.record`) before anything else, then makes the outputs
 (:mod:`text2mesh.pipeline.run.finishing`); an interrupt there leaves a run ``--resume`` finishes
-without retraining.
+without retraining. While it trains it keeps a live preview (:mod:`text2mesh.pipeline.run.watch`).
+The run reads top to bottom: :mod:`~text2mesh.pipeline.train.prepare` once, then
+:mod:`~text2mesh.pipeline.train.step` per iteration, then the finishing; none of them calls back.
 """
 
 from __future__ import annotations
