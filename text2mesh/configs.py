@@ -12,7 +12,9 @@ fields take two values (``nargs=2``); ``metadata={"nargs": "+"}`` lets a ``tuple
 take one or more. ``"parse"`` names the function argparse reads the value with, ``"metavar"`` its
 placeholder, ``"required": True`` makes the flag mandatory, and ``"positional": True`` makes the
 field a positional argument instead of a flag. A ``bool`` field on by default documents what it
-does; its ``"off"`` metadata is the help of its ``--no-<name>`` flag.
+does; its ``"off"`` metadata is the help of its ``--no-<name>`` flag. ``"repeated": True`` on a
+``tuple[tuple[str, str], ...]`` field makes a flag of two values that may be given several times
+(``--region NAME PROMPT --region NAME PROMPT``), kept in order.
 """
 
 from __future__ import annotations
@@ -131,6 +133,16 @@ class _StoreGiven(argparse.Action):
         _record_given(namespace, self.dest)
 
 
+class _AppendGiven(argparse.Action):
+    """``append`` of one tuple per use onto a fresh tuple, remembering that the flag was on the command line."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if self.dest not in given_fields(namespace):
+            setattr(namespace, self.dest, ())  # the first use replaces the default
+        setattr(namespace, self.dest, (*getattr(namespace, self.dest), tuple(values)))
+        _record_given(namespace, self.dest)
+
+
 class _StoreConstGiven(argparse.Action):
     """``store_true`` / ``store_false``, remembering that the flag was on the command line."""
 
@@ -173,7 +185,10 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type, skip: tuple
                                 help=help_text)
             continue
         options: dict = {"dest": f.name, "default": default, "action": _StoreGiven}
-        if typing.get_origin(kind) is tuple:
+        if f.metadata.get("repeated"):
+            item_types = typing.get_args(typing.get_args(kind)[0])
+            options.update(action=_AppendGiven, nargs=len(item_types), metavar=f.metadata.get("metavar"))
+        elif typing.get_origin(kind) is tuple:
             item_types = typing.get_args(kind)
             options.update(nargs=f.metadata.get("nargs", len(item_types)), type=item_types[0])
             if "metavar" in f.metadata:

@@ -112,6 +112,11 @@ class Mesh:
             its position (:func:`~text2mesh.io.weld.weld_map`); None: every vertex alone. Split
             seam copies keep their own entries in every array and share their group's normal,
             colour and displacement.
+        face_map: [F] int64, index of each face's polygon in the file's face list (subdivided
+            faces keep their parent's; None: unknown, for meshes built without it).
+        parts: the file's named face selections, ``"kind:name"`` -> [K] int64 sorted polygon
+            indices of the file (see :attr:`~text2mesh.io.raw.RawMesh.parts`); read them with
+            :func:`~text2mesh.io.regions.part_faces`.
     """
 
     vertices: np.ndarray
@@ -122,6 +127,8 @@ class Mesh:
     report: RepairReport
     colors: np.ndarray | None = None
     weld: np.ndarray | None = None
+    face_map: np.ndarray | None = None
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
 
     def shading_groups(self) -> np.ndarray:
         """[V] int64 :attr:`weld`, or every vertex its own group when it is None."""
@@ -262,7 +269,7 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None, 
     normals, fallbacks = _normals_and_fallbacks(vertices, repaired.faces, weld)
     repaired.report.normal_fallbacks = fallbacks
     return Mesh(vertices, repaired.faces, normals, normalization, repaired.vertex_map, repaired.report,
-                repaired.colors, weld)
+                repaired.colors, weld, repaired.face_map, raw.parts)
 
 
 def mesh_from_arrays(vertices, faces, *, frame: str | None = "box", colors=None,
@@ -313,4 +320,5 @@ def reframe(mesh: Mesh, frame: str | None, up: str | None = None) -> Mesh:
     if normalization.up != mesh.normalization.up:
         turn = mesh.normalization.rotation @ normalization.rotation.T  # rows: old frame -> file -> new frame
         normals = (np.asarray(normals, dtype=np.float64) @ turn).astype(np.float32)
-    return Mesh(vertices, mesh.faces, normals, normalization, mesh.vertex_map, mesh.report, mesh.colors, mesh.weld)
+    return Mesh(vertices, mesh.faces, normals, normalization, mesh.vertex_map, mesh.report, mesh.colors, mesh.weld,
+                mesh.face_map, mesh.parts)

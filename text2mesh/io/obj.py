@@ -37,7 +37,9 @@ def _fields(lines: list[str], at: np.ndarray, dtype, source: str, what: str, kee
 
 
 def read_obj(data: bytes, source: str, resolver=None) -> RawMesh:
-    """Parse OBJ bytes. Texture coordinates, normals, groups and materials are ignored.
+    """Parse OBJ bytes. Texture coordinates and normals are ignored; the faces under each group
+    (``g``), object (``o``) and material (``usemtl``) line become the parts ``group:NAME``,
+    ``object:NAME`` and ``material:NAME``.
 
     Negative face indices are resolved relative to the vertices read so far, as the format says.
     """
@@ -67,4 +69,26 @@ def read_obj(data: bytes, source: str, resolver=None) -> RawMesh:
     elif (widths >= 6).any():
         notes.append("vertex colours ignored: only some vertices have them")
     uvs = any(line.startswith(("vt ", "vt\t")) for line in lines)
-    return RawMesh(vertices, sizes, corners, colors, notes, texture_coordinates=uvs)
+    return RawMesh(vertices, sizes, corners, colors, notes, texture_coordinates=uvs, parts=_named_parts(lines, face_at))
+
+
+_PART_KEYWORDS = (("g", "group"), ("o", "object"), ("usemtl", "material"))
+
+
+def _named_parts(lines: list[str], face_at: np.ndarray) -> dict[str, np.ndarray]:
+    """The faces under each ``g``, ``o`` and ``usemtl`` line (a ``g`` line may name several groups)."""
+    parts: dict[str, list[np.ndarray]] = {}
+    for keyword, kind in _PART_KEYWORDS:
+        at = [i for i, line in enumerate(lines) if line.split(maxsplit=1)[:1] == [keyword]]
+        if not at:
+            continue
+        names = [lines[i].split()[1:] for i in at]
+        if kind != "group":  # only groups list several names; an object or material name may hold spaces
+            names = [[" ".join(n)] if n else [] for n in names]
+        latest = np.searchsorted(np.asarray(at), face_at) - 1  # the last such line before each face
+        order = np.argsort(latest, kind="stable")
+        lines_used, starts = np.unique(latest[order], return_index=True)
+        for line, faces in zip(lines_used, np.split(order, starts[1:])):
+            for name in names[line] if line >= 0 else ():
+                parts.setdefault(f"{kind}:{name}", []).append(faces)
+    return {name: np.sort(np.concatenate(faces)).astype(np.int64) for name, faces in parts.items()}

@@ -18,7 +18,7 @@ import numpy as np
 from trimesh.exchange.ply import load_ply
 
 from text2mesh.errors import MeshError
-from text2mesh.io.raw import RawMesh
+from text2mesh.io.raw import RawMesh, parts_of_labels
 
 __all__ = ["read_ply"]
 
@@ -30,6 +30,10 @@ _TYPES = {
 _COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
 _STRUCT = {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I", "f4": "f", "f8": "d"}
 _UV_NAMES = {"s", "t", "u", "v", "texture_u", "texture_v", "texture_s", "texture_t"}
+LABEL_NAMES = ("label", "part", "segment", "region", "group", "material_index", "object_id")
+"""Integer face or vertex properties read as part labels (the first present): a face property's
+value ``v`` makes the part ``label:v``; a vertex property's gives each face the label most of its
+corners carry (the lowest value on a tie)."""
 
 
 def _truncated(source: str, name: str) -> MeshError:
@@ -200,4 +204,34 @@ def read_ply(data: bytes, source: str, resolver=None) -> RawMesh:
         sizes = np.concatenate([sizes, np.full(len(triangles), 3, np.int64)])
         corners = np.concatenate([corners, triangles.reshape(-1)])
     uvs = bool(_UV_NAMES & names) or "texcoord" in _names(face)
-    return RawMesh(vertices, sizes, corners.astype(np.int64), colors, texture_coordinates=uvs, strips=strips)
+    corners = corners.astype(np.int64)
+    return RawMesh(vertices, sizes, corners, colors, texture_coordinates=uvs, strips=strips,
+                   parts=_label_parts(vertex, face, sizes, corners))
+
+
+def _integer_labels(table) -> np.ndarray | None:
+    """The first integer :data:`LABEL_NAMES` property of ``table``, or None."""
+    for name in LABEL_NAMES:
+        if name in _names(table):
+            values = _scalar(table, name)
+            if values.dtype.kind in "iu":
+                return values.astype(np.int64)
+    return None
+
+
+def _label_parts(vertex, face, sizes: np.ndarray, corners: np.ndarray) -> dict[str, np.ndarray]:
+    """Parts from a face label property, else from a vertex label property (see :data:`LABEL_NAMES`)."""
+    faces = len(sizes)
+    labels = _integer_labels(face) if faces else None  # the face element's rows come first, then strips
+    if labels is None:
+        vertex_labels = _integer_labels(vertex)
+        if vertex_labels is None or not faces or len(corners) == 0:
+            return {}
+        corner_labels = vertex_labels[np.clip(corners, 0, len(vertex_labels) - 1)]  # bad indices: the repair says
+        values = np.unique(corner_labels)
+        starts = np.cumsum(sizes) - sizes
+        counts = np.stack([np.add.reduceat((corner_labels == v).astype(np.int64), np.minimum(starts, len(corners) - 1))
+                           for v in values], 1)
+        counts[sizes == 0] = 0
+        labels = values[np.argmax(counts, axis=1)]  # argmax takes the first, the lowest value, on a tie
+    return parts_of_labels("label", labels)

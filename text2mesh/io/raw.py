@@ -8,7 +8,7 @@ import numpy as np
 
 from text2mesh.errors import MeshError
 
-__all__ = ["RawMesh", "polygons_from_rows", "concatenate", "merge_identical_positions"]
+__all__ = ["RawMesh", "polygons_from_rows", "concatenate", "merge_identical_positions", "parts_of_labels"]
 
 
 @dataclass
@@ -27,6 +27,9 @@ class RawMesh:
         strips: triangle strips decoded into triangles.
         polygons: polygons the format library triangulated before handing them over (counted
             from the file; polygons handed over whole are counted by the repair).
+        parts: the file's named selections of polygons, ``"kind:name"`` (``group:legs``,
+            ``material:wood``, ``node:Chair``, ``label:3``) -> [K] int64 sorted polygon indices
+            (into ``face_sizes``); a polygon may be in several (its group and its material).
     """
 
     vertices: np.ndarray
@@ -38,6 +41,20 @@ class RawMesh:
     meshes: int = 1
     strips: int = 0
     polygons: int = 0
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def parts_of_labels(kind: str, labels: np.ndarray) -> dict[str, np.ndarray]:
+    """``{"kind:value": polygon indices}`` of a per-polygon label array [F] (one part per distinct value)."""
+    labels = np.asarray(labels).reshape(-1)
+    return {f"{kind}:{_label_text(value)}": np.flatnonzero(labels == value).astype(np.int64)
+            for value in np.unique(labels)}
+
+
+def _label_text(value) -> str:
+    if isinstance(value, (float, np.floating)) and float(value).is_integer():
+        return str(int(value))
+    return str(value.item() if hasattr(value, "item") else value)
 
 
 def polygons_from_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,6 +81,11 @@ def concatenate(parts: list[RawMesh], sources: list[str]) -> RawMesh:
             raise MeshError(f"{source}: face indices outside its {len(part.vertices)} vertices; the file is corrupt, "
                             "re-export it")
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    polygon_offsets = np.cumsum([0] + [len(p.face_sizes) for p in parts[:-1]])
+    named: dict[str, list[np.ndarray]] = {}
+    for part, offset in zip(parts, polygon_offsets):
+        for name, polygons in part.parts.items():
+            named.setdefault(name, []).append(polygons + offset)
     corners = [p.corners + offset for p, offset in zip(parts, offsets)]
     colors = None
     if any(p.colors is not None for p in parts):
@@ -72,7 +94,8 @@ def concatenate(parts: list[RawMesh], sources: list[str]) -> RawMesh:
     return RawMesh(np.concatenate([p.vertices for p in parts]), np.concatenate([p.face_sizes for p in parts]),
                    np.concatenate(corners), colors, list(dict.fromkeys(n for p in parts for n in p.notes)),
                    any(p.texture_coordinates for p in parts), sum(p.meshes for p in parts),
-                   sum(p.strips for p in parts), sum(p.polygons for p in parts))
+                   sum(p.strips for p in parts), sum(p.polygons for p in parts),
+                   {name: np.concatenate(pieces) for name, pieces in named.items()})
 
 
 def merge_identical_positions(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

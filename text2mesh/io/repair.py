@@ -109,6 +109,7 @@ class RepairedArrays:
         colors: [V, 3] float32 or None.
         vertex_map: [V] int64, index of each kept vertex in the file's vertex list.
         report: the counts of every step.
+        face_map: [F] int64, index of each triangle's polygon in the file's face list.
     """
 
     vertices: np.ndarray
@@ -116,6 +117,7 @@ class RepairedArrays:
     colors: np.ndarray | None
     vertex_map: np.ndarray
     report: RepairReport
+    face_map: np.ndarray
 
 
 def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -139,8 +141,9 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return edges, counts.astype(np.int64), inverse.reshape(-1, 3).astype(np.int64)
 
 
-def _triangulate(face_sizes: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """Fan-triangulate polygons with >= 3 corners: [sum(n - 2), 3] int64."""
+def _triangulate(face_sizes: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fan-triangulate polygons with >= 3 corners: ``(triangles [T, 3] int64, polygon of each [T] int64)``,
+    T = sum(n - 2)."""
     offsets = np.cumsum(face_sizes) - face_sizes
     usable = face_sizes >= 3
     triangles_per_face = np.where(usable, face_sizes - 2, 0)
@@ -149,7 +152,7 @@ def _triangulate(face_sizes: np.ndarray, corners: np.ndarray) -> np.ndarray:
     first = np.cumsum(triangles_per_face) - triangles_per_face
     local = np.arange(total) - np.repeat(first, triangles_per_face)
     start = offsets[face_of]
-    return np.stack([corners[start], corners[start + 1 + local], corners[start + 2 + local]], 1)
+    return np.stack([corners[start], corners[start + 1 + local], corners[start + 2 + local]], 1), face_of
 
 
 def _first_unique_rows(faces: np.ndarray) -> np.ndarray:
@@ -201,7 +204,7 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
 
     report.short_faces_removed = int((sizes < 3).sum())
     report.polygons_triangulated = int((sizes > 3).sum()) + raw.polygons
-    faces = _triangulate(sizes, corners)
+    faces, face_map = _triangulate(sizes, corners)
     if len(faces) > max_faces:
         raise MeshError(f"{source}: {len(faces)} triangles exceed the limit of {max_faces}; "
                         f"raise it with --max-faces {len(faces)} or decimate the mesh")
@@ -220,13 +223,13 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
         repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
         degenerate = repeated | (doubled_area <= DEGENERATE_RELATIVE_AREA * diagonal**2)
         report.degenerate_faces_removed = int(degenerate.sum())
-        faces = faces[~degenerate]
+        faces, face_map = faces[~degenerate], face_map[~degenerate]
     if len(faces) == 0:
         raise MeshError(f"{source}: none of its {len(sizes)} faces has a non-zero area; "
                         "check the file in a mesh editor")
     unique = _first_unique_rows(faces)
     report.duplicate_faces_removed = int((~unique).sum())
-    faces = faces[unique]
+    faces, face_map = faces[unique], face_map[unique]
 
     referenced = np.zeros(len(vertices), dtype=bool)
     referenced[faces.reshape(-1)] = True
@@ -240,4 +243,4 @@ def repair(raw: RawMesh, source: str, max_faces: int) -> RepairedArrays:
     report.nonmanifold_edges = int((counts > 2).sum())
     report.boundary_edges = int((counts == 1).sum())
     colors = None if raw.colors is None else np.asarray(raw.colors, dtype=np.float32)[vertex_map]
-    return RepairedArrays(vertices[vertex_map], faces, colors, vertex_map, report)
+    return RepairedArrays(vertices[vertex_map], faces, colors, vertex_map, report, face_map.astype(np.int64))

@@ -98,23 +98,30 @@ def flatten(loaded: dict, source: str, name: str, *, linear_colors: bool = False
     """
     geometry = loaded.get("geometry")
     if geometry is None:
-        placed = [(loaded, np.eye(4), "")]
+        placed = [(loaded, np.eye(4), None, None)]
     elif loaded.get("graph"):
         graph = SceneGraph()
         for edge in loaded["graph"]:
             graph.update(**edge)  # each edge is a set of SceneGraph.update's arguments
         order = {key: i for i, key in enumerate(geometry)}
-        instances = sorted((graph[node] for node in graph.nodes_geometry), key=lambda t: order.get(t[1], len(order)))
-        placed = [(geometry[key], matrix, key) for matrix, key in instances if key in geometry]
+        instances = sorted(((node, *graph[node]) for node in graph.nodes_geometry),
+                           key=lambda t: order.get(t[2], len(order)))
+        placed = [(geometry[key], matrix, key, node) for node, matrix, key in instances if key in geometry]
     else:
-        placed = [(g, np.eye(4), key) for key, g in geometry.items()]
+        placed = [(g, np.eye(4), key, None) for key, g in geometry.items()]
     surfaces = [p for p in placed if isinstance(p[0], dict) and p[0].get("faces") is not None and len(p[0]["faces"])]
     if not surfaces:  # points or lines only: the repair says there are no faces
-        points = [np.asarray(g["vertices"]).reshape(-1, 3) for g, _, _ in placed if isinstance(g, dict) and "vertices" in g]
+        points = [np.asarray(g["vertices"]).reshape(-1, 3) for g, *_ in placed if isinstance(g, dict) and "vertices" in g]
         return RawMesh(np.concatenate(points) if points else np.zeros((0, 3)), np.zeros(0, np.int64),
                        np.zeros(0, np.int64))
-    raw = concatenate([_part(g, m, name, linear_colors, soup) for g, m, _ in surfaces],
-                      [f"{source} (mesh {key!r})" for _, _, key in surfaces])
+    pieces = []
+    for surface, matrix, key, node in surfaces:
+        piece = _part(surface, matrix, name, linear_colors, soup)
+        every = np.arange(len(piece.face_sizes), dtype=np.int64)
+        # each placed geometry is a part by its node's name and by its geometry's (a scene's meshes)
+        piece.parts = {f"{kind}:{label}": every for kind, label in (("node", node), ("mesh", key)) if label}
+        pieces.append(piece)
+    raw = concatenate(pieces, [f"{source} (mesh {key!r})" for _, _, key, _ in surfaces])
     if len(placed) > len(surfaces):
         raw.notes.append(f"skipped {len(placed) - len(surfaces)} point or line geometries")
     return raw

@@ -16,6 +16,7 @@ from text2mesh.io.files import load_mesh
 from text2mesh.io.formats import FORMATS, file_up, format_of
 from text2mesh.io.mesh import Mesh, check_up
 from text2mesh.io.repair import unique_edges
+from text2mesh.io.regions import part_face_counts
 
 __all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info", "coarse_hint", "is_coarse",
            "midpoint_rounds", "up_hint"]
@@ -243,9 +244,10 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None, up: str |
     mesh = load_mesh(path, max_faces=max_faces, frame="box")
     statistics = mesh_statistics(mesh)
     upright, coarse = up_hint(mesh, assumed), coarse_hint(mesh)
+    parts = part_face_counts(mesh)
     if as_json:
         json.dump({"file": str(path), "statistics": asdict(statistics), "repair": asdict(mesh.report),
-                   "up": assumed, "up_hint": upright, "hint": coarse,
+                   "up": assumed, "up_hint": upright, "hint": coarse, "parts": parts,
                    "normalization": {"center": mesh.normalization.center.tolist(), "scale": mesh.normalization.scale}},
                   stream, indent=2)
         stream.write("\n")
@@ -257,6 +259,12 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None, up: str |
     stream.write("repair:\n")
     for line in mesh.report.lines():
         stream.write(f"  {line}\n")
+    if parts:
+        stream.write("parts (stylize --region NAME PROMPT; the kind may be left out where the name is unique):\n")
+        for key, count in parts.items():
+            stream.write(f"  {key}: {count} faces\n")
+    else:
+        stream.write("parts: none named (stylize --region @FILE PROMPT selects faces by index)\n")
     for hint in (upright, coarse):
         if hint is not None:
             stream.write(f"hint: {hint}\n")

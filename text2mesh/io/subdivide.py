@@ -24,7 +24,9 @@ def _check_mesh(mesh) -> None:
         raise MeshError(f"expected a Mesh, got {type(mesh).__name__}; build one with load_mesh or mesh_from_arrays")
 
 
-def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, note: str) -> Mesh:
+def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, parents: np.ndarray,
+             note: str) -> Mesh:
+    """The subdivided mesh; ``parents`` [F'] int64 is each new face's face in ``mesh``."""
     vertices = vertices.astype(np.float32)
     # New vertices on split seams coincide as their edges' ends do: the weld is measured again.
     weld = None if mesh.weld is None else weld_map(vertices, faces)
@@ -38,8 +40,9 @@ def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.nda
     report.notes.append(note)
     added = len(vertices) - len(mesh.vertices)
     vertex_map = np.concatenate([mesh.vertex_map, np.full(added, -1, np.int64)])
+    face_map = None if mesh.face_map is None else mesh.face_map[parents]
     return Mesh(vertices, faces.astype(np.int64), normals, copy.deepcopy(mesh.normalization), vertex_map, report,
-                None if colors is None else colors.astype(np.float32), weld)
+                None if colors is None else colors.astype(np.float32), weld, face_map, mesh.parts)
 
 
 def _start(mesh: Mesh, iterations) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -63,14 +66,16 @@ def subdivide_barycentric(mesh: Mesh, iterations: int = 1) -> Mesh:
         original ones, colours (if any) are averaged into the new vertices.
     """
     vertices, faces, colors = _start(mesh, iterations)
+    parents = np.arange(len(faces), dtype=np.int64)
     for _ in range(iterations):
+        parents = np.tile(parents, 3)
         center = len(vertices) + np.arange(len(faces))
         vertices = np.concatenate([vertices, vertices[faces].mean(1)])
         if colors is not None:
             colors = np.concatenate([colors, colors[faces].mean(1)])
         a, b, c = faces.T
         faces = np.concatenate([np.stack([a, b, center], 1), np.stack([b, c, center], 1), np.stack([c, a, center], 1)])
-    return _rebuilt(mesh, vertices, faces, colors,
+    return _rebuilt(mesh, vertices, faces, colors, parents,
                     f"barycentric subdivision x{iterations}: {len(mesh.faces)} -> {len(faces)} faces")
 
 
@@ -90,7 +95,9 @@ def subdivide_midpoint(mesh: Mesh, iterations: int = 1) -> Mesh:
         are averaged into the midpoints.
     """
     vertices, faces, colors = _start(mesh, iterations)
+    parents = np.arange(len(faces), dtype=np.int64)
     for _ in range(iterations):
+        parents = np.tile(parents, 4)
         edges, _, face_edge = unique_edges(faces)
         vertices = np.concatenate([vertices, vertices[edges].mean(1)])
         if colors is not None:
@@ -98,7 +105,7 @@ def subdivide_midpoint(mesh: Mesh, iterations: int = 1) -> Mesh:
         ab, bc, ca = (len(vertices) - len(edges) + face_edge).T
         a, b, c = faces.T
         faces = np.concatenate([np.stack(corners, 1) for corners in ([a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca])])
-    return _rebuilt(mesh, vertices, faces, colors,
+    return _rebuilt(mesh, vertices, faces, colors, parents,
                     f"midpoint subdivision x{iterations}: {len(mesh.faces)} -> {len(faces)} faces")
 
 
@@ -124,10 +131,12 @@ def _split_long_edges(vertices, faces, colors, max_length):
     a, b, c = f.T
     m01, m12, m20 = m.T
     parts = [f[count == 0]]
+    selections = [count == 0]  # the faces each block of parts comes from, in order
     one = count == 1
     parts += [np.stack([a, m01, c], 1)[one], np.stack([m01, b, c], 1)[one]]
     two = count == 2
     parts.append(np.stack([m01, b, m12], 1)[two])
+    selections += [one, one, two]
     # The remaining quad (a, m01, m12, c) is cut along its shorter diagonal.
     short = np.linalg.norm(vertices[a] - vertices[m12], axis=1) <= np.linalg.norm(vertices[m01] - vertices[c], axis=1)
     use_a, use_m = two & short, two & ~short
@@ -135,7 +144,9 @@ def _split_long_edges(vertices, faces, colors, max_length):
               np.stack([a, m01, c], 1)[use_m], np.stack([m01, m12, c], 1)[use_m]]
     three = count == 3
     parts += [np.stack(t, 1)[three] for t in ([a, m01, m20], [b, m12, m01], [c, m20, m12], [m01, m12, m20])]
-    return vertices, np.concatenate(parts), colors
+    selections += [use_a, use_a, use_m, use_m] + [three] * 4
+    parents = np.concatenate([np.flatnonzero(selection) for selection in selections])
+    return vertices, np.concatenate(parts), colors, parents
 
 
 def subdivide_to_edge_length(mesh: Mesh, max_edge_length: float, *, max_faces: int = DEFAULT_MAX_FACES) -> Mesh:
@@ -157,15 +168,17 @@ def subdivide_to_edge_length(mesh: Mesh, max_edge_length: float, *, max_faces: i
         raise MeshError(f"max_edge_length must be a positive number, got {max_edge_length!r}")
     vertices, faces = mesh.vertices.astype(np.float64), mesh.faces
     colors = None if mesh.colors is None else mesh.colors.astype(np.float64)
+    parents = np.arange(len(faces), dtype=np.int64)
     passes = 0
     while True:
         result = _split_long_edges(vertices, faces, colors, max_edge_length)
         if result is None:
             break
-        vertices, faces, colors = result
+        vertices, faces, colors, split_from = result
+        parents = parents[split_from]
         passes += 1
         if len(faces) > max_faces:
             raise MeshError(f"an edge length of {max_edge_length:g} needs more than {max_faces} faces; "
                             "use a larger edge length or raise --max-faces")
-    return _rebuilt(mesh, vertices, faces, colors,
+    return _rebuilt(mesh, vertices, faces, colors, parents,
                     f"split edges longer than {max_edge_length:g} in {passes} passes: {len(mesh.faces)} -> {len(faces)} faces")
