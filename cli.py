@@ -198,7 +198,8 @@ def _add_stylize(sub) -> None:
               f"{result.anchor[0]:.1f} {result.anchor[1]:.1f}) written to {result.out_dir}/")
         score = result.final_score
         if score is not None:
-            shown = ", ".join(f"{name} {value:.4f}" for name, value in score.targets.items())
+            shown = ", ".join([f"{name} {value:.4f}" for name, value in score.targets.items()]
+                              + [f"region {name} {value:.4f}" for name, value in score.regions.items()])
             print(f"final score ({len(score.views)} views, no augmentation): {shown}")
         print(f"open it with: {_invoked()} view {result.out_dir}")
         return 0

@@ -66,3 +66,23 @@ def test_leaf_values_name_each_field_by_its_flag():
     values = leaf_values(Outer(n_views=3))
     assert values["n_views"] == ("--views", 3) and values["crop"] == ("--no-crop", True)
     assert values["color_only"] == ("--color-only", False) and values["sigma"] == ("--sigma", 5.0)
+
+
+@dataclasses.dataclass
+class WithPairs:
+    regions: tuple[tuple[str, str], ...] = dataclasses.field(
+        default=(), metadata={"flag": "--region", "repeated": True, "metavar": ("NAME", "PROMPT")})
+    """A part and its prompt."""
+
+
+def test_a_repeated_pair_flag_keeps_every_use_in_order():
+    parser = argparse.ArgumentParser()
+    add_config_arguments(parser, WithPairs)
+    args = parser.parse_args(["--region", "seat", "a red seat", "--region", "@legs.txt", "wooden legs"])
+    assert config_from_args(WithPairs, args).regions == (("seat", "a red seat"), ("@legs.txt", "wooden legs"))
+    assert given_fields(args) == {"regions"}
+    untouched = parser.parse_args([])
+    assert config_from_args(WithPairs, untouched).regions == () and given_fields(untouched) == set()
+    assert "--region NAME PROMPT" in parser.format_help()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--region", "seat"])  # a name without its prompt

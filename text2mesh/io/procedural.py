@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["uv_sphere", "icosphere", "torus", "cube", "surface_of_revolution", "vase", "nonmanifold_fan", "SHAPES"]
+__all__ = ["uv_sphere", "icosphere", "torus", "cube", "surface_of_revolution", "vase", "nonmanifold_fan", "parts_obj", "banded_sphere", "SHAPES"]
 
 
 def _grid_faces(rows: int, cols: int, wrap_cols: bool) -> np.ndarray:
@@ -134,3 +134,29 @@ SHAPES = {
     "torus": torus,
     "vase": vase,
 }
+
+
+def parts_obj(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, names: list[str]) -> str:
+    """The text of an OBJ file of one vertex list whose faces are grouped: face ``i`` under ``g names[labels[i]]``.
+
+    Args:
+        vertices: [V, 3] float.
+        faces: [F, 3] int, 0-based.
+        labels: [F] int, each face's index into ``names``.
+        names: the group names.
+    """
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.asarray(vertices, dtype=np.float64)]
+    faces, labels = np.asarray(faces, dtype=np.int64) + 1, np.asarray(labels)
+    for index, name in enumerate(names):
+        lines.append(f"g {name}")
+        lines += [f"f {a} {b} {c}" for a, b, c in faces[labels == index]]
+    return "\n".join(lines) + "\n"
+
+
+def banded_sphere(subdivisions: int = 3, edge: float = 1 / 3):
+    """An icosphere cut into three groups by face centre height: ``(vertices, faces, labels [F], names)``,
+    "top" above ``edge``, "bottom" below ``-edge``, "middle" between (the parts share their border vertices)."""
+    vertices, faces = icosphere(subdivisions)
+    height = vertices[faces].mean(axis=1)[:, 1] / 0.5
+    labels = np.where(height > edge, 0, np.where(height < -edge, 2, 1))
+    return vertices, faces, labels, ["top", "middle", "bottom"]

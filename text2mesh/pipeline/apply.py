@@ -102,6 +102,9 @@ def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
     """:func:`apply_style` with the run's ``(checkpoint, record, field)`` already loaded."""
     saved, record, model = loaded
     settings = record.config
+    if settings.regions and settings.region_heads:
+        raise ConfigError(f"{run} styled its regions with one branch each, tied to its mesh's faces; apply takes "
+                          f"runs without --region (or made with --no-region-heads)")
     source = record.source_normalization(run, up)
     positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     offset = float(np.linalg.norm(positions.mean(axis=0)))

@@ -15,6 +15,9 @@ from text2mesh.encoders.precision import PRECISIONS, check_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import as_rgb
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES, UP_AXES
+from text2mesh.io.regions import REST
+
+REGION_GRADIENTS = ("own", "all")
 
 __all__ = [
     "BAKE_MODES",
@@ -101,7 +104,7 @@ class ViewConfig:
     """Which views are rendered each iteration."""
 
     anchor: tuple[float, float] | None = field(default=None, metadata={"metavar": ("AZIM", "ELEV")})
-    """Anchor view in degrees (azimuth 0 on +x, elevation toward +y); default: searched automatically."""
+    """Anchor view in degrees (azimuth 0 on +x, elevation toward +y); default: searched automatically. A --region's anchor is always searched, on the region alone."""
     n_views: int = field(default=5, metadata={"flag": "--views"})
     """Views rendered per iteration: the anchor, and the others drawn from a Gaussian around it."""
     view_sigma: tuple[float, ...] = field(default=(45.0, 90.0), metadata={"nargs": "+", "metavar": "DEG"})
@@ -281,7 +284,14 @@ class StylizeConfig:
     frame: str = field(default="sphere", metadata={"choices": FRAMES})
     """Frame the mesh is stylized in: 'sphere' fits it into the unit sphere about its vertex centroid, as the reference implementation does (it fills the camera's view; --sigma and --max-displacement are relative to it); 'box' keeps the unit bounding box, where it covers about a fifth as many pixels."""
     prompt: str | None = field(default=None, metadata={"resume": "checked"})
-    """Target text."""
+    """Target text (with --region: the style of the faces outside every region)."""
+    regions: tuple[tuple[str, str], ...] = field(default=(), metadata={"flag": "--region", "repeated": True,
+                                                                      "metavar": ("NAME", "PROMPT")})
+    """A part of the mesh and its own prompt; repeat for several. NAME is a part the file names (an OBJ group, object or material, a glTF node or mesh, a PLY label value: see `info MESH`, and `group:NAME` where two kinds share a name), @FILE for a file of face indices (a first line 'vertices' for vertex indices), or 'rest' for the faces outside every other region (as PROMPT)."""
+    region_gradient: str = field(default="own", metadata={"choices": REGION_GRADIENTS})
+    """What a region's term trains: 'own', the colours and displacements of its own vertices only (the other regions show their current style in its renders, without gradient); 'all', every vertex (the ablation the masking was measured against)."""
+    region_heads: bool = field(default=True, metadata={"off": "Regions share the style field's colour and displacement branches (the ablation the per-region branches were measured against)."})
+    """Give each region (and the rest) its own colour and displacement branch over the style field's shared trunk, so that one region's prompt does not pull the others' colours."""
     geometry_prompt: str | None = None
     """Text the local colour and displacement terms compare with instead of PROMPT (the reference's normprompt)."""
     preset: str | None = None
@@ -313,8 +323,9 @@ class StylizeConfig:
         for flag, text in (("PROMPT", self.prompt), ("--geometry-prompt", self.geometry_prompt)):
             if text is not None and not text.strip():
                 raise ConfigError(f"{flag} is empty: give a text such as \"a red vase\" (or use --image FILE)")
-        if self.prompt is None and self.image is None and not self.target_meshes:
-            raise ConfigError("no target: give a PROMPT, --image FILE and/or --target-mesh FILE")
+        self._validate_regions()
+        if self.prompt is None and self.image is None and not self.target_meshes and not self.regions:
+            raise ConfigError("no target: give a PROMPT, --image FILE, --target-mesh FILE and/or --region NAME PROMPT")
         _positive("--max-faces", self.max_faces)
         _count("--subdivide", self.subdivide)
         if self.max_edge_length is not None:
@@ -327,9 +338,24 @@ class StylizeConfig:
             section.validate()
         if self.output.eval_every and not self.prompt:
             raise ConfigError("--eval-every scores the renders against PROMPT; give a prompt or drop --eval-every")
+        if self.output.bake == "field" and self.regions and self.region_heads:
+            raise ConfigError("--bake field samples the style field between vertices, where a --region run's "
+                              "branches are not defined; use --bake interpolate (the default) or --no-region-heads")
         if self.output.bake == "field" and not self.network.field:
             raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
                               "(use --bake interpolate)")
+
+    def _validate_regions(self) -> None:
+        names = [name for name, _ in self.regions]
+        for name, prompt in self.regions:
+            if not name.strip() or name == "@":
+                raise ConfigError("--region has an empty NAME: give a part name (see `info MESH`) or @FILE")
+            if not prompt.strip():
+                raise ConfigError(f"--region {name} has an empty PROMPT: give a text such as \"a red seat\"")
+            if names.count(name) > 1:
+                raise ConfigError(f"--region {name} is given {names.count(name)} times; give each region once")
+        if REST in names and self.prompt is not None:
+            raise ConfigError("PROMPT and --region rest both style the faces outside the regions; give one of them")
 
 
 @dataclass
@@ -416,7 +442,7 @@ def config_from_dict(data: dict) -> StylizeConfig:
             if f.type in nested:  # annotations are strings under postponed evaluation
                 value = build(nested[f.type], value)
             elif isinstance(value, list):
-                value = tuple(value)
+                value = tuple(tuple(item) if isinstance(item, list) else item for item in value)
             kwargs[f.name] = value
         return cls(**kwargs)
 

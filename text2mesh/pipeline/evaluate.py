@@ -20,14 +20,16 @@ import io
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from text2mesh.encoders.clip import DEMO_NAME
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
+from text2mesh.io.regions import assign_regions
 from text2mesh.io.files import atomic_write
 from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
 from text2mesh.pipeline.report import write_report
@@ -35,6 +37,8 @@ from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
 from text2mesh.pipeline.run.logs import read_log, write_json
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.score import multiview_score
+from text2mesh.pipeline.train.prepare import load_source_mesh
+from text2mesh.pipeline.train.regions import region_frame
 
 __all__ = ["DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
            "check_its_threshold", "iterations_to_success", "evaluate_run",
@@ -53,6 +57,8 @@ class RunMetrics:
         mes: 100 x the mean cosine over the 24 views; per_view: the 24 cosines.
         its: iterations to success, None when the run logged no evaluation similarity.
         encoder: the evaluation encoder's identity; precision: the arithmetic it ran at.
+        regions: a ``--region`` run's MES of each region's prompt, from the 24 views framed on
+            that region (its bounding sphere); ``mes`` is then the mean of these and PROMPT's.
     """
 
     run: str
@@ -64,6 +70,7 @@ class RunMetrics:
     its_threshold: float
     encoder: str
     precision: str = "fp32"
+    regions: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -93,6 +100,8 @@ def check_its_threshold(threshold) -> None:
 
 def _run_prompt(record: RunRecord, run: Path) -> str:
     prompt = record.config.prompt
+    if record.config.regions and prompt is None:
+        return "; ".join(f"{name}: {text}" for name, text in record.config.regions)
     if not isinstance(prompt, str) or not prompt.strip():
         raise ConfigError(f"{run} has no text prompt to score against (image or mesh targets only); "
                           f"evaluate runs made with a prompt")
@@ -117,18 +126,42 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     check_its_threshold(its_threshold)
     mesh = load_mesh(mesh_file, frame=record.config.frame, up=up or record.up)  # the run's camera up
     colors = None if mesh.colors is None else torch.as_tensor(mesh.colors, dtype=torch.float32)
-    mes, per_view = multiview_score(torch.as_tensor(mesh.vertices, dtype=torch.float32),
-                                    torch.as_tensor(mesh.faces, dtype=torch.int64), colors, encoder, prompt,
-                                    camera_distance=float(record.config.views.camera_distance),
-                                    background=record.background)
+    vertices = torch.as_tensor(mesh.vertices, dtype=torch.float32)
+    faces = torch.as_tensor(mesh.faces, dtype=torch.int64)
+    views = {"camera_distance": float(record.config.views.camera_distance), "background": record.background}
+    mes, per_view = None, []
+    if record.config.prompt is not None:
+        mes, per_view = multiview_score(vertices, faces, colors, encoder, record.config.prompt, **views)
+    regions = {}
+    for name, text, selected in _region_faces(record, mesh, run):
+        center, radius = region_frame(mesh.vertices, mesh.faces[selected])
+        framed = (vertices - torch.as_tensor(center, dtype=torch.float32)) / radius
+        regions[name], _ = multiview_score(framed, faces, colors, encoder, text, **views)
+    if regions:
+        scores = [*([mes] if mes is not None else []), *regions.values()]
+        mes = sum(scores) / len(scores)
     log_file = run / FILE_NAMES["log"]
     records = read_log(log_file) if log_file.is_file() else []
     budget = record.config.optimizer.iterations
     metrics = RunMetrics(str(run), str(record.config.mesh or ""), prompt, mes, per_view,
                          iterations_to_success(records, its_threshold, budget), float(its_threshold),
-                         encoder.identity, getattr(encoder, "precision", "fp32"))
+                         encoder.identity, getattr(encoder, "precision", "fp32"), regions)
     write_json(run / METRICS_FILE, metrics.to_json())
     return metrics
+
+
+def _region_faces(record: RunRecord, mesh, run: Path) -> list[tuple[str, str, np.ndarray]]:
+    """``(name, prompt, [F] bool faces of the exported mesh)`` of each region of a ``--region`` run,
+    selected again in its source mesh (the exported mesh keeps its faces in order)."""
+    if not record.config.regions:
+        return []
+    source = load_source_mesh(record.config)
+    if len(source.faces) != len(mesh.faces):
+        raise ConfigError(f"{run}: {FILE_NAMES['ply']} has {len(mesh.faces)} faces, its source mesh now "
+                          f"{len(source.faces)}: the regions cannot be found again; stylize it again")
+    owner, _ = assign_regions(source, [name for name, _ in record.config.regions], record.config.mesh)
+    return [(name, text, np.isin(mesh.face_map, np.flatnonzero(owner == index)))
+            for index, (name, text) in enumerate(record.config.regions)]
 
 
 def evaluate_runs(runs, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str | None = None,
@@ -205,7 +238,8 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
                                      progress=lambda line: print(line, file=sys.stderr, flush=True))
     for metrics in results:
         its = "no eval_similarity logged" if metrics.its is None else f"ITS {metrics.its}"
-        print(f"{metrics.run}: MES {metrics.mes:.2f}, {its}")
+        regions = "".join(f", region {name} MES {value:.2f}" for name, value in metrics.regions.items())
+        print(f"{metrics.run}: MES {metrics.mes:.2f}{regions}, {its}")
     for run, why in skipped.items():
         print(f"skipped {run}: {why}", file=sys.stderr)
     note = judge_note(encoder)

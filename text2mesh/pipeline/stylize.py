@@ -33,6 +33,7 @@ from text2mesh.encoders.precision import matmul_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
+from text2mesh.io.regions import REST
 from text2mesh.pipeline.config import StylizeConfig, marked_settings, validate_config, view_spread
 from text2mesh.pipeline.field.displacement import displace, frame_fit
 from text2mesh.pipeline.field.network import build_field
@@ -105,6 +106,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         if not config.mesh:
             raise ConfigError("no mesh given: stylize MESH PROMPT (or --resume DIR)")
         config = apply_preset(config, given)
+        config = _rest_as_prompt(config)
         out = run_folder(config)
         return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
                                    target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
@@ -133,6 +135,14 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
     resolved = dataclasses.replace(saved, out=run_folder(config), resume=config.resume,
                                    device=config.device, output=output, optimizer=optimizer)
     return resolved, checkpoint
+
+
+def _rest_as_prompt(config: StylizeConfig) -> StylizeConfig:
+    """``--region rest PROMPT`` is the global PROMPT (the style outside every other region)."""
+    rest = [prompt for name, prompt in config.regions if name == REST]
+    if not rest or config.prompt is not None:  # both given: validation says so
+        return config
+    return dataclasses.replace(config, prompt=rest[0], regions=tuple(r for r in config.regions if r[0] != REST))
 
 
 def run_folder(config: StylizeConfig) -> str:
@@ -170,7 +180,8 @@ def _new_record(config: StylizeConfig, scene: Scene, device: torch.device) -> Ru
                      scale=float(scene.mesh.normalization.scale), fingerprint=mesh_fingerprint(scene.mesh))
     resolved = Resolved(device=str(device), precision=scene.encoder.precision, anchor_source=_anchor_source(config),
                         encoder={**scene.encoder.describe(), "identity": scene.encoder.identity},
-                        targets=list(scene.target_names) + [target.name for target in scene.target_meshes], mesh=mesh)
+                        targets=list(scene.target_names) + [target.name for target in scene.target_meshes], mesh=mesh,
+                        regions=[region.describe() for region in scene.regions] or None)
     return RunRecord(dataclasses.replace(config, views=views), resolved)
 
 
@@ -323,8 +334,8 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     scene = prepare_scene(config, device, encoder)
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)
-    model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed,
-                        config.optimizer.iterations).to(device)
+    model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed, config.optimizer.iterations,
+                        heads=len(scene.regions) + 1 if scene.heads is not None else 1).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)

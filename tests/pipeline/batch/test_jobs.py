@@ -201,3 +201,22 @@ def test_batch_folders_stand_for_their_finished_jobs_and_plain_folders_for_thems
         (tmp_path / batch / "summary.csv").write_text("id,status\n" + lines)
     runs = expand_batch_folders([tmp_path / "first", tmp_path / "run", tmp_path / "second"])
     assert runs == [tmp_path / "first" / "a", tmp_path / "run", tmp_path / "second" / "c", tmp_path / "second" / "d"]
+
+
+@pytest.mark.parametrize("cell", ["top=a red sphere; @faces.txt=a blue sphere",
+                                  {"top": "a red sphere", "@faces.txt": "a blue sphere"},
+                                  [["top", "a red sphere"], ["@faces.txt", "a blue sphere"]]])
+def test_a_row_gives_regions_in_each_format_and_index_files_are_relative_to_it(tmp_path, cell):
+    path = write(tmp_path, "jobs.jsonl", json.dumps({"mesh": "m.obj", "region": cell, "encoder": "demo"}) + "\n")
+    (job,) = read_jobs(path, StylizeConfig(), set())
+    assert job.config.regions == (("top", "a red sphere"), (f"@{tmp_path / 'faces.txt'}", "a blue sphere"))
+    assert job.target == f"top: a red sphere; @{tmp_path / 'faces.txt'}: a blue sphere"
+    assert job.id.startswith("m-a-red-sphere-a-blue-sphere-")
+
+
+@pytest.mark.parametrize("cell, message", [("top a red sphere", "line 2: regions must be NAME=PROMPT pairs"),
+                                           ("top=a wicker basket", "region top .a wicker basket.: the demo encoder knows none of its words")])
+def test_a_bad_region_cell_names_the_row(tmp_path, cell, message):
+    path = write(tmp_path, "jobs.csv", f"mesh,region,encoder\nm.obj,{cell},demo\n")
+    with pytest.raises(ConfigError, match=message):
+        read_jobs(path, StylizeConfig(), set())

@@ -234,9 +234,8 @@ def _smoothed(directions: np.ndarray, scores: np.ndarray, sigma_deg: float) -> n
     return weights @ scores / weights.sum(axis=1)
 
 
-def flat_warning(result: AnchorResult) -> str:
-    """The warning for a search whose scores were flat (see :attr:`AnchorResult.flat`)."""
+def flat_warning(result: AnchorResult, advice: str = "give the view you want with --anchor AZIM ELEV") -> str:
+    """The warning for a search whose scores were flat (see :attr:`AnchorResult.flat`), ending in ``advice``."""
     return (f"the anchor search's scores are nearly flat (best and worst neighbourhood {result.spread:.4f} apart): no "
             f"view matches the prompt better than another, so the chosen one (azimuth {result.azimuth:.1f}, "
-            f"elevation {result.elevation:.1f}, the best at or above the horizon) says little; "
-            f"give the view you want with --anchor AZIM ELEV")
+            f"elevation {result.elevation:.1f}, the best at or above the horizon) says little; {advice}")

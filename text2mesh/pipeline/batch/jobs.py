@@ -69,6 +69,8 @@ class Job:
         config = self.config
         if config.prompt is not None:
             return config.prompt
+        if config.regions:
+            return "; ".join(f"{name}: {prompt}" for name, prompt in config.regions)
         return Path(config.image).name if config.image else ", ".join(Path(p).name for p in config.target_meshes)
 
 
@@ -92,6 +94,8 @@ def _convert(value, name: str, where: str):
             return None
         raise ConfigError(f"{where}: {name} cannot be empty")
     try:
+        if f.metadata.get("repeated"):
+            return _region_pairs(value)
         if kind is bool:
             if isinstance(value, bool):
                 return value
@@ -117,7 +121,23 @@ def _convert(value, name: str, where: str):
         return tuple(item_type(item) for item in items)
     except (ValueError, KeyError, TypeError):
         shown = {bool: "true or false", int: "an integer", float: "a number", str: "a text"}.get(kind, "a list")
+        if f.metadata.get("repeated"):
+            shown = "NAME=PROMPT pairs separated by ';' (or a mapping of names to prompts)"
         raise ConfigError(f"{where}: {name} must be {shown}, got {value!r}") from None
+
+
+def _region_pairs(value) -> tuple[tuple[str, str], ...]:
+    """``region`` of a row: ``{name: prompt}`` or ``[[name, prompt], ...]`` (JSON, YAML), or the text
+    ``name=prompt; name=prompt`` (a CSV cell)."""
+    if isinstance(value, dict):
+        pairs = list(value.items())
+    elif isinstance(value, (list, tuple)):
+        pairs = [tuple(pair) for pair in value]
+    else:
+        pairs = [tuple(part.split("=", 1)) for part in str(value).split(";") if part.strip()]
+    if not pairs or any(len(pair) != 2 or not all(isinstance(item, str) for item in pair) for pair in pairs):
+        raise ValueError
+    return tuple((name.strip(), prompt.strip()) for name, prompt in pairs)
 
 
 def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path, where: str) -> Job:
@@ -152,6 +172,8 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
         if name in BATCH_OWNED:
             raise ConfigError(f"{where}: {key} is set by the batch for every job; drop the column")
         value = _convert(value, name, where)
+        if name == "regions":  # index files (@FILE) are relative to the jobs file too
+            value = tuple(("@" + _absolute_paths(n[1:], folder) if n.startswith("@") else n, p) for n, p in value)
         values[name] = _absolute_paths(value, folder) if name in _PATH_FIELDS else value
         given.add(name)
     if not values["mesh"]:
@@ -175,7 +197,8 @@ def _check_prompts(config: StylizeConfig) -> None:
         return  # an open_clip tokenizer reads any text
     with warnings.catch_warnings():  # unknown words are said by the job itself when it runs
         warnings.simplefilter("ignore")
-        for flag, text in (("prompt", config.prompt), ("geometry_prompt", config.geometry_prompt)):
+        for flag, text in (("prompt", config.prompt), ("geometry_prompt", config.geometry_prompt),
+                           *((f"region {name}", prompt) for name, prompt in config.regions)):
             if text is not None:
                 check_demo_prompt(text, flag, config.clip.allow_unknown_words)
 
@@ -192,6 +215,8 @@ def _absolute_paths(value, folder: Path):
 def _target_text(config: StylizeConfig) -> str:
     if config.prompt:
         return config.prompt
+    if config.regions:
+        return " ".join(prompt for _, prompt in config.regions)
     if config.image:
         return Path(config.image).stem
     return "-".join(Path(p).name.split(".")[0] for p in config.target_meshes)

@@ -135,13 +135,17 @@ class StyleField(nn.Module):
         displacement_branch: the same for the displacement, None with color_only.
     """
 
-    def __init__(self, config: FieldConfig, generator: torch.Generator | None = None, ramp_iterations: int = 1500):
+    def __init__(self, config: FieldConfig, generator: torch.Generator | None = None, ramp_iterations: int = 1500,
+                 heads: int = 1):
         """Build the field.
 
         Args:
             config: the field settings.
             generator: CPU generator that makes the initialisation reproducible.
             ramp_iterations: T of the progressive encoding (the run's iteration count).
+            heads: colour and displacement branches over the shared trunk: one, or one per region
+                of a ``--region`` run plus one for the rest (made after the first, which keeps
+                the initialisation of a run without regions).
         """
         super().__init__()
         if generator is None:
@@ -158,6 +162,24 @@ class StyleField(nn.Module):
         self.shared = _mlp(fan_in, config.width, config.depth + 1, generator)
         self.color_branch = None if config.geometry_only else self._branch(3, generator)
         self.displacement_branch = None if config.color_only else self._branch(1, generator)
+        extra = range(max(int(heads), 1) - 1)
+        self.region_color_branches = nn.ModuleList(
+            [] if self.color_branch is None else [self._branch(3, generator) for _ in extra])
+        self.region_displacement_branches = nn.ModuleList(
+            [] if self.displacement_branch is None else [self._branch(1, generator) for _ in extra])
+
+    @staticmethod
+    def _by_head(branch: nn.Module, others: nn.ModuleList, hidden: torch.Tensor,
+                 heads: torch.Tensor | None) -> torch.Tensor:
+        """``branch(hidden)``, the rows of head k > 0 (``heads`` [V] int64) from ``others[k - 1]``."""
+        out = branch(hidden)
+        if heads is None or not len(others):
+            return out
+        out = out.clone()
+        for k, other in enumerate(others, start=1):
+            rows = heads == k
+            out[rows] = other(hidden[rows])
+        return out
 
     def _branch(self, outputs: int, generator: torch.Generator) -> nn.Sequential:
         hidden = _mlp(self.config.width, self.config.width, self.config.branch_depth, generator)
@@ -181,12 +203,15 @@ class StyleField(nn.Module):
             self.input_shift.copy_(mirrored.mean(dim=0))
             self.input_scale.copy_(torch.where(std > 0, std, torch.ones_like(std)))  # a flat axis stays as it is
 
-    def forward(self, positions: torch.Tensor, step: float | None = None) -> FieldOutput:
+    def forward(self, positions: torch.Tensor, step: float | None = None,
+                heads: torch.Tensor | None = None) -> FieldOutput:
         """The style of each vertex.
 
         Args:
             positions: [V, 3] float, the vertices in the stylize frame (undisplaced).
             step: iterations done (progressive encoding); None: every frequency fully open.
+            heads: [V] int64, the branch of each position (0: the first; k: region k's); None:
+                the first branch for all.
 
         Returns:
             FieldOutput (colors [V, 3], displacement [V]).
@@ -200,11 +225,12 @@ class StyleField(nn.Module):
         hidden = self.shared(features)
         count = positions.shape[0]
         if self.color_branch is not None:
-            colors = 0.5 + torch.tanh(self.color_branch(hidden)) / 2
+            colors = 0.5 + torch.tanh(self._by_head(self.color_branch, self.region_color_branches, hidden, heads)) / 2
         else:
             colors = positions.new_full((count, 3), GRAY)
         if self.displacement_branch is not None:
-            displacement = self.config.max_displacement * torch.tanh(self.displacement_branch(hidden)[:, 0])
+            raw = self._by_head(self.displacement_branch, self.region_displacement_branches, hidden, heads)
+            displacement = self.config.max_displacement * torch.tanh(raw[:, 0])
         else:
             displacement = positions.new_zeros(count)
         return FieldOutput(colors=colors, displacement=displacement)
@@ -221,8 +247,10 @@ class VertexStyle(nn.Module):
         self.color_logits = None if config.geometry_only else nn.Parameter(torch.zeros(n_vertices, 3))
         self.displacement_logits = None if config.color_only else nn.Parameter(torch.zeros(n_vertices))
 
-    def forward(self, positions: torch.Tensor, step: float | None = None) -> FieldOutput:
-        """positions [V, 3] (only their count is used) -> FieldOutput; ``step`` is ignored."""
+    def forward(self, positions: torch.Tensor, step: float | None = None,
+                heads: torch.Tensor | None = None) -> FieldOutput:
+        """positions [V, 3] (only their count is used) -> FieldOutput; ``step`` and ``heads`` are
+        ignored (every vertex is free already)."""
         _check_positions(positions)
         count = positions.shape[0]
         size = self.color_logits.shape[0] if self.color_logits is not None else self.displacement_logits.shape[0]
@@ -239,7 +267,8 @@ class VertexStyle(nn.Module):
         return FieldOutput(colors=colors, displacement=displacement)
 
 
-def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iterations: int = 1500) -> nn.Module:
+def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iterations: int = 1500,
+                heads: int = 1) -> nn.Module:
     """The style model a run optimises: :class:`StyleField`, or :class:`VertexStyle` with ``field=False``.
 
     Args:
@@ -248,10 +277,11 @@ def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iteratio
             ablation; ``standardize`` takes its statistics).
         seed: seed of the initialisation (CPU generator, so every device starts the same).
         iterations: the run's iteration count, T of the progressive encoding.
+        heads: the field's branches (see :class:`StyleField`).
     """
     if not config.field:
         return VertexStyle(len(vertices), config)
-    model = StyleField(config, torch.Generator().manual_seed(seed), iterations)
+    model = StyleField(config, torch.Generator().manual_seed(seed), iterations, heads)
     if config.standardize:
         model.standardize_on(torch.as_tensor(vertices))
     return model

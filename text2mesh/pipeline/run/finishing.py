@@ -23,7 +23,7 @@ from text2mesh.pipeline.render.preview import anchor_preview, previews
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
 from text2mesh.pipeline.run.logs import plot_log
-from text2mesh.pipeline.run.score import FinalScore, final_score
+from text2mesh.pipeline.run.score import FinalScore, final_score, region_scores
 from text2mesh.pipeline.run.textured import texture_style
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import stylized_geometry
@@ -77,10 +77,11 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
         style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         colors = None if config.network.geometry_only else style.colors
         _log.info("finishing: the final score (8 clean views) and render.png")
+        ring = {"image_size": scene.render_size, "camera_distance": config.views.camera_distance,
+                "background": config.views.background}
         score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
-                            names=scene.target_names, anchor=scene.anchor, image_size=scene.render_size,
-                            camera_distance=config.views.camera_distance, background=config.views.background,
-                            target_meshes=scene.target_meshes)
+                            names=scene.target_names, anchor=scene.anchor, target_meshes=scene.target_meshes, **ring)
+        score.regions = region_scores(displaced, scene.faces, colors, scene.encoder, scene.regions, **ring)
         background = config.views.background
         files = [save_png(out_dir / FILE_NAMES["render"], anchor_preview(
             displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))]

@@ -62,6 +62,7 @@ class Resolved:
         targets: one name per target row (the text, image and mesh targets).
         mesh: the source mesh's frame (None in records that lack it).
         export_fit: the similarity that fitted the exported, displaced mesh (None for colour-only runs).
+        regions: each ``--region``'s name, prompt, face count, anchor and framing sphere (None: none).
     """
 
     device: str = "cpu"
@@ -71,6 +72,7 @@ class Resolved:
     targets: list[str] = field(default_factory=list)
     mesh: MeshFrame | None = None
     export_fit: dict | None = None
+    regions: list[dict] | None = None
 
     @classmethod
     def from_json(cls, data) -> Resolved:

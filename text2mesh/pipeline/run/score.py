@@ -11,7 +11,7 @@ target's embedding is the average embedding of its own renders from the same rin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -19,8 +19,9 @@ from text2mesh.pipeline.render.cameras import Cameras, look_at_cameras
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.train.losses import view_averaged_similarity
+from text2mesh.pipeline.train.regions import framed
 
-__all__ = ["FinalScore", "final_score", "RING_VIEWS", "EVAL_AZIMUTHS", "EVAL_ELEVATIONS", "evaluation_views",
+__all__ = ["FinalScore", "final_score", "region_scores", "RING_VIEWS", "EVAL_AZIMUTHS", "EVAL_ELEVATIONS", "evaluation_views",
            "multiview_score"]
 
 RING_VIEWS = 8
@@ -34,18 +35,24 @@ class FinalScore:
     Attributes:
         targets: target name -> cosine similarity of the view-averaged embedding.
         views: the (azimuth, elevation) views in degrees.
+        regions: region name -> the same score of its prompt, from the ring of views around its
+            anchor framed on it (empty without regions).
     """
 
     targets: dict[str, float]
     views: list[tuple[float, float]]
+    regions: dict[str, float] = field(default_factory=dict)
 
     @property
     def mean(self) -> float:
-        return sum(self.targets.values()) / len(self.targets)
+        """The mean over the targets and the regions."""
+        values = [*self.targets.values(), *self.regions.values()]
+        return sum(values) / len(values)
 
     def to_json(self) -> dict:
-        return {"targets": self.targets, "mean": self.mean, "views": [list(v) for v in self.views],
+        data = {"targets": self.targets, "mean": self.mean, "views": [list(v) for v in self.views],
                 "augmentation": None}
+        return {**data, "regions": self.regions} if self.regions else data
 
 
 def _view_embeddings(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, *,
@@ -88,6 +95,24 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
     degrees = [(round(float(a), 4), round(float(e), 4))
                for a, e in zip(torch.rad2deg(views.azimuth), torch.rad2deg(views.elevation))]
     return FinalScore({name: float(s) for name, s in zip(names, similarity)}, degrees)
+
+
+def region_scores(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, regions, *,
+                  image_size: int, camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> dict[str, float]:
+    """Each region's :func:`final_score` of its prompt, from the ring around its anchor framed on it.
+
+    Args:
+        vertices: [V, 3] float, the stylized mesh in the stylize frame.
+        faces, colors, encoder, image_size, camera_distance, background: as :func:`final_score`.
+        regions: the run's :class:`~text2mesh.pipeline.train.regions.Region` list.
+
+    Returns:
+        Region name -> cosine similarity.
+    """
+    return {region.name: final_score(framed(vertices, region), faces, colors, encoder, targets=region.targets,
+                                     names=["region"], anchor=region.anchor, image_size=image_size,
+                                     camera_distance=camera_distance, background=background).targets["region"]
+            for region in regions}
 
 
 EVAL_AZIMUTHS = tuple(45.0 * k for k in range(8))

@@ -14,10 +14,12 @@ from text2mesh.encoders import load_encoder
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, subdivide_midpoint, subdivide_to_edge_length
+from text2mesh.io.regions import assign_regions
 from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
 from text2mesh.io.statistics import coarse_hint, is_coarse, outward_closed
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.train.regions import Region, prepare_regions
 from text2mesh.pipeline.train.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 
 __all__ = ["Scene", "prepare_scene", "load_source_mesh", "mesh_fingerprint", "guide_encoder_key",
@@ -51,6 +53,11 @@ class Scene:
             (the same images, about half the rasterization); open meshes are drawn two-sided.
         weld: [V] int64 each vertex's weld group (``mesh.weld``): the field's output of the group
             is every member's; None when no two vertices share a position.
+        regions: the ``--region`` parts, each with its own prompt, framing and anchor.
+        rest: [V] bool, the vertices the global targets train when there are regions (the
+            corners of the faces outside them); None: every vertex.
+        heads: [V] int64, each vertex's branch of the style field (see
+            :class:`~text2mesh.pipeline.train.regions.RegionSetup`); None: one branch.
     """
 
     mesh: object
@@ -67,6 +74,14 @@ class Scene:
     target_meshes: tuple[TargetMesh, ...] = ()
     cull_backfaces: bool = False
     weld: torch.Tensor | None = None
+    regions: tuple[Region, ...] = ()
+    rest: torch.Tensor | None = None
+    heads: torch.Tensor | None = None
+
+    @property
+    def has_global_target(self) -> bool:
+        """The run has a PROMPT, image or mesh target besides its regions' prompts."""
+        return len(self.targets) > 0 or bool(self.target_meshes)
 
 
 def load_source_mesh(config: StylizeConfig):
@@ -116,9 +131,12 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     if mesh.report.texture_coordinates_dropped:
         warnings.warn(f"{config.mesh}: {TEXTURE_COORDINATES_DROPPED}", UserWarning, stacklevel=2)
     if config.clip.encoder == "demo":
-        for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt)):
+        for flag, text in (("PROMPT", config.prompt), ("--geometry-prompt", config.geometry_prompt),
+                           *((f"--region {name}", prompt) for name, prompt in config.regions)):
             if text is not None:
                 check_demo_prompt(text, flag, config.clip.allow_unknown_words)
+    if config.regions:  # before the slow encoder load: an unknown part name fails at once
+        assign_regions(mesh, [name for name, _ in config.regions], config.mesh)
     check_target_files(config)  # a bad target file fails before the slow encoder load
     target_meshes = read_target_meshes(config, device)
     if encoder is None:
@@ -129,6 +147,8 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
     if anchor is None:
         anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
                   else DEFAULT_IMAGE_ANCHOR)
+    geometry = None if targets.geometry is None else targets.geometry.to(device)
+    regions = prepare_regions(mesh, config, encoder, device, geometry)
     weld = mesh.shading_groups()
     # once everything the user gave has been accepted: the rounds of subdivision to add, if any
     advice = coarse_hint(loaded) if is_coarse(mesh) else None
@@ -143,12 +163,15 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         targets=targets.embeddings.to(device),
         anchor=(float(anchor[0]), float(anchor[1])),
         render_size=config.views.render_size or encoder.image_size,
-        geometry_targets=None if targets.geometry is None else targets.geometry.to(device),
+        geometry_targets=geometry,
         target_names=targets.names,
         frame=config.frame,
         target_meshes=target_meshes,
         cull_backfaces=outward_closed(mesh.vertices, weld[mesh.faces]),
         weld=torch.as_tensor(weld, device=device) if (weld != np.arange(len(weld))).any() else None,
+        regions=regions.regions,
+        rest=regions.rest,
+        heads=regions.heads,
     )
 
 

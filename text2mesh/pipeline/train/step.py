@@ -26,13 +26,14 @@ from text2mesh.pipeline.render.views import Views, sample_views
 from text2mesh.pipeline.train.augment import augment_views
 from text2mesh.pipeline.train.losses import Similarities, stylize_loss
 from text2mesh.pipeline.train.prepare import Scene
+from text2mesh.pipeline.train.regions import Region, driven_style, framed
 from text2mesh.pipeline.train.stopwatch import untimed
 
 __all__ = ["TermEmbeddings", "StepResult", "stylized_geometry", "embed_terms", "iteration_step"]
 
 
 def stylized_geometry(model, scene: Scene, step: float | None = None,
-                      color_only: bool = False) -> tuple[FieldOutput, torch.Tensor]:
+                      color_only: bool = False, driven: torch.Tensor | None = None) -> tuple[FieldOutput, torch.Tensor]:
     """The field's output and the displaced, re-normalized vertices [V, 3] (the input's when ``color_only``).
 
     Args:
@@ -40,10 +41,12 @@ def stylized_geometry(model, scene: Scene, step: float | None = None,
         scene: the prepared scene.
         step: iterations done, for the progressive encoding (None: every frequency open).
         color_only: keep the input geometry.
+        driven: [V] bool, the only vertices whose outputs carry a gradient (a region's); None: all.
     """
-    style = model(scene.vertices, step)
+    style = model(scene.vertices, step, scene.heads)
     if scene.weld is not None:
         style = style.take(scene.weld)
+    style = driven_style(style, driven)
     if color_only:
         return style, scene.vertices
     return style, renormalize(displace(scene.vertices, scene.normals, style.displacement), scene.frame)
@@ -92,7 +95,7 @@ def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gra
 
 
 def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
-                watch=None, step: float | None = None) -> TermEmbeddings:
+                watch=None, step: float | None = None, region: Region | None = None) -> TermEmbeddings:
     """Field, renders, augmentations and one batched encoder call: the forward of an iteration.
 
     Args:
@@ -102,28 +105,36 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
         generator: CPU generator of the views and augmentations (advanced by this call).
         watch: optional :class:`Stopwatch` timing the sections field, render, augment, encoder.
         step: iterations done before this one (the progressive encoding); None: all frequencies open.
+        region: the renders of one region's term: framed on it, from views around its anchor,
+            the gradient reaching its vertices only (no mesh targets); None: the global term
+            (the vertices outside every region, ``scene.rest``, when there are regions).
     """
     watch = watch or untimed
     net, aug = config.network, config.augmentation
     n_views = config.views.n_views
     use_displ = aug.displ_loss and not net.color_only and aug.displ_augs > 0
     spread = view_spread(config.views)
+    anchor = scene.anchor if region is None else region.anchor
     with watch("field"):
-        style, displaced = stylized_geometry(model, scene, step, net.color_only)
+        style, displaced = stylized_geometry(model, scene, step, net.color_only,
+                                             scene.rest if region is None else region.driven)
         if not (torch.isfinite(displaced).all() and torch.isfinite(style.colors).all()):
             # weights blown up by too large a step: say so, rather than let the renderer blame the mesh
             raise ConfigError("the style field's output is no longer finite: the optimisation diverged; "
                               "lower --lr and start again")
+    if region is not None:
+        displaced = framed(displaced, region)
     with watch("render"):
-        views = sample_views(scene.anchor, n_views, spread, generator)
+        views = sample_views(anchor, n_views, spread, generator)
         coloured = _render_views(displaced, scene.faces, views, config=config, size=scene.render_size,
                                  colors=None if net.geometry_only else style.colors,
                                  cull_backfaces=scene.cull_backfaces)
-        coloured_targets = _render_target_meshes(scene, views, config, gray=False)
-        displ_views = sample_views(scene.anchor, n_views, spread, generator) if use_displ else None
+        coloured_targets = _render_target_meshes(scene, views, config, gray=False) if region is None else None
+        displ_views = sample_views(anchor, n_views, spread, generator) if use_displ else None
         gray = (_render_views(displaced, scene.faces, displ_views, config=config, size=scene.render_size, colors=None,
                               cull_backfaces=scene.cull_backfaces) if use_displ else None)
-        gray_targets = _render_target_meshes(scene, displ_views, config, gray=True) if use_displ else None
+        gray_targets = (_render_target_meshes(scene, displ_views, config, gray=True)
+                        if use_displ and region is None else None)
     with watch("augment"):
         if aug.augment:
             local_crop = aug.crop_scale if aug.crop else 1.0
@@ -167,12 +178,16 @@ class StepResult:
     """What one iteration did.
 
     Attributes:
-        similarities: the loss (already back-propagated) and its terms.
-        terms: the embeddings, views and augmentation draws of the iteration.
+        similarities: the loss (already back-propagated) and its terms; with regions, the loss is
+            the sum of the global and the regions' losses and each term the mean of theirs.
+        terms: the embeddings, views and augmentation draws of the global term (of the first
+            region when the run has no global target).
+        regions: each region's own similarities, by name.
     """
 
     similarities: Similarities
     terms: TermEmbeddings
+    regions: dict[str, Similarities] = field(default_factory=dict)
 
     def log_fields(self, target_names=()) -> dict:
         """The iteration's views in degrees, its augmentation draws and, given the targets' names,
@@ -190,6 +205,8 @@ class StepResult:
                   "warped": dict(terms.warped)}
         if target_names:
             fields["sim_targets"] = dict(zip(target_names, self.similarities.per_target))
+        if self.regions:
+            fields["sim_regions"] = {name: sims.mean for name, sims in self.regions.items()}
         return fields
 
 
@@ -208,9 +225,39 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
     Returns:
         The loss (already back-propagated), its terms, the views and the draws.
     """
-    terms = embed_terms(model, scene, config, generator, watch, step)
-    similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets,
-                                terms.mesh_targets)
-    with (watch or untimed)("backward"):
-        similarities.loss.backward()
-    return StepResult(similarities, terms)
+    if not scene.regions:
+        terms = embed_terms(model, scene, config, generator, watch, step)
+        similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets,
+                                    terms.mesh_targets)
+        with (watch or untimed)("backward"):
+            similarities.loss.backward()
+        return StepResult(similarities, terms)
+    # the global term (if any), then each region's; each backward frees its renders before the next
+    focuses = ([None] if scene.has_global_target else []) + list(scene.regions)
+    first, results = None, {}
+    for region in focuses:
+        terms = embed_terms(model, scene, config, generator, watch, step, region)
+        if region is None:
+            goal, geometry, meshes = scene.targets, scene.geometry_targets, terms.mesh_targets
+        else:
+            goal, geometry, meshes = region.targets, region.geometry_targets, None
+        similarities = stylize_loss(terms.full, terms.local, terms.displ, goal, geometry, meshes)
+        with (watch or untimed)("backward"):
+            similarities.loss.backward()
+        first = terms if first is None else first
+        results[None if region is None else region.name] = similarities
+    combined = _combined(list(results.values()), results.get(None))
+    return StepResult(combined, first, {name: sims for name, sims in results.items() if name is not None})
+
+
+def _combined(parts: list[Similarities], global_part: Similarities | None) -> Similarities:
+    """One :class:`Similarities` of several terms' (already back-propagated) losses: their sum, each
+    term the mean over the parts that have it; ``per_target`` is the global term's."""
+    def mean(values):
+        values = [v for v in values if v is not None]
+        return sum(values) / len(values) if values else None
+
+    return Similarities(loss=torch.stack([p.loss.detach() for p in parts]).sum(),
+                        full=mean(p.full for p in parts), local=mean(p.local for p in parts),
+                        displ=mean(p.displ for p in parts),
+                        per_target=() if global_part is None else global_part.per_target)

@@ -1,0 +1,181 @@
+"""Regions in training: selection into the scene, framing, the masked gradient and the per-region branches."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from tests.common import make_tiny_encoder, procedural
+from text2mesh.errors import ConfigError, MeshError
+from text2mesh.io import load_mesh, subdivide_midpoint
+from text2mesh.pipeline.config import FieldConfig, StylizeConfig, ViewConfig
+from text2mesh.pipeline.field.network import FieldOutput, build_field
+from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.views import turntable_views
+from text2mesh.pipeline.run.score import RING_VIEWS, region_scores
+from text2mesh.pipeline.train.prepare import Scene
+from text2mesh.pipeline.train.regions import driven_style, framed, prepare_regions
+from text2mesh.pipeline.train.step import embed_terms, iteration_step
+from text2mesh.pipeline.train.targets import embed_targets
+
+SIZE = 32
+REGIONS = (("top", "a red sphere"), ("bottom", "a blue sphere"))
+
+
+@pytest.fixture(scope="module")
+def encoder():
+    return make_tiny_encoder()
+
+
+@pytest.fixture
+def bands(tmp_path):
+    vertices, faces, labels, names = procedural.banded_sphere(2)
+    path = tmp_path / "bands.obj"
+    path.write_text(procedural.parts_obj(vertices, faces, labels, names))
+    return path, np.sort(labels)  # the file lists the faces group by group: its polygons' labels
+
+
+def _config(path, prompt="a green sphere", regions=REGIONS, **fields) -> StylizeConfig:
+    return StylizeConfig(mesh=str(path), prompt=prompt, regions=regions, network=FieldConfig(width=32, n_frequencies=16),
+                         views=ViewConfig(n_views=2, anchor=(90.0, 15.0)), **fields)
+
+
+def _scene(path, config, encoder, mesh=None) -> Scene:
+    mesh = mesh or load_mesh(path, frame="sphere")
+    targets = embed_targets(encoder, config, ())
+    setup = prepare_regions(mesh, config, encoder, torch.device("cpu"), None)
+    return Scene(mesh=mesh, vertices=torch.as_tensor(mesh.vertices), normals=torch.as_tensor(mesh.normals),
+                 faces=torch.as_tensor(mesh.faces), encoder=encoder, targets=targets.embeddings, anchor=(90.0, 15.0),
+                 render_size=SIZE, regions=setup.regions, rest=setup.rest, heads=setup.heads)
+
+
+def test_regions_are_the_groups_framed_on_their_bounding_spheres(bands, encoder):
+    path, labels = bands
+    scene = _scene(path, _config(path), encoder)
+    top, bottom = scene.regions
+    assert top.faces.tolist() == (labels[scene.mesh.face_map] == 0).tolist()
+    assert (bottom.faces == (labels[scene.mesh.face_map] == 2)).all()
+    corners = scene.vertices[torch.as_tensor(np.unique(scene.mesh.faces[top.faces]))]
+    moved = framed(corners, top)
+    torch.testing.assert_close(moved.mean(0), torch.zeros(3), atol=1e-5, rtol=0)
+    assert moved.norm(dim=1).max().item() == pytest.approx(1.0, abs=1e-5)
+    assert top.center[1] > 0.3 and bottom.center[1] < -0.3  # a cap's sphere about its centroid is as wide as the mesh's
+    # the driven vertices are the corners of the region's faces; the rest's those of the middle band
+    middle = np.unique(scene.mesh.faces[labels[scene.mesh.face_map] == 1])
+    assert set(torch.nonzero(scene.rest)[:, 0].tolist()) == set(middle.tolist())
+    assert set(torch.nonzero(top.driven)[:, 0].tolist()) == set(np.unique(scene.mesh.faces[top.faces]).tolist())
+    # a border vertex (in the top band and the middle) takes the branch of its faces' region
+    border = np.intersect1d(np.unique(scene.mesh.faces[top.faces]), middle)
+    assert len(border) and (scene.heads[border] == 1).all()  # the middle band is the rest, branch 0; top 1
+
+
+def test_subdivision_keeps_the_regions_and_welded_copies_share_a_branch(tmp_path, encoder):
+    vertices, faces, labels, names = procedural.banded_sphere(1)
+    # split every vertex into one copy per face: a soup, welded for shading
+    soup = vertices[faces].reshape(-1, 3)
+    path = tmp_path / "soup.obj"
+    path.write_text(procedural.parts_obj(soup, np.arange(len(soup)).reshape(-1, 3), labels, names))
+    mesh = subdivide_midpoint(load_mesh(path, frame="sphere"), 1)
+    scene = _scene(path, _config(path), encoder, mesh)
+    weld = torch.as_tensor(mesh.shading_groups())
+    assert (scene.heads == scene.heads[weld]).all() and (scene.rest == scene.rest[weld]).all()
+    assert int(scene.regions[0].faces.sum()) == 4 * int((np.asarray(labels) == 0).sum())
+
+
+def test_driven_style_stops_the_gradient_of_every_other_vertex():
+    colors = torch.rand(6, 3, requires_grad=True)
+    displacement = torch.rand(6, requires_grad=True)
+    driven = torch.tensor([True, False, True, False, False, True])
+    style = driven_style(FieldOutput(colors, displacement), driven)
+    torch.testing.assert_close(style.colors, colors)  # the values are the field's
+    (style.colors.sum() + (2 * style.displacement).sum()).backward()
+    assert colors.grad[:, 0].tolist() == driven.float().tolist()
+    assert displacement.grad.tolist() == (2 * driven.float()).tolist()
+
+
+def test_a_region_term_trains_only_its_branch_and_its_vertices(bands, encoder):
+    path, _ = bands
+    config = _config(path)
+    scene = _scene(path, config, encoder)
+    model = build_field(config.network, scene.vertices, seed=0, heads=3)
+    with torch.no_grad():  # move the zero-initialised outputs, as a few steps would
+        for branch in [model.color_branch, *model.region_color_branches]:
+            branch[-1].weight.normal_(0, 0.05)
+    terms = embed_terms(model, scene, config, torch.Generator().manual_seed(0), region=scene.regions[1])
+    (-(terms.full.sum() + terms.local.sum())).backward()
+    touched = [any(p.grad is not None and p.grad.abs().sum() > 0 for p in branch.parameters())
+               for branch in [model.color_branch, *model.region_color_branches]]
+    assert touched == [False, False, True]  # the bottom region is branch 2
+    assert model.shared[0].weight.grad.abs().sum() > 0  # the trunk learns from every term
+
+
+def test_without_heads_the_first_branch_serves_every_region(bands, encoder):
+    path, _ = bands
+    config = _config(path, region_heads=False)
+    scene = _scene(path, config, encoder)
+    assert scene.heads is None
+    with_heads = build_field(config.network, scene.vertices, seed=0, heads=3)
+    alone = build_field(config.network, scene.vertices, seed=0)
+    # the extra branches are drawn after the others: a run without regions starts as before
+    shared = {k: v for k, v in with_heads.state_dict().items() if not k.startswith("region_")}
+    assert shared.keys() == alone.state_dict().keys()
+    assert all(torch.equal(shared[k], alone.state_dict()[k]) for k in shared)
+
+
+def test_one_step_sums_the_global_and_region_losses(bands, encoder):
+    path, _ = bands
+    config = _config(path)
+    scene = _scene(path, config, encoder)
+    model = build_field(config.network, scene.vertices, seed=0, heads=3)
+    step = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
+    fields = step.log_fields(("text: a green sphere",))
+    assert set(fields["sim_regions"]) == {"top", "bottom"}
+    assert len(fields["sim_targets"]) == 1
+    parts = [step.regions["top"].full, step.regions["bottom"].full]
+    assert step.similarities.full != pytest.approx(sum(parts) / 2)  # the global term is in the mean too
+    assert any(p.grad is not None for p in model.parameters())
+
+
+def test_regions_without_a_global_prompt_train_no_rest(bands, encoder):
+    path, _ = bands
+    config = _config(path, prompt=None)
+    scene = _scene(path, config, encoder)
+    assert scene.rest is None and not scene.has_global_target
+    model = build_field(config.network, scene.vertices, seed=0, heads=3)
+    step = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
+    assert step.log_fields()["sim_regions"].keys() == {"top", "bottom"}
+    assert step.similarities.per_target == ()
+
+
+@pytest.mark.parametrize("regions, prompt, message", [
+    ((("top", "a red sphere"), ("middle", "a green sphere"), ("bottom", "a blue sphere")), "a sphere",
+     "the regions cover every face, so PROMPT"),
+    ((("seat", "a red sphere"),), None, "--region seat: "),
+])
+def test_bad_regions_are_refused(bands, encoder, regions, prompt, message):
+    path, _ = bands
+    with pytest.raises((ConfigError, MeshError), match=message):
+        prepare_regions(load_mesh(path, frame="sphere"), _config(path, prompt=prompt, regions=regions), encoder,
+                        torch.device("cpu"), None)
+
+
+def test_region_score_is_the_cosine_of_its_framed_ring(bands, encoder):
+    path, _ = bands
+    scene = _scene(path, _config(path), encoder)
+    colors = torch.rand(len(scene.vertices), 3, generator=torch.Generator().manual_seed(1))
+    scores = region_scores(scene.vertices, scene.faces, colors, encoder, scene.regions, image_size=SIZE)
+    for region in scene.regions:  # the oracle: render the ring by hand, average, compare
+        views = turntable_views(region.anchor, RING_VIEWS)
+        cameras = look_at_cameras(views.azimuth, views.elevation, 2.0)
+        moved = (scene.vertices - region.center) / region.radius
+        images = render(moved, scene.faces, cameras, SIZE, colors).image.permute(0, 3, 1, 2)
+        with torch.no_grad():
+            image = torch.nn.functional.normalize(encoder.encode_image(images).float().mean(0), dim=-1)
+            text = torch.nn.functional.normalize(encoder.encode_text([region.prompt]).float()[0], dim=-1)
+        assert scores[region.name] == pytest.approx(float(image @ text), abs=1e-5)
+    unframed = region_scores(scene.vertices, scene.faces, colors, encoder,
+                             [dataclasses.replace(r, center=torch.zeros(3), radius=1.0) for r in scene.regions],
+                             image_size=SIZE)
+    assert unframed != pytest.approx(scores, abs=1e-4)  # the framing is what is scored

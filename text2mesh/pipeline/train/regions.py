@@ -1,0 +1,181 @@
+"""Regions of a run: a part of the mesh with its own prompt, framed and masked.
+
+Each region's prompt is compared with renders framed on the region's bounding sphere, from views
+drawn around the anchor that sees the region best. The whole mesh is in those renders, showing
+every region's current style, but the gradient of a region's term reaches only the colours and
+displacements of its own vertices (:func:`driven_style`): the others are detached. One style
+field serves the whole mesh, so its shared weights still learn from every term; the measurement
+that chose this masking is ``bench/regions.py`` (README: Regions).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from text2mesh.encoders.demo.vocabulary import check_demo_prompt
+from text2mesh.errors import ConfigError
+from text2mesh.io.regions import assign_regions
+from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
+from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.field.network import FieldOutput
+
+__all__ = ["Region", "RegionSetup", "prepare_regions", "driven_style", "framed", "region_frame"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass
+class Region:
+    """One ``--region NAME PROMPT``.
+
+    Attributes:
+        name: as given (a part name or ``@FILE``).
+        prompt: its text target.
+        faces: [F] bool, the faces it styles (a face in several regions is the last one's).
+        driven: [V] bool on the run's device, the vertices its term trains: the corners of its faces
+            (None with ``--region-gradient all``: every vertex).
+        center: [3] float32 on the run's device, its bounding sphere's centre (vertex centroid) in
+            the stylize frame.
+        radius: that sphere's radius (> 0).
+        anchor: (azimuth, elevation) in degrees of the view that sees it best.
+        targets: [1, D] float32, the prompt's embedding.
+        geometry_targets: [T', D] the local and displacement terms' targets (None: ``targets``).
+    """
+
+    name: str
+    prompt: str
+    faces: np.ndarray
+    driven: torch.Tensor | None
+    center: torch.Tensor
+    radius: float
+    anchor: tuple[float, float]
+    targets: torch.Tensor
+    geometry_targets: torch.Tensor | None = None
+
+    def describe(self) -> dict:
+        """The region as the run record keeps it."""
+        return {"name": self.name, "prompt": self.prompt, "faces": int(self.faces.sum()),
+                "anchor": [float(a) for a in self.anchor], "center": [float(c) for c in self.center.cpu()],
+                "radius": float(self.radius)}
+
+
+def region_frame(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(centre [3], radius)`` of the bounding sphere about the centroid of the corners of ``faces``."""
+    points = vertices[np.unique(faces)].astype(np.float64)
+    center = points.mean(axis=0)
+    radius = float(np.linalg.norm(points - center, axis=1).max())
+    return center, radius if radius > 0 else 1.0
+
+
+def framed(vertices: torch.Tensor, region: Region) -> torch.Tensor:
+    """[V, 3] vertices moved so that ``region``'s bounding sphere is the unit sphere (the cameras' frame)."""
+    return (vertices - region.center) / region.radius
+
+
+def driven_style(style: FieldOutput, driven: torch.Tensor | None) -> FieldOutput:
+    """``style`` whose gradient reaches only the ``driven`` [V] bool vertices (None: all of them)."""
+    if driven is None:
+        return style
+    return FieldOutput(torch.where(driven[:, None], style.colors, style.colors.detach()),
+                       torch.where(driven, style.displacement, style.displacement.detach()))
+
+
+def prepare_regions(mesh, config: StylizeConfig, encoder, device: torch.device,
+                    geometry_targets: torch.Tensor | None) -> RegionSetup:
+    """The run's regions, the vertices the global target trains and each vertex's field branch.
+
+    Args:
+        mesh: the mesh as stylized (refined), its faces remembering their file polygons.
+        config: validated settings. Each region's anchor is searched on the region alone, framed
+            on it (``views.anchor`` is the global target's; a region seen from it may hide).
+        encoder: the guiding encoder, at the run's precision.
+        device: where the run computes.
+        geometry_targets: the run's ``--geometry-prompt`` targets (None: each region's prompt).
+
+    Returns:
+        :class:`RegionSetup` (empty without regions).
+
+    Raises:
+        MeshError, ConfigError: a region that cannot be selected, a global target with no face
+            left for it, an unreadable prompt.
+    """
+    if not config.regions:
+        return RegionSetup()
+    names = [name for name, _ in config.regions]
+    if config.clip.encoder == "demo":
+        for name, prompt in config.regions:
+            check_demo_prompt(prompt, f"--region {name}", config.clip.allow_unknown_words)
+    owner, notes = assign_regions(mesh, names, config.mesh)
+    for note in notes:
+        warnings.warn(note, UserWarning, stacklevel=3)
+    has_global = config.prompt is not None or config.image is not None or bool(config.target_meshes)
+    outside = owner < 0
+    if has_global and not outside.any():
+        raise ConfigError("the regions cover every face, so PROMPT (the style of the faces outside them) has none "
+                          "to style; drop PROMPT or a --region")
+    weld = mesh.shading_groups()
+    regions = []
+    for index, (name, prompt) in enumerate(config.regions):
+        faces = owner == index
+        center, radius = region_frame(mesh.vertices, mesh.faces[faces])
+        anchor = _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder, config)
+        driven = _driven(mesh, faces, weld, device) if config.region_gradient == "own" else None
+        regions.append(Region(name, prompt, faces, driven,
+                              torch.as_tensor(center, dtype=torch.float32, device=device), radius,
+                              (float(anchor[0]), float(anchor[1])),
+                              encoder.encode_text([prompt]).float().to(device), geometry_targets))
+    _log.info("regions: " + "; ".join(f"{r.name} ({int(r.faces.sum())} faces, anchor {r.anchor[0]:.0f} "
+                                      f"{r.anchor[1]:.0f}): {r.prompt!r}" for r in regions))
+    rest = _driven(mesh, outside, weld, device) if has_global and config.region_gradient == "own" else None
+    heads = None
+    if config.region_heads:  # a vertex on a border takes the later region's branch, as its faces do
+        corner_head = np.zeros(len(mesh.vertices), dtype=np.int64)
+        np.maximum.at(corner_head, mesh.faces.reshape(-1), np.repeat(owner + 1, 3))
+        group_head = np.zeros(len(mesh.vertices), dtype=np.int64)
+        np.maximum.at(group_head, weld, corner_head)  # welded copies share one output: one branch
+        heads = torch.as_tensor(group_head[weld], device=device)
+    return RegionSetup(tuple(regions), rest, heads)
+
+
+@dataclass
+class RegionSetup:
+    """What the regions add to a run's scene.
+
+    Attributes:
+        regions: one :class:`Region` per ``--region``.
+        rest: [V] bool, the vertices the global target trains (the corners of the faces outside
+            every region); None: every vertex (no regions, or ``--region-gradient all``).
+        heads: [V] int64, each vertex's branch of the style field (0 the rest, k region k); None:
+            one branch for all (no regions, or ``--no-region-heads``).
+    """
+
+    regions: tuple[Region, ...] = ()
+    rest: torch.Tensor | None = None
+    heads: torch.Tensor | None = None
+
+
+def _driven(mesh, faces: np.ndarray, weld: np.ndarray, device) -> torch.Tensor:
+    """[V] bool: the corners of ``faces`` and every vertex welded to one (they share one output)."""
+    corner = np.zeros(len(mesh.vertices), dtype=bool)
+    corner[mesh.faces[faces].reshape(-1)] = True
+    group = np.zeros(len(mesh.vertices), dtype=bool)
+    group[weld[corner]] = True
+    return torch.as_tensor(group[weld], device=device)
+
+
+def _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder, config) -> tuple[float, float]:
+    alone = dataclasses.replace(mesh, vertices=((mesh.vertices - center) / radius).astype(np.float32),
+                                faces=mesh.faces[faces])
+    search = AnchorConfig(elevation_band=tuple(config.views.elevation_band))
+    _log.info(f"searching the anchor view of --region {name}: {search.n_views} views of the region alone")
+    result = search_anchor(alone, prompt, encoder, search)
+    if result.flat:
+        advice = "its views are drawn around it all the same (its renders still frame the region)"
+        warnings.warn(f"--region {name}: {flat_warning(result, advice)}", UserWarning, stacklevel=4)
+    return result.azimuth, result.elevation
