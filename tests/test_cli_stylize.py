@@ -68,7 +68,7 @@ def similarities(log: Path) -> np.ndarray:
     (["{mesh}", "a red sphere", "--target-mesh", "{tmp}/missing.ply"], 1, "missing.ply"),
     (["{mesh}", "--target-mesh", "{tmp}/notes.txt"], 1, "notes.txt"),
     (["{mesh}", "--target-mesh"], 2, "--target-mesh"),
-    (["{mesh}"], 1, "no target: give a PROMPT, --image FILE and/or --target-mesh FILE"),
+    (["{mesh}"], 1, "no target: give a PROMPT, --image FILE, --target-mesh FILE and/or --region NAME PROMPT"),
     (["{mesh}", "a red sphere", "--resume", "{tmp}"], 1, "--resume"),
     (["{mesh}", "a red sphere", "--max-faces", "10"], 1, "raise it with --max-faces"),
     (["{mesh}", "a red sphere", "--max-faces", "0"], 1, "--max-faces must be a positive integer"),

@@ -97,17 +97,20 @@ def _two_node_scene():
     scene = trimesh.Scene()
     for name, offset in (("left", -1.5), ("right", 1.5)):
         box = trimesh.creation.box()
+        material = trimesh.visual.material.PBRMaterial(name=f"{name}_paint", baseColorFactor=[200, 20, 20, 255])
+        box.visual = trimesh.visual.TextureVisuals(material=material)
         scene.add_geometry(box, node_name=name, geom_name=f"{name}_box",
                            transform=trimesh.transformations.translation_matrix([offset, 0, 0]))
     return scene
 
 
-def test_gltf_nodes_and_meshes_are_parts_placed_where_the_nodes_put_them(tmp_path):
+def test_gltf_nodes_meshes_and_materials_are_parts_placed_where_the_nodes_put_them(tmp_path):
     path = tmp_path / "scene.glb"
     path.write_bytes(_two_node_scene().export(file_type="glb"))
     mesh = load_mesh(path, frame=None)
     counts = part_face_counts(mesh)
-    assert counts == {"node:left": 12, "mesh:left_box": 12, "node:right": 12, "mesh:right_box": 12}
+    assert counts == {"node:left": 12, "mesh:left_box": 12, "material:left_paint": 12,
+                      "node:right": 12, "mesh:right_box": 12, "material:right_paint": 12}
     right = mesh.vertices[mesh.faces[part_faces(mesh, "node:right")]]
     left = mesh.vertices[mesh.faces[np.isin(mesh.face_map, region_polygons(mesh, "left"))]]
     assert (right[..., 0] > 0.9).all() and (left[..., 0] < -0.9).all()

@@ -154,9 +154,10 @@ def parts_obj(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray, names
 
 
 def banded_sphere(subdivisions: int = 3, edge: float = 1 / 3):
-    """An icosphere cut into three groups by face centre height: ``(vertices, faces, labels [F], names)``,
-    "top" above ``edge``, "bottom" below ``-edge``, "middle" between (the parts share their border vertices)."""
+    """An icosphere cut into three groups by face centre along x: ``(vertices, faces, labels [F], names)``,
+    "left" below ``-edge`` (of the radius), "right" above ``edge``, "middle" between; the groups
+    share their border vertices, and every group shows from the side views of the anchor search."""
     vertices, faces = icosphere(subdivisions)
-    height = vertices[faces].mean(axis=1)[:, 1] / 0.5
-    labels = np.where(height > edge, 0, np.where(height < -edge, 2, 1))
-    return vertices, faces, labels, ["top", "middle", "bottom"]
+    across = vertices[faces].mean(axis=1)[:, 0] / 0.5
+    labels = np.where(across < -edge, 0, np.where(across > edge, 2, 1))
+    return vertices, faces, labels, ["left", "middle", "right"]

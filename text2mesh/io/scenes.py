@@ -85,7 +85,8 @@ def _part(geometry: dict, matrix: np.ndarray, name: str, linear: bool, soup: boo
     return RawMesh(vertices, *polygons_from_rows(faces), colors, notes, texture_coordinates=uvs)
 
 
-def flatten(loaded: dict, source: str, name: str, *, linear_colors: bool = False, soup: bool = False) -> RawMesh:
+def flatten(loaded: dict, source: str, name: str, *, linear_colors: bool = False, soup: bool = False,
+            materials: dict[str, str] | None = None) -> RawMesh:
     """One mesh of a loader's output: every placed surface geometry in its world frame.
 
     Args:
@@ -95,6 +96,7 @@ def flatten(loaded: dict, source: str, name: str, *, linear_colors: bool = False
         name: the format, for notes.
         linear_colors: the format stores vertex colours in linear light (glTF): convert to sRGB.
         soup: the loader hands every triangle corner over separately: merge identical positions.
+        materials: geometry key -> its material's name, for the ``material:NAME`` parts.
     """
     geometry = loaded.get("geometry")
     if geometry is None:
@@ -119,7 +121,8 @@ def flatten(loaded: dict, source: str, name: str, *, linear_colors: bool = False
         piece = _part(surface, matrix, name, linear_colors, soup)
         every = np.arange(len(piece.face_sizes), dtype=np.int64)
         # each placed geometry is a part by its node's name and by its geometry's (a scene's meshes)
-        piece.parts = {f"{kind}:{label}": every for kind, label in (("node", node), ("mesh", key)) if label}
+        named = (("node", node), ("mesh", key), ("material", (materials or {}).get(key)))
+        piece.parts = {f"{kind}:{label}": every for kind, label in named if label}
         pieces.append(piece)
     raw = concatenate(pieces, [f"{source} (mesh {key!r})" for _, _, key, _ in surfaces])
     if len(placed) > len(surfaces):
@@ -176,6 +179,27 @@ def _gltf_document(data: bytes, source: str) -> dict:
     return document
 
 
+# The primitive modes trimesh's glTF loader makes a geometry of (points, lines, triangles, strips),
+# one geometry per primitive in the document's order.
+_LOADED_MODES = (0, 1, 4, 5)
+
+
+def _gltf_materials(document: dict, loaded: dict) -> dict[str, str]:
+    """Geometry key -> the name of its primitive's material (its index where unnamed), from the document."""
+    primitives = [p for m in document.get("meshes", []) if isinstance(m, dict) for p in m.get("primitives", [])
+                  if isinstance(p, dict) and p.get("mode", 4) in _LOADED_MODES]
+    keys = list(loaded.get("geometry") or {})
+    if len(keys) != len(primitives):  # not the layout trimesh is known to make: no material parts
+        return {}
+    materials = document.get("materials", [])
+    names = {}
+    for key, primitive in zip(keys, primitives):
+        index = primitive.get("material")
+        if isinstance(index, int) and 0 <= index < len(materials):
+            names[key] = str(materials[index].get("name") or index)
+    return names
+
+
 def read_gltf(data: bytes, source: str, resolver=None) -> RawMesh:
     """glTF 2.0 (.gltf with its buffers, or .glb): every triangle primitive placed by its node.
 
@@ -187,7 +211,7 @@ def read_gltf(data: bytes, source: str, resolver=None) -> RawMesh:
     if external and resolver is None:
         raise MeshError(f"{source}: refers to external buffer {external[0]!r}; load it from a path, not a stream")
     loaded = load_with_trimesh("glb" if data[:4] == b"glTF" else "gltf", data, source, "glTF", resolver)
-    raw = flatten(loaded, source, "glTF", linear_colors=True)
+    raw = flatten(loaded, source, "glTF", linear_colors=True, materials=_gltf_materials(document, loaded))
     # Materials are not loaded (they would decode every texture image), so look for UVs here.
     raw.texture_coordinates = any("TEXCOORD_0" in p.get("attributes", {})
                                   for m in document.get("meshes", []) for p in m.get("primitives", []))

@@ -287,7 +287,7 @@ class StylizeConfig:
     """Target text (with --region: the style of the faces outside every region)."""
     regions: tuple[tuple[str, str], ...] = field(default=(), metadata={"flag": "--region", "repeated": True,
                                                                       "metavar": ("NAME", "PROMPT")})
-    """A part of the mesh and its own prompt; repeat for several. NAME is a part the file names (an OBJ group, object or material, a glTF node or mesh, a PLY label value: see `info MESH`, and `group:NAME` where two kinds share a name), @FILE for a file of face indices (a first line 'vertices' for vertex indices), or 'rest' for the faces outside every other region (as PROMPT)."""
+    """A part of the mesh and its own prompt; repeat for several. NAME is a part the file names (an OBJ group, object or material, a glTF node, mesh or material, a PLY label value: see `info MESH`, and `group:NAME` where two kinds share a name), @FILE for a file of face indices (a first line 'vertices' for vertex indices), or 'rest' for the faces outside every other region (as PROMPT)."""
     region_gradient: str = field(default="own", metadata={"choices": REGION_GRADIENTS})
     """What a region's term trains: 'own', the colours and displacements of its own vertices only (the other regions show their current style in its renders, without gradient); 'all', every vertex (the ablation the masking was measured against)."""
     region_heads: bool = field(default=True, metadata={"off": "Regions share the style field's colour and displacement branches (the ablation the per-region branches were measured against)."})

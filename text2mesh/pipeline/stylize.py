@@ -55,6 +55,7 @@ from text2mesh.pipeline.run.watch import (
 )
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
+from text2mesh.pipeline.train.regions import region_branches
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize", "run_folder"]
@@ -335,7 +336,7 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed, config.optimizer.iterations,
-                        heads=len(scene.regions) + 1 if scene.heads is not None else 1).to(device)
+                        branches=region_branches(config), heads=scene.heads).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)

@@ -21,7 +21,7 @@ from text2mesh.pipeline.train.step import embed_terms, iteration_step
 from text2mesh.pipeline.train.targets import embed_targets
 
 SIZE = 32
-REGIONS = (("top", "a red sphere"), ("bottom", "a blue sphere"))
+REGIONS = (("left", "a red sphere"), ("right", "a blue sphere"))
 
 
 @pytest.fixture(scope="module")
@@ -54,21 +54,21 @@ def _scene(path, config, encoder, mesh=None) -> Scene:
 def test_regions_are_the_groups_framed_on_their_bounding_spheres(bands, encoder):
     path, labels = bands
     scene = _scene(path, _config(path), encoder)
-    top, bottom = scene.regions
-    assert top.faces.tolist() == (labels[scene.mesh.face_map] == 0).tolist()
-    assert (bottom.faces == (labels[scene.mesh.face_map] == 2)).all()
-    corners = scene.vertices[torch.as_tensor(np.unique(scene.mesh.faces[top.faces]))]
-    moved = framed(corners, top)
+    left, right = scene.regions
+    assert left.faces.tolist() == (labels[scene.mesh.face_map] == 0).tolist()
+    assert (right.faces == (labels[scene.mesh.face_map] == 2)).all()
+    corners = scene.vertices[torch.as_tensor(np.unique(scene.mesh.faces[left.faces]))]
+    moved = framed(corners, left)
     torch.testing.assert_close(moved.mean(0), torch.zeros(3), atol=1e-5, rtol=0)
     assert moved.norm(dim=1).max().item() == pytest.approx(1.0, abs=1e-5)
-    assert top.center[1] > 0.3 and bottom.center[1] < -0.3  # a cap's sphere about its centroid is as wide as the mesh's
+    assert left.center[0] < -0.3 and right.center[0] > 0.3  # a cap's sphere about its centroid is as wide as the mesh's
     # the driven vertices are the corners of the region's faces; the rest's those of the middle band
     middle = np.unique(scene.mesh.faces[labels[scene.mesh.face_map] == 1])
     assert set(torch.nonzero(scene.rest)[:, 0].tolist()) == set(middle.tolist())
-    assert set(torch.nonzero(top.driven)[:, 0].tolist()) == set(np.unique(scene.mesh.faces[top.faces]).tolist())
-    # a border vertex (in the top band and the middle) takes the branch of its faces' region
-    border = np.intersect1d(np.unique(scene.mesh.faces[top.faces]), middle)
-    assert len(border) and (scene.heads[border] == 1).all()  # the middle band is the rest, branch 0; top 1
+    assert set(torch.nonzero(left.driven)[:, 0].tolist()) == set(np.unique(scene.mesh.faces[left.faces]).tolist())
+    # a border vertex (in the left band and the middle) takes the branch of its faces' region
+    border = np.intersect1d(np.unique(scene.mesh.faces[left.faces]), middle)
+    assert len(border) and (scene.heads[border] == 1).all()  # the middle band is the rest, branch 0; left 1
 
 
 def test_subdivision_keeps_the_regions_and_welded_copies_share_a_branch(tmp_path, encoder):
@@ -99,7 +99,7 @@ def test_a_region_term_trains_only_its_branch_and_its_vertices(bands, encoder):
     path, _ = bands
     config = _config(path)
     scene = _scene(path, config, encoder)
-    model = build_field(config.network, scene.vertices, seed=0, heads=3)
+    model = build_field(config.network, scene.vertices, seed=0, branches=3, heads=scene.heads)
     with torch.no_grad():  # move the zero-initialised outputs, as a few steps would
         for branch in [model.color_branch, *model.region_color_branches]:
             branch[-1].weight.normal_(0, 0.05)
@@ -107,7 +107,7 @@ def test_a_region_term_trains_only_its_branch_and_its_vertices(bands, encoder):
     (-(terms.full.sum() + terms.local.sum())).backward()
     touched = [any(p.grad is not None and p.grad.abs().sum() > 0 for p in branch.parameters())
                for branch in [model.color_branch, *model.region_color_branches]]
-    assert touched == [False, False, True]  # the bottom region is branch 2
+    assert touched == [False, False, True]  # the right region is branch 2
     assert model.shared[0].weight.grad.abs().sum() > 0  # the trunk learns from every term
 
 
@@ -116,10 +116,10 @@ def test_without_heads_the_first_branch_serves_every_region(bands, encoder):
     config = _config(path, region_heads=False)
     scene = _scene(path, config, encoder)
     assert scene.heads is None
-    with_heads = build_field(config.network, scene.vertices, seed=0, heads=3)
+    with_heads = build_field(config.network, scene.vertices, seed=0, branches=3, heads=torch.zeros(len(scene.vertices), dtype=torch.int64))
     alone = build_field(config.network, scene.vertices, seed=0)
     # the extra branches are drawn after the others: a run without regions starts as before
-    shared = {k: v for k, v in with_heads.state_dict().items() if not k.startswith("region_")}
+    shared = {k: v for k, v in with_heads.state_dict().items() if not k.startswith(("region_", "vertex_heads"))}
     assert shared.keys() == alone.state_dict().keys()
     assert all(torch.equal(shared[k], alone.state_dict()[k]) for k in shared)
 
@@ -128,12 +128,12 @@ def test_one_step_sums_the_global_and_region_losses(bands, encoder):
     path, _ = bands
     config = _config(path)
     scene = _scene(path, config, encoder)
-    model = build_field(config.network, scene.vertices, seed=0, heads=3)
+    model = build_field(config.network, scene.vertices, seed=0, branches=3, heads=scene.heads)
     step = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
     fields = step.log_fields(("text: a green sphere",))
-    assert set(fields["sim_regions"]) == {"top", "bottom"}
+    assert set(fields["sim_regions"]) == {"left", "right"}
     assert len(fields["sim_targets"]) == 1
-    parts = [step.regions["top"].full, step.regions["bottom"].full]
+    parts = [step.regions["left"].full, step.regions["right"].full]
     assert step.similarities.full != pytest.approx(sum(parts) / 2)  # the global term is in the mean too
     assert any(p.grad is not None for p in model.parameters())
 
@@ -143,14 +143,14 @@ def test_regions_without_a_global_prompt_train_no_rest(bands, encoder):
     config = _config(path, prompt=None)
     scene = _scene(path, config, encoder)
     assert scene.rest is None and not scene.has_global_target
-    model = build_field(config.network, scene.vertices, seed=0, heads=3)
+    model = build_field(config.network, scene.vertices, seed=0, branches=3, heads=scene.heads)
     step = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
-    assert step.log_fields()["sim_regions"].keys() == {"top", "bottom"}
+    assert step.log_fields()["sim_regions"].keys() == {"left", "right"}
     assert step.similarities.per_target == ()
 
 
 @pytest.mark.parametrize("regions, prompt, message", [
-    ((("top", "a red sphere"), ("middle", "a green sphere"), ("bottom", "a blue sphere")), "a sphere",
+    ((("left", "a red sphere"), ("middle", "a green sphere"), ("right", "a blue sphere")), "a sphere",
      "the regions cover every face, so PROMPT"),
     ((("seat", "a red sphere"),), None, "--region seat: "),
 ])
@@ -179,3 +179,22 @@ def test_region_score_is_the_cosine_of_its_framed_ring(bands, encoder):
                              [dataclasses.replace(r, center=torch.zeros(3), radius=1.0) for r in scene.regions],
                              image_size=SIZE)
     assert unframed != pytest.approx(scores, abs=1e-4)  # the framing is what is scored
+
+
+def test_a_field_of_region_branches_styles_its_own_vertices_only(bands, encoder):
+    path, _ = bands
+    config = _config(path)
+    scene = _scene(path, config, encoder)
+    model = build_field(config.network, scene.vertices, seed=0, branches=3, heads=scene.heads)
+    with torch.no_grad():
+        for branch in [model.color_branch, *model.region_color_branches]:
+            branch[-1].weight.normal_(0, 0.5)
+    own = model(scene.vertices)  # the field's saved branch of each vertex
+    explicit = model(scene.vertices, heads=scene.heads)
+    torch.testing.assert_close(own.colors, explicit.colors)
+    first = model(scene.vertices, heads=torch.zeros_like(scene.heads))
+    differs = (own.colors - first.colors).abs().sum(1) > 0
+    assert differs.tolist() == (scene.heads > 0).tolist()  # exactly the region vertices use other branches
+    with pytest.raises(ConfigError, match="one branch per region of its mesh's"):
+        model(scene.vertices[:10])
+

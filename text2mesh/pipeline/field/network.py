@@ -136,16 +136,18 @@ class StyleField(nn.Module):
     """
 
     def __init__(self, config: FieldConfig, generator: torch.Generator | None = None, ramp_iterations: int = 1500,
-                 heads: int = 1):
+                 branches: int = 1, heads: torch.Tensor | None = None):
         """Build the field.
 
         Args:
             config: the field settings.
             generator: CPU generator that makes the initialisation reproducible.
             ramp_iterations: T of the progressive encoding (the run's iteration count).
-            heads: colour and displacement branches over the shared trunk: one, or one per region
-                of a ``--region`` run plus one for the rest (made after the first, which keeps
-                the initialisation of a run without regions).
+            branches: colour and displacement branches over the shared trunk: one, or one per
+                region of a ``--region`` run plus one for the rest (made after the first, which
+                keeps the initialisation of a run without regions).
+            heads: [V] int64, with several branches, the branch of each vertex of the run's mesh
+                (a buffer: saved with the weights; None: zeros, for a field loaded from them).
         """
         super().__init__()
         if generator is None:
@@ -162,7 +164,10 @@ class StyleField(nn.Module):
         self.shared = _mlp(fan_in, config.width, config.depth + 1, generator)
         self.color_branch = None if config.geometry_only else self._branch(3, generator)
         self.displacement_branch = None if config.color_only else self._branch(1, generator)
-        extra = range(max(int(heads), 1) - 1)
+        extra = range(max(int(branches), 1) - 1)
+        if len(extra):
+            self.register_buffer("vertex_heads", torch.zeros(0, dtype=torch.int64) if heads is None
+                                 else torch.as_tensor(heads, dtype=torch.int64).cpu().clone())
         self.region_color_branches = nn.ModuleList(
             [] if self.color_branch is None else [self._branch(3, generator) for _ in extra])
         self.region_displacement_branches = nn.ModuleList(
@@ -211,12 +216,18 @@ class StyleField(nn.Module):
             positions: [V, 3] float, the vertices in the stylize frame (undisplaced).
             step: iterations done (progressive encoding); None: every frequency fully open.
             heads: [V] int64, the branch of each position (0: the first; k: region k's); None:
-                the first branch for all.
+                the field's own ``vertex_heads`` (a field of several branches takes only its mesh's
+                vertices), else the first branch for all.
 
         Returns:
             FieldOutput (colors [V, 3], displacement [V]).
         """
         _check_positions(positions)
+        if heads is None and hasattr(self, "vertex_heads"):
+            if positions.shape[0] != len(self.vertex_heads):
+                raise ConfigError(f"this style field has one branch per region of its mesh's {len(self.vertex_heads)} "
+                                  f"vertices; it styles those vertices only, not {positions.shape[0]} other points")
+            heads = self.vertex_heads.to(positions.device)
         positions = self.field_input(positions)
         weights = None
         if self.encoding is not None and self.config.progressive and step is not None:
@@ -268,7 +279,7 @@ class VertexStyle(nn.Module):
 
 
 def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iterations: int = 1500,
-                heads: int = 1) -> nn.Module:
+                branches: int = 1, heads: torch.Tensor | None = None) -> nn.Module:
     """The style model a run optimises: :class:`StyleField`, or :class:`VertexStyle` with ``field=False``.
 
     Args:
@@ -277,11 +288,11 @@ def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iteratio
             ablation; ``standardize`` takes its statistics).
         seed: seed of the initialisation (CPU generator, so every device starts the same).
         iterations: the run's iteration count, T of the progressive encoding.
-        heads: the field's branches (see :class:`StyleField`).
+        branches, heads: the field's branches and each vertex's (see :class:`StyleField`).
     """
     if not config.field:
         return VertexStyle(len(vertices), config)
-    model = StyleField(config, torch.Generator().manual_seed(seed), iterations, heads)
+    model = StyleField(config, torch.Generator().manual_seed(seed), iterations, branches, heads)
     if config.standardize:
         model.standardize_on(torch.as_tensor(vertices))
     return model

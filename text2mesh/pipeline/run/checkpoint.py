@@ -15,6 +15,7 @@ from text2mesh.io.files import atomic_write
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.record import RunRecord
+from text2mesh.pipeline.train.regions import region_branches
 
 __all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "load_field", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
@@ -123,6 +124,9 @@ def load_field(run, per_vertex_ok: bool = False):
     if not settings.network.field and not per_vertex_ok:
         raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
                           f"cannot be applied to another mesh or baked with --bake field")
-    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed)
+    branches = region_branches(settings)
+    heads = torch.zeros(saved.n_vertices, dtype=torch.int64) if branches > 1 else None  # the saved ones replace them
+    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed,
+                        branches=branches, heads=heads)
     model.load_state_dict(saved.model)
     return saved, record, model

@@ -25,7 +25,7 @@ from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_
 from text2mesh.pipeline.config import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
 
-__all__ = ["Region", "RegionSetup", "prepare_regions", "driven_style", "framed", "region_frame"]
+__all__ = ["Region", "RegionSetup", "prepare_regions", "region_branches", "driven_style", "framed", "region_frame"]
 
 _log = logging.getLogger(__name__)
 
@@ -63,6 +63,11 @@ class Region:
         return {"name": self.name, "prompt": self.prompt, "faces": int(self.faces.sum()),
                 "anchor": [float(a) for a in self.anchor], "center": [float(c) for c in self.center.cpu()],
                 "radius": float(self.radius)}
+
+
+def region_branches(config: StylizeConfig) -> int:
+    """How many colour and displacement branches the run's style field has (one per region and the rest)."""
+    return len(config.regions) + 1 if config.regions and config.region_heads else 1
 
 
 def region_frame(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, float]:

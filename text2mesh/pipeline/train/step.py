@@ -7,7 +7,10 @@ fresh draw of cameras sees it in plain gray; the coloured renders get ``--augs``
 draws and ``--local-augs`` cropped draws, the gray ones ``--displ-augs`` cropped draws, each draw
 shared by all views; every image goes through the encoder in one batch. :func:`iteration_step`
 adds the loss and its backward. The gray render carries no colour, so its term reaches only the
-shared and displacement layers. The scene it reads is :mod:`text2mesh.pipeline.train.prepare`.
+shared and displacement layers. With ``--region``, each region adds its own pass of the same
+recipe, framed on the region from views around its anchor, whose gradient reaches only its
+vertices (:mod:`text2mesh.pipeline.train.regions`); the losses sum. The scene it reads is
+:mod:`text2mesh.pipeline.train.prepare`.
 """
 
 from __future__ import annotations
@@ -225,17 +228,10 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
     Returns:
         The loss (already back-propagated), its terms, the views and the draws.
     """
-    if not scene.regions:
-        terms = embed_terms(model, scene, config, generator, watch, step)
-        similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets,
-                                    terms.mesh_targets)
-        with (watch or untimed)("backward"):
-            similarities.loss.backward()
-        return StepResult(similarities, terms)
     # the global term (if any), then each region's; each backward frees its renders before the next
-    focuses = ([None] if scene.has_global_target else []) + list(scene.regions)
+    focuses: list[Region | None] = [None] if scene.has_global_target or not scene.regions else []
     first, results = None, {}
-    for region in focuses:
+    for region in focuses + list(scene.regions):
         terms = embed_terms(model, scene, config, generator, watch, step, region)
         if region is None:
             goal, geometry, meshes = scene.targets, scene.geometry_targets, terms.mesh_targets
@@ -246,6 +242,8 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
             similarities.loss.backward()
         first = terms if first is None else first
         results[None if region is None else region.name] = similarities
+    if not scene.regions:
+        return StepResult(results[None], first)
     combined = _combined(list(results.values()), results.get(None))
     return StepResult(combined, first, {name: sims for name, sims in results.items() if name is not None})
 
