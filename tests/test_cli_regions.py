@@ -129,3 +129,18 @@ def test_region_rest_is_the_global_prompt(tmp_path, bands):
     assert done.returncode == 0, done.stderr
     record = json.loads((out / "config.json").read_text())
     assert record["prompt"] == "a green sphere" and record["regions"] == [["left", "a red sphere"]]
+
+
+def test_regions_compose_with_a_preset_and_a_geometry_prompt_and_resume(tmp_path, bands):
+    out = tmp_path / "run"
+    done = _stylize(bands[0], "a green sphere", "--preset", "vase", "--geometry-prompt", "a bumpy sphere",
+                    "--region", "left", "a red sphere", *FAST, "--iterations", 1, "--out", out)
+    assert done.returncode == 0, done.stderr
+    record = json.loads((out / "config.json").read_text())
+    assert record["preset"] == "vase" and record["optimizer"]["seed"] == 131  # the preset's settings hold
+    assert record["geometry_prompt"] == "a bumpy sphere" and record["regions"] == [["left", "a red sphere"]]
+    extended = _stylize("--resume", out, "--iterations", 2, "--no-progress")
+    assert extended.returncode == 0, extended.stderr
+    assert len((out / "log.jsonl").read_text().splitlines()) == 2
+    changed = _stylize("--resume", out, "--region", "left", "a blue sphere", "--iterations", 3, "--no-progress")
+    assert changed.returncode == 1 and "--resume keeps the run's settings: --region" in changed.stderr

@@ -198,3 +198,12 @@ def test_a_field_of_region_branches_styles_its_own_vertices_only(bands, encoder)
     with pytest.raises(ConfigError, match="one branch per region of its mesh's"):
         model(scene.vertices[:10])
 
+
+
+def test_the_geometry_prompt_is_every_region_s_local_and_displacement_target(bands, encoder):
+    path, _ = bands
+    config = _config(path)
+    geometry = encoder.encode_text(["a bumpy sphere"]).float()
+    setup = prepare_regions(load_mesh(path, frame="sphere"), config, encoder, torch.device("cpu"), geometry)
+    assert all(region.geometry_targets is geometry for region in setup.regions)
+    torch.testing.assert_close(setup.regions[0].targets, encoder.encode_text(["a red sphere"]).float())
