@@ -119,11 +119,13 @@ def _indexed_polygons(mesh: Mesh, path: Path, source: str) -> np.ndarray:
     return np.setdiff1d(polygons, outside_triangles)
 
 
-def assign_regions(mesh: Mesh, names: list[str], source: str = "the mesh") -> tuple[np.ndarray, list[str]]:
+def assign_regions(mesh: Mesh, names: list[str], source: str = "the mesh", *,
+                   loaded: Mesh | None = None) -> tuple[np.ndarray, list[str]]:
     """Each face's region: ``(region [F] int64, -1 outside every region; notes)``.
 
     A face in several regions goes to the last of them (the later ``--region``); each such overlap
-    is one line of ``notes``.
+    is one line of ``notes``. ``loaded`` is the mesh as read, before ``mesh`` was subdivided: the
+    regions are selected there (vertex index files name its vertices), then found in ``mesh``.
 
     Raises:
         MeshError: a region that cannot be selected, or one left without faces by the later ones.
@@ -131,7 +133,7 @@ def assign_regions(mesh: Mesh, names: list[str], source: str = "the mesh") -> tu
     region = np.full(len(mesh.faces), -1, dtype=np.int64)
     notes = []
     for index, name in enumerate(names):
-        selected = faces_of(mesh, region_polygons(mesh, name, source))
+        selected = faces_of(mesh, region_polygons(mesh if loaded is None else loaded, name, source))
         for earlier in np.unique(region[selected & (region >= 0)]):
             shared = int((selected & (region == earlier)).sum())
             notes.append(f"--region {names[earlier]} and --region {name} share {shared} faces: they take {name}'s "

@@ -19,6 +19,7 @@ import csv
 import io
 import math
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +30,6 @@ import torch
 from text2mesh.encoders.clip import DEMO_NAME
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
-from text2mesh.io.regions import assign_regions
 from text2mesh.io.files import atomic_write
 from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
 from text2mesh.pipeline.report import write_report
@@ -37,7 +37,7 @@ from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
 from text2mesh.pipeline.run.logs import read_log, write_json
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.score import multiview_score
-from text2mesh.pipeline.train.prepare import load_source_mesh
+from text2mesh.pipeline.train.prepare import source_regions
 from text2mesh.pipeline.train.regions import region_frame
 
 __all__ = ["DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
@@ -155,11 +155,12 @@ def _region_faces(record: RunRecord, mesh, run: Path) -> list[tuple[str, str, np
     selected again in its source mesh (the exported mesh keeps its faces in order)."""
     if not record.config.regions:
         return []
-    source = load_source_mesh(record.config)
+    with warnings.catch_warnings():  # an overlap was said when the run was made
+        warnings.simplefilter("ignore")
+        source, owner = source_regions(record.config)
     if len(source.faces) != len(mesh.faces):
         raise ConfigError(f"{run}: {FILE_NAMES['ply']} has {len(mesh.faces)} faces, its source mesh now "
                           f"{len(source.faces)}: the regions cannot be found again; stylize it again")
-    owner, _ = assign_regions(source, [name for name, _ in record.config.regions], record.config.mesh)
     return [(name, text, np.isin(mesh.face_map, np.flatnonzero(owner == index)))
             for index, (name, text) in enumerate(record.config.regions)]
 

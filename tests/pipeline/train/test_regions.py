@@ -16,7 +16,7 @@ from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.run.score import RING_VIEWS, region_scores
 from text2mesh.pipeline.train.prepare import Scene
-from text2mesh.pipeline.train.regions import driven_style, framed, prepare_regions
+from text2mesh.pipeline.train.regions import driven_style, framed, prepare_regions, select_regions
 from text2mesh.pipeline.train.step import embed_terms, iteration_step
 from text2mesh.pipeline.train.targets import embed_targets
 
@@ -45,7 +45,7 @@ def _config(path, prompt="a green sphere", regions=REGIONS, **fields) -> Stylize
 def _scene(path, config, encoder, mesh=None) -> Scene:
     mesh = mesh or load_mesh(path, frame="sphere")
     targets = embed_targets(encoder, config, ())
-    setup = prepare_regions(mesh, config, encoder, torch.device("cpu"), None)
+    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"), None)
     return Scene(mesh=mesh, vertices=torch.as_tensor(mesh.vertices), normals=torch.as_tensor(mesh.normals),
                  faces=torch.as_tensor(mesh.faces), encoder=encoder, targets=targets.embeddings, anchor=(90.0, 15.0),
                  render_size=SIZE, regions=setup.regions, rest=setup.rest, heads=setup.heads)
@@ -154,11 +154,10 @@ def test_regions_without_a_global_prompt_train_no_rest(bands, encoder):
      "the regions cover every face, so PROMPT"),
     ((("seat", "a red sphere"),), None, "--region seat: "),
 ])
-def test_bad_regions_are_refused(bands, encoder, regions, prompt, message):
+def test_bad_regions_are_refused(bands, regions, prompt, message):
     path, _ = bands
     with pytest.raises((ConfigError, MeshError), match=message):
-        prepare_regions(load_mesh(path, frame="sphere"), _config(path, prompt=prompt, regions=regions), encoder,
-                        torch.device("cpu"), None)
+        select_regions(load_mesh(path, frame="sphere"), _config(path, prompt=prompt, regions=regions))
 
 
 def test_region_score_is_the_cosine_of_its_framed_ring(bands, encoder):
@@ -204,6 +203,23 @@ def test_the_geometry_prompt_is_every_region_s_local_and_displacement_target(ban
     path, _ = bands
     config = _config(path)
     geometry = encoder.encode_text(["a bumpy sphere"]).float()
-    setup = prepare_regions(load_mesh(path, frame="sphere"), config, encoder, torch.device("cpu"), geometry)
+    mesh = load_mesh(path, frame="sphere")
+    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"), geometry)
     assert all(region.geometry_targets is geometry for region in setup.regions)
     torch.testing.assert_close(setup.regions[0].targets, encoder.encode_text(["a red sphere"]).float())
+
+
+def test_a_vertex_index_file_selects_in_the_mesh_as_read_then_in_its_subdivision(tmp_path):
+    vertices, faces = procedural.icosphere(1)
+    path = tmp_path / "plain.obj"
+    path.write_text(procedural.parts_obj(vertices, faces, np.zeros(len(faces), int), ["all"]))
+    upper = np.flatnonzero(vertices[:, 1] > -0.1)
+    listing = tmp_path / "upper.txt"
+    listing.write_text("vertices\n" + " ".join(map(str, upper)) + "\n")
+    loaded = load_mesh(path, frame="sphere")
+    config = _config(path, prompt="a green sphere", regions=((f"@{listing}", "a red sphere"),))
+    wanted = np.isin(faces, upper).all(axis=1)
+    fine = subdivide_midpoint(loaded, 1)
+    owner = select_regions(fine, config, loaded)
+    assert int((owner == 0).sum()) == 4 * int(wanted.sum()) > 0
+    assert (owner[fine.face_map == np.flatnonzero(wanted)[0]] == 0).all()

@@ -14,15 +14,14 @@ from text2mesh.encoders import load_encoder
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, subdivide_midpoint, subdivide_to_edge_length
-from text2mesh.io.regions import assign_regions
 from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
 from text2mesh.io.statistics import coarse_hint, is_coarse, outward_closed
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.train.regions import Region, prepare_regions
+from text2mesh.pipeline.train.regions import Region, prepare_regions, select_regions
 from text2mesh.pipeline.train.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 
-__all__ = ["Scene", "prepare_scene", "load_source_mesh", "mesh_fingerprint", "guide_encoder_key",
+__all__ = ["Scene", "prepare_scene", "load_source_mesh", "source_regions", "mesh_fingerprint", "guide_encoder_key",
            "load_guide_encoder", "DEFAULT_IMAGE_ANCHOR"]
 
 _log = logging.getLogger(__name__)
@@ -90,6 +89,14 @@ def load_source_mesh(config: StylizeConfig):
     return _refined(_loaded(config), config)
 
 
+def source_regions(config: StylizeConfig) -> tuple[object, np.ndarray | None]:
+    """``(the mesh as stylized, each of its faces' region)``: the regions of ``config.regions``
+    selected again in ``config.mesh`` (see :func:`~text2mesh.pipeline.train.regions.select_regions`)."""
+    loaded = _loaded(config)
+    mesh = _refined(loaded, config)
+    return mesh, select_regions(mesh, config, loaded)
+
+
 def _loaded(config: StylizeConfig):
     return load_mesh(config.mesh, max_faces=config.max_faces, frame=config.frame, up=config.up or "+y")
 
@@ -135,8 +142,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
                            *((f"--region {name}", prompt) for name, prompt in config.regions)):
             if text is not None:
                 check_demo_prompt(text, flag, config.clip.allow_unknown_words)
-    if config.regions:  # before the slow encoder load: an unknown part name fails at once
-        assign_regions(mesh, [name for name, _ in config.regions], config.mesh)
+    owner = select_regions(mesh, config, loaded)  # before the slow encoder load: an unknown part name fails at once
     check_target_files(config)  # a bad target file fails before the slow encoder load
     target_meshes = read_target_meshes(config, device)
     if encoder is None:
@@ -148,7 +154,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
                   else DEFAULT_IMAGE_ANCHOR)
     geometry = None if targets.geometry is None else targets.geometry.to(device)
-    regions = prepare_regions(mesh, config, encoder, device, geometry)
+    regions = prepare_regions(mesh, owner, config, encoder, device, geometry)
     weld = mesh.shading_groups()
     # once everything the user gave has been accepted: the rounds of subdivision to add, if any
     advice = coarse_hint(loaded) if is_coarse(mesh) else None

@@ -18,14 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
 from text2mesh.io.regions import assign_regions
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.config import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
 
-__all__ = ["Region", "RegionSetup", "prepare_regions", "region_branches", "driven_style", "framed", "region_frame"]
+__all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "region_branches", "driven_style", "framed", "region_frame"]
 
 _log = logging.getLogger(__name__)
 
@@ -91,12 +90,37 @@ def driven_style(style: FieldOutput, driven: torch.Tensor | None) -> FieldOutput
                        torch.where(driven, style.displacement, style.displacement.detach()))
 
 
-def prepare_regions(mesh, config: StylizeConfig, encoder, device: torch.device,
+def select_regions(mesh, config: StylizeConfig, loaded=None) -> np.ndarray | None:
+    """Each face's region, checked before any work: ``[F] int64`` (-1 outside every region), or None
+    without regions. Faces in several regions go to the last; a warning line says so for each pair.
+    ``loaded`` is the mesh as read when ``mesh`` is its subdivision (vertex index files name its vertices).
+
+    Raises:
+        MeshError, ConfigError: a region that cannot be selected, or regions that leave the
+            global target (PROMPT, an image or mesh target) no face.
+    """
+    if not config.regions:
+        return None
+    owner, notes = assign_regions(mesh, [name for name, _ in config.regions], config.mesh, loaded=loaded)
+    for note in notes:
+        warnings.warn(note, UserWarning, stacklevel=3)
+    if _has_global_target(config) and not (owner < 0).any():
+        raise ConfigError("the regions cover every face, so PROMPT (the style of the faces outside them) has none "
+                          "to style; drop PROMPT or a --region")
+    return owner
+
+
+def _has_global_target(config: StylizeConfig) -> bool:
+    return config.prompt is not None or config.image is not None or bool(config.target_meshes)
+
+
+def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encoder, device: torch.device,
                     geometry_targets: torch.Tensor | None) -> RegionSetup:
     """The run's regions, the vertices the global target trains and each vertex's field branch.
 
     Args:
         mesh: the mesh as stylized (refined), its faces remembering their file polygons.
+        owner: [F] int64 each face's region (:func:`select_regions`), or None without regions.
         config: validated settings. Each region's anchor is searched on the region alone, framed
             on it (``views.anchor`` is the global target's; a region seen from it may hide).
         encoder: the guiding encoder, at the run's precision.
@@ -105,25 +129,9 @@ def prepare_regions(mesh, config: StylizeConfig, encoder, device: torch.device,
 
     Returns:
         :class:`RegionSetup` (empty without regions).
-
-    Raises:
-        MeshError, ConfigError: a region that cannot be selected, a global target with no face
-            left for it, an unreadable prompt.
     """
-    if not config.regions:
+    if owner is None:
         return RegionSetup()
-    names = [name for name, _ in config.regions]
-    if config.clip.encoder == "demo":
-        for name, prompt in config.regions:
-            check_demo_prompt(prompt, f"--region {name}", config.clip.allow_unknown_words)
-    owner, notes = assign_regions(mesh, names, config.mesh)
-    for note in notes:
-        warnings.warn(note, UserWarning, stacklevel=3)
-    has_global = config.prompt is not None or config.image is not None or bool(config.target_meshes)
-    outside = owner < 0
-    if has_global and not outside.any():
-        raise ConfigError("the regions cover every face, so PROMPT (the style of the faces outside them) has none "
-                          "to style; drop PROMPT or a --region")
     weld = mesh.shading_groups()
     regions = []
     for index, (name, prompt) in enumerate(config.regions):
@@ -137,7 +145,8 @@ def prepare_regions(mesh, config: StylizeConfig, encoder, device: torch.device,
                               encoder.encode_text([prompt]).float().to(device), geometry_targets))
     _log.info("regions: " + "; ".join(f"{r.name} ({int(r.faces.sum())} faces, anchor {r.anchor[0]:.0f} "
                                       f"{r.anchor[1]:.0f}): {r.prompt!r}" for r in regions))
-    rest = _driven(mesh, outside, weld, device) if has_global and config.region_gradient == "own" else None
+    own = config.region_gradient == "own"
+    rest = _driven(mesh, owner < 0, weld, device) if _has_global_target(config) and own else None
     heads = None
     if config.region_heads:  # a vertex on a border takes the later region's branch, as its faces do
         corner_head = np.zeros(len(mesh.vertices), dtype=np.int64)
