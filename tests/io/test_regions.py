@@ -1,6 +1,7 @@
 """Named parts of every kind of file, kept through repair and subdivision, and selecting regions by them."""
 
 import io
+import json
 import zipfile
 
 import numpy as np
@@ -175,6 +176,8 @@ def test_info_lists_the_parts_with_their_face_counts(tmp_path, capsys):
     run_info(str(path), max_faces=100, as_json=False)
     text = capsys.readouterr().out
     assert "  group:legs: 3 faces\n" in text and "  material:wood: 3 faces\n" in text
+    run_info(str(path), max_faces=100, as_json=True)
+    assert json.loads(capsys.readouterr().out)["parts"]["group:seat"] == 2
     plain = tmp_path / "plain.obj"
     plain.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     run_info(str(plain), max_faces=100, as_json=False)
