@@ -17,8 +17,6 @@ from text2mesh.io.colors import as_rgb
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, FRAMES, UP_AXES
 from text2mesh.io.regions import REST
 
-REGION_GRADIENTS = ("own", "all")
-
 __all__ = [
     "BAKE_MODES",
     "check_texture_size",
@@ -220,6 +218,8 @@ class EncoderConfig:
 
 BAKE_MODES = ("interpolate", "field")
 """How texture maps are filled (``--bake``)."""
+REGION_GRADIENTS = ("own", "all")
+"""What a region's term trains (``--region-gradient``): its own vertices, or every vertex."""
 
 
 def check_texture_size(size) -> None:
@@ -354,6 +354,8 @@ class StylizeConfig:
                 raise ConfigError(f"--region {name} has an empty PROMPT: give a text such as \"a red seat\"")
             if names.count(name) > 1:
                 raise ConfigError(f"--region {name} is given {names.count(name)} times; give each region once")
+        if self.region_gradient not in REGION_GRADIENTS:
+            raise ConfigError(f"--region-gradient must be one of {', '.join(REGION_GRADIENTS)}, got {self.region_gradient!r}")
         if REST in names and self.prompt is not None:
             raise ConfigError("PROMPT and --region rest both style the faces outside the regions; give one of them")
 

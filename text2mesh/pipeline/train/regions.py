@@ -4,8 +4,10 @@ Each region's prompt is compared with renders framed on the region's bounding sp
 drawn around the anchor that sees the region best. The whole mesh is in those renders, showing
 every region's current style, but the gradient of a region's term reaches only the colours and
 displacements of its own vertices (:func:`driven_style`): the others are detached. One style
-field serves the whole mesh, so its shared weights still learn from every term; the measurement
-that chose this masking is ``bench/regions.py`` (README: Regions).
+field serves the whole mesh: its trunk learns from every term, and each region (and the rest)
+has its own colour and displacement branch, so that no region's prompt pulls another's colours
+through shared last layers. ``bench/regions.py`` measured the choice (README: Several prompts,
+one mesh).
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_
 from text2mesh.pipeline.config import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
 
-__all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "region_branches", "driven_style", "framed", "region_frame"]
+__all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "region_branches", "driven_style", "framed",
+           "region_frame"]
 
 _log = logging.getLogger(__name__)
 
