@@ -91,11 +91,15 @@ def test_evaluate_reports_each_region(short_run, capsys):
     assert metrics["mes"] != pytest.approx(scores[0])  # the overall score averages the global and region MES
 
 
-def test_apply_refuses_a_run_with_region_branches(short_run, bands, tmp_path, capsys):
+def test_apply_and_the_field_bake_refuse_a_run_with_region_branches(short_run, bands, tmp_path, capsys):
     out, _ = short_run
     assert cli.main(["apply", str(out), str(bands[0]), "--out", str(tmp_path / "applied")]) == 1
     assert "styled its regions with one branch each" in capsys.readouterr().err
     assert not (tmp_path / "applied").exists()
+    assert cli.main(["bake", str(out), "--texture", "64", "--bake", "field"]) == 1
+    err = capsys.readouterr().err
+    assert "use --bake interpolate" in err and len(err.strip().splitlines()) == 1
+    assert not (out / "texture.png").exists()
 
 
 @pytest.mark.parametrize("args, names", [

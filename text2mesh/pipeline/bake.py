@@ -9,6 +9,7 @@ from text2mesh.pipeline.config import check_texture_size
 from text2mesh.pipeline.run.checkpoint import load_field
 from text2mesh.pipeline.run.textured import TexturedResult, texture_style
 from text2mesh.pipeline.train.prepare import load_source_mesh, mesh_fingerprint
+from text2mesh.pipeline.train.regions import region_branches
 
 __all__ = ["bake_run"]
 
@@ -23,6 +24,9 @@ def bake_run(run, size: int, mode: str) -> TexturedResult:
     check_texture_size(size)
     saved, record, model = load_field(run, per_vertex_ok=mode == "interpolate")
     config = record.config
+    if mode == "field" and region_branches(config) > 1:
+        raise ConfigError(f"{run} styled its regions with one branch each, defined at its vertices only: --bake field "
+                          f"cannot sample it between them; use --bake interpolate")
     mesh = load_source_mesh(config)
     recorded = None if record.resolved.mesh is None else record.resolved.mesh.fingerprint
     if len(mesh.vertices) != saved.n_vertices or (recorded is not None and recorded != mesh_fingerprint(mesh)):
