@@ -77,9 +77,16 @@ _PART_KEYWORDS = (("g", "group"), ("o", "object"), ("usemtl", "material"))
 
 def _named_parts(lines: list[str], face_at: np.ndarray) -> dict[str, np.ndarray]:
     """The faces under each ``g``, ``o`` and ``usemtl`` line (a ``g`` line may name several groups)."""
+    # one pass over the lines that can start a keyword (a vertex or face line never does)
+    found: dict[str, list[int]] = {keyword: [] for keyword, _ in _PART_KEYWORDS}
+    for i, line in enumerate(lines):
+        if line[:1] in ("g", "o", "u"):
+            keyword = line.split(maxsplit=1)[0]
+            if keyword in found:
+                found[keyword].append(i)
     parts: dict[str, list[np.ndarray]] = {}
     for keyword, kind in _PART_KEYWORDS:
-        at = [i for i, line in enumerate(lines) if line.split(maxsplit=1)[:1] == [keyword]]
+        at = found[keyword]
         if not at:
             continue
         names = [lines[i].split()[1:] for i in at]
