@@ -18,6 +18,7 @@ from text2mesh.pipeline.run.score import RING_VIEWS, region_scores
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.regions import driven_style, framed, prepare_regions, select_regions
 from text2mesh.pipeline.train.step import embed_terms, iteration_step
+from text2mesh.pipeline.train.losses import stylize_loss
 from text2mesh.pipeline.train.targets import embed_targets
 
 SIZE = 32
@@ -223,3 +224,34 @@ def test_a_vertex_index_file_selects_in_the_mesh_as_read_then_in_its_subdivision
     owner = select_regions(fine, config, loaded)
     assert int((owner == 0).sum()) == 4 * int(wanted.sum()) > 0
     assert (owner[fine.face_map == np.flatnonzero(wanted)[0]] == 0).all()
+
+
+def test_one_field_pass_gives_the_gradient_of_one_pass_per_term(bands, encoder):
+    """The oracle: each term runs the field itself and back-propagates through it."""
+    path, _ = bands
+    config = _config(path)
+    scene = _scene(path, config, encoder)
+
+    def kicked():
+        model = build_field(config.network, scene.vertices, seed=0, branches=3, heads=scene.heads)
+        with torch.no_grad():
+            generator = torch.Generator().manual_seed(3)
+            for branch in [model.color_branch, *model.region_color_branches, model.displacement_branch,
+                           *model.region_displacement_branches]:
+                branch[-1].weight.copy_(torch.randn(branch[-1].weight.shape, generator=generator) * 0.05)
+        return model
+
+    once = kicked()
+    iteration_step(once, scene, config, torch.Generator().manual_seed(0))
+    each = kicked()
+    generator = torch.Generator().manual_seed(0)
+    for region in (None, *scene.regions):
+        terms = embed_terms(each, scene, config, generator, region=region)
+        goal = scene.targets if region is None else region.targets
+        geometry = scene.geometry_targets if region is None else region.geometry_targets
+        stylize_loss(terms.full, terms.local, terms.displ, goal, geometry).loss.backward()
+    for (name, a), b in zip(once.named_parameters(), each.parameters()):
+        assert (a.grad is None) == (b.grad is None), name
+        if a.grad is not None:
+            torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6, msg=name)
+    assert once.shared[0].weight.grad.abs().sum() > 0

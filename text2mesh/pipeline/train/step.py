@@ -32,11 +32,40 @@ from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.regions import Region, driven_style, framed
 from text2mesh.pipeline.train.stopwatch import untimed
 
-__all__ = ["TermEmbeddings", "StepResult", "stylized_geometry", "embed_terms", "iteration_step"]
+__all__ = ["TermEmbeddings", "StepResult", "field_output", "styled_mesh", "stylized_geometry", "embed_terms",
+           "iteration_step"]
+
+
+def field_output(model, scene: Scene, step: float | None = None) -> FieldOutput:
+    """The field's colour and displacement of every vertex (welded copies take their group's).
+
+    Args:
+        model: the style model.
+        scene: the prepared scene.
+        step: iterations done, for the progressive encoding (None: every frequency open).
+    """
+    style = model(scene.vertices, step, scene.heads)
+    return style if scene.weld is None else style.take(scene.weld)
+
+
+def styled_mesh(style: FieldOutput, scene: Scene, color_only: bool = False,
+                driven: torch.Tensor | None = None) -> tuple[FieldOutput, torch.Tensor]:
+    """``style`` and the displaced, re-normalized vertices [V, 3] it makes (the input's when ``color_only``).
+
+    Args:
+        style: the field's output (:func:`field_output`).
+        scene: the prepared scene.
+        color_only: keep the input geometry.
+        driven: [V] bool, the only vertices whose outputs carry a gradient (a region's); None: all.
+    """
+    style = driven_style(style, driven)
+    if color_only:
+        return style, scene.vertices
+    return style, renormalize(displace(scene.vertices, scene.normals, style.displacement), scene.frame)
 
 
 def stylized_geometry(model, scene: Scene, step: float | None = None,
-                      color_only: bool = False, driven: torch.Tensor | None = None) -> tuple[FieldOutput, torch.Tensor]:
+                      color_only: bool = False) -> tuple[FieldOutput, torch.Tensor]:
     """The field's output and the displaced, re-normalized vertices [V, 3] (the input's when ``color_only``).
 
     Args:
@@ -44,15 +73,8 @@ def stylized_geometry(model, scene: Scene, step: float | None = None,
         scene: the prepared scene.
         step: iterations done, for the progressive encoding (None: every frequency open).
         color_only: keep the input geometry.
-        driven: [V] bool, the only vertices whose outputs carry a gradient (a region's); None: all.
     """
-    style = model(scene.vertices, step, scene.heads)
-    if scene.weld is not None:
-        style = style.take(scene.weld)
-    style = driven_style(style, driven)
-    if color_only:
-        return style, scene.vertices
-    return style, renormalize(displace(scene.vertices, scene.normals, style.displacement), scene.frame)
+    return styled_mesh(field_output(model, scene, step), scene, color_only)
 
 
 @dataclass
@@ -98,7 +120,8 @@ def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gra
 
 
 def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
-                watch=None, step: float | None = None, region: Region | None = None) -> TermEmbeddings:
+                watch=None, step: float | None = None, region: Region | None = None,
+                style: FieldOutput | None = None) -> TermEmbeddings:
     """Field, renders, augmentations and one batched encoder call: the forward of an iteration.
 
     Args:
@@ -111,6 +134,8 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
         region: the renders of one region's term: framed on it, from views around its anchor,
             the gradient reaching its vertices only (no mesh targets); None: the global term
             (the vertices outside every region, ``scene.rest``, when there are regions).
+        style: the field's output of this iteration, already computed (:func:`field_output`);
+            None: ``model`` is run here.
     """
     watch = watch or untimed
     net, aug = config.network, config.augmentation
@@ -119,8 +144,9 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
     spread = view_spread(config.views)
     anchor = scene.anchor if region is None else region.anchor
     with watch("field"):
-        style, displaced = stylized_geometry(model, scene, step, net.color_only,
-                                             scene.rest if region is None else region.driven)
+        if style is None:
+            style = field_output(model, scene, step)
+        style, displaced = styled_mesh(style, scene, net.color_only, scene.rest if region is None else region.driven)
         if not (torch.isfinite(displaced).all() and torch.isfinite(style.colors).all()):
             # weights blown up by too large a step: say so, rather than let the renderer blame the mesh
             raise ConfigError("the style field's output is no longer finite: the optimisation diverged; "
@@ -228,11 +254,22 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
     Returns:
         The loss (already back-propagated), its terms, the views and the draws.
     """
-    # the global term (if any), then each region's; each backward frees its renders before the next
-    focuses: list[Region | None] = [None] if scene.has_global_target or not scene.regions else []
+    if not scene.regions:
+        terms = embed_terms(model, scene, config, generator, watch, step)
+        similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets,
+                                    terms.mesh_targets)
+        with (watch or untimed)("backward"):
+            similarities.loss.backward()
+        return StepResult(similarities, terms)
+    # The field runs once; the global term (if any) and each region's term back-propagate into its
+    # detached output, one after the other (each frees its renders before the next), and the summed
+    # gradient goes through the field once at the end.
+    with (watch or untimed)("field"):
+        computed = field_output(model, scene, step)
+    shared = FieldOutput(*(t.detach().requires_grad_(t.requires_grad) for t in (computed.colors, computed.displacement)))
     first, results = None, {}
-    for region in focuses + list(scene.regions):
-        terms = embed_terms(model, scene, config, generator, watch, step, region)
+    for region in ([None] if scene.has_global_target else []) + list(scene.regions):
+        terms = embed_terms(model, scene, config, generator, watch, step, region, shared)
         if region is None:
             goal, geometry, meshes = scene.targets, scene.geometry_targets, terms.mesh_targets
         else:
@@ -242,8 +279,12 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
             similarities.loss.backward()
         first = terms if first is None else first
         results[None if region is None else region.name] = similarities
-    if not scene.regions:
-        return StepResult(results[None], first)
+    with (watch or untimed)("backward"):
+        reached = [(out, leaf.grad) for out, leaf in ((computed.colors, shared.colors),
+                                                      (computed.displacement, shared.displacement))
+                   if leaf.grad is not None]
+        if reached:
+            torch.autograd.backward([out for out, _ in reached], [grad for _, grad in reached])
     combined = _combined(list(results.values()), results.get(None))
     return StepResult(combined, first, {name: sims for name, sims in results.items() if name is not None})
 
