@@ -150,6 +150,7 @@ def test_bare_names_index_files_and_overlaps(chair, tmp_path):
     (["@{}"], "0 3 9\n", "index 9 is outside the 4 faces of the mesh (indices count from 0)"),
     (["@{}"], "vertices 0 x\n", "'x' is not an index; list 0-based vertices indices"),
     (["@{}"], "# nothing\n", "the file lists no indices"),
+    (["@{}"], "1 99999999999999999999999\n", "an index is too large"),
     (["@{}"], "3\n", "none of its faces is left in the mesh after repair"),
     (["legs", "metal", "wood"], "", "--region legs: every one of its faces is in a later region"),
 ])

@@ -45,16 +45,9 @@ class RawMesh:
 
 
 def parts_of_labels(kind: str, labels: np.ndarray) -> dict[str, np.ndarray]:
-    """``{"kind:value": polygon indices}`` of a per-polygon label array [F] (one part per distinct value)."""
-    labels = np.asarray(labels).reshape(-1)
-    return {f"{kind}:{_label_text(value)}": np.flatnonzero(labels == value).astype(np.int64)
-            for value in np.unique(labels)}
-
-
-def _label_text(value) -> str:
-    if isinstance(value, (float, np.floating)) and float(value).is_integer():
-        return str(int(value))
-    return str(value.item() if hasattr(value, "item") else value)
+    """``{"kind:value": polygon indices}`` of a per-polygon integer label array [F] (a part per value)."""
+    labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+    return {f"{kind}:{int(value)}": np.flatnonzero(labels == value).astype(np.int64) for value in np.unique(labels)}
 
 
 def polygons_from_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

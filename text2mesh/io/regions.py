@@ -35,7 +35,13 @@ def part_faces(mesh: Mesh, key: str) -> np.ndarray:
 
 def part_face_counts(mesh: Mesh) -> dict[str, int]:
     """Each named part's face count in ``mesh`` (after repair and subdivision), in the file's order."""
-    return {key: int(part_faces(mesh, key).sum()) for key in mesh.parts}
+    if not mesh.parts:
+        return {}
+    if mesh.face_map is None:
+        raise MeshError("this mesh does not say which file polygon each face came from; load it with load_mesh")
+    # faces per file polygon once, then each part's sum: a file of many materials costs one pass
+    per_polygon = np.bincount(mesh.face_map, minlength=max(int(mesh.face_map.max()) + 1, mesh.report.file_faces))
+    return {key: int(per_polygon[polygons].sum()) for key, polygons in mesh.parts.items()}
 
 
 def _matching_parts(mesh: Mesh, name: str) -> list[str]:
@@ -97,8 +103,9 @@ def _indexed_polygons(mesh: Mesh, path: Path, source: str) -> np.ndarray:
     try:
         indices = np.array(words, dtype=np.int64)
     except (ValueError, OverflowError):
-        bad = next(w for w in words if not w.lstrip("-").isdigit())
-        raise MeshError(f"--region @{path}: {bad!r} is not an index; list 0-based {kind} indices") from None
+        bad = next((w for w in words if not w.lstrip("-").isdigit()), None)
+        what = f"{bad!r} is not an index" if bad is not None else "an index is too large"
+        raise MeshError(f"--region @{path}: {what}; list 0-based {kind} indices") from None
     if not len(indices):
         raise MeshError(f"--region @{path}: the file lists no indices; list 0-based {kind} indices")
     count = mesh.report.file_faces if kind == "faces" else mesh.report.file_vertices
