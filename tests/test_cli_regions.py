@@ -34,7 +34,7 @@ def _stylize(*args, timeout: float = 600) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-@pytest.mark.acceptance  # measured (seed 0, 60 iterations): leads left 1.00, middle 0.33, right 0.75; against 0.5, 0.15, 0.4
+@pytest.mark.acceptance  # measured (seed 0, 60 iterations): leads left 1.00, middle 0.34, right 0.77; against 0.5, 0.15, 0.4
 def test_each_band_takes_its_own_prompt_and_the_rest_the_global_one(tmp_path, bands):
     path, labels = bands
     out = tmp_path / "run"
