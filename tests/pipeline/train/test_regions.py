@@ -17,7 +17,7 @@ from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.run.score import RING_VIEWS, region_scores
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.regions import driven_style, framed, prepare_regions, select_regions
-from text2mesh.pipeline.train.step import embed_terms, iteration_step
+from text2mesh.pipeline.train.step import embed_terms, iteration_step, stylized_geometry
 from text2mesh.pipeline.train.losses import stylize_loss
 from text2mesh.pipeline.train.targets import embed_targets
 
@@ -255,3 +255,20 @@ def test_one_field_pass_gives_the_gradient_of_one_pass_per_term(bands, encoder):
         if a.grad is not None:
             torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6, msg=name)
     assert once.shared[0].weight.grad.abs().sum() > 0
+
+
+def test_region_borders_stay_closed_on_a_mesh_of_split_vertices(tmp_path, encoder):
+    vertices, faces, labels, names = procedural.banded_sphere(2)
+    soup = vertices[faces].reshape(-1, 3)  # every corner its own vertex, as flat-shaded exports write
+    path = tmp_path / "soup.obj"
+    path.write_text(procedural.parts_obj(soup, np.arange(len(soup)).reshape(-1, 3), labels, names))
+    config = _config(path)
+    scene = _scene(path, config, encoder)
+    model = build_field(config.network, scene.vertices, seed=0, branches=3, heads=scene.heads)
+    with torch.no_grad():
+        for branch in [model.displacement_branch, *model.region_displacement_branches]:
+            branch[-1].weight.normal_(0, 0.5)
+    style, displaced = stylized_geometry(model, scene)
+    weld = torch.as_tensor(scene.mesh.shading_groups())
+    assert style.displacement.abs().max() > 0.01  # the surface did move
+    assert torch.equal(displaced, displaced[weld])  # every copy where its group's first vertex went: no crack
