@@ -77,15 +77,13 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     assert len(settings["final_score"]["views"]) == 8 and settings["final_score"]["views"][0] == [90.0, 10.0]
     assert result.final_score.targets == settings["final_score"]["targets"]
 
-    # the mesh comes back in the input file's frame, with the field's colours; re-normalization
-    # keeps its bounding sphere about the vertex mean the input's
+    # the mesh comes back in the input file's frame, with the field's colours, as the input moved
+    # along its normals (the reference's export): not re-fitted to the input's bounding sphere
     original, stylized = load_mesh(mesh_file, frame=None), load_mesh(out / "mesh.ply", frame=None)
     assert stylized.faces.shape == original.faces.shape and stylized.colors is not None
     sphere = load_mesh(mesh_file, frame="sphere")
-    radius = lambda v: np.linalg.norm(v - v.mean(0), axis=1).max()  # noqa: E731
-    assert radius(stylized.vertices) == pytest.approx(radius(original.vertices), rel=1e-5)
-    np.testing.assert_allclose(stylized.vertices.mean(0), original.vertices.mean(0), atol=1e-5)
     assert np.abs(stylized.vertices - original.vertices).max() > 0
+    assert settings["resolved"]["export_fit"] == {"center": [0.0, 0.0, 0.0], "scale": 1.0}
     saved = load_checkpoint(out)
     assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
     # the style re-applied to the source, in whichever frame it is given, is the exported mesh
@@ -94,10 +92,12 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
         np.testing.assert_allclose(styled.mesh.colors, stylized.colors[:, :3], atol=1 / 255 + 1e-6)
         rebuilt = styled.mesh.normalization.to_original(styled.mesh.vertices)
         np.testing.assert_allclose(rebuilt, stylized.vertices, atol=1e-4)
-        # the displacement along the normals, re-normalized as the run does, rebuilds it too
-        moved = torch.as_tensor(sphere.vertices + styled.displacement[:, None] * sphere.normals)
-        np.testing.assert_allclose(sphere.normalization.to_original(renormalize(moved).numpy()), stylized.vertices,
-                                   atol=1e-4)
+        # each vertex is the input's, moved by its displacement along its normal in the input's frame
+        moved = sphere.vertices + styled.displacement[:, None] * sphere.normals
+        np.testing.assert_allclose(sphere.normalization.to_original(moved), stylized.vertices, atol=1e-4)
+        # and the re-normalized export is what the cameras saw
+        np.testing.assert_allclose(renormalize(torch.as_tensor(moved)).numpy(),
+                                   load_mesh(out / "mesh.ply", frame="sphere").vertices, atol=1e-4)
     with Image.open(out / "turntable.gif") as gif:
         assert gif.n_frames == 3
     with Image.open(out / "render.png") as png:

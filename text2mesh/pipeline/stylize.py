@@ -35,16 +35,16 @@ from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
 from text2mesh.pipeline.config import StylizeConfig, marked_settings, validate_config, view_spread
-from text2mesh.pipeline.field.displacement import displace, frame_fit
+from text2mesh.pipeline.field.displacement import displace
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.presets import PRESETS, apply_preset
 from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES, OutputFolder, earlier_outputs
-from text2mesh.pipeline.run.finishing import make_outputs
+from text2mesh.pipeline.run.finishing import FinishingInterrupted, made_outputs, make_outputs
 from text2mesh.pipeline.run.logs import write_log
 from text2mesh.pipeline.run.meshes import save_meshes
-from text2mesh.pipeline.run.record import MeshFrame, Resolved, RunRecord
+from text2mesh.pipeline.run.record import EXPORT_UNFITTED, MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.run.score import FinalScore, multiview_score
 from text2mesh.pipeline.run.watch import (
     copy_preview,
@@ -56,7 +56,7 @@ from text2mesh.pipeline.run.watch import (
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
 from text2mesh.pipeline.train.regions import region_branches
-from text2mesh.pipeline.train.step import iteration_step, stylized_geometry
+from text2mesh.pipeline.train.step import field_output, iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize", "run_folder"]
 
@@ -183,6 +183,8 @@ def _new_record(config: StylizeConfig, scene: Scene, device: torch.device) -> Ru
                         encoder={**scene.encoder.describe(), "identity": scene.encoder.identity},
                         targets=list(scene.target_names) + [target.name for target in scene.target_meshes], mesh=mesh,
                         regions=[region.describe() for region in scene.regions] or None)
+    if not config.network.color_only:  # the export is fitted by the identity (see apply)
+        resolved.export_fit = dict(EXPORT_UNFITTED)
     return RunRecord(dataclasses.replace(config, views=views), resolved)
 
 
@@ -210,25 +212,32 @@ def _save_state(state: _RunState, iteration: int, out_dir: Path, *, meshes: bool
     return files + [out_dir / FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
 
 
-def _save_meshes(state: _RunState, iteration: int, out_dir: Path) -> list[Path]:
-    """mesh.ply/.obj/.glb of the current style; records the exported mesh's re-normalization for `apply`."""
+def _exported_geometry(state: _RunState, iteration: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(colours [V, 3], vertices [V, 3])`` of the style after ``iteration`` as the run exports it.
+
+    The reference exports ``v + n d`` in the input's own normalization, not the re-normalized mesh the
+    cameras see: undisplaced areas then coincide with the input file, so the result overlays it.
+    """
     scene, color_only = state.scene, state.record.config.network.color_only
     with torch.no_grad():
-        style, displaced = stylized_geometry(state.model, scene, iteration, color_only)
-        if not color_only:  # the re-normalization of the exported mesh, for `apply`
-            center, scale = frame_fit(displace(scene.vertices, scene.normals, style.displacement), scene.frame)
-            state.record.resolved.export_fit = {"center": center.cpu().tolist(), "scale": float(scale)}
-    return save_meshes(scene.mesh, displaced.cpu().numpy(), style.colors.cpu().numpy(), out_dir)
+        style = field_output(state.model, scene, iteration)
+        if color_only:
+            return style.colors, scene.vertices
+        return style.colors, displace(scene.vertices, scene.normals, style.displacement)
+
+
+def _save_meshes(state: _RunState, iteration: int, out_dir: Path) -> list[Path]:
+    """mesh.ply/.obj/.glb of the current style, in the input file's frame."""
+    colors, vertices = _exported_geometry(state, iteration)
+    return save_meshes(state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(), out_dir)
 
 
 def _write_preview(state: _RunState, iteration: int, total: int, out_dir: Path) -> None:
     """preview.ply and preview.json of the style after ``iteration`` (the live preview of view --follow)."""
-    with torch.no_grad():
-        style, displaced = stylized_geometry(state.model, state.scene, iteration,
-                                             state.record.config.network.color_only)
-    if not (torch.isfinite(displaced).all() and torch.isfinite(style.colors).all()):
+    colors, vertices = _exported_geometry(state, iteration)
+    if not (torch.isfinite(vertices).all() and torch.isfinite(colors).all()):
         return  # a diverged step: the next iteration stops the run and says so; the preview keeps the last good one
-    write_preview(out_dir, state.scene.mesh, displaced.cpu().numpy(), style.colors.cpu().numpy(),
+    write_preview(out_dir, state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(),
                   iteration=iteration, iterations=total, similarity=state.log[-1]["similarity"])
 
 
@@ -261,13 +270,16 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
     config = dataclasses.replace(config, views=dataclasses.replace(config.views, view_sigma=view_spread(config.views)))
     device = resolve_device(config.device)
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
+    earlier = None  # the record of the trained state's outputs, when they are what is left to make
     if continuing and checkpoint.iteration >= config.optimizer.iterations:
-        if RunRecord.from_json(checkpoint.config, config.resume).finished:  # nothing to do: say so, redo nothing
+        earlier = RunRecord.read_or_none(config.out) or RunRecord.from_json(checkpoint.config, config.resume)
+        if earlier.finished and not earlier.skipped_outputs:  # nothing to do: say so, redo nothing
             last = checkpoint.log[-1]["similarity"] if checkpoint.log else None
             return StylizeResult(Path(config.out), checkpoint.iteration, True, tuple(checkpoint.anchor), last, [],
                                  already_complete=True)
+        again = f" (again: {', '.join(earlier.skipped_outputs)})" if earlier.skipped_outputs else ""
         _log.info(f"resuming {config.out}: all {checkpoint.iteration} iterations are done; making the missing "
-                  f"outputs (no retraining)")
+                  f"outputs{again} (no retraining)")
     elif checkpoint is not None:
         _log.info(f"resuming {config.resume} from iteration {checkpoint.iteration} of {config.optimizer.iterations}")
     folder = OutputFolder(config.out, [] if continuing else earlier_outputs(config.out), holds="a stylize run",
@@ -285,7 +297,7 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
                         replaced=TEXTURE_FILES.values() if folder.earlier else (), keep=resumable), \
             matmul_precision(state.scene.encoder.precision, device):
         try:
-            return _run(config, state, stop)
+            return _run(config, state, stop, earlier)
         except BaseException:
             mark_preview_stopped(folder.path)  # a failed run's preview does not claim it still runs
             raise
@@ -365,7 +377,9 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     return state
 
 
-def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] | None) -> StylizeResult:
+def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] | None,
+         earlier: RunRecord | None) -> StylizeResult:
+    """Train from ``state.start`` to the end, save, make the outputs (those ``earlier`` lacks, when given)."""
     scene, model, optimizer, scheduler, generator = (state.scene, state.model, state.optimizer,
                                                      state.scheduler, state.generator)
     log, start = state.log, state.start
@@ -406,7 +420,8 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
                 break
         # The trained state first, still under the stop request (a signal now waits for it): an
         # interrupt while the outputs are made then loses nothing, --resume makes them.
-        files = _save_state(state, trained, out_dir)
+        # a resumed run with every iteration done keeps the meshes it saved (only outputs are missing)
+        files = _save_state(state, trained, out_dir, meshes=earlier is None)
         stopped = stop.stopping  # also a request that came during the last iteration's bookkeeping
     similarity = log[-1]["similarity"] if log else None
     shown = {"iteration": trained, "iterations": total, "similarity": similarity}
@@ -415,13 +430,19 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     if stopped:
         return StylizeResult(out_dir, trained, False, scene.anchor, similarity, files,
                              outputs_missing=trained >= total)
+    made = ([] if earlier is None else
+            made_outputs(out_dir, earlier.outputs_made or (), earlier.texture))
     try:
-        finished = make_outputs(model, scene, config, out_dir, total, log)
+        finished = make_outputs(model, scene, config, out_dir, total, log, made=made,
+                                texture=None if earlier is None else earlier.texture)
         state.record.final_score = finished.score.to_json()
         state.record.texture = finished.texture
         state.record.skipped_outputs = finished.skipped or None
+        state.record.outputs_made = finished.made
         files += _save_state(state, total, out_dir, meshes=False)
-    except KeyboardInterrupt:  # a signal while the outputs were made: the run is saved, only they are missing
+    except FinishingInterrupted as interrupt:  # the run is saved, only the outputs are missing
+        state.record.texture, state.record.outputs_made = interrupt.texture, interrupt.made
+        state.record.write(out_dir)  # what was made, so that --resume makes only the rest
         if every:
             set_preview_state(out_dir, "stopped", **shown)
         return StylizeResult(out_dir, total, False, scene.anchor, similarity, files, outputs_missing=True)

@@ -83,18 +83,46 @@ def test_an_interrupt_while_finishing_keeps_the_run_and_resume_makes_only_the_ou
     for mesh in MESHES:  # saved before the outputs were begun
         assert (out / mesh).read_bytes() == (reference / mesh).read_bytes()
 
-    calls = []
+    calls, remade = [], []
     monkeypatch.setattr(encoder, "encode_image", lambda images, real=encoder.encode_image: calls.append(1) or real(images))
+    for other, (where, function) in STAGES.items():  # which stages the resume runs again
+        if other != "final score":
+            real = getattr(where, function)
+            monkeypatch.setattr(where, function, lambda *a, real=real, other=other, **k: remade.append(other) or real(*a, **k))
+    meshes_saved = {mesh: (out / mesh).stat().st_mtime_ns for mesh in MESHES}
     with caplog.at_level("INFO", logger="text2mesh"):
         finished = resume(out, encoder)
     monkeypatch.undo()
     assert finished.completed and finished.iterations == 3
+    # only the outputs from the interrupted one on are made; the trained meshes are not written again
+    order = list(STAGES)[1:]
+    assert remade == order[max(order.index(stage), 0) if stage in order else 0:]
+    assert {mesh: (out / mesh).stat().st_mtime_ns for mesh in MESHES} == meshes_saved
     assert "all 3 iterations are done; making the missing outputs (no retraining)" in caplog.text
     assert len(calls) == 1  # the final score's one batch: no training iteration ran
     for name in (*MESHES, "render.png", "turntable.gif", *(TEXTURE_FILES[k] for k in ("glb", "color"))):
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
     settings = json.loads((out / "config.json").read_text())
     assert settings["final_score"] == json.loads((reference / "config.json").read_text())["final_score"]
+    assert settings["outputs_made"] == ["render.png", "turntable.gif", "the textured copy", "loss.png"]
+    assert resume(out, encoder).already_complete
+
+
+def test_resume_makes_again_the_optional_outputs_that_failed_and_only_those(tmp_path, mesh_file, encoder, monkeypatch):
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(finishing, "save_gif", full_disk)
+    with pytest.warns(UserWarning, match="turntable.gif was not made"):
+        assert stylize(textured_config(mesh_file, out), encoder=encoder).completed
+    monkeypatch.undo()
+    textured = []
+    monkeypatch.setattr(finishing, "texture_style", lambda *a, **k: textured.append(1))
+    again = resume(out, encoder)
+    assert again.completed and not again.already_complete and not textured
+    settings = json.loads((out / "config.json").read_text())
+    assert (out / "turntable.gif").is_file() and "skipped_outputs" not in settings and "texture" in settings
     assert resume(out, encoder).already_complete
 
 

@@ -2,16 +2,18 @@
 
 The loop saves the trained state (meshes, ``field.pt``, log, settings) before it calls
 :func:`make_outputs`, so an interrupt here loses nothing: ``--resume`` makes the outputs again
-without retraining. The clean final score and ``render.png`` are the run's result; the turntable,
-the textured copy and the plot are optional: one that fails is named in a warning and the others
-are still made. Each step that can take seconds says what it is doing.
+without retraining, and only the outputs that are missing: an interrupt raises
+:class:`FinishingInterrupted`, which names the outputs made before it (the run's record keeps them).
+The clean final score and ``render.png`` are the run's result; the turntable, the textured copy and
+the plot are optional: one that fails is named in a warning and the others are still made (a later
+``--resume`` tries it again). Each step that can take seconds says what it is doing.
 """
 
 from __future__ import annotations
 
 import logging
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,9 +30,13 @@ from text2mesh.pipeline.run.textured import texture_style
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import stylized_geometry
 
-__all__ = ["FinishedOutputs", "make_outputs"]
+__all__ = ["FinishedOutputs", "FinishingInterrupted", "TEXTURED_COPY", "make_outputs", "made_outputs"]
 
 _log = logging.getLogger(__name__)
+
+TEXTURED_COPY = "the textured copy"
+"""The name of the textured copy's output (its files go or stay together); the others are named by their file."""
+
 
 @dataclass
 class FinishedOutputs:
@@ -41,12 +47,33 @@ class FinishedOutputs:
         score: the clean final score of the result.
         texture: the textured copy's record for config.json (None: none was made).
         skipped: ``{output: why}`` for each optional output that failed.
+        made: the outputs there now, made by this call or an earlier one (``render.png``,
+            ``turntable.gif``, :data:`TEXTURED_COPY`, ``loss.png``), in the order they are made.
     """
 
     files: list[Path]
     score: FinalScore
     texture: dict | None = None
     skipped: dict[str, str] = field(default_factory=dict)
+    made: list[str] = field(default_factory=list)
+
+
+class FinishingInterrupted(KeyboardInterrupt):
+    """A signal stopped :func:`make_outputs`; ``made`` and ``texture`` are what it had finished."""
+
+    def __init__(self, made: list[str], texture: dict | None):
+        super().__init__()
+        self.made, self.texture = made, texture
+
+
+def made_outputs(out_dir: Path, made: Collection[str], texture: dict | None) -> list[str]:
+    """The outputs of ``made`` (an earlier call's, for the same trained state) whose files are all still there."""
+    def present(name: str) -> bool:
+        if name == TEXTURED_COPY:
+            return texture is not None and all((out_dir / file).is_file() for file in TEXTURE_FILES.values())
+        return (out_dir / name).is_file()
+
+    return [name for name in made if present(name)]
 
 
 def _optional(name: str, make: Callable[[], list[Path]], skipped: dict[str, str]) -> list[Path]:
@@ -60,8 +87,8 @@ def _optional(name: str, make: Callable[[], list[Path]], skipped: dict[str, str]
         return []
 
 
-def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int,
-                 log: list[dict]) -> FinishedOutputs:
+def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, log: list[dict], *,
+                 made: Collection[str] = (), texture: dict | None = None) -> FinishedOutputs:
     """Make a trained run's outputs in ``out_dir`` from the style ``model`` after ``step`` iterations.
 
     Args:
@@ -71,8 +98,33 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
         out_dir: the run folder.
         step: the iterations done (for the progressive encoding).
         log: the run's log records, for loss.png.
+        made: outputs an earlier, interrupted call made for this trained state (:func:`made_outputs`),
+            not made again; the final score, which goes into config.json last, always is.
+        texture: the textured copy's record, when ``made`` holds it.
+
+    Raises:
+        FinishingInterrupted: a signal came; it names what was made before it.
     """
-    skipped: dict[str, str] = {}
+    done = list(made)
+    outputs = FinishedOutputs([], None, texture if TEXTURED_COPY in done else None, {}, done)
+    try:
+        _make(model, scene, config, out_dir, step, log, outputs)
+    except KeyboardInterrupt as interrupt:
+        raise FinishingInterrupted(outputs.made, outputs.texture) from interrupt
+    return outputs
+
+
+def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, log: list[dict],
+          outputs: FinishedOutputs) -> None:
+    """:func:`make_outputs`' work, recording each output in ``outputs`` as soon as it is there."""
+    def wanted(name: str) -> bool:
+        return name not in outputs.made
+
+    def made(name: str, files: list[Path]) -> None:
+        outputs.files += files
+        if files:
+            outputs.made.append(name)
+
     with torch.no_grad():
         style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         colors = None if config.network.geometry_only else style.colors
@@ -82,24 +134,25 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
         score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
                             names=scene.target_names, anchor=scene.anchor, target_meshes=scene.target_meshes, **ring)
         score.regions = region_scores(displaced, scene.faces, colors, scene.encoder, scene.regions, **ring)
+        outputs.score = score
         background = config.views.background
-        files = [save_png(out_dir / FILE_NAMES["render"], anchor_preview(
-            displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))]
+        render = FILE_NAMES["render"]
+        if wanted(render):
+            made(render, [save_png(out_dir / render, anchor_preview(
+                displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))])
         count = config.output.turntable_frames
-        if count:
+        gif = out_dir / FILE_NAMES["turntable"]
+        if count and wanted(gif.name):
             _log.info(f"finishing: turntable.gif ({count} frames)")
-            gif = out_dir / FILE_NAMES["turntable"]
 
             def turntable() -> list[Path]:
                 save_gif(gif, previews(displaced, scene.faces, style.colors, turntable_views(scene.anchor, count),
                                        config.output.turntable_size, background))
                 return [gif]
 
-            files += _optional(gif.name, turntable, skipped)
-    texture = None
-    if config.output.texture:
+            made(gif.name, _optional(gif.name, turntable, outputs.skipped))
+    if config.output.texture and wanted(TEXTURED_COPY):
         _log.info(f"finishing: the textured copy ({config.output.texture} texels, {config.output.bake} bake)")
-        made = []
 
         def textured() -> list[Path]:
             try:
@@ -108,21 +161,18 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
                                        mode=config.output.bake, anchor=scene.anchor,
                                        background=config.views.background, preview_size=config.output.preview_size,
                                        progress=config.output.progress)
-            except Exception:  # no half of a textured copy: its files go or stay together
+            except BaseException:  # no half of a textured copy: its files go or stay together
                 for name in TEXTURE_FILES.values():
                     (out_dir / name).unlink(missing_ok=True)
                 raise
-            made.append(result.record)
+            outputs.texture = result.record
             return result.files
 
-        files += _optional("the textured copy", textured, skipped)
-        texture = made[0] if made else None
-    if log:
-        plot = out_dir / FILE_NAMES["plot"]
-
+        made(TEXTURED_COPY, _optional(TEXTURED_COPY, textured, outputs.skipped))
+    plot = out_dir / FILE_NAMES["plot"]
+    if log and wanted(plot.name):
         def plotted() -> list[Path]:
             plot_log(plot, log)
             return [plot]
 
-        files += _optional(plot.name, plotted, skipped)
-    return FinishedOutputs(files, score, texture, skipped)
+        made(plot.name, _optional(plot.name, plotted, outputs.skipped))

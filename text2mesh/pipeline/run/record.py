@@ -26,12 +26,16 @@ from text2mesh.pipeline.config import StylizeConfig, config_from_dict
 from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.logs import write_json
 
-__all__ = ["RECORD_SCHEMA", "MeshFrame", "Resolved", "RunRecord"]
+__all__ = ["RECORD_SCHEMA", "EXPORT_UNFITTED", "MeshFrame", "Resolved", "RunRecord"]
 
 RECORD_SCHEMA = 2
 """The layout version this text2mesh writes, and the newest it reads."""
 
-_OUTCOME_KEYS = ("final_score", "texture", "skipped_outputs")
+EXPORT_UNFITTED = {"center": [0.0, 0.0, 0.0], "scale": 1.0}
+"""The ``export_fit`` of runs that export ``v + n d`` in the input's frame, as the reference does
+(earlier versions re-fitted the displaced mesh into the input's bounding sphere and recorded that fit)."""
+
+_OUTCOME_KEYS = ("final_score", "texture", "skipped_outputs", "outputs_made")
 
 
 @dataclass
@@ -61,7 +65,8 @@ class Resolved:
         encoder: the encoder's description and weights identity.
         targets: one name per target row (the text, image and mesh targets).
         mesh: the source mesh's frame (None in records that lack it).
-        export_fit: the similarity that fitted the exported, displaced mesh (None for colour-only runs).
+        export_fit: the similarity ``(v - center) / scale`` that fitted the exported, displaced mesh
+            into the stylize frame: :data:`EXPORT_UNFITTED` today (None for colour-only runs).
         regions: each ``--region``'s name, prompt, face count, anchor and framing sphere (None: none).
     """
 
@@ -100,6 +105,9 @@ class RunRecord:
         final_score: the finished run's score (``FinalScore.to_json``); None while unfinished.
         texture: the textured copy's record, when one was made.
         skipped_outputs: ``{output: why}`` of the optional outputs that failed.
+        outputs_made: the outputs made for the run's trained state (``render.png``, ``turntable.gif``,
+            the textured copy, ``loss.png``), kept when their making was interrupted, so that
+            ``--resume`` makes only the others (None: none yet, or a record that predates the list).
         schema: the layout version the record was read with.
     """
 
@@ -108,6 +116,7 @@ class RunRecord:
     final_score: dict | None = None
     texture: dict | None = None
     skipped_outputs: dict | None = None
+    outputs_made: list | None = None
     schema: int = RECORD_SCHEMA
 
     @property
