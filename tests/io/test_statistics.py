@@ -65,11 +65,16 @@ def test_outward_closed_accepts_only_closed_meshes_wound_outwards():
     mixed[0] = mixed[0, [0, 2, 1]]
     assert not outward_closed(vertices, mixed)  # one face against its neighbours
     assert not outward_closed(*procedural.nonmanifold_fan())
-    # Two shells: each must be wound outwards on its own (the inner one inverted fails).
-    inner = vertices * 0.5
-    both = np.concatenate([vertices, inner]), np.concatenate([faces, faces + len(vertices)])
-    assert outward_closed(*both)
-    assert not outward_closed(both[0], np.concatenate([faces, faces[:, [0, 2, 1]] + len(vertices)]))
+    # Nested shells: the outer one must face outward; the inner one is hidden inside it, so its
+    # winding does not matter (a cavity faces inward, as winding repair leaves it).
+    nested = np.concatenate([vertices, vertices * 0.5])
+    inner_out, inner_in = (np.concatenate([faces, inner + len(vertices)]) for inner in (faces, faces[:, [0, 2, 1]]))
+    assert outward_closed(nested, inner_out) and outward_closed(nested, inner_in)
+    assert not outward_closed(nested, np.concatenate([faces[:, [0, 2, 1]], faces + len(vertices)]))
+    # Side by side, both are seen: one inverted fails.
+    apart = np.concatenate([vertices, vertices + [3.0, 0.0, 0.0]])
+    assert outward_closed(apart, inner_out)
+    assert not outward_closed(apart, inner_in)
     # An unused vertex is no shell.
     assert outward_closed(np.concatenate([vertices, [[5.0, 5.0, 5.0]]]), faces)
     assert not outward_closed(vertices, faces[:0])

@@ -249,15 +249,16 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None, 
         raise MeshError(f"max_faces must be a positive integer, got {max_faces!r}")
     # deferred: scipy's graph and tree modules take half a second to import, and --help reads this module
     from text2mesh.io.weld import weld_map, welded_counts
-    from text2mesh.io.winding import orient_faces
+    from text2mesh.io.winding import orient_shells
 
     _check_frame(frame)
     up = check_up(up)
     repaired = repair(raw, source, int(max_faces))
     # Winding is repaired across split seams (the weld by position), then the weld is final: the
     # copies whose repaired faces point apart (two sides of a double-sided layer) are kept apart.
-    repaired.faces, repaired.report.faces_rewound = orient_faces(repaired.vertices, repaired.faces,
-                                                                 weld_map(repaired.vertices))
+    oriented = orient_shells(repaired.vertices, repaired.faces, weld_map(repaired.vertices))
+    repaired.faces, repaired.report.faces_rewound = oriented.faces, oriented.rewound
+    repaired.report.inner_shells_kept, repaired.report.inner_shells_turned = oriented.inner_kept, oriented.inner_turned
     weld = weld_map(repaired.vertices, repaired.faces)
     repaired.report.vertices_welded, repaired.report.welded_positions = welded_counts(weld)
     normalization = frame_normalization(repaired.vertices, frame, up)

@@ -49,8 +49,11 @@ class RepairReport:
         vertices_welded: vertices that share their position with another (split seams) and face
             the same way; they keep their entries and share one normal, colour and displacement.
         welded_positions: the positions those vertices share.
-        faces_rewound: faces whose winding was reversed to agree with their neighbours (and to
-            face outward on closed surfaces).
+        faces_rewound: faces whose winding was reversed to agree with their neighbours (and, on
+            closed shells, to face away from the material: outward, or inward for a cavity).
+        inner_shells_kept: closed shells inside an odd number of others (the skin of a hollow, a
+            bottle's inner wall) that already faced inward, into the hollow, and were kept so.
+        inner_shells_turned: such shells that faced outward and were turned inward.
     """
 
     source: str
@@ -72,6 +75,8 @@ class RepairReport:
     vertices_welded: int = 0
     welded_positions: int = 0
     faces_rewound: int = 0
+    inner_shells_kept: int = 0
+    inner_shells_turned: int = 0
 
     def lines(self) -> list[str]:
         """The report as human-readable lines, one per step."""
@@ -91,12 +96,25 @@ class RepairReport:
             f"and {self.boundary_edges} boundary edges",
             f"welded {self.vertices_welded} vertices at {self.welded_positions} shared positions for shading "
             "(kept in the file's order, one normal and one displacement per position)",
-            f"re-wound {self.faces_rewound} faces to agree with their neighbours (outward on closed surfaces)",
-            f"normals recomputed (area-weighted); {self.normal_fallbacks} vertices needed a fallback",
+            f"re-wound {self.faces_rewound} faces to agree with their neighbours (closed shells outward, "
+            "cavities inward)",
         ]
+        if self.inner_shells_kept or self.inner_shells_turned:
+            lines.append(_inner_shells_line(self.inner_shells_kept, self.inner_shells_turned))
+        lines += [f"normals recomputed (area-weighted); {self.normal_fallbacks} vertices needed a fallback"]
         if self.texture_coordinates_dropped:
             lines.append(TEXTURE_COORDINATES_DROPPED)
         return lines + list(self.notes)
+
+
+def _inner_shells_line(kept: int, turned: int) -> str:
+    """The report line on cavities: the inner shells kept facing inward and those turned inward."""
+    def shells(n: int) -> str:
+        return f"{n} inner shell" + ("" if n == 1 else "s")
+
+    done = ([f"kept {shells(kept)} facing inward"] if kept else []) + ([f"turned {shells(turned)} inward"] if turned else [])
+    return (" and ".join(done) + " (a closed shell inside an odd number of others bounds a cavity: "
+            "its faces point into the hollow)")
 
 
 @dataclass

@@ -17,6 +17,7 @@ from text2mesh.io.formats import FORMATS, file_up, format_of
 from text2mesh.io.mesh import Mesh, check_up
 from text2mesh.io.repair import unique_edges
 from text2mesh.io.regions import part_face_counts
+from text2mesh.io.shells import containment_depth
 
 __all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info", "coarse_hint", "is_coarse",
            "midpoint_rounds", "up_hint"]
@@ -102,10 +103,13 @@ def mesh_statistics(mesh: Mesh) -> MeshStatistics:
 
 
 def outward_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
-    """Whether every component of the mesh is closed, consistently wound and wound outwards.
+    """Whether every component of the mesh is closed and consistently wound, and every one a camera
+    outside can see is wound outwards.
 
     Then a camera outside the mesh sees only faces wound counter-clockwise towards it, so a
-    renderer may drop the others (back-face culling) without changing the image.
+    renderer may drop the others (back-face culling) without changing the image. A shell inside
+    another closed shell is hidden from such a camera whichever way it faces, so the cavities that
+    winding repair turns inward (:mod:`text2mesh.io.shells`) do not prevent culling.
 
     Args:
         vertices: ``[V, 3]`` float positions; faces: ``[F, 3]`` int64 indices.
@@ -123,9 +127,10 @@ def outward_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     volumes = np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))
     graph = coo_matrix((np.ones(len(directed)), (directed[:, 0], directed[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
-    # Signed volume per component: positive when that shell is wound outwards.
-    shell = labels[faces[:, 0]]
-    return bool((np.bincount(shell, weights=volumes)[np.unique(shell)] > 0).all())
+    # Signed volume per shell: positive when it is wound outwards; only the outermost ones are seen.
+    present, shell = np.unique(labels[faces[:, 0]], return_inverse=True)
+    seen = containment_depth(vertices, faces, shell, np.ones(len(present), dtype=bool)) == 0
+    return bool((np.bincount(shell, weights=volumes)[seen] > 0).all())
 
 
 COARSE_VERTICES = 5000

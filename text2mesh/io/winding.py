@@ -1,10 +1,13 @@
-"""Consistent winding: every face of a connected surface turned the same way, outward when it is closed.
+"""Consistent winding: every face of a connected surface turned the same way, away from the solid when closed.
 
 Scans, CAD exports and merged parts mix clockwise and counter-clockwise faces; the area-weighted
 normals of such a mesh point every way and the displacement follows them. Two faces that share an
 edge (two faces exactly, in the welded topology of :mod:`text2mesh.io.weld`) agree when they run
 along it in opposite directions. Each connected surface is made to agree with its first face, then
-turned outward when it is closed (positive signed volume) or to its majority's side when it is open.
+turned to its majority's side when it is open. A closed surface (a shell) faces away from the
+material it bounds: outward (positive signed volume) when it lies inside an even number of other
+shells, none included, and inward when inside an odd number (the skin of a hollow, a bottle's inner
+wall; see :mod:`text2mesh.io.shells`), so a valid cavity keeps its orientation.
 
 trimesh has this repair (``trimesh.repair.fix_winding``), but it walks the faces in Python through
 networkx: 37 s on a 328k-face sphere here. This one is array operations (a breadth-first tree from
@@ -13,11 +16,32 @@ scipy and pointer jumping along it) and takes a fraction of a second; the tests 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
-__all__ = ["orient_faces"]
+from text2mesh.io.shells import containment_depth
+
+__all__ = ["Orientation", "orient_faces", "orient_shells"]
+
+
+@dataclass
+class Orientation:
+    """The faces as :func:`orient_shells` wound them, and what it changed.
+
+    Attributes:
+        faces: [F, 3] int64, every re-wound face's last two corners swapped.
+        rewound: how many faces were re-wound.
+        inner_kept: shells inside an odd number of others (cavities) that already faced inward.
+        inner_turned: such shells that faced outward and were turned inward.
+    """
+
+    faces: np.ndarray
+    rewound: int = 0
+    inner_kept: int = 0
+    inner_turned: int = 0
 
 
 def _half_edges(welded: np.ndarray):
@@ -29,7 +53,13 @@ def _half_edges(welded: np.ndarray):
 
 
 def orient_faces(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray) -> tuple[np.ndarray, int]:
-    """Faces re-wound consistently per connected surface; a consistent, outward mesh comes back unchanged.
+    """``(faces, rewound)`` of :func:`orient_shells`."""
+    result = orient_shells(vertices, faces, weld)
+    return result.faces, result.rewound
+
+
+def orient_shells(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray) -> Orientation:
+    """Faces re-wound consistently per connected surface, shells by their nesting; a mesh wound so comes back unchanged.
 
     Args:
         vertices: [V, 3] float positions.
@@ -38,13 +68,13 @@ def orient_faces(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray) -> t
             through them, so faces across a split seam count as neighbours.
 
     Returns:
-        ``(faces [F, 3] int64, rewound)``: the faces with every re-wound one's last two corners
-        swapped, and how many were re-wound.
+        The :class:`Orientation`: the faces (the input array itself when none was re-wound) and
+        the counts.
     """
     faces = np.asarray(faces, dtype=np.int64)
     count = len(faces)
     if count < 2:
-        return faces, 0
+        return Orientation(faces)
     welded = np.asarray(weld, dtype=np.int64)[faces]
     start, end, face, real = _half_edges(welded)
     n = int(welded.max()) + 1
@@ -98,11 +128,14 @@ def orient_faces(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray) -> t
     volume = np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))
     signed = np.bincount(label, weights=np.where(flips, -volume, volume), minlength=components)
     majority = 2 * np.bincount(label, weights=flips, minlength=components) > np.bincount(label, minlength=components)
-    turn = np.where(closed, signed < 0, majority)
+    # A shell inside an odd number of shells bounds a hollow: its faces point into it (negative volume).
+    inner = closed & (containment_depth(vertices, faces, label, closed) % 2 == 1)
+    turn = np.where(closed, (signed < 0) != inner, majority)
     flips ^= turn[label]
     rewound = int(flips.sum())
+    kept, turned = int((inner & ~turn).sum()), int((inner & turn).sum())
     if rewound == 0:
-        return faces, 0
+        return Orientation(faces, 0, kept, turned)
     result = faces.copy()
     result[flips] = faces[flips][:, [0, 2, 1]]
-    return result, rewound
+    return Orientation(result, rewound, kept, turned)
