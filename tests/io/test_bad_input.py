@@ -73,8 +73,12 @@ def test_directory(tmp_path):
 @pytest.mark.parametrize("name", ["mesh.xyz", "mesh", "mesh.obj.bak"])
 def test_unknown_extension(tmp_path, name):
     (tmp_path / name).write_text(TRIANGLE_OBJ + "f 1 2 3\n")
-    with pytest.raises(MeshError, match="unknown mesh format"):
+    with pytest.raises(MeshError, match="unknown mesh format") as raised:
         load_mesh(tmp_path / name)
+    # an unknown format is converted, not renamed (a renamed .xyz point list is still no mesh)
+    message = str(raised.value)
+    assert "convert it to one of .obj, .ply" in message and "Blender or MeshLab" in message
+    assert "rename" not in message and "\n" not in message
     assert len(load_mesh(tmp_path / name, file_type="obj").faces) == 1  # the explicit format fixes it
 
 

@@ -306,3 +306,87 @@ def test_broken_member_names_the_member(tmp_path):
     (tmp_path / "mixed.zip").write_bytes(buffer.getvalue())
     with pytest.raises(MeshError, match=r"mixed\.zip:bad\.obj: face indices outside its 1 vertices"):
         load_mesh(tmp_path / "mixed.zip")
+
+
+# --- the up axis of a mesh inside an archive or a compressed file ----------------------------------
+
+
+def _zip(members: dict) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return buffer.getvalue()
+
+
+def _z_up_vase():
+    """``(a Y-up vase as a Z-up file stores it, its faces, the vase upright)``."""
+    from text2mesh.io.mesh import up_rotation
+
+    vertices, faces = procedural.vase(rows=10, segments=12)
+    return vertices @ up_rotation("+z"), faces, vertices
+
+
+def _tar_gz(members: dict) -> bytes:
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w:gz") as archive:
+        for name, data in members.items():
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            archive.addfile(info, io.BytesIO(data))
+    return buffer.getvalue()
+
+
+def test_a_zipped_stl_stands_up_as_the_stl_does(tmp_path):
+    from text2mesh.io.formats import file_up
+
+    z_up, faces, upright = _z_up_vase()
+    stl = trimesh.exchange.stl.export_stl(_trimesh(z_up, faces))
+    (tmp_path / "vase.stl").write_bytes(stl)
+    (tmp_path / "vase.zip").write_bytes(_zip({"print/vase.stl": stl}))
+    (tmp_path / "vase.tar.gz").write_bytes(_tar_gz({"vase.stl": stl}))
+    (tmp_path / "upright.stl").write_bytes(trimesh.exchange.stl.export_stl(_trimesh(upright, faces)))
+    standing = load_mesh(tmp_path / "upright.stl", frame="sphere", up="+y")
+    for name in ("vase.stl", "vase.zip", "vase.tar.gz"):
+        assert file_up(tmp_path / name) == "+z", name
+        mesh = load_mesh(tmp_path / name, frame="sphere", up=None)
+        assert mesh.normalization.up == "+z", name
+        np.testing.assert_allclose(mesh.vertices, standing.vertices, atol=1e-5)  # upright, not lying down
+    text = io.StringIO()
+    run_info(str(tmp_path / "vase.zip"), max_faces=10**6, as_json=False, stream=text)
+    assert "up axis: +z (by the STL convention of its mesh print/vase.stl;" in text.getvalue()
+
+
+def test_a_zipped_obj_keeps_plus_y_and_a_mixed_archive_says_which_it_took(tmp_path):
+    from text2mesh.io.formats import file_up
+
+    z_up, faces, upright = _z_up_vase()
+    obj = helpers.polygon_obj(upright, faces).encode()
+    (tmp_path / "vase.zip").write_bytes(_zip({"vase.obj": obj}))
+    mesh = load_mesh(tmp_path / "vase.zip", frame="sphere", up=None)
+    assert file_up(tmp_path / "vase.zip") == "+y" and mesh.normalization.up == "+y"
+    np.testing.assert_allclose(mesh.vertices, mesh_from_arrays(upright, faces, frame="sphere").vertices, atol=1e-6)
+    stl = trimesh.exchange.stl.export_stl(_trimesh(z_up + 5, faces))
+    (tmp_path / "mixed.zip").write_bytes(_zip({"vase.obj": obj, "base.stl": stl}))
+    mixed = load_mesh(tmp_path / "mixed.zip", frame=None, up=None)
+    assert mixed.normalization.up == "+y" and file_up(tmp_path / "mixed.zip") == "+y"
+    assert "up axis +y, the default: its meshes disagree (vase.obj +y, base.stl +z), pass --up to choose" in \
+        mixed.report.lines()
+    assert not any("disagree" in line for line in load_mesh(tmp_path / "mixed.zip", up="+z").report.lines())
+
+
+def test_a_collada_file_in_a_zae_or_compressed_declares_its_up_axis(tmp_path):
+    from text2mesh.io.formats import file_up
+
+    z_up, faces, upright = _z_up_vase()
+    text = trimesh.exchange.dae.export_collada(_trimesh(z_up, faces))
+    text = (text.decode() if isinstance(text, bytes) else text).replace("<up_axis>Y_UP</up_axis>",
+                                                                       "<up_axis>Z_UP</up_axis>")
+    (tmp_path / "vase.zae").write_bytes(_zip({"vase.dae": text}))
+    (tmp_path / "vase.dae.gz").write_bytes(gzip.compress(text.encode()))
+    for name in ("vase.zae", "vase.dae.gz"):
+        assert file_up(tmp_path / name) == "+z", name
+        assert load_mesh(tmp_path / name, frame="sphere", up=None).normalization.up == "+z", name
+    out = io.StringIO()
+    run_info(str(tmp_path / "vase.zae"), max_faces=10**6, as_json=False, stream=out)
+    assert "up axis: +z (as its mesh vase.dae declares;" in out.getvalue()

@@ -14,7 +14,8 @@ from trimesh.resolvers import FilePathResolver
 
 from text2mesh.errors import MeshError
 from text2mesh.io.colors import colors_as_float
-from text2mesh.io.formats import COMPRESSIONS, FORMATS, READABLE, WRITABLE, declared_up, format_of, read_file
+from text2mesh.io.formats import (COMPRESSIONS, FORMATS, MESHES_DISAGREE, READABLE, WRITABLE, decompressed, format_of,
+                                  up_of)
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
 
 __all__ = ["atomic_write", "write_if_changed", "load_mesh", "save_mesh", "write_probe_error"]
@@ -44,9 +45,9 @@ def _suffix(file_type: str | None, name: str, source: str) -> tuple[str, str | N
     suffix, compression = format_of(Path(name).name)
     if suffix not in FORMATS or (compression and FORMATS[suffix].archive):
         shown = f"'{suffix}'" if suffix else "no extension"
-        raise MeshError(f"{source}: unknown mesh format ({shown}); rename the file with one of the extensions "
-                        f"{', '.join(READABLE)} (optionally compressed: {', '.join(COMPRESSIONS)}) after "
-                        "converting it if needed")
+        raise MeshError(f"{source}: unknown mesh format ({shown}); convert it to one of {', '.join(READABLE)} "
+                        f"(optionally compressed: {', '.join(COMPRESSIONS)}), for example by exporting it from "
+                        "Blender or MeshLab")
     return suffix, compression
 
 
@@ -64,8 +65,8 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
             coordinates. The transform is kept in ``mesh.normalization``.
         up: the file's up axis (``"+x"``, ``"-z"``, ... or ``"y"``, ``"z"``), turned onto +y
             before the frame is fitted; None: the file's own (a Collada ``<up_axis>``) or its
-            format's convention (+z for STL and 3MF, +y otherwise; see
-            :func:`~text2mesh.io.formats.declared_up`).
+            format's convention (+z for STL and 3MF, +y otherwise; an archive's meshes by their
+            own formats; see :func:`~text2mesh.io.formats.up_of`).
 
     Returns:
         The repaired :class:`Mesh`; ``mesh.report`` counts every repair step.
@@ -99,14 +100,18 @@ def load_mesh(path_or_file, file_type: str | None = None, *, max_faces: int = DE
     if not data.strip():
         raise MeshError(f"{source} is empty; pass a mesh file with vertices and faces")
     fmt = FORMATS[suffix]
+    data = decompressed(data, compression, source)
     try:
-        raw = read_file(data, suffix, compression, source, resolver)
+        raw = fmt.read(data, source, resolver)
     except MeshError:
         raise
     except _PARSE_ERRORS as error:
         raise MeshError(f"{source}: not a readable {fmt.name} file ({type(error).__name__}: "
                         f"{str(error)[:60]}); check the file or re-export it") from None
-    up = declared_up(suffix, data if compression is None else b"") if up is None else up
+    if up is None:
+        up, how = up_of(suffix, data, source)
+        if MESHES_DISAGREE in how:  # an archive of Z-up and Y-up meshes: say which axis was taken
+            raw.notes.append(f"up axis {up}, {how}")
     return build_mesh(raw, source, max_faces=max_faces, frame=frame, up=up)
 
 

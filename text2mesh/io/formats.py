@@ -2,7 +2,7 @@
 
 An archive (.zip, .tar.gz, .tgz, .tar.bz2) is read member by member, each by its own extension,
 and the meshes are merged; a single compressed file (``mesh.obj.bz2``, ``mesh.ply.gz``) is read
-as what its inner extension says.
+as what its inner extension says. Either way the up axis is the inner format's.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from text2mesh.io.raw import RawMesh, concatenate
 from text2mesh.io.scenes import damaged, read_collada, read_gltf, read_stl, scene_reader
 from text2mesh.io.writers import write_glb, write_obj, write_ply
 
-__all__ = ["MeshFormat", "FORMATS", "READABLE", "WRITABLE", "COMPRESSIONS", "format_of", "read_file", "file_up", "declared_up"]
+__all__ = ["MeshFormat", "FORMATS", "READABLE", "WRITABLE", "COMPRESSIONS", "format_of", "read_file", "decompressed",
+           "file_up", "file_up_and_how", "declared_up", "up_of", "MESHES_DISAGREE"]
 
 
 @dataclass(frozen=True)
@@ -59,21 +60,30 @@ def _without_normals(write):
     return lambda vertices, faces, colors, normals: write(vertices, faces, colors)
 
 
+def _archive_members(data: bytes, kind: str, name: str, source: str) -> tuple[dict, list[tuple[str, str]]]:
+    """``(every member {name: stream}, the mesh members [(name, format extension)])`` of an archive."""
+    try:
+        members = decompress(io.BytesIO(data), kind)
+    except Exception as error:  # zipfile, tarfile and the decompressors each raise their own
+        raise damaged(source, name, error) from None
+    meshes = []
+    for member in members:
+        suffix, compression = format_of(member)
+        # Textures, materials and buffers are read through the resolver; macOS adds "._" copies.
+        if compression or suffix not in FORMATS or FORMATS[suffix].archive or PurePosixPath(member).name.startswith("._"):
+            continue
+        meshes.append((member, suffix))
+    return members, meshes
+
+
 def _archive_reader(kind: str, name: str):
     def read(data: bytes, source: str, resolver=None) -> RawMesh:
-        try:
-            members = decompress(io.BytesIO(data), kind)
-        except Exception as error:  # zipfile, tarfile and the decompressors each raise their own
-            raise damaged(source, name, error) from None
+        members, meshes = _archive_members(data, kind, name, source)
         parts, sources = [], []
-        for member, stream in members.items():
-            suffix, compression = format_of(member)
-            path = PurePosixPath(member)
-            # Textures, materials and buffers are read through the resolver; macOS adds "._" copies.
-            if compression or suffix not in FORMATS or FORMATS[suffix].archive or path.name.startswith("._"):
-                continue
-            folder = str(path.parent) if str(path.parent) != "." else None
-            inner = ZipResolver(members).namespaced(folder) if folder else ZipResolver(members)
+        for member, suffix in meshes:
+            folder = str(PurePosixPath(member).parent)
+            inner = ZipResolver(members).namespaced(folder) if folder != "." else ZipResolver(members)
+            stream = members[member]
             stream.seek(0)
             sources.append(f"{source}:{member}")
             parts.append(FORMATS[suffix].read(stream.read(), sources[-1], inner))
@@ -100,8 +110,8 @@ FORMATS: dict[str, MeshFormat] = {
 _SINGLE = tuple(FORMATS)
 # trimesh's "tar.bz2" would be taken for a single bzip2 file; "tar" lets tarfile find the compression.
 # A .zae is a zip of a Collada file and its textures.
-for _suffix, _kind in ((".zae", "zip"), (".zip", "zip"), (".tar.gz", "tar"), (".tgz", "tar"), (".tar.bz2", "tar"),
-                       (".tbz2", "tar")):
+_ARCHIVES = {".zae": "zip", ".zip": "zip", ".tar.gz": "tar", ".tgz": "tar", ".tar.bz2": "tar", ".tbz2": "tar"}
+for _suffix, _kind in _ARCHIVES.items():
     FORMATS[_suffix] = MeshFormat(_suffix[1:].upper(), _archive_reader(_kind, _suffix[1:].upper()), archive=True)
 READABLE = tuple(FORMATS)
 WRITABLE = tuple(k for k, f in FORMATS.items() if f.write is not None)
@@ -121,35 +131,89 @@ def format_of(name: str) -> tuple[str, str | None]:
 
 
 _COLLADA_UP = re.compile(rb"<up_axis>\s*([XYZ])_UP\s*</up_axis>")
+_HEADER = 65536
+"""Bytes of a file searched for a declared up axis (a Collada header)."""
+MESHES_DISAGREE = "its meshes disagree"
+"""What :func:`up_of` says of an archive whose meshes' formats call different axes up."""
+
+
+def up_of(suffix: str, data: bytes, source: str = "") -> tuple[str, str]:
+    """``(up axis, how it was chosen)`` of a file's (uncompressed) ``data``, ``suffix`` its format.
+
+    A Collada file's own ``<up_axis>`` (in its header), else its format's convention
+    (:attr:`MeshFormat.up`); +y for an unknown format. An archive takes its meshes' axis, each by
+    its own format (a zipped STL is Z-up, as the STL is); when they disagree, +y.
+    """
+    if suffix not in FORMATS:
+        return "+y", "the default for an unknown format"
+    if FORMATS[suffix].archive:
+        return _archive_up(suffix, data, source)
+    if suffix == ".dae":
+        found = _COLLADA_UP.search(data[:_HEADER])
+        if found:
+            return "+" + found.group(1).decode().lower(), "as the file declares"
+    return FORMATS[suffix].up, f"by the {suffix[1:].upper()} convention"
+
+
+def _archive_up(suffix: str, data: bytes, source: str) -> tuple[str, str]:
+    """:func:`up_of` an archive: the axis its mesh members agree on."""
+    try:
+        members, meshes = _archive_members(data, _ARCHIVES[suffix], FORMATS[suffix].name, source)
+    except MeshError:  # reading it says what is wrong with it
+        return "+y", "the default"
+    chosen = {}
+    for member, member_suffix in meshes:
+        members[member].seek(0)
+        chosen[member] = up_of(member_suffix, members[member].read(_HEADER))
+    axes = {up for up, _ in chosen.values()}
+    if len(chosen) == 1:
+        member, (up, how) = next(iter(chosen.items()))
+        return up, f"as its mesh {member} declares" if how == "as the file declares" else f"{how} of its mesh {member}"
+    if len(axes) == 1:
+        return axes.pop(), f"by the formats of its {len(chosen)} meshes, which agree"
+    if not axes:
+        return "+y", "the default"
+    listing = ", ".join(f"{PurePosixPath(member).name} {up}" for member, (up, _) in chosen.items())
+    return "+y", f"the default: {MESHES_DISAGREE} ({listing}), pass --up to choose"
 
 
 def declared_up(suffix: str, data: bytes) -> str:
-    """The up axis of a file's ``data``: the one a Collada file declares (``<up_axis>Z_UP</up_axis>``,
-    in its header), else its format's convention (:attr:`MeshFormat.up`); +y for an unknown format."""
-    if suffix == ".dae":
-        found = _COLLADA_UP.search(data[:65536])
-        if found:
-            return "+" + found.group(1).decode().lower()
-    return FORMATS[suffix].up if suffix in FORMATS else "+y"
+    """The up axis of a file's (uncompressed) ``data``: see :func:`up_of`."""
+    return up_of(suffix, data)[0]
 
 
-def file_up(name) -> str:
-    """The up axis of the mesh file ``name`` (see :func:`declared_up`); a Collada file's header is read."""
+def file_up_and_how(name) -> tuple[str, str]:
+    """``(up axis, how it was chosen)`` of the mesh file ``name`` (see :func:`up_of`); a Collada
+    file's header or an archive's members are read (a missing file: its format's convention)."""
     path = Path(str(name))
     suffix, compression = format_of(path.name)
     data = b""
-    if suffix == ".dae" and compression is None and path.is_file():
-        with open(path, "rb") as stream:
-            data = stream.read(65536)
-    return declared_up(suffix, data)
+    if (suffix == ".dae" or (suffix in FORMATS and FORMATS[suffix].archive)) and path.is_file():
+        opener = {None: open, ".gz": gzip.open, ".bz2": bz2.open}[compression]
+        try:
+            with opener(path, "rb") as stream:
+                data = stream.read(_HEADER if suffix == ".dae" else -1)
+        except (OSError, EOFError, ValueError, zlib.error):  # a damaged file: reading it says so
+            data = b""
+    return up_of(suffix, data, str(path))
+
+
+def file_up(name) -> str:
+    """The up axis of the mesh file ``name``: see :func:`file_up_and_how`."""
+    return file_up_and_how(name)[0]
+
+
+def decompressed(data: bytes, compression: str | None, source: str) -> bytes:
+    """``data`` decompressed as ``compression`` (``".gz"``, ``".bz2"`` or None: as it is)."""
+    if compression is None:
+        return data
+    try:
+        return COMPRESSIONS[compression](data)
+    except (OSError, EOFError, ValueError, zlib.error) as error:  # what gzip and bz2 raise on bad data
+        raise MeshError(f"{source}: not a valid {compression[1:]} file ({error}); check it or decompress it "
+                        "first") from None
 
 
 def read_file(data: bytes, suffix: str, compression: str | None, source: str, resolver) -> RawMesh:
     """Decompress ``data`` if needed and read it as a ``suffix`` file."""
-    if compression is not None:
-        try:
-            data = COMPRESSIONS[compression](data)
-        except (OSError, EOFError, ValueError, zlib.error) as error:  # what gzip and bz2 raise on bad data
-            raise MeshError(f"{source}: not a valid {compression[1:]} file ({error}); check it or decompress it "
-                            "first") from None
-    return FORMATS[suffix].read(data, source, resolver)
+    return FORMATS[suffix].read(decompressed(data, compression, source), source, resolver)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import sys
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -13,7 +12,7 @@ from scipy.sparse.csgraph import connected_components
 
 from text2mesh.errors import MeshError
 from text2mesh.io.files import load_mesh
-from text2mesh.io.formats import FORMATS, file_up, format_of
+from text2mesh.io.formats import file_up_and_how
 from text2mesh.io.mesh import Mesh, check_up
 from text2mesh.io.repair import unique_edges
 from text2mesh.io.regions import part_face_counts
@@ -235,17 +234,13 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None, up: str |
     """Load ``path`` and print its statistics, repair report, up axis and hints (text or one JSON object).
 
     Args:
-        up: the up axis to assume; None: the format's convention (:func:`~text2mesh.io.formats.file_up`).
+        up: the up axis to assume; None: the file's own or its format's (:func:`~text2mesh.io.formats.up_of`).
 
     Returns:
         The exit status (0).
     """
     stream = stream or sys.stdout
-    assumed = file_up(path) if up is None else check_up(up)
-    kind = format_of(Path(str(path)).name)[0]
-    declared = kind == ".dae" and assumed != FORMATS[kind].up
-    source = "given" if up is not None else ("as the file declares" if declared else
-                                             f"by the {kind[1:].upper()} convention")
+    assumed, source = file_up_and_how(path) if up is None else (check_up(up), "given")
     mesh = load_mesh(path, max_faces=max_faces, frame="box")
     statistics = mesh_statistics(mesh)
     upright, coarse = up_hint(mesh, assumed), coarse_hint(mesh)
