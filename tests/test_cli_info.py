@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import cli
@@ -85,3 +86,22 @@ def test_info_hints_at_subdivision_for_a_coarse_mesh(tmp_path, capsys):
     assert "hint: coarse for a style field (162 vertices" in capsys.readouterr().out
     assert cli.main(["info", str(fine), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["hint"] is None
+
+
+def test_info_counts_boundaries_and_components_after_the_weld(tmp_path, capsys):
+    # a flat-shaded export: every triangle has its own three corners (36 vertices), welded on load
+    vertices, faces = procedural.cube()
+    soup = vertices[faces].reshape(-1, 3)
+    path = tmp_path / "flat.obj"
+    path.write_text(helpers.polygon_obj(soup, np.arange(len(soup)).reshape(-1, 3)))
+    assert cli.main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "welded 36 vertices at 8 shared positions" in out
+    assert "boundary edges: 0 (after the weld; 36 between the file's own vertices)" in out
+    assert "connected components: 1 (after the weld; 12 through the file's own vertices)" in out
+    assert "euler characteristic: 2" in out and "edges: 18" in out
+    assert "kept 0 non-manifold edges (0.0% of 18) and 0 boundary edges" in out
+    assert cli.main(["info", str(path), "--json"]) == 0
+    statistics = json.loads(capsys.readouterr().out)["statistics"]
+    assert (statistics["boundary_edges"], statistics["components"]) == (0, 1)
+    assert (statistics["unwelded_boundary_edges"], statistics["unwelded_components"]) == (36, 12)

@@ -9,7 +9,7 @@ import numpy as np
 from text2mesh.errors import MeshError
 from text2mesh.io.colors import colors_as_float
 from text2mesh.io.raw import RawMesh, polygons_from_rows
-from text2mesh.io.repair import RepairReport, repair
+from text2mesh.io.repair import RepairReport, repair, unique_edges
 
 __all__ = [
     "FRAMES", "UP_AXES", "Normalization", "Mesh", "mesh_from_arrays", "frame_normalization", "reframe",
@@ -242,6 +242,13 @@ def _check_frame(frame) -> None:
         raise MeshError(f"unknown frame {frame!r}; use one of {', '.join(FRAMES)}, or None for the file's frame")
 
 
+def _count_edges(report: RepairReport, faces: np.ndarray) -> None:
+    """Set ``report``'s edge, non-manifold edge and boundary edge counts to those of ``faces`` [F, 3]."""
+    _, counts, _ = unique_edges(faces)
+    report.edges, report.nonmanifold_edges, report.boundary_edges = (len(counts), int((counts > 2).sum()),
+                                                                     int((counts == 1).sum()))
+
+
 def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None, up: str = "+y") -> Mesh:
     """Repair ``raw``, weld it for shading, wind it consistently, normalize it into ``frame``
     (see :data:`FRAMES`; None: keep the file's) with ``up`` turned onto +y, compute its normals."""
@@ -261,6 +268,7 @@ def build_mesh(raw: RawMesh, source: str, *, max_faces: int, frame: str | None, 
     repaired.report.inner_shells_kept, repaired.report.inner_shells_turned = oriented.inner_kept, oriented.inner_turned
     weld = weld_map(repaired.vertices, repaired.faces)
     repaired.report.vertices_welded, repaired.report.welded_positions = welded_counts(weld)
+    _count_edges(repaired.report, weld[repaired.faces])  # split seams closed: as shading and winding see it
     normalization = frame_normalization(repaired.vertices, frame, up)
     vertices = normalization.to_normalized(repaired.vertices)
     if np.abs(vertices).max() > np.finfo(np.float32).max:

@@ -37,9 +37,10 @@ class RepairReport:
         degenerate_faces_removed: triangles with a repeated corner or (near) zero area.
         duplicate_faces_removed: triangles over the same three vertices as an earlier one.
         unreferenced_vertices_removed: vertices no remaining face uses.
-        edges: distinct edges of the repaired mesh.
+        edges: distinct edges of the repaired mesh; once it is welded (:func:`~text2mesh.io.mesh.build_mesh`),
+            between welded positions, so that the copies of a split seam make one edge.
         nonmanifold_edges: edges shared by more than two faces (kept).
-        boundary_edges: edges of exactly one face (kept).
+        boundary_edges: edges of exactly one face (kept); a split seam closed by the weld is none.
         normal_fallbacks: vertices whose area-weighted normal vanished and got a fallback.
         notes: format-specific remarks (for example STL corner merging).
         texture_coordinates_dropped: the file had texture coordinates, which are not read or written.

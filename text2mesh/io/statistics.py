@@ -26,8 +26,13 @@ __all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info", "c
 class MeshStatistics:
     """Geometry and topology of a mesh, measured in the input file's frame.
 
+    The topology is the welded one (:mod:`text2mesh.io.weld`): the copies of a split seam are one
+    point, as they are for the normals, the winding, the culling and the style field, so a closed
+    surface exported with split seams counts as closed. What the file's own vertices make of it
+    is kept beside (``unwelded_*``).
+
     Attributes:
-        vertices: vertex count.
+        vertices: vertex count (the file's, none merged).
         faces: triangle count.
         edges: distinct edge count.
         bounds_min: [3] smallest coordinates.
@@ -37,7 +42,9 @@ class MeshStatistics:
         nonmanifold_edges: edges of more than two faces.
         boundary_edges: edges of one face.
         components: connected pieces (through shared vertices).
-        euler_characteristic: V - E + F.
+        euler_characteristic: V - E + F, V the welded positions.
+        unwelded_boundary_edges: boundary edges between the file's own vertices (split seams open).
+        unwelded_components: connected pieces through the file's own vertices.
     """
 
     vertices: int
@@ -53,11 +60,19 @@ class MeshStatistics:
     boundary_edges: int
     components: int
     euler_characteristic: int
+    unwelded_boundary_edges: int = 0
+    unwelded_components: int = 0
 
     def lines(self) -> list[str]:
         """Human-readable lines."""
         low = ", ".join(f"{x:.6g}" for x in self.bounds_min)
         high = ", ".join(f"{x:.6g}" for x in self.bounds_max)
+        boundary, components = f"boundary edges: {self.boundary_edges}", f"connected components: {self.components}"
+        # where the weld closed split seams, say what the file's own vertices would have shown
+        if self.unwelded_boundary_edges != self.boundary_edges:
+            boundary += f" (after the weld; {self.unwelded_boundary_edges} between the file's own vertices)"
+        if self.unwelded_components != self.components:
+            components += f" (after the weld; {self.unwelded_components} through the file's own vertices)"
         return [
             f"vertices: {self.vertices}",
             f"faces: {self.faces}",
@@ -66,14 +81,21 @@ class MeshStatistics:
             f"surface area: {self.surface_area:.6g}",
             f"edge length: min {self.edge_length_min:.6g}, mean {self.edge_length_mean:.6g}, max {self.edge_length_max:.6g}",
             f"non-manifold edges: {self.nonmanifold_edges}",
-            f"boundary edges: {self.boundary_edges}",
-            f"connected components: {self.components}",
+            boundary,
+            components,
             f"euler characteristic: {self.euler_characteristic}",
         ]
 
 
+def _pieces(faces: np.ndarray, edges: np.ndarray, count: int) -> int:
+    """Connected pieces of the vertices ``faces`` use, joined by ``edges`` [E, 2] (indices below ``count``)."""
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    _, labels = connected_components(graph, directed=False)
+    return len(np.unique(labels[np.unique(faces)]))
+
+
 def mesh_statistics(mesh: Mesh) -> MeshStatistics:
-    """Measure ``mesh`` in its original frame (``mesh.normalization`` undone).
+    """Measure ``mesh`` in its original frame (``mesh.normalization`` undone), its topology welded.
 
     Args:
         mesh: a :class:`Mesh` with at least one face.
@@ -84,21 +106,21 @@ def mesh_statistics(mesh: Mesh) -> MeshStatistics:
     faces = mesh.faces
     if len(faces) == 0:
         raise MeshError("the mesh has no faces; statistics need at least one triangle")
-    edges, counts, _ = unique_edges(faces)
-    lengths = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+    n = len(vertices)
+    welded = mesh.shading_groups()[faces]
+    edges, counts, _ = unique_edges(welded)
+    lengths = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)  # a group's first copy stands for it
     area = 0.5 * np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
                                          vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1).sum()
-
-    n = len(vertices)
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    components, _ = connected_components(graph, directed=False)
+    own_edges, own_counts, _ = unique_edges(faces)
     return MeshStatistics(
         vertices=n, faces=len(faces), edges=len(edges),
         bounds_min=vertices.min(0).tolist(), bounds_max=vertices.max(0).tolist(),
         surface_area=float(area), edge_length_min=float(lengths.min()), edge_length_mean=float(lengths.mean()),
         edge_length_max=float(lengths.max()), nonmanifold_edges=int((counts > 2).sum()),
-        boundary_edges=int((counts == 1).sum()), components=int(components),
-        euler_characteristic=int(n - len(edges) + len(faces)))
+        boundary_edges=int((counts == 1).sum()), components=_pieces(welded, edges, n),
+        euler_characteristic=int(len(np.unique(welded)) - len(edges) + len(faces)),
+        unwelded_boundary_edges=int((own_counts == 1).sum()), unwelded_components=_pieces(faces, own_edges, n))
 
 
 def outward_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:

@@ -34,7 +34,7 @@ def _rebuilt(mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, colors: np.nda
     report = copy.deepcopy(mesh.report)
     if weld is not None:
         report.vertices_welded, report.welded_positions = welded_counts(weld)
-    _, counts, _ = unique_edges(faces)
+    _, counts, _ = unique_edges(faces if weld is None else weld[faces])  # split seams closed, as on load
     report.edges, report.nonmanifold_edges, report.boundary_edges = len(counts), int((counts > 2).sum()), int((counts == 1).sum())
     report.normal_fallbacks = fallbacks
     report.notes.append(note)
