@@ -148,3 +148,41 @@ def test_regions_compose_with_a_preset_and_a_geometry_prompt_and_resume(tmp_path
     assert len((out / "log.jsonl").read_text().splitlines()) == 2
     changed = _stylize("--resume", out, "--region", "left", "a blue sphere", "--iterations", 3, "--no-progress")
     assert changed.returncode == 1 and "--resume keeps the run's settings: --region" in changed.stderr
+
+
+def test_an_index_file_is_recorded_absolutely_and_checked_on_resume_and_evaluate(tmp_path, bands, monkeypatch,
+                                                                                  capsys):
+    path, labels = bands
+    work = tmp_path / "work"
+    work.mkdir()
+    faces = work / "faces.txt"
+    faces.write_text(" ".join(map(str, np.flatnonzero(labels == 0)[:40])) + "\n")
+    out = tmp_path / "run"
+    first = subprocess.run([sys.executable, str(ROOT / "cli.py"), "stylize", str(path), "a green sphere",
+                            "--region", "@faces.txt", "a red sphere", *FAST, "--iterations", "1", "--out", str(out)],
+                           cwd=work, capture_output=True, text=True, timeout=600, env=ENV)
+    assert first.returncode == 0, first.stderr
+    assert "searching the anchor view of --region" in first.stderr
+    record = json.loads((out / "config.json").read_text())
+    assert record["regions"] == [[f"@{faces}", "a red sphere"]]  # absolute: a resume from anywhere finds it
+    assert set(record["resolved"]["inputs"]) == {str(faces)}
+    anchor = record["resolved"]["regions"][0]["anchor"]
+    assert len(record["resolved"]["regions"][0]["faces_sha256"]) == 64
+    # from another directory, the run continues with the faces and the anchor it recorded
+    resumed = _stylize("--resume", out, "--iterations", 2, "--no-progress")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "searching the anchor view of --region" not in resumed.stderr
+    assert json.loads((out / "config.json").read_text())["resolved"]["regions"][0]["anchor"] == anchor
+    # an edited index file is refused in one line, by resume and by evaluate, and changes nothing
+    faces.write_text(" ".join(map(str, np.flatnonzero(labels == 0)[:30])) + "\n")
+    kept = (out / "config.json").read_bytes()
+    changed = _stylize("--resume", out, "--iterations", 3, "--no-progress")
+    assert changed.returncode == 1 and "Traceback" not in changed.stderr
+    assert changed.stderr.strip().splitlines()[-1] == (
+        f"error: --resume {out}: --region @{faces} ({faces}) changed since the run read it (its bytes differ); "
+        f"restore it, or start a new run")
+    assert (out / "config.json").read_bytes() == kept
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["evaluate", str(out), "--encoder", "demo"]) == 1
+    assert f"--region @{faces} ({faces}) changed since the run read it" in capsys.readouterr().err
+    assert not (out / "metrics.json").exists()

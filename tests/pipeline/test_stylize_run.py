@@ -160,6 +160,28 @@ def test_image_and_text_targets(tmp_path, mesh_file, encoder):
         "text: a red sphere", f"image: {image}"}
 
 
+def test_an_image_target_is_recorded_absolutely_and_a_changed_one_refuses_resume(tmp_path, mesh_file, encoder,
+                                                                                   monkeypatch):
+    work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
+    work.mkdir(), elsewhere.mkdir()
+    Image.fromarray(np.full((40, 50, 3), (220, 30, 30), np.uint8)).save(work / "target.png")
+    monkeypatch.chdir(work)
+    out = tmp_path / "run"
+    assert stylize(run_config(mesh_file, out, 1, image="target.png"), encoder=encoder).completed
+    record = json.loads((out / "config.json").read_text())
+    image = str(work / "target.png")
+    assert record["image"] == image and list(record["resolved"]["inputs"]) == [image]
+    monkeypatch.chdir(elsewhere)  # a resume from another directory finds the image it recorded
+    extended = stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=2),
+                                     output=OutputConfig(progress=False)), encoder=encoder, given={"iterations"})
+    assert extended.completed and extended.iterations == 2
+    Image.fromarray(np.full((40, 50, 3), (30, 30, 220), np.uint8)).save(work / "target.png")
+    with pytest.raises(ConfigError, match=rf"--resume {out}: --image \({image}\) changed since the run read it"):
+        stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=3),
+                              output=OutputConfig(progress=False)), encoder=encoder, given={"iterations"})
+    assert json.loads((out / "config.json").read_text())["optimizer"]["iterations"] == 2
+
+
 @pytest.mark.parametrize("change, error, match", [
     ({"prompt": "   "}, ConfigError, "PROMPT is empty"),
     ({"geometry_prompt": ""}, ConfigError, "--geometry-prompt is empty"),

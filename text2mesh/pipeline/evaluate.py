@@ -35,10 +35,11 @@ from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
 from text2mesh.pipeline.report import write_report
 from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
 from text2mesh.pipeline.run.logs import read_log, write_json
+from text2mesh.pipeline.run.inputs import check_inputs
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.score import multiview_score
 from text2mesh.pipeline.train.prepare import source_regions
-from text2mesh.pipeline.train.regions import region_frame
+from text2mesh.pipeline.train.regions import check_recorded_faces, region_frame
 
 __all__ = ["DEFAULT_EVAL_ENCODER", "ITS_THRESHOLD", "RunMetrics",
            "check_its_threshold", "iterations_to_success", "evaluate_run",
@@ -155,9 +156,11 @@ def _region_faces(record: RunRecord, mesh, run: Path) -> list[tuple[str, str, np
     selected again in its source mesh (the exported mesh keeps its faces in order)."""
     if not record.config.regions:
         return []
+    check_inputs(record.config, record.resolved.inputs, run, regions_only=True, fix="restore it to evaluate the run")
     with warnings.catch_warnings():  # an overlap was said when the run was made
         warnings.simplefilter("ignore")
         source, owner = source_regions(record.config)
+    check_recorded_faces(owner, record.config, record.resolved.regions, run)
     if len(source.faces) != len(mesh.faces):
         raise ConfigError(f"{run}: {FILE_NAMES['ply']} has {len(mesh.faces)} faces, its source mesh now "
                           f"{len(source.faces)}: the regions cannot be found again; stylize it again")

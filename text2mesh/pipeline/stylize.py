@@ -24,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from text2mesh.configs import leaf_values
@@ -42,6 +43,7 @@ from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES, OutputFolder, earlier_outputs
 from text2mesh.pipeline.run.finishing import FinishingInterrupted, made_outputs, make_outputs
+from text2mesh.pipeline.run.inputs import absolute_inputs, check_inputs, input_digests
 from text2mesh.pipeline.run.logs import write_log
 from text2mesh.pipeline.run.meshes import save_meshes
 from text2mesh.pipeline.run.record import EXPORT_UNFITTED, MeshFrame, Resolved, RunRecord
@@ -55,7 +57,7 @@ from text2mesh.pipeline.run.watch import (
 )
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
-from text2mesh.pipeline.train.regions import region_branches
+from text2mesh.pipeline.train.regions import check_recorded_faces, region_branches
 from text2mesh.pipeline.train.step import field_output, iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize", "run_folder"]
@@ -110,7 +112,8 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         config = _rest_as_prompt(config)
         out = run_folder(config)
         return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
-                                   target_meshes=tuple(_absolute(path) for path in config.target_meshes)), None
+                                   target_meshes=tuple(_absolute(path) for path in config.target_meshes),
+                                   **absolute_inputs(config)), None
     checkpoint = load_checkpoint(config.resume)
     saved = RunRecord.from_json(checkpoint.config, config.resume).config  # old runs: +y up, fp32
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
@@ -182,7 +185,8 @@ def _new_record(config: StylizeConfig, scene: Scene, device: torch.device) -> Ru
     resolved = Resolved(device=str(device), precision=scene.encoder.precision, anchor_source=_anchor_source(config),
                         encoder={**scene.encoder.describe(), "identity": scene.encoder.identity},
                         targets=list(scene.target_names) + [target.name for target in scene.target_meshes], mesh=mesh,
-                        regions=[region.describe() for region in scene.regions] or None)
+                        regions=[region.describe() for region in scene.regions] or None,
+                        inputs=input_digests(config))
     if not config.network.color_only:  # the export is fitted by the identity (see apply)
         resolved.export_fit = dict(EXPORT_UNFITTED)
     return RunRecord(dataclasses.replace(config, views=views), resolved)
@@ -320,6 +324,14 @@ def _warn_short_ramp(config: StylizeConfig) -> None:
                   f"run (as make demo does)", UserWarning, stacklevel=3)
 
 
+def _region_owner(scene: Scene):
+    """[F] int64 each face's region in ``scene`` (-1 outside every region)."""
+    owner = np.full(len(scene.mesh.faces), -1, dtype=np.int64)
+    for index, region in enumerate(scene.regions):
+        owner[region.faces] = index
+    return owner
+
+
 @dataclass
 class _RunState:
     scene: Scene
@@ -344,7 +356,16 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
                              flag="--eval-encoder")
     if judge is not None:
         judge = judge.at_precision(config.clip.precision)
-    scene = prepare_scene(config, device, encoder)
+    earlier = None if saved is None else RunRecord.from_json(saved.config, config.resume)
+    if earlier is not None:  # the files it read are the ones it read then, its regions framed as they were
+        check_inputs(earlier.config, earlier.resolved.inputs, f"--resume {config.resume}")
+    anchors = None
+    if earlier is not None and earlier.resolved.regions and len(earlier.resolved.regions) == len(config.regions):
+        anchors = [tuple(region["anchor"]) for region in earlier.resolved.regions]
+    scene = prepare_scene(config, device, encoder, region_anchors=anchors)
+    if earlier is not None:
+        owner = _region_owner(scene)
+        check_recorded_faces(owner, config, earlier.resolved.regions, f"--resume {config.resume}")
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed, config.optimizer.iterations,
@@ -368,7 +389,7 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
         optimizer.load_state_dict(saved.optimizer)
         scheduler.load_state_dict(saved.scheduler)
         generator.set_state(saved.generator)
-        record.resolved.anchor_source = RunRecord.from_json(saved.config, config.resume).resolved.anchor_source
+        record.resolved.anchor_source = earlier.resolved.anchor_source
         state.log, state.start = list(saved.log), saved.iteration
     source = record.resolved.anchor_source
     if source == "default front view":

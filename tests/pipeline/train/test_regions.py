@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from tests.common import make_tiny_encoder, procedural
 from text2mesh.errors import ConfigError, MeshError
@@ -46,7 +47,7 @@ def _config(path, prompt="a green sphere", regions=REGIONS, **fields) -> Stylize
 def _scene(path, config, encoder, mesh=None) -> Scene:
     mesh = mesh or load_mesh(path, frame="sphere")
     targets = embed_targets(encoder, config, ())
-    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"), None)
+    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"))
     return Scene(mesh=mesh, vertices=torch.as_tensor(mesh.vertices), normals=torch.as_tensor(mesh.normals),
                  faces=torch.as_tensor(mesh.faces), encoder=encoder, targets=targets.embeddings, anchor=(90.0, 15.0),
                  render_size=SIZE, regions=setup.regions, rest=setup.rest, heads=setup.heads)
@@ -200,14 +201,46 @@ def test_a_field_of_region_branches_styles_its_own_vertices_only(bands, encoder)
 
 
 
-def test_the_geometry_prompt_is_every_region_s_local_and_displacement_target(bands, encoder):
+def test_a_region_s_three_terms_compare_with_its_own_prompt_beside_a_geometry_prompt_and_an_image(
+        bands, encoder, tmp_path):
+    # --geometry-prompt and --image are PROMPT's (the rest's): a region's local and displacement
+    # terms (8 of its 9 draws) still compare with the region's prompt, and only with it
+    path, _ = bands
+    image = tmp_path / "target.png"
+    Image.new("RGB", (16, 16), (200, 40, 40)).save(image)
+    config = _config(path, geometry_prompt="a bumpy sphere", image=str(image))
+    mesh = load_mesh(path, frame="sphere")
+    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"))
+    for region, (_, prompt) in zip(setup.regions, REGIONS):
+        assert region.geometry_targets is None  # the terms use ``targets``: the prompt alone
+        torch.testing.assert_close(region.targets, encoder.encode_text([prompt]).float())
+    # the rest keeps the geometry prompt and the image as its crop terms' targets
+    assert embed_targets(encoder, config, ()).geometry.shape[0] == 2
+
+
+def test_in_a_run_of_regions_alone_the_geometry_prompt_joins_each_region_s_crop_terms(bands, encoder):
+    path, _ = bands
+    config = _config(path, prompt=None, geometry_prompt="a bumpy sphere")
+    mesh = load_mesh(path, frame="sphere")
+    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"))
+    geometry = encoder.encode_text(["a bumpy sphere"]).float()
+    for region, (_, prompt) in zip(setup.regions, REGIONS):
+        torch.testing.assert_close(region.geometry_targets,
+                                   torch.cat([encoder.encode_text([prompt]).float(), geometry]))
+
+
+def test_recorded_region_anchors_are_used_instead_of_a_search(bands, encoder, monkeypatch):
+    from text2mesh.pipeline.train import regions as regions_module
+
     path, _ = bands
     config = _config(path)
-    geometry = encoder.encode_text(["a bumpy sphere"]).float()
     mesh = load_mesh(path, frame="sphere")
-    setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"), geometry)
-    assert all(region.geometry_targets is geometry for region in setup.regions)
-    torch.testing.assert_close(setup.regions[0].targets, encoder.encode_text(["a red sphere"]).float())
+    searched = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"))
+    monkeypatch.setattr(regions_module, "search_anchor", lambda *a, **k: pytest.fail("searched again"))
+    kept = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"),
+                           anchors=[(10.0, 20.0), (30.0, -5.0)])
+    assert [r.anchor for r in kept.regions] == [(10.0, 20.0), (30.0, -5.0)]
+    assert all(a.center.tolist() == b.center.tolist() for a, b in zip(searched.regions, kept.regions))
 
 
 def test_a_vertex_index_file_selects_in_the_mesh_as_read_then_in_its_subdivision(tmp_path):

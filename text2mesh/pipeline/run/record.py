@@ -67,7 +67,10 @@ class Resolved:
         mesh: the source mesh's frame (None in records that lack it).
         export_fit: the similarity ``(v - center) / scale`` that fitted the exported, displaced mesh
             into the stylize frame: :data:`EXPORT_UNFITTED` today (None for colour-only runs).
-        regions: each ``--region``'s name, prompt, face count, anchor and framing sphere (None: none).
+        regions: each ``--region``'s name, prompt, face count and digest, anchor and framing
+            sphere (None: none).
+        inputs: ``{absolute path: sha256}`` of the region index files and the image the run read
+            (:mod:`~text2mesh.pipeline.run.inputs`; None: none, or a record that predates them).
     """
 
     device: str = "cpu"
@@ -78,6 +81,7 @@ class Resolved:
     mesh: MeshFrame | None = None
     export_fit: dict | None = None
     regions: list[dict] | None = None
+    inputs: dict | None = None
 
     @classmethod
     def from_json(cls, data) -> Resolved:

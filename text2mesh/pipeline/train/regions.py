@@ -13,6 +13,7 @@ one mesh).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import warnings
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from text2mesh.pipeline.config import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
 
 __all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "region_branches", "driven_style", "framed",
-           "region_frame"]
+           "region_frame", "faces_digest", "check_recorded_faces"]
 
 _log = logging.getLogger(__name__)
 
@@ -47,7 +48,8 @@ class Region:
         radius: that sphere's radius (> 0).
         anchor: (azimuth, elevation) in degrees of the view that sees it best.
         targets: [1, D] float32, the prompt's embedding.
-        geometry_targets: [T', D] the local and displacement terms' targets (None: ``targets``).
+        geometry_targets: [2, D] the local and displacement terms' targets: the prompt's and
+            ``--geometry-prompt``'s, in a run of regions alone (None: ``targets``).
     """
 
     name: str
@@ -63,8 +65,29 @@ class Region:
     def describe(self) -> dict:
         """The region as the run record keeps it."""
         return {"name": self.name, "prompt": self.prompt, "faces": int(self.faces.sum()),
+                "faces_sha256": faces_digest(self.faces),
                 "anchor": [float(a) for a in self.anchor], "center": [float(c) for c in self.center.cpu()],
                 "radius": float(self.radius)}
+
+
+def faces_digest(faces: np.ndarray) -> str:
+    """SHA-256 of the indices of a [F] bool face selection: the same faces, the same digest."""
+    return hashlib.sha256(np.flatnonzero(faces).astype(np.int64).tobytes()).hexdigest()
+
+
+def check_recorded_faces(owner: np.ndarray, config: StylizeConfig, recorded: list[dict] | None, where) -> None:
+    """Refuse regions selected again (``owner``, [F] int64) whose faces differ from those the run recorded.
+
+    Raises:
+        ConfigError: a region's faces changed (its file, or the mesh's parts, were edited).
+    """
+    if not recorded or len(recorded) != len(config.regions):  # a record that predates the digests
+        return
+    for index, ((name, _), kept) in enumerate(zip(config.regions, recorded)):
+        digest = kept.get("faces_sha256") if isinstance(kept, dict) else None
+        if digest is not None and faces_digest(owner == index) != digest:
+            raise ConfigError(f"{where}: --region {name} selects other faces than the run styled (the index file "
+                              f"or the mesh's parts were edited); restore them, or start a new run")
 
 
 def region_branches(config: StylizeConfig) -> int:
@@ -117,9 +140,13 @@ def _has_global_target(config: StylizeConfig) -> bool:
     return config.prompt is not None or config.image is not None or bool(config.target_meshes)
 
 
-def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encoder, device: torch.device,
-                    geometry_targets: torch.Tensor | None) -> RegionSetup:
+def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encoder, device: torch.device, *,
+                    anchors: list[tuple[float, float]] | None = None) -> RegionSetup:
     """The run's regions, the vertices the global target trains and each vertex's field branch.
+
+    A region's three terms compare with its own prompt. ``--geometry-prompt`` is PROMPT's, like the
+    image and mesh targets (the rest's); only in a run of regions alone, where it has no rest to
+    shape, do the regions' local and displacement terms compare with it too.
 
     Args:
         mesh: the mesh as stylized (refined), its faces remembering their file polygons.
@@ -128,7 +155,8 @@ def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encod
             on it (``views.anchor`` is the global target's; a region seen from it may hide).
         encoder: the guiding encoder, at the run's precision.
         device: where the run computes.
-        geometry_targets: the run's ``--geometry-prompt`` targets (None: each region's prompt).
+        anchors: each region's (azimuth, elevation) as the run recorded them (a resumed run keeps
+            its own); None: searched.
 
     Returns:
         :class:`RegionSetup` (empty without regions).
@@ -137,15 +165,22 @@ def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encod
         return RegionSetup()
     weld = mesh.shading_groups()
     regions = []
+    geometry = None
+    if config.geometry_prompt is not None and not _has_global_target(config):
+        geometry = encoder.encode_text([config.geometry_prompt]).float().to(device)
     for index, (name, prompt) in enumerate(config.regions):
         faces = owner == index
         center, radius = region_frame(mesh.vertices, mesh.faces[faces])
-        anchor = _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder, config)
+        if anchors is None:
+            anchor = _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder, config)
+        else:
+            anchor = anchors[index]
         driven = _driven(mesh, faces, weld, device) if config.region_gradient == "own" else None
+        own = encoder.encode_text([prompt]).float().to(device)
         regions.append(Region(name, prompt, faces, driven,
                               torch.as_tensor(center, dtype=torch.float32, device=device), radius,
-                              (float(anchor[0]), float(anchor[1])),
-                              encoder.encode_text([prompt]).float().to(device), geometry_targets))
+                              (float(anchor[0]), float(anchor[1])), own,
+                              None if geometry is None else torch.cat([own, geometry])))
     _log.info("regions: " + "; ".join(f"{r.name} ({int(r.faces.sum())} faces, anchor {r.anchor[0]:.0f} "
                                       f"{r.anchor[1]:.0f}): {r.prompt!r}" for r in regions))
     own = config.region_gradient == "own"
