@@ -105,3 +105,20 @@ def test_info_counts_boundaries_and_components_after_the_weld(tmp_path, capsys):
     statistics = json.loads(capsys.readouterr().out)["statistics"]
     assert (statistics["boundary_edges"], statistics["components"]) == (0, 1)
     assert (statistics["unwelded_boundary_edges"], statistics["unwelded_components"]) == (36, 12)
+
+
+def test_info_on_a_cad_mesh_names_an_edge_length_that_stylize_then_accepts(tmp_path, capsys):
+    from text2mesh.io import mesh_from_arrays, save_mesh
+    from text2mesh.io.statistics import is_coarse
+    from text2mesh.pipeline.config import StylizeConfig
+    from text2mesh.pipeline.train.prepare import load_source_mesh
+
+    # a finely divided side with two caps of long fan triangles: --subdivide 3 would make 655,360 faces
+    path = tmp_path / "part.ply"
+    save_mesh(mesh_from_arrays(*procedural.surface_of_revolution(np.full(32, 0.5), np.linspace(-0.5, 0.5, 32),
+                                                                  segments=160)), path)
+    assert cli.main(["info", str(path), "--max-faces", "100000"]) == 0
+    hint = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("hint: coarse"))
+    assert "--subdivide" not in hint and "stylize it with --max-edge-length 0.1 " in hint
+    mesh = load_source_mesh(StylizeConfig(mesh=str(path), max_faces=100_000, max_edge_length=0.1))  # as stylize does
+    assert len(mesh.faces) <= 100_000 and not is_coarse(mesh)

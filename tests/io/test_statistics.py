@@ -1,13 +1,15 @@
 import io
 import json
+import re
 
 import numpy as np
 import pytest
 
 from tests.common import procedural
 from text2mesh.errors import MeshError
-from text2mesh.io import MeshStatistics, mesh_from_arrays, mesh_statistics
-from text2mesh.io.statistics import outward_closed, run_info
+from text2mesh.io import (MeshStatistics, mesh_from_arrays, mesh_statistics, subdivide_midpoint,
+                          subdivide_to_edge_length)
+from text2mesh.io.statistics import coarse_hint, is_coarse, outward_closed, run_info
 
 
 def test_cube_statistics_in_the_original_frame():
@@ -78,3 +80,70 @@ def test_outward_closed_accepts_only_closed_meshes_wound_outwards():
     # An unused vertex is no shell.
     assert outward_closed(np.concatenate([vertices, [[5.0, 5.0, 5.0]]]), faces)
     assert not outward_closed(vertices, faces[:0])
+
+
+# --- the coarse-mesh hint ----------------------------------------------------------------------------
+
+
+def cad_cylinder():
+    """A CAD-style cylinder: a finely divided side (5120 vertices) and two caps of long fan triangles."""
+    return procedural.surface_of_revolution(np.full(32, 0.5), np.linspace(-0.5, 0.5, 32), segments=160)
+
+
+def followed(mesh, hint, max_faces):
+    """``mesh`` refined as ``hint`` says (its --subdivide or --max-edge-length, within its --max-faces or
+    ``max_faces``), by the functions stylize refines with."""
+    faces = re.search(r"--max-faces (\d+)", hint)
+    limit = int(faces.group(1)) if faces else max_faces
+    rounds = re.search(r"stylize it with --subdivide (\d+)", hint)
+    if rounds:
+        assert len(mesh.faces) * 4 ** int(rounds.group(1)) <= limit  # what stylize checks before subdividing
+        return subdivide_midpoint(mesh, int(rounds.group(1)))
+    length = re.search(r"stylize it with --max-edge-length ([0-9.e-]+)", hint)
+    return subdivide_to_edge_length(mesh, float(length.group(1)), max_faces=limit)
+
+
+def test_long_edges_beside_fine_detail_get_an_edge_length_that_fits_max_faces():
+    mesh = mesh_from_arrays(*cad_cylinder(), frame="sphere")
+    assert "--subdivide 3 (midpoint subdivision: 10240 -> 655360 faces)" in coarse_hint(mesh)  # it fits: as before
+    hint = coarse_hint(mesh, max_faces=100_000)
+    assert "stylize it with --max-edge-length 0.1 (splits the long edges only: 10240 -> 18560 faces)" in hint
+    assert "--subdivide" not in hint
+    refined = followed(mesh, hint, 100_000)
+    assert len(refined.faces) == 18560 and not is_coarse(refined) and coarse_hint(refined, max_faces=100_000) is None
+
+
+@pytest.mark.parametrize("max_faces", [1_000, 20_000, 300_000])
+@pytest.mark.parametrize("shape", ["cube", "vase", "torus", "cad"])
+def test_the_hint_never_names_what_max_faces_refuses_and_following_it_silences_it(shape, max_faces):
+    arrays = cad_cylinder() if shape == "cad" else getattr(procedural, shape)()
+    mesh = mesh_from_arrays(*arrays, frame="sphere")
+    hint = coarse_hint(mesh, max_faces=max_faces)
+    refined = followed(mesh, hint, max_faces)
+    if f"more than --max-faces {max_faces} allows" not in hint:  # it fits the user's limit
+        assert "--max-faces" not in hint and len(refined.faces) <= max_faces
+    assert not is_coarse(refined)
+
+
+def test_the_hint_judges_the_mesh_after_the_users_own_subdivision():
+    mesh = mesh_from_arrays(*procedural.icosphere(3), frame="sphere")  # needs two rounds
+    enough = subdivide_midpoint(mesh, 2)
+    assert coarse_hint(mesh, refined=enough, subdivide=2) is None
+    once = subdivide_midpoint(mesh, 1)
+    hint = coarse_hint(mesh, refined=once, subdivide=1)
+    assert hint.startswith(f"coarse for a style field ({len(once.vertices)} vertices, longest edge")
+    assert "after --subdivide 1): stylize it with --subdivide 2 " in hint and hint.endswith("instead of --subdivide 1")
+    # an edge length that splits every edge short enough but leaves too few vertices: a shorter one
+    cube = mesh_from_arrays(*procedural.cube(), frame="sphere")
+    split = subdivide_to_edge_length(cube, 0.1)
+    hint = coarse_hint(cube, refined=split, max_edge_length=0.1)
+    assert "stylize it with --max-edge-length 0.05 " in hint and hint.endswith("instead of --max-edge-length 0.1")
+    assert not is_coarse(followed(cube, hint, 2_000_000))
+    assert coarse_hint(cube, refined=subdivide_to_edge_length(cube, 0.05), max_edge_length=0.05) is None
+
+
+def test_an_edge_split_to_exactly_the_threshold_is_not_coarse():
+    # the unit sphere frame: --max-edge-length 0.1 leaves edges of 0.1 of the radius (in float32)
+    mesh = mesh_from_arrays(*cad_cylinder(), frame="sphere")
+    refined = subdivide_to_edge_length(mesh, 0.1)
+    assert len(refined.vertices) >= 5000 and not is_coarse(refined)

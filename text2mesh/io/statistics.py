@@ -13,10 +13,11 @@ from scipy.sparse.csgraph import connected_components
 from text2mesh.errors import MeshError
 from text2mesh.io.files import load_mesh
 from text2mesh.io.formats import file_up_and_how
-from text2mesh.io.mesh import Mesh, check_up
+from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, check_up, reframe
 from text2mesh.io.repair import unique_edges
 from text2mesh.io.regions import part_face_counts
 from text2mesh.io.shells import containment_depth
+from text2mesh.io.subdivide import edge_length_counts
 
 __all__ = ["MeshStatistics", "mesh_statistics", "outward_closed", "run_info", "coarse_hint", "is_coarse",
            "midpoint_rounds", "up_hint"]
@@ -158,19 +159,32 @@ COARSE_VERTICES = 5000
 """Fewer vertices than this carry little detail: the style is one colour and displacement per vertex."""
 COARSE_EDGE = 0.1
 """Edges longer than this fraction of the bounding radius (about the vertex mean) are coarse."""
+_SLACK = 1 + 1e-5
+"""Float32 positions: an edge split to exactly COARSE_EDGE of the radius may measure a hair longer."""
+
+
+def _radius(mesh: Mesh) -> float:
+    """The bounding radius about the vertex mean of the mesh's own vertices, in its (normalized) units.
+
+    Vertices a subdivision added (``vertex_map`` -1) are left out: they would move the mean, so
+    the radius, and with it the judgement, would drift with the subdivision that is judged. In the
+    stylize frame ("sphere") it is 1, the unit of ``--max-edge-length``.
+    """
+    own = mesh.vertices[mesh.vertex_map >= 0] if (mesh.vertex_map >= 0).any() else mesh.vertices
+    own = np.asarray(own, dtype=np.float64)
+    return float(np.linalg.norm(own - own.mean(0), axis=1).max()) or 1.0
 
 
 def _longest_edge(mesh: Mesh) -> float:
-    """The longest edge as a fraction of the bounding radius about the vertex mean (frame-free)."""
-    vertices = mesh.normalization.to_original(mesh.vertices)
-    radius = float(np.linalg.norm(vertices - vertices.mean(0), axis=1).max()) or 1.0
+    """The longest edge as a fraction of :func:`_radius` (frame-free)."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
     edges, _, _ = unique_edges(mesh.faces)
-    return float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).max()) / radius
+    return float(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1).max()) / _radius(mesh)
 
 
 def is_coarse(mesh: Mesh) -> bool:
     """Fewer than :data:`COARSE_VERTICES` vertices, or an edge longer than :data:`COARSE_EDGE`."""
-    return len(mesh.vertices) < COARSE_VERTICES or _longest_edge(mesh) > COARSE_EDGE
+    return len(mesh.vertices) < COARSE_VERTICES or _longest_edge(mesh) > COARSE_EDGE * _SLACK
 
 
 def midpoint_rounds(mesh: Mesh) -> int:
@@ -181,23 +195,79 @@ def midpoint_rounds(mesh: Mesh) -> int:
     vertices, faces = len(mesh.vertices), len(mesh.faces)
     edges = len(unique_edges(mesh.faces)[0])
     longest, rounds = _longest_edge(mesh), 0
-    while vertices < COARSE_VERTICES or longest > COARSE_EDGE:
+    while vertices < COARSE_VERTICES or longest > COARSE_EDGE * _SLACK:
         vertices, edges, faces, longest, rounds = vertices + edges, 2 * edges + 3 * faces, 4 * faces, longest / 2, rounds + 1
     return rounds
 
 
-def coarse_hint(mesh: Mesh) -> str | None:
+def _edge_length_fix(mesh: Mesh, max_faces: int) -> tuple[float, int] | None:
+    """``(edge length, faces)``: the longest ``--max-edge-length`` (two significant digits, in the
+    mesh's units) after which ``mesh`` is no longer coarse within ``max_faces``, or None.
+
+    Only the long edges are split, so a CAD mesh of a few huge triangles beside fine detail stays
+    small where midpoint subdivision multiplies every face. The split keeps the mesh's own
+    vertices, so the radius stays and no edge is left longer than the length: the vertex count
+    decides.
+    """
+    limit = COARSE_EDGE * _radius(mesh) * _SLACK
+    start = COARSE_EDGE * _radius(mesh)
+    for halvings in range(16):
+        length = float(f"{start / 2 ** halvings:.2g}")
+        if length > limit:  # rounded up past the threshold
+            continue
+        counts = edge_length_counts(mesh, length, max_faces=max_faces)
+        if counts is None:  # more faces than allowed; a shorter length needs more still
+            return None
+        if counts[0] >= COARSE_VERTICES:
+            return length, counts[1]
+    return None
+
+
+def coarse_hint(mesh: Mesh, *, max_faces: int = DEFAULT_MAX_FACES, refined: Mesh | None = None, subdivide: int = 0,
+                max_edge_length: float | None = None) -> str | None:
     """A hint naming the subdivision that makes ``mesh`` fine enough for a style field, else None.
 
-    Following it makes the hint go away: ``info`` on the stylized (subdivided) mesh.ply says nothing.
+    The hint never names a subdivision that ``max_faces`` refuses: when ``--subdivide`` would
+    exceed it (long edges beside many small faces, as CAD exports have), it names a
+    ``--max-edge-length`` that fits, and when neither fits, the smaller of the two with the
+    ``--max-faces`` it needs. Following it makes the hint go away: ``info`` on the stylized
+    (subdivided) mesh.ply says nothing.
+
+    Args:
+        mesh: the mesh as loaded, in the frame ``--max-edge-length`` is measured in (the stylize
+            frame; ``info`` passes the default "sphere").
+        max_faces: ``--max-faces``.
+        refined: the mesh after the user's own ``--subdivide`` / ``--max-edge-length``, which is the
+            one judged (None: ``mesh``); the hint names flags to use instead of those.
+        subdivide, max_edge_length: the user's flags that made ``refined``.
     """
-    rounds = midpoint_rounds(mesh)
-    if rounds == 0:
+    judged = mesh if refined is None else refined
+    if not is_coarse(judged):
         return None
+    given = " ".join(([f"--subdivide {subdivide}"] if subdivide else [])
+                     + ([f"--max-edge-length {max_edge_length:g}"] if max_edge_length is not None else []))
+    state = (f"coarse for a style field ({len(judged.vertices)} vertices, longest edge {_longest_edge(judged):.2f} of the "
+             f"bounding radius{' after ' + given if given else ''})")
+    instead = f" instead of {given}" if given else ""
+    rounds = midpoint_rounds(mesh)
     faces = len(mesh.faces) * 4 ** rounds
-    return (f"coarse for a style field ({len(mesh.vertices)} vertices, longest edge {_longest_edge(mesh):.2f} of the "
-            f"bounding radius): stylize it with --subdivide {rounds} (midpoint subdivision: {len(mesh.faces)} -> "
-            f"{faces} faces)")
+    midpoint = f"--subdivide {rounds} (midpoint subdivision: {len(mesh.faces)} -> {faces} faces)"
+    # the reference's own remedy first, unless the user chose edge lengths
+    if faces <= max_faces and max_edge_length is None:
+        return f"{state}: stylize it with {midpoint}{instead}"
+    fix = _edge_length_fix(mesh, max_faces)
+    if fix is not None:
+        return (f"{state}: stylize it with --max-edge-length {fix[0]:g} (splits the long edges only: "
+                f"{len(mesh.faces)} -> {fix[1]} faces){instead}")
+    if faces <= max_faces:
+        return f"{state}: stylize it with {midpoint}{instead}"
+    # neither fits: the one with fewer faces, and the --max-faces it needs
+    fix = _edge_length_fix(mesh, min(faces - 1, max(4 * max_faces, DEFAULT_MAX_FACES)))
+    if fix is not None:
+        return (f"{state}: stylize it with --max-edge-length {fix[0]:g} --max-faces {fix[1]} (splits the long edges "
+                f"only: {len(mesh.faces)} -> {fix[1]} faces, more than --max-faces {max_faces} allows){instead}")
+    return (f"{state}: stylize it with --subdivide {rounds} --max-faces {faces} (midpoint subdivision: "
+            f"{len(mesh.faces)} -> {faces} faces, more than --max-faces {max_faces} allows){instead}")
 
 
 FLAT_DEGREES = 10.0
@@ -265,7 +335,8 @@ def run_info(path: str, *, max_faces: int, as_json: bool, stream=None, up: str |
     assumed, source = file_up_and_how(path) if up is None else (check_up(up), "given")
     mesh = load_mesh(path, max_faces=max_faces, frame="box")
     statistics = mesh_statistics(mesh)
-    upright, coarse = up_hint(mesh, assumed), coarse_hint(mesh)
+    # --max-edge-length is measured in stylize's default frame, the unit sphere
+    upright, coarse = up_hint(mesh, assumed), coarse_hint(reframe(mesh, "sphere"), max_faces=max_faces)
     parts = part_face_counts(mesh)
     if as_json:
         json.dump({"file": str(path), "statistics": asdict(statistics), "repair": asdict(mesh.report),

@@ -16,7 +16,7 @@ from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks
 from text2mesh.io.repair import unique_edges
 from text2mesh.io.weld import weld_map, welded_counts
 
-__all__ = ["subdivide_barycentric", "subdivide_midpoint", "subdivide_to_edge_length"]
+__all__ = ["subdivide_barycentric", "subdivide_midpoint", "subdivide_to_edge_length", "edge_length_counts"]
 
 
 def _check_mesh(mesh) -> None:
@@ -149,6 +149,27 @@ def _split_long_edges(vertices, faces, colors, max_length):
     return vertices, np.concatenate(parts), colors, parents
 
 
+def _split_to_length(vertices, faces, colors, max_edge_length, max_faces):
+    """Split passes until no edge is longer than ``max_edge_length``:
+    ``(vertices, faces, colors, parents, passes)``, or None as soon as there are more than ``max_faces`` faces."""
+    parents = np.arange(len(faces), dtype=np.int64)
+    passes = 0
+    while True:
+        result = _split_long_edges(vertices, faces, colors, max_edge_length)
+        if result is None:
+            return vertices, faces, colors, parents, passes
+        vertices, faces, colors, split_from = result
+        parents = parents[split_from]
+        passes += 1
+        if len(faces) > max_faces:
+            return None
+
+
+def _check_length(max_edge_length) -> None:
+    if not isinstance(max_edge_length, (int, float)) or not math.isfinite(max_edge_length) or max_edge_length <= 0:
+        raise MeshError(f"max_edge_length must be a positive number, got {max_edge_length!r}")
+
+
 def subdivide_to_edge_length(mesh: Mesh, max_edge_length: float, *, max_faces: int = DEFAULT_MAX_FACES) -> Mesh:
     """Split faces until no edge is longer than ``max_edge_length``.
 
@@ -164,21 +185,21 @@ def subdivide_to_edge_length(mesh: Mesh, max_edge_length: float, *, max_faces: i
         The refined mesh; the first V vertices are the original ones.
     """
     _check_mesh(mesh)
-    if not isinstance(max_edge_length, (int, float)) or not math.isfinite(max_edge_length) or max_edge_length <= 0:
-        raise MeshError(f"max_edge_length must be a positive number, got {max_edge_length!r}")
-    vertices, faces = mesh.vertices.astype(np.float64), mesh.faces
+    _check_length(max_edge_length)
     colors = None if mesh.colors is None else mesh.colors.astype(np.float64)
-    parents = np.arange(len(faces), dtype=np.int64)
-    passes = 0
-    while True:
-        result = _split_long_edges(vertices, faces, colors, max_edge_length)
-        if result is None:
-            break
-        vertices, faces, colors, split_from = result
-        parents = parents[split_from]
-        passes += 1
-        if len(faces) > max_faces:
-            raise MeshError(f"an edge length of {max_edge_length:g} needs more than {max_faces} faces; "
-                            "use a larger edge length or raise --max-faces")
+    result = _split_to_length(mesh.vertices.astype(np.float64), mesh.faces, colors, max_edge_length, max_faces)
+    if result is None:
+        raise MeshError(f"an edge length of {max_edge_length:g} needs more than {max_faces} faces; "
+                        "use a larger edge length or raise --max-faces")
+    vertices, faces, colors, parents, passes = result
     return _rebuilt(mesh, vertices, faces, colors, parents,
                     f"split edges longer than {max_edge_length:g} in {passes} passes: {len(mesh.faces)} -> {len(faces)} faces")
+
+
+def edge_length_counts(mesh: Mesh, max_edge_length: float, *, max_faces: int = DEFAULT_MAX_FACES) -> tuple[int, int] | None:
+    """``(vertices, faces)`` of :func:`subdivide_to_edge_length` without building the mesh (no
+    weld, no normals), or None when it would make more than ``max_faces`` faces."""
+    _check_mesh(mesh)
+    _check_length(max_edge_length)
+    result = _split_to_length(mesh.vertices.astype(np.float64), mesh.faces, None, max_edge_length, max_faces)
+    return None if result is None else (len(result[0]), len(result[1]))

@@ -15,7 +15,7 @@ from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, subdivide_midpoint, subdivide_to_edge_length
 from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
-from text2mesh.io.statistics import coarse_hint, is_coarse, outward_closed
+from text2mesh.io.statistics import coarse_hint, outward_closed
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.config import StylizeConfig
 from text2mesh.pipeline.train.regions import Region, prepare_regions, select_regions
@@ -123,8 +123,7 @@ def _refined(mesh, config: StylizeConfig):
     return mesh
 
 
-def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
-                  region_anchors: list[tuple[float, float]] | None = None) -> Scene:
+def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
     """Load the mesh, the target meshes and the encoder, embed the targets and settle the anchor view.
 
     Args:
@@ -133,7 +132,6 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``; it runs at
             ``config.clip.precision`` (a copy sharing its weights when that differs).
-        region_anchors: the regions' anchors a resumed run recorded (None: searched).
     """
     loaded = _loaded(config)
     mesh = _refined(loaded, config)
@@ -156,10 +154,12 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
         anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
                   else DEFAULT_IMAGE_ANCHOR)
     geometry = None if targets.geometry is None else targets.geometry.to(device)
-    regions = prepare_regions(mesh, owner, config, encoder, device, anchors=region_anchors)
+    regions = prepare_regions(mesh, owner, config, encoder, device, geometry)
     weld = mesh.shading_groups()
-    # once everything the user gave has been accepted: the rounds of subdivision to add, if any
-    advice = coarse_hint(loaded) if is_coarse(mesh) else None
+    # once everything the user gave has been accepted: judged after the user's own subdivision, and
+    # the advice (flags to use instead) fits within --max-faces
+    advice = coarse_hint(loaded, refined=mesh, max_faces=config.max_faces, subdivide=config.subdivide,
+                         max_edge_length=config.max_edge_length)
     if advice is not None:
         warnings.warn(f"{config.mesh}: {advice}", UserWarning, stacklevel=2)
     return Scene(
