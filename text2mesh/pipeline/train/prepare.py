@@ -123,7 +123,8 @@ def _refined(mesh, config: StylizeConfig):
     return mesh
 
 
-def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> Scene:
+def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
+                  region_anchors: list[tuple[float, float]] | None = None) -> Scene:
     """Load the mesh, the target meshes and the encoder, embed the targets and settle the anchor view.
 
     Args:
@@ -132,6 +133,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``; it runs at
             ``config.clip.precision`` (a copy sharing its weights when that differs).
+        region_anchors: the regions' anchors a resumed run recorded (None: searched).
     """
     loaded = _loaded(config)
     mesh = _refined(loaded, config)
@@ -154,7 +156,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None) -> 
         anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
                   else DEFAULT_IMAGE_ANCHOR)
     geometry = None if targets.geometry is None else targets.geometry.to(device)
-    regions = prepare_regions(mesh, owner, config, encoder, device, geometry)
+    regions = prepare_regions(mesh, owner, config, encoder, device, anchors=region_anchors)
     weld = mesh.shading_groups()
     # once everything the user gave has been accepted: judged after the user's own subdivision, and
     # the advice (flags to use instead) fits within --max-faces
