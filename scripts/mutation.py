@@ -1,6 +1,6 @@
 """Mutation testing's bookkeeping over mutmut's results (``make mutate``, ``make mutate-sample``).
 
-    python scripts/mutation.py sample [--per-module N] [--seed S]   names of N mutants of each module
+    python scripts/mutation.py sample [--per-module N] [--seed S] [--modules PATH ...]   names of N mutants of each module
     python scripts/mutation.py report [--json] [--names FILE]       kill rate per module, survivors
 
 mutmut keeps one ``mutants/<module path>.meta`` per mutated module: every mutant's name and the
@@ -37,10 +37,13 @@ def _results() -> dict[str, dict[str, int | None]]:
     return found
 
 
-def sample(per_module: int, seed: int) -> list[str]:
+def sample(per_module: int, seed: int, modules: list[str] | None = None) -> list[str]:
+    """Names of ``per_module`` mutants of each module (of ``modules`` only, when given), drawn with ``seed``."""
     chooser = random.Random(seed)
     names = []
-    for statuses in _results().values():
+    for module, statuses in _results().items():
+        if modules and module not in modules:
+            continue
         keys = sorted(statuses)
         names += sorted(chooser.sample(keys, min(per_module, len(keys))))
     return names
@@ -67,12 +70,14 @@ def main(argv: list[str] | None = None) -> int:
     sampling = commands.add_parser("sample", help="print a seeded sample of mutant names, one per line")
     sampling.add_argument("--per-module", type=int, default=40)
     sampling.add_argument("--seed", type=int, default=0)
+    sampling.add_argument("--modules", nargs="+", metavar="PATH",
+                          help="sample only these modules (as setup.cfg names them, e.g. text2mesh/pipeline/stylize.py)")
     reporting = commands.add_parser("report", help="kill rate per module and the surviving mutants")
     reporting.add_argument("--json", action="store_true", help="print JSON instead of a table")
     reporting.add_argument("--names", type=Path, help="only the mutants named in this file (a sample)")
     args = parser.parse_args(argv)
     if args.command == "sample":
-        print("\n".join(sample(args.per_module, args.seed)))
+        print("\n".join(sample(args.per_module, args.seed, args.modules)))
         return 0
     names = set(args.names.read_text().split()) if args.names else None
     modules = report(names)
