@@ -364,8 +364,7 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
         anchors = [tuple(region["anchor"]) for region in earlier.resolved.regions]
     scene = prepare_scene(config, device, encoder, region_anchors=anchors)
     if earlier is not None:
-        owner = _region_owner(scene)
-        check_recorded_faces(owner, config, earlier.resolved.regions, f"--resume {config.resume}")
+        check_recorded_faces(_region_owner(scene), config, earlier.resolved.regions, f"--resume {config.resume}")
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed, config.optimizer.iterations,
@@ -441,7 +440,10 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
                 break
         # The trained state first, still under the stop request (a signal now waits for it): an
         # interrupt while the outputs are made then loses nothing, --resume makes them.
-        # a resumed run with every iteration done keeps the meshes it saved (only outputs are missing)
+        # a resumed run with every iteration done keeps the meshes it saved (only outputs are missing),
+        # and the record of how they were exported (a version that re-fitted them may have made them)
+        if earlier is not None:
+            state.record.resolved.export_fit = earlier.resolved.export_fit
         files = _save_state(state, trained, out_dir, meshes=earlier is None)
         stopped = stop.stopping  # also a request that came during the last iteration's bookkeeping
     similarity = log[-1]["similarity"] if log else None
