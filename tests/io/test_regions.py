@@ -183,3 +183,40 @@ def test_info_lists_the_parts_with_their_face_counts(tmp_path, capsys):
     plain.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     run_info(str(plain), max_faces=100, as_json=False)
     assert "parts: none named (stylize --region @FILE PROMPT selects faces by index)" in capsys.readouterr().out
+
+
+def test_a_namespaced_part_name_is_found_by_its_whole_name(tmp_path):
+    # Maya and other exporters write namespaced names ("chair:seat"): the bare name is everything
+    # after the kind, colons included
+    path = tmp_path / "namespaced.obj"
+    path.write_text(CHAIR_OBJ.replace("g seat top", "g chair:seat").replace("g legs", "g chair:legs"))
+    mesh = load_mesh(path)
+    assert region_polygons(mesh, "chair:seat").tolist() == [0]
+    assert region_polygons(mesh, "chair:legs").tolist() == region_polygons(mesh, "group:chair:legs").tolist()
+
+
+def test_selected_polygons_are_int64_indices_sorted_once(chair, tmp_path):
+    listing = tmp_path / "faces.txt"
+    listing.write_text("2 1 2 1\n")
+    polygons = region_polygons(chair, f"@{listing}")
+    assert polygons.dtype == np.int64 and polygons.tolist() == [1, 2]
+
+
+def test_a_mesh_without_parts_says_to_select_faces_by_index(tmp_path):
+    path = tmp_path / "plain.obj"
+    path.write_text("".join(line + "\n" for line in CHAIR_OBJ.splitlines() if line[:2] in ("v ", "f ")))
+    with pytest.raises(MeshError) as raised:
+        region_polygons(load_mesh(path), "seat")
+    assert str(raised.value) == ("--region seat: the mesh has no part of that name; the file names no parts (OBJ "
+                                 "groups or materials, glTF nodes, PLY labels); select faces with --region @FILE, a "
+                                 "file of face indices")
+
+
+def test_a_long_list_of_parts_is_cut_with_the_count_of_the_rest(tmp_path):
+    path = tmp_path / "many.obj"
+    vertices = "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
+    path.write_text(vertices + "".join(f"g part{k:02d}\nf 1 2 3\n" for k in range(15)))
+    with pytest.raises(MeshError) as raised:
+        region_polygons(load_mesh(path), "seat")
+    shown = ", ".join(f"group:part{k:02d}" for k in range(12))
+    assert f"its parts are {shown} and 3 more (see `info MESH`)" in str(raised.value)

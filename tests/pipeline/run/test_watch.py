@@ -27,7 +27,7 @@ def test_the_default_interval_is_about_two_percent_of_the_run():
 def test_a_reader_sees_the_preview_change_whole_and_it_ends_as_mesh_ply(tmp_path, mesh_file):  # noqa: F811
     out = tmp_path / "run"
     config = _with_previews(run_config(mesh_file, out, iterations=16), 1)
-    seen, torn, done = [], [], threading.Event()
+    seen, torn, states, done = [], [], [], threading.Event()
 
     def read_while_it_runs():
         while not done.is_set():
@@ -36,7 +36,7 @@ def test_a_reader_sees_the_preview_change_whole_and_it_ends_as_mesh_ply(tmp_path
                 continue
             try:
                 data = ply.read_bytes()
-                json.loads(state.read_text())
+                states.append(json.loads(state.read_text()))
                 mesh = load_mesh(ply, frame=None)
             except Exception as error:  # noqa: BLE001 - any failure to read is what this test catches
                 torn.append(repr(error))
@@ -56,6 +56,8 @@ def test_a_reader_sees_the_preview_change_whole_and_it_ends_as_mesh_ply(tmp_path
         reader.join()
     assert result.completed and torn == []
     assert len(seen) >= 3  # it changed while the run trained (15 previews and mesh.ply's copy were written)
+    running = [s for s in states if s["state"] == "running"]
+    assert running and all(s["iterations"] == 16 and 1 <= s["iteration"] < 16 for s in running)  # "k of 16"
     assert (out / "preview.ply").read_bytes() == (out / "mesh.ply").read_bytes()
     state = read_preview_state(out)
     assert state["state"] == "finished" and state["iteration"] == state["iterations"] == 16

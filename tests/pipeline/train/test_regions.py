@@ -17,7 +17,7 @@ from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.run.score import RING_VIEWS, region_scores
 from text2mesh.pipeline.train.prepare import Scene
-from text2mesh.pipeline.train.regions import driven_style, framed, prepare_regions, select_regions
+from text2mesh.pipeline.train.regions import driven_style, faces_digest, framed, prepare_regions, select_regions
 from text2mesh.pipeline.train.step import embed_terms, iteration_step, stylized_geometry
 from text2mesh.pipeline.train.losses import stylize_loss
 from text2mesh.pipeline.train.targets import embed_targets
@@ -305,3 +305,32 @@ def test_region_borders_stay_closed_on_a_mesh_of_split_vertices(tmp_path, encode
     weld = torch.as_tensor(scene.mesh.shading_groups())
     assert style.displacement.abs().max() > 0.01  # the surface did move
     assert torch.equal(displaced, displaced[weld])  # every copy where its group's first vertex went: no crack
+
+
+def test_a_region_is_recorded_with_its_faces_digest_anchor_and_framing(bands, encoder):
+    path, labels = bands
+    scene = _scene(path, _config(path), encoder)
+    left = scene.regions[0]
+    described = left.describe()
+    assert set(described) == {"name", "prompt", "faces", "faces_sha256", "anchor", "center", "radius"}
+    assert described["name"] == "left" and described["prompt"] == "a red sphere"
+    assert described["faces"] == int(left.faces.sum()) == int((labels[scene.mesh.face_map] == 0).sum())
+    assert described["faces_sha256"] == faces_digest(left.faces) != faces_digest(scene.regions[1].faces)
+    assert described["anchor"] == list(left.anchor) and described["radius"] == pytest.approx(left.radius)
+    assert described["center"] == pytest.approx(left.center.tolist())
+
+
+def test_a_flat_region_search_says_its_views_still_frame_the_region(bands, encoder, monkeypatch):
+    from text2mesh.pipeline.anchor.search import AnchorResult
+    from text2mesh.pipeline.train import regions as regions_module
+
+    path, _ = bands
+    config = _config(path, regions=REGIONS[:1])
+    mesh = load_mesh(path, frame="sphere")
+    monkeypatch.setattr(regions_module, "search_anchor", lambda *a, **k: AnchorResult(30.0, 10.0, 0.2, [], 0.001, True))
+    with pytest.warns(UserWarning) as caught:
+        setup = prepare_regions(mesh, select_regions(mesh, config), config, encoder, torch.device("cpu"))
+    assert setup.regions[0].anchor == (30.0, 10.0)
+    (message,) = [str(w.message) for w in caught if "nearly flat" in str(w.message)]
+    assert message.startswith("--region left: the anchor search's scores are nearly flat")
+    assert message.endswith("; its views are drawn around it all the same (its renders still frame the region)")
