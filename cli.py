@@ -29,7 +29,11 @@ def _invoked() -> str:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with its errors as one line (no usage block), like every other error of the CLI."""
+    """argparse with its errors as one line (no usage block), like every other error of the CLI, and no
+    prefix matching of flags (``--iteration 20`` is an error, not ``--iterations``); subparsers are made of it."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **{**kwargs, "allow_abbrev": False})
 
     def error(self, message: str):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
@@ -37,6 +41,14 @@ class _Parser(argparse.ArgumentParser):
 
 _MESH_FORMATS = (".obj .ply .off .stl .glb .gltf .dae .zae .3mf .3dxml .xaml .fbx, an archive of them (.zip .tar.gz .tgz "
                  ".tar.bz2 .tbz2), or any of them compressed (.gz .bz2)")
+
+
+def _warn(*lines: str | None) -> None:
+    """Each line given as one warning (printed ``warning: ...``); None says nothing."""
+    import warnings
+
+    for line in filter(None, lines):
+        warnings.warn(line, UserWarning, stacklevel=2)
 
 
 def _add_max_faces(parser) -> None:
@@ -96,20 +108,22 @@ def _add_anchor(sub) -> None:
     parser.add_argument("--gray", action="store_true", help="render plain gray even when the mesh file has vertex colours")
 
     def run(args: argparse.Namespace) -> int:
-        import json
-
-        from text2mesh.encoders import load_encoder
         from text2mesh.errors import ConfigError
-        from text2mesh.io import load_mesh
-        from text2mesh.pipeline.anchor.report import check_output_path, write_contact_sheet, write_score_map
-        from text2mesh.pipeline.anchor.search import flat_warning, search_anchor
 
-        config = config_from_args(AnchorConfig, args)
+        config = config_from_args(AnchorConfig, args)  # the values first: torch and Open3D take seconds to import
         clip = config_from_args(EncoderConfig, args)
+        clip.validate()
         if args.top < 0:
             raise ConfigError(f"--top must be >= 0, got {args.top}")
         if not args.prompt.strip():
             raise ConfigError('PROMPT is empty: give a text such as "a red vase"')
+        import json
+
+        from text2mesh.encoders import load_encoder
+        from text2mesh.io import load_mesh
+        from text2mesh.pipeline.anchor.report import check_output_path, write_contact_sheet, write_score_map
+        from text2mesh.pipeline.anchor.search import flat_warning, search_anchor
+
         if clip.encoder == "demo":
             from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 
@@ -124,10 +138,7 @@ def _add_anchor(sub) -> None:
         pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
         encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)
         result = search_anchor(mesh, args.prompt, encoder, config, colors=colors)
-        if result.flat:
-            import warnings
-
-            warnings.warn(flat_warning(result), UserWarning, stacklevel=1)
+        _warn(flat_warning(result) if result.flat else None)
         if args.sheet:
             write_contact_sheet(mesh, result, args.sheet, colors=colors)
         if args.score_map:
@@ -146,7 +157,8 @@ def _add_anchor(sub) -> None:
 
 def _add_stylize(sub) -> None:
     from text2mesh.configs import add_config_arguments, config_from_args, given_fields
-    from text2mesh.pipeline.config import StylizeConfig
+    from text2mesh.encoders.precision import speed_warning
+    from text2mesh.pipeline.config import StylizeConfig, short_run_warning
 
     parser = sub.add_parser(
         "stylize",
@@ -169,14 +181,17 @@ def _add_stylize(sub) -> None:
                         "closing it does not stop the run, Ctrl-C here still checkpoints it)")
 
     def run(args: argparse.Namespace) -> int:
-        from text2mesh.pipeline.stylize import stylize
-
         if args.list_presets:
             from text2mesh.pipeline.presets import describe_presets
 
             print(describe_presets())
             return 0
         config = config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt)
+        config.validate_values()  # before the imports of torch and the pipeline (seconds), not after
+        _warn(None if config.resume else short_run_warning(config),  # a resumed run keeps its schedule
+              speed_warning(config.clip.precision, config.device, config.clip.encoder))  # torch only for bf16/fp16
+        from text2mesh.pipeline.stylize import stylize
+
         live = _open_live_view(config) if args.live else None
         try:
             result = stylize(config, given=given_fields(args))
@@ -266,11 +281,11 @@ def _add_bake(sub) -> None:
     add_config_arguments(parser, BakeConfig)
 
     def run(args: argparse.Namespace) -> int:
-        from text2mesh.pipeline.bake import bake_run
-
         config = config_from_args(BakeConfig, args)
         if config.texture == 0:
             raise Text2MeshError("--texture 0 bakes nothing; give a size such as 1024")
+        from text2mesh.pipeline.bake import bake_run
+
         result = bake_run(config.source, config.texture, config.bake)
         print(f"{config.texture} x {config.texture} {config.bake} bake ({result.record['charts']} charts) written: "
               + ", ".join(path.name for path in result.files))
@@ -297,10 +312,11 @@ def _add_evaluate(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
-        from text2mesh.pipeline.evaluate import check_its_threshold, evaluate_command
+        from text2mesh.encoders.precision import speed_warning
 
-        config = config_from_args(EvaluateConfig, args)
-        check_its_threshold(config.its_threshold)  # before the slow encoder load
+        config = config_from_args(EvaluateConfig, args)  # its values are checked as argparse reads them
+        _warn(speed_warning(config.precision, "cpu", config.encoder))  # the judge runs on the CPU
+        from text2mesh.pipeline.evaluate import evaluate_command
 
         def judge():
             return load_encoder(config.encoder, config.pretrained, weights=config.clip_weights,
@@ -344,11 +360,12 @@ def _add_batch(sub) -> None:
     add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
 
     def run(args: argparse.Namespace) -> int:
+        base = config_from_args(StylizeConfig, args, mesh="", prompt=None)
+        base.validate_values()  # a bad flag is the command line's, not a job's: said before torch is imported
         from text2mesh.pipeline.batch.driver import run_batch
         from text2mesh.pipeline.batch.jobs import batch_jobs
 
-        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds),
-                          config_from_args(StylizeConfig, args, mesh="", prompt=None), given_fields(args))
+        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds), base, given_fields(args))
         result = run_batch(jobs, args.out, address=args.address, cpus_per_job=args.cpus_per_job,
                            gpus_per_job=args.gpus_per_job)
         counts = {status: sum(r.get("status") == status for r in result.outcomes.values())
@@ -461,10 +478,12 @@ def _console_messages() -> logging.Handler:
     return handler
 
 
-def _print_error(message: str, as_json: bool) -> None:
-    """One line on stderr: ``error: ...``, or with --json one JSON object ``{"error": ...}``."""
+def _print_error(error: Exception, as_json: bool) -> None:
+    """One line on stderr: ``error: ...``, or with --json one JSON object ``{"error": ...}``; an OSError (a write
+    that failed after the checks: disk full, a folder removed meanwhile) names its file."""
     import json
 
+    message = f"{error.filename or 'a file'}: {error.strerror or error}" if isinstance(error, OSError) else str(error)
     print(json.dumps({"error": message}) if as_json else f"error: {message}", file=sys.stderr)
 
 
@@ -483,11 +502,8 @@ def main(argv: list[str] | None = None) -> int:
     messages = _console_messages()
     try:
         return int(args.run(args) or 0)
-    except Text2MeshError as error:
-        _print_error(str(error), getattr(args, "json", False))
-        return 1
-    except OSError as error:  # a write that failed after the checks (disk full, a folder removed meanwhile)
-        _print_error(f"{error.filename or 'a file'}: {error.strerror or error}", getattr(args, "json", False))
+    except (Text2MeshError, OSError) as error:
+        _print_error(error, getattr(args, "json", False))
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

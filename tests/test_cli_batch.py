@@ -212,7 +212,7 @@ def test_bad_batch_input_is_one_line_and_starts_nothing(tmp_path, capsys, meshes
     missing.write_text(f"mesh,prompt\n{meshes / 'sphere.obj'},a red sphere\n{tmp_path / 'gone.obj'},a red sphere\n")
     cases = [
         ([str(missing), "--out", str(out)], f"missing.csv line 3: mesh {tmp_path / 'gone.obj'}: no such file"),
-        ([str(bad), "--out", str(out)], "unknown setting 'colour'"),
+        ([str(bad), "--out", str(out)], "jobs.csv line 1: unknown column 'colour'"),
         ([str(tmp_path / "none.yaml"), "--out", str(out)], "no such jobs file"),
         (["--out", str(out)], "give a jobs file"),
         (["--from-folder", str(meshes), "--out", str(out)], "--from-folder needs --prompts"),

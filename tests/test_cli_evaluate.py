@@ -46,12 +46,15 @@ def test_evaluate_prints_writes_and_tabulates(run, tmp_path, capsys):
     assert metrics["mes"] == pytest.approx(100 * last, abs=2.0)
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--its-threshold", "2"], "--its-threshold"),
-    (["--encoder", "no-such-model"], "no-such-model"),
+@pytest.mark.parametrize("args, words, status", [
+    (["--its-threshold", "2"], "--its-threshold", 2),  # argparse reads it (before torch is imported)
+    (["--encoder", "no-such-model"], "no-such-model", 1),
 ])
-def test_bad_evaluate_flags_are_one_line(run, capsys, args, words):
-    assert cli.main(["evaluate", str(run), *args]) == 1
+def test_bad_evaluate_flags_are_one_line(run, capsys, args, words, status):
+    try:
+        assert cli.main(["evaluate", str(run), *args]) == status
+    except SystemExit as exit_:
+        assert exit_.code == status
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and words in err[0]
 
@@ -101,7 +104,8 @@ def test_a_missing_judge_is_refused_first_and_names_its_flag(tmp_path, capsys, m
     save_mesh(mesh_from_arrays(*procedural.icosphere(1)), mesh)
     status = cli.main(["stylize", str(mesh), "a red sphere", *QUICK, "--eval-every", "2", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert status == 1 and err == ["loading the evaluation encoder ViT-B-32", err[-1]], err
+    assert status == 1 and err[1:] == ["loading the evaluation encoder ViT-B-32", err[-1]], err
+    assert err[0].startswith("warning: --iterations 4 at --lr 0.0005 is too short to show a style")  # said up front
     assert err[-1].startswith("error: CLIP weights for ViT-B-32 (laion400m_e31)")
     assert err[-1].endswith("--eval-encoder demo") and "--clip-weights" not in err[-1]
     assert not (tmp_path / "o").exists()
@@ -118,7 +122,8 @@ def test_evaluate_scores_what_it_can_and_names_each_run_it_cannot(run, tmp_path,
     shutil.copytree(run, unfinished)
     (unfinished / "config.json").write_text(json.dumps({k: v for k, v in settings.items() if k != "final_score"}))
     table = tmp_path / "table"
-    status = cli.main(["evaluate", str(image_only), str(run), str(unfinished), str(tmp_path / "missing"),
+    (tmp_path / "empty").mkdir()  # a folder, but not a run
+    status = cli.main(["evaluate", str(image_only), str(run), str(unfinished), str(tmp_path / "empty"),
                        "--encoder", "demo", "--out", str(table)])
     captured = capsys.readouterr()
     assert status == 1  # something was skipped
@@ -135,6 +140,20 @@ def test_evaluate_scores_what_it_can_and_names_each_run_it_cannot(run, tmp_path,
 
 
 def test_evaluate_with_nothing_to_score_is_an_error(run, tmp_path, capsys):
-    assert cli.main(["evaluate", str(tmp_path / "missing"), "--encoder", "demo"]) == 1
+    assert cli.main(["evaluate", str(tmp_path), "--encoder", "demo"]) == 1
     err = capsys.readouterr().err
     assert "skipped " in err and "error: none of the 1 runs could be scored" in err
+
+
+def test_a_path_that_does_not_exist_is_one_line_before_anything_is_scored(run, tmp_path):
+    """It was judged after the encoder loaded, as a run that "is not a finished stylize run"."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    missing, typo = tmp_path / "missing", tmp_path / "rnu"
+    done = subprocess.run([sys.executable, "cli.py", "evaluate", str(run), str(missing), str(typo), "--encoder", "demo"],
+                          cwd=Path(cli.__file__).parent, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1 and done.stdout == ""
+    assert done.stderr.splitlines() == [f"error: {missing}, {typo}: no such folders; give stylize output folders or "
+                                        f"batch folders"]  # and nothing else: no run was scored

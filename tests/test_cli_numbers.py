@@ -67,7 +67,7 @@ def test_the_tables_cover_every_numeric_flag():
     for command, table in COMMANDS:
         numeric = {action.option_strings[-1] for action in sub[command]._actions
                    if action.option_strings and action.type in (int, float) or
-                   (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "tcp_port", "texture_size"))}
+                   (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "tcp_port", "texture_size", "cosine"))}
         assert numeric == set(table), command
 
 

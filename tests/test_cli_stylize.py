@@ -113,13 +113,33 @@ def test_unknown_demo_words_are_one_warning_line(tmp_path, sphere, capsys):
     warnings = [line for line in err.splitlines() if line.startswith("warning: ")]
     words = [line for line in warnings if "wicker" in line]
     assert len(words) == 1 and "'made', 'of', 'wicker'" in words[0] and "Traceback" not in err
-    # the others: the small sphere is coarse, and one iteration is short for the progressive ramp, each
-    # said once with the flag that fixes it
+    # the others: one iteration shows no style (said first, before any work), the small sphere is coarse,
+    # and one iteration is short for the progressive ramp, each said once with the flag that fixes it
     others = [line for line in warnings if line not in words]
-    assert len(others) == 2
-    assert "coarse for a style field" in others[0] and "--subdivide 2 " in others[0]
-    assert others[1].startswith("warning: --iterations 1 is short for the progressive encoding: by its end it "
-                                "has opened 0 of its 256 frequencies") and "--no-progressive" in others[1]
+    assert len(others) == 3
+    assert others[0].startswith("warning: --iterations 1 at --lr 0.0005 is too short to show a style")
+    assert err.splitlines()[0] == others[0] and others[0].endswith("give --iterations 70 or more")
+    assert "coarse for a style field" in others[1] and "--subdivide 2 " in others[1]
+    assert others[2].startswith("warning: --iterations 1 is short for the progressive encoding: by its end it "
+                                "has opened 0 of its 256 frequencies") and "--no-progressive" in others[2]
+
+
+@pytest.mark.parametrize("ramp", [[], ["--no-progressive"]], ids=["progressive", "no-progressive"])
+def test_a_short_run_and_emulated_precision_are_said_before_any_work(tmp_path, ramp):
+    """40 iterations at the default rate show no style, and bf16/fp16 on a CPU without their instructions
+    run several times slower: each is one warning line before the mesh or the encoder is even read."""
+    from text2mesh.encoders.precision import speed_warning
+    from text2mesh.pipeline.config import OptimConfig, StylizeConfig, short_run_warning
+
+    missing = tmp_path / "missing.obj"  # the run stops at its first step of work, after what is said up front
+    result = run_cli(missing, "a red sphere", "--encoder", "demo", "--iterations", "40", "--precision", "bf16",
+                     "--device", "cpu", "--out", tmp_path / "out", *ramp)
+    lines = result.stderr.splitlines()
+    short = short_run_warning(StylizeConfig(optimizer=OptimConfig(iterations=40)))
+    speed = speed_warning("bf16", "cpu", "demo")  # None on a CPU with bf16 instructions: nothing to say there
+    assert lines[:2 if speed else 1] == [f"warning: {short}"] + ([f"warning: {speed}"] if speed else [])
+    assert result.returncode == 1 and "missing.obj" in lines[-1] and not (tmp_path / "out").exists()
+    assert "about 70 iterations" in short and (speed is None or "--precision auto picks" in speed)
 
 
 @pytest.mark.slow
@@ -128,10 +148,27 @@ def test_console_says_what_happens_and_logs_plain_progress_lines(tmp_path, spher
     result = run_cli(sphere, "a red sphere", "--out", tmp_path / "run", "--iterations", "2", *args)
     assert result.returncode == 0, result.stderr
     lines = result.stderr.splitlines()
-    assert lines[0] == "loading the encoder demo"
+    assert lines[0].startswith("warning: --iterations 2 at --lr 0.0005 is too short to show a style")
+    assert lines[1] == "loading the encoder demo"
     assert "anchor: azimuth 90.0, elevation 15.0 (given)" in lines
     assert [line for line in lines if line.startswith("stylize: ")][-1].startswith("stylize: 2/2 iterations")
     assert "\r" not in result.stderr  # not a terminal: no progress bar redraws
+
+
+def test_overwrite_leaves_exactly_the_files_of_a_fresh_run(tmp_path, sphere, capsys):
+    """An earlier run's evaluate scores (metrics.json) stayed beside the new run; its preview and textured
+    copy, which the new run does not make, must go too."""
+    out, fresh = tmp_path / "run", tmp_path / "fresh"
+    quick = [str(sphere), "a red sphere", *FAST, "--iterations", "1", "--turntable-frames", "0"]
+    assert cli.main(["stylize", *quick, "--texture", "16", "--preview-every", "1", "--out", str(out)]) == 0
+    assert cli.main(["evaluate", str(out), "--encoder", "demo"]) == 0
+    assert {"metrics.json", "mesh_textured.glb", "config.json"} <= {p.name for p in out.iterdir()}
+    again = [*quick, "--preview-every", "0", "--seed", "1"]
+    assert cli.main(["stylize", *again, "--out", str(out), "--overwrite"]) == 0
+    assert cli.main(["stylize", *again, "--out", str(fresh)]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in fresh.iterdir())
+    assert not (out / "metrics.json").exists()
 
 
 def test_list_presets(capsys):

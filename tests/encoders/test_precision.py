@@ -6,7 +6,7 @@ import torch
 from tests.common import cuda_only
 from text2mesh.encoders import load_encoder
 from text2mesh.encoders import precision as precision_module
-from text2mesh.encoders.precision import PRECISIONS, autocast, matmul_precision, resolve_precision
+from text2mesh.encoders.precision import PRECISIONS, autocast, matmul_precision, resolve_precision, speed_warning
 from text2mesh.errors import ConfigError
 
 
@@ -48,13 +48,13 @@ def test_bf16_gradients_and_embeddings_agree_with_fp32(name, images, gradient_bo
     assert not torch.equal(embeddings, exact)
 
 
-def test_auto_is_fp16_on_cuda_bf16_on_cpus_with_bf16_instructions_and_fp32_elsewhere(monkeypatch):
+def test_auto_is_fp16_on_cuda_bf16_on_cpus_with_bf16_instructions_and_fp32_elsewhere():
     assert resolve_precision("auto", torch.device("cuda")) == "fp16"
     assert resolve_precision("auto", "mps") == "fp32"
-    monkeypatch.setattr(precision_module, "native_bf16_cpu", lambda: True)
-    assert resolve_precision("auto", "cpu") == "bf16"
-    monkeypatch.setattr(precision_module, "native_bf16_cpu", lambda: False)
-    assert resolve_precision("auto", "cpu") == "fp32"
+    for flags in ({"avx2", "avx512_bf16"}, {"amx_tile", "amx_bf16"}):  # Cooper Lake / Zen 4; Sapphire Rapids
+        assert resolve_precision("auto", "cpu", flags) == "bf16"
+    for flags in (set(), {"avx2", "fma"}, {"avx512f", "avx512_vnni"}):  # Zen 3, Skylake-X: emulated
+        assert resolve_precision("auto", "cpu", flags) == "fp32"
     for name in ("fp32", "fp16", "bf16"):
         assert resolve_precision(name, "cpu") == name == resolve_precision(name, torch.device("cuda"))
     assert PRECISIONS == ("auto", "fp32", "fp16", "bf16")
@@ -63,6 +63,20 @@ def test_auto_is_fp16_on_cuda_bf16_on_cpus_with_bf16_instructions_and_fp32_elsew
 def test_the_cpu_s_bf16_instructions_are_what_torch_reports():
     has = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
     assert precision_module.native_bf16_cpu() == has
+
+
+def test_emulated_precision_on_a_cpu_is_one_warning_line_with_the_slowdown_and_auto_s_choice():
+    zen3, zen4, sapphire = {"avx2", "fma"}, {"avx2", "avx512f", "avx512_bf16"}, {"avx512_bf16", "amx_tile", "amx_fp16"}
+    line = speed_warning("bf16", "cpu", "ViT-B-32", flags=zen3)
+    assert line.startswith("--precision bf16 on the CPU: this CPU has no bf16 instructions (AVX512-BF16 or AMX)")
+    assert "about 30x slower than in fp32" in line and line.endswith("--precision auto picks fp32 here (drop the flag)")
+    assert "about 7x slower" in speed_warning("bf16", "cpu", "demo", flags=zen3) and "\n" not in line
+    assert speed_warning("bf16", "cpu", flags=zen4) is None and speed_warning("bf16", "cpu", flags=sapphire) is None
+    fp16 = speed_warning("fp16", "cpu", "ViT-B-32", flags=zen4)  # auto would take the CPU's bf16 instead
+    assert "no fp16 instructions (AMX-FP16)" in fp16 and "about 35x" in fp16 and "auto picks bf16 here" in fp16
+    assert speed_warning("fp16", "cpu", flags=sapphire) is None  # not emulated there (its speed is unmeasured)
+    for name, device in (("bf16", "cuda"), ("fp16", torch.device("cuda")), ("fp32", "cpu"), ("auto", "cpu")):
+        assert speed_warning(name, device, flags=zen3) is None
 
 
 def test_an_unknown_precision_is_one_line_before_the_load():

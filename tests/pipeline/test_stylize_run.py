@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import warnings
 import os
 import signal
 
@@ -554,3 +555,14 @@ def test_a_run_too_short_for_the_progressive_ramp_is_warned_once(iterations, sai
         _warn_short_ramp(dataclasses.replace(config, network=FieldConfig(progressive=False)))
     assert [str(w.message) for w in caught if said and said in str(w.message)] == [str(w.message) for w in caught]
     assert len(caught) == (0 if said is None else 1)
+
+
+@pytest.mark.slow  # a 20,480-face run
+def test_the_coarse_mesh_warning_judges_the_mesh_after_the_given_subdivision(tmp_path, mesh_file, encoder):
+    with pytest.warns(UserWarning, match="coarse for a style field") as coarse:
+        stylize(run_config(mesh_file, tmp_path / "as_is", 1), encoder=encoder)
+    assert "--subdivide 3" in next(str(w.message) for w in coarse if "coarse" in str(w.message))
+    with warnings.catch_warnings(record=True) as caught:  # following the hint: nothing left to say
+        warnings.simplefilter("always")
+        assert stylize(run_config(mesh_file, tmp_path / "fine", 1, subdivide=3), encoder=encoder).completed
+    assert not [w for w in caught if "coarse" in str(w.message)]

@@ -15,7 +15,7 @@ from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
 from text2mesh.pipeline.config import BAKE_MODES, UP_CHOICES, check_texture_size
 
-__all__ = ["positive_int", "tcp_port", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
+__all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
 
 
 def positive_int(text: str) -> int:
@@ -37,6 +37,17 @@ def tcp_port(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a TCP port in 1..65535, got {text!r}") from None
     if not 1 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"expected a TCP port in 1..65535, got {value}")
+    return value
+
+
+def cosine(text: str) -> float:
+    """argparse reader of a cosine, a number in [-1, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a cosine in [-1, 1], got {text!r}") from None
+    if not -1 <= value <= 1:  # nan fails both comparisons
+        raise argparse.ArgumentTypeError(f"expected a cosine in [-1, 1], got {text}")
     return value
 
 
@@ -101,7 +112,7 @@ class EvaluateConfig:
     """Its pretrained tag."""
     clip_weights: str | None = field(default=None, metadata={"metavar": "FILE"})
     """A local checkpoint of the evaluation encoder."""
-    its_threshold: float = field(default=0.22, metadata={"metavar": "COS"})
+    its_threshold: float = field(default=0.22, metadata={"parse": cosine, "metavar": "COS"})
     """Cosine that counts as success (X-Mesh's)."""
     precision: str = field(default="auto", metadata={"choices": PRECISIONS})
     """Arithmetic of the evaluation encoder's towers: auto (bf16 on CPUs with bf16 instructions, fp32 otherwise), fp32, fp16, bf16."""

@@ -33,6 +33,7 @@ __all__ = [
     "StylizeConfig",
     "AnchorConfig",
     "validate_config",
+    "short_run_warning",
     "view_spread",
     "config_from_dict",
 ]
@@ -318,14 +319,32 @@ class StylizeConfig:
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def validate(self) -> None:
-        """Raise :class:`ConfigError` naming the first invalid setting: its own, then each section's, then
-        the settings that depend on one another."""
+        """Raise :class:`ConfigError` naming the first invalid setting: the values on their own
+        (:meth:`validate_values`), then the settings that depend on one another."""
+        self.validate_values()
+        if self.prompt is None and self.image is None and not self.target_meshes and not self.regions:
+            raise ConfigError("no target: give a PROMPT, --image FILE, --target-mesh FILE and/or --region NAME PROMPT")
+        if REST in [name for name, _ in self.regions] and self.prompt is not None:
+            raise ConfigError("PROMPT and --region rest both style the faces outside the regions; give one of them")
+        if self.output.eval_every and not self.prompt:
+            raise ConfigError("--eval-every scores the renders against PROMPT; give a prompt or drop --eval-every")
+        if self.output.bake == "field" and self.regions and self.region_heads:
+            raise ConfigError("--bake field samples the style field between vertices, where a --region run's "
+                              "branches are not defined; use --bake interpolate (the default) or --no-region-heads")
+        if self.output.bake == "field" and not self.network.field:
+            raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
+                              "(use --bake interpolate)")
+
+    def validate_values(self) -> None:
+        """Raise :class:`ConfigError` naming the first setting whose value is wrong whatever the others are.
+
+        A preset or a resumed run may still supply the mesh, the target and the settings left at their
+        defaults, so this is what the command line checks before it imports torch (seconds).
+        """
         for flag, text in (("PROMPT", self.prompt), ("--geometry-prompt", self.geometry_prompt)):
             if text is not None and not text.strip():
                 raise ConfigError(f"{flag} is empty: give a text such as \"a red vase\" (or use --image FILE)")
         self._validate_regions()
-        if self.prompt is None and self.image is None and not self.target_meshes and not self.regions:
-            raise ConfigError("no target: give a PROMPT, --image FILE, --target-mesh FILE and/or --region NAME PROMPT")
         _positive("--max-faces", self.max_faces)
         _count("--subdivide", self.subdivide)
         if self.max_edge_length is not None:
@@ -336,14 +355,6 @@ class StylizeConfig:
             raise ConfigError(f"--up must be one of {', '.join(UP_AXES)} (or x, y, z), got {self.up!r}")
         for section in (self.network, self.views, self.augmentation, self.optimizer, self.clip, self.output):
             section.validate()
-        if self.output.eval_every and not self.prompt:
-            raise ConfigError("--eval-every scores the renders against PROMPT; give a prompt or drop --eval-every")
-        if self.output.bake == "field" and self.regions and self.region_heads:
-            raise ConfigError("--bake field samples the style field between vertices, where a --region run's "
-                              "branches are not defined; use --bake interpolate (the default) or --no-region-heads")
-        if self.output.bake == "field" and not self.network.field:
-            raise ConfigError("--bake field needs the style field; a --no-field run has colours at its vertices only "
-                              "(use --bake interpolate)")
 
     def _validate_regions(self) -> None:
         names = [name for name, _ in self.regions]
@@ -356,8 +367,6 @@ class StylizeConfig:
                 raise ConfigError(f"--region {name} is given {names.count(name)} times; give each region once")
         if self.region_gradient not in REGION_GRADIENTS:
             raise ConfigError(f"--region-gradient must be one of {', '.join(REGION_GRADIENTS)}, got {self.region_gradient!r}")
-        if REST in names and self.prompt is not None:
-            raise ConfigError("PROMPT and --region rest both style the faces outside the regions; give one of them")
 
 
 @dataclass
@@ -423,6 +432,39 @@ def view_spread(views: ViewConfig) -> tuple[float, float]:
     """(elevation, azimuth) spread in degrees of ``views.view_sigma`` (one value: azimuth twice it)."""
     sigma = tuple(views.view_sigma)
     return (float(sigma[0]), float(sigma[1] if len(sigma) > 1 else 2 * sigma[0]))
+
+
+# How far Adam must carry the style before it shows. Adam moves each weight by about the learning rate a
+# step, and the field starts from zero-initialised last layers (gray, undisplaced): the first steps
+# learn a uniform tint, a pattern needs the weights to grow. Measured with the demo encoder on the
+# example vase at lr 5e-4, --no-progressive (the ramp only slows it): the vertex colours' spread (std
+# over the vertices, the largest channel) passes 0.04 (10/255, where a pattern starts to show) after
+# 50 iterations (spots), 70 (stripes, checks); at 40 it is 0.017, 0.006, 0.003 beside a 0.13 tint;
+# relief ("bumpy": displacement std 0.005 of the radius, half a pixel) likewise about 50-80. At lr
+# 1e-3 the stripes took no fewer iterations (0.043 at 100), so a higher rate does not shorten it.
+# A --no-field run's free per-vertex logits move at most lr a step: 0.5 + tanh(x)/2 changes 0.04
+# once the sum of the learning rates reaches 0.08.
+_VISIBLE_AFTER = 70
+_VISIBLE_TRAVEL = {True: 70 * 5e-4, False: 2 * 0.04}  # sum of the learning rates, field / --no-field
+
+
+def short_run_warning(config: StylizeConfig) -> str | None:
+    """One line when ``config`` stops before its style can show at its learning rate (None otherwise)."""
+    optim = config.optimizer
+    travel, needed, lr = _VISIBLE_TRAVEL[config.network.field], None, optim.lr
+    for iteration in range(1, 100 * _VISIBLE_AFTER):  # the schedule's first iterations, summed
+        travel -= lr
+        lr *= optim.lr_decay if iteration % optim.lr_step == 0 else 1.0  # StepLR; a product overflows to inf, not an error
+        if travel <= 0 and iteration >= _VISIBLE_AFTER:
+            needed = iteration
+            break
+    if needed is not None and optim.iterations >= needed:
+        return None
+    start = (f"--iterations {optim.iterations} at --lr {optim.lr:g} is too short to show a style: it starts "
+             f"gray and flat and tints it uniformly first")
+    if needed is None:
+        return f"{start}, and this learning rate schedule decays before a pattern or relief can show; raise --lr"
+    return f"{start}; a pattern or relief shows after about {needed} iterations at this rate: give --iterations {needed} or more"
 
 
 def validate_config(config: StylizeConfig) -> None:

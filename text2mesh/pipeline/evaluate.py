@@ -232,8 +232,12 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
         The exit status: 0, or 1 when a run was skipped.
 
     Raises:
-        Text2MeshError: nothing to score.
+        Text2MeshError: a path that does not exist, or nothing to score.
     """
+    missing = [path for path in paths if not Path(path).exists()]
+    if missing:  # a typo is said before the encoder loads, not as a run that "could not be scored"
+        raise Text2MeshError(f"{', '.join(missing)}: no such {'folder' if len(missing) == 1 else 'folders'}; give "
+                             f"stylize output folders or batch folders")
     runs = expand_batch_folders(paths)
     if not runs:
         raise Text2MeshError(f"{', '.join(paths)}: no finished runs to evaluate")

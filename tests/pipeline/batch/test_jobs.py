@@ -140,12 +140,17 @@ def test_folder_cross_product(tmp_path):
 
 
 @pytest.mark.parametrize("name, text, message", [
-    ("jobs.csv", "mesh,prompt,colour\nm.obj,a red vase,red\n", "jobs.csv line 2: unknown setting 'colour'"),
-    ("jobs.csv", "mesh,prompt,out\nm.obj,a red vase,elsewhere\n", "out is set by the batch"),
+    ("jobs.csv", "mesh,prompt,colour\nm.obj,a red vase,red\n", "jobs.csv line 1: unknown column 'colour'; the columns"),
+    # a header typo is line 1's, even when the rows leave its cells empty (they were dropped unread)
+    ("jobs.csv", "mesh,promt,seed\nm.obj,,1\n", "jobs.csv line 1: unknown column 'promt' (did you mean prompt?)"),
+    ("jobs.csv", "mseh,prompt\nm.obj,a red vase\n", "jobs.csv line 1: unknown column 'mseh' (did you mean mesh?)"),
+    ("jobs.csv", "mesh,prompt,out\nm.obj,a red vase,elsewhere\n", "jobs.csv line 1: out is set by the batch"),
+    ("jobs.jsonl", '{"mesh": "m.obj", "promt": "a red vase"}\n', "jobs.jsonl line 1: unknown setting 'promt' (did"),
     ("jobs.csv", "mesh,prompt,iterations\nm.obj,a red vase,many\n", "iterations must be an integer, got 'many'"),
     ("jobs.csv", "mesh,prompt,progressive\nm.obj,a red vase,maybe\n", "progressive must be true or false"),
     ("jobs.csv", "mesh,prompt\nm.obj,a red vase,extra\n", "more cells than the header"),
-    ("jobs.csv", "prompt\na red vase\n", "needs a header row with a mesh column"),
+    ("jobs.csv", "prompt\na red vase\n", "jobs.csv line 1: a jobs CSV needs a mesh column"),
+    ("jobs.csv", "m.obj,a red vase\n", "jobs.csv line 1: a jobs CSV needs a header row with a mesh column"),
     ("jobs.csv", "mesh,prompt\nm.obj,a red vase\nm.obj,a red vase\n", "line 2 and jobs.csv line 3 are the same job"),
     ("jobs.csv", "mesh,prompt\n", "the batch has no jobs"),
     ("jobs.jsonl", '{"mesh": "m.obj", "prompt": "a red vase"}\n[1, 2]\n', "jobs.jsonl line 2: each line must be a JSON object"),

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import difflib
 import hashlib
 import json
 import re
@@ -165,12 +166,7 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
             if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}", job_id):
                 raise ConfigError(f"{where}: id {job_id!r} is not a folder name (letters, digits, '.', '_', '-')")
             continue
-        name = _KEYS.get(key)
-        if name is None:
-            raise ConfigError(f"{where}: unknown setting {key!r}; the columns are mesh, prompt, image, target_mesh, "
-                              f"id and stylize settings by name (iterations, seed, preset, ...)")
-        if name in BATCH_OWNED:
-            raise ConfigError(f"{where}: {key} is set by the batch for every job; drop the column")
+        name = _setting(key, where)
         value = _convert(value, name, where)
         if name == "regions":  # index files (@FILE) are relative to the jobs file too
             value = tuple(("@" + _absolute_paths(n[1:], folder) if n.startswith("@") else n, p) for n, p in value)
@@ -189,6 +185,19 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
         mesh_name = Path(config.mesh).name.split(".")[0]
         job_id = f"{_slug(mesh_name, 24)}-{_slug(_target_text(resolved))}-{_digest(resolved)}"
     return Job(job_id, config, frozenset(given), where)
+
+
+def _setting(key: str, where: str, kind: str = "setting") -> str:
+    """The stylize setting a row's key (or a CSV column) names; ConfigError for an unknown or batch-owned one."""
+    name = _KEYS.get(key)
+    if name is None:
+        close = difflib.get_close_matches(key, [*_KEYS, "id"], n=1, cutoff=0.7)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        raise ConfigError(f"{where}: unknown {kind} {key!r}{hint}; the columns are mesh, prompt, image, target_mesh, "
+                          f"id and stylize settings by name (iterations, seed, preset, ...)")
+    if name in BATCH_OWNED:
+        raise ConfigError(f"{where}: {key} is set by the batch for every job; drop the column")
+    return name
 
 
 def _check_prompts(config: StylizeConfig) -> None:
@@ -228,8 +237,15 @@ def _rows(path: Path) -> list[tuple[str, dict]]:
     text = path.read_text(encoding="utf-8")
     if suffix == ".csv":
         reader = csv.DictReader(text.splitlines())
-        if not reader.fieldnames or "mesh" not in [f.strip() for f in reader.fieldnames]:
-            raise ConfigError(f"{path}: a jobs CSV needs a header row with a mesh column (mesh,prompt,...)")
+        columns = [column.strip().replace("-", "_") for column in reader.fieldnames or ()]
+        header = f"{path.name} line 1"
+        if not any(column in _KEYS for column in columns):
+            raise ConfigError(f"{header}: a jobs CSV needs a header row with a mesh column (mesh,prompt,...)")
+        for column in columns:  # a header's mistake is its line's, not each row's (nor hidden by empty cells)
+            if column and column != "id":
+                _setting(column, header, "column")
+        if "mesh" not in columns:
+            raise ConfigError(f"{header}: a jobs CSV needs a mesh column (mesh,prompt,...)")
         rows = []
         for row in reader:
             if None in row:

@@ -37,6 +37,7 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.files import write_probe_error
 
 __all__ = ["FILE_NAMES", "TEXTURE_FILES", "APPLY_RECORD", "APPLY_FILES", "METRICS_FILE", "METRICS_TABLE", "REPORT_PAGE",
+           "RUN_FOLDER_FILES",
            "SUMMARY_FILE", "JOB_FILE", "JOB_LOG", "MORPH_FILES", "morph_frame_name", "is_morph_file",
            "OutputFolder", "check_directory", "claim_directory", "earlier_outputs", "release_directory"]
 
@@ -70,6 +71,8 @@ SUMMARY_FILE = "summary.csv"
 JOB_FILE = "job.json"
 JOB_LOG = "batch.log"
 MORPH_FILES = {"record": "morph.json", "gif": "morph.gif", "sheet": "morph_sheet.png"}
+RUN_FOLDER_FILES = (*FILE_NAMES.values(), *TEXTURE_FILES.values(), METRICS_FILE)
+"""Every file of a stylize run folder but a batch's :data:`JOB_FILE`: the run's own, and ``evaluate``'s scores of it."""
 APPLY_FILES = (FILE_NAMES["ply"], FILE_NAMES["obj"], FILE_NAMES["glb"], FILE_NAMES["render"], APPLY_RECORD,
                *TEXTURE_FILES.values())
 """Every file ``apply`` may write."""
@@ -200,9 +203,10 @@ def claim_directory(directory: str | os.PathLike) -> list[Path]:
 
 
 def earlier_outputs(directory: str | os.PathLike, names: Iterable[str] | None = None) -> list[Path]:
-    """The files of ``names`` (default: :data:`FILE_NAMES`) that already exist in ``directory``."""
+    """The files of ``names`` that already exist in ``directory``; default: :data:`RUN_FOLDER_FILES`, so that
+    replacing a run (``--overwrite``) leaves none of its files beside the new one."""
     path = Path(directory).expanduser()
-    return [path / name for name in (FILE_NAMES.values() if names is None else names) if (path / name).is_file()]
+    return [path / name for name in (RUN_FOLDER_FILES if names is None else names) if (path / name).is_file()]
 
 
 def release_directory(created: list[Path]) -> None:
