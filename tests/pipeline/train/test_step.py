@@ -141,6 +141,18 @@ def test_displaced_mesh_is_renormalized_and_gradients_flow_through_it():
     assert not _is_zero(_grads(model.displacement_branch))
 
 
+def test_in_the_box_frame_the_displaced_mesh_is_fitted_back_into_the_unit_box():
+    scene, config = tiny_scene(), small_config()
+    scene = Scene(**{**scene.__dict__, "frame": "box"})
+    model = build_field(config.network, scene.vertices, seed=0)
+    _kick(model)
+    _, displaced = stylized_geometry(model, scene, step=100)
+    low, high = displaced.min(dim=0).values, displaced.max(dim=0).values
+    torch.testing.assert_close((low + high) / 2, torch.zeros(3), atol=1e-6, rtol=0)  # the box's centre
+    assert (high - low).max().item() == pytest.approx(1.0, abs=1e-6)  # its largest side, not the sphere's radius
+    assert displaced.norm(dim=1).max().item() < 0.9
+
+
 def test_term_layout_and_ablations():
     scene = tiny_scene()
     gen = lambda: torch.Generator().manual_seed(1)  # noqa: E731
