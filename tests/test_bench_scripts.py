@@ -29,3 +29,14 @@ def test_the_preview_benchmark_prints_its_measures():
     assert row["faces"] >= 1900 and row["preview_s"] > 0 and row["iteration_s"] > 0
     assert row["default_interval"] == 30 and row["share_at_default"] == pytest.approx(
         row["preview_s"] / (30 * row["iteration_s"]), rel=0.1)
+
+
+def test_the_command_line_benchmark_times_a_refusal_made_before_torch():
+    import json
+
+    done = subprocess.run([sys.executable, "bench/cli.py", "--repeats", "1"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    row = json.loads(done.stdout)
+    assert row["torch_imported"] is False and row["help_s"] > 0 and row["refusal_s"] > 0
+    assert row["ratio"] == pytest.approx(row["refusal_s"] / row["help_s"], rel=0.05)
