@@ -235,7 +235,9 @@ def _open_live_view(config):
     if config.output.preview_every == 0:
         raise Text2MeshError("--live shows the run's preview, which --preview-every 0 turns off; drop one of them")
     folder = run_folder(config)
-    child = subprocess.Popen([sys.executable, os.path.abspath(__file__), "view", folder, "--follow"])
+    # the folder appears only once the run has loaded its mesh and encoder: the view waits for it
+    child = subprocess.Popen([sys.executable, os.path.abspath(__file__), "view", folder, "--follow",
+                              "--wait-for-run"])
     print(f"live view of {folder} opened (pid {child.pid}); closing it does not stop the run", flush=True)
     return child
 
@@ -428,18 +430,26 @@ def _add_view(sub) -> None:
                         help="start with the run's textured copy (mesh_textured.obj) instead of its vertex colours")
     parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
     parser.add_argument("--web", type=tcp_port, nargs="?", const=8888, default=None, metavar="PORT",
-                        help="serve the viewer to a browser at http://localhost:PORT (default 8888) through Open3D's "
-                        "WebRTC visualizer, for a server without a display (with --follow: live)")
+                        help="serve the viewer to a browser at http://localhost:PORT (default 8888), a WebGL page "
+                        "that needs no display or GPU on the server (with --follow: live)")
     parser.add_argument("--follow", action="store_true",
                         help="with a run folder: reload its live preview (stylize --preview-every) whenever it "
-                        "changes, keeping the camera, and print the iteration, similarity and state")
+                        "changes, keeping the camera, and print the iteration, similarity and state; opened before "
+                        "the run's first preview, it says so and waits (Ctrl-C stops waiting)")
+    parser.add_argument("--wait-for-run", action="store_true",
+                        help="with --follow: a folder that does not exist yet is one a run is about to make; wait "
+                        "for it instead of refusing the path")
     _add_up(parser, "a run's own, or a mesh file's format convention (+z for STL and 3MF, +y otherwise)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline import viewer
 
-        if args.follow and args.screenshot is None and args.frame == 0:
-            viewer.wait_for_first_preview(args.path)  # opened as the run starts: its first preview is to come
+        if args.wait_for_run and not args.follow:
+            raise Text2MeshError("--wait-for-run waits for the run that --follow follows; add --follow")
+        if args.follow:
+            viewer.check_follow(args.path, wait_for_run=args.wait_for_run)  # nothing that would wait forever
+            if args.screenshot is None and args.frame == 0:  # --frame is refused below without a wait
+                viewer.wait_for_first_preview(args.path)  # opened as the run starts: its first preview is to come
         target = viewer.resolve_target(args.path, frame=args.frame, up=args.up)
         options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
                                      size=tuple(args.size), follow=args.follow and args.screenshot is None)

@@ -1,4 +1,5 @@
-"""The meshes the viewer shows, read into Open3D: the result, the original beside it, the textured copy."""
+"""The meshes the viewer shows, read into Open3D (the result, the original beside it, the textured
+copy), the camera that frames them and the renderer's light baked into their colours."""
 
 from __future__ import annotations
 
@@ -14,12 +15,14 @@ from text2mesh.io import load_mesh
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import to_uint8
 from text2mesh.io.mesh import up_rotation
+from text2mesh.pipeline.render.cameras import PREVIEW_MARGIN, cameras_from_degrees
+from text2mesh.pipeline.render.shading import light
 
 if TYPE_CHECKING:
     from text2mesh.pipeline.viewer.target import ViewTarget
 
-__all__ = ["ShownScene", "TexturedMesh", "load_scene", "paint", "read_o3d_mesh", "read_textured", "textured_o3d",
-           "sample_texture"]
+__all__ = ["ShownScene", "TexturedMesh", "ViewPose", "load_scene", "paint", "read_o3d_mesh", "read_textured",
+           "textured_o3d", "sample_texture", "view_pose", "lit_colors"]
 
 
 @dataclasses.dataclass
@@ -121,3 +124,52 @@ def paint(scene: ShownScene, gray: bool) -> None:
 
     shown = np.full_like(scene.colors, GRAY) if gray else scene.colors
     scene.result.vertex_colors = o3d.utility.Vector3dVector(shown)
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewPose:
+    """The stylize loop's camera on meshes framed as the offscreen screenshot frames them, in their own space.
+
+    Attributes:
+        center: [3] the point looked at (the middle of the meshes' bounding box).
+        eye: [3] the camera's position.
+        rotation: [3, 3] world to view rotation, OpenGL's view axes (x right, y up, looking down -z).
+        fov: the vertical field of view, radians, of the square view that the screenshot crops.
+    """
+
+    center: np.ndarray
+    eye: np.ndarray
+    rotation: np.ndarray
+    fov: float
+
+    @property
+    def up(self) -> np.ndarray:
+        return self.rotation[1]
+
+
+def view_pose(points: np.ndarray, angles: tuple[float, float]) -> ViewPose:
+    """Where the camera is to see ``points`` [N, 3] from (azimuth, elevation) ``angles`` in degrees, so
+    that the view shows what ``--screenshot`` renders: :func:`fit_in_view`'s framing, moved back into
+    the points' own space (the camera is placed rather than the meshes moved)."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    center = (low + high) / 2
+    scale = (1 - PREVIEW_MARGIN) / max(float(np.linalg.norm(points - center, axis=1).max()), 1e-12)
+    camera = cameras_from_degrees([angles[0]], [angles[1]])  # in the framed space
+    rotation = camera.world_to_view[0, :3, :3].double().numpy()
+    return ViewPose(center, center + camera.eye[0].double().numpy() / scale, rotation, float(camera.fov[0]))
+
+
+def lit_colors(mesh, albedo, rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    """``[V, 3]`` vertex colours of ``mesh`` lit as the stylize renderer lights it, for a camera of
+    OpenGL world-to-view ``rotation`` [3, 3] and ``translation`` [3] (its light moves with the view).
+
+    Args:
+        mesh: an Open3D triangle mesh with vertex normals.
+        albedo: [V, 3] or [3] colours in [0, 1].
+    """
+    normals = np.asarray(mesh.vertex_normals) @ rotation.T
+    points = np.asarray(mesh.vertices) @ rotation.T + translation
+    towards = np.where(np.einsum("ij,ij->i", points, normals) > 0, -1.0, 1.0)  # turned to the camera
+    shade = light(towards * normals.sum(axis=1))
+    colours = np.broadcast_to(np.asarray(albedo, np.float64), normals.shape) * shade[:, None]
+    return np.ascontiguousarray(np.clip(colours, 0, 1))

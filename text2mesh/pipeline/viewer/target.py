@@ -20,14 +20,13 @@ import time
 from pathlib import Path
 
 from text2mesh.errors import ConfigError, MeshError
-from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import UP_AXES, check_up
-from text2mesh.pipeline.morph import morph_frames
-from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, TEXTURE_FILES
+from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, MORPH_FILES, TEXTURE_FILES
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.run.watch import read_preview_state
 
-__all__ = ["DEFAULT_VIEW", "ViewTarget", "ViewOptions", "resolve_target", "display_available", "wait_for_first_preview"]
+__all__ = ["DEFAULT_VIEW", "ViewTarget", "ViewOptions", "resolve_target", "display_available", "check_follow",
+           "wait_for_first_preview"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +104,8 @@ def _up_from_config(config: dict) -> str:
 
 
 def _morph_target(path: Path, frame: int) -> ViewTarget:
+    from text2mesh.pipeline.morph import morph_frames  # deferred: it imports torch, which --follow's checks need not
+
     frames = tuple(morph_frames(path))  # checks the record
     record = json.loads((path / MORPH_FILES["record"]).read_text(encoding="utf-8"))
     missing = [f.name for f in frames if not f.is_file()]
@@ -150,25 +151,84 @@ def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
                           up=record.up, run_folder=path)
     if not path.is_file():
         raise MeshError(f"{path} does not exist: give a stylize output folder or a mesh file")
+    from text2mesh.io.formats import file_up  # deferred: it imports trimesh (2 s), which --follow's checks need not
+
     return ViewTarget(path, None, up=file_up(path))
+
+
+def _run_folders_in(folder: Path) -> list[str]:
+    """The names of the run folders (a record, a preview or a batch job) right inside ``folder``."""
+    marks = (FILE_NAMES["config"], FILE_NAMES["preview_state"], JOB_FILE)
+    try:
+        children = sorted(child for child in folder.iterdir() if child.is_dir())
+    except OSError:
+        return []
+    return [child.name for child in children if any((child / mark).is_file() for mark in marks)]
+
+
+def check_follow(folder, wait_for_run: bool = False) -> None:
+    """Refuse, in one line, a ``--follow`` that would wait on something no run will ever write.
+
+    Args:
+        folder: the path given to ``view --follow``.
+        wait_for_run: a folder that does not exist yet is one a run is about to make (``--wait-for-run``).
+
+    Raises:
+        MeshError: the path does not exist (unless ``wait_for_run``) or is a file.
+        ConfigError: a morph folder, or a folder that holds run folders rather than being one.
+    """
+    folder = Path(folder)
+    if not folder.exists():
+        if wait_for_run:
+            return
+        raise MeshError(f"--follow {folder}: no such folder; check the path (for a run about to start there, add "
+                        f"--wait-for-run)")
+    if not folder.is_dir():
+        raise MeshError(f"--follow takes a stylize run folder; {folder} is a file")
+    if (folder / MORPH_FILES["record"]).is_file():
+        raise ConfigError(f"--follow reloads a running stylize run's preview and {folder} is a morph folder; view it "
+                          f"without --follow (N and B step through its frames)")
+    own = any((folder / FILE_NAMES[kind]).is_file() for kind in ("config", "preview_state", "preview", "ply"))
+    runs = [] if own else _run_folders_in(folder)
+    if runs:
+        shown = ", ".join(runs[:3]) + (", ..." if len(runs) > 3 else "")
+        raise ConfigError(f"--follow {folder}: this folder holds run folders ({shown}) rather than being one; follow "
+                          f"one of them, e.g. view {folder / runs[0]} --follow")
+
+
+def _waiting_for(folder: Path) -> str:
+    """The line that says what ``--follow`` waits for in ``folder`` and how to stop waiting."""
+    if not folder.exists():
+        what = f"waiting for {folder} to appear and show a first preview (stylize --out {folder} makes it)"
+    else:
+        try:
+            record = RunRecord.read(folder)
+        except ConfigError:
+            record = None
+        if record is not None and record.config.output.preview_every == 0:
+            what = (f"waiting for {folder}/mesh.ply: its run writes no preview (--preview-every 0), so the view opens "
+                    f"when the run has finished")
+        else:
+            what = (f"waiting for the first preview of {folder} (stylize writes one after its set-up and then every "
+                    f"--preview-every iterations)")
+    return f"{what}; Ctrl-C stops waiting"
 
 
 def wait_for_first_preview(folder, poll_s: float = 0.25, timeout_s: float | None = None) -> None:
     """Block until the run folder ``folder`` has something to show (a preview or a mesh.ply), for
-    ``--follow`` opened as a run starts (its first preview comes after the set-up and a few iterations).
+    ``--follow`` opened as a run starts; says in one line what it waits for, once, if it has to wait.
+
+    Call :func:`check_follow` first: this waits on whatever it is given.
 
     Raises:
-        MeshError: ``folder`` is a file, or nothing appeared within ``timeout_s`` seconds.
+        MeshError: nothing appeared within ``timeout_s`` seconds.
     """
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise MeshError(f"--follow takes a stylize run folder; {folder} is a file")
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     announced = False
     while not _shown_mesh(folder).is_file():
         if not announced:
-            print(f"waiting for the first preview of {folder} (stylize writes it every --preview-every "
-                  f"iterations)", flush=True)
+            print(_waiting_for(folder), flush=True)
             announced = True
         if deadline is not None and time.monotonic() > deadline:
             raise MeshError(f"{folder}: no preview.ply or mesh.ply appeared within {timeout_s:g} s; is a run writing "

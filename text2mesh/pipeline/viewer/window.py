@@ -15,11 +15,16 @@ from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import save_png
 from text2mesh.pipeline.anchor.report import check_output_path
-from text2mesh.pipeline.render.cameras import PREVIEW_MARGIN, cameras_from_degrees
-from text2mesh.pipeline.render.shading import light
 from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
-from text2mesh.pipeline.viewer.scene import load_scene, read_o3d_mesh, read_textured, textured_o3d
+from text2mesh.pipeline.viewer.scene import (
+                                              lit_colors,
+                                              load_scene,
+                                              read_o3d_mesh,
+                                              read_textured,
+                                              textured_o3d,
+                                              view_pose,
+)
 from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget, display_available
 
 __all__ = ["ViewerWindow", "show", "window_screenshot", "preview_stamp"]
@@ -93,18 +98,13 @@ class ViewerWindow:
         if not force and self._lit_from is not None and np.array_equal(extrinsic, self._lit_from):
             return False
         self._lit_from = extrinsic
-        rotation, translation = extrinsic[:3, :3], extrinsic[:3, 3]
+        flip = np.diag([1.0, -1.0, -1.0])  # Open3D's pinhole view axes (y down, looking down +z) to OpenGL's
+        rotation, translation = flip @ extrinsic[:3, :3], flip @ extrinsic[:3, 3]
         parts = [(self._scene.result, GRAY if self.gray else self._scene.colors)]
         if self._scene.original is not None:
             parts.append((self._scene.original, GRAY))
         for mesh, albedo in parts:
-            normals = np.asarray(mesh.vertex_normals) @ rotation.T  # in the camera's axes (y down, z forward)
-            points = np.asarray(mesh.vertices) @ rotation.T + translation
-            towards = np.where(np.einsum("ij,ij->i", points, normals) > 0, -1.0, 1.0)  # turned to the camera
-            # the renderer's view space has y up and looks down -z: its nx + ny + nz is x - y - z here
-            shade = light(towards * (normals[:, 0] - normals[:, 1] - normals[:, 2]))
-            colours = np.broadcast_to(np.asarray(albedo, np.float64), normals.shape) * shade[:, None]
-            mesh.vertex_colors = o3d.utility.Vector3dVector(np.ascontiguousarray(np.clip(colours, 0, 1)))
+            mesh.vertex_colors = o3d.utility.Vector3dVector(lit_colors(mesh, albedo, rotation, translation))
             self._window.update_geometry(mesh)
         return True
 
@@ -115,19 +115,12 @@ class ViewerWindow:
         import open3d as o3d
 
         parts = [self._scene.result] + ([self._scene.original] if self.original_shown else [])
-        points = np.concatenate([np.asarray(part.vertices) for part in parts])
-        low, high = points.min(axis=0), points.max(axis=0)
-        center = (low + high) / 2
-        scale = (1 - PREVIEW_MARGIN) / max(float(np.linalg.norm(points - center, axis=1).max()), 1e-12)
-        camera = cameras_from_degrees([self._view_angles[0]], [self._view_angles[1]])  # in the framed space
-        # the same rotation in the file's space, the eye moved back there; OpenGL's view axes (y up,
-        # looking down -z) turned into Open3D's pinhole ones (y down, looking down +z)
-        rotation = np.diag([1.0, -1.0, -1.0]) @ camera.world_to_view[0, :3, :3].double().numpy()
-        eye = center + camera.eye[0].double().numpy() / scale
+        pose = view_pose(np.concatenate([np.asarray(part.vertices) for part in parts]), self._view_angles)
+        rotation = np.diag([1.0, -1.0, -1.0]) @ pose.rotation  # OpenGL's view axes to Open3D's pinhole ones
         extrinsic = np.eye(4)
-        extrinsic[:3, :3], extrinsic[:3, 3] = rotation, -rotation @ eye
+        extrinsic[:3, :3], extrinsic[:3, 3] = rotation, -rotation @ pose.eye
         width, height = self._size
-        focal = max(width, height) / 2 / math.tan(float(camera.fov[0]) / 2)  # the offscreen render's square
+        focal = max(width, height) / 2 / math.tan(pose.fov / 2)  # the offscreen render's square
         parameters = o3d.camera.PinholeCameraParameters()
         parameters.intrinsic = o3d.camera.PinholeCameraIntrinsic(width, height, focal, focal, width / 2 - 0.5,
                                                                  height / 2 - 0.5)
