@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Idempotent set-up: Open3D's system libraries (a software Vulkan driver for the web viewer), a Python 3.11
+# Idempotent set-up: Open3D's system libraries, a Python 3.11
 # virtual environment, the package.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 missing=()
-for pkg in libusb-1.0-0 libgl1 libgomp1 xvfb libxtst6 libvulkan1 mesa-vulkan-drivers; do
+for pkg in libusb-1.0-0 libgl1 libgomp1 xvfb libxtst6; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
 done
 if [ ${#missing[@]} -gt 0 ]; then
