@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import tempfile
 from pathlib import Path
 
@@ -48,3 +49,12 @@ def make_tiny_encoder(device: str = "cpu", seed: int = 0) -> Encoder:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return load_encoder(name, pretrained=None, device=device)
+
+
+def ctrl_c_as_in_a_terminal() -> None:
+    """``preexec_fn`` for a child that a test sends SIGINT: Ctrl-C's default action, as a terminal gives it.
+
+    A child inherits an ignored SIGINT (a test run started in the background of a shell ignores it),
+    and Python then leaves it ignored instead of raising KeyboardInterrupt.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.common import procedural
+from tests.common import ctrl_c_as_in_a_terminal, procedural
 from text2mesh.errors import MeshError
 from text2mesh.io import mesh_from_arrays, save_mesh
 from text2mesh.pipeline import viewer
@@ -106,7 +106,8 @@ def test_ctrl_c_ends_the_wait_for_a_run_in_one_line(tmp_path):
     folder.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
     process = subprocess.Popen([sys.executable, "cli.py", "view", str(folder), "--follow"], cwd=ROOT, env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=ctrl_c_as_in_a_terminal)
     selector = selectors.DefaultSelector()
     selector.register(process.stdout, selectors.EVENT_READ)
     try:

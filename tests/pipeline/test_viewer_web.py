@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.common import procedural
+from tests.common import ctrl_c_as_in_a_terminal, procedural
 from tests.pipeline.viewer_browser import Browser
 from tests.pipeline.viewer_fixtures import foreground, gray_fraction, load_rgb, make_textured_folder
 from text2mesh.errors import ConfigError, Text2MeshError
@@ -89,7 +89,7 @@ def _offscreen(folder: Path, tmp_path: Path, name: str, **options) -> np.ndarray
 def _serve(folder: Path, port: int, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "cli.py", "view", str(folder), "--web", str(port), "--size",
                              str(SIZE[0]), str(SIZE[1]), *extra], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=ctrl_c_as_in_a_terminal)
 
 
 def _shown(browser: Browser, check, what: str) -> np.ndarray:
