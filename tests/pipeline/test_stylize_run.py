@@ -366,9 +366,9 @@ def test_nothing_is_created_before_mesh_targets_and_encoder_are_accepted(tmp_pat
     out = tmp_path / "new" / "run"
     real_prepare = stylize_module.prepare_scene
 
-    def prepare(config, device, given_encoder=None, *, region_anchors=None):
+    def prepare(config, device, given_encoder=None, *, recorded_regions=None):
         assert not (tmp_path / "new").exists()  # the slow, fallible preparation runs first
-        return real_prepare(config, device, given_encoder, region_anchors=region_anchors)
+        return real_prepare(config, device, given_encoder, recorded_regions=recorded_regions)
 
     monkeypatch.setattr(stylize_module, "prepare_scene", prepare)
     assert stylize(run_config(mesh_file, out, 1), encoder=encoder).completed and (out / "mesh.ply").exists()

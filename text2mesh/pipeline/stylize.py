@@ -24,7 +24,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from text2mesh.configs import leaf_values
@@ -57,7 +56,7 @@ from text2mesh.pipeline.run.watch import (
 )
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
-from text2mesh.pipeline.train.regions import check_recorded_faces, region_branches
+from text2mesh.pipeline.train.regions import region_branches
 from text2mesh.pipeline.train.step import field_output, iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize", "run_folder"]
@@ -324,14 +323,6 @@ def _warn_short_ramp(config: StylizeConfig) -> None:
                   f"run (as make demo does)", UserWarning, stacklevel=3)
 
 
-def _region_owner(scene: Scene):
-    """[F] int64 each face's region in ``scene`` (-1 outside every region)."""
-    owner = np.full(len(scene.mesh.faces), -1, dtype=np.int64)
-    for index, region in enumerate(scene.regions):
-        owner[region.faces] = index
-    return owner
-
-
 @dataclass
 class _RunState:
     scene: Scene
@@ -359,12 +350,8 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     earlier = None if saved is None else RunRecord.from_json(saved.config, config.resume)
     if earlier is not None:  # the files it read are the ones it read then, its regions framed as they were
         check_inputs(earlier.config, earlier.resolved.inputs, f"--resume {config.resume}")
-    anchors = None
-    if earlier is not None and earlier.resolved.regions and len(earlier.resolved.regions) == len(config.regions):
-        anchors = [tuple(region["anchor"]) for region in earlier.resolved.regions]
-    scene = prepare_scene(config, device, encoder, region_anchors=anchors)
-    if earlier is not None:
-        check_recorded_faces(_region_owner(scene), config, earlier.resolved.regions, f"--resume {config.resume}")
+    recorded = None if earlier is None else earlier.resolved.regions  # kept anchors, faces checked
+    scene = prepare_scene(config, device, encoder, recorded_regions=recorded)
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed, config.optimizer.iterations,

@@ -18,7 +18,7 @@ from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
 from text2mesh.io.statistics import coarse_hint, outward_closed
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.config import StylizeConfig
-from text2mesh.pipeline.train.regions import Region, prepare_regions, select_regions
+from text2mesh.pipeline.train.regions import Region, check_recorded_faces, prepare_regions, select_regions
 from text2mesh.pipeline.train.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 
 __all__ = ["Scene", "prepare_scene", "load_source_mesh", "source_regions", "mesh_fingerprint", "guide_encoder_key",
@@ -124,7 +124,7 @@ def _refined(mesh, config: StylizeConfig):
 
 
 def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
-                  region_anchors: list[tuple[float, float]] | None = None) -> Scene:
+                  recorded_regions: list[dict] | None = None) -> Scene:
     """Load the mesh, the target meshes and the encoder, embed the targets and settle the anchor view.
 
     Args:
@@ -133,7 +133,8 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
         device: where the run computes.
         encoder: an already loaded encoder to use instead of loading ``config.clip``; it runs at
             ``config.clip.precision`` (a copy sharing its weights when that differs).
-        region_anchors: the regions' anchors a resumed run recorded (None: searched).
+        recorded_regions: the regions a resumed run recorded (``resolved.regions``): their faces must
+            be selected again, and their anchors are kept (None: a new run; anchors searched).
     """
     loaded = _loaded(config)
     mesh = _refined(loaded, config)
@@ -145,6 +146,10 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
             if text is not None:
                 check_demo_prompt(text, flag, config.clip.allow_unknown_words)
     owner = select_regions(mesh, config, loaded)  # before the slow encoder load: an unknown part name fails at once
+    anchors = None
+    if recorded_regions and owner is not None and len(recorded_regions) == len(config.regions):
+        check_recorded_faces(owner, config, recorded_regions, f"--resume {config.resume}")
+        anchors = [tuple(region["anchor"]) for region in recorded_regions]
     check_target_files(config)  # a bad target file fails before the slow encoder load
     target_meshes = read_target_meshes(config, device)
     if encoder is None:
@@ -156,7 +161,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
         anchor = (_search_anchor(mesh, config.prompt, encoder, config.views.elevation_band) if config.prompt
                   else DEFAULT_IMAGE_ANCHOR)
     geometry = None if targets.geometry is None else targets.geometry.to(device)
-    regions = prepare_regions(mesh, owner, config, encoder, device, anchors=region_anchors)
+    regions = prepare_regions(mesh, owner, config, encoder, device, anchors=anchors)
     weld = mesh.shading_groups()
     # once everything the user gave has been accepted: judged after the user's own subdivision, and
     # the advice (flags to use instead) fits within --max-faces
