@@ -128,7 +128,8 @@ def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, 
     with torch.no_grad():
         style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         colors = None if config.network.geometry_only else style.colors
-        _log.info("finishing: the final score (8 clean views) and render.png")
+        render = FILE_NAMES["render"]
+        _log.info("finishing: the final score (8 clean views)" + (" and render.png" if wanted(render) else ""))
         ring = {"image_size": scene.render_size, "camera_distance": config.views.camera_distance,
                 "background": config.views.background}
         score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
@@ -136,7 +137,6 @@ def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, 
         score.regions = region_scores(displaced, scene.faces, colors, scene.encoder, scene.regions, **ring)
         outputs.score = score
         background = config.views.background
-        render = FILE_NAMES["render"]
         if wanted(render):
             made(render, [save_png(out_dir / render, anchor_preview(
                 displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))])
