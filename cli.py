@@ -53,14 +53,14 @@ def _warn(*lines: str | None) -> None:
 
 def _add_max_faces(parser) -> None:
     from text2mesh.io.mesh import DEFAULT_MAX_FACES
-    from text2mesh.pipeline.commands import positive_int
+    from text2mesh.pipeline.settings.commands import positive_int
 
     parser.add_argument("--max-faces", type=positive_int, default=DEFAULT_MAX_FACES, metavar="N",
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
 def _add_up(parser, default: str) -> None:
-    from text2mesh.pipeline.config import UP_CHOICES
+    from text2mesh.pipeline.settings.stylize import UP_CHOICES
 
     parser.add_argument("--up", choices=UP_CHOICES, metavar="AXIS",
                         help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
@@ -86,8 +86,8 @@ def _add_info(sub) -> None:
 
 
 def _add_anchor(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args
-    from text2mesh.pipeline.config import AnchorConfig, EncoderConfig
+    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.pipeline.settings.stylize import AnchorConfig, EncoderConfig
 
     parser = sub.add_parser(
         "anchor",
@@ -156,9 +156,9 @@ def _add_anchor(sub) -> None:
 
 
 def _add_stylize(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args, given_fields
+    from text2mesh.cli_flags import add_config_arguments, config_from_args, given_fields
     from text2mesh.encoders.precision import speed_warning
-    from text2mesh.pipeline.config import StylizeConfig, short_run_warning
+    from text2mesh.pipeline.settings.stylize import StylizeConfig, short_run_warning
 
     parser = sub.add_parser(
         "stylize",
@@ -182,7 +182,7 @@ def _add_stylize(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         if args.list_presets:
-            from text2mesh.pipeline.presets import describe_presets
+            from text2mesh.pipeline.settings.presets import describe_presets
 
             print(describe_presets())
             return 0
@@ -243,8 +243,8 @@ def _open_live_view(config):
 
 
 def _add_apply(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args
-    from text2mesh.pipeline.commands import ApplyConfig
+    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.pipeline.settings.commands import ApplyConfig
 
     parser = sub.add_parser(
         "apply",
@@ -269,8 +269,8 @@ def _add_apply(sub) -> None:
 
 
 def _add_bake(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args
-    from text2mesh.pipeline.commands import BakeConfig
+    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.pipeline.settings.commands import BakeConfig
 
     parser = sub.add_parser(
         "bake",
@@ -297,8 +297,8 @@ def _add_bake(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args
-    from text2mesh.pipeline.commands import EvaluateConfig
+    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.pipeline.settings.commands import EvaluateConfig
 
     parser = sub.add_parser(
         "evaluate",
@@ -331,8 +331,8 @@ def _add_evaluate(sub) -> None:
 
 
 def _add_batch(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args, given_fields
-    from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig
+    from text2mesh.cli_flags import add_config_arguments, config_from_args, given_fields
+    from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig
 
     parser = sub.add_parser(
         "batch",
@@ -384,8 +384,8 @@ def _add_batch(sub) -> None:
 
 
 def _add_morph(sub) -> None:
-    from text2mesh.configs import add_config_arguments, config_from_args
-    from text2mesh.pipeline.commands import MorphConfig
+    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.pipeline.settings.commands import MorphConfig
 
     parser = sub.add_parser(
         "morph",
@@ -410,7 +410,7 @@ def _add_morph(sub) -> None:
 
 
 def _add_view(sub) -> None:
-    from text2mesh.pipeline.commands import tcp_port
+    from text2mesh.pipeline.settings.commands import tcp_port
 
     parser = sub.add_parser(
         "view",

@@ -38,7 +38,7 @@ from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
-from text2mesh.pipeline.config import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
+from text2mesh.pipeline.settings.stylize import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import iteration_step  # noqa: E402

@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from text2mesh.io import load_mesh, procedural  # noqa: E402
-from text2mesh.pipeline.config import StylizeConfig, EncoderConfig, FieldConfig, OptimConfig, OutputConfig, ViewConfig  # noqa: E402
+from text2mesh.pipeline.settings.stylize import StylizeConfig, EncoderConfig, FieldConfig, OptimConfig, OutputConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.stylize import stylize  # noqa: E402
 
 DESIGNS = {"heads+own": (True, "own"), "heads+all": (True, "all"), "shared+own": (False, "own"),

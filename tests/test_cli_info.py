@@ -110,7 +110,7 @@ def test_info_counts_boundaries_and_components_after_the_weld(tmp_path, capsys):
 def test_info_on_a_cad_mesh_names_an_edge_length_that_stylize_then_accepts(tmp_path, capsys):
     from text2mesh.io import mesh_from_arrays, save_mesh
     from text2mesh.io.statistics import is_coarse
-    from text2mesh.pipeline.config import StylizeConfig
+    from text2mesh.pipeline.settings.stylize import StylizeConfig
     from text2mesh.pipeline.train.prepare import load_source_mesh
 
     # a finely divided side with two caps of long fan triangles: --subdivide 3 would make 655,360 faces

@@ -129,7 +129,7 @@ def test_a_short_run_and_emulated_precision_are_said_before_any_work(tmp_path, r
     """40 iterations at the default rate show no style, and bf16/fp16 on a CPU without their instructions
     run several times slower: each is one warning line before the mesh or the encoder is even read."""
     from text2mesh.encoders.precision import speed_warning
-    from text2mesh.pipeline.config import OptimConfig, StylizeConfig, short_run_warning
+    from text2mesh.pipeline.settings.stylize import OptimConfig, StylizeConfig, short_run_warning
 
     missing = tmp_path / "missing.obj"  # the run stops at its first step of work, after what is said up front
     result = run_cli(missing, "a red sphere", "--encoder", "demo", "--iterations", "40", "--precision", "bf16",

@@ -10,7 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "text2mesh"
 LAYERS = {"io": 0, "encoders": 1, "pipeline": 2}
-"""A layer imports only from layers below it (and the package's shared modules: errors, configs)."""
+"""A layer imports only from layers below it (and the package's shared modules: errors, cli_flags)."""
 
 
 def _module_name(path: Path) -> str:
@@ -53,13 +53,14 @@ def test_no_layer_imports_from_a_layer_above_it():
 
 
 PIPELINE_LAYERS = {
-    "config": 0, "commands": 0, "presets": 0, "progress": 0, "signals": 0,  # settings and the console
-    "render": 1,  # cameras, views, the rasterizer, shading, ray casting, previews
+    "settings": 0, "progress": 0, "signals": 0,  # settings and the console
+    "render": 1,  # cameras, views, the rasterizers, shading, ray casting, previews
     "field": 2, "anchor": 2,  # the style field; the anchor search (renders through render/)
     "train": 3,  # the scene, augmentations, targets, losses, one step
-    "run": 4,  # the run folder: names, record, checkpoint, logs, scores, outputs
-    "stylize": 5,  # the loop
-    "apply": 6, "bake": 6, "evaluate": 6, "morph": 6, "report": 6, "viewer": 6, "batch": 6,  # the other commands
+    "run": 4,  # the run folder: names, record, checkpoint, logs, preview
+    "outputs": 5,  # what a finished run makes: score, renders, turntable, meshes, textured copy
+    "stylize": 6,  # the loop
+    "apply": 7, "bake": 7, "evaluate": 7, "morph": 7, "report": 7, "viewer": 7, "batch": 7,  # the other commands
 }
 """Inside the pipeline, a concept imports only from concepts of its rank or below."""
 

@@ -37,7 +37,7 @@ _HOMES = {
     "load_mesh": "text2mesh.io",
     "save_mesh": "text2mesh.io",
     "load_encoder": "text2mesh.encoders",
-    "StylizeConfig": "text2mesh.pipeline.config",
+    "StylizeConfig": "text2mesh.pipeline.settings.stylize",
     "stylize": "text2mesh.pipeline.stylize",
     "search_anchor": "text2mesh.pipeline.anchor.search",
     "apply_style": "text2mesh.pipeline.apply",
@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from text2mesh.io import load_mesh, save_mesh
     from text2mesh.pipeline.anchor.search import search_anchor
     from text2mesh.pipeline.apply import apply_style
-    from text2mesh.pipeline.config import StylizeConfig
+    from text2mesh.pipeline.settings.stylize import StylizeConfig
     from text2mesh.pipeline.stylize import stylize
 
 __getattr__, __dir__ = lazy_exports(__name__, _HOMES, globals())

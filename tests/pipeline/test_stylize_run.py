@@ -16,7 +16,7 @@ from tests.pipeline.train.test_step import SIZE
 from text2mesh.errors import ConfigError, EncoderError, Text2MeshError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline.apply import apply_style
-from text2mesh.pipeline.config import (
+from text2mesh.pipeline.settings.stylize import (
     EncoderConfig,
     FieldConfig,
     OptimConfig,

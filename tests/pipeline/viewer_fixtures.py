@@ -63,8 +63,8 @@ def make_textured_folder(root):
     """``root/textured``: a sphere whose colours vary over it, as mesh.ply and as a baked textured copy."""
     from text2mesh.io.mesh import Normalization
     from text2mesh.io.uv import unwrap
-    from text2mesh.pipeline.run.texture_bake import bake_maps
-    from text2mesh.pipeline.run.textured import write_textured
+    from text2mesh.pipeline.outputs.texture_bake import bake_maps
+    from text2mesh.pipeline.outputs.textured import write_textured
 
     sphere = mesh_from_arrays(*procedural.icosphere(3), frame=None)
     colors = np.clip(np.column_stack([0.5 + sphere.vertices[:, 0], 0.3 + 0.0 * sphere.vertices[:, 1],

@@ -23,13 +23,13 @@ from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh
 from text2mesh.io.images import save_png
 from text2mesh.io.mesh import Mesh
-from text2mesh.pipeline.config import check_texture_size
+from text2mesh.pipeline.settings.stylize import check_texture_size
 from text2mesh.pipeline.render.preview import anchor_preview
 from text2mesh.pipeline.run.checkpoint import load_field
 from text2mesh.pipeline.run.files import APPLY_FILES, APPLY_RECORD, FILE_NAMES, OutputFolder, earlier_outputs
 from text2mesh.pipeline.run.logs import write_json
-from text2mesh.pipeline.run.meshes import save_meshes
-from text2mesh.pipeline.run.textured import texture_style
+from text2mesh.pipeline.outputs.meshes import save_meshes
+from text2mesh.pipeline.outputs.textured import texture_style
 
 __all__ = ["StyledMesh", "ApplyResult", "apply_style", "apply_run", "FRAME_TOLERANCE"]
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import check_texture_size
+from text2mesh.pipeline.settings.stylize import check_texture_size
 from text2mesh.pipeline.run.checkpoint import load_field
-from text2mesh.pipeline.run.textured import TexturedResult, texture_style
+from text2mesh.pipeline.outputs.textured import TexturedResult, texture_style
 from text2mesh.pipeline.train.prepare import load_source_mesh, mesh_fingerprint
 from text2mesh.pipeline.train.regions import region_branches
 

@@ -37,7 +37,7 @@ from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
 from text2mesh.pipeline.run.logs import read_log, write_json
 from text2mesh.pipeline.run.inputs import check_inputs
 from text2mesh.pipeline.run.record import RunRecord
-from text2mesh.pipeline.run.score import multiview_score
+from text2mesh.pipeline.outputs.score import multiview_score
 from text2mesh.pipeline.train.prepare import source_regions
 from text2mesh.pipeline.train.regions import check_recorded_faces, region_frame
 

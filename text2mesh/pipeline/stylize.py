@@ -6,7 +6,7 @@ by ``lr_decay`` every ``lr_step`` iterations. SIGINT/SIGTERM stop it between ite
 saving a checkpoint and the current mesh; ``--resume`` continues bit for bit. After the last
 iteration it saves the trained state (meshes, :mod:`~text2mesh.pipeline.run.checkpoint`, log,
 :mod:`~text2mesh.pipeline.run.record`) before anything else, then makes the outputs
-(:mod:`text2mesh.pipeline.run.finishing`); an interrupt there leaves a run ``--resume`` finishes
+(:mod:`text2mesh.pipeline.outputs.finishing`); an interrupt there leaves a run ``--resume`` finishes
 without retraining. While it trains it keeps a live preview (:mod:`text2mesh.pipeline.run.watch`).
 The run reads top to bottom: :mod:`~text2mesh.pipeline.train.prepare` once, then
 :mod:`~text2mesh.pipeline.train.step` per iteration, then the finishing; none of them calls back.
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from text2mesh.configs import leaf_values
+from text2mesh.cli_flags import leaf_values
 from text2mesh.devices import resolve_device
 from text2mesh.encoders import load_encoder
 from text2mesh.encoders.precision import matmul_precision
@@ -34,19 +34,19 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
-from text2mesh.pipeline.config import StylizeConfig, marked_settings, validate_config, view_spread
+from text2mesh.pipeline.settings.stylize import StylizeConfig, marked_settings, validate_config, view_spread
 from text2mesh.pipeline.field.displacement import displace
 from text2mesh.pipeline.field.network import build_field
-from text2mesh.pipeline.presets import PRESETS, apply_preset
+from text2mesh.pipeline.settings.presets import PRESETS, apply_preset
 from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES, OutputFolder, earlier_outputs
-from text2mesh.pipeline.run.finishing import FinishingInterrupted, made_outputs, make_outputs
+from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outputs, make_outputs
 from text2mesh.pipeline.run.inputs import absolute_inputs, check_inputs, input_digests
 from text2mesh.pipeline.run.logs import write_log
-from text2mesh.pipeline.run.meshes import save_meshes
+from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.run.record import EXPORT_UNFITTED, MeshFrame, Resolved, RunRecord
-from text2mesh.pipeline.run.score import FinalScore, multiview_score
+from text2mesh.pipeline.outputs.score import FinalScore, multiview_score
 from text2mesh.pipeline.run.watch import (
     copy_preview,
     mark_preview_stopped,

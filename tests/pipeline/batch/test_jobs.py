@@ -9,7 +9,7 @@ import pytest
 
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.batch.jobs import folder_jobs, read_jobs
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 
 ROWS = [
     {"mesh": "meshes/vase.obj", "prompt": "a red vase", "seed": 3, "iterations": 7, "anchor": [90, 15],

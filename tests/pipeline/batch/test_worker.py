@@ -14,7 +14,7 @@ from text2mesh.encoders import load_encoder
 from text2mesh.io import mesh_from_arrays, save_mesh
 from text2mesh.pipeline.batch.jobs import read_jobs
 from text2mesh.pipeline.batch.worker import JobRunner
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 
 ITERATIONS = 6
 QUICK = {"encoder": "demo", "anchor": [90, 15], "iterations": ITERATIONS, "views": 2, "local_augs": 1,

@@ -6,7 +6,7 @@ import torch
 
 from tests.common import DEVICES, procedural
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import FieldConfig
+from text2mesh.pipeline.settings.stylize import FieldConfig
 from text2mesh.pipeline.field.displacement import displace, renormalize
 from text2mesh.pipeline.field.network import FourierFeatures, StyleField, VertexStyle, build_field, progressive_weights
 

@@ -116,7 +116,7 @@ def test_a_live_view_of_a_fresh_run_reads_its_up_axis_and_anchor(tmp_path, mesh_
 
 
 def test_a_resumed_run_takes_preview_every_from_its_command_line(tmp_path, mesh_file):  # noqa: F811
-    from text2mesh.pipeline.config import OptimConfig, OutputConfig, StylizeConfig
+    from text2mesh.pipeline.settings.stylize import OptimConfig, OutputConfig, StylizeConfig
 
     out = tmp_path / "run"
     stylize(_with_previews(run_config(mesh_file, out, iterations=2), 0), encoder=make_tiny_encoder())
@@ -138,7 +138,7 @@ def test_a_failed_run_s_preview_says_stopped(tmp_path, mesh_file, monkeypatch): 
         raise RuntimeError("out of memory")
 
     monkeypatch.setattr(stylize_module, "make_outputs", broken)
-    from text2mesh.pipeline.config import OptimConfig, OutputConfig, StylizeConfig
+    from text2mesh.pipeline.settings.stylize import OptimConfig, OutputConfig, StylizeConfig
 
     with pytest.raises(RuntimeError, match="out of memory"):
         stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=3),

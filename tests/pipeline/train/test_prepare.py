@@ -4,7 +4,7 @@ import dataclasses
 
 import torch
 
-from text2mesh.pipeline.config import EncoderConfig, OptimConfig, StylizeConfig
+from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, StylizeConfig
 from text2mesh.pipeline.train.prepare import guide_encoder_key
 
 

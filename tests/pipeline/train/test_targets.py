@@ -7,7 +7,7 @@ import torch
 from tests.common import procedural
 from text2mesh.errors import MeshError
 from text2mesh.io import mesh_from_arrays, save_mesh
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.train.targets import mesh_target_name, read_target_meshes
 
 

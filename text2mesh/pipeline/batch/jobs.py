@@ -25,12 +25,12 @@ from pathlib import Path
 
 import yaml
 
-from text2mesh.configs import config_from_args, config_to_dict, leaf_fields, leaf_values
+from text2mesh.cli_flags import config_from_args, config_to_dict, leaf_fields, leaf_values
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
-from text2mesh.pipeline.config import BATCH_OWNED, StylizeConfig, marked_settings, validate_config
-from text2mesh.pipeline.presets import apply_preset
+from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig, marked_settings, validate_config
+from text2mesh.pipeline.settings.presets import apply_preset
 from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE
 from text2mesh.pipeline.run.logs import read_json_object
 

@@ -23,7 +23,7 @@ import torch
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
 from text2mesh.pipeline.batch.jobs import Job, read_outcome, with_batch_settings
-from text2mesh.pipeline.config import OutputConfig, StylizeConfig
+from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
 from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, JOB_LOG
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.record import RunRecord

@@ -30,7 +30,7 @@ from torch import nn
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import GRAY
-from text2mesh.pipeline.config import FieldConfig
+from text2mesh.pipeline.settings.stylize import FieldConfig
 
 __all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights"]
 

@@ -13,7 +13,7 @@ import hashlib
 from pathlib import Path
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 
 __all__ = ["input_files", "input_digests", "check_inputs", "absolute_inputs"]
 

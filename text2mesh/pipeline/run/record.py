@@ -22,7 +22,7 @@ import numpy as np
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.mesh import UP_AXES, Normalization, check_up
-from text2mesh.pipeline.config import StylizeConfig, config_from_dict
+from text2mesh.pipeline.settings.stylize import StylizeConfig, config_from_dict
 from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.logs import write_json
 

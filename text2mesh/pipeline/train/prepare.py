@@ -17,7 +17,7 @@ from text2mesh.io import load_mesh, subdivide_midpoint, subdivide_to_edge_length
 from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
 from text2mesh.io.statistics import coarse_hint, outward_closed
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.train.regions import Region, check_recorded_faces, prepare_regions, select_regions
 from text2mesh.pipeline.train.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 

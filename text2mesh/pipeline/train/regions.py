@@ -24,7 +24,7 @@ import torch
 from text2mesh.errors import ConfigError
 from text2mesh.io.regions import assign_regions
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
 
 __all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "region_branches", "driven_style", "framed",

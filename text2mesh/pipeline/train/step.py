@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import StylizeConfig, view_spread
+from text2mesh.pipeline.settings.stylize import StylizeConfig, view_spread
 from text2mesh.pipeline.field.displacement import displace, renormalize
 from text2mesh.pipeline.field.network import FieldOutput
 from text2mesh.pipeline.render.cameras import look_at_cameras

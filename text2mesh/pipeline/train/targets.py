@@ -19,7 +19,7 @@ import torch
 from text2mesh.encoders import encode_image_file
 from text2mesh.encoders.images import read_image_file
 from text2mesh.io import load_mesh
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 
 __all__ = ["TargetMesh", "Targets", "read_target_meshes", "embed_targets", "check_target_files",
            "mesh_target_name"]

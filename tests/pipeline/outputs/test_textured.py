@@ -14,8 +14,8 @@ from text2mesh.io import mesh_from_arrays
 from text2mesh.io.mesh import Normalization
 from text2mesh.io.uv import unwrap
 from text2mesh.pipeline.run.files import TEXTURE_FILES
-from text2mesh.pipeline.run.texture_bake import bake_maps
-from text2mesh.pipeline.run.textured import write_textured
+from text2mesh.pipeline.outputs.texture_bake import bake_maps
+from text2mesh.pipeline.outputs.textured import write_textured
 
 SIZE = 64
 
@@ -79,7 +79,7 @@ def test_the_displacement_map_decodes_to_file_units_with_its_recorded_midlevel_a
 def test_the_bake_is_silent_unless_asked_and_a_white_texture_renders_at_most_white(capsys):
     from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
     from text2mesh.pipeline.render.shading import render
-    from text2mesh.pipeline.run.textured import bake_styled, render_textured
+    from text2mesh.pipeline.outputs.textured import bake_styled, render_textured
 
     mesh = mesh_from_arrays(*procedural.icosphere(2), frame="sphere")
     white = np.ones((len(mesh.vertices), 3), np.float32)

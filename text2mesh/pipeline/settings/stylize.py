@@ -1,6 +1,6 @@
 """Settings of a stylize run; every default is the recipe of the Text2Mesh reference implementation's demos.
 
-Each field's docstring is its command-line help (see :mod:`text2mesh.configs`). The nested
+Each field's docstring is its command-line help (see :mod:`text2mesh.cli_flags`). The nested
 dataclasses group the settings by component; :class:`StylizeConfig` is the whole run.
 """
 
@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from text2mesh.configs import leaf_fields
+from text2mesh.cli_flags import leaf_fields
 from text2mesh.encoders.precision import PRECISIONS, check_precision
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import as_rgb

@@ -3,7 +3,7 @@ import dataclasses
 
 import pytest
 
-from text2mesh.configs import add_config_arguments, config_from_args, field_docs, given_fields, leaf_values
+from text2mesh.cli_flags import add_config_arguments, config_from_args, field_docs, given_fields, leaf_values
 
 
 @dataclasses.dataclass

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import FieldConfig, OptimConfig, StylizeConfig, short_run_warning
+from text2mesh.pipeline.settings.stylize import FieldConfig, OptimConfig, StylizeConfig, short_run_warning
 
 
 def _run(**optimizer) -> StylizeConfig:

@@ -1,7 +1,7 @@
 """Settings of the commands beside stylize: apply, bake, evaluate and morph.
 
 Each is a dataclass whose field docstrings are its flags' help, turned into flags by
-:func:`~text2mesh.configs.add_config_arguments` as stylize's are. A field's ``parse`` metadata is
+:func:`~text2mesh.cli_flags.add_config_arguments` as stylize's are. A field's ``parse`` metadata is
 the function argparse reads its value with, so a malformed value is refused before anything runs.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from text2mesh.encoders.precision import PRECISIONS
 from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
-from text2mesh.pipeline.config import BAKE_MODES, UP_CHOICES, check_texture_size
+from text2mesh.pipeline.settings.stylize import BAKE_MODES, UP_CHOICES, check_texture_size
 
 __all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
 

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from text2mesh.io.uv import DEFAULT_PADDING, UVLayout
-from text2mesh.pipeline.config import check_texture_size
+from text2mesh.pipeline.settings.stylize import check_texture_size
 from text2mesh.pipeline.progress import progress_bar
 
 __all__ = ["TextureBake", "uv_rasterize", "bake_maps"]

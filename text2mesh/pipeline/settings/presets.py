@@ -15,9 +15,9 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from text2mesh.configs import leaf_values
+from text2mesh.cli_flags import leaf_values
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import StylizeConfig
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 
 __all__ = ["Preset", "PRESETS", "apply_preset", "describe_presets"]
 

@@ -23,13 +23,13 @@ from text2mesh.io.images import save_png, to_uint8
 from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.io.uv import DEFAULT_PADDING, unwrap
 from text2mesh.io.writers import write_textured_glb, write_textured_obj
-from text2mesh.pipeline.config import BAKE_MODES, check_texture_size
+from text2mesh.pipeline.settings.stylize import BAKE_MODES, check_texture_size
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.preview import anchor_cameras
 from text2mesh.pipeline.render.rasterizer import interpolate, rasterize
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.run.files import TEXTURE_FILES
-from text2mesh.pipeline.run.texture_bake import TextureBake, bake_maps
+from text2mesh.pipeline.outputs.texture_bake import TextureBake, bake_maps
 
 __all__ = ["TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style"]
 
@@ -59,7 +59,7 @@ for procedural tori of 5k-80k faces, 0.74 ms for a 50k-face vase, 0.97 ms for a 
 def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, *, colors: np.ndarray,
                 displacement: np.ndarray, size: int, mode: str, field_style=None,
                 progress: bool = False) -> TextureBake:
-    """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.run.texture_bake.bake_maps`).
+    """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.outputs.texture_bake.bake_maps`).
 
     Args:
         positions: ``[V, 3]`` undisplaced positions in the style field's frame; normals ``[V, 3]``.

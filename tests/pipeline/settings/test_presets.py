@@ -6,10 +6,10 @@ import shlex
 
 import pytest
 
-from text2mesh.configs import leaf_values
+from text2mesh.cli_flags import leaf_values
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.config import StylizeConfig, validate_config
-from text2mesh.pipeline.presets import PRESETS, apply_preset, describe_presets
+from text2mesh.pipeline.settings.stylize import StylizeConfig, validate_config
+from text2mesh.pipeline.settings.presets import PRESETS, apply_preset, describe_presets
 
 # The reference's demo commands (threedle/text2mesh demo/run_all.sh), written out flag for flag but for
 # the paths and the flags every line shares (--run branch --clamp tanh --normclamp tanh --clipavg view
@@ -129,7 +129,7 @@ def test_the_listing_s_flags_given_back_to_stylize_make_the_preset(tmp_path):
     """--list-presets prints, per preset, its prompt and the flags that differ from the defaults: typed on
     a command line without --preset, those flags give the preset's settings."""
     import cli
-    from text2mesh.configs import config_from_args
+    from text2mesh.cli_flags import config_from_args
 
     lines = describe_presets().splitlines()
     assert len(lines) == 2 * len(PRESETS)

@@ -13,8 +13,8 @@ from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 
 from text2mesh.io import load_mesh
 from text2mesh.pipeline.apply import apply_style
 from text2mesh.pipeline.bake import bake_run
-from text2mesh.pipeline.config import OutputConfig, StylizeConfig
-from text2mesh.pipeline.run import finishing
+from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
+from text2mesh.pipeline.outputs import finishing
 from text2mesh.pipeline.run.checkpoint import load_checkpoint
 from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
 from text2mesh.pipeline.stylize import stylize
@@ -146,7 +146,7 @@ def test_a_stop_request_during_the_last_iteration_is_honoured(tmp_path, mesh_fil
 
 
 def test_a_textured_copy_that_fails_halfway_leaves_none_of_its_files(tmp_path, mesh_file, encoder, monkeypatch):
-    from text2mesh.pipeline.run import textured
+    from text2mesh.pipeline.outputs import textured
 
     def no_render(*args, **kwargs):  # the maps and meshes are written, then the check render fails
         raise MemoryError("out of memory")
