@@ -31,6 +31,7 @@ from text2mesh.encoders import load_encoder  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
 from text2mesh.pipeline.settings.stylize import StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
+from text2mesh.pipeline.run.folders import RunFolder  # noqa: E402
 from text2mesh.pipeline.run.watch import preview_interval, write_preview  # noqa: E402
 from text2mesh.pipeline.train.prepare import Scene  # noqa: E402
 from text2mesh.pipeline.train.step import iteration_step, stylized_geometry  # noqa: E402
@@ -52,7 +53,7 @@ def bench_preview(faces: int, repeats: int, encoder_name: str) -> dict:
             start = time.perf_counter()
             with torch.no_grad():
                 style, displaced = stylized_geometry(model, scene, 100)
-            write_preview(folder, mesh, displaced.numpy(), style.colors.numpy(), iteration=100, iterations=1500,
+            write_preview(RunFolder(folder).preview, mesh, displaced.numpy(), style.colors.numpy(), iteration=100, iterations=1500,
                           similarity=0.25)
             preview_s = time.perf_counter() - start
             start = time.perf_counter()
@@ -62,7 +63,7 @@ def bench_preview(faces: int, repeats: int, encoder_name: str) -> dict:
             if index:
                 previews.append(preview_s)
                 iterations.append(iteration_s)
-        ply_bytes = (Path(folder) / "preview.ply").stat().st_size
+        ply_bytes = RunFolder(folder).preview.mesh.stat().st_size
     preview_s, iteration_s = statistics.median(previews), statistics.median(iterations)
     every = preview_interval(None, config.optimizer.iterations)
     return {"faces": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)), "encoder": encoder_name,

@@ -27,6 +27,7 @@ from text2mesh.pipeline.settings.stylize import FieldConfig  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
 from text2mesh.pipeline.outputs.texture_bake import bake_maps  # noqa: E402
 from text2mesh.pipeline.outputs.textured import write_textured  # noqa: E402
+from text2mesh.pipeline.run.folders import RunFolder  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from iteration import bench_mesh  # noqa: E402
@@ -58,7 +59,7 @@ def main() -> None:
         bake_s = time.perf_counter() - start
         start = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
-            write_textured(folder, bake, mesh.vertices, mesh.normalization)
+            write_textured(RunFolder(folder).textured, bake, mesh.vertices, mesh.normalization)
         write_s = time.perf_counter() - start
         field_s = None
         if size == args.sizes[0]:  # the paper's MLP at every texel: minutes on a CPU at the larger sizes

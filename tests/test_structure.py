@@ -56,8 +56,8 @@ PIPELINE_LAYERS = {
     "settings": 0, "progress": 0, "signals": 0,  # settings and the console
     "render": 1,  # cameras, views, the rasterizers, shading, ray casting, previews
     "field": 2, "anchor": 2,  # the style field; the anchor search (renders through render/)
-    "train": 3,  # the scene, augmentations, targets, losses, one step
-    "run": 4,  # the run folder: names, record, checkpoint, logs, preview
+    "run": 3,  # the run folder as objects: every file's path, record, checkpoint, logs, preview
+    "train": 4,  # the scene, augmentations, targets, losses, one step
     "outputs": 5,  # what a finished run makes: score, renders, turntable, meshes, textured copy
     "stylize": 6,  # the loop
     "apply": 7, "bake": 7, "evaluate": 7, "morph": 7, "report": 7, "viewer": 7, "batch": 7,  # the other commands
@@ -133,3 +133,28 @@ def test_the_readme_layout_names_every_module():
                if path.name != "__init__.py" and not path.name.startswith("_") and path.name not in named]
     assert missing == []
 
+
+
+FOLDERS_MODULE = PACKAGE / "pipeline" / "run" / "folders.py"
+_FOLDER_FILE_NAME = re.compile(r"(mesh|field|render|turntable|log|loss|config|preview|metrics|job|apply|summary|batch"
+                               r"|report|morph|texture|normal|displacement|mesh_textured|render_textured|morph_sheet)"
+                               r"(_\d+)?\.(ply|obj|glb|pt|png|gif|jsonl|json|csv|log|html|mtl)")
+
+
+_NOT_FOLDER_FILES = {("text2mesh/pipeline/viewer/web.py", "texture.png")}
+"""Names that are no folder's file: the web viewer's address of the texture it serves."""
+
+
+def test_only_the_folders_module_names_the_files_of_a_folder():
+    """Every module asks a folder object (run/folders.py) for a path; none joins a folder's file name itself."""
+    found = []
+    for path in sorted([*(PACKAGE / "pipeline").rglob("*.py"), ROOT / "cli.py"]):
+        if path == FOLDERS_MODULE:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                name = node.value.lstrip("/")  # a name alone, or joined in an f-string
+                if _FOLDER_FILE_NAME.fullmatch(name) and (str(path.relative_to(ROOT)), name) not in _NOT_FOLDER_FILES:
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}")
+    assert found == []
+    assert _FOLDER_FILE_NAME.fullmatch("mesh_textured.obj") and _FOLDER_FILE_NAME.fullmatch("morph_003.glb")

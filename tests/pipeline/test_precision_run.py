@@ -8,7 +8,8 @@ from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig
-from text2mesh.pipeline.run.checkpoint import load_checkpoint, save_checkpoint
+from text2mesh.pipeline.run.checkpoint import save_checkpoint
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.stylize import stylize
 
 ITERATIONS = 24
@@ -56,7 +57,7 @@ def test_resume_keeps_the_precision_and_refuses_another(tmp_path, mesh_file, dem
 def test_a_run_saved_before_precision_was_recorded_resumes_in_fp32(tmp_path, mesh_file, demo):  # noqa: F811
     out = tmp_path / "run"
     stylize(_demo_run(mesh_file, out, "auto", iterations=2), encoder=demo)
-    checkpoint = load_checkpoint(out)
+    checkpoint = RunFolder(out).read_checkpoint()
     del checkpoint.config["clip"]["precision"]  # as a run written before --precision existed
     save_checkpoint(out / "field.pt", checkpoint)
     resumed = stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=3),

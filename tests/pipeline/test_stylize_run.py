@@ -26,8 +26,7 @@ from text2mesh.pipeline.settings.stylize import (
     config_from_dict,
 )
 from text2mesh.pipeline.field.displacement import renormalize
-from text2mesh.pipeline.run.checkpoint import load_checkpoint
-from text2mesh.pipeline.run.files import FILE_NAMES
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.logs import read_log
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.train.prepare import DEFAULT_IMAGE_ANCHOR
@@ -45,6 +44,10 @@ def mesh_file(tmp_path_factory):
     save_mesh(mesh_from_arrays(vertices * 3 + 1, faces), path)  # off-centre, unnormalized frame
     return path
 
+RUN_FILES = ("mesh.ply", "mesh.obj", "mesh.glb", "field.pt", "render.png", "turntable.gif", "log.jsonl", "loss.png",
+             "config.json", "preview.ply", "preview.json")
+"""What a run without --texture leaves in its folder."""
+
 
 def run_config(mesh_file, out, iterations=3, seed=0, **changes) -> StylizeConfig:
     config = StylizeConfig(
@@ -61,7 +64,7 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     out = tmp_path / "run"
     result = stylize(run_config(mesh_file, out), encoder=encoder)
     assert result.completed and result.iterations == 3 and result.anchor == (90.0, 10.0)
-    assert sorted(p.name for p in out.iterdir()) == sorted(FILE_NAMES.values())
+    assert sorted(p.name for p in out.iterdir()) == sorted(RUN_FILES)
     settings = json.loads((out / "config.json").read_text())
     assert settings["views"]["anchor"] == [90.0, 10.0] and settings["resolved"]["anchor_source"] == "given"
     assert settings["network"]["sigma"] == 5.0 and settings["augmentation"]["n_augs"] == 1
@@ -85,7 +88,7 @@ def test_outputs_settings_and_reapply(tmp_path, mesh_file, encoder):
     sphere = load_mesh(mesh_file, frame="sphere")
     assert np.abs(stylized.vertices - original.vertices).max() > 0
     assert settings["resolved"]["export_fit"] == {"center": [0.0, 0.0, 0.0], "scale": 1.0}
-    saved = load_checkpoint(out)
+    saved = RunFolder(out).read_checkpoint()
     assert saved.iteration == 3 and saved.anchor == (90.0, 10.0) and "encoding.B" in saved.model
     # the style re-applied to the source, in whichever frame it is given, is the exported mesh
     for given in (load_mesh(mesh_file), sphere, load_mesh(mesh_file, frame=None)):
@@ -133,7 +136,7 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, mesh_file, encoder
     monkeypatch.undo()
     assert not stopped.completed and stopped.iterations == 2
     parts = stopped.out_dir
-    assert (parts / "mesh.ply").exists() and load_checkpoint(parts).iteration == 2
+    assert (parts / "mesh.ply").exists() and RunFolder(parts).read_checkpoint().iteration == 2
     assert not (parts / "render.png").exists()
     assert (parts / "mesh.ply").read_bytes() != (reference / "mesh.ply").read_bytes()
 
@@ -357,7 +360,7 @@ def test_an_extended_run_continues_the_ramp_it_started(tmp_path, mesh_file, enco
     short = stylize(run_config(mesh_file, tmp_path / "short", 2), encoder=encoder).out_dir
     stylize(StylizeConfig(resume=str(short), optimizer=OptimConfig(iterations=4), output=OutputConfig(progress=False)),
             encoder=encoder)
-    assert int(load_checkpoint(short).model["ramp_iterations"]) == 2 and load_checkpoint(short).iteration == 4
+    assert int(RunFolder(short).read_checkpoint().model["ramp_iterations"]) == 2 and RunFolder(short).read_checkpoint().iteration == 4
 
 
 def test_nothing_is_created_before_mesh_targets_and_encoder_are_accepted(tmp_path, mesh_file, encoder, monkeypatch):

@@ -202,20 +202,21 @@ def test_a_running_run_is_shown_by_its_live_preview_and_a_finished_one_by_its_me
 
     from tests.common import procedural
     from text2mesh.io import mesh_from_arrays, save_mesh
+    from text2mesh.pipeline.run.folders import RunFolder
     from text2mesh.pipeline.run.watch import set_preview_state
 
     folder = tmp_path / "run"
     shutil.copytree(output_folder, folder)  # mesh.ply red: the run's last checkpointed mesh
     sphere = mesh_from_arrays(*procedural.icosphere(3))
     save_mesh(sphere, folder / "preview.ply", np.tile(np.float32((0.1, 0.1, 0.9)), (len(sphere.vertices), 1)))
-    set_preview_state(folder, "running", iteration=30, iterations=90, similarity=0.3)
+    set_preview_state(RunFolder(folder).preview, "running", iteration=30, iterations=90, similarity=0.3)
     shot = tmp_path / "running.png"
     viewer.offscreen_screenshot(viewer.resolve_target(folder), viewer.ViewOptions(size=(160, 120)), shot)
     assert _blue_fraction(load_rgb(shot)) > 0.05 and red_fraction(load_rgb(shot)) == 0  # the preview, now
-    set_preview_state(folder, "finished", iteration=90, iterations=90, similarity=0.3)
+    set_preview_state(RunFolder(folder).preview, "finished", iteration=90, iterations=90, similarity=0.3)
     assert viewer.resolve_target(folder).mesh_path == folder / "mesh.ply"
     (folder / "mesh.ply").unlink()  # a run before its first checkpoint: only the preview exists
-    set_preview_state(folder, "stopped", iteration=30, iterations=90, similarity=0.3)
+    set_preview_state(RunFolder(folder).preview, "stopped", iteration=30, iterations=90, similarity=0.3)
     assert viewer.resolve_target(folder).mesh_path == folder / "preview.ply"
 
 

@@ -18,6 +18,7 @@ from tests.common import ctrl_c_as_in_a_terminal, procedural
 from text2mesh.errors import MeshError
 from text2mesh.io import mesh_from_arrays, save_mesh
 from text2mesh.pipeline import viewer
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.watch import set_preview_state
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -26,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _preview(folder: Path) -> None:
     sphere = mesh_from_arrays(*procedural.icosphere(2))
     save_mesh(sphere, folder / "preview.ply", np.tile(np.float32((0.9, 0.1, 0.1)), (len(sphere.vertices), 1)))
-    set_preview_state(folder, "running", iteration=5, iterations=50, similarity=0.2)
+    set_preview_state(RunFolder(folder).preview, "running", iteration=5, iterations=50, similarity=0.2)
 
 
 def _one_error(capsys) -> str:

@@ -20,6 +20,7 @@ from tests.pipeline.viewer_fixtures import foreground, gray_fraction, load_rgb, 
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import mesh_from_arrays, save_mesh
 from text2mesh.pipeline import viewer
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.watch import set_preview_state
 from text2mesh.pipeline.viewer.web import check_web
 
@@ -77,7 +78,7 @@ def _half_and_half_run(root: Path, anchor) -> Path:
     save_mesh(sphere, folder / "preview.ply", colours)
     save_mesh(mesh_from_arrays(*procedural.cube()), root / "input.obj")
     (folder / "config.json").write_text(json.dumps({"mesh": str(root / "input.obj"), "views": {"anchor": anchor}}))
-    set_preview_state(folder, "running", iteration=10, iterations=100, similarity=0.2)
+    set_preview_state(RunFolder(folder).preview, "running", iteration=10, iterations=100, similarity=0.2)
     return folder
 
 
@@ -135,7 +136,7 @@ def test_the_browser_shows_the_preview_from_the_run_s_anchor_and_each_new_previe
 
             sphere = mesh_from_arrays(*procedural.icosphere(3), frame=None)
             save_mesh(sphere, folder / "preview.ply", np.tile(np.float32(GREEN), (len(sphere.vertices), 1)))
-            set_preview_state(folder, "running", iteration=20, iterations=100, similarity=0.25)
+            set_preview_state(RunFolder(folder).preview, "running", iteration=20, iterations=100, similarity=0.25)
             printed += _lines_until(process, selector, f"{folder}: iteration 20 of 100, similarity 0.2500, running", 30)
             green = _shown(browser, lambda image: _share(image, GREEN) > 0.95, "the new preview")
             assert _overlap(green, first) > 0.97  # the camera stayed

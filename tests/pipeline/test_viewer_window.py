@@ -245,13 +245,14 @@ def _blue_fraction(image: np.ndarray) -> float:
 def test_follow_shows_each_new_preview_of_a_running_run_and_keeps_the_camera(window_env, tmp_path, capsys):
     from tests.common import procedural
     from text2mesh.io import mesh_from_arrays, save_mesh
+    from text2mesh.pipeline.run.folders import RunFolder
     from text2mesh.pipeline.run.watch import set_preview_state
 
     folder = tmp_path / "run"
     sphere = mesh_from_arrays(*procedural.icosphere(3))
     red, blue = (np.tile(np.float32(colour), (len(sphere.vertices), 1)) for colour in ((0.9, 0.1, 0.1), (0.1, 0.1, 0.9)))
     save_mesh(sphere, folder / "preview.ply", red)
-    set_preview_state(folder, "running", iteration=10, iterations=100, similarity=0.2)
+    set_preview_state(RunFolder(folder).preview, "running", iteration=10, iterations=100, similarity=0.2)
     target = viewer.resolve_target(folder)
     assert target.mesh_path == folder / "preview.ply"  # no mesh.ply yet: the run's preview is shown
     window = viewer.ViewerWindow(target, viewer.ViewOptions(size=(320, 240), follow=True))
@@ -260,7 +261,7 @@ def test_follow_shows_each_new_preview_of_a_running_run_and_keeps_the_camera(win
         assert red_fraction(first) > 0.05 and _blue_fraction(first) == 0
         assert not window.follow_step()  # nothing new
         save_mesh(sphere, folder / "preview.ply", blue)  # the run writes its next preview
-        set_preview_state(folder, "running", iteration=20, iterations=100, similarity=0.25)
+        set_preview_state(RunFolder(folder).preview, "running", iteration=20, iterations=100, similarity=0.25)
         deadline = time.monotonic() + 10
         shown = window.capture()
         while _blue_fraction(shown) == 0 and time.monotonic() < deadline:  # the window's own polling

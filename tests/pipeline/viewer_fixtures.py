@@ -74,5 +74,5 @@ def make_textured_folder(root):
     layout = unwrap(sphere.vertices, sphere.faces, 256)
     bake = bake_maps(sphere.vertices, sphere.normals, sphere.faces, layout,
                      size=256, colors=colors, displacement=np.zeros(len(colors)))
-    write_textured(folder, bake, sphere.vertices, Normalization())
+    write_textured(RunFolder(folder).textured, bake, sphere.vertices, Normalization())
     return folder

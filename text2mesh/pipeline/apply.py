@@ -25,8 +25,8 @@ from text2mesh.io.images import save_png
 from text2mesh.io.mesh import Mesh
 from text2mesh.pipeline.settings.stylize import check_texture_size
 from text2mesh.pipeline.render.preview import anchor_preview
-from text2mesh.pipeline.run.checkpoint import load_field
-from text2mesh.pipeline.run.files import APPLY_FILES, APPLY_RECORD, FILE_NAMES, OutputFolder, earlier_outputs
+from text2mesh.pipeline.run.claim import OutputFolder, existing_files
+from text2mesh.pipeline.run.folders import ApplyFolder, load_field
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.outputs.textured import texture_style
@@ -159,27 +159,28 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
     if bake == "field" and not record.config.network.field:
         raise ConfigError(f"{run} has no style field to bake with --bake field; use --bake interpolate")
     target = load_mesh(mesh_path, max_faces=max_faces)
-    folder = OutputFolder(out, earlier_outputs(out, APPLY_FILES), holds="results",
+    applied_folder = ApplyFolder(out)
+    folder = OutputFolder(out, existing_files(applied_folder.files), holds="results",
                           advice="choose another --out or replace them with --overwrite")
     folder.check(overwrite)
     styled = _apply_loaded(run, loaded, target, up)
     preview = anchor_preview(torch.from_numpy(styled.mesh.vertices), torch.as_tensor(target.faces),
                              torch.from_numpy(styled.mesh.colors), styled.anchor, preview_size, styled.background)
 
-    with folder.writing(owned=APPLY_FILES):  # an earlier result goes whole: no stale texture beside the new one
-        files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, out)
-        save_png(Path(out) / FILE_NAMES["render"], preview)
+    with folder.writing(owned=applied_folder.files):  # an earlier result goes whole: no stale texture beside it
+        files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, applied_folder.meshes)
+        save_png(applied_folder.render, preview)
         applied = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
                    "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),
                    "anchor": list(styled.anchor)}
         if texture:
-            textured = texture_style(out, target, record.source_normalization(run, up), model,
+            textured = texture_style(applied_folder.textured, target, record.source_normalization(run, up), model,
                                      iteration=saved.iteration, color_only=record.config.network.color_only,
                                      size=texture, mode=bake, anchor=styled.anchor, background=styled.background,
                                      preview_size=preview_size)
             applied["texture"] = textured.record
             files += textured.files
-        write_json(Path(out) / APPLY_RECORD, applied)
+        write_json(applied_folder.record_file, applied)
     _log.info(f"applied {run} to {len(target.vertices)} vertices of {mesh_path}")
-    return ApplyResult(Path(out), files + [Path(out) / FILE_NAMES["render"], Path(out) / APPLY_RECORD],
+    return ApplyResult(Path(out), files + [applied_folder.render, applied_folder.record_file],
                        int(len(target.vertices)))

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 from text2mesh.errors import ConfigError
+from text2mesh.pipeline.field.network import region_branches
 from text2mesh.pipeline.settings.stylize import check_texture_size
-from text2mesh.pipeline.run.checkpoint import load_field
+from text2mesh.pipeline.run.folders import RunFolder, load_field
 from text2mesh.pipeline.outputs.textured import TexturedResult, texture_style
 from text2mesh.pipeline.train.prepare import load_source_mesh, mesh_fingerprint
-from text2mesh.pipeline.train.regions import region_branches
 
 __all__ = ["bake_run"]
 
@@ -32,10 +31,10 @@ def bake_run(run, size: int, mode: str) -> TexturedResult:
     if len(mesh.vertices) != saved.n_vertices or (recorded is not None and recorded != mesh_fingerprint(mesh)):
         raise ConfigError(f"{config.mesh} is no longer the mesh {run} was stylized on (it changed since); "
                           f"bake a run of the current file instead")
-    out_dir = Path(run).parent if Path(run).is_file() else Path(run)
-    result = texture_style(out_dir, mesh, mesh.normalization, model, iteration=saved.iteration,
+    folder = RunFolder.holding(run)
+    result = texture_style(folder.textured, mesh, mesh.normalization, model, iteration=saved.iteration,
                            color_only=config.network.color_only, size=size, mode=mode, anchor=tuple(saved.anchor),
                            background=record.background, preview_size=config.output.preview_size)
     record.texture = result.record
-    record.write(out_dir)
+    folder.write_record(record)
     return result

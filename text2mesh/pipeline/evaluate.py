@@ -31,10 +31,9 @@ from text2mesh.encoders.clip import DEMO_NAME
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.io.files import atomic_write
-from text2mesh.pipeline.batch.jobs import expand_batch_folders, read_outcome
 from text2mesh.pipeline.report import write_report
-from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, METRICS_TABLE
-from text2mesh.pipeline.run.logs import read_log, write_json
+from text2mesh.pipeline.run.folders import ReportFolder, RunFolder, run_folders_in
+from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.inputs import check_inputs
 from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.outputs.score import multiview_score
@@ -115,11 +114,12 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     Raises:
         ConfigError: not a finished run folder, or a run without a text prompt.
     """
-    run = Path(run)
-    config_file, mesh_file = run / FILE_NAMES["config"], run / FILE_NAMES["ply"]
-    if not (config_file.is_file() and mesh_file.is_file()):
-        raise ConfigError(f"{run} is not a finished stylize run (it needs {mesh_file.name} and {config_file.name})")
-    record = RunRecord.read(run)
+    folder = RunFolder(run)
+    run, mesh_file = folder.path, folder.mesh_ply
+    if not (folder.record_file.is_file() and mesh_file.is_file()):
+        raise ConfigError(f"{run} is not a finished stylize run (it needs {mesh_file.name} and "
+                          f"{folder.record_file.name})")
+    record = folder.read_record()
     prompt = _run_prompt(record, run)
     if not record.finished:  # the final score is written with the outputs, once every iteration is done
         raise ConfigError(f"{run} is not finished (stopped, still running, or its outputs were interrupted); "
@@ -134,35 +134,34 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     if record.config.prompt is not None:
         mes, per_view = multiview_score(vertices, faces, colors, encoder, record.config.prompt, **views)
     regions = {}
-    for name, text, selected in _region_faces(record, mesh, run):
+    for name, text, selected in _region_faces(record, mesh, folder):
         center, radius = region_frame(mesh.vertices, mesh.faces[selected])
         framed = (vertices - torch.as_tensor(center, dtype=torch.float32)) / radius
         regions[name], _ = multiview_score(framed, faces, colors, encoder, text, **views)
     if regions:
         scores = [*([mes] if mes is not None else []), *regions.values()]
         mes = sum(scores) / len(scores)
-    log_file = run / FILE_NAMES["log"]
-    records = read_log(log_file) if log_file.is_file() else []
+    records = folder.read_log()
     budget = record.config.optimizer.iterations
     metrics = RunMetrics(str(run), str(record.config.mesh or ""), prompt, mes, per_view,
                          iterations_to_success(records, its_threshold, budget), float(its_threshold),
                          encoder.identity, getattr(encoder, "precision", "fp32"), regions)
-    write_json(run / METRICS_FILE, metrics.to_json())
+    write_json(folder.metrics, metrics.to_json())
     return metrics
 
 
-def _region_faces(record: RunRecord, mesh, run: Path) -> list[tuple[str, str, np.ndarray]]:
+def _region_faces(record: RunRecord, mesh, run: RunFolder) -> list[tuple[str, str, np.ndarray]]:
     """``(name, prompt, [F] bool faces of the exported mesh)`` of each region of a ``--region`` run,
     selected again in its source mesh (the exported mesh keeps its faces in order)."""
     if not record.config.regions:
         return []
-    check_inputs(record.config, record.resolved.inputs, run, regions_only=True, fix="restore it to evaluate the run")
+    check_inputs(record.config, record.resolved.inputs, run.path, regions_only=True, fix="restore it to evaluate the run")
     with warnings.catch_warnings():  # an overlap was said when the run was made
         warnings.simplefilter("ignore")
         source, owner = source_regions(record.config)
-    check_recorded_faces(owner, record.config, record.resolved.regions, run)
+    check_recorded_faces(owner, record.config, record.resolved.regions, run.path)
     if len(source.faces) != len(mesh.faces):
-        raise ConfigError(f"{run}: {FILE_NAMES['ply']} has {len(mesh.faces)} faces, its source mesh now "
+        raise ConfigError(f"{run.path}: {run.mesh_ply.name} has {len(mesh.faces)} faces, its source mesh now "
                           f"{len(source.faces)}: the regions cannot be found again; stylize it again")
     return [(name, text, np.isin(mesh.face_map, np.flatnonzero(owner == index)))
             for index, (name, text) in enumerate(record.config.regions)]
@@ -238,7 +237,7 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
     if missing:  # a typo is said before the encoder loads, not as a run that "could not be scored"
         raise Text2MeshError(f"{', '.join(missing)}: no such {'folder' if len(missing) == 1 else 'folders'}; give "
                              f"stylize output folders or batch folders")
-    runs = expand_batch_folders(paths)
+    runs = [folder.path for folder in run_folders_in(paths)]
     if not runs:
         raise Text2MeshError(f"{', '.join(paths)}: no finished runs to evaluate")
     encoder = load_judge()
@@ -254,8 +253,9 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
     if note:
         print(f"note: {note}")
     if out and results:
-        print(f"table: {write_metrics_table(Path(out) / METRICS_TABLE, results)}, "
-              f"page: {write_report(out, runs, [read_outcome(run) for run in runs], note=note)}")
+        outcomes = [RunFolder(run).read_outcome() for run in runs]
+        print(f"table: {write_metrics_table(ReportFolder(out).metrics_table, results)}, "
+              f"page: {write_report(out, runs, outcomes, note=note)}")
     if not results:
         raise Text2MeshError(f"none of the {len(runs)} runs could be scored (see the lines above)")
     return 1 if skipped else 0

@@ -14,7 +14,6 @@ interpolated with it). Frame 0 is run A's exported mesh and frame N run B's, exa
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from dataclasses import dataclass, replace
@@ -29,11 +28,12 @@ from text2mesh.io.colors import GRAY
 from text2mesh.io.images import save_gif, save_png, tile_sheet
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.preview import anchor_preview
-from text2mesh.pipeline.run.files import FILE_NAMES, MORPH_FILES, OutputFolder, is_morph_file, morph_frame_name
+from text2mesh.pipeline.run.claim import OutputFolder
+from text2mesh.pipeline.run.folders import MorphFolder, RunFolder
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.record import RunRecord
 
-__all__ = ["MorphResult", "MAX_STEPS", "morph_runs", "morph_frames"]
+__all__ = ["MorphResult", "MAX_STEPS", "morph_runs"]
 
 _log = logging.getLogger(__name__)
 
@@ -63,28 +63,17 @@ class _Run:
     record: RunRecord
 
 
-def morph_frames(folder) -> list[Path]:
-    """The frames of a morph folder in order (from its morph.json), or [] when it is not one."""
-    record = Path(folder) / MORPH_FILES["record"]
-    if not record.is_file():
-        return []
-    try:
-        steps = int(json.loads(record.read_text())["steps"])
-    except (OSError, ValueError, KeyError, TypeError):
-        raise ConfigError(f"{record} is not a readable morph record; make the morph again") from None
-    return [Path(folder) / morph_frame_name(k) for k in range(steps + 1)]
-
-
 def _read_run(run, label: str) -> _Run:
-    folder = Path(run)
-    settings_file, mesh_file = folder / FILE_NAMES["config"], folder / FILE_NAMES["ply"]
-    if not folder.is_dir() or not settings_file.is_file() or not mesh_file.is_file():
-        raise ConfigError(f"{label} {run} is not a stylize output folder (it needs config.json and mesh.ply)")
-    record = RunRecord.read(folder, fix="re-run the stylization")
+    folder = RunFolder(run)
+    settings_file, mesh_file = folder.record_file, folder.mesh_ply
+    if not folder.path.is_dir() or not settings_file.is_file() or not mesh_file.is_file():
+        raise ConfigError(f"{label} {run} is not a stylize output folder (it needs {settings_file.name} and "
+                          f"{mesh_file.name})")
+    record = folder.read_record(fix="re-run the stylization")
     if not record.finished:
         raise ConfigError(f"{label} {run} is not finished; complete it with: stylize --resume {run}")
     # rendered upright, saved as the file
-    return _Run(folder, load_mesh(mesh_file, frame=None, up=record.up), record)
+    return _Run(folder.path, load_mesh(mesh_file, frame=None, up=record.up), record)
 
 
 def _check_same_source(a: _Run, b: _Run) -> None:
@@ -122,13 +111,6 @@ def _contact_sheet(images: np.ndarray, times: list[float]) -> np.ndarray:
     return np.asarray(sheet, dtype=np.float32) / 255
 
 
-def _earlier(out: Path) -> list[Path]:
-    """The files of an earlier morph in ``out``."""
-    if not out.is_dir():
-        return []
-    return sorted(p for p in out.iterdir() if is_morph_file(p.name))
-
-
 def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_size: int = 256) -> MorphResult:
     """Interpolate two finished runs on one mesh into ``steps + 1`` frames and write them into ``out``.
 
@@ -148,8 +130,8 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
         raise ConfigError(f"--steps must be an integer from 1 to {MAX_STEPS}, got {steps!r}")
     a, b = _read_run(run_a, "RUN_A"), _read_run(run_b, "RUN_B")
     _check_same_source(a, b)
-    out = Path(out)
-    folder = OutputFolder(out, _earlier(out), holds="a morph")
+    morph = MorphFolder(out)
+    folder = OutputFolder(out, morph.earlier_files(), holds="a morph")
     folder.check(overwrite)
 
     times = [k / steps for k in range(steps + 1)]
@@ -162,21 +144,18 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     anchor, background = a.record.anchor, a.record.background
     images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background)
 
-    frame_files = [morph_frame_name(k, suffix) for k in range(steps + 1) for suffix in (".ply", ".glb")]
-    gif, sheet, record_file = (out / MORPH_FILES[key] for key in ("gif", "sheet", "record"))
-    with folder.writing(owned=[*frame_files, *MORPH_FILES.values()]):
+    written = morph.files(steps)
+    with folder.writing(owned=written):
         for index, (vertices, color) in enumerate(zip(positions, colors)):
             frame = replace(a.mesh, vertices=vertices.astype(np.float32), colors=None)
             for suffix in (".ply", ".glb"):
-                save_mesh(frame, out / morph_frame_name(index, suffix), colors=color)
+                save_mesh(frame, morph.frame(index, suffix), colors=color)
         there_and_back = np.concatenate([images, images[-2:0:-1]])
-        save_gif(gif, there_and_back, seconds_per_frame=0.12)
-        save_png(sheet, _contact_sheet(images, times))
+        save_gif(morph.gif, there_and_back, seconds_per_frame=0.12)
+        save_png(morph.sheet, _contact_sheet(images, times))
         record = {"run_a": str(a.folder.absolute()), "run_b": str(b.folder.absolute()), "steps": steps,
                   "t": times, "anchor": list(anchor), "up": a.mesh.normalization.up,
-                  "frames": [morph_frame_name(k) for k in range(steps + 1)]}
-        write_json(record_file, record)
-    written = [out / name for name in frame_files] + [gif, sheet, record_file]
+                  "frames": [morph.frame(k).name for k in range(steps + 1)]}
+        write_json(morph.record_file, record)
     _log.info(f"morphed {a.folder} into {b.folder} in {steps + 1} frames")
-    frames = [out / morph_frame_name(k) for k in range(steps + 1)]
-    return MorphResult(out, frames, written)
+    return MorphResult(morph.path, [morph.frame(k) for k in range(steps + 1)], written)

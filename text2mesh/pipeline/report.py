@@ -13,9 +13,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.run.files import FILE_NAMES, METRICS_FILE, REPORT_PAGE
-from text2mesh.pipeline.run.logs import read_json_object
-from text2mesh.pipeline.run.record import RunRecord
+from text2mesh.pipeline.run.folders import ReportFolder, RunFolder
 
 __all__ = ["report_rows", "write_report"]
 
@@ -26,17 +24,17 @@ _SORT_KEYS = (("id", "run"), ("mesh", "mesh"), ("target", "prompt"), ("status", 
 def report_rows(out_dir: Path, runs: list[Path], records: list[dict | None]) -> list[dict]:
     """One row per run: what its batch record says, its settings and its ``metrics.json`` when present."""
     rows = []
-    for run, record in zip(runs, records):
+    for run, record in zip(map(RunFolder, runs), records):
         record = dict(record or {})
-        saved = RunRecord.read_or_none(run)
-        metrics = read_json_object(run / METRICS_FILE) or {}
-        render = run / FILE_NAMES["render"]
+        saved = run.read_record_or_none()
+        metrics = run.read_metrics() or {}
+        render = run.render
         status = record.get("status") or ("done" if saved is not None and saved.finished else "unfinished")
         final = record.get("final_score")
         if final is None and saved is not None:
             final = (saved.final_score or {}).get("mean")
         rows.append({
-            "id": run.name,
+            "id": run.path.name,
             "mesh": Path(record.get("mesh") or (saved and saved.config.mesh) or "").name,
             "target": record.get("target") or (saved and (saved.config.prompt or saved.config.image)) or "",
             "status": status,
@@ -137,6 +135,6 @@ def write_report(out_dir, runs: list[Path], records: list[dict | None] | None = 
             f'<button id="order" data-dir="asc">ascending</button></header>'
             + (f'<p class="note">{html.escape(note)}</p>' if note else "") +
             f'<main id="grid">{"".join(_card(row) for row in rows)}</main><script>{_SCRIPT}</script></body></html>\n')
-    path = out_dir / REPORT_PAGE
+    path = ReportFolder(out_dir).report
     write_if_changed(path, page.encode("utf-8"))
     return path

@@ -36,11 +36,12 @@ from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
 from text2mesh.pipeline.settings.stylize import StylizeConfig, marked_settings, validate_config, view_spread
 from text2mesh.pipeline.field.displacement import displace
-from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.field.network import build_field, region_branches
 from text2mesh.pipeline.settings.presets import PRESETS, apply_preset
 from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES, OutputFolder, earlier_outputs
+from text2mesh.pipeline.run.claim import OutputFolder, existing_files
+from text2mesh.pipeline.run.folders import RunFolder, checkpoint_file
 from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outputs, make_outputs
 from text2mesh.pipeline.run.inputs import absolute_inputs, check_inputs, input_digests
 from text2mesh.pipeline.run.logs import write_log
@@ -56,7 +57,6 @@ from text2mesh.pipeline.run.watch import (
 )
 from text2mesh.pipeline.signals import StopRequest
 from text2mesh.pipeline.train.prepare import Scene, mesh_fingerprint, prepare_scene
-from text2mesh.pipeline.train.regions import region_branches
 from text2mesh.pipeline.train.step import field_output, iteration_step, stylized_geometry
 
 __all__ = ["StylizeConfig", "StylizeResult", "stylize", "run_folder"]
@@ -113,7 +113,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
         return dataclasses.replace(config, mesh=_absolute(config.mesh), out=out, up=config.up or file_up(config.mesh),
                                    target_meshes=tuple(_absolute(path) for path in config.target_meshes),
                                    **absolute_inputs(config)), None
-    checkpoint = load_checkpoint(config.resume)
+    checkpoint = load_checkpoint(checkpoint_file(config.resume))
     saved = RunRecord.from_json(checkpoint.config, config.resume).config  # old runs: +y up, fp32
     if config.mesh and Path(config.mesh).expanduser().absolute() != Path(saved.mesh):
         raise ConfigError(f"--resume {config.resume} stylized {saved.mesh}, not {config.mesh}; drop MESH to resume")
@@ -201,18 +201,17 @@ def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: in
     return mes / 100
 
 
-def _save_state(state: _RunState, iteration: int, out_dir: Path, *, meshes: bool = True) -> list[Path]:
+def _save_state(state: _RunState, iteration: int, run: RunFolder, *, meshes: bool = True) -> list[Path]:
     """The resumable checkpoint, the current mesh (unless ``meshes`` is False), the log and the record."""
-    files = _save_meshes(state, iteration, out_dir) if meshes else []
+    files = _save_meshes(state, iteration, run) if meshes else []
     checkpoint = Checkpoint(
         config=state.record.to_json(), anchor=state.scene.anchor, iteration=iteration, model=state.model.state_dict(),
         optimizer=state.optimizer.state_dict(), scheduler=state.scheduler.state_dict(),
         generator=state.generator.get_state(), log=state.log, n_vertices=int(len(state.scene.mesh.vertices)),
         encoder=state.scene.encoder.identity)
-    save_checkpoint(out_dir / FILE_NAMES["checkpoint"], checkpoint)
-    write_log(out_dir / FILE_NAMES["log"], state.log)
-    state.record.write(out_dir)
-    return files + [out_dir / FILE_NAMES[k] for k in ("checkpoint", "log", "config")]
+    save_checkpoint(run.checkpoint, checkpoint)
+    write_log(run.log, state.log)
+    return files + [run.checkpoint, run.log, run.write_record(state.record)]
 
 
 def _exported_geometry(state: _RunState, iteration: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -229,18 +228,18 @@ def _exported_geometry(state: _RunState, iteration: int) -> tuple[torch.Tensor, 
         return style.colors, displace(scene.vertices, scene.normals, style.displacement)
 
 
-def _save_meshes(state: _RunState, iteration: int, out_dir: Path) -> list[Path]:
+def _save_meshes(state: _RunState, iteration: int, run: RunFolder) -> list[Path]:
     """mesh.ply/.obj/.glb of the current style, in the input file's frame."""
     colors, vertices = _exported_geometry(state, iteration)
-    return save_meshes(state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(), out_dir)
+    return save_meshes(state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(), run.meshes)
 
 
-def _write_preview(state: _RunState, iteration: int, total: int, out_dir: Path) -> None:
+def _write_preview(state: _RunState, iteration: int, total: int, run: RunFolder) -> None:
     """preview.ply and preview.json of the style after ``iteration`` (the live preview of view --follow)."""
     colors, vertices = _exported_geometry(state, iteration)
     if not (torch.isfinite(vertices).all() and torch.isfinite(colors).all()):
         return  # a diverged step: the next iteration stops the run and says so; the preview keeps the last good one
-    write_preview(out_dir, state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(),
+    write_preview(run.preview, state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(),
                   iteration=iteration, iterations=total, similarity=state.log[-1]["similarity"])
 
 
@@ -275,7 +274,7 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
     continuing = config.resume is not None and Path(config.out).absolute() == Path(config.resume).absolute()
     earlier = None  # the record of the trained state's outputs, when they are what is left to make
     if continuing and checkpoint.iteration >= config.optimizer.iterations:
-        earlier = RunRecord.read_or_none(config.out) or RunRecord.from_json(checkpoint.config, config.resume)
+        earlier = RunFolder(config.out).read_record_or_none() or RunRecord.from_json(checkpoint.config, config.resume)
         if earlier.finished and not earlier.skipped_outputs:  # nothing to do: say so, redo nothing
             last = checkpoint.log[-1]["similarity"] if checkpoint.log else None
             return StylizeResult(Path(config.out), checkpoint.iteration, True, tuple(checkpoint.anchor), last, [],
@@ -285,24 +284,25 @@ def stylize(config: StylizeConfig, *, encoder=None, judge=None, given: set[str] 
                   f"outputs{again} (no retraining)")
     elif checkpoint is not None:
         _log.info(f"resuming {config.resume} from iteration {checkpoint.iteration} of {config.optimizer.iterations}")
-    folder = OutputFolder(config.out, [] if continuing else earlier_outputs(config.out), holds="a stylize run",
+    run = RunFolder(config.out)
+    folder = OutputFolder(run.path, [] if continuing else existing_files(run.files), holds="a stylize run",
                           advice=f"choose another --out, continue it with --resume {config.out}, or replace it with "
                                  f"--overwrite")
     folder.check(config.overwrite)  # before the slow start, and without creating anything
     state = _start(config, device, encoder, judge, checkpoint)
 
     def resumable() -> bool:  # a failed run leaves nothing behind unless there is something to resume
-        return continuing or (folder.path / FILE_NAMES["checkpoint"]).exists()
+        return continuing or run.checkpoint.exists()
 
     # claimed only once the mesh, targets and encoder are accepted: a failed start keeps an earlier
     # run intact; replacing one removes its textured copy too (no stale texture beside the new run)
-    with folder.writing(owned=(*FILE_NAMES.values(), *TEXTURE_FILES.values()),
-                        replaced=TEXTURE_FILES.values() if folder.earlier else (), keep=resumable), \
+    with folder.writing(owned=run.trained_files, replaced=run.textured.files if folder.earlier else (),
+                        keep=resumable), \
             matmul_precision(state.scene.encoder.precision, device):
         try:
             return _run(config, state, stop, earlier)
         except BaseException:
-            mark_preview_stopped(folder.path)  # a failed run's preview does not claim it still runs
+            mark_preview_stopped(run.preview)  # a failed run's preview does not claim it still runs
             raise
 
 def _warn_short_ramp(config: StylizeConfig) -> None:
@@ -390,13 +390,13 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
     scene, model, optimizer, scheduler, generator = (state.scene, state.model, state.optimizer,
                                                      state.scheduler, state.generator)
     log, start = state.log, state.start
-    out_dir = Path(config.out)
+    run = RunFolder(config.out)
     total = config.optimizer.iterations
-    write_log(out_dir / FILE_NAMES["log"], log)
-    state.record.write(out_dir)  # from the start: a live view of the run reads its up axis and anchor
+    write_log(run.log, log)
+    run.write_record(state.record)  # from the start: a live view of the run reads its up axis and anchor
     trained = start
     every = preview_interval(config.output.preview_every, total)
-    with StopRequest(requested) as stop, open(out_dir / FILE_NAMES["log"], "a") as live_log, \
+    with StopRequest(requested) as stop, open(run.log, "a") as live_log, \
             progress_bar(total, start=start, description="stylize", units="iterations",
                          enabled=config.output.progress) as bar:
         for iteration in range(start, total):
@@ -422,7 +422,7 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
             bar.update(1)
             trained = iteration + 1
             if every and trained % every == 0 and trained < total:  # the last one is mesh.ply's copy
-                _write_preview(state, trained, total, out_dir)
+                _write_preview(state, trained, total, run)
             if stop.stopping:
                 break
         # The trained state first, still under the stop request (a signal now waits for it): an
@@ -431,32 +431,32 @@ def _run(config: StylizeConfig, state: _RunState, requested: Callable[[], bool] 
         # and the record of how they were exported (a version that re-fitted them may have made them)
         if earlier is not None:
             state.record.resolved.export_fit = earlier.resolved.export_fit
-        files = _save_state(state, trained, out_dir, meshes=earlier is None)
+        files = _save_state(state, trained, run, meshes=earlier is None)
         stopped = stop.stopping  # also a request that came during the last iteration's bookkeeping
     similarity = log[-1]["similarity"] if log else None
     shown = {"iteration": trained, "iterations": total, "similarity": similarity}
     if every:
-        copy_preview(out_dir, "stopped" if stopped else "finishing", **shown)
+        copy_preview(run.preview, run.mesh_ply, "stopped" if stopped else "finishing", **shown)
     if stopped:
-        return StylizeResult(out_dir, trained, False, scene.anchor, similarity, files,
+        return StylizeResult(run.path, trained, False, scene.anchor, similarity, files,
                              outputs_missing=trained >= total)
     made = ([] if earlier is None else
-            made_outputs(out_dir, earlier.outputs_made or (), earlier.texture))
+            made_outputs(run, earlier.outputs_made or (), earlier.texture))
     try:
-        finished = make_outputs(model, scene, config, out_dir, total, log, made=made,
+        finished = make_outputs(model, scene, config, run, total, log, made=made,
                                 texture=None if earlier is None else earlier.texture)
         state.record.final_score = finished.score.to_json()
         state.record.texture = finished.texture
         state.record.skipped_outputs = finished.skipped or None
         state.record.outputs_made = finished.made
-        files += _save_state(state, total, out_dir, meshes=False)
+        files += _save_state(state, total, run, meshes=False)
     except FinishingInterrupted as interrupt:  # the run is saved, only the outputs are missing
         state.record.texture, state.record.outputs_made = interrupt.texture, interrupt.made
-        state.record.write(out_dir)  # what was made, so that --resume makes only the rest
+        run.write_record(state.record)  # what was made, so that --resume makes only the rest
         if every:
-            set_preview_state(out_dir, "stopped", **shown)
-        return StylizeResult(out_dir, total, False, scene.anchor, similarity, files, outputs_missing=True)
+            set_preview_state(run.preview, "stopped", **shown)
+        return StylizeResult(run.path, total, False, scene.anchor, similarity, files, outputs_missing=True)
     if every:
-        set_preview_state(out_dir, "finished", **shown)
-    return StylizeResult(out_dir, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),
+        set_preview_state(run.preview, "finished", **shown)
+    return StylizeResult(run.path, total, True, scene.anchor, similarity, list(dict.fromkeys(files + finished.files)),
                          finished.score)

@@ -197,17 +197,6 @@ def test_command_line_paths_are_relative_to_where_it_was_typed(tmp_path, monkeyp
     assert job.config.image == str(tmp_path / "target.png") and job.config.target_meshes == (str(tmp_path / "cow.ply"),)
 
 
-def test_batch_folders_stand_for_their_finished_jobs_and_plain_folders_for_themselves(tmp_path):
-    from text2mesh.pipeline.batch.jobs import expand_batch_folders
-
-    for batch, rows in (("first", [("a", "done"), ("b", "failed")]), ("second", [("c", "done"), ("d", "done")])):
-        (tmp_path / batch).mkdir()
-        lines = "".join(f"{job},{status}\n" for job, status in rows)
-        (tmp_path / batch / "summary.csv").write_text("id,status\n" + lines)
-    runs = expand_batch_folders([tmp_path / "first", tmp_path / "run", tmp_path / "second"])
-    assert runs == [tmp_path / "first" / "a", tmp_path / "run", tmp_path / "second" / "c", tmp_path / "second" / "d"]
-
-
 @pytest.mark.parametrize("cell", ["top=a red sphere; @faces.txt=a blue sphere",
                                   {"top": "a red sphere", "@faces.txt": "a blue sphere"},
                                   [["top", "a red sphere"], ["@faces.txt", "a blue sphere"]]])

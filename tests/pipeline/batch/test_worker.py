@@ -65,8 +65,9 @@ def test_a_cancelled_job_checkpoints_and_continues_to_the_uninterrupted_result(j
     stopped = JobRunner(1, "cpu", cancelled).run(job, str(tmp_path / "split"))
     assert stopped["status"] == "stopped" and stopped["iterations"] == 3
     assert (tmp_path / "split" / "field.pt").is_file()
+    runner = JobRunner(1, "cpu")  # made before the clock starts: the job's time does not count it
     began = time.perf_counter()
-    resumed = JobRunner(1, "cpu").run(job, str(tmp_path / "split"))
+    resumed = runner.run(job, str(tmp_path / "split"))
     second_part = time.perf_counter() - began
     assert resumed["status"] == "done" and resumed["iterations"] == ITERATIONS == whole["iterations"]
     for name in ("mesh.ply", "mesh.glb"):

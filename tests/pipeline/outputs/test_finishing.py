@@ -9,14 +9,13 @@ import signal
 import pytest
 
 from tests.common import make_tiny_encoder
-from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 - the module's mesh fixture
+from tests.pipeline.test_stylize_run import RUN_FILES, mesh_file, run_config  # noqa: F401 - the module's mesh fixture
 from text2mesh.io import load_mesh
 from text2mesh.pipeline.apply import apply_style
 from text2mesh.pipeline.bake import bake_run
 from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
 from text2mesh.pipeline.outputs import finishing
-from text2mesh.pipeline.run.checkpoint import load_checkpoint
-from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.stylize import stylize
 
 MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")
@@ -78,7 +77,7 @@ def test_an_interrupt_while_finishing_keeps_the_run_and_resume_makes_only_the_ou
     stopped = stylize(textured_config(mesh_file, out), encoder=encoder)
     monkeypatch.undo()
     assert not stopped.completed and stopped.outputs_missing and stopped.iterations == 3
-    saved = load_checkpoint(out)
+    saved = RunFolder(out).read_checkpoint()
     assert saved.iteration == 3 and "final_score" not in saved.config
     for mesh in MESHES:  # saved before the outputs were begun
         assert (out / mesh).read_bytes() == (reference / mesh).read_bytes()
@@ -100,7 +99,7 @@ def test_an_interrupt_while_finishing_keeps_the_run_and_resume_makes_only_the_ou
     assert {mesh: (out / mesh).stat().st_mtime_ns for mesh in MESHES} == meshes_saved
     assert "all 3 iterations are done; making the missing outputs (no retraining)" in caplog.text
     assert len(calls) == 1  # the final score's one batch: no training iteration ran
-    for name in (*MESHES, "render.png", "turntable.gif", *(TEXTURE_FILES[k] for k in ("glb", "color"))):
+    for name in (*MESHES, "render.png", "turntable.gif", *(getattr(RunFolder(".").textured, k).name for k in ("glb", "color"))):
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
     settings = json.loads((out / "config.json").read_text())
     assert settings["final_score"] == json.loads((reference / "config.json").read_text())["final_score"]
@@ -154,7 +153,7 @@ def test_a_textured_copy_that_fails_halfway_leaves_none_of_its_files(tmp_path, m
     monkeypatch.setattr(textured, "render_textured", no_render)
     with pytest.warns(UserWarning, match=r"the textured copy was not made \(MemoryError: out of memory\)"):
         result = stylize(textured_config(mesh_file, tmp_path / "run"), encoder=encoder)
-    assert result.completed and not [name for name in TEXTURE_FILES.values() if (tmp_path / "run" / name).exists()]
+    assert result.completed and not [path for path in RunFolder(tmp_path / "run").textured.files if path.exists()]
     assert (tmp_path / "run" / "turntable.gif").is_file() and "texture" not in json.loads(
         (tmp_path / "run" / "config.json").read_text())
 
@@ -169,10 +168,10 @@ def test_a_failed_optional_output_is_named_and_the_rest_are_made(tmp_path, mesh_
         result = stylize(textured_config(mesh_file, tmp_path / "run"), encoder=encoder)
     out = tmp_path / "run"
     assert result.completed and not (out / "turntable.gif").exists()
-    assert all((out / name).is_file() for name in (*MESHES, "render.png", "field.pt", "loss.png", TEXTURE_FILES["glb"]))
+    assert all((out / name).is_file() for name in (*MESHES, "render.png", "field.pt", "loss.png", RunFolder(out).textured.glb.name))
     settings = json.loads((out / "config.json").read_text())
     assert "OSError" in settings["skipped_outputs"]["turntable.gif"] and "final_score" in settings
-    assert set(FILE_NAMES.values()) - {p.name for p in out.iterdir()} == {"turntable.gif"}
+    assert set(RUN_FILES) - {p.name for p in out.iterdir()} == {"turntable.gif"}
 
 
 def test_the_command_line_says_only_the_outputs_are_left(tmp_path, mesh_file, monkeypatch, capsys):

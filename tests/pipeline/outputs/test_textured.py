@@ -13,7 +13,7 @@ from tests.common import procedural
 from text2mesh.io import mesh_from_arrays
 from text2mesh.io.mesh import Normalization
 from text2mesh.io.uv import unwrap
-from text2mesh.pipeline.run.files import TEXTURE_FILES
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.outputs.texture_bake import bake_maps
 from text2mesh.pipeline.outputs.textured import write_textured
 
@@ -30,7 +30,7 @@ def written(tmp_path_factory):
     bake = bake_maps(mesh.vertices, mesh.normals, mesh.faces, layout, size=SIZE, colors=colors, displacement=height)
     frame = Normalization(center=np.array([1.0, -2.0, 0.5]), scale=3.0)
     folder = tmp_path_factory.mktemp("textured")
-    result = write_textured(folder, bake, mesh.vertices, frame)
+    result = write_textured(RunFolder(folder).textured, bake, mesh.vertices, frame)
     return folder, bake, mesh, frame, result
 
 
@@ -40,7 +40,7 @@ def _rgb(image) -> np.ndarray:
 
 def test_the_glb_carries_the_colour_as_base_colour_and_the_relief_as_its_normal_map(written):
     folder, bake, mesh, frame, _ = written
-    loaded = trimesh.load(folder / TEXTURE_FILES["glb"], force="mesh", process=False)
+    loaded = trimesh.load(RunFolder(folder).textured.glb, force="mesh", process=False)
     material = loaded.visual.material
     base, normal = _rgb(material.baseColorTexture), _rgb(material.normalTexture)
     np.testing.assert_array_equal(base, np.round(bake.color * 255))
@@ -50,18 +50,18 @@ def test_the_glb_carries_the_colour_as_base_colour_and_the_relief_as_its_normal_
     np.testing.assert_allclose(decoded, bake.normal, atol=1.5 / 255 * 2)
     assert np.abs(decoded[..., :2]).max() > 0.02
     # the same images as the files beside it, which the OBJ's material names
-    np.testing.assert_array_equal(base, _rgb(Image.open(folder / TEXTURE_FILES["color"])))
-    np.testing.assert_array_equal(normal, _rgb(Image.open(folder / TEXTURE_FILES["normal"])))
-    mtl = (folder / TEXTURE_FILES["mtl"]).read_text().split()
-    assert mtl[mtl.index("map_Kd") + 1] == TEXTURE_FILES["color"] and mtl[mtl.index("norm") + 1] == TEXTURE_FILES["normal"]
-    assert mtl[mtl.index("disp") + 1] == TEXTURE_FILES["displacement"]
+    np.testing.assert_array_equal(base, _rgb(Image.open(RunFolder(folder).textured.color)))
+    np.testing.assert_array_equal(normal, _rgb(Image.open(RunFolder(folder).textured.normal)))
+    mtl = (RunFolder(folder).textured.mtl).read_text().split()
+    assert mtl[mtl.index("map_Kd") + 1] == RunFolder(folder).textured.color.name and mtl[mtl.index("norm") + 1] == RunFolder(folder).textured.normal.name
+    assert mtl[mtl.index("disp") + 1] == RunFolder(folder).textured.displacement.name
     # the textured copy sits where the input file had the mesh
     np.testing.assert_allclose(loaded.vertices, frame.to_original(mesh.vertices[bake.layout.vertex_map]), atol=1e-5)
 
 
 def test_the_displacement_map_decodes_to_file_units_with_its_recorded_midlevel_and_strength(written):
     folder, bake, mesh, frame, result = written
-    image = Image.open(folder / TEXTURE_FILES["displacement"])
+    image = Image.open(RunFolder(folder).textured.displacement)
     values = np.asarray(image, dtype=np.float64) / 65535
     assert image.mode.startswith("I")  # 16 bits, not 8
     strength, midlevel = float(image.text["text2mesh:displacement_strength"]), 0.5

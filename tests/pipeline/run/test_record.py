@@ -10,7 +10,8 @@ from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.evaluate import evaluate_run
-from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from text2mesh.pipeline.run.checkpoint import Checkpoint, save_checkpoint
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.record import RECORD_SCHEMA, MeshFrame, Resolved, RunRecord
 from text2mesh.pipeline.stylize import stylize
 
@@ -27,11 +28,11 @@ def _record() -> RunRecord:
 
 def test_a_record_written_and_read_back_is_the_same(tmp_path):
     record = _record()
-    path = record.write(tmp_path)
+    path = RunFolder(tmp_path).write_record(record)
     data = json.loads(path.read_text())
     assert data["schema"] == RECORD_SCHEMA and data["prompt"] == "a vase made of brick"
     assert data["resolved"]["mesh"]["center"] == [0.5, 0.0, -1.0] and data["views"]["anchor"] == [30.0, 10.0]
-    again = RunRecord.read(tmp_path)
+    again = RunFolder(tmp_path).read_record()
     assert again.to_json() == record.to_json()
     assert again.finished and again.anchor == (30.0, 10.0) and again.up == "+z" and again.texture == {"size": 256}
     normalization = again.source_normalization(tmp_path)
@@ -45,7 +46,7 @@ def test_a_record_from_before_the_schema_key_reads_with_the_defaults_it_implies(
         del data[key]
     del data["clip"]["precision"]
     (tmp_path / "config.json").write_text(json.dumps(data))
-    record = RunRecord.read(tmp_path)
+    record = RunFolder(tmp_path).read_record()
     assert record.schema == 1 and record.up == "+y" and record.config.clip.precision == "fp32"
     assert not record.finished and record.resolved.mesh.fingerprint == "ab"
 
@@ -56,9 +57,9 @@ def test_a_record_of_a_later_schema_is_refused_in_one_line(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(data))
     with pytest.raises(ConfigError, match=rf"record schema {RECORD_SCHEMA + 1}; this version reads 1 to "
                                           rf"{RECORD_SCHEMA}\); use that version") as raised:
-        RunRecord.read(tmp_path)
+        RunFolder(tmp_path).read_record()
     assert "\n" not in str(raised.value)
-    assert RunRecord.read_or_none(tmp_path) is None
+    assert RunFolder(tmp_path).read_record_or_none() is None
 
 
 def test_resuming_a_run_of_a_later_schema_is_refused_before_anything_is_written(tmp_path):
@@ -75,15 +76,15 @@ def test_resuming_a_run_of_a_later_schema_is_refused_before_anything_is_written(
 def test_an_unreadable_record_names_the_file_and_the_fix(tmp_path):
     (tmp_path / "config.json").write_text("{not json")
     with pytest.raises(ConfigError, match=r"config.json is not readable JSON .*; remove it"):
-        RunRecord.read(tmp_path, fix="remove it")
-    assert RunRecord.read(tmp_path / "missing") is None
+        RunFolder(tmp_path).read_record(fix="remove it")
+    assert RunFolder(tmp_path / "missing").read_record() is None
 
 
 def test_a_run_written_before_the_schema_key_resumes_and_is_evaluated(tmp_path, mesh_file):  # noqa: F811
     demo = load_encoder("demo")
     out = tmp_path / "run"
     stylize(run_config(mesh_file, out, 2, prompt="a red sphere", clip=EncoderConfig(encoder="demo")), encoder=demo)
-    checkpoint = load_checkpoint(out)
+    checkpoint = RunFolder(out).read_checkpoint()
     del checkpoint.config["schema"]  # both copies of the record as a version-1 run wrote them
     save_checkpoint(out / "field.pt", checkpoint)
     written = json.loads((out / "config.json").read_text())

@@ -10,7 +10,8 @@ import pytest
 from tests.common import make_tiny_encoder
 from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 (a fixture)
 from text2mesh.io import load_mesh
-from text2mesh.pipeline.run.watch import describe_preview, preview_interval, read_preview_state
+from text2mesh.pipeline.run.folders import RunFolder
+from text2mesh.pipeline.run.watch import describe_preview, preview_interval
 from text2mesh.pipeline.stylize import stylize
 
 
@@ -59,7 +60,7 @@ def test_a_reader_sees_the_preview_change_whole_and_it_ends_as_mesh_ply(tmp_path
     running = [s for s in states if s["state"] == "running"]
     assert running and all(s["iterations"] == 16 and 1 <= s["iteration"] < 16 for s in running)  # "k of 16"
     assert (out / "preview.ply").read_bytes() == (out / "mesh.ply").read_bytes()
-    state = read_preview_state(out)
+    state = RunFolder(out).read_preview_state()
     assert state["state"] == "finished" and state["iteration"] == state["iterations"] == 16
     assert state["similarity"] == pytest.approx(json.loads((out / "log.jsonl").read_text().splitlines()[-1])["similarity"])
     assert describe_preview(state).startswith("iteration 16 of 16, similarity ") and describe_preview(state).endswith(
@@ -72,7 +73,7 @@ def test_a_stopped_run_s_preview_is_its_checkpointed_mesh(tmp_path, mesh_file): 
                      stop=lambda: True)
     assert not result.completed and result.iterations == 1
     assert (out / "preview.ply").read_bytes() == (out / "mesh.ply").read_bytes()
-    assert read_preview_state(out) == {"iteration": 1, "iterations": 6, "similarity": pytest.approx(
+    assert RunFolder(out).read_preview_state() == {"iteration": 1, "iterations": 6, "similarity": pytest.approx(
         json.loads((out / "log.jsonl").read_text())["similarity"]), "state": "stopped"}
 
 
@@ -80,7 +81,7 @@ def test_no_preview_is_written_with_preview_every_0(tmp_path, mesh_file):  # noq
     out = tmp_path / "run"
     stylize(_with_previews(run_config(mesh_file, out, iterations=2), 0), encoder=make_tiny_encoder())
     assert not (out / "preview.ply").exists() and not (out / "preview.json").exists()
-    assert read_preview_state(out) is None
+    assert RunFolder(out).read_preview_state() is None
 
 
 def test_a_negative_interval_is_refused_in_one_line(tmp_path, mesh_file):  # noqa: F811
@@ -101,7 +102,7 @@ def test_a_live_view_of_a_fresh_run_reads_its_up_axis_and_anchor(tmp_path, mesh_
 
     def view_while_it_runs():
         while not done.is_set():
-            if (out / "preview.json").is_file() and read_preview_state(out)["state"] == "running":
+            if (out / "preview.json").is_file() and RunFolder(out).read_preview_state()["state"] == "running":
                 target = viewer.resolve_target(out)
                 seen.append((target.mesh_path.name, target.up, target.anchor))
 
@@ -124,7 +125,7 @@ def test_a_resumed_run_takes_preview_every_from_its_command_line(tmp_path, mesh_
     stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=4),
                           output=OutputConfig(preview_every=1, progress=False)),
             encoder=make_tiny_encoder(), given={"resume", "iterations", "preview_every"})
-    assert read_preview_state(out)["state"] == "finished"
+    assert RunFolder(out).read_preview_state()["state"] == "finished"
     assert json.loads((out / "config.json").read_text())["output"]["preview_every"] == 1
 
 
@@ -144,4 +145,4 @@ def test_a_failed_run_s_preview_says_stopped(tmp_path, mesh_file, monkeypatch): 
         stylize(StylizeConfig(resume=str(out), optimizer=OptimConfig(iterations=3),
                               output=OutputConfig(progress=False)), encoder=make_tiny_encoder(),
                 given={"resume", "iterations"})
-    assert read_preview_state(out)["state"] == "stopped" and read_preview_state(out)["iteration"] == 3
+    assert RunFolder(out).read_preview_state()["state"] == "stopped" and RunFolder(out).read_preview_state()["iteration"] == 3

@@ -23,9 +23,10 @@ from pathlib import Path
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.files import write_if_changed
-from text2mesh.pipeline.batch.jobs import Job, read_outcome
+from text2mesh.pipeline.batch.jobs import Job
 from text2mesh.pipeline.report import write_report
-from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE, check_directory
+from text2mesh.pipeline.run.claim import check_directory
+from text2mesh.pipeline.run.folders import BatchFolder
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.signals import StopRequest
 
@@ -84,7 +85,8 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     if gpus_per_job is not None and (not math.isfinite(gpus_per_job) or gpus_per_job < 0):
         raise ConfigError(f"--gpus-per-job must be >= 0, got {gpus_per_job:g}")
     check_directory(out_dir)  # creates nothing: the folder is made once the jobs have somewhere to run
-    outcomes = {job.id: read_outcome(out_dir / job.id) or _record(job, "waiting") for job in jobs}
+    batch = BatchFolder(out_dir)
+    outcomes = {job.id: batch.job(job.id).read_outcome() or _record(job, "waiting") for job in jobs}
     pending = [job for job in jobs if outcomes[job.id].get("status") != "done"]
     _check_files(pending)
     earlier = len(jobs) - len(pending)
@@ -92,13 +94,13 @@ def run_batch(jobs: list[Job], out_dir, *, address: str | None = None, cpus_per_
     if pending:
         if address is None:  # what a local instance will have is known before starting it
             _slots(_local_resources(), cpus_per_job, gpus_per_job, "this machine")
-        interrupted = _run_on_ray(pending, out_dir, outcomes=outcomes, address=address, cpus_per_job=cpus_per_job,
+        interrupted = _run_on_ray(pending, batch, outcomes=outcomes, address=address, cpus_per_job=cpus_per_job,
                                   gpus_per_job=gpus_per_job, shown=_Progress(len(jobs), earlier, progress))
     elif progress is not None:
         print(f"batch: all {len(jobs)} jobs were done earlier; nothing to run", file=progress, flush=True)
     ordered = {job.id: outcomes[job.id] for job in jobs}
-    summary = write_summary(out_dir / SUMMARY_FILE, ordered.values())
-    report = write_report(out_dir, [out_dir / job.id for job in jobs], list(ordered.values()))
+    summary = write_summary(batch.summary, ordered.values())
+    report = write_report(out_dir, [batch.job(job.id).path for job in jobs], list(ordered.values()))
     return BatchResult(ordered, earlier, interrupted, summary, report)
 
 
@@ -218,7 +220,7 @@ def _slots(resources: dict, cpus_per_job: float, gpus_per_job: float | None,
     return max(slots, 1), gpus_per_job
 
 
-def _run_on_ray(pending: list[Job], out_dir: Path, *, outcomes: dict, address, cpus_per_job, gpus_per_job,
+def _run_on_ray(pending: list[Job], batch: BatchFolder, *, outcomes: dict, address, cpus_per_job, gpus_per_job,
                 shown: _Progress) -> bool:
     """Run ``pending`` on Ray, updating ``outcomes``; returns whether a signal interrupted it."""
     ray = _start_ray(address)
@@ -230,7 +232,7 @@ def _run_on_ray(pending: list[Job], out_dir: Path, *, outcomes: dict, address, c
 
     try:
         slots, gpus_per_job = _slots(ray.cluster_resources(), cpus_per_job, gpus_per_job)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        batch.path.mkdir(parents=True, exist_ok=True)
         runner = ray.remote(num_cpus=cpus_per_job, num_gpus=gpus_per_job)(JobRunner)
         device = "cuda" if gpus_per_job > 0 else "cpu"
 
@@ -251,7 +253,7 @@ def _run_on_ray(pending: list[Job], out_dir: Path, *, outcomes: dict, address, c
                 while idle and queue:
                     job = queue.popleft()
                     worker = idle.pop()
-                    running[worker.run.remote(job, str(out_dir / job.id))] = (worker, job)
+                    running[worker.run.remote(job, str(batch.job(job.id)))] = (worker, job)
                     outcomes[job.id] = {**outcomes[job.id], "status": "running"}
                 shown.show(outcomes, len(running), slots)
                 if stop_deadline is not None and time.monotonic() > stop_deadline:
@@ -262,10 +264,10 @@ def _run_on_ray(pending: list[Job], out_dir: Path, *, outcomes: dict, address, c
                     try:
                         record = ray.get(ref)
                     except TaskCancelledError:  # the job saved its checkpoint and wrote its outcome
-                        record = read_outcome(out_dir / job.id) or _record(job, "stopped")
+                        record = batch.job(job.id).read_outcome() or _record(job, "stopped")
                     except RayActorError as error:  # the worker process died (killed, out of memory)
                         record = _record(job, "failed", f"the worker running it died ({_first_line(error)})")
-                        write_json(out_dir / job.id / JOB_FILE, record)
+                        write_json(batch.job(job.id).job, record)
                         worker = start_worker()
                     except RayTaskError as error:
                         record = _record(job, "failed", _first_line(error))

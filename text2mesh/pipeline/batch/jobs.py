@@ -31,11 +31,9 @@ from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
 from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig, marked_settings, validate_config
 from text2mesh.pipeline.settings.presets import apply_preset
-from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE
-from text2mesh.pipeline.run.logs import read_json_object
 
 __all__ = ["JOB_FORMATS", "BATCH_OWNED", "Job", "read_jobs", "folder_jobs", "make_job",
-           "batch_jobs", "with_batch_settings", "read_outcome", "expand_batch_folders"]
+           "batch_jobs", "with_batch_settings"]
 
 JOB_FORMATS = (".csv", ".jsonl", ".yaml", ".yml")
 """A job's outcome in its run folder (status done, stopped or failed); done jobs are not run again."""
@@ -359,22 +357,3 @@ def with_batch_settings(job: Job, run_dir: Path, device: str) -> StylizeConfig:
     """The job's settings as its batch runs them: into ``run_dir``, on ``device``, without a progress bar."""
     output = dataclasses.replace(job.config.output, progress=False)
     return dataclasses.replace(job.config, out=str(run_dir), overwrite=True, device=device, output=output)
-
-
-def read_outcome(run_dir) -> dict | None:
-    """The ``job.json`` of a job's folder; None when it has none (or an unreadable one)."""
-    return read_json_object(Path(run_dir) / JOB_FILE)
-
-
-def expand_batch_folders(paths) -> list[Path]:
-    """Run folders from ``paths``: a batch folder (it has ``summary.csv``) stands for its finished jobs."""
-    runs = []
-    for path in map(Path, paths):
-        summary = path / SUMMARY_FILE
-        if not summary.is_file():
-            runs.append(path)
-            continue
-        with open(summary, newline="", encoding="utf-8") as stream:
-            rows = list(csv.DictReader(stream))
-        runs += [path / row["id"] for row in rows if row.get("status") == "done" and row.get("id")]
-    return runs

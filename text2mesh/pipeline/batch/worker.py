@@ -22,11 +22,10 @@ import torch
 
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
-from text2mesh.pipeline.batch.jobs import Job, read_outcome, with_batch_settings
+from text2mesh.pipeline.batch.jobs import Job, with_batch_settings
 from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
-from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, JOB_LOG
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.logs import write_json
-from text2mesh.pipeline.run.record import RunRecord
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.train.prepare import guide_encoder_key, load_guide_encoder
 
@@ -45,8 +44,8 @@ def _one_line(error: BaseException) -> str:
     return f"{type(error).__name__}: {text[0]}" if text else type(error).__name__
 
 
-def _saved_final_score(folder: Path) -> float | None:
-    record = RunRecord.read_or_none(folder)
+def _saved_final_score(folder: RunFolder) -> float | None:
+    record = folder.read_record_or_none()
     score = ((record.final_score if record is not None else None) or {}).get("mean")
     return float(score) if isinstance(score, (int, float)) else None
 
@@ -117,18 +116,18 @@ class JobRunner:
         The outcome's ``status`` is ``done``, ``stopped`` (cancelled: a checkpoint was saved) or
         ``failed`` (with a one-line ``error``; the traceback of an unexpected one is in ``batch.log``).
         """
-        folder = Path(run_dir)
-        earlier = read_outcome(folder) or {}
+        folder = RunFolder(run_dir)
+        earlier = folder.read_outcome() or {}
         if earlier.get("status") == "done":
             return earlier
-        folder.mkdir(parents=True, exist_ok=True)
+        folder.path.mkdir(parents=True, exist_ok=True)
         began = time.perf_counter()
         record = {"id": job.id, "mesh": job.config.mesh, "target": job.target, "status": "failed", "error": "",
                   "iterations": 0, "similarity": None, "final_score": None,
                   "worker": f"{socket.gethostname()}:{os.getpid()}",
                   "encoder_loaded": False}
-        with _job_log(folder / JOB_LOG) as log:
-            resuming = (folder / FILE_NAMES["checkpoint"]).is_file()
+        with _job_log(folder.job_log) as log:
+            resuming = folder.checkpoint.is_file()
             how = "continuing from its checkpoint" if resuming else "starting"
             log.write(f"--- job {job.id} ({job.source}): {how}\n")
             try:
@@ -137,7 +136,7 @@ class JobRunner:
                     config = StylizeConfig(resume=str(folder), device=self._device, output=OutputConfig(progress=False))
                     given = {"resume", "device", "progress"}
                 else:
-                    config, given = with_batch_settings(job, folder, self._device), set(job.given)
+                    config, given = with_batch_settings(job, folder.path, self._device), set(job.given)
                 result = stylize(config, encoder=encoder, judge=judge, given=given, stop=self._cancelled)
                 record.update(status="done" if result.completed else "stopped", iterations=result.iterations,
                               similarity=result.similarity)
@@ -151,5 +150,5 @@ class JobRunner:
                     log.write(traceback.format_exc())
             record["seconds"] = round(float(earlier.get("seconds") or 0) + time.perf_counter() - began, 3)
             log.write(f"--- {record['status']}{': ' + record['error'] if record['error'] else ''}\n")
-        write_json(folder / JOB_FILE, record)
+        write_json(folder.job, record)
         return record

@@ -30,9 +30,10 @@ from torch import nn
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import GRAY
-from text2mesh.pipeline.settings.stylize import FieldConfig
+from text2mesh.pipeline.settings.stylize import FieldConfig, StylizeConfig
 
-__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights"]
+__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights",
+           "region_branches"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -276,6 +277,11 @@ class VertexStyle(nn.Module):
         else:
             displacement = positions.new_zeros(count)
         return FieldOutput(colors=colors, displacement=displacement)
+
+
+def region_branches(config: StylizeConfig) -> int:
+    """How many colour and displacement branches the run's style field has (one per region and the rest)."""
+    return len(config.regions) + 1 if config.regions and config.region_heads else 1
 
 
 def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iterations: int = 1500,

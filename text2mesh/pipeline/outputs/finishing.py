@@ -23,7 +23,7 @@ from text2mesh.io.images import save_gif, save_png
 from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.render.preview import anchor_preview, previews
 from text2mesh.pipeline.render.views import turntable_views
-from text2mesh.pipeline.run.files import FILE_NAMES, TEXTURE_FILES
+from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.logs import plot_log
 from text2mesh.pipeline.outputs.score import FinalScore, final_score, region_scores
 from text2mesh.pipeline.outputs.textured import texture_style
@@ -66,12 +66,14 @@ class FinishingInterrupted(KeyboardInterrupt):
         self.made, self.texture = made, texture
 
 
-def made_outputs(out_dir: Path, made: Collection[str], texture: dict | None) -> list[str]:
+def made_outputs(run: RunFolder, made: Collection[str], texture: dict | None) -> list[str]:
     """The outputs of ``made`` (an earlier call's, for the same trained state) whose files are all still there."""
+    files = {path.name: path for path in (run.render, run.turntable, run.plot)}
+
     def present(name: str) -> bool:
         if name == TEXTURED_COPY:
-            return texture is not None and all((out_dir / file).is_file() for file in TEXTURE_FILES.values())
-        return (out_dir / name).is_file()
+            return texture is not None and run.textured.complete()
+        return name in files and files[name].is_file()
 
     return [name for name in made if present(name)]
 
@@ -87,15 +89,15 @@ def _optional(name: str, make: Callable[[], list[Path]], skipped: dict[str, str]
         return []
 
 
-def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, log: list[dict], *,
+def make_outputs(model, scene: Scene, config: StylizeConfig, run: RunFolder, step: int, log: list[dict], *,
                  made: Collection[str] = (), texture: dict | None = None) -> FinishedOutputs:
-    """Make a trained run's outputs in ``out_dir`` from the style ``model`` after ``step`` iterations.
+    """Make a trained run's outputs in ``run`` from the style ``model`` after ``step`` iterations.
 
     Args:
         model: the trained style model.
         scene: the run's scene.
         config: the run's settings.
-        out_dir: the run folder.
+        run: the run folder.
         step: the iterations done (for the progressive encoding).
         log: the run's log records, for loss.png.
         made: outputs an earlier, interrupted call made for this trained state (:func:`made_outputs`),
@@ -108,13 +110,13 @@ def make_outputs(model, scene: Scene, config: StylizeConfig, out_dir: Path, step
     done = list(made)
     outputs = FinishedOutputs([], None, texture if TEXTURED_COPY in done else None, {}, done)
     try:
-        _make(model, scene, config, out_dir, step, log, outputs)
+        _make(model, scene, config, run, step, log, outputs)
     except KeyboardInterrupt as interrupt:
         raise FinishingInterrupted(outputs.made, outputs.texture) from interrupt
     return outputs
 
 
-def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, log: list[dict],
+def _make(model, scene: Scene, config: StylizeConfig, run: RunFolder, step: int, log: list[dict],
           outputs: FinishedOutputs) -> None:
     """:func:`make_outputs`' work, recording each output in ``outputs`` as soon as it is there."""
     def wanted(name: str) -> bool:
@@ -128,8 +130,8 @@ def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, 
     with torch.no_grad():
         style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         colors = None if config.network.geometry_only else style.colors
-        render = FILE_NAMES["render"]
-        _log.info("finishing: the final score (8 clean views)" + (" and render.png" if wanted(render) else ""))
+        render = run.render
+        _log.info("finishing: the final score (8 clean views)" + (f" and {render.name}" if wanted(render.name) else ""))
         ring = {"image_size": scene.render_size, "camera_distance": config.views.camera_distance,
                 "background": config.views.background}
         score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
@@ -137,11 +139,11 @@ def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, 
         score.regions = region_scores(displaced, scene.faces, colors, scene.encoder, scene.regions, **ring)
         outputs.score = score
         background = config.views.background
-        if wanted(render):
-            made(render, [save_png(out_dir / render, anchor_preview(
+        if wanted(render.name):
+            made(render.name, [save_png(render, anchor_preview(
                 displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))])
         count = config.output.turntable_frames
-        gif = out_dir / FILE_NAMES["turntable"]
+        gif = run.turntable
         if count and wanted(gif.name):
             _log.info(f"finishing: turntable.gif ({count} frames)")
 
@@ -156,20 +158,20 @@ def _make(model, scene: Scene, config: StylizeConfig, out_dir: Path, step: int, 
 
         def textured() -> list[Path]:
             try:
-                result = texture_style(out_dir, scene.mesh, scene.mesh.normalization, model, iteration=step,
+                result = texture_style(run.textured, scene.mesh, scene.mesh.normalization, model, iteration=step,
                                        color_only=config.network.color_only, size=config.output.texture,
                                        mode=config.output.bake, anchor=scene.anchor,
                                        background=config.views.background, preview_size=config.output.preview_size,
                                        progress=config.output.progress)
             except BaseException:  # no half of a textured copy: its files go or stay together
-                for name in TEXTURE_FILES.values():
-                    (out_dir / name).unlink(missing_ok=True)
+                for path in run.textured.files:
+                    path.unlink(missing_ok=True)
                 raise
             outputs.texture = result.record
             return result.files
 
         made(TEXTURED_COPY, _optional(TEXTURED_COPY, textured, outputs.skipped))
-    plot = out_dir / FILE_NAMES["plot"]
+    plot = run.plot
     if log and wanted(plot.name):
         def plotted() -> list[Path]:
             plot_log(plot, log)

@@ -28,7 +28,7 @@ from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.preview import anchor_cameras
 from text2mesh.pipeline.render.rasterizer import interpolate, rasterize
 from text2mesh.pipeline.render.shading import render
-from text2mesh.pipeline.run.files import TEXTURE_FILES
+from text2mesh.pipeline.run.folders import TexturedCopy
 from text2mesh.pipeline.outputs.texture_bake import TextureBake, bake_maps
 
 __all__ = ["TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style"]
@@ -89,15 +89,16 @@ def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
     return stream.getvalue()
 
 
-def write_textured(directory, bake: TextureBake, positions: np.ndarray, normalization: Normalization) -> TexturedResult:
-    """Write the textured copy and its maps into ``directory`` (atomically, file by file).
+def write_textured(copy: TexturedCopy, bake: TextureBake, positions: np.ndarray,
+                   normalization: Normalization) -> TexturedResult:
+    """Write the textured copy and its maps (atomically, file by file).
 
     Args:
+        copy: the folder's textured copy (:attr:`~text2mesh.pipeline.run.folders.RunFolder.textured`).
         bake: from :func:`bake_styled`.
         positions: ``[V, 3]`` undisplaced positions in the field's frame (as baked).
         normalization: maps that frame to the input file's (the run's source normalization).
     """
-    directory = Path(directory)
     layout = bake.layout
     vertices = normalization.to_original(positions[layout.vertex_map]).astype(np.float32)
     limit = float(np.abs(bake.displacement).max())
@@ -111,13 +112,13 @@ def write_textured(directory, bake: TextureBake, positions: np.ndarray, normaliz
     glb = write_textured_glb(vertices, layout.faces, layout.uvs,
                              normals=bake.normals, tangents=bake.tangents, color_png=maps["color"],
                              normal_png=maps["normal"])
-    obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, TEXTURE_FILES["mtl"],
-                                  {"map_Kd": TEXTURE_FILES["color"], "norm": TEXTURE_FILES["normal"],
-                                   "map_Bump": TEXTURE_FILES["normal"], "disp": TEXTURE_FILES["displacement"]})
+    # the OBJ names its library and maps by their file names: they lie beside it
+    obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, copy.mtl.name,
+                                  {"map_Kd": copy.color.name, "norm": copy.normal.name,
+                                   "map_Bump": copy.normal.name, "disp": copy.displacement.name})
     files = []
-    for key, data in (("color", maps["color"]), ("normal", maps["normal"]), ("displacement", maps["displacement"]),
-                      ("glb", glb), ("obj", obj), ("mtl", mtl)):
-        path = directory / TEXTURE_FILES[key]
+    for path, data in ((copy.color, maps["color"]), (copy.normal, maps["normal"]),
+                       (copy.displacement, maps["displacement"]), (copy.glb, glb), (copy.obj, obj), (copy.mtl, mtl)):
         with atomic_write(path) as stream:
             stream.write(data)
         files.append(path)
@@ -151,13 +152,13 @@ def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[floa
     return image
 
 
-def texture_style(out_dir, mesh: Mesh, normalization: Normalization, model, *, iteration: int, color_only: bool,
+def texture_style(copy: TexturedCopy, mesh: Mesh, normalization: Normalization, model, *, iteration: int, color_only: bool,
                   size: int, mode: str, anchor: tuple[float, float], background=(1.0, 1.0, 1.0),
                   preview_size: int = 512, progress: bool = True) -> TexturedResult:
     """Bake a style field on ``mesh`` and write the textured files and ``render_textured.png``.
 
     Args:
-        out_dir: where to write.
+        copy: the folder's textured copy, to write.
         mesh: the undisplaced mesh (any normalization).
         normalization: the style field's frame (the run's source normalization).
         model: the style field, ``model(points, iteration)``; color_only: its displacement is unused.
@@ -180,8 +181,8 @@ def texture_style(out_dir, mesh: Mesh, normalization: Normalization, model, *, i
     with torch.enable_grad():
         bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors=colors,
                            displacement=displacement, size=size, mode=mode, field_style=field_style, progress=progress)
-    result = write_textured(out_dir, bake, positions, normalization)
-    result.files.append(save_png(Path(out_dir) / TEXTURE_FILES["render"],
+    result = write_textured(copy, bake, positions, normalization)
+    result.files.append(save_png(copy.render,
                                  render_textured(bake, positions, anchor, preview_size, background)))
     return result
 

@@ -12,12 +12,8 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.files import atomic_write
-from text2mesh.pipeline.field.network import build_field
-from text2mesh.pipeline.run.files import FILE_NAMES
-from text2mesh.pipeline.run.record import RunRecord
-from text2mesh.pipeline.train.regions import region_branches
 
-__all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "load_field", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
+__all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT", "CHECKPOINT_VERSION"]
 
 
 CHECKPOINT_FORMAT = "text2mesh-style-field"
@@ -78,15 +74,13 @@ def load_checkpoint(path: str | os.PathLike,
     """Read a ``field.pt`` written by :func:`save_checkpoint`.
 
     Args:
-        path: the file, or a run directory that holds one.
+        path: the file (a run folder's field.pt).
         missing: what the message says to do when there is none.
 
     Raises:
         ConfigError: missing, unreadable or not a text2mesh checkpoint.
     """
     path = Path(path)
-    if path.is_dir():
-        path = path / FILE_NAMES["checkpoint"]
     if not path.is_file():
         raise ConfigError(f"{path}: no such checkpoint; {missing}")
     try:
@@ -104,29 +98,3 @@ def load_checkpoint(path: str | os.PathLike,
         raise ConfigError(f"{path} is an incomplete checkpoint ({error})") from None
     checkpoint.anchor = tuple(float(a) for a in checkpoint.anchor)
     return checkpoint
-
-
-def load_field(run, per_vertex_ok: bool = False):
-    """``(checkpoint, record, style field)`` of a finished run (``model(points, iteration)``).
-
-    Args:
-        run: a stylize output folder or its ``field.pt``.
-        per_vertex_ok: also load a per-vertex style (``--no-field``), which only the run's own
-            vertices can be given.
-
-    Raises:
-        ConfigError: an unreadable run, or a per-vertex style (``--no-field``), which is no
-            function of position.
-    """
-    saved = load_checkpoint(run, "give the folder of a stylize run (its --out), or its field.pt")
-    record = RunRecord.from_json(saved.config, run)
-    settings = record.config
-    if not settings.network.field and not per_vertex_ok:
-        raise ConfigError(f"{run} learnt a colour per vertex (--no-field), which is no function of position: it "
-                          f"cannot be applied to another mesh or baked with --bake field")
-    branches = region_branches(settings)
-    heads = torch.zeros(saved.n_vertices, dtype=torch.int64) if branches > 1 else None  # the saved ones replace them
-    model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed,
-                        branches=branches, heads=heads)
-    model.load_state_dict(saved.model)
-    return saved, record, model

@@ -23,7 +23,6 @@ import numpy as np
 from text2mesh.errors import ConfigError
 from text2mesh.io.mesh import UP_AXES, Normalization, check_up
 from text2mesh.pipeline.settings.stylize import StylizeConfig, config_from_dict
-from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.logs import write_json
 
 __all__ = ["RECORD_SCHEMA", "EXPORT_UNFITTED", "MeshFrame", "Resolved", "RunRecord"]
@@ -186,17 +185,17 @@ class RunRecord:
                    **{key: data.get(key) for key in _OUTCOME_KEYS}, schema=schema)
 
     @classmethod
-    def read(cls, folder, fix: str = "stylize the run again") -> RunRecord | None:
-        """The record of a run folder; None when it has none.
+    def read(cls, path: str | os.PathLike, fix: str = "stylize the run again") -> RunRecord | None:
+        """The record in ``path`` (a run folder's config.json); None when there is none.
 
         Args:
-            folder: the run folder.
+            path: the file.
             fix: what the message says to do about an unreadable record.
 
         Raises:
             ConfigError: the file is not readable JSON, or not a record this version reads.
         """
-        path = Path(folder) / FILE_NAMES["config"]
+        path = Path(path)
         if not path.is_file():
             return None
         try:
@@ -207,16 +206,6 @@ class RunRecord:
             raise ConfigError(f"{path} is not a run record (a JSON object); {fix}")
         return cls.from_json(data, path)
 
-    @classmethod
-    def read_or_none(cls, folder) -> RunRecord | None:
-        """:meth:`read`, or None for a record that is missing or unreadable (for summaries that show what they can)."""
-        try:
-            return cls.read(folder)
-        except ConfigError:
-            return None
-
-    def write(self, folder: str | os.PathLike) -> Path:
-        """Write ``config.json`` into ``folder``, atomically."""
-        path = Path(folder) / FILE_NAMES["config"]
+    def write(self, path: str | os.PathLike) -> None:
+        """Write the record as JSON to ``path`` (a run folder's config.json), atomically."""
         write_json(path, self.to_json())
-        return path

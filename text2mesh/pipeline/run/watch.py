@@ -19,10 +19,9 @@ import numpy as np
 
 from text2mesh.io import save_mesh
 from text2mesh.io.files import atomic_write
-from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.logs import read_json_object, write_json
 
-__all__ = ["PREVIEW_STATES", "preview_interval", "write_preview", "copy_preview", "set_preview_state",
+__all__ = ["PREVIEW_STATES", "PreviewFiles", "preview_interval", "write_preview", "copy_preview", "set_preview_state",
            "read_preview_state", "describe_preview",
            "mark_preview_stopped"]
 
@@ -33,6 +32,19 @@ PREVIEW_STATES = ("running", "finishing", "stopped", "finished")
 _DEFAULT_UPDATES = 50  # about every 2% of the run
 
 
+@dataclasses.dataclass(frozen=True)
+class PreviewFiles:
+    """The two files of a live preview (a run folder's ``preview``).
+
+    Attributes:
+        mesh: preview.ply, the stylized mesh as it is now.
+        state: preview.json, what the mesh shows (:data:`PREVIEW_STATES`).
+    """
+
+    mesh: Path
+    state: Path
+
+
 def preview_interval(preview_every: int | None, iterations: int) -> int:
     """Iterations between previews: ``preview_every``, or about 2% of ``iterations`` when None; 0: none."""
     if preview_every is not None:
@@ -40,51 +52,50 @@ def preview_interval(preview_every: int | None, iterations: int) -> int:
     return max(1, round(iterations / _DEFAULT_UPDATES))
 
 
-def write_preview(directory: str | os.PathLike, mesh, vertices: np.ndarray, colors: np.ndarray, *, iteration: int,
+def write_preview(files: PreviewFiles, mesh, vertices: np.ndarray, colors: np.ndarray, *, iteration: int,
                   iterations: int, similarity: float | None) -> None:
     """Replace the preview with the stylized mesh after ``iteration`` (as :func:`~.meshes.save_meshes` takes it).
 
     Args:
-        directory: the run folder.
+        files: the run folder's preview.
         mesh: the loaded mesh (its normalization maps back to the file's frame).
         vertices: [V, 3] float, the displaced normalized vertices; colors: [V, 3] float in [0, 1].
         iteration, iterations: the iterations done and the run's length.
         similarity: the last iteration's mean similarity.
     """
     stylized = dataclasses.replace(mesh, vertices=np.asarray(vertices, dtype=np.float32))
-    save_mesh(stylized, Path(directory) / FILE_NAMES["preview"], colors=np.asarray(colors, dtype=np.float32))
-    set_preview_state(directory, "running", iteration=iteration, iterations=iterations, similarity=similarity)
+    save_mesh(stylized, files.mesh, colors=np.asarray(colors, dtype=np.float32))
+    set_preview_state(files, "running", iteration=iteration, iterations=iterations, similarity=similarity)
 
 
-def copy_preview(directory: str | os.PathLike, state: str, *, iteration: int, iterations: int,
+def copy_preview(files: PreviewFiles, mesh_ply: str | os.PathLike, state: str, *, iteration: int, iterations: int,
                  similarity: float | None) -> None:
-    """Make the preview a copy of the run's ``mesh.ply`` (just written) in ``state``."""
-    directory = Path(directory)
-    with open(directory / FILE_NAMES["ply"], "rb") as source, atomic_write(directory / FILE_NAMES["preview"]) as copy:
+    """Make the preview a copy of the run's ``mesh_ply`` (just written) in ``state``."""
+    with open(mesh_ply, "rb") as source, atomic_write(files.mesh) as copy:
         shutil.copyfileobj(source, copy)
-    set_preview_state(directory, state, iteration=iteration, iterations=iterations, similarity=similarity)
+    set_preview_state(files, state, iteration=iteration, iterations=iterations, similarity=similarity)
 
 
-def set_preview_state(directory: str | os.PathLike, state: str, *, iteration: int, iterations: int,
+def set_preview_state(files: PreviewFiles, state: str, *, iteration: int, iterations: int,
                       similarity: float | None) -> None:
     """Write ``preview.json``: what the preview shows, atomically."""
     if state not in PREVIEW_STATES:
         raise ValueError(f"unknown preview state {state!r}")
-    write_json(Path(directory) / FILE_NAMES["preview_state"],
+    write_json(files.state,
                {"iteration": iteration, "iterations": iterations, "similarity": similarity, "state": state})
 
 
-def mark_preview_stopped(directory: str | os.PathLike) -> None:
+def mark_preview_stopped(files: PreviewFiles) -> None:
     """Say ``stopped`` in a preview that still says running or finishing (the run failed or was stopped)."""
-    state = read_preview_state(directory)
+    state = read_preview_state(files)
     if state is not None and state["state"] in ("running", "finishing"):
-        set_preview_state(directory, "stopped", iteration=state.get("iteration"), iterations=state.get("iterations"),
+        set_preview_state(files, "stopped", iteration=state.get("iteration"), iterations=state.get("iterations"),
                           similarity=state.get("similarity"))
 
 
-def read_preview_state(directory: str | os.PathLike) -> dict | None:
-    """``preview.json`` of a run folder; None when there is none (yet) or it is unreadable."""
-    state = read_json_object(Path(directory) / FILE_NAMES["preview_state"])
+def read_preview_state(files: PreviewFiles) -> dict | None:
+    """``preview.json``; None when there is none (yet) or it is unreadable."""
+    state = read_json_object(files.state)
     return state if state is not None and state.get("state") in PREVIEW_STATES else None
 
 

@@ -27,7 +27,7 @@ from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_
 from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
 
-__all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "region_branches", "driven_style", "framed",
+__all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "driven_style", "framed",
            "region_frame", "faces_digest", "check_recorded_faces"]
 
 _log = logging.getLogger(__name__)
@@ -88,11 +88,6 @@ def check_recorded_faces(owner: np.ndarray, config: StylizeConfig, recorded: lis
         if digest is not None and faces_digest(owner == index) != digest:
             raise ConfigError(f"{where}: --region {name} selects other faces than the run styled (the index file "
                               f"or the mesh's parts were edited); restore them, or start a new run")
-
-
-def region_branches(config: StylizeConfig) -> int:
-    """How many colour and displacement branches the run's style field has (one per region and the rest)."""
-    return len(config.regions) + 1 if config.regions and config.region_heads else 1
 
 
 def region_frame(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, float]:

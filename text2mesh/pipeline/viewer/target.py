@@ -13,7 +13,6 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -21,9 +20,7 @@ from pathlib import Path
 
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.mesh import UP_AXES, check_up
-from text2mesh.pipeline.run.files import FILE_NAMES, JOB_FILE, MORPH_FILES, TEXTURE_FILES
-from text2mesh.pipeline.run.record import RunRecord
-from text2mesh.pipeline.run.watch import read_preview_state
+from text2mesh.pipeline.run.folders import MorphFolder, RunFolder
 
 __all__ = ["DEFAULT_VIEW", "ViewTarget", "ViewOptions", "resolve_target", "display_available", "check_follow",
            "wait_for_first_preview"]
@@ -80,14 +77,6 @@ DEFAULT_VIEW = (90.0, 20.0)
 """Azimuth and elevation (degrees) of the view of a mesh that records no anchor."""
 
 
-def _shown_mesh(folder: Path) -> Path:
-    """A run folder's mesh to show: the live preview while it trains (or before its first mesh.ply), else mesh.ply."""
-    mesh, preview = folder / FILE_NAMES["ply"], folder / FILE_NAMES["preview"]
-    state = read_preview_state(folder)
-    training = state is not None and state["state"] in ("running", "finishing")
-    return preview if preview.is_file() and (training or not mesh.is_file()) else mesh
-
-
 def _original_mesh(folder: Path, mesh: str | None) -> Path | None:
     if not isinstance(mesh, str) or not mesh:
         return None
@@ -103,11 +92,10 @@ def _up_from_config(config: dict) -> str:
     return up if isinstance(up, str) and up in UP_AXES else "+y"
 
 
-def _morph_target(path: Path, frame: int) -> ViewTarget:
-    from text2mesh.pipeline.morph import morph_frames  # deferred: it imports torch, which --follow's checks need not
-
-    frames = tuple(morph_frames(path))  # checks the record
-    record = json.loads((path / MORPH_FILES["record"]).read_text(encoding="utf-8"))
+def _morph_target(morph: MorphFolder, frame: int) -> ViewTarget:
+    path = morph.path
+    frames = tuple(morph.frames())  # checks the record
+    record = morph.read_record()
     missing = [f.name for f in frames if not f.is_file()]
     if missing:
         raise MeshError(f"{path} lacks {missing[0]} of its {len(frames)} frames; make the morph again")
@@ -134,17 +122,18 @@ def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
     path = Path(path)
     if up is not None:
         return dataclasses.replace(resolve_target(path, frame), up=check_up(up))
-    if path.is_dir() and (path / MORPH_FILES["record"]).is_file():
-        return _morph_target(path, frame)
+    if path.is_dir() and MorphFolder(path).is_morph():
+        return _morph_target(MorphFolder(path), frame)
     if frame != 0:
         raise ConfigError(f"--frame is for a morph folder; {path} is not one")
     if path.is_dir():
-        mesh_path = _shown_mesh(path)
+        run = RunFolder(path)
+        mesh_path = run.shown_mesh()
         if not mesh_path.is_file():
             raise MeshError(f"{path} has no mesh.ply (nor the preview.ply of a running run): give a stylize output "
                             f"folder or a mesh file")
-        record = RunRecord.read(path, fix="remove or fix it")  # None: a folder with only a mesh.ply
-        textured = path / TEXTURE_FILES["obj"] if (path / TEXTURE_FILES["obj"]).is_file() else None
+        record = run.read_record(fix="remove or fix it")  # None: a folder with only a mesh.ply
+        textured = run.textured.obj if run.textured.obj.is_file() else None
         if record is None:
             return ViewTarget(mesh_path, None, None, textured_path=textured, run_folder=path)
         return ViewTarget(mesh_path, _original_mesh(path, record.config.mesh), record.anchor, textured_path=textured,
@@ -158,12 +147,11 @@ def resolve_target(path, frame: int = 0, up: str | None = None) -> ViewTarget:
 
 def _run_folders_in(folder: Path) -> list[str]:
     """The names of the run folders (a record, a preview or a batch job) right inside ``folder``."""
-    marks = (FILE_NAMES["config"], FILE_NAMES["preview_state"], JOB_FILE)
     try:
         children = sorted(child for child in folder.iterdir() if child.is_dir())
     except OSError:
         return []
-    return [child.name for child in children if any((child / mark).is_file() for mark in marks)]
+    return [child.name for child in children if RunFolder(child).is_run()]
 
 
 def check_follow(folder, wait_for_run: bool = False) -> None:
@@ -185,10 +173,11 @@ def check_follow(folder, wait_for_run: bool = False) -> None:
                         f"--wait-for-run)")
     if not folder.is_dir():
         raise MeshError(f"--follow takes a stylize run folder; {folder} is a file")
-    if (folder / MORPH_FILES["record"]).is_file():
+    if MorphFolder(folder).is_morph():
         raise ConfigError(f"--follow reloads a running stylize run's preview and {folder} is a morph folder; view it "
                           f"without --follow (N and B step through its frames)")
-    own = any((folder / FILE_NAMES[kind]).is_file() for kind in ("config", "preview_state", "preview", "ply"))
+    run = RunFolder(folder)
+    own = run.is_run() or run.shown_mesh().is_file()
     runs = [] if own else _run_folders_in(folder)
     if runs:
         shown = ", ".join(runs[:3]) + (", ..." if len(runs) > 3 else "")
@@ -202,11 +191,11 @@ def _waiting_for(folder: Path) -> str:
         what = f"waiting for {folder} to appear and show a first preview (stylize --out {folder} makes it)"
     else:
         try:
-            record = RunRecord.read(folder)
+            record = RunFolder(folder).read_record()
         except ConfigError:
             record = None
         if record is not None and record.config.output.preview_every == 0:
-            what = (f"waiting for {folder}/mesh.ply: its run writes no preview (--preview-every 0), so the view opens "
+            what = (f"waiting for {RunFolder(folder).mesh_ply}: its run writes no preview (--preview-every 0), so the view opens "
                     f"when the run has finished")
         else:
             what = (f"waiting for the first preview of {folder} (stylize writes one after its set-up and then every "
@@ -226,7 +215,7 @@ def wait_for_first_preview(folder, poll_s: float = 0.25, timeout_s: float | None
     folder = Path(folder)
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     announced = False
-    while not _shown_mesh(folder).is_file():
+    while not RunFolder(folder).shown_mesh().is_file():
         if not announced:
             print(_waiting_for(folder), flush=True)
             announced = True
