@@ -54,7 +54,7 @@ def preview_interval(preview_every: int | None, iterations: int) -> int:
 
 def write_preview(files: PreviewFiles, mesh, vertices: np.ndarray, colors: np.ndarray, *, iteration: int,
                   iterations: int, similarity: float | None) -> None:
-    """Replace the preview with the stylized mesh after ``iteration`` (as :func:`~.meshes.save_meshes` takes it).
+    """Replace the preview with the stylized mesh after ``iteration`` (as :func:`~text2mesh.pipeline.outputs.meshes.save_meshes` takes it).
 
     Args:
         files: the run folder's preview.
