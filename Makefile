@@ -44,7 +44,7 @@ mutate: setup
 mutate-sample: setup
 	$(VENV_PY) -m pip install -q mutmut==3.10.0
 	rm -rf mutants
-	$(MUTMUT) run 'text2mesh.pipeline.presets.x_apply_preset__mutmut_1' > /dev/null || true  # makes every mutant
+	$(MUTMUT) run 'text2mesh.pipeline.settings.presets.x_apply_preset__mutmut_1' > /dev/null || true  # makes every mutant
 	$(MUTATION) sample --per-module 40 --seed 0 > mutants/sample.txt
 	$(MUTMUT) run $$(cat mutants/sample.txt) || true
 	$(MUTATION) report --names mutants/sample.txt

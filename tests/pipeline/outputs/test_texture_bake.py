@@ -9,8 +9,9 @@ from text2mesh.io import mesh_from_arrays
 from text2mesh.io.uv import UVLayout, unwrap
 from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
 from text2mesh.pipeline.render.shading import render
-from text2mesh.pipeline.outputs.texture_bake import bake_maps, uv_rasterize
+from text2mesh.pipeline.outputs.texture_bake import bake_maps
 from text2mesh.pipeline.outputs.textured import render_textured
+from text2mesh.pipeline.render.uv_rasterizer import uv_rasterize
 
 SIZE = 512
 
@@ -43,22 +44,6 @@ def _stencil_covered(coverage: np.ndarray, uvs: np.ndarray) -> np.ndarray:
         for dc in (0, 1):
             inside &= coverage[np.clip(r0 + dr, 0, size - 1), np.clip(c0 + dc, 0, size - 1)]
     return inside
-
-
-def test_uv_rasterize_finds_each_texel_centre_in_its_face(sphere):
-    mesh, layout, _ = sphere
-    face_ids, bary = uv_rasterize(torch.from_numpy(layout.uvs), torch.from_numpy(layout.faces), SIZE)
-    hit = (face_ids >= 0).nonzero().squeeze(1)
-    assert bary[hit].min() > -1e-9 and torch.allclose(bary[hit].sum(1), torch.ones(len(hit), dtype=torch.float64))
-    # The barycentric mix of the face's UV corners is the texel centre.
-    corners = torch.from_numpy(layout.uvs).double()[torch.from_numpy(layout.faces)[face_ids[hit]]]  # [N, 3, 2]
-    centre = torch.stack([(hit % SIZE).double() + 0.5, (hit // SIZE).double() + 0.5], 1) / SIZE
-    torch.testing.assert_close((bary[hit][:, :, None] * corners).sum(1), centre, atol=1e-9, rtol=0)
-    # As many texels as the charts' area holds (up to their borders).
-    uv = layout.uvs[layout.faces].astype(np.float64)
-    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum() * SIZE * SIZE
-    assert abs(len(hit) - area) < 0.02 * area
 
 
 def test_interpolate_bake_samples_to_the_vertex_colours(sphere):

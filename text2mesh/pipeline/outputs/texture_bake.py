@@ -1,7 +1,8 @@
 """Bake a style into texture maps: base colour, displacement and a tangent-space normal map.
 
 Every texel inside a chart of a :class:`~text2mesh.io.uv.UVLayout` is a point on the undisplaced
-surface (found by rasterizing the layout's triangles in UV space). Its colour and displacement are
+surface (found by rasterizing the layout's triangles in UV space,
+:func:`~text2mesh.pipeline.render.uv_rasterizer.uv_rasterize`). Its colour and displacement are
 either interpolated from the vertices' (``interpolate``: exactly what training rendered) or the
 style field's at that point (``field``: a smooth extension between the vertices the field was
 trained at). The normal map holds the displaced surface's normal in the undisplaced surface's
@@ -20,12 +21,12 @@ import numpy as np
 import torch
 
 from text2mesh.io.uv import DEFAULT_PADDING, UVLayout
-from text2mesh.pipeline.settings.stylize import check_texture_size
 from text2mesh.pipeline.progress import progress_bar
+from text2mesh.pipeline.render.uv_rasterizer import uv_rasterize
+from text2mesh.pipeline.settings.stylize import check_texture_size
 
-__all__ = ["TextureBake", "uv_rasterize", "bake_maps"]
+__all__ = ["TextureBake", "bake_maps"]
 
-_TEXEL_BUDGET = 1 << 22  # (face, texel) candidates tested at once
 _FIELD_CHUNK = 1 << 15  # texels per field evaluation (its activations and their gradients)
 
 
@@ -56,61 +57,6 @@ class TextureBake:
     tangents: np.ndarray
     mode: str
     seconds: dict = field(default_factory=dict)
-
-
-def uv_rasterize(uvs: torch.Tensor, faces: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The face and barycentrics at every texel centre of an ``S x S`` map.
-
-    Args:
-        uvs: ``[V, 2]`` float texture coordinates (glTF convention, in [0, 1]).
-        faces: ``[F, 3]`` int64.
-        size: ``S``.
-
-    Returns:
-        ``(face_ids [S * S] int64, -1 outside every chart; bary [S * S, 3] float64)``, texels in
-        row-major order.
-    """
-    points = uvs.to(torch.float64) * size
-    corners = [points.index_select(0, faces[:, k]) for k in range(3)]
-    low = torch.minimum(torch.minimum(corners[0], corners[1]), corners[2])
-    high = torch.maximum(torch.maximum(corners[0], corners[1]), corners[2])
-    first = torch.ceil(low - 0.5).clamp(0, size).long()  # the texel centres (index + 0.5) inside the box
-    last = torch.floor(high - 0.5).clamp(-1, size - 1).long()
-    extent = (last - first + 1).clamp(min=0)
-    counts = extent[:, 0] * extent[:, 1]
-    face_ids = torch.full((size * size,), -1, dtype=torch.int64)
-    bary = torch.zeros(size * size, 3, dtype=torch.float64)
-    area = _cross2(corners[1] - corners[0], corners[2] - corners[0])
-    ends = counts.cumsum(0)
-    start = 0
-    while start < len(faces):
-        begin = ends[start] - counts[start]
-        stop = max(int(torch.searchsorted(ends, begin + _TEXEL_BUDGET, right=True)), start + 1)
-        chunk = torch.arange(start, stop)
-        total = int(counts[start:stop].sum())
-        start = stop
-        if total == 0:
-            continue
-        owner = torch.repeat_interleave(chunk, counts[chunk], output_size=total)
-        local = torch.arange(total) - (ends[owner] - counts[owner] - begin)
-        width = extent[owner, 0]
-        row = torch.div(local, width, rounding_mode="floor")
-        col = local - row * width
-        row, col = row + first[owner, 1], col + first[owner, 0]
-        centre = torch.stack([col.to(torch.float64) + 0.5, row.to(torch.float64) + 0.5], 1)
-        a, b, c = (corner.index_select(0, owner) for corner in corners)
-        twice = area.index_select(0, owner)
-        weights = torch.stack([_cross2(b - centre, c - centre), _cross2(c - centre, a - centre),
-                               _cross2(a - centre, b - centre)], 1) / twice[:, None]
-        inside = (weights >= -1e-9).all(1) & (twice.abs() > 1e-18)
-        texel = (row * size + col)[inside]
-        face_ids[texel] = owner[inside]
-        bary[texel] = weights[inside]
-    return face_ids, bary
-
-
-def _cross2(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
 def _tangent_frames(positions: np.ndarray, normals: np.ndarray, layout: UVLayout) -> np.ndarray:

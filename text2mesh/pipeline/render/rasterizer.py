@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch
 
 from text2mesh.errors import ConfigError, MeshError
+from text2mesh.pipeline.render._chunks import candidate_chunks
 from text2mesh.pipeline.render.cameras import Cameras
 from text2mesh.pipeline.render.fragments import (
     Fragments,
@@ -188,15 +189,9 @@ def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, si
             slope = coefficients[9].index_select(0, face)
             depth_row = torch.addcmul(depth_row, slope, first + centre)
             base = (row * size).long() + first.long() + b * pixels
-            ends = counts.cumsum(0)
-            lo = 0
-            while lo < len(counts):
-                # Largest run of spans whose pixels fit the budget (always at least one span).
-                begin = ends[lo] - counts[lo]
-                hi = max(int(torch.searchsorted(ends, begin + CANDIDATE_BUDGET, right=True)), lo + 1)
-                _scatter_spans(zbuf, ends[lo:hi] - counts[lo:hi] - begin, counts[lo:hi], base[lo:hi],
-                               depth_row[lo:hi], slope[lo:hi], (kept.index_select(0, face[lo:hi]) + start))
-                lo = hi
+            ids = kept.index_select(0, face) + start
+            for owner, local in candidate_chunks(counts, CANDIDATE_BUDGET):  # a budget of pixels at a time
+                _scatter_pixels(zbuf, owner, local, base, depth_row, slope, ids)
     return zbuf
 
 
@@ -297,13 +292,15 @@ def _bisect(lo: torch.Tensor, hi: torch.Tensor, flips, steps: int) -> None:
         lo.copy_(torch.where(flipped | (lo >= hi), lo, mid + 1))
 
 
-def _scatter_spans(zbuf, starts, counts, base, depth_start, slope, face) -> None:
-    """Visit every pixel of the spans and keep the nearest per pixel (spans are exact coverage)."""
-    total = int(counts.sum())
-    if total == 0:
-        return
-    owner = torch.repeat_interleave(torch.arange(len(counts), device=zbuf.device), counts, output_size=total)
-    local = torch.arange(total, device=zbuf.device) - starts.index_select(0, owner)
+def _scatter_pixels(zbuf, owner, local, base, depth_start, slope, face) -> None:
+    """Keep the nearest face at each given pixel of the spans (spans are exact coverage).
+
+    Args:
+        owner, local: ``[M]`` int64, each pixel's span and its column offset in the span
+            (:func:`candidate_chunks`).
+        base, depth_start, slope, face: ``[P]`` per span: its first pixel's index in ``zbuf``, the
+            inverse depth there and its step along the row, the face id.
+    """
     inverse_depth = torch.addcmul(depth_start.index_select(0, owner), slope.index_select(0, owner),
                                   local.to(slope.dtype))
     key = ((1 / inverse_depth).view(torch.int32).to(torch.int64) << 32) | face.index_select(0, owner)
