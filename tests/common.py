@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
+import subprocess
 import tempfile
 from pathlib import Path
+from typing import Iterator
 
 import open_clip
 import pytest
@@ -15,7 +18,7 @@ from text2mesh.encoders import Encoder, load_encoder
 from text2mesh.io import procedural
 
 __all__ = ["procedural", "DEVICES", "cuda_only", "TINY_MODEL", "TINY_CONFIG", "register_tiny_model",
-           "make_tiny_encoder"]
+           "make_tiny_encoder", "ctrl_c_as_in_a_terminal", "interrupted", "reaped"]
 
 cuda_only = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 
@@ -58,3 +61,23 @@ def ctrl_c_as_in_a_terminal() -> None:
     and Python then leaves it ignored instead of raising KeyboardInterrupt.
     """
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def interrupted(process: subprocess.Popen, timeout_s: float = 30) -> tuple[str, str]:
+    """Send the child Ctrl-C (SIGINT) and collect what it still prints: ``(stdout, stderr)``."""
+    process.send_signal(signal.SIGINT)
+    return process.communicate(timeout=timeout_s)
+
+
+@contextlib.contextmanager
+def reaped(process: subprocess.Popen) -> Iterator[subprocess.Popen]:
+    """Hold a child for the ``with`` block and kill it on the way out if it still runs.
+
+    A check that fails inside the block must not leave a viewer serving, or waiting, after the test.
+    """
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait(timeout=30)

@@ -1,10 +1,10 @@
 """``view --follow`` never waits on nothing: a path no run will write is one line at once; a folder
-whose run has not shown a preview yet gets a line saying what it waits for and how to stop."""
+whose run has not shown a preview yet gets a line saying what it waits for and how to stop. The one
+follower the window and the web viewer share hands out each new preview once."""
 
 import json
 import os
 import selectors
-import signal
 import subprocess
 import sys
 import threading
@@ -14,11 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.common import ctrl_c_as_in_a_terminal, procedural
+from tests.common import ctrl_c_as_in_a_terminal, interrupted, procedural, reaped
 from text2mesh.errors import MeshError
 from text2mesh.io import mesh_from_arrays, save_mesh
 from text2mesh.pipeline import viewer
 from text2mesh.pipeline.run.watch import set_preview_state
+from text2mesh.pipeline.viewer.follow import PreviewFollower
+from text2mesh.pipeline.viewer.web import WebScene
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -110,16 +112,71 @@ def test_ctrl_c_ends_the_wait_for_a_run_in_one_line(tmp_path):
                                preexec_fn=ctrl_c_as_in_a_terminal)
     selector = selectors.DefaultSelector()
     selector.register(process.stdout, selectors.EVENT_READ)
-    try:
+    with reaped(process):
         assert selector.select(timeout=90), "no line within 90 s"
         line = process.stdout.readline()
         assert f"waiting for the first preview of {folder}" in line and "Ctrl-C stops waiting" in line
         time.sleep(0.3)
         assert process.poll() is None  # it waits
-        process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=30)
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(timeout=30)
+        out, err = interrupted(process)
     assert process.returncode == 130 and err.strip() == "interrupted" and out == ""
+
+
+def test_the_follower_hands_out_each_new_preview_once(tmp_path):
+    """The window and the web viewer both show what this says; the preview there at the start is shown already."""
+    folder = tmp_path / "run"
+    folder.mkdir()
+    follower = PreviewFollower(folder)
+    assert follower.poll() is None  # nothing written yet
+    _preview(folder)
+    new = follower.poll()
+    assert new.mesh_path == folder / "preview.ply" and new.state["iteration"] == 5 and not new.ended
+    assert new.line == f"{folder}: iteration 5 of 50, similarity 0.2000, running"
+    assert follower.poll() is None  # handed out once
+    assert PreviewFollower(folder).poll() is None  # a new follower counts the current one as seen
+    set_preview_state(folder, "finished", iteration=50, iterations=50, similarity=0.3)
+    final = follower.poll()
+    assert final.state["iteration"] == 50 and final.ended
+    set_preview_state(folder, "stopped", iteration=20, iterations=50, similarity=0.3)
+    assert follower.poll().ended
+
+
+def test_a_state_without_its_mesh_is_not_taken_until_the_mesh_is_there(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    follower = PreviewFollower(folder)
+    set_preview_state(folder, "running", iteration=5, iterations=50, similarity=None)
+    assert follower.poll() is None
+    (folder / "preview.json").write_text("{not json")  # a state no reader accepts: not taken either
+    assert follower.poll() is None
+    _preview(folder)
+    assert follower.poll().line == f"{folder}: iteration 5 of 50, similarity 0.2000, running"
+
+
+def test_the_web_viewer_says_a_refused_preview_once_and_shows_the_next(tmp_path, capsys):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    _preview(folder)
+    scene = WebScene(viewer.resolve_target(folder), viewer.ViewOptions(follow=True))
+    assert scene.follow_step() is None and scene.version == 0
+    (folder / "preview.ply").write_text("ply\nnot a mesh\n")
+    set_preview_state(folder, "running", iteration=6, iterations=50, similarity=0.2)
+    stop = threading.Event()
+    thread = threading.Thread(target=scene.follow, args=(stop,))
+    thread.start()
+    printed, deadline = "", time.monotonic() + 30
+    try:
+        while "not shown" not in printed and time.monotonic() < deadline:
+            time.sleep(0.05)  # (the thread prints while this test reads)
+            printed += capsys.readouterr().out
+        _preview(folder)
+        while scene.version == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    printed += capsys.readouterr().out
+    refused, shown = printed.strip().splitlines()  # the refusal once, not at every poll; then the next preview
+    assert refused.startswith(f"{folder}: the new preview was not shown: ")
+    assert shown == f"{folder}: iteration 5 of 50, similarity 0.2000, running"
+    assert scene.version == 1 and "iteration 5 of 50" in json.loads(scene.state_json())["caption"]

@@ -4,7 +4,6 @@ reaches the open page; the keys and the mouse work; the terminal holds only the 
 
 import json
 import selectors
-import signal
 import socket
 import subprocess
 import sys
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.common import ctrl_c_as_in_a_terminal, procedural
+from tests.common import ctrl_c_as_in_a_terminal, interrupted, procedural, reaped
 from tests.pipeline.viewer_browser import Browser
 from tests.pipeline.viewer_fixtures import foreground, gray_fraction, load_rgb, make_textured_folder
 from text2mesh.errors import ConfigError, Text2MeshError
@@ -110,7 +109,7 @@ def test_the_browser_shows_the_preview_from_the_run_s_anchor_and_each_new_previe
     process = _serve(folder, port, "--follow")
     selector = selectors.DefaultSelector()
     selector.register(process.stdout, selectors.EVENT_READ)
-    try:
+    with reaped(process):
         printed = _lines_until(process, selector, f"serving the viewer at http://localhost:{port}", 90)
         expected = _offscreen(folder, tmp_path, "anchor.png")
         assert _share(expected, RED) > 0.95  # the reference itself sees the anchor's half
@@ -148,12 +147,7 @@ def test_the_browser_shows_the_preview_from_the_run_s_anchor_and_each_new_previe
             with_original = _offscreen(folder, tmp_path, "original.png", show_original=True)
             _shown(browser, lambda image: _overlap(image, with_original) > 0.95, "the original beside the result")
         assert process.poll() is None  # still serving
-        process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=30)
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait(timeout=30)
+        out, err = interrupted(process)
     assert process.returncode == 130
     # only the viewer's own lines: no renderer, WebRTC or per-request chatter
     assert printed + out.splitlines() == [printed[0], f"{folder}: iteration 20 of 100, similarity 0.2500, running"]
@@ -167,7 +161,7 @@ def test_the_textured_copy_in_the_browser_is_the_textured_screenshot(tmp_path):
     process = _serve(folder, port, "--textured")
     selector = selectors.DefaultSelector()
     selector.register(process.stdout, selectors.EVENT_READ)
-    try:
+    with reaped(process):
         _lines_until(process, selector, "serving the viewer", 90)
         expected = _offscreen(folder, tmp_path, "textured.png", textured=True)
         colours = _offscreen(folder, tmp_path, "colours.png")
@@ -179,9 +173,6 @@ def test_the_textured_copy_in_the_browser_is_the_textured_screenshot(tmp_path):
             browser.press("t")  # the vertex colours
             _shown(browser, lambda image: np.abs(image - colours)[foreground(colours)].mean() < 0.04,
                    "the vertex colours")
-    finally:
-        process.kill()
-        process.wait(timeout=30)
 
 
 @pytest.mark.slow

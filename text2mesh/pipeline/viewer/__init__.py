@@ -1,13 +1,25 @@
-"""Look at a stylized result: an Open3D window, or an offscreen screenshot without a display.
+"""Look at a result: an Open3D window, the same view served to a browser, or a screenshot without a display.
 
-``PATH`` is a stylize output folder (its ``mesh.ply``, or while it trains its live ``preview.ply``;
+``PATH`` is a stylize run folder (its ``mesh.ply``, or while it trains its live ``preview.ply``;
 the input mesh named by its ``config.json``), a morph folder (its frames, stepped through with
-``N`` and ``B``) or any mesh file. In the window, keys switch between the stylized colours and
-plain gray geometry (``C``), show the original mesh beside the result (``O``) and switch to the
-textured copy (``T``, ``mesh_textured.obj`` of a run baked with ``--texture``); ``--follow``
-reloads a running run's preview as it changes; ``--web`` serves the view to a browser instead
-(a WebGL page of ours). Without a display, a screenshot is rendered by Open3D raycasting, which
-needs no window system at all.
+``N`` and ``B``) or any mesh file. The modules, in the order they build on each other:
+
+- :mod:`.target`: what to show (:class:`ViewTarget`) and how (:class:`ViewOptions`); the one-line
+  refusals of a ``--follow`` that would wait on nothing, and the wait for a run's first preview.
+- :mod:`.scene`: the meshes read into Open3D (the result, the original beside it, the textured
+  copy), the camera that frames them and the renderer's light in their colours.
+- :mod:`.follow`: ``--follow``'s one follower of a running run's live preview, which both the
+  window and the web viewer poll for each new preview to show.
+- :mod:`.window`: the Open3D window; keys switch between the stylized colours and plain gray
+  geometry (``C``), show the original beside the result (``O``), switch to the textured copy
+  (``T``, ``mesh_textured.obj`` of a baked run) and step a morph's frames; ``--follow`` reloads
+  the preview as the run writes it, the camera staying where the user put it.
+- :mod:`.offscreen`: ``--screenshot`` without a display, by Open3D ray casting (no window system).
+- :mod:`.web` and :mod:`.web_page`: ``--web``, a small HTTP server on 127.0.0.1 and the WebGL page of
+  ours it serves, for a server without a display (the browser draws; ``--follow`` works there too).
+
+Names resolve on first use, so ``view DIR --follow`` refuses a mistyped folder before torch and
+Open3D are imported.
 """
 
 from __future__ import annotations

@@ -4,8 +4,9 @@ A small HTTP server (the standard library's, on 127.0.0.1) serves the page of :m
 meshes as flat binary arrays and ``state.json`` (what is shown, the run's view, the light); the
 browser draws them, so dragging and zooming cost the server nothing and no GPU or display is needed
 on it. The page opens at the run's anchor, framed and lit as ``--screenshot`` renders it. With
-``--follow`` a thread watches the run's ``preview.json``, swaps the result for each new preview and
-prints the iteration, similarity and state; the page polls the state and keeps its camera.
+``--follow`` a thread polls the run's preview follower (:mod:`.follow`, the window's too), swaps the
+result for each new preview and prints the iteration, similarity and state; the page polls the
+state and keeps its camera.
 
 Why not Open3D's WebRTC visualizer (which this replaced): it renders with Filament on Vulkan and
 streams video only when its window redraws. On a small server with a software Vulkan driver the
@@ -28,17 +29,15 @@ from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import to_uint8
 from text2mesh.pipeline.render.shading import light
-from text2mesh.pipeline.run.files import FILE_NAMES
 from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
+from text2mesh.pipeline.viewer.follow import POLL_S, PreviewFollower
 from text2mesh.pipeline.viewer.scene import load_scene, read_o3d_mesh, read_textured, view_pose
 from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget
 from text2mesh.pipeline.viewer.web_page import page_html
-from text2mesh.pipeline.viewer.window import preview_stamp
 
 __all__ = ["DEFAULT_WEB_PORT", "check_web", "serve_web", "WebScene"]
 
 DEFAULT_WEB_PORT = 8888
-_FOLLOW_POLL_S = 0.25  # how often --follow looks at the run's preview.json, as the window does
 
 
 def check_web(port: int) -> None:
@@ -85,6 +84,7 @@ class WebScene:
         scene = load_scene(target)
         self._lock = threading.Lock()
         self._followed = target.run_folder if options.follow else None
+        self._follower = PreviewFollower(self._followed) if self._followed is not None else None
         self._up, self.version = target.up, 0
         self._parts: dict[str, tuple[dict, bytes]] = {}
         self._set_part("result", scene.result, scene.colors)
@@ -145,34 +145,28 @@ class WebScene:
             part = self._parts.get(name)
         return None if part is None else part[1]
 
-    def follow_step(self, stamp) -> tuple[object, str | None]:
-        """Show the run's preview if ``preview.json`` changed since ``stamp``; returns the new stamp and
-        the line that says what it shows (None when nothing changed)."""
-        now = preview_stamp(self._followed)
-        if now is None or now == stamp:
-            return stamp, None
-        state = read_preview_state(self._followed)
-        preview = self._followed / FILE_NAMES["preview"]
-        if state is None or not preview.is_file():
-            return stamp, None
-        shown = read_o3d_mesh(preview, self._up)
+    def follow_step(self) -> str | None:
+        """Show the run's preview if the run wrote a new one since the last; returns the line that says
+        what it shows (None when there was nothing new, or the view does not follow a run)."""
+        preview = None if self._follower is None else self._follower.poll()
+        if preview is None:
+            return None
+        shown = read_o3d_mesh(preview.mesh_path, self._up)
         colors = (np.asarray(shown.vertex_colors) if shown.has_vertex_colors()
                   else np.full((len(shown.vertices), 3), GRAY))
         with self._lock:
             self._set_part("result", shown, colors)
-            self._caption = self._describe(state, preview)
+            self._caption = self._describe(preview.state, preview.mesh_path)
             self.version += 1
-        return now, f"{self._followed}: {describe_preview(state)}"
+        return preview.line
 
     def follow(self, stop: threading.Event) -> None:
         """Reload the preview whenever it changes, until ``stop`` is set (the follow thread's body)."""
-        stamp = preview_stamp(self._followed)
-        while not stop.wait(_FOLLOW_POLL_S):
+        while not stop.wait(POLL_S):
             try:
-                stamp, line = self.follow_step(stamp)
+                line = self.follow_step()
             except Text2MeshError as error:  # a preview this reader refuses: say so, keep the last one shown
                 print(f"{self._followed}: the new preview was not shown: {error}", flush=True)
-                stamp = preview_stamp(self._followed)
                 continue
             if line is not None:
                 print(line, flush=True)

@@ -15,8 +15,7 @@ from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import save_png
 from text2mesh.pipeline.anchor.report import check_output_path
-from text2mesh.pipeline.run.files import FILE_NAMES
-from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
+from text2mesh.pipeline.viewer.follow import POLL_S, PreviewFollower
 from text2mesh.pipeline.viewer.scene import (
                                               lit_colors,
                                               load_scene,
@@ -27,10 +26,9 @@ from text2mesh.pipeline.viewer.scene import (
 )
 from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget, display_available
 
-__all__ = ["ViewerWindow", "show", "window_screenshot", "preview_stamp"]
+__all__ = ["ViewerWindow", "show", "window_screenshot"]
 
 _KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, Q or Esc quit"
-_FOLLOW_POLL_S = 0.25  # how often --follow looks at the run's preview.json
 _FRAME_KEY_HELP = "keys: N next frame, B previous frame, C colour/gray geometry, Q or Esc quit"
 
 
@@ -62,7 +60,8 @@ class ViewerWindow:
         self.original_shown = False
         self.textured = False
         self._textured_path, self._textured_mesh = target.textured_path, None
-        self._followed, self._preview_stamp, self._polled = None, None, 0.0
+        self._follower: PreviewFollower | None = None
+        self._polled = 0.0
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         self._runtime = _private_runtime_dir()
         self._window = o3d.visualization.VisualizerWithKeyCallback()
@@ -86,8 +85,7 @@ class ViewerWindow:
         self._window.register_key_callback(ord("B"), lambda _: self.step_frame(-1))
         self._window.register_key_callback(ord("T"), lambda _: self.toggle_texture())
         if options.follow:
-            self._followed = target.run_folder
-            self._preview_stamp = preview_stamp(self._followed)
+            self._follower = PreviewFollower(target.run_folder)
 
     def _relight(self, force: bool = False) -> bool:
         """Colour the meshes with the renderer's light for the current camera (it moves with the view, as
@@ -191,21 +189,16 @@ class ViewerWindow:
     def follow_step(self) -> bool:
         """Show the run's preview again if ``preview.json`` changed since it was last read (the camera
         stays as the user set it) and print what it shows; True when it reloaded."""
-        stamp = preview_stamp(self._followed)
-        if self._followed is None or stamp is None or stamp == self._preview_stamp:
+        preview = None if self._follower is None else self._follower.poll()
+        if preview is None:
             return False
-        state = read_preview_state(self._followed)
-        preview = self._followed / FILE_NAMES["preview"]
-        if state is None or not preview.is_file():
-            return False
-        self._preview_stamp = stamp
-        self._show_mesh(preview)
-        print(f"{self._followed}: {describe_preview(state)}", flush=True)
+        self._show_mesh(preview.mesh_path)
+        print(preview.line, flush=True)
         return True
 
     def _poll_preview(self) -> bool:
         now = time.monotonic()
-        if now - self._polled < _FOLLOW_POLL_S:  # the window redraws far more often than a run writes
+        if now - self._polled < POLL_S:  # the window redraws far more often than a run writes
             return False
         self._polled = now
         return self.follow_step()
@@ -214,7 +207,7 @@ class ViewerWindow:
         """Handle the window's events (keys, mouse), reload a followed preview that changed, draw;
         False once the window was closed."""
         alive = self._window.poll_events()
-        if self._followed is not None:
+        if self._follower is not None:
             self._poll_preview()
         self._relight()
         self._window.update_renderer()
@@ -228,10 +221,10 @@ class ViewerWindow:
     def run(self) -> None:
         """Hand control to the user until the window is closed."""
         print(_FRAME_KEY_HELP if self._frames else _KEY_HELP, flush=True)
-        if self._followed is None:
+        if self._follower is None:
             self._window.run()
             return
-        print(f"following {self._followed}: the view reloads as the run writes its preview", flush=True)
+        print(f"following {self._follower.folder}: the view reloads as the run writes its preview", flush=True)
         while self._frame():
             time.sleep(1 / 60)  # the events and redraws of a 60 Hz window, without spinning a core
 
@@ -250,16 +243,6 @@ def _private_runtime_dir() -> str | None:
         return None
     os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="text2mesh-runtime-")  # mode 0700
     return os.environ["XDG_RUNTIME_DIR"]
-
-
-def preview_stamp(folder: Path | None) -> tuple[int, int, int] | None:
-    """What identifies the run's current ``preview.json`` (each write renames a new file into place, so
-    its inode changes even within one tick of the clock); None when there is none."""
-    try:
-        stat = (folder / FILE_NAMES["preview_state"]).stat()
-    except (OSError, TypeError):
-        return None
-    return stat.st_mtime_ns, stat.st_ino, stat.st_size
 
 
 def show(target: ViewTarget, options: ViewOptions) -> None:
