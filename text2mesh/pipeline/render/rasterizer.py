@@ -45,7 +45,8 @@ __all__ = ["Fragments", "rasterize", "interpolate"]
 
 # Faces with a vertex closer to the camera plane than this (view-space depth) are not drawn.
 NEAR_PLANE = 1e-3
-# Upper bound on (face, pixel) candidates tested at once; bounds memory for big triangles.
+# Upper bound on (face, pixel) candidates tested at once; bounds memory for big triangles (the
+# chunking of render/_chunks.py, which the UV rasterizer shares).
 CANDIDATE_BUDGET = 1 << 22
 # Upper bound on faces set up at once (per view); bounds memory for big meshes.
 FACE_BUDGET = 1 << 20
