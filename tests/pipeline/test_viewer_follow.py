@@ -135,10 +135,10 @@ def test_the_follower_hands_out_each_new_preview_once(tmp_path):
     assert new.line == f"{folder}: iteration 5 of 50, similarity 0.2000, running"
     assert follower.poll() is None  # handed out once
     assert PreviewFollower(folder).poll() is None  # a new follower counts the current one as seen
-    set_preview_state(folder, "finished", iteration=50, iterations=50, similarity=0.3)
+    set_preview_state(RunFolder(folder).preview, "finished", iteration=50, iterations=50, similarity=0.3)
     final = follower.poll()
     assert final.state["iteration"] == 50 and final.ended
-    set_preview_state(folder, "stopped", iteration=20, iterations=50, similarity=0.3)
+    set_preview_state(RunFolder(folder).preview, "stopped", iteration=20, iterations=50, similarity=0.3)
     assert follower.poll().ended
 
 
@@ -146,7 +146,7 @@ def test_a_state_without_its_mesh_is_not_taken_until_the_mesh_is_there(tmp_path)
     folder = tmp_path / "run"
     folder.mkdir()
     follower = PreviewFollower(folder)
-    set_preview_state(folder, "running", iteration=5, iterations=50, similarity=None)
+    set_preview_state(RunFolder(folder).preview, "running", iteration=5, iterations=50, similarity=None)
     assert follower.poll() is None
     (folder / "preview.json").write_text("{not json")  # a state no reader accepts: not taken either
     assert follower.poll() is None
@@ -161,7 +161,7 @@ def test_the_web_viewer_says_a_refused_preview_once_and_shows_the_next(tmp_path,
     scene = WebScene(viewer.resolve_target(folder), viewer.ViewOptions(follow=True))
     assert scene.follow_step() is None and scene.version == 0
     (folder / "preview.ply").write_text("ply\nnot a mesh\n")
-    set_preview_state(folder, "running", iteration=6, iterations=50, similarity=0.2)
+    set_preview_state(RunFolder(folder).preview, "running", iteration=6, iterations=50, similarity=0.2)
     stop = threading.Event()
     thread = threading.Thread(target=scene.follow, args=(stop,))
     thread.start()

@@ -7,6 +7,7 @@ from PIL import Image
 
 from tests.common import procedural
 from text2mesh.io import mesh_from_arrays, save_mesh
+from text2mesh.pipeline.run.folders import RunFolder
 
 RED = (0.9, 0.05, 0.05)
 

@@ -4,9 +4,8 @@ A run replaces its ``preview.ply`` and then its ``preview.json`` (each renamed i
 :mod:`text2mesh.pipeline.run.watch`). A follower remembers which ``preview.json`` it last handed
 out and, polled, says whether the run has written a newer one with its mesh beside it: what it
 shows, the line the viewers print about it, and whether the run has ended with it. The viewers
-only show it; how often to poll (:data:`POLL_S`) is theirs to keep, and both keep this one.
-
-This is the one place that knows where a run folder keeps its preview files.
+only show it; how often to poll (:data:`POLL_S`) is theirs to keep, and both keep this one. Where
+the files are is the run folder's to say (:class:`~text2mesh.pipeline.run.folders.RunFolder`).
 """
 
 from __future__ import annotations
@@ -14,8 +13,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from text2mesh.pipeline.run.files import FILE_NAMES
-from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
+from text2mesh.pipeline.run.folders import RunFolder
+from text2mesh.pipeline.run.watch import describe_preview
 
 __all__ = ["POLL_S", "NewPreview", "PreviewFollower"]
 
@@ -33,7 +32,7 @@ class NewPreview:
         folder: the followed run folder.
         mesh_path: its ``preview.ply``, the mesh to show.
         state: its ``preview.json`` (iteration, iterations, similarity, state), as
-            :func:`~text2mesh.pipeline.run.watch.read_preview_state` reads it.
+            :meth:`~text2mesh.pipeline.run.folders.RunFolder.read_preview_state` reads it.
     """
 
     folder: Path
@@ -61,7 +60,8 @@ class PreviewFollower:
 
     def __init__(self, folder: Path) -> None:
         self.folder = Path(folder)
-        self._seen = _preview_stamp(self.folder)
+        self._run = RunFolder(folder)
+        self._seen = _preview_stamp(self._run)
 
     def poll(self) -> NewPreview | None:
         """The run's preview if its ``preview.json`` changed since the last one handed out, else None.
@@ -70,22 +70,22 @@ class PreviewFollower:
         refuses is not retried until the run writes the next one. A ``preview.json`` that cannot
         be read yet, or without its ``preview.ply``, is not taken, so the next poll looks again.
         """
-        stamp = _preview_stamp(self.folder)
+        stamp = _preview_stamp(self._run)
         if stamp is None or stamp == self._seen:
             return None
-        state = read_preview_state(self.folder)
-        mesh_path = self.folder / FILE_NAMES["preview"]
+        state = self._run.read_preview_state()
+        mesh_path = self._run.preview.mesh
         if state is None or not mesh_path.is_file():
             return None
         self._seen = stamp
         return NewPreview(self.folder, mesh_path, state)
 
 
-def _preview_stamp(folder: Path) -> tuple[int, int, int] | None:
+def _preview_stamp(run: RunFolder) -> tuple[int, int, int] | None:
     """What identifies the run's current ``preview.json`` (each write renames a new file into place, so
     its inode changes even within one tick of the clock); None when there is none."""
     try:
-        stat = (folder / FILE_NAMES["preview_state"]).stat()
+        stat = run.preview.state.stat()
     except OSError:
         return None
     return stat.st_mtime_ns, stat.st_ino, stat.st_size

@@ -29,7 +29,8 @@ from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import to_uint8
 from text2mesh.pipeline.render.shading import light
-from text2mesh.pipeline.run.watch import describe_preview, read_preview_state
+from text2mesh.pipeline.run.folders import RunFolder
+from text2mesh.pipeline.run.watch import describe_preview
 from text2mesh.pipeline.viewer.follow import POLL_S, PreviewFollower
 from text2mesh.pipeline.viewer.scene import load_scene, read_o3d_mesh, read_textured, view_pose
 from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget
@@ -102,7 +103,7 @@ class WebScene:
             raise ConfigError("--textured: this view has no mesh_textured.obj; bake the run first (cli.py bake RUN)")
         self._start = {"gray": options.gray, "original": options.show_original and scene.original is not None,
                        "textured": options.textured}
-        self._caption = self._describe(read_preview_state(self._followed) if self._followed else None,
+        self._caption = self._describe(RunFolder(self._followed).read_preview_state() if self._followed else None,
                                        target.mesh_path)
 
     def _set_part(self, name: str, mesh, colors: np.ndarray) -> None:
