@@ -86,7 +86,7 @@ def _add_info(sub) -> None:
 
 
 def _add_anchor(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.stylize import AnchorConfig, EncoderConfig
 
     parser = sub.add_parser(
@@ -97,8 +97,8 @@ def _add_anchor(sub) -> None:
     )
     parser.add_argument("mesh", metavar="MESH", help=f"mesh file ({_MESH_FORMATS})")
     parser.add_argument("prompt", metavar="PROMPT", help="text the view should match")
-    add_config_arguments(parser, AnchorConfig)
-    add_config_arguments(parser, EncoderConfig)
+    add_config_flags(parser, AnchorConfig)
+    add_config_flags(parser, EncoderConfig)
     _add_max_faces(parser)
     _add_up(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
     parser.add_argument("--top", type=int, default=5, metavar="K", help="also list the K best views (default: 5)")
@@ -110,8 +110,8 @@ def _add_anchor(sub) -> None:
     def run(args: argparse.Namespace) -> int:
         from text2mesh.errors import ConfigError
 
-        config = config_from_args(AnchorConfig, args)  # the values first: torch and Open3D take seconds to import
-        clip = config_from_args(EncoderConfig, args)
+        config = config_from_flags(AnchorConfig, args)  # the values first: torch and Open3D take seconds to import
+        clip = config_from_flags(EncoderConfig, args)
         clip.validate()
         if args.top < 0:
             raise ConfigError(f"--top must be >= 0, got {args.top}")
@@ -156,7 +156,7 @@ def _add_anchor(sub) -> None:
 
 
 def _add_stylize(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args, given_fields
+    from text2mesh.cli_flags import add_config_flags, config_from_flags, flags_given
     from text2mesh.encoders.precision import speed_warning
     from text2mesh.pipeline.settings.stylize import StylizeConfig, short_run_warning
 
@@ -174,7 +174,7 @@ def _add_stylize(sub) -> None:
                         help=f"input mesh file ({_MESH_FORMATS}); optional with --resume")
     parser.add_argument("prompt", nargs="?", default=None, metavar="PROMPT",
                         help='target text, e.g. "a vase made of wicker" (optional with --image, --target-mesh or --resume)')
-    add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt"))
+    add_config_flags(parser, StylizeConfig, skip=("mesh", "prompt"))
     parser.add_argument("--list-presets", action="store_true", help="print the presets' prompts and settings, and exit")
     parser.add_argument("--live", action="store_true",
                         help="open the viewer on the run as it trains (view DIR --follow in a process of its own: "
@@ -186,7 +186,7 @@ def _add_stylize(sub) -> None:
 
             print(describe_presets())
             return 0
-        config = config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt)
+        config = config_from_flags(StylizeConfig, args, {"mesh": args.mesh, "prompt": args.prompt})
         config.validate_values()  # before the imports of torch and the pipeline (seconds), not after
         _warn(None if config.resume else short_run_warning(config),  # a resumed run keeps its schedule
               speed_warning(config.clip.precision, config.device, config.clip.encoder))  # torch only for bf16/fp16
@@ -194,7 +194,7 @@ def _add_stylize(sub) -> None:
 
         live = _open_live_view(config) if args.live else None
         try:
-            result = stylize(config, given=given_fields(args))
+            result = stylize(config, given=flags_given(args))
         except BaseException:
             if live is not None:  # the run did not start, or failed: nothing more will be shown
                 live.terminate()
@@ -243,7 +243,7 @@ def _open_live_view(config):
 
 
 def _add_apply(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import ApplyConfig
 
     parser = sub.add_parser(
@@ -252,12 +252,12 @@ def _add_apply(sub) -> None:
         description="Evaluate the style field of a stylize run on another mesh of the same object (a remesh, a "
         "subdivided copy, a part) in the run's frame, and write mesh.ply/.obj/.glb, render.png and apply.json.",
     )
-    add_config_arguments(parser, ApplyConfig)
+    add_config_flags(parser, ApplyConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.apply import apply_run
 
-        config = config_from_args(ApplyConfig, args)
+        config = config_from_flags(ApplyConfig, args)
         result = apply_run(config.source, config.mesh, config.out, max_faces=config.max_faces,
                            overwrite=config.overwrite, preview_size=config.preview_size, texture=config.texture,
                            bake=config.bake, up=config.up)
@@ -269,7 +269,7 @@ def _add_apply(sub) -> None:
 
 
 def _add_bake(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import BakeConfig
 
     parser = sub.add_parser(
@@ -280,10 +280,10 @@ def _add_bake(sub) -> None:
         "mesh_textured.glb and mesh_textured.obj/.mtl (the undisplaced mesh with the maps) and "
         "render_textured.png, into the run's folder; config.json records it.",
     )
-    add_config_arguments(parser, BakeConfig)
+    add_config_flags(parser, BakeConfig)
 
     def run(args: argparse.Namespace) -> int:
-        config = config_from_args(BakeConfig, args)
+        config = config_from_flags(BakeConfig, args)
         if config.texture == 0:
             raise Text2MeshError("--texture 0 bakes nothing; give a size such as 1024")
         from text2mesh.pipeline.bake import bake_run
@@ -297,7 +297,7 @@ def _add_bake(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import EvaluateConfig
 
     parser = sub.add_parser(
@@ -310,13 +310,13 @@ def _add_evaluate(sub) -> None:
         "--out DIR a metrics.csv of every run, the mean per mesh and overall, and report.html (a sortable grid of "
         "their renders and scores).",
     )
-    add_config_arguments(parser, EvaluateConfig)
+    add_config_flags(parser, EvaluateConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
         from text2mesh.encoders.precision import speed_warning
 
-        config = config_from_args(EvaluateConfig, args)  # its values are checked as argparse reads them
+        config = config_from_flags(EvaluateConfig, args)  # its values are checked as argparse reads them
         _warn(speed_warning(config.precision, "cpu", config.encoder))  # the judge runs on the CPU
         from text2mesh.pipeline.evaluate import evaluate_command
 
@@ -331,7 +331,7 @@ def _add_evaluate(sub) -> None:
 
 
 def _add_batch(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args, given_fields
+    from text2mesh.cli_flags import add_config_flags, config_from_flags, flags_given
     from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig
 
     parser = sub.add_parser(
@@ -359,15 +359,15 @@ def _add_batch(sub) -> None:
                         help="CPUs each job holds, its torch threads (default: 1)")
     parser.add_argument("--gpus-per-job", type=float, default=None, metavar="N",
                         help="GPUs each job holds (default: 1 when the cluster has GPUs, else 0)")
-    add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
+    add_config_flags(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
 
     def run(args: argparse.Namespace) -> int:
-        base = config_from_args(StylizeConfig, args, mesh="", prompt=None)
+        base = config_from_flags(StylizeConfig, args, {"mesh": "", "prompt": None})
         base.validate_values()  # a bad flag is the command line's, not a job's: said before torch is imported
         from text2mesh.pipeline.batch.driver import run_batch
         from text2mesh.pipeline.batch.jobs import batch_jobs
 
-        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds), base, given_fields(args))
+        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds), base, flags_given(args))
         result = run_batch(jobs, args.out, address=args.address, cpus_per_job=args.cpus_per_job,
                            gpus_per_job=args.gpus_per_job)
         counts = {status: sum(r.get("status") == status for r in result.outcomes.values())
@@ -384,7 +384,7 @@ def _add_batch(sub) -> None:
 
 
 def _add_morph(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import MorphConfig
 
     parser = sub.add_parser(
@@ -394,12 +394,12 @@ def _add_morph(sub) -> None:
         "same mesh, as the paper's morphing figure: writes morph_000.ply ... morph_N.ply (and .glb), morph.gif "
         "(A -> B -> A from A's anchor), morph_sheet.png and morph.json. Frame 0 is A's mesh, frame N is B's.",
     )
-    add_config_arguments(parser, MorphConfig)
+    add_config_flags(parser, MorphConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.morph import morph_runs
 
-        config = config_from_args(MorphConfig, args)
+        config = config_from_flags(MorphConfig, args)
         result = morph_runs(config.run_a, config.run_b, config.out, steps=config.steps, overwrite=config.overwrite,
                             frame_size=config.frame_size)
         print(f"{len(result.frames)} frames written to {result.out_dir}/ (morph.gif, morph_sheet.png)")

@@ -3,7 +3,8 @@ import dataclasses
 
 import pytest
 
-from text2mesh.cli_flags import add_config_arguments, config_from_args, field_docs, given_fields, leaf_values
+from text2mesh.cli_flags import add_config_flags, config_from_flags, field_docs, flags_given, leaf_values
+from text2mesh.config_fields import setting
 
 
 @dataclasses.dataclass
@@ -17,26 +18,26 @@ class Inner:
 @dataclasses.dataclass
 class Outer:
     inner: Inner = dataclasses.field(default_factory=Inner)
-    n_views: int = dataclasses.field(default=5, metadata={"flag": "--views"})
+    n_views: int = setting(5, flag="--views")
     """Views rendered per iteration."""
     anchor: tuple[float, float] | None = None
     """Anchor view as azimuth and elevation in degrees."""
     color_only: bool = False
     """Optimise colours only."""
-    mode: str = dataclasses.field(default="a", metadata={"choices": ("a", "b")})
+    mode: str = setting("a", choices=("a", "b"))
     """A mode."""
 
 
 def _parse(argv):
     parser = argparse.ArgumentParser()
-    add_config_arguments(parser, Outer)
-    return config_from_args(Outer, parser.parse_args(argv))
+    add_config_flags(parser, Outer)
+    return config_from_flags(Outer, parser.parse_args(argv))
 
 
 def test_field_docstrings_become_help():
     assert field_docs(Outer)["n_views"] == "Views rendered per iteration."
     parser = argparse.ArgumentParser()
-    add_config_arguments(parser, Outer)
+    add_config_flags(parser, Outer)
     assert "Fourier feature" in parser.format_help()
 
 
@@ -52,14 +53,14 @@ def test_choices_are_enforced():
         _parse(["--mode", "c"])
 
 
-def test_given_fields_are_the_flags_on_the_command_line_even_at_their_default():
+def test_flags_given_are_the_flags_on_the_command_line_even_at_their_default():
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    add_config_arguments(sub.add_parser("run"), Outer)
-    assert given_fields(parser.parse_args(["run"])) == set()
+    add_config_flags(sub.add_parser("run"), Outer)
+    assert flags_given(parser.parse_args(["run"])) == set()
     args = parser.parse_args(["run", "--views", "5", "--no-crop", "--anchor", "1", "2", "--color-only"])
-    assert given_fields(args) == {"n_views", "crop", "anchor", "color_only"}
-    assert config_from_args(Outer, args).n_views == 5 and config_from_args(Outer, args).inner.crop is False
+    assert flags_given(args) == {"n_views", "crop", "anchor", "color_only"}
+    assert config_from_flags(Outer, args).n_views == 5 and config_from_flags(Outer, args).inner.crop is False
 
 
 def test_leaf_values_name_each_field_by_its_flag():
@@ -70,19 +71,18 @@ def test_leaf_values_name_each_field_by_its_flag():
 
 @dataclasses.dataclass
 class WithPairs:
-    regions: tuple[tuple[str, str], ...] = dataclasses.field(
-        default=(), metadata={"flag": "--region", "repeated": True, "metavar": ("NAME", "PROMPT")})
+    regions: tuple[tuple[str, str], ...] = setting((), flag="--region", repeated=True, metavar=("NAME", "PROMPT"))
     """A part and its prompt."""
 
 
 def test_a_repeated_pair_flag_keeps_every_use_in_order():
     parser = argparse.ArgumentParser()
-    add_config_arguments(parser, WithPairs)
+    add_config_flags(parser, WithPairs)
     args = parser.parse_args(["--region", "seat", "a red seat", "--region", "@legs.txt", "wooden legs"])
-    assert config_from_args(WithPairs, args).regions == (("seat", "a red seat"), ("@legs.txt", "wooden legs"))
-    assert given_fields(args) == {"regions"}
+    assert config_from_flags(WithPairs, args).regions == (("seat", "a red seat"), ("@legs.txt", "wooden legs"))
+    assert flags_given(args) == {"regions"}
     untouched = parser.parse_args([])
-    assert config_from_args(WithPairs, untouched).regions == () and given_fields(untouched) == set()
+    assert config_from_flags(WithPairs, untouched).regions == () and flags_given(untouched) == set()
     assert "--region NAME PROMPT" in parser.format_help()
     with pytest.raises(SystemExit):
         parser.parse_args(["--region", "seat"])  # a name without its prompt

@@ -34,7 +34,7 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
-from text2mesh.pipeline.settings.stylize import StylizeConfig, marked_settings, validate_config, view_spread
+from text2mesh.pipeline.settings.stylize import RESUME_MAY_SET, StylizeConfig, validate_config, view_spread
 from text2mesh.pipeline.field.displacement import displace
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.settings.presets import PRESETS, apply_preset
@@ -120,7 +120,7 @@ def _resolve(config: StylizeConfig, given: set[str] | None = None) -> tuple[Styl
     if config.prompt is not None and config.prompt != saved.prompt:
         raise ConfigError(f"--resume {config.resume} targets {saved.prompt!r}; drop the PROMPT to resume")
     kept = leaf_values(saved)
-    for name in sorted(given - _RESUME_MAY_SET):
+    for name in sorted(given - RESUME_MAY_SET):
         flag, value = values[name]
         if value != kept[name][1]:
             raise ConfigError(f"--resume keeps the run's settings: {flag} {_shown(value)} would change its "
@@ -157,10 +157,6 @@ def run_folder(config: StylizeConfig) -> str:
 
 def _absolute(path: str) -> str:
     return str(Path(path).expanduser().absolute())
-
-
-_RESUME_MAY_SET = marked_settings("resume")
-"""Settings a resumed run takes from the command line; the others must match the saved run."""
 
 
 def _shown(value) -> str:

@@ -129,7 +129,7 @@ def test_the_listing_s_flags_given_back_to_stylize_make_the_preset(tmp_path):
     """--list-presets prints, per preset, its prompt and the flags that differ from the defaults: typed on
     a command line without --preset, those flags give the preset's settings."""
     import cli
-    from text2mesh.cli_flags import config_from_args
+    from text2mesh.cli_flags import config_from_flags
 
     lines = describe_presets().splitlines()
     assert len(lines) == 2 * len(PRESETS)
@@ -137,7 +137,7 @@ def test_the_listing_s_flags_given_back_to_stylize_make_the_preset(tmp_path):
         name, prompt = name_line.split(": ", 1)
         assert prompt == f'"{PRESETS[name].prompt}"' and flags_line.startswith("    ")
         arguments = cli.build_parser().parse_args(["stylize", "m.obj", *flags_line.split()])
-        typed = config_from_args(StylizeConfig, arguments, mesh="m.obj")
+        typed = config_from_flags(StylizeConfig, arguments, {"mesh": "m.obj"})
         values = {key: value for key, (_, value) in leaf_values(typed).items()}
         for key, expected in PRESETS[name].settings.items():
             assert values[key] == expected, (name, key)

@@ -12,7 +12,6 @@ resume interrupted ones. An optional ``id`` column names a job's folder instead.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import difflib
@@ -25,11 +24,13 @@ from pathlib import Path
 
 import yaml
 
-from text2mesh.cli_flags import config_from_args, config_to_dict, leaf_fields, leaf_values
+from text2mesh.cli_flags import leaf_values
+from text2mesh.config_dicts import config_from_leaves, config_to_dict
+from text2mesh.config_fields import leaf_fields, setting_of
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
-from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig, marked_settings, validate_config
+from text2mesh.pipeline.settings.stylize import BATCH_OWNED, NOT_IN_JOB_ID, StylizeConfig, validate_config
 from text2mesh.pipeline.settings.presets import apply_preset
 from text2mesh.pipeline.run.files import JOB_FILE, SUMMARY_FILE
 from text2mesh.pipeline.run.logs import read_json_object
@@ -44,8 +45,8 @@ _PATH_FIELDS = ("mesh", "image", "target_meshes", "clip_weights")
 _LEAVES = leaf_fields(StylizeConfig)
 # A row's keys: field names, and the flags' names where they differ (target_mesh -> target_meshes).
 _KEYS = {name: name for name in _LEAVES}
-_KEYS.update({f.metadata["flag"].lstrip("-").replace("-", "_"): name
-              for name, (f, _) in _LEAVES.items() if f.metadata.get("flag")})
+_KEYS.update({setting_of(f).flag.lstrip("-").replace("-", "_"): name
+              for name, (f, _) in _LEAVES.items() if setting_of(f).flag})
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ def _slug(text: str, limit: int = 32) -> str:
 
 def _digest(config: StylizeConfig) -> str:
     settings = config_to_dict(config)
-    for name in BATCH_OWNED | marked_settings("job id"):  # what the batch decides, how a run is shown
+    for name in BATCH_OWNED | NOT_IN_JOB_ID:  # what the batch decides, how a run is shown
         for section in (settings, *(v for v in settings.values() if isinstance(v, dict))):
             section.pop(name, None)
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]
@@ -95,7 +96,7 @@ def _convert(value, name: str, where: str):
             return None
         raise ConfigError(f"{where}: {name} cannot be empty")
     try:
-        if f.metadata.get("repeated"):
+        if setting_of(f).repeated:
             return _region_pairs(value)
         if kind is bool:
             if isinstance(value, bool):
@@ -122,7 +123,7 @@ def _convert(value, name: str, where: str):
         return tuple(item_type(item) for item in items)
     except (ValueError, KeyError, TypeError):
         shown = {bool: "true or false", int: "an integer", float: "a number", str: "a text"}.get(kind, "a list")
-        if f.metadata.get("repeated"):
+        if setting_of(f).repeated:
             shown = "NAME=PROMPT pairs separated by ';' (or a mapping of names to prompts)"
         raise ConfigError(f"{where}: {name} must be {shown}, got {value!r}") from None
 
@@ -174,7 +175,7 @@ def make_job(row: dict, base: StylizeConfig, base_given: set[str], folder: Path,
         given.add(name)
     if not values["mesh"]:
         raise ConfigError(f"{where}: no mesh; every job needs a mesh column")
-    config = config_from_args(StylizeConfig, argparse.Namespace(**values))
+    config = config_from_leaves(StylizeConfig, values, where)
     try:
         resolved = apply_preset(config, given)
         validate_config(resolved)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from text2mesh.config_dicts import config_from_dict as rebuild
 from text2mesh.errors import ConfigError
 from text2mesh.io.mesh import UP_AXES, Normalization, check_up
 from text2mesh.pipeline.settings.stylize import StylizeConfig, config_from_dict
@@ -89,8 +90,8 @@ class Resolved:
         known = {f.name for f in dataclasses.fields(cls)} - {"mesh"}
         mesh = data.get("mesh")
         try:
-            frame = MeshFrame(**mesh) if isinstance(mesh, dict) else None
-        except TypeError:
+            frame = rebuild(MeshFrame, mesh) if isinstance(mesh, dict) else None
+        except ConfigError:  # a frame this version cannot read is one the record lacks
             frame = None
         return cls(**{k: v for k, v in data.items() if k in known}, mesh=frame)
 
@@ -176,7 +177,7 @@ class RunRecord:
             raise ConfigError(f"{where} was written by another version of text2mesh (record schema {schema!r}; this "
                               f"version reads 1 to {RECORD_SCHEMA}); use that version, or stylize it again")
         settings = {k: v for k, v in data.items() if k not in ("resolved", "schema", *_OUTCOME_KEYS)}
-        config = config_from_dict(settings)
+        config = config_from_dict(settings, str(where))
         if config.up is None:  # a run from before the up axis was recorded stylized the file's +y up
             config = dataclasses.replace(config, up="+y")
         clip = settings.get("clip")

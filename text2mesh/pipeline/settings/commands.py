@@ -1,19 +1,21 @@
 """Settings of the commands beside stylize: apply, bake, evaluate and morph.
 
 Each is a dataclass whose field docstrings are its flags' help, turned into flags by
-:func:`~text2mesh.cli_flags.add_config_arguments` as stylize's are. A field's ``parse`` metadata is
-the function argparse reads its value with, so a malformed value is refused before anything runs.
+:func:`~text2mesh.cli_flags.add_config_flags` as stylize's are. A field's ``parse``
+(:class:`~text2mesh.config_fields.Setting`) is the function argparse reads its value with, so a
+malformed value is refused before anything runs.
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+from text2mesh.config_fields import setting
 from text2mesh.encoders.precision import PRECISIONS
 from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
-from text2mesh.pipeline.settings.stylize import BAKE_MODES, UP_CHOICES, check_texture_size
+from text2mesh.pipeline.settings.sections import BAKE_MODES, UP_CHOICES, check_texture_size
 
 __all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
 
@@ -61,18 +63,15 @@ def texture_size(text: str) -> int:
     return value
 
 
-_UP = {"choices": UP_CHOICES, "metavar": "AXIS"}
-
-
 @dataclass
 class BakeConfig:
     """``bake``: a finished run's textured copy."""
 
-    source: str = field(default="", metadata={"positional": True, "metavar": "RUN"})
+    source: str = setting("", positional=True, metavar="RUN")
     """Stylize output folder (or its field.pt)."""
-    texture: int = field(default=1024, metadata={"parse": texture_size, "metavar": "SIZE"})
+    texture: int = setting(1024, parse=texture_size, metavar="SIZE")
     """Side in texels of the baked maps (mesh_textured.glb/.obj, texture.png, normal.png, displacement.png); 0: none."""
-    bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
+    bake: str = setting("interpolate", choices=BAKE_MODES)
     """Texture colours: interpolate the vertex colours (what training rendered), or evaluate the style field at each texel."""
 
 
@@ -80,23 +79,23 @@ class BakeConfig:
 class ApplyConfig:
     """``apply``: a finished run's style on another mesh of the same object."""
 
-    source: str = field(default="", metadata={"positional": True, "metavar": "RUN"})
+    source: str = setting("", positional=True, metavar="RUN")
     """Stylize output folder (or its field.pt)."""
-    mesh: str = field(default="", metadata={"positional": True, "metavar": "MESH"})
+    mesh: str = setting("", positional=True, metavar="MESH")
     """The mesh to style."""
-    out: str = field(default="", metadata={"required": True, "metavar": "DIR"})
+    out: str = setting("", required=True, metavar="DIR")
     """Output directory."""
     overwrite: bool = False
     """Replace earlier results in --out."""
-    preview_size: int = field(default=512, metadata={"parse": positive_int})
+    preview_size: int = setting(512, parse=positive_int)
     """Size in pixels of render.png."""
-    max_faces: int = field(default=DEFAULT_MAX_FACES, metadata={"parse": positive_int})
+    max_faces: int = setting(DEFAULT_MAX_FACES, parse=positive_int)
     """Refuse meshes with more triangles than this."""
-    up: str | None = field(default=None, metadata=_UP)
+    up: str | None = setting(None, choices=UP_CHOICES, metavar="AXIS")
     """The mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: the run's (MESH is a copy of its source)."""
-    texture: int = field(default=1024, metadata={"parse": texture_size, "metavar": "SIZE"})
+    texture: int = setting(1024, parse=texture_size, metavar="SIZE")
     """Side in texels of the baked maps of the styled mesh (mesh_textured.glb/.obj and the maps); 0: none."""
-    bake: str = field(default="interpolate", metadata={"choices": BAKE_MODES})
+    bake: str = setting("interpolate", choices=BAKE_MODES)
     """Texture colours: interpolate the vertex colours (what training rendered), or evaluate the style field at each texel."""
 
 
@@ -104,21 +103,21 @@ class ApplyConfig:
 class EvaluateConfig:
     """``evaluate``: the field's protocol over finished runs."""
 
-    runs: tuple[str, ...] = field(default=(), metadata={"positional": True, "metavar": "RUN", "nargs": "+"})
+    runs: tuple[str, ...] = setting((), positional=True, metavar="RUN", nargs="+")
     """Stylize output folders, or batch folders (their finished jobs)."""
     encoder: str = "ViT-B-32"
     """Evaluation encoder (open_clip name or 'demo')."""
     pretrained: str = "laion400m_e31"
     """Its pretrained tag."""
-    clip_weights: str | None = field(default=None, metadata={"metavar": "FILE"})
+    clip_weights: str | None = setting(None, metavar="FILE")
     """A local checkpoint of the evaluation encoder."""
-    its_threshold: float = field(default=0.22, metadata={"parse": cosine, "metavar": "COS"})
+    its_threshold: float = setting(0.22, parse=cosine, metavar="COS")
     """Cosine that counts as success (X-Mesh's)."""
-    precision: str = field(default="auto", metadata={"choices": PRECISIONS})
+    precision: str = setting("auto", choices=PRECISIONS)
     """Arithmetic of the evaluation encoder's towers: auto (bf16 on CPUs with bf16 instructions, fp32 otherwise), fp32, fp16, bf16."""
-    out: str | None = field(default=None, metadata={"metavar": "DIR"})
+    out: str | None = setting(None, metavar="DIR")
     """Write DIR/metrics.csv and DIR/report.html over all the runs."""
-    up: str | None = field(default=None, metadata=_UP)
+    up: str | None = setting(None, choices=UP_CHOICES, metavar="AXIS")
     """The mesh files' up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: each run's own (recorded in its config.json)."""
 
 
@@ -126,15 +125,15 @@ class EvaluateConfig:
 class MorphConfig:
     """``morph``: two finished runs on one mesh, interpolated."""
 
-    run_a: str = field(default="", metadata={"positional": True, "metavar": "RUN_A"})
+    run_a: str = setting("", positional=True, metavar="RUN_A")
     """Stylize output folder of t = 0."""
-    run_b: str = field(default="", metadata={"positional": True, "metavar": "RUN_B"})
+    run_b: str = setting("", positional=True, metavar="RUN_B")
     """Stylize output folder of t = 1."""
-    steps: int = field(default=8, metadata={"parse": positive_int})
+    steps: int = setting(8, parse=positive_int)
     """Intervals between A and B: N + 1 frames."""
-    out: str = field(default="", metadata={"required": True, "metavar": "DIR"})
+    out: str = setting("", required=True, metavar="DIR")
     """Output directory."""
     overwrite: bool = False
     """Replace an earlier morph in --out."""
-    frame_size: int = field(default=256, metadata={"parse": positive_int})
+    frame_size: int = setting(256, parse=positive_int)
     """Size in pixels of the GIF frames and the sheet's tiles."""
