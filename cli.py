@@ -20,7 +20,7 @@ import logging
 import os
 import sys
 
-from text2mesh.errors import Text2MeshError
+from text2mesh.errors import ConfigError, Text2MeshError
 
 
 def _invoked() -> str:
@@ -66,8 +66,8 @@ def _add_up(parser, default: str) -> None:
                         help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
 
 
-# Each subcommand registers its flags and returns the function that runs it; the heavy imports
-# happen inside those functions so that `--help` stays fast.
+# Each _add_<command> adds its subparser and flags, and sets the function that runs it as the parser's
+# default ``run`` (main calls ``args.run(args)``); heavy imports happen in it, so `--help` stays fast.
 
 
 def _add_info(sub) -> None:
@@ -108,8 +108,6 @@ def _add_anchor(sub) -> None:
     parser.add_argument("--gray", action="store_true", help="render plain gray even when the mesh file has vertex colours")
 
     def run(args: argparse.Namespace) -> int:
-        from text2mesh.errors import ConfigError
-
         config = config_from_flags(AnchorConfig, args)  # the values first: torch and Open3D take seconds to import
         clip = config_from_flags(EncoderConfig, args)
         clip.validate()
@@ -119,30 +117,12 @@ def _add_anchor(sub) -> None:
             raise ConfigError('PROMPT is empty: give a text such as "a red vase"')
         import json
 
-        from text2mesh.encoders import load_encoder
-        from text2mesh.io import load_mesh
-        from text2mesh.pipeline.anchor.report import check_output_path, write_contact_sheet, write_score_map
-        from text2mesh.pipeline.anchor.search import flat_warning, search_anchor
+        from text2mesh.pipeline.anchor.command import anchor_command
+        from text2mesh.pipeline.anchor.search import flat_warning
 
-        if clip.encoder == "demo":
-            from text2mesh.encoders.demo.vocabulary import check_demo_prompt
-
-            check_demo_prompt(args.prompt, "PROMPT", clip.allow_unknown_words)
-        # Output paths are checked before the search so that a typo costs nothing.
-        if args.sheet:
-            check_output_path(args.sheet, (".png",), "--sheet")
-        if args.score_map:
-            check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
-        mesh = load_mesh(args.mesh, max_faces=args.max_faces, frame="sphere", up=args.up)  # framed as stylize sees it
-        colors = None if args.gray else mesh.colors
-        pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
-        encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)
-        result = search_anchor(mesh, args.prompt, encoder, config, colors=colors)
+        result = anchor_command(args.mesh, args.prompt, config, clip, max_faces=args.max_faces, up=args.up,
+                                gray=args.gray, sheet=args.sheet, score_map=args.score_map)
         _warn(flat_warning(result) if result.flat else None)
-        if args.sheet:
-            write_contact_sheet(mesh, result, args.sheet, colors=colors)
-        if args.score_map:
-            write_score_map(mesh, result, args.score_map)
         if args.json:
             print(json.dumps(result.to_json(args.top)))
             return 0
@@ -332,6 +312,7 @@ def _add_evaluate(sub) -> None:
 
 def _add_batch(sub) -> None:
     from text2mesh.cli_flags import add_config_flags, config_from_flags, flags_given
+    from text2mesh.pipeline.settings.commands import BatchConfig
     from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig
 
     parser = sub.add_parser(
@@ -346,30 +327,19 @@ def _add_batch(sub) -> None:
         "SIGTERM checkpoints the running jobs. Writes DIR/summary.csv and DIR/report.html. Exit status: the "
         "number of failed jobs (at most 100), 130 when interrupted.",
     )
-    parser.add_argument("jobs", nargs="?", metavar="JOBS", help="jobs file (.csv, .jsonl, .yaml)")
-    parser.add_argument("--from-folder", metavar="MESHES",
-                        help="instead of JOBS: every mesh file under this folder (subfolders too)")
-    parser.add_argument("--prompts", metavar="FILE", help="with --from-folder: the prompts, one per line")
-    parser.add_argument("--seeds", type=int, nargs="+", default=(), metavar="N",
-                        help="with --from-folder: run each mesh and prompt once per seed (default: --seed)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="batch folder: one run folder per job")
-    parser.add_argument("--address", metavar="auto|HOST:PORT",
-                        help="join a running Ray cluster (default: start a local instance sized to this machine)")
-    parser.add_argument("--cpus-per-job", type=float, default=1.0, metavar="N",
-                        help="CPUs each job holds, its torch threads (default: 1)")
-    parser.add_argument("--gpus-per-job", type=float, default=None, metavar="N",
-                        help="GPUs each job holds (default: 1 when the cluster has GPUs, else 0)")
+    add_config_flags(parser, BatchConfig)
     add_config_flags(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
 
     def run(args: argparse.Namespace) -> int:
+        batch = config_from_flags(BatchConfig, args)
         base = config_from_flags(StylizeConfig, args, {"mesh": "", "prompt": None})
         base.validate_values()  # a bad flag is the command line's, not a job's: said before torch is imported
         from text2mesh.pipeline.batch.driver import run_batch
         from text2mesh.pipeline.batch.jobs import batch_jobs
 
-        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds), base, flags_given(args))
-        result = run_batch(jobs, args.out, address=args.address, cpus_per_job=args.cpus_per_job,
-                           gpus_per_job=args.gpus_per_job)
+        jobs = batch_jobs(batch.jobs, batch.from_folder, batch.prompts, batch.seeds, base, flags_given(args))
+        result = run_batch(jobs, batch.out, address=batch.address, cpus_per_job=batch.cpus_per_job,
+                           gpus_per_job=batch.gpus_per_job)
         counts = {status: sum(r.get("status") == status for r in result.outcomes.values())
                   for status in ("done", "failed", "stopped")}
         print(f"{len(jobs)} jobs: {counts['done']} done ({result.earlier} earlier), {counts['failed']} failed, "
@@ -470,6 +440,7 @@ def _add_view(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of every subcommand; a parsed namespace's ``run`` runs the command it names."""
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_batch, _add_morph,

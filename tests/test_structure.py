@@ -10,7 +10,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "text2mesh"
 LAYERS = {"io": 0, "encoders": 1, "pipeline": 2}
-"""A layer imports only from layers below it (and the package's shared modules: errors, cli_flags)."""
+"""A layer imports only from layers below it (and the package's shared modules: errors, devices, cli_flags,
+config_fields, config_dicts)."""
 
 
 def _module_name(path: Path) -> str:
@@ -133,3 +134,30 @@ def test_the_readme_layout_names_every_module():
                if path.name != "__init__.py" and not path.name.startswith("_") and path.name not in named]
     assert missing == []
 
+
+
+def _sources() -> list[Path]:
+    return [*sorted(PACKAGE.rglob("*.py")), ROOT / "cli.py"]
+
+
+MAX_LINES = 500
+MAX_POSITIONAL = 7
+
+
+def test_no_file_is_longer_than_the_limit():
+    long = {str(path.relative_to(ROOT)): n for path in _sources() if (n := len(path.read_text().splitlines())) > MAX_LINES}
+    assert long == {}
+
+
+def test_no_function_takes_more_positional_parameters_than_the_limit():
+    """Beyond the limit, the trailing parameters are keyword-only (or one typed object); self and cls do not count."""
+    found = {}
+    for path in _sources():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                names = [a.arg for a in (*node.args.posonlyargs, *node.args.args)]
+                if names and names[0] in ("self", "cls"):
+                    names = names[1:]
+                if len(names) > MAX_POSITIONAL:
+                    found[f"{path.relative_to(ROOT)}::{getattr(node, 'name', 'lambda')}"] = len(names)
+    assert found == {}

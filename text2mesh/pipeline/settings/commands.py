@@ -1,4 +1,4 @@
-"""Settings of the commands beside stylize: apply, bake, evaluate and morph.
+"""Settings of the commands beside stylize: apply, bake, evaluate, morph and batch.
 
 Each is a dataclass whose field docstrings are its flags' help, turned into flags by
 :func:`~text2mesh.cli_flags.add_config_flags` as stylize's are. A field's ``parse``
@@ -17,7 +17,8 @@ from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
 from text2mesh.pipeline.settings.sections import BAKE_MODES, UP_CHOICES, check_texture_size
 
-__all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig"]
+__all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig",
+           "BatchConfig"]
 
 
 def positive_int(text: str) -> int:
@@ -137,3 +138,25 @@ class MorphConfig:
     """Replace an earlier morph in --out."""
     frame_size: int = setting(256, parse=positive_int)
     """Size in pixels of the GIF frames and the sheet's tiles."""
+
+
+@dataclass
+class BatchConfig:
+    """``batch``: where the jobs come from and how Ray runs them (the jobs' own settings are stylize's)."""
+
+    jobs: str | None = setting(None, positional=True, metavar="JOBS", nargs="?")
+    """Jobs file (.csv, .jsonl, .yaml)."""
+    from_folder: str | None = setting(None, metavar="MESHES")
+    """Instead of JOBS: every mesh file under this folder (subfolders too)."""
+    prompts: str | None = setting(None, metavar="FILE")
+    """With --from-folder: the prompts, one per line."""
+    seeds: tuple[int, ...] = setting((), nargs="+", metavar="N")
+    """With --from-folder: run each mesh and prompt once per seed (default: --seed)."""
+    out: str = setting("", required=True, metavar="DIR")
+    """Batch folder: one run folder per job."""
+    address: str | None = setting(None, metavar="auto|HOST:PORT")
+    """Join a running Ray cluster (default: start a local instance sized to this machine)."""
+    cpus_per_job: float = setting(1.0, metavar="N")
+    """CPUs each job holds, its torch threads."""
+    gpus_per_job: float | None = setting(None, metavar="N")
+    """GPUs each job holds (default: 1 when the cluster has GPUs, else 0)."""

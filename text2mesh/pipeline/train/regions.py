@@ -172,7 +172,7 @@ def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encod
         faces = owner == index
         center, radius = region_frame(mesh.vertices, mesh.faces[faces])
         if anchors is None:
-            anchor = _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder, config)
+            anchor = _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder=encoder, config=config)
         else:
             anchor = anchors[index]
         driven = _driven(mesh, faces, weld, device) if config.region_gradient == "own" else None
@@ -221,7 +221,7 @@ def _driven(mesh, faces: np.ndarray, weld: np.ndarray, device) -> torch.Tensor:
     return torch.as_tensor(group[weld], device=device)
 
 
-def _search_region_anchor(mesh, faces, center, radius, name, prompt, encoder, config) -> tuple[float, float]:
+def _search_region_anchor(mesh, faces, center, radius, name, prompt, *, encoder, config) -> tuple[float, float]:
     alone = dataclasses.replace(mesh, vertices=((mesh.vertices - center) / radius).astype(np.float32),
                                 faces=mesh.faces[faces])
     search = AnchorConfig(elevation_band=tuple(config.views.elevation_band))

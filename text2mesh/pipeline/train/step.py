@@ -119,7 +119,7 @@ def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gra
                                         colors=None if gray else target.colors) for target in scene.target_meshes])
 
 
-def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator,
+def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator, *,
                 watch=None, step: float | None = None, region: Region | None = None,
                 style: FieldOutput | None = None) -> TermEmbeddings:
     """Field, renders, augmentations and one batched encoder call: the forward of an iteration.
@@ -255,7 +255,7 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
         The loss (already back-propagated), its terms, the views and the draws.
     """
     if not scene.regions:
-        terms = embed_terms(model, scene, config, generator, watch, step)
+        terms = embed_terms(model, scene, config, generator, watch=watch, step=step)
         similarities = stylize_loss(terms.full, terms.local, terms.displ, scene.targets, scene.geometry_targets,
                                     terms.mesh_targets)
         with (watch or untimed)("backward"):
@@ -269,7 +269,7 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
     shared = FieldOutput(*(t.detach().requires_grad_(t.requires_grad) for t in (computed.colors, computed.displacement)))
     first, results = None, {}
     for region in ([None] if scene.has_global_target else []) + list(scene.regions):
-        terms = embed_terms(model, scene, config, generator, watch, step, region, shared)
+        terms = embed_terms(model, scene, config, generator, watch=watch, step=step, region=region, style=shared)
         if region is None:
             goal, geometry, meshes = scene.targets, scene.geometry_targets, terms.mesh_targets
         else:
