@@ -337,7 +337,8 @@ def _add_batch(sub) -> None:
         from text2mesh.pipeline.batch.driver import run_batch
         from text2mesh.pipeline.batch.jobs import batch_jobs
 
-        jobs = batch_jobs(batch.jobs, batch.from_folder, batch.prompts, batch.seeds, base, flags_given(args))
+        given = flags_given(args, StylizeConfig) - BATCH_OWNED  # the jobs' settings (--out is the batch's)
+        jobs = batch_jobs(batch.jobs, batch.from_folder, batch.prompts, batch.seeds, base, given)
         result = run_batch(jobs, batch.out, address=batch.address, cpus_per_job=batch.cpus_per_job,
                            gpus_per_job=batch.gpus_per_job)
         counts = {status: sum(r.get("status") == status for r in result.outcomes.values())

@@ -86,3 +86,11 @@ def test_a_repeated_pair_flag_keeps_every_use_in_order():
     assert "--region NAME PROMPT" in parser.format_help()
     with pytest.raises(SystemExit):
         parser.parse_args(["--region", "seat"])  # a name without its prompt
+
+
+def test_the_flags_given_of_one_config_leave_out_the_others():
+    parser = argparse.ArgumentParser()
+    add_config_flags(parser, Outer)
+    add_config_flags(parser, WithPairs)
+    args = parser.parse_args(["--views", "2", "--region", "seat", "red"])
+    assert flags_given(args) == {"n_views", "regions"} and flags_given(args, WithPairs) == {"regions"}

@@ -127,7 +127,7 @@ class _Reached(Exception):
 
 # where each command's checks end and its work begins (patched to raise _Reached)
 WORK_BEGINS = {"stylize": "text2mesh.pipeline.stylize._run", "batch": "text2mesh.pipeline.batch.driver._run_on_ray",
-               "anchor": "text2mesh.pipeline.anchor.search.search_anchor"}
+               "anchor": "text2mesh.pipeline.anchor.command.search_anchor"}
 
 
 def _accepted():

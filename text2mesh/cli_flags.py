@@ -30,7 +30,7 @@ import typing
 from collections.abc import Mapping
 
 from text2mesh.config_dicts import config_from_leaves
-from text2mesh.config_fields import field_default, flag_name, setting_of, strip_optional, walk_leaves
+from text2mesh.config_fields import field_default, flag_name, leaf_fields, setting_of, strip_optional, walk_leaves
 
 __all__ = ["field_docs", "add_config_flags", "config_from_flags", "flags_given", "leaf_values"]
 
@@ -112,9 +112,15 @@ class _StoreConstGiven(argparse.Action):
         _record_given(namespace, self.dest)
 
 
-def flags_given(namespace: argparse.Namespace) -> set[str]:
-    """Names of the config fields whose flags were on the command line (not left at their default)."""
-    return set(getattr(namespace, _GIVEN, ()))
+def flags_given(namespace: argparse.Namespace, cls: type | None = None) -> set[str]:
+    """Names of the config fields whose flags were on the command line (not left at their default).
+
+    Args:
+        namespace: the parsed arguments.
+        cls: only the leaf fields of this config (None: of every config whose flags the parser has).
+    """
+    given = set(getattr(namespace, _GIVEN, ()))
+    return given if cls is None else {name for name in given if name in leaf_fields(cls)}
 
 
 def add_config_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
