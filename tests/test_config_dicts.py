@@ -49,9 +49,10 @@ def test_an_unknown_key_or_a_wrong_type_is_one_config_error(data, message):
         config_from_dict(StylizeConfig, data, "config.json")
 
 
-def test_the_stylize_rebuild_is_the_generic_one():
-    with pytest.raises(ConfigError, match="unknown setting 'colour'"):
-        stylize_from_dict({"colour": "red"})
+def test_the_stylize_rebuild_is_the_generic_one_over_a_config_json_object():
+    assert stylize_from_dict({"resolved": {}, "schema": 2, "seed": 1}) == StylizeConfig()  # the record's keys
+    with pytest.raises(ConfigError, match=r"unknown setting network\.'colour'"):
+        stylize_from_dict({"network": {"colour": "red"}})
 
 
 def test_a_required_field_left_out_is_named():

@@ -10,7 +10,7 @@ is the anchor search's. What ``--resume`` and a batch do with a setting is its f
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from text2mesh.config_dicts import config_from_dict as _config_from_dict
 from text2mesh.config_fields import leaf_fields, setting, setting_of
@@ -238,10 +238,15 @@ def validate_config(config: StylizeConfig) -> None:
 def config_from_dict(data: dict, where: str = "the saved settings") -> StylizeConfig:
     """Rebuild a :class:`StylizeConfig` from :func:`dataclasses.asdict` output (e.g. config.json).
 
+    A config.json object holds the run's record beside its settings (``resolved``, ``final_score``, ...),
+    so top-level keys that are no setting are passed over, as they always were; inside a section
+    (``network``, ``views``, ...) an unknown key is an error.
+
     Raises:
-        ConfigError: an unknown setting or a value of the wrong type (``where`` starts the message).
+        ConfigError: an unknown setting in a section, or a value of the wrong type (``where`` starts the message).
     """
-    return _config_from_dict(StylizeConfig, data, where)
+    names = {f.name for f in fields(StylizeConfig)}
+    return _config_from_dict(StylizeConfig, {k: v for k, v in data.items() if k in names}, where)
 
 
 def _settings_where(rule) -> frozenset[str]:
