@@ -20,7 +20,7 @@ import logging
 import os
 import sys
 
-from text2mesh.errors import Text2MeshError
+from text2mesh.errors import ConfigError, Text2MeshError
 
 
 def _invoked() -> str:
@@ -66,8 +66,8 @@ def _add_up(parser, default: str) -> None:
                         help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
 
 
-# Each subcommand registers its flags and returns the function that runs it; the heavy imports
-# happen inside those functions so that `--help` stays fast.
+# Each _add_<command> adds its subparser and flags, and sets the function that runs it as the parser's
+# default ``run`` (main calls ``args.run(args)``); heavy imports happen in it, so `--help` stays fast.
 
 
 def _add_info(sub) -> None:
@@ -86,7 +86,7 @@ def _add_info(sub) -> None:
 
 
 def _add_anchor(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.stylize import AnchorConfig, EncoderConfig
 
     parser = sub.add_parser(
@@ -97,8 +97,8 @@ def _add_anchor(sub) -> None:
     )
     parser.add_argument("mesh", metavar="MESH", help=f"mesh file ({_MESH_FORMATS})")
     parser.add_argument("prompt", metavar="PROMPT", help="text the view should match")
-    add_config_arguments(parser, AnchorConfig)
-    add_config_arguments(parser, EncoderConfig)
+    add_config_flags(parser, AnchorConfig)
+    add_config_flags(parser, EncoderConfig)
     _add_max_faces(parser)
     _add_up(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
     parser.add_argument("--top", type=int, default=5, metavar="K", help="also list the K best views (default: 5)")
@@ -108,10 +108,8 @@ def _add_anchor(sub) -> None:
     parser.add_argument("--gray", action="store_true", help="render plain gray even when the mesh file has vertex colours")
 
     def run(args: argparse.Namespace) -> int:
-        from text2mesh.errors import ConfigError
-
-        config = config_from_args(AnchorConfig, args)  # the values first: torch and Open3D take seconds to import
-        clip = config_from_args(EncoderConfig, args)
+        config = config_from_flags(AnchorConfig, args)  # the values first: torch and Open3D take seconds to import
+        clip = config_from_flags(EncoderConfig, args)
         clip.validate()
         if args.top < 0:
             raise ConfigError(f"--top must be >= 0, got {args.top}")
@@ -119,30 +117,12 @@ def _add_anchor(sub) -> None:
             raise ConfigError('PROMPT is empty: give a text such as "a red vase"')
         import json
 
-        from text2mesh.encoders import load_encoder
-        from text2mesh.io import load_mesh
-        from text2mesh.pipeline.anchor.report import check_output_path, write_contact_sheet, write_score_map
-        from text2mesh.pipeline.anchor.search import flat_warning, search_anchor
+        from text2mesh.pipeline.anchor.command import anchor_command
+        from text2mesh.pipeline.anchor.search import flat_warning
 
-        if clip.encoder == "demo":
-            from text2mesh.encoders.demo.vocabulary import check_demo_prompt
-
-            check_demo_prompt(args.prompt, "PROMPT", clip.allow_unknown_words)
-        # Output paths are checked before the search so that a typo costs nothing.
-        if args.sheet:
-            check_output_path(args.sheet, (".png",), "--sheet")
-        if args.score_map:
-            check_output_path(args.score_map, (".ply", ".obj", ".glb"), "--score-map")
-        mesh = load_mesh(args.mesh, max_faces=args.max_faces, frame="sphere", up=args.up)  # framed as stylize sees it
-        colors = None if args.gray else mesh.colors
-        pretrained = None if clip.pretrained.lower() == "none" else clip.pretrained  # random weights, for timing
-        encoder = load_encoder(clip.encoder, pretrained, weights=clip.clip_weights)
-        result = search_anchor(mesh, args.prompt, encoder, config, colors=colors)
+        result = anchor_command(args.mesh, args.prompt, config, clip, max_faces=args.max_faces, up=args.up,
+                                gray=args.gray, sheet=args.sheet, score_map=args.score_map)
         _warn(flat_warning(result) if result.flat else None)
-        if args.sheet:
-            write_contact_sheet(mesh, result, args.sheet, colors=colors)
-        if args.score_map:
-            write_score_map(mesh, result, args.score_map)
         if args.json:
             print(json.dumps(result.to_json(args.top)))
             return 0
@@ -156,7 +136,7 @@ def _add_anchor(sub) -> None:
 
 
 def _add_stylize(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args, given_fields
+    from text2mesh.cli_flags import add_config_flags, config_from_flags, flags_given
     from text2mesh.encoders.precision import speed_warning
     from text2mesh.pipeline.settings.stylize import StylizeConfig, short_run_warning
 
@@ -174,7 +154,7 @@ def _add_stylize(sub) -> None:
                         help=f"input mesh file ({_MESH_FORMATS}); optional with --resume")
     parser.add_argument("prompt", nargs="?", default=None, metavar="PROMPT",
                         help='target text, e.g. "a vase made of wicker" (optional with --image, --target-mesh or --resume)')
-    add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt"))
+    add_config_flags(parser, StylizeConfig, skip=("mesh", "prompt"))
     parser.add_argument("--list-presets", action="store_true", help="print the presets' prompts and settings, and exit")
     parser.add_argument("--live", action="store_true",
                         help="open the viewer on the run as it trains (view DIR --follow in a process of its own: "
@@ -186,7 +166,7 @@ def _add_stylize(sub) -> None:
 
             print(describe_presets())
             return 0
-        config = config_from_args(StylizeConfig, args, mesh=args.mesh, prompt=args.prompt)
+        config = config_from_flags(StylizeConfig, args, {"mesh": args.mesh, "prompt": args.prompt})
         config.validate_values()  # before the imports of torch and the pipeline (seconds), not after
         _warn(None if config.resume else short_run_warning(config),  # a resumed run keeps its schedule
               speed_warning(config.clip.precision, config.device, config.clip.encoder))  # torch only for bf16/fp16
@@ -194,7 +174,7 @@ def _add_stylize(sub) -> None:
 
         live = _open_live_view(config) if args.live else None
         try:
-            result = stylize(config, given=given_fields(args))
+            result = stylize(config, given=flags_given(args))
         except BaseException:
             if live is not None:  # the run did not start, or failed: nothing more will be shown
                 live.terminate()
@@ -243,7 +223,7 @@ def _open_live_view(config):
 
 
 def _add_apply(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import ApplyConfig
 
     parser = sub.add_parser(
@@ -252,12 +232,12 @@ def _add_apply(sub) -> None:
         description="Evaluate the style field of a stylize run on another mesh of the same object (a remesh, a "
         "subdivided copy, a part) in the run's frame, and write mesh.ply/.obj/.glb, render.png and apply.json.",
     )
-    add_config_arguments(parser, ApplyConfig)
+    add_config_flags(parser, ApplyConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.apply import apply_run
 
-        config = config_from_args(ApplyConfig, args)
+        config = config_from_flags(ApplyConfig, args)
         result = apply_run(config.source, config.mesh, config.out, max_faces=config.max_faces,
                            overwrite=config.overwrite, preview_size=config.preview_size, texture=config.texture,
                            bake=config.bake, up=config.up)
@@ -269,7 +249,7 @@ def _add_apply(sub) -> None:
 
 
 def _add_bake(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import BakeConfig
 
     parser = sub.add_parser(
@@ -280,10 +260,10 @@ def _add_bake(sub) -> None:
         "mesh_textured.glb and mesh_textured.obj/.mtl (the undisplaced mesh with the maps) and "
         "render_textured.png, into the run's folder; config.json records it.",
     )
-    add_config_arguments(parser, BakeConfig)
+    add_config_flags(parser, BakeConfig)
 
     def run(args: argparse.Namespace) -> int:
-        config = config_from_args(BakeConfig, args)
+        config = config_from_flags(BakeConfig, args)
         if config.texture == 0:
             raise Text2MeshError("--texture 0 bakes nothing; give a size such as 1024")
         from text2mesh.pipeline.bake import bake_run
@@ -297,7 +277,7 @@ def _add_bake(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import EvaluateConfig
 
     parser = sub.add_parser(
@@ -310,13 +290,13 @@ def _add_evaluate(sub) -> None:
         "--out DIR a metrics.csv of every run, the mean per mesh and overall, and report.html (a sortable grid of "
         "their renders and scores).",
     )
-    add_config_arguments(parser, EvaluateConfig)
+    add_config_flags(parser, EvaluateConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.encoders import load_encoder
         from text2mesh.encoders.precision import speed_warning
 
-        config = config_from_args(EvaluateConfig, args)  # its values are checked as argparse reads them
+        config = config_from_flags(EvaluateConfig, args)  # its values are checked as argparse reads them
         _warn(speed_warning(config.precision, "cpu", config.encoder))  # the judge runs on the CPU
         from text2mesh.pipeline.evaluate import evaluate_command
 
@@ -331,7 +311,8 @@ def _add_evaluate(sub) -> None:
 
 
 def _add_batch(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args, given_fields
+    from text2mesh.cli_flags import add_config_flags, config_from_flags, flags_given
+    from text2mesh.pipeline.settings.commands import BatchConfig
     from text2mesh.pipeline.settings.stylize import BATCH_OWNED, StylizeConfig
 
     parser = sub.add_parser(
@@ -346,30 +327,20 @@ def _add_batch(sub) -> None:
         "SIGTERM checkpoints the running jobs. Writes DIR/summary.csv and DIR/report.html. Exit status: the "
         "number of failed jobs (at most 100), 130 when interrupted.",
     )
-    parser.add_argument("jobs", nargs="?", metavar="JOBS", help="jobs file (.csv, .jsonl, .yaml)")
-    parser.add_argument("--from-folder", metavar="MESHES",
-                        help="instead of JOBS: every mesh file under this folder (subfolders too)")
-    parser.add_argument("--prompts", metavar="FILE", help="with --from-folder: the prompts, one per line")
-    parser.add_argument("--seeds", type=int, nargs="+", default=(), metavar="N",
-                        help="with --from-folder: run each mesh and prompt once per seed (default: --seed)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="batch folder: one run folder per job")
-    parser.add_argument("--address", metavar="auto|HOST:PORT",
-                        help="join a running Ray cluster (default: start a local instance sized to this machine)")
-    parser.add_argument("--cpus-per-job", type=float, default=1.0, metavar="N",
-                        help="CPUs each job holds, its torch threads (default: 1)")
-    parser.add_argument("--gpus-per-job", type=float, default=None, metavar="N",
-                        help="GPUs each job holds (default: 1 when the cluster has GPUs, else 0)")
-    add_config_arguments(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
+    add_config_flags(parser, BatchConfig)
+    add_config_flags(parser, StylizeConfig, skip=("mesh", "prompt", *BATCH_OWNED))
 
     def run(args: argparse.Namespace) -> int:
-        base = config_from_args(StylizeConfig, args, mesh="", prompt=None)
+        batch = config_from_flags(BatchConfig, args)
+        base = config_from_flags(StylizeConfig, args, {"mesh": "", "prompt": None})
         base.validate_values()  # a bad flag is the command line's, not a job's: said before torch is imported
         from text2mesh.pipeline.batch.driver import run_batch
         from text2mesh.pipeline.batch.jobs import batch_jobs
 
-        jobs = batch_jobs(args.jobs, args.from_folder, args.prompts, tuple(args.seeds), base, given_fields(args))
-        result = run_batch(jobs, args.out, address=args.address, cpus_per_job=args.cpus_per_job,
-                           gpus_per_job=args.gpus_per_job)
+        given = flags_given(args, StylizeConfig) - BATCH_OWNED  # the jobs' settings (--out is the batch's)
+        jobs = batch_jobs(batch.jobs, batch.from_folder, batch.prompts, batch.seeds, base, given)
+        result = run_batch(jobs, batch.out, address=batch.address, cpus_per_job=batch.cpus_per_job,
+                           gpus_per_job=batch.gpus_per_job)
         counts = {status: sum(r.get("status") == status for r in result.outcomes.values())
                   for status in ("done", "failed", "stopped")}
         print(f"{len(jobs)} jobs: {counts['done']} done ({result.earlier} earlier), {counts['failed']} failed, "
@@ -384,7 +355,7 @@ def _add_batch(sub) -> None:
 
 
 def _add_morph(sub) -> None:
-    from text2mesh.cli_flags import add_config_arguments, config_from_args
+    from text2mesh.cli_flags import add_config_flags, config_from_flags
     from text2mesh.pipeline.settings.commands import MorphConfig
 
     parser = sub.add_parser(
@@ -394,12 +365,12 @@ def _add_morph(sub) -> None:
         "same mesh, as the paper's morphing figure: writes morph_000.ply ... morph_N.ply (and .glb), morph.gif "
         "(A -> B -> A from A's anchor), morph_sheet.png and morph.json. Frame 0 is A's mesh, frame N is B's.",
     )
-    add_config_arguments(parser, MorphConfig)
+    add_config_flags(parser, MorphConfig)
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.pipeline.morph import morph_runs
 
-        config = config_from_args(MorphConfig, args)
+        config = config_from_flags(MorphConfig, args)
         result = morph_runs(config.run_a, config.run_b, config.out, steps=config.steps, overwrite=config.overwrite,
                             frame_size=config.frame_size)
         print(f"{len(result.frames)} frames written to {result.out_dir}/ (morph.gif, morph_sheet.png)")
@@ -470,6 +441,7 @@ def _add_view(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The parser of every subcommand; a parsed namespace's ``run`` runs the command it names."""
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_batch, _add_morph,

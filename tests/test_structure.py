@@ -10,7 +10,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "text2mesh"
 LAYERS = {"io": 0, "encoders": 1, "pipeline": 2}
-"""A layer imports only from layers below it (and the package's shared modules: errors, cli_flags)."""
+"""A layer imports only from layers below it (and the package's shared modules: errors, devices, cli_flags,
+config_fields, config_dicts)."""
 
 
 def _module_name(path: Path) -> str:
@@ -134,13 +135,10 @@ def test_the_readme_layout_names_every_module():
     assert missing == []
 
 
-
 FOLDERS_MODULE = PACKAGE / "pipeline" / "run" / "folders.py"
 _FOLDER_FILE_NAME = re.compile(r"(mesh|field|render|turntable|log|loss|config|preview|metrics|job|apply|summary|batch"
                                r"|report|morph|texture|normal|displacement|mesh_textured|render_textured|morph_sheet)"
                                r"(_\d+)?\.(ply|obj|glb|pt|png|gif|jsonl|json|csv|log|html|mtl)")
-
-
 _NOT_FOLDER_FILES = {("text2mesh/pipeline/viewer/web.py", "texture.png")}
 """Names that are no folder's file: the web viewer's address of the texture it serves."""
 
@@ -158,3 +156,30 @@ def test_only_the_folders_module_names_the_files_of_a_folder():
                     found.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}")
     assert found == []
     assert _FOLDER_FILE_NAME.fullmatch("mesh_textured.obj") and _FOLDER_FILE_NAME.fullmatch("morph_003.glb")
+
+
+def _sources() -> list[Path]:
+    return [*sorted(PACKAGE.rglob("*.py")), ROOT / "cli.py"]
+
+
+MAX_LINES = 500
+MAX_POSITIONAL = 7
+
+
+def test_no_file_is_longer_than_the_limit():
+    long = {str(path.relative_to(ROOT)): n for path in _sources() if (n := len(path.read_text().splitlines())) > MAX_LINES}
+    assert long == {}
+
+
+def test_no_function_takes_more_positional_parameters_than_the_limit():
+    """Beyond the limit, the trailing parameters are keyword-only (or one typed object); self and cls do not count."""
+    found = {}
+    for path in _sources():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                names = [a.arg for a in (*node.args.posonlyargs, *node.args.args)]
+                if names and names[0] in ("self", "cls"):
+                    names = names[1:]
+                if len(names) > MAX_POSITIONAL:
+                    found[f"{path.relative_to(ROOT)}::{getattr(node, 'name', 'lambda')}"] = len(names)
+    assert found == {}
