@@ -21,37 +21,25 @@ __all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", 
            "BatchConfig"]
 
 
-def positive_int(text: str) -> int:
-    """argparse reader of a positive integer."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def _number_reader(name: str, convert, accepted, expected: str):
+    """An argparse reader ``name`` of a number ``convert`` parses and ``accepted`` allows; a refusal says ``expected``."""
+    def read(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if not accepted(value):  # nan fails every comparison
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {value}")
+        return value
+
+    read.__name__ = read.__qualname__ = name
+    read.__doc__ = f"argparse reader of {expected}."
+    return read
 
 
-def tcp_port(text: str) -> int:
-    """argparse reader of a TCP port, 1..65535."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a TCP port in 1..65535, got {text!r}") from None
-    if not 1 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a TCP port in 1..65535, got {value}")
-    return value
-
-
-def cosine(text: str) -> float:
-    """argparse reader of a cosine, a number in [-1, 1]."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a cosine in [-1, 1], got {text!r}") from None
-    if not -1 <= value <= 1:  # nan fails both comparisons
-        raise argparse.ArgumentTypeError(f"expected a cosine in [-1, 1], got {text}")
-    return value
+positive_int = _number_reader("positive_int", int, lambda value: value >= 1, "a positive integer")
+tcp_port = _number_reader("tcp_port", int, lambda value: 1 <= value <= 65535, "a TCP port in 1..65535")
+cosine = _number_reader("cosine", float, lambda value: -1 <= value <= 1, "a cosine in [-1, 1]")
 
 
 def texture_size(text: str) -> int:
