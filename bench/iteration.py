@@ -2,6 +2,7 @@
 
     python bench/iteration.py [--faces 30000] [--iterations 5] [--encoders ViT-B-32 demo] [--device auto]
                               [--threads N] [--draws FULL LOCAL DISPL] [--precision auto fp32 bf16 fp16]
+                              [--profile N]
 
 Prints one JSON object per encoder and precision:
     encoder, precision (as resolved on the device), faces, vertices, views, draws, images, image_size,
@@ -15,6 +16,11 @@ Prints one JSON object per encoder and precision:
     overhead_s          iteration_s - encoder_fwd_bwd_s: what the loop adds to the encoder
     iterations_per_s    1 / iteration_s; projected_1500_iterations_min: a default-length run
     breakdown           median seconds of field, render, augment, encoder, backward, step
+    outside_encoder     what the loop adds, each part timed alone, forward + backward, median seconds:
+                        field_s (the style field on every vertex), renders_s (the coloured and the gray
+                        render of the views), augment_s (every draw of the three terms)
+    profile             the N operators of one profiled iteration (torch profiler, CPU) with the most
+                        time of their own: op, self_s, calls (--profile 0: none)
 ViT-B-32 uses random weights (pretrained=None): the cost does not depend on the weights.
 """
 
@@ -40,9 +46,14 @@ from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
 from text2mesh.pipeline.settings.stylize import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
-from text2mesh.pipeline.train.prepare import Scene
-from text2mesh.pipeline.train.step import iteration_step  # noqa: E402
-from text2mesh.pipeline.train.stopwatch import Stopwatch
+from text2mesh.pipeline.render.cameras import look_at_cameras  # noqa: E402
+from text2mesh.pipeline.render.shading import render  # noqa: E402
+from text2mesh.pipeline.render.views import sample_views  # noqa: E402
+from text2mesh.pipeline.settings.stylize import view_spread  # noqa: E402
+from text2mesh.pipeline.train.augment import augment_views  # noqa: E402
+from text2mesh.pipeline.train.prepare import Scene  # noqa: E402
+from text2mesh.pipeline.train.step import field_output, iteration_step, styled_mesh  # noqa: E402
+from text2mesh.pipeline.train.stopwatch import Stopwatch  # noqa: E402
 
 
 def bench_mesh(faces: int):
@@ -57,8 +68,65 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def _median_seconds(work, device: torch.device, repeats: int = 3) -> float:
+    """Median wall time of ``work()`` over ``repeats`` calls after one warm-up."""
+    times = []
+    for _ in range(repeats + 1):
+        _sync(device)
+        start = time.perf_counter()
+        work()
+        _sync(device)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times[1:])
+
+
+def outside_encoder(model, scene: Scene, config: StylizeConfig, draws: tuple[int, int, int],
+                    device: torch.device) -> dict:
+    """Forward + backward seconds of each part the loop adds to the encoder, each timed alone."""
+    generator = torch.Generator().manual_seed(1)
+    steps = config.optimizer.iterations
+
+    def field() -> None:
+        model.zero_grad(set_to_none=True)
+        style, displaced = styled_mesh(field_output(model, scene, steps), scene)
+        (style.colors.sum() + displaced.sum()).backward()
+
+    with torch.no_grad():
+        style, displaced = styled_mesh(field_output(model, scene, steps), scene)
+    colors, vertices = style.colors.detach().requires_grad_(), displaced.detach().requires_grad_()
+
+    def renders() -> None:
+        for shaded in (colors, None):  # the coloured render and the gray one, each from its own views
+            views = sample_views(scene.anchor, config.views.n_views, view_spread(config.views), generator)
+            cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=device)
+            render(vertices, scene.faces, cameras, scene.render_size, shaded, config.views.background,
+                   cull_backfaces=scene.cull_backfaces).image.sum().backward()
+
+    images = torch.rand(config.views.n_views, 3, scene.render_size, scene.render_size, device=device,
+                        requires_grad=True)
+    aug = config.augmentation
+
+    def augment() -> None:
+        for crop, count in ((1.0, draws[0]), (aug.crop_scale, draws[1]), (aug.displ_crop_scale, draws[2])):
+            for _ in range(count):
+                augment_views(images, generator, crop)[0].sum().backward()
+
+    return {name: round(_median_seconds(work, device), 4)
+            for name, work in (("field_s", field), ("renders_s", renders), ("augment_s", augment))}
+
+
+def profile_top(iteration, count: int) -> list[dict]:
+    """The ``count`` operators of one ``iteration()`` with the most CPU time of their own."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as profiled:
+        iteration()
+    ops = sorted(profiled.key_averages(), key=lambda op: op.self_cpu_time_total, reverse=True)[:count]
+    return [{"op": op.key, "self_s": round(op.self_cpu_time_total / 1e6, 4), "calls": op.count} for op in ops]
+
+
 def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws: tuple[int, int, int],
-                  precision: str = "fp32") -> dict:
+                  precision: str = "fp32", profile: int = 0) -> dict:
     encoder = load_encoder(name, None, device=device, precision=precision)
     augmentation = AugmentConfig(n_augs=draws[0], local_augs=draws[1], displ_augs=draws[2])
     config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)),
@@ -131,6 +199,8 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
         "projected_1500_iterations_min": round(1500 * iteration_s / 60, 1),
         "breakdown": {key: round(statistics.median(s[key] for s in sections), 4)
                       for key in ("field", "render", "augment", "encoder", "backward", "step")},
+        "outside_encoder": outside_encoder(model, scene, config, draws, device),
+        "profile": profile_top(timed_iteration, profile) if profile else [],
     }
 
 
@@ -146,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="augmentation draws per term (default: the reference recipe's 1 4 4)")
     parser.add_argument("--precision", nargs="+", default=["fp32"], choices=PRECISIONS,
                         help="the encoder's arithmetic, each timed in turn (default: fp32)")
+    parser.add_argument("--profile", type=int, default=12, metavar="N",
+                        help="report the N operators of one profiled iteration with the most time of their own (0: none)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -154,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.encoders:
         for precision in args.precision:
             try:
-                result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision)
+                result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision,
+                                       args.profile)
             except Text2MeshError as error:
                 result = {"encoder": name, "precision": precision, "faces": int(len(mesh.faces)), "error": str(error)}
             print(json.dumps(result), flush=True)

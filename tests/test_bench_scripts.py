@@ -40,3 +40,19 @@ def test_the_command_line_benchmark_times_a_refusal_made_before_torch():
     row = json.loads(done.stdout)
     assert row["torch_imported"] is False and row["help_s"] > 0 and row["refusal_s"] > 0
     assert row["ratio"] == pytest.approx(row["refusal_s"] / row["help_s"], rel=0.05)
+
+
+def test_the_iteration_benchmark_reports_what_the_loop_adds_and_the_profile():
+    import json
+
+    done = subprocess.run([sys.executable, "bench/iteration.py", "--faces", "2000", "--iterations", "1",
+                           "--encoders", "demo", "--threads", "1", "--profile", "4"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    (row,) = [json.loads(line) for line in done.stdout.splitlines()]
+    assert row["ratio"] == pytest.approx(row["iteration_s"] / row["encoder_fwd_bwd_s"], rel=1e-3)
+    assert set(row["outside_encoder"]) == {"field_s", "renders_s", "augment_s"}
+    assert all(seconds > 0 for seconds in row["outside_encoder"].values())
+    shown = row["profile"]
+    assert len(shown) == 4 and all(op["op"].startswith("aten::") or "::" in op["op"] for op in shown)
+    assert [op["self_s"] for op in shown] == sorted((op["self_s"] for op in shown), reverse=True)
