@@ -16,6 +16,7 @@ from text2mesh.devices import resolve_device
 from text2mesh.encoders._logs import quiet_package_logs
 from text2mesh.encoders.checkpoints import load_into, read_checkpoint
 from text2mesh.encoders.demo import load_demo_model
+from text2mesh.encoders.patches import embed_patches_by_matmul
 from text2mesh.encoders.precision import autocast, resolve_precision
 from text2mesh.encoders.preprocess import check_images, check_prompts, fit_images, normalize_images, tokenize_prompts
 from text2mesh.encoders.weights import resolve_weights, weight_source
@@ -48,6 +49,7 @@ class Encoder:
     def __init__(self, model: torch.nn.Module, *, name: str, image_size: int, mean: Sequence[float],
                  std: Sequence[float], tokenizer, context_length: int, source: str, config: dict):
         self.model = model.eval().requires_grad_(False)
+        embed_patches_by_matmul(self.model)  # the convolution's backward to the renders is 3x slower on a CPU
         self.name = name
         self.image_size = int(image_size)
         self.mean = tuple(float(v) for v in mean)
