@@ -44,11 +44,11 @@ from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
-from text2mesh.pipeline.settings.stylize import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
 from text2mesh.pipeline.render.cameras import look_at_cameras  # noqa: E402
 from text2mesh.pipeline.render.shading import render  # noqa: E402
 from text2mesh.pipeline.render.views import sample_views  # noqa: E402
+from text2mesh.pipeline.settings.stylize import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
 from text2mesh.pipeline.settings.stylize import view_spread  # noqa: E402
 from text2mesh.pipeline.train.augment import augment_views  # noqa: E402
 from text2mesh.pipeline.train.prepare import Scene  # noqa: E402

@@ -12,8 +12,8 @@ from tests.pipeline.test_stylize_run import run_config
 from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline import viewer
-from text2mesh.pipeline.settings.stylize import OptimConfig
 from text2mesh.pipeline.morph import morph_runs
+from text2mesh.pipeline.settings.stylize import OptimConfig
 from text2mesh.pipeline.stylize import stylize
 
 

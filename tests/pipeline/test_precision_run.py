@@ -7,9 +7,9 @@ import pytest
 from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 (a fixture)
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig
 from text2mesh.pipeline.run.checkpoint import save_checkpoint
 from text2mesh.pipeline.run.folders import RunFolder
+from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig
 from text2mesh.pipeline.stylize import stylize
 
 ITERATIONS = 24

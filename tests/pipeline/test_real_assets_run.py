@@ -16,8 +16,8 @@ from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.io.mesh import up_rotation
 from text2mesh.io.statistics import run_info
 from text2mesh.pipeline.apply import apply_style
-from text2mesh.pipeline.settings.stylize import AnchorConfig, OptimConfig, OutputConfig, StylizeConfig
 from text2mesh.pipeline.evaluate import evaluate_run
+from text2mesh.pipeline.settings.stylize import AnchorConfig, OptimConfig, OutputConfig, StylizeConfig
 from text2mesh.pipeline.stylize import stylize
 
 

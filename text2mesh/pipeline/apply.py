@@ -23,13 +23,13 @@ from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh
 from text2mesh.io.images import save_png
 from text2mesh.io.mesh import Mesh
-from text2mesh.pipeline.settings.stylize import check_texture_size
+from text2mesh.pipeline.outputs.meshes import save_meshes
+from text2mesh.pipeline.outputs.textured import texture_style
 from text2mesh.pipeline.render.preview import anchor_preview
 from text2mesh.pipeline.run.claim import OutputFolder, existing_files
 from text2mesh.pipeline.run.folders import ApplyFolder, load_field
 from text2mesh.pipeline.run.logs import write_json
-from text2mesh.pipeline.outputs.meshes import save_meshes
-from text2mesh.pipeline.outputs.textured import texture_style
+from text2mesh.pipeline.settings.stylize import check_texture_size
 
 __all__ = ["StyledMesh", "ApplyResult", "apply_style", "apply_run", "FRAME_TOLERANCE"]
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.field.network import region_branches
-from text2mesh.pipeline.settings.stylize import check_texture_size
-from text2mesh.pipeline.run.folders import RunFolder, load_field
 from text2mesh.pipeline.outputs.textured import TexturedResult, texture_style
+from text2mesh.pipeline.run.folders import RunFolder, load_field
+from text2mesh.pipeline.settings.stylize import check_texture_size
 from text2mesh.pipeline.train.prepare import load_source_mesh, mesh_fingerprint
 
 __all__ = ["bake_run"]

@@ -31,12 +31,12 @@ from text2mesh.encoders.clip import DEMO_NAME
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
 from text2mesh.io.files import atomic_write
+from text2mesh.pipeline.outputs.score import multiview_score
 from text2mesh.pipeline.report import write_report
 from text2mesh.pipeline.run.folders import ReportFolder, RunFolder, run_folders_in
-from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.inputs import check_inputs
+from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.run.record import RunRecord
-from text2mesh.pipeline.outputs.score import multiview_score
 from text2mesh.pipeline.train.prepare import source_regions
 from text2mesh.pipeline.train.regions import check_recorded_faces, region_frame
 
@@ -237,7 +237,7 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
     if missing:  # a typo is said before the encoder loads, not as a run that "could not be scored"
         raise Text2MeshError(f"{', '.join(missing)}: no such {'folder' if len(missing) == 1 else 'folders'}; give "
                              f"stylize output folders or batch folders")
-    runs = [folder.path for folder in run_folders_in(paths)]
+    runs = run_folders_in(paths)
     if not runs:
         raise Text2MeshError(f"{', '.join(paths)}: no finished runs to evaluate")
     encoder = load_judge()
@@ -253,7 +253,7 @@ def evaluate_command(paths: list[str], load_judge: Callable[[], object], *, its_
     if note:
         print(f"note: {note}")
     if out and results:
-        outcomes = [RunFolder(run).read_outcome() for run in runs]
+        outcomes = [run.read_outcome() for run in runs]
         print(f"table: {write_metrics_table(ReportFolder(out).metrics_table, results)}, "
               f"page: {write_report(out, runs, outcomes, note=note)}")
     if not results:

@@ -34,20 +34,20 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
-from text2mesh.pipeline.settings.stylize import RESUME_MAY_SET, StylizeConfig, validate_config, view_spread
 from text2mesh.pipeline.field.displacement import displace
 from text2mesh.pipeline.field.network import build_field, region_branches
-from text2mesh.pipeline.settings.presets import PRESETS, apply_preset
+from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outputs, make_outputs
+from text2mesh.pipeline.outputs.meshes import save_meshes
+from text2mesh.pipeline.outputs.score import FinalScore, multiview_score
 from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.claim import OutputFolder, existing_files
 from text2mesh.pipeline.run.folders import RunFolder, checkpoint_file
-from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outputs, make_outputs
 from text2mesh.pipeline.run.inputs import absolute_inputs, check_inputs, input_digests
 from text2mesh.pipeline.run.logs import write_log
-from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.run.record import EXPORT_UNFITTED, MeshFrame, Resolved, RunRecord
-from text2mesh.pipeline.outputs.score import FinalScore, multiview_score
+from text2mesh.pipeline.settings.presets import PRESETS, apply_preset
+from text2mesh.pipeline.settings.stylize import RESUME_MAY_SET, StylizeConfig, validate_config, view_spread
 from text2mesh.pipeline.run.watch import (
     copy_preview,
     mark_preview_stopped,

@@ -6,9 +6,9 @@ import torch
 
 from tests.common import DEVICES, procedural
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.settings.stylize import FieldConfig
 from text2mesh.pipeline.field.displacement import displace, renormalize
 from text2mesh.pipeline.field.network import FourierFeatures, StyleField, VertexStyle, build_field, progressive_weights
+from text2mesh.pipeline.settings.stylize import FieldConfig
 
 
 def _positions(count=200, seed=0):

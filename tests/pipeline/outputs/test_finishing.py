@@ -13,9 +13,9 @@ from tests.pipeline.test_stylize_run import RUN_FILES, mesh_file, run_config  # 
 from text2mesh.io import load_mesh
 from text2mesh.pipeline.apply import apply_style
 from text2mesh.pipeline.bake import bake_run
-from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
 from text2mesh.pipeline.outputs import finishing
 from text2mesh.pipeline.run.folders import RunFolder
+from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
 from text2mesh.pipeline.stylize import stylize
 
 MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")

@@ -9,9 +9,9 @@ import torch
 from tests.common import procedural
 from text2mesh.encoders import load_encoder
 from text2mesh.io import mesh_from_arrays
+from text2mesh.pipeline.outputs.score import RING_VIEWS, final_score
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.render.shading import render
-from text2mesh.pipeline.outputs.score import RING_VIEWS, final_score
 from text2mesh.pipeline.train.targets import TargetMesh
 
 

@@ -7,10 +7,10 @@ import torch
 from tests.common import procedural
 from text2mesh.io import mesh_from_arrays
 from text2mesh.io.uv import UVLayout, unwrap
-from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
-from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.outputs.texture_bake import bake_maps
 from text2mesh.pipeline.outputs.textured import render_textured
+from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.uv_rasterizer import uv_rasterize
 
 SIZE = 512

@@ -13,9 +13,9 @@ from tests.common import procedural
 from text2mesh.io import mesh_from_arrays
 from text2mesh.io.mesh import Normalization
 from text2mesh.io.uv import unwrap
-from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.outputs.texture_bake import bake_maps
 from text2mesh.pipeline.outputs.textured import write_textured
+from text2mesh.pipeline.run.folders import RunFolder
 
 SIZE = 64
 

@@ -8,11 +8,11 @@ import torch
 from tests.pipeline.test_stylize_run import mesh_file, run_config  # noqa: F401 (a fixture)
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.evaluate import evaluate_run
 from text2mesh.pipeline.run.checkpoint import Checkpoint, save_checkpoint
 from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.record import RECORD_SCHEMA, MeshFrame, Resolved, RunRecord
+from text2mesh.pipeline.settings.stylize import EncoderConfig, OptimConfig, OutputConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.stylize import stylize
 
 

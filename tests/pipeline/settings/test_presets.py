@@ -8,8 +8,8 @@ import pytest
 
 from text2mesh.cli_flags import leaf_values
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.settings.stylize import StylizeConfig, validate_config
 from text2mesh.pipeline.settings.presets import PRESETS, apply_preset, describe_presets
+from text2mesh.pipeline.settings.stylize import StylizeConfig, validate_config
 
 # The reference's demo commands (threedle/text2mesh demo/run_all.sh), written out flag for flag but for
 # the paths and the flags every line shares (--run branch --clamp tanh --normclamp tanh --clipavg view

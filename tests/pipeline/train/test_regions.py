@@ -10,16 +10,16 @@ from PIL import Image
 from tests.common import make_tiny_encoder, procedural
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io import load_mesh, subdivide_midpoint
-from text2mesh.pipeline.settings.stylize import FieldConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.field.network import FieldOutput, build_field
+from text2mesh.pipeline.outputs.score import RING_VIEWS, region_scores
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import turntable_views
-from text2mesh.pipeline.outputs.score import RING_VIEWS, region_scores
+from text2mesh.pipeline.settings.stylize import FieldConfig, StylizeConfig, ViewConfig
+from text2mesh.pipeline.train.losses import stylize_loss
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.regions import driven_style, faces_digest, framed, prepare_regions, select_regions
 from text2mesh.pipeline.train.step import embed_terms, iteration_step, stylized_geometry
-from text2mesh.pipeline.train.losses import stylize_loss
 from text2mesh.pipeline.train.targets import embed_targets
 
 SIZE = 32

@@ -8,10 +8,10 @@ import torch
 
 from tests.common import DEVICES, make_tiny_encoder, procedural
 from text2mesh.io import mesh_from_arrays
-from text2mesh.pipeline.settings.stylize import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.field.network import build_field
 from text2mesh.pipeline.render import rasterizer, shading
 from text2mesh.pipeline.render.cameras import look_at_cameras
+from text2mesh.pipeline.settings.stylize import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig
 from text2mesh.pipeline.train import step as stylize_step
 from text2mesh.pipeline.train.losses import draw_matched_similarity, view_averaged_similarity
 from text2mesh.pipeline.train.prepare import Scene

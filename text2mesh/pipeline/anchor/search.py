@@ -26,9 +26,9 @@ import torch
 from text2mesh.encoders import onnx_scorer_for
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.colors import colors_as_float
-from text2mesh.pipeline.settings.stylize import AnchorConfig
 from text2mesh.pipeline.render.cameras import cameras_from_degrees
 from text2mesh.pipeline.render.raycast import raycast_render
+from text2mesh.pipeline.settings.stylize import AnchorConfig
 
 if TYPE_CHECKING:
     from text2mesh.encoders import Encoder, OnnxScorer

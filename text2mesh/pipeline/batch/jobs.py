@@ -30,8 +30,8 @@ from text2mesh.config_fields import leaf_fields, setting_of
 from text2mesh.encoders.demo.vocabulary import check_demo_prompt
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io.formats import READABLE, format_of
-from text2mesh.pipeline.settings.stylize import BATCH_OWNED, NOT_IN_JOB_ID, StylizeConfig, validate_config
 from text2mesh.pipeline.settings.presets import apply_preset
+from text2mesh.pipeline.settings.stylize import BATCH_OWNED, NOT_IN_JOB_ID, StylizeConfig, validate_config
 
 __all__ = ["JOB_FORMATS", "BATCH_OWNED", "Job", "read_jobs", "folder_jobs", "make_job",
            "batch_jobs", "with_batch_settings"]

@@ -23,9 +23,9 @@ import torch
 from text2mesh.encoders import load_encoder
 from text2mesh.errors import Text2MeshError
 from text2mesh.pipeline.batch.jobs import Job, with_batch_settings
-from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
 from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.logs import write_json
+from text2mesh.pipeline.settings.stylize import OutputConfig, StylizeConfig
 from text2mesh.pipeline.stylize import stylize
 from text2mesh.pipeline.train.prepare import guide_encoder_key, load_guide_encoder
 

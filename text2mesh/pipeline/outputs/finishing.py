@@ -20,13 +20,13 @@ from pathlib import Path
 import torch
 
 from text2mesh.io.images import save_gif, save_png
-from text2mesh.pipeline.settings.stylize import StylizeConfig
+from text2mesh.pipeline.outputs.score import FinalScore, final_score, region_scores
+from text2mesh.pipeline.outputs.textured import texture_style
 from text2mesh.pipeline.render.preview import anchor_preview, previews
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.run.folders import RunFolder
 from text2mesh.pipeline.run.logs import plot_log
-from text2mesh.pipeline.outputs.score import FinalScore, final_score, region_scores
-from text2mesh.pipeline.outputs.textured import texture_style
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.train.prepare import Scene
 from text2mesh.pipeline.train.step import stylized_geometry
 

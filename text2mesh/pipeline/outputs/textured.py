@@ -23,13 +23,13 @@ from text2mesh.io.images import save_png, to_uint8
 from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.io.uv import DEFAULT_PADDING, unwrap
 from text2mesh.io.writers import write_textured_glb, write_textured_obj
-from text2mesh.pipeline.settings.stylize import BAKE_MODES, check_texture_size
+from text2mesh.pipeline.outputs.texture_bake import TextureBake, bake_maps
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.preview import anchor_cameras
 from text2mesh.pipeline.render.rasterizer import interpolate, rasterize
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.run.folders import TexturedCopy
-from text2mesh.pipeline.outputs.texture_bake import TextureBake, bake_maps
+from text2mesh.pipeline.settings.stylize import BAKE_MODES, check_texture_size
 
 __all__ = ["TexturedResult", "bake_styled", "write_textured", "render_textured", "texture_style"]
 

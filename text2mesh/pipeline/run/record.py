@@ -23,8 +23,8 @@ import numpy as np
 from text2mesh.config_dicts import config_from_dict as rebuild
 from text2mesh.errors import ConfigError
 from text2mesh.io.mesh import UP_AXES, Normalization, check_up
-from text2mesh.pipeline.settings.stylize import StylizeConfig, config_from_dict
 from text2mesh.pipeline.run.logs import write_json
+from text2mesh.pipeline.settings.stylize import StylizeConfig, config_from_dict
 
 __all__ = ["RECORD_SCHEMA", "EXPORT_UNFITTED", "MeshFrame", "Resolved", "RunRecord"]
 

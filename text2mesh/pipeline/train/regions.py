@@ -24,8 +24,8 @@ import torch
 from text2mesh.errors import ConfigError
 from text2mesh.io.regions import assign_regions
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
-from text2mesh.pipeline.settings.stylize import StylizeConfig
 from text2mesh.pipeline.field.network import FieldOutput
+from text2mesh.pipeline.settings.stylize import StylizeConfig
 
 __all__ = ["Region", "RegionSetup", "select_regions", "prepare_regions", "driven_style", "framed",
            "region_frame", "faces_digest", "check_recorded_faces"]

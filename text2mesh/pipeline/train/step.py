@@ -20,12 +20,12 @@ from dataclasses import dataclass, field
 import torch
 
 from text2mesh.errors import ConfigError
-from text2mesh.pipeline.settings.stylize import StylizeConfig, view_spread
 from text2mesh.pipeline.field.displacement import displace, renormalize
 from text2mesh.pipeline.field.network import FieldOutput
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.render.shading import render
 from text2mesh.pipeline.render.views import Views, sample_views
+from text2mesh.pipeline.settings.stylize import StylizeConfig, view_spread
 from text2mesh.pipeline.train.augment import augment_views
 from text2mesh.pipeline.train.losses import Similarities, stylize_loss
 from text2mesh.pipeline.train.prepare import Scene
