@@ -4,10 +4,14 @@
         -> (progressive: frequency k scaled by alpha_k(t))
         -> shared MLP (Linear(3 + 2K -> width) + ReLU, then depth x Linear(width) + ReLU)
         -> colour branch (branch_depth x Linear(width) + ReLU, Linear(3), tanh)  -> 0.5 + tanh / 2
+           (``--material pbr``: Linear(5), the base colour so, then roughness and metallic by a sigmoid)
         -> displacement branch (same, Linear(1), tanh)                            -> max_d * tanh
 
 Both final linear layers start at zero, so at initialisation every colour is exactly 0.5 (gray)
-and every displacement exactly 0: the field reproduces the input mesh. Positions are those of the
+and every displacement exactly 0: the field reproduces the input mesh. With ``--material pbr`` the
+same zero start gives every vertex roughness :data:`START_ROUGHNESS` and metallic
+:data:`START_METALLIC`, a plain dielectric. The material shares the colour branch (two more outputs of
+its last layer): it is part of the appearance the colour term shapes, and costs the iteration nothing. Positions are those of the
 mesh in the stylize frame (the unit sphere about its vertex mean by default), before any
 displacement. ``--no-field`` replaces the network by free per-vertex parameters with the same
 output transforms (:class:`VertexStyle`).
@@ -32,10 +36,17 @@ from text2mesh.errors import ConfigError
 from text2mesh.io.colors import GRAY
 from text2mesh.pipeline.settings.stylize import FieldConfig, StylizeConfig
 
-__all__ = ["FieldOutput", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights",
+__all__ = ["FieldOutput", "START_ROUGHNESS", "START_METALLIC", "material_from_raw", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights",
            "region_branches"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
+
+START_ROUGHNESS = 0.7
+"""The roughness of every vertex before training (``--material pbr``): a matte dielectric."""
+START_METALLIC = 0.02
+"""The metallic of every vertex before training: near 0, a dielectric (a sigmoid never reaches 0)."""
+_ROUGHNESS_SHIFT = math.log(START_ROUGHNESS / (1 - START_ROUGHNESS))
+_METALLIC_SHIFT = math.log(START_METALLIC / (1 - START_METALLIC))
 
 
 @dataclass
@@ -43,17 +54,39 @@ class FieldOutput:
     """What the field predicts for each vertex.
 
     Attributes:
-        colors: [V, 3] float in [0, 1].
+        colors: [V, 3] float in [0, 1] (the base colour with a material).
         displacement: [V] float in [-max_displacement, max_displacement], along the vertex normal.
+        roughness: [V] float in (0, 1), or None without a material (``--material diffuse``).
+        metallic: [V] float in (0, 1), or None without a material.
     """
 
     colors: torch.Tensor
     displacement: torch.Tensor
+    roughness: torch.Tensor | None = None
+    metallic: torch.Tensor | None = None
+
+    @property
+    def has_material(self) -> bool:
+        return self.roughness is not None
 
     def take(self, index: torch.Tensor) -> FieldOutput:
         """The outputs of the vertices ``index`` [V'] int64 names, e.g. each vertex's weld group
         (split seam copies then get exactly their group's colour and displacement)."""
-        return FieldOutput(self.colors[index], self.displacement[index])
+        return self.apply(lambda values: values[index])
+
+    def apply(self, function) -> FieldOutput:
+        """This output with ``function`` applied to each of its tensors (None stays None)."""
+        return FieldOutput(*(None if t is None else function(t)
+                             for t in (self.colors, self.displacement, self.roughness, self.metallic)))
+
+    def tensors(self) -> tuple[torch.Tensor, ...]:
+        """The output's tensors, the material's last where there is one."""
+        return tuple(t for t in (self.colors, self.displacement, self.roughness, self.metallic) if t is not None)
+
+
+def material_from_raw(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Roughness and metallic [V] from the colour branch's two material outputs ``raw`` [V, 2] (0: the start values)."""
+    return torch.sigmoid(raw[:, 0] + _ROUGHNESS_SHIFT), torch.sigmoid(raw[:, 1] + _METALLIC_SHIFT)
 
 
 def _check_positions(positions: torch.Tensor) -> None:
@@ -163,14 +196,15 @@ class StyleField(nn.Module):
         fan_in = self.encoding.out_features if self.encoding is not None else 3
         # the input layer plus ``depth`` hidden layers, as the reference's shared trunk
         self.shared = _mlp(fan_in, config.width, config.depth + 1, generator)
-        self.color_branch = None if config.geometry_only else self._branch(3, generator)
+        self.color_outputs = 5 if config.material == "pbr" else 3  # pbr: base colour, roughness, metallic
+        self.color_branch = None if config.geometry_only else self._branch(self.color_outputs, generator)
         self.displacement_branch = None if config.color_only else self._branch(1, generator)
         extra = range(max(int(branches), 1) - 1)
         if len(extra):
             self.register_buffer("vertex_heads", torch.zeros(0, dtype=torch.int64) if heads is None
                                  else torch.as_tensor(heads, dtype=torch.int64).cpu().clone())
         self.region_color_branches = nn.ModuleList(
-            [] if self.color_branch is None else [self._branch(3, generator) for _ in extra])
+            [] if self.color_branch is None else [self._branch(self.color_outputs, generator) for _ in extra])
         self.region_displacement_branches = nn.ModuleList(
             [] if self.displacement_branch is None else [self._branch(1, generator) for _ in extra])
 
@@ -221,7 +255,7 @@ class StyleField(nn.Module):
                 vertices), else the first branch for all.
 
         Returns:
-            FieldOutput (colors [V, 3], displacement [V]).
+            FieldOutput (colors [V, 3], displacement [V]; roughness, metallic [V] with a material).
         """
         _check_positions(positions)
         if heads is None and hasattr(self, "vertex_heads"):
@@ -236,8 +270,12 @@ class StyleField(nn.Module):
         features = self.encoding(positions, weights) if self.encoding is not None else positions
         hidden = self.shared(features)
         count = positions.shape[0]
+        roughness = metallic = None
         if self.color_branch is not None:
-            colors = 0.5 + torch.tanh(self._by_head(self.color_branch, self.region_color_branches, hidden, heads)) / 2
+            raw = self._by_head(self.color_branch, self.region_color_branches, hidden, heads)
+            colors = 0.5 + torch.tanh(raw[:, :3] if self.color_outputs > 3 else raw) / 2
+            if self.color_outputs > 3:
+                roughness, metallic = material_from_raw(raw[:, 3:])
         else:
             colors = positions.new_full((count, 3), GRAY)
         if self.displacement_branch is not None:
@@ -245,7 +283,7 @@ class StyleField(nn.Module):
             displacement = self.config.max_displacement * torch.tanh(raw[:, 0])
         else:
             displacement = positions.new_zeros(count)
-        return FieldOutput(colors=colors, displacement=displacement)
+        return FieldOutput(colors, displacement, roughness, metallic)
 
 
 class VertexStyle(nn.Module):
@@ -258,6 +296,8 @@ class VertexStyle(nn.Module):
         self.config = config
         self.color_logits = None if config.geometry_only else nn.Parameter(torch.zeros(n_vertices, 3))
         self.displacement_logits = None if config.color_only else nn.Parameter(torch.zeros(n_vertices))
+        self.material_logits = (nn.Parameter(torch.zeros(n_vertices, 2)) if config.material == "pbr"
+                                and self.color_logits is not None else None)
 
     def forward(self, positions: torch.Tensor, step: float | None = None,
                 heads: torch.Tensor | None = None) -> FieldOutput:
@@ -276,7 +316,8 @@ class VertexStyle(nn.Module):
             displacement = self.config.max_displacement * torch.tanh(self.displacement_logits)
         else:
             displacement = positions.new_zeros(count)
-        return FieldOutput(colors=colors, displacement=displacement)
+        roughness, metallic = (None, None) if self.material_logits is None else material_from_raw(self.material_logits)
+        return FieldOutput(colors, displacement, roughness, metallic)
 
 
 def region_branches(config: StylizeConfig) -> int:

@@ -19,12 +19,14 @@ from text2mesh.io.mesh import UP_AXES
 from text2mesh.pipeline.settings.checks import check_choice, check_count, check_fraction, check_positive, flag
 
 __all__ = [
-    "SYMMETRY_AXES", "UP_CHOICES", "ANCHOR_ELEVATION_BAND", "BAKE_MODES", "FieldConfig", "ViewConfig",
+    "SYMMETRY_AXES", "MATERIALS", "UP_CHOICES", "ANCHOR_ELEVATION_BAND", "BAKE_MODES", "FieldConfig", "ViewConfig",
     "AugmentConfig", "OptimConfig", "EncoderConfig", "OutputConfig", "check_texture_size", "check_elevation_band",
     "view_spread",
 ]
 
 SYMMETRY_AXES = ("x", "y", "z")
+MATERIALS = ("diffuse", "pbr")
+"""What ``--material`` accepts: the reference's diffuse shading, or glTF's metallic-roughness material."""
 UP_CHOICES = (*UP_AXES, "x", "y", "z")
 """What ``--up`` accepts: a signed axis, or an axis name for its positive direction."""
 ANCHOR_ELEVATION_BAND = (-10.0, 60.0)
@@ -67,6 +69,9 @@ class FieldConfig:
     """Stylize colours only; the geometry stays the input's."""
     geometry_only: bool = False
     """Stylize geometry only; the colour stays plain gray."""
+    material: str = setting("diffuse", choices=MATERIALS)
+    """What the colour branch learns: diffuse (the reference: a colour under its fixed light) or pbr (glTF's
+    base colour, roughness and metallic, shaded by its BRDF under lights that turn every iteration)."""
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid setting."""
@@ -82,6 +87,10 @@ class FieldConfig:
         if self.color_only and self.geometry_only:
             raise ConfigError(f"{flag(self, 'color_only')} and {flag(self, 'geometry_only')} exclude each other: "
                               "pick one")
+        check_choice(self, "material", MATERIALS)
+        if self.material == "pbr" and self.geometry_only:
+            raise ConfigError(f"{flag(self, 'material')} pbr learns a material, which {flag(self, 'geometry_only')} "
+                              "leaves gray: drop one of them")
 
 
 @dataclass

@@ -107,8 +107,7 @@ def driven_style(style: FieldOutput, driven: torch.Tensor | None) -> FieldOutput
     """``style`` whose gradient reaches only the ``driven`` [V] bool vertices (None: all of them)."""
     if driven is None:
         return style
-    return FieldOutput(torch.where(driven[:, None], style.colors, style.colors.detach()),
-                       torch.where(driven, style.displacement, style.displacement.detach()))
+    return style.apply(lambda values: torch.where(driven.view(-1, *[1] * (values.dim() - 1)), values, values.detach()))
 
 
 def select_regions(mesh, config: StylizeConfig, loaded=None) -> np.ndarray | None:

@@ -266,7 +266,7 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
     # gradient goes through the field once at the end.
     with (watch or untimed)("field"):
         computed = field_output(model, scene, step)
-    shared = FieldOutput(*(t.detach().requires_grad_(t.requires_grad) for t in (computed.colors, computed.displacement)))
+    shared = computed.apply(lambda t: t.detach().requires_grad_(t.requires_grad))
     first, results = None, {}
     for region in ([None] if scene.has_global_target else []) + list(scene.regions):
         terms = embed_terms(model, scene, config, generator, watch=watch, step=step, region=region, style=shared)
@@ -280,9 +280,7 @@ def iteration_step(model, scene: Scene, config: StylizeConfig, generator: torch.
         first = terms if first is None else first
         results[None if region is None else region.name] = similarities
     with (watch or untimed)("backward"):
-        reached = [(out, leaf.grad) for out, leaf in ((computed.colors, shared.colors),
-                                                      (computed.displacement, shared.displacement))
-                   if leaf.grad is not None]
+        reached = [(out, leaf.grad) for out, leaf in zip(computed.tensors(), shared.tensors()) if leaf.grad is not None]
         if reached:
             torch.autograd.backward([out for out, _ in reached], [grad for _, grad in reached])
     combined = _combined(list(results.values()), results.get(None))
