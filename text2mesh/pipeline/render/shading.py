@@ -5,6 +5,12 @@ The lighting is the reference code's: second-order spherical harmonics with coef
 a light from the upper right front. Normals come from the current (displaced) vertex positions,
 so displacements change the shading and receive gradients. Faces are lit on the side facing the
 camera (two-sided), which keeps open and non-manifold surfaces visible from behind.
+
+With a :class:`Material` (per-vertex roughness and metallic) the colours are an sRGB base colour
+and each pixel is shaded physically instead: the glTF metallic-roughness BRDF of
+:mod:`~text2mesh.pipeline.render.pbr` under a :class:`~text2mesh.pipeline.render.lights.LightRig`
+(the studio rig unless told), in linear light, clamped to [0, 1] and encoded as sRGB. Without one
+the shading is the reference recipe above, unchanged to the bit.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io.colors import GRAY, as_rgb
 from text2mesh.pipeline.render.cameras import Cameras
 from text2mesh.pipeline.render.fragments import (
+    Vector,
     Fragments,
     PixelGeometry,
     corner_values,
@@ -27,9 +34,11 @@ from text2mesh.pipeline.render.fragments import (
     pixel_bary,
     visible_triangles,
 )
+from text2mesh.pipeline.render.lights import LightRig, check_rig, studio_rig
+from text2mesh.pipeline.render.pbr import linear_to_srgb, radiance, srgb_to_linear
 from text2mesh.pipeline.render.rasterizer import check_mesh, rasterize
 
-__all__ = ["Render", "shade", "render", "light", "GRAY"]
+__all__ = ["Render", "Material", "shade", "render", "light", "GRAY"]
 
 _SH_BAND0 = 0.28209479177387814  # 1 / (2 sqrt(pi))
 _SH_BAND1 = 0.4886025119029199  # sqrt(3) / (2 sqrt(pi))
@@ -50,6 +59,38 @@ class Render:
     mask: torch.Tensor
     face_ids: torch.Tensor
     depth: torch.Tensor
+
+
+@dataclass
+class Material:
+    """Per-vertex physically based material parameters (the colours passed beside it are the base colour).
+
+    Attributes:
+        roughness: ``[V]`` or ``[B, V]`` float in [0, 1] (perceptual roughness; alpha = roughness^2,
+            and below 0.04 it shades as 0.04, see :data:`~text2mesh.pipeline.render.pbr.MIN_ROUGHNESS`).
+        metallic: ``[V]`` or ``[B, V]`` float in [0, 1].
+
+    Both are interpolated per pixel like the colours.
+    """
+
+    roughness: torch.Tensor
+    metallic: torch.Tensor
+
+
+def _check_material(material, vertices: torch.Tensor, views: int) -> None:
+    if not isinstance(material, Material):
+        raise ConfigError(f"material must be a render.shading.Material or None, got {type(material).__name__}")
+    count = vertices.shape[-2]
+    for name in ("roughness", "metallic"):
+        value = getattr(material, name)
+        if not isinstance(value, torch.Tensor) or not value.is_floating_point():
+            raise MeshError(f"material {name} must be a floating-point tensor of shape [V] or [B, V]")
+        if value.shape not in ((count,), (views, count)):
+            raise MeshError(f"material {name} must have shape [{count}] or [{views}, {count}], got {list(value.shape)}")
+        if value.device != vertices.device:
+            raise MeshError(f"material {name} is on {value.device} but vertices on {vertices.device}; move both")
+        if not ((value >= 0) & (value <= 1)).all():  # NaN fails both comparisons
+            raise MeshError(f"material {name} must be finite and in [0, 1]; clamp or squash it first")
 
 
 def _background(background, dtype, device) -> torch.Tensor:
@@ -75,12 +116,10 @@ def light(normal_sum):
     return _SH_BAND0 + _SH_BAND1 * normal_sum
 
 
-def _normal_sum(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
-                fragments: Fragments, smooth: bool) -> torch.Tensor:
-    """``nx + ny + nz`` of the unit view-space normals ``[N]`` at the foreground pixels, turned to the camera.
-
-    That sum is all the lighting needs, so the normal itself is never assembled.
-    """
+def _view_normals(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
+                  fragments: Fragments, smooth: bool):
+    """``(normal, towards)``: un-normalized planar view-space normals at the foreground pixels, and the
+    sign ``[N]`` (+1 or -1) that turns each to the camera."""
     corner, (edge1, edge2) = geometry.corner, geometry.edges
     face_normal = cross(edge1, edge2)
     # The camera is the view-space origin: the face is seen from its CCW side iff v0 . n < 0.
@@ -96,6 +135,16 @@ def _normal_sum(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Te
         normal = torch.bmm(rotation, world[:, :, None]).squeeze(2).unbind(1)
     else:
         normal = face_normal
+    return normal, towards
+
+
+def _normal_sum(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
+                fragments: Fragments, smooth: bool) -> torch.Tensor:
+    """``nx + ny + nz`` of the unit view-space normals ``[N]`` at the foreground pixels, turned to the camera.
+
+    That sum is all the lighting needs, so the normal itself is never assembled.
+    """
+    normal, towards = _view_normals(geometry, vertices, faces, cameras, fragments, smooth)
     return (normal[0] + normal[1] + normal[2]) * (towards / dot(normal, normal).sqrt().clamp(min=1e-20))
 
 
@@ -113,6 +162,50 @@ def _planar_albedo(colors: torch.Tensor, fragments: Fragments, faces: torch.Tens
     return b0 * c0 + b1 * c1 + b2 * c2
 
 
+def _planar_values(tables: list[torch.Tensor], fragments: Fragments, faces: torch.Tensor,
+                   geometry: PixelGeometry) -> torch.Tensor:
+    """Per-vertex channels interpolated at the pixels: ``[C, N]`` from tables ``[V, c]``/``[B, V, c]`` (C = sum c).
+
+    The tables are joined into one (batched where any is), so one gather per corner serves all channels.
+    """
+    corner_ids, batch = fragment_corner_ids(fragments, faces)
+    if any(table.dim() == 3 for table in tables):
+        views = max(table.shape[0] if table.dim() == 3 else 1 for table in tables)
+        joined = torch.cat([table.expand(views, *table.shape[-2:]) for table in tables], -1)
+        table, offset = joined.permute(2, 0, 1).reshape(joined.shape[-1], -1), batch * joined.shape[1]
+        corner_ids = tuple(ids + offset for ids in corner_ids)
+    else:
+        table = torch.cat(tables, -1).T.contiguous()
+    b0, b1, b2 = (weight.to(table.dtype)[None] for weight in geometry.bary)
+    c0, c1, c2 = (table.index_select(1, ids) for ids in corner_ids)
+    return b0 * c0 + b1 * c1 + b2 * c2
+
+
+def _pbr_rgb(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
+             fragments: Fragments, colors: torch.Tensor | None, material: Material, lights: LightRig,
+             smooth: bool, dtype, shared: bool) -> torch.Tensor:
+    """The physically shaded sRGB values ``[3, N]`` of the foreground pixels."""
+    key = ("pbr-geometry", smooth, dtype)
+    directions = fragments.shading_cache.get(key) if shared else None
+    if directions is None:
+        normal, towards = _view_normals(geometry, vertices, faces, cameras, fragments, smooth)
+        corner, (edge1, edge2), (_, b1, b2) = geometry.corner, geometry.edges, geometry.bary
+        # The pixel's view-space point; the camera sits at the origin, so the viewer is at -point.
+        point: Vector = tuple(c + b1 * e1 + b2 * e2 for c, e1, e2 in zip(corner, edge1, edge2))
+        directions = (torch.stack([n * towards for n in normal], 1).to(dtype), torch.stack(point, 1).neg().to(dtype))
+        if shared:  # the colour and the gray shading of one render share them
+            fragments.shading_cache[key] = directions
+    normal, view_dir = directions
+    tables = [material.roughness.to(dtype)[..., None], material.metallic.to(dtype)[..., None]]
+    if colors is not None:
+        tables.append(colors.to(dtype))
+    values = _planar_values(tables, fragments, faces, geometry)  # [2 or 5, N]
+    base = values[2:].T if colors is not None else torch.full((1, 3), GRAY, dtype=dtype, device=vertices.device)
+    # Interpolation keeps convex combinations in [0, 1] only up to rounding: clamp before the power curve.
+    shaded = radiance(srgb_to_linear(base.clamp(0, 1)), values[0], values[1], normal, view_dir, lights)
+    return linear_to_srgb(shaded.clamp(0, 1)).T
+
+
 def _geometry(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> PixelGeometry:
     """The fragments' own per-pixel geometry when shading the tensor they were rasterized from."""
     own = fragments.geometry_of(vertices)
@@ -125,8 +218,9 @@ def _geometry(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor,
 
 
 def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
-          colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False) -> Render:
-    """Shade rasterized fragments: ``clamp(albedo * (0.282 + 0.489 (nx + ny + nz)), 0, 1)``.
+          colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False,
+          material: Material | None = None, lights: LightRig | None = None) -> Render:
+    """Shade rasterized fragments: ``clamp(albedo * (0.282 + 0.489 (nx + ny + nz)), 0, 1)``, or physically.
 
     Args:
         fragments: from :func:`~text2mesh.pipeline.render.rasterizer.rasterize` of these vertices/faces.
@@ -138,23 +232,36 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
         background: three floats in [0, 1], the colour of pixels outside the mesh.
         smooth_normals: light with interpolated area-weighted vertex normals (of the current
             positions) instead of flat face normals.
+        material: per-vertex roughness and metallic: shade with the glTF metallic-roughness BRDF,
+            ``colors`` (or :data:`GRAY`) being the sRGB base colour; per pixel the base is decoded
+            to linear, lit by ``lights`` with the unit normal turned to the camera and the view
+            direction ``normalize(-point)``, clamped to [0, 1] and encoded as sRGB. None: the
+            reference diffuse shading, bit for bit as before materials existed.
+        lights: the view-space :class:`LightRig` of a material's shading (on the vertices' device);
+            None means :func:`~text2mesh.pipeline.render.lights.studio_rig`. Checked, but unused
+            without a material.
 
     Returns:
-        :class:`Render`; ``image`` is differentiable w.r.t. ``colors`` and ``vertices``.
+        :class:`Render`; ``image`` is differentiable w.r.t. ``colors``, ``vertices``, the material
+        and the lights' tensors.
 
     Raises:
-        MeshError: on malformed vertices, faces or colours.
-        ConfigError: on an invalid background colour.
+        MeshError: on malformed vertices, faces, colours or material values.
+        ConfigError: on an invalid background colour, material object or light rig.
     """
     check_mesh(vertices, faces, len(cameras))
     if fragments.face_ids.shape[0] != len(cameras):
         raise ConfigError(f"fragments have {fragments.face_ids.shape[0]} views but there are {len(cameras)} cameras")
     if colors is not None:
         _check_colors(colors, vertices, len(cameras))
+    if lights is not None:
+        check_rig(lights, vertices.device)
+    if material is not None:
+        _check_material(material, vertices, len(cameras))
+        return _shade_material(fragments, vertices, faces, cameras, colors, background, smooth_normals, material,
+                               studio_rig().to(vertices.device) if lights is None else lights)
     dtype = vertices.dtype if colors is None else torch.promote_types(vertices.dtype, colors.dtype)
     colour_bg = _background(background, dtype, vertices.device)
-    views, size = fragments.face_ids.shape[0], fragments.image_size
-    pixels = fragments.foreground_pixels
     geometry = _geometry(fragments, vertices, faces, cameras)
     shared = geometry is fragments.geometry_of(vertices)  # the colour and the gray shading of one render
     key = ("light", smooth_normals, dtype)
@@ -169,6 +276,12 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
         rgb = (GRAY * light).clamp(0, 1).expand(3, -1)
     else:
         rgb = (_planar_albedo(colors.to(dtype), fragments, faces, geometry) * light).clamp(0, 1)
+    return _composite(fragments, rgb, colour_bg)
+
+
+def _composite(fragments: Fragments, rgb: torch.Tensor, colour_bg: torch.Tensor) -> Render:
+    """The :class:`Render` of foreground values ``rgb`` ``[3, N]`` over the background colour ``[3]``."""
+    views, size, pixels = fragments.face_ids.shape[0], fragments.image_size, fragments.foreground_pixels
     # One flat scatter of the pixels' channels ([3, N] planar): much faster than copying [N, 3] rows.
     channels = fragments.shading_cache.get("channels")
     if channels is None:
@@ -178,9 +291,23 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
     return Render(image.view(views, size, size, 3), fragments.mask, fragments.face_ids, fragments.depth)
 
 
+def _shade_material(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
+                    colors: torch.Tensor | None, background, smooth: bool, material: Material,
+                    lights: LightRig) -> Render:
+    """:func:`shade` with a material (inputs already checked)."""
+    dtype = vertices.dtype
+    for value in (colors, material.roughness, material.metallic):
+        if value is not None:
+            dtype = torch.promote_types(dtype, value.dtype)
+    geometry = _geometry(fragments, vertices, faces, cameras)
+    shared = geometry is fragments.geometry_of(vertices)
+    rgb = _pbr_rgb(geometry, vertices, faces, cameras, fragments, colors, material, lights, smooth, dtype, shared)
+    return _composite(fragments, rgb, _background(background, dtype, vertices.device))
+
+
 def render(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_size: int,
            colors: torch.Tensor | None = None, background=(1.0, 1.0, 1.0), *, smooth_normals: bool = False,
-           cull_backfaces: bool = False) -> Render:
+           cull_backfaces: bool = False, material: Material | None = None, lights: LightRig | None = None) -> Render:
     """Rasterize and shade a mesh from ``B`` cameras (see :func:`rasterize` and :func:`shade`).
 
     Args:
@@ -193,9 +320,12 @@ def render(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, image_
         smooth_normals: interpolated vertex normals instead of flat face normals.
         cull_backfaces: skip faces wound clockwise towards the camera (only for closed meshes wound
             outwards, see :func:`text2mesh.io.statistics.outward_closed`, where it changes nothing).
+        material: per-vertex roughness and metallic for physically based shading (see :func:`shade`).
+        lights: the light rig of a material's shading; None for the studio rig.
 
     Returns:
         :class:`Render` with ``[B, S, S, ...]`` tensors, differentiable w.r.t. colours and vertices.
     """
     fragments = rasterize(vertices, faces, cameras, image_size, cull_backfaces)
-    return shade(fragments, vertices, faces, cameras, colors, background, smooth_normals=smooth_normals)
+    return shade(fragments, vertices, faces, cameras, colors, background, smooth_normals=smooth_normals,
+                 material=material, lights=lights)
