@@ -2,10 +2,10 @@
 
     python bench/iteration.py [--faces 30000] [--iterations 5] [--encoders ViT-B-32 demo] [--device auto]
                               [--threads N] [--draws FULL LOCAL DISPL] [--precision auto fp32 bf16 fp16]
-                              [--profile N]
+                              [--profile N] [--material diffuse pbr]
 
-Prints one JSON object per encoder and precision:
-    encoder, precision (as resolved on the device), faces, vertices, views, draws, images, image_size,
+Prints one JSON object per encoder, precision and material:
+    encoder, precision (as resolved on the device), material, faces, vertices, views, draws, images, image_size,
     device, threads,
     iteration_s         median wall time of a whole iteration (field, render, augment, encoder,
                         backward, Adam step) with the default recipe (5 views; 1 full, 4 local and
@@ -21,6 +21,8 @@ Prints one JSON object per encoder and precision:
                         render of the views), augment_s (every draw of the three terms)
     profile             the N operators of one profiled iteration (torch profiler, CPU) with the most
                         time of their own: op, self_s, calls (--profile 0: none)
+``--material pbr`` times the same iteration with the style field's material, the coloured renders
+shaded by the BRDF under a turned rig (the gray ones keep the diffuse light).
 ViT-B-32 uses random weights (pretrained=None): the cost does not depend on the weights.
 """
 
@@ -46,9 +48,17 @@ from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
 from text2mesh.pipeline.field.network import build_field  # noqa: E402
 from text2mesh.pipeline.render.cameras import look_at_cameras  # noqa: E402
+from text2mesh.pipeline.render.lights import studio_rig, turned_rig  # noqa: E402
 from text2mesh.pipeline.render.shading import render  # noqa: E402
 from text2mesh.pipeline.render.views import sample_views  # noqa: E402
-from text2mesh.pipeline.settings.stylize import AugmentConfig, EncoderConfig, StylizeConfig, ViewConfig  # noqa: E402
+from text2mesh.pipeline.settings.stylize import (  # noqa: E402
+    MATERIALS,
+    AugmentConfig,
+    EncoderConfig,
+    FieldConfig,
+    StylizeConfig,
+    ViewConfig,
+)
 from text2mesh.pipeline.settings.stylize import view_spread  # noqa: E402
 from text2mesh.pipeline.train.augment import augment_views  # noqa: E402
 from text2mesh.pipeline.train.prepare import Scene  # noqa: E402
@@ -89,18 +99,22 @@ def outside_encoder(model, scene: Scene, config: StylizeConfig, draws: tuple[int
     def field() -> None:
         model.zero_grad(set_to_none=True)
         style, displaced = styled_mesh(field_output(model, scene, steps), scene)
-        (style.colors.sum() + displaced.sum()).backward()
+        appearance = (style.colors, style.roughness, style.metallic)
+        (displaced.sum() + sum(values.sum() for values in appearance if values is not None)).backward()
 
     with torch.no_grad():
         style, displaced = styled_mesh(field_output(model, scene, steps), scene)
-    colors, vertices = style.colors.detach().requires_grad_(), displaced.detach().requires_grad_()
+    style = style.apply(lambda values: values.detach().requires_grad_())
+    vertices = displaced.detach().requires_grad_()
 
     def renders() -> None:
-        for shaded in (colors, None):  # the coloured render and the gray one, each from its own views
+        # the coloured render (with its material, if any) and the gray one, each from its own views
+        for shaded, material in ((style.colors, style.material), (None, None)):
             views = sample_views(scene.anchor, config.views.n_views, view_spread(config.views), generator)
             cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=device)
+            lights = None if material is None else turned_rig(studio_rig(), generator)
             render(vertices, scene.faces, cameras, scene.render_size, shaded, config.views.background,
-                   cull_backfaces=scene.cull_backfaces).image.sum().backward()
+                   cull_backfaces=scene.cull_backfaces, material=material, lights=lights).image.sum().backward()
 
     images = torch.rand(config.views.n_views, 3, scene.render_size, scene.render_size, device=device,
                         requires_grad=True)
@@ -126,11 +140,12 @@ def profile_top(iteration, count: int) -> list[dict]:
 
 
 def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws: tuple[int, int, int],
-                  precision: str = "fp32", profile: int = 0) -> dict:
+                  precision: str = "fp32", profile: int = 0, material: str = "diffuse") -> dict:
     encoder = load_encoder(name, None, device=device, precision=precision)
     augmentation = AugmentConfig(n_augs=draws[0], local_augs=draws[1], displ_augs=draws[2])
     config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)),
-                           augmentation=augmentation, clip=EncoderConfig(precision=encoder.precision))
+                           augmentation=augmentation, clip=EncoderConfig(precision=encoder.precision),
+                           network=FieldConfig(material=material))
     scene = Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, device=device),
@@ -182,6 +197,7 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
     return {
         "encoder": name,
         "precision": encoder.precision,
+        "material": material,
         "faces": int(len(mesh.faces)),
         "vertices": int(len(mesh.vertices)),
         "views": config.views.n_views,
@@ -218,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the encoder's arithmetic, each timed in turn (default: fp32)")
     parser.add_argument("--profile", type=int, default=12, metavar="N",
                         help="report the N operators of one profiled iteration with the most time of their own (0: none)")
+    parser.add_argument("--material", nargs="+", default=["diffuse"], choices=MATERIALS,
+                        help="the style field's material, each timed in turn (default: diffuse, the reference's)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -225,12 +243,14 @@ def main(argv: list[str] | None = None) -> int:
     mesh = bench_mesh(args.faces)
     for name in args.encoders:
         for precision in args.precision:
-            try:
-                result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision,
-                                       args.profile)
-            except Text2MeshError as error:
-                result = {"encoder": name, "precision": precision, "faces": int(len(mesh.faces)), "error": str(error)}
-            print(json.dumps(result), flush=True)
+            for material in args.material:
+                try:
+                    result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision,
+                                           args.profile, material)
+                except Text2MeshError as error:
+                    result = {"encoder": name, "precision": precision, "material": material,
+                              "faces": int(len(mesh.faces)), "error": str(error)}
+                print(json.dumps(result), flush=True)
     return 0
 
 

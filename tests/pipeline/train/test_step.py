@@ -80,7 +80,9 @@ def test_two_renders_and_one_encoder_call_per_iteration(monkeypatch):
     calls = {"render": [], "encode": []}
     real_render, real_encode = shading.render, scene.encoder.encode_image
 
-    def render(vertices, faces, cameras, size, colors=None, background=(1.0, 1.0, 1.0), cull_backfaces=False):
+    def render(vertices, faces, cameras, size, colors=None, background=(1.0, 1.0, 1.0), cull_backfaces=False,
+               material=None, lights=None):
+        assert material is None and lights is None  # a diffuse run shades as the reference
         calls["render"].append("colour" if colors is not None else "gray")
         return real_render(vertices, faces, cameras, size, colors, background, cull_backfaces=cull_backfaces)
 

@@ -34,9 +34,10 @@ from torch import nn
 
 from text2mesh.errors import ConfigError
 from text2mesh.io.colors import GRAY
+from text2mesh.pipeline.render.shading import Material
 from text2mesh.pipeline.settings.stylize import FieldConfig, StylizeConfig
 
-__all__ = ["FieldOutput", "START_ROUGHNESS", "START_METALLIC", "material_from_raw", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights",
+__all__ = ["FieldOutput", "START_ROUGHNESS", "START_METALLIC", "material_from_raw", "uniform_material", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights",
            "region_branches"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -69,6 +70,11 @@ class FieldOutput:
     def has_material(self) -> bool:
         return self.roughness is not None
 
+    @property
+    def material(self) -> Material | None:
+        """The renderer's :class:`~text2mesh.pipeline.render.shading.Material` of this output, or None."""
+        return None if self.roughness is None else Material(self.roughness, self.metallic)
+
     def take(self, index: torch.Tensor) -> FieldOutput:
         """The outputs of the vertices ``index`` [V'] int64 names, e.g. each vertex's weld group
         (split seam copies then get exactly their group's colour and displacement)."""
@@ -82,6 +88,11 @@ class FieldOutput:
     def tensors(self) -> tuple[torch.Tensor, ...]:
         """The output's tensors, the material's last where there is one."""
         return tuple(t for t in (self.colors, self.displacement, self.roughness, self.metallic) if t is not None)
+
+
+def uniform_material(count: int, device=None) -> Material:
+    """The field's starting material on ``count`` vertices: a plain dielectric (e.g. for target meshes)."""
+    return Material(torch.full((count,), START_ROUGHNESS, device=device), torch.full((count,), START_METALLIC, device=device))
 
 
 def material_from_raw(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

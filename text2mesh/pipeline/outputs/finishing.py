@@ -134,14 +134,18 @@ def _make(model, scene: Scene, config: StylizeConfig, run: RunFolder, step: int,
         _log.info("finishing: the final score (8 clean views)" + (f" and {render.name}" if wanted(render.name) else ""))
         ring = {"image_size": scene.render_size, "camera_distance": config.views.camera_distance,
                 "background": config.views.background}
+        material = style.material  # a material is shown under the studio rig
         score = final_score(displaced, scene.faces, colors, scene.encoder, targets=scene.targets,
-                            names=scene.target_names, anchor=scene.anchor, target_meshes=scene.target_meshes, **ring)
-        score.regions = region_scores(displaced, scene.faces, colors, scene.encoder, scene.regions, **ring)
+                            names=scene.target_names, anchor=scene.anchor, target_meshes=scene.target_meshes,
+                            material=material, **ring)
+        score.regions = region_scores(displaced, scene.faces, colors, scene.encoder, scene.regions, material=material,
+                                      **ring)
         outputs.score = score
         background = config.views.background
         if wanted(render.name):
             made(render.name, [save_png(render, anchor_preview(
-                displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background))])
+                displaced, scene.faces, style.colors, scene.anchor, config.output.preview_size, background,
+                material=material))])
         count = config.output.turntable_frames
         gif = run.turntable
         if count and wanted(gif.name):
@@ -149,7 +153,7 @@ def _make(model, scene: Scene, config: StylizeConfig, run: RunFolder, step: int,
 
             def turntable() -> list[Path]:
                 save_gif(gif, previews(displaced, scene.faces, style.colors, turntable_views(scene.anchor, count),
-                                       config.output.turntable_size, background))
+                                       config.output.turntable_size, background, material=material))
                 return [gif]
 
             made(gif.name, _optional(gif.name, turntable, outputs.skipped))

@@ -6,7 +6,9 @@ The per-iteration similarities of the log are measured on augmented renders from
 so they are noisy and depend on the recipe. This score renders the stylized mesh from a fixed ring
 of views at the anchor's elevation (the anchor first, then evenly spaced azimuths) and reports the
 cosine of the view-averaged embedding with each target: the number to compare runs by. A mesh
-target's embedding is the average embedding of its own renders from the same ring.
+target's embedding is the average embedding of its own renders from the same ring. A material is
+shaded under the fixed studio rig (:func:`~text2mesh.pipeline.render.lights.studio_rig`), the
+lights a run records.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from dataclasses import dataclass, field
 import torch
 
 from text2mesh.pipeline.render.cameras import Cameras, look_at_cameras
-from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.field.network import uniform_material
+from text2mesh.pipeline.render.shading import Material, render
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.train.losses import view_averaged_similarity
 from text2mesh.pipeline.train.regions import framed
@@ -56,15 +59,16 @@ class FinalScore:
 
 
 def _view_embeddings(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, *,
-                     cameras: Cameras, size: int, background) -> torch.Tensor:
+                     cameras: Cameras, size: int, background, material: Material | None = None) -> torch.Tensor:
     """``[N, D]`` the encoder's embeddings of the mesh's renders through ``cameras`` (no gradient)."""
-    images = render(vertices, faces, cameras, size, colors, background).image.permute(0, 3, 1, 2)
+    images = render(vertices, faces, cameras, size, colors, background, material=material).image.permute(0, 3, 1, 2)
     return encoder.encode_image(images.to(encoder.device))
 
 
 def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, *,
                 targets: torch.Tensor, names, anchor: tuple[float, float], image_size: int,
-                camera_distance: float = 2.0, background=(1.0, 1.0, 1.0), target_meshes=()) -> FinalScore:
+                camera_distance: float = 2.0, background=(1.0, 1.0, 1.0), target_meshes=(),
+                material: Material | None = None) -> FinalScore:
     """Score a stylized mesh against its targets from a fixed ring of views.
 
     Args:
@@ -78,19 +82,23 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
         image_size: render size S.
         camera_distance: distance of the cameras from the origin.
         background: the renders' background colour.
-        target_meshes: :class:`~text2mesh.pipeline.train.targets.TargetMesh` targets, scored after ``targets``.
+        target_meshes: :class:`~text2mesh.pipeline.train.targets.TargetMesh` targets, scored after ``targets``
+            (with a material, in the field's starting material, as in training).
+        material: the mesh's roughness and metallic (``colors`` its base colour), or None (diffuse).
     """
     views = turntable_views(anchor, RING_VIEWS)
     with torch.no_grad():
         cameras = look_at_cameras(views.azimuth, views.elevation, camera_distance, device=vertices.device)
 
-        def embedded(mesh_vertices, mesh_faces, mesh_colors):
+        def embedded(mesh_vertices, mesh_faces, mesh_colors, mesh_material):
             return _view_embeddings(mesh_vertices, mesh_faces, mesh_colors, encoder, cameras=cameras, size=image_size,
-                                    background=background).float()
+                                    background=background, material=mesh_material).float()
 
-        goals = [targets.float()] + [embedded(t.vertices, t.faces, t.colors).mean(dim=0, keepdim=True)
-                                     for t in target_meshes]
-        similarity = view_averaged_similarity(embedded(vertices, faces, colors), torch.cat(goals))
+        goals = [targets.float()] + [
+            embedded(t.vertices, t.faces, t.colors, None if material is None
+                     else uniform_material(len(t.vertices), t.vertices.device)).mean(dim=0, keepdim=True)
+            for t in target_meshes]
+        similarity = view_averaged_similarity(embedded(vertices, faces, colors, material), torch.cat(goals))
         names = list(names) + [t.name for t in target_meshes]
     degrees = [(round(float(a), 4), round(float(e), 4))
                for a, e in zip(torch.rad2deg(views.azimuth), torch.rad2deg(views.elevation))]
@@ -98,12 +106,13 @@ def final_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tenso
 
 
 def region_scores(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, regions, *,
-                  image_size: int, camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> dict[str, float]:
+                  image_size: int, camera_distance: float = 2.0, background=(1.0, 1.0, 1.0),
+                  material: Material | None = None) -> dict[str, float]:
     """Each region's :func:`final_score` of its prompt, from the ring around its anchor framed on it.
 
     Args:
         vertices: [V, 3] float, the stylized mesh in the stylize frame.
-        faces, colors, encoder, image_size, camera_distance, background: as :func:`final_score`.
+        faces, colors, encoder, image_size, camera_distance, background, material: as :func:`final_score`.
         regions: the run's :class:`~text2mesh.pipeline.train.regions.Region` list.
 
     Returns:
@@ -111,7 +120,8 @@ def region_scores(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Ten
     """
     return {region.name: final_score(framed(vertices, region), faces, colors, encoder, targets=region.targets,
                                      names=["region"], anchor=region.anchor, image_size=image_size,
-                                     camera_distance=camera_distance, background=background).targets["region"]
+                                     camera_distance=camera_distance, background=background,
+                                     material=material).targets["region"]
             for region in regions}
 
 
@@ -127,13 +137,15 @@ def evaluation_views() -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, prompt: str, *,
-                    camera_distance: float = 2.0, background=(1.0, 1.0, 1.0)) -> tuple[float, list[float]]:
-    """MES and the per-view cosines of a mesh (in its stylize frame) against ``prompt``."""
+                    camera_distance: float = 2.0, background=(1.0, 1.0, 1.0),
+                    material: Material | None = None) -> tuple[float, list[float]]:
+    """MES and the per-view cosines of a mesh (in its stylize frame) against ``prompt`` (``material``: as
+    :func:`final_score`)."""
     azimuth, elevation = evaluation_views()
     cameras = look_at_cameras(azimuth, elevation, camera_distance, device=vertices.device)
     with torch.no_grad():
         embeddings = _view_embeddings(vertices, faces, colors, encoder, cameras=cameras, size=encoder.image_size,
-                                      background=background)
+                                      background=background, material=material)
         image = torch.nn.functional.normalize(embeddings, dim=-1)
         text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)
     cosines = (image @ text.T)[:, 0].cpu()

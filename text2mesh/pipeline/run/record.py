@@ -71,6 +71,8 @@ class Resolved:
             sphere (None: none).
         inputs: ``{absolute path: sha256}`` of the region index files and the image the run read
             (:mod:`~text2mesh.pipeline.run.inputs`; None: none, or a record that predates them).
+        lights: the fixed light rig a material run's final score, render.png, turntable and
+            ``evaluate`` are shaded under (``LightRig.to_json``; None: a diffuse run).
     """
 
     device: str = "cpu"
@@ -82,6 +84,7 @@ class Resolved:
     export_fit: dict | None = None
     regions: list[dict] | None = None
     inputs: dict | None = None
+    lights: dict | None = None
 
     @classmethod
     def from_json(cls, data) -> Resolved:

@@ -21,6 +21,7 @@ from text2mesh.pipeline.settings.checks import check_choice, check_count, check_
 from text2mesh.pipeline.settings.sections import (
     ANCHOR_ELEVATION_BAND,
     BAKE_MODES,
+    MATERIALS,
     UP_CHOICES,
     AugmentConfig,
     EncoderConfig,
@@ -35,6 +36,7 @@ from text2mesh.pipeline.settings.sections import (
 
 __all__ = [
     "BAKE_MODES",
+    "MATERIALS",
     "check_texture_size",
     "check_elevation_band",
     "UP_CHOICES",

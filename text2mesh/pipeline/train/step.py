@@ -7,7 +7,10 @@ fresh draw of cameras sees it in plain gray; the coloured renders get ``--augs``
 draws and ``--local-augs`` cropped draws, the gray ones ``--displ-augs`` cropped draws, each draw
 shared by all views; every image goes through the encoder in one batch. :func:`iteration_step`
 adds the loss and its backward. The gray render carries no colour, so its term reaches only the
-shared and displacement layers. With ``--region``, each region adds its own pass of the same
+shared and displacement layers. With ``--material pbr`` the coloured renders (the run's and its
+target meshes') are shaded by the material under the studio rig turned anew each iteration
+(:func:`~text2mesh.pipeline.render.lights.turned_rig`, drawn after the views), so no highlight or
+shadow can settle into the base colour; the gray renders keep the reference's light. With ``--region``, each region adds its own pass of the same
 recipe, framed on the region from views around its anchor, whose gradient reaches only its
 vertices (:mod:`text2mesh.pipeline.train.regions`); the losses sum. The scene it reads is
 :mod:`text2mesh.pipeline.train.prepare`.
@@ -21,9 +24,10 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.field.displacement import displace, renormalize
-from text2mesh.pipeline.field.network import FieldOutput
+from text2mesh.pipeline.field.network import FieldOutput, uniform_material
 from text2mesh.pipeline.render.cameras import look_at_cameras
-from text2mesh.pipeline.render.shading import render
+from text2mesh.pipeline.render.lights import LightRig, studio_rig, turned_rig
+from text2mesh.pipeline.render.shading import Material, render
 from text2mesh.pipeline.render.views import Views, sample_views
 from text2mesh.pipeline.settings.stylize import StylizeConfig, view_spread
 from text2mesh.pipeline.train.augment import augment_views
@@ -102,21 +106,27 @@ class TermEmbeddings:
 
 
 def _render_views(vertices: torch.Tensor, faces: torch.Tensor, views: Views, *, config: StylizeConfig, size: int,
-                  colors: torch.Tensor | None, cull_backfaces: bool = False) -> torch.Tensor:
-    """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray)."""
+                  colors: torch.Tensor | None, cull_backfaces: bool = False, material: Material | None = None,
+                  lights: LightRig | None = None) -> torch.Tensor:
+    """[N, 3, S, S] shaded renders of ``views`` (``colors`` None: plain gray; ``material``: shaded under ``lights``)."""
     cameras = look_at_cameras(views.azimuth, views.elevation, config.views.camera_distance, device=vertices.device)
     image = render(vertices, faces, cameras, size, colors, config.views.background,
-                   cull_backfaces=cull_backfaces).image
+                   cull_backfaces=cull_backfaces, material=material, lights=lights).image
     return image.permute(0, 3, 1, 2)
 
 
-def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gray: bool) -> torch.Tensor | None:
-    """[M * N, 3, S, S] renders of the M target meshes from ``views`` (mesh-major), or None."""
+def _render_target_meshes(scene: Scene, views: Views, config: StylizeConfig, gray: bool,
+                          lights: LightRig | None = None) -> torch.Tensor | None:
+    """[M * N, 3, S, S] renders of the M target meshes from ``views`` (mesh-major), or None; with ``lights``
+    (a material run's coloured renders) their colours are the base colour of the field's starting material."""
     if not scene.target_meshes:
         return None
     with torch.no_grad():
         return torch.cat([_render_views(target.vertices, target.faces, views, config=config, size=scene.render_size,
-                                        colors=None if gray else target.colors) for target in scene.target_meshes])
+                                        colors=None if gray else target.colors, lights=lights,
+                                        material=None if gray or lights is None
+                                        else uniform_material(len(target.vertices), target.vertices.device))
+                          for target in scene.target_meshes])
 
 
 def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Generator, *,
@@ -155,10 +165,12 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
         displaced = framed(displaced, region)
     with watch("render"):
         views = sample_views(anchor, n_views, spread, generator)
+        material = style.material
+        lights = None if material is None else turned_rig(studio_rig(), generator)
         coloured = _render_views(displaced, scene.faces, views, config=config, size=scene.render_size,
                                  colors=None if net.geometry_only else style.colors,
-                                 cull_backfaces=scene.cull_backfaces)
-        coloured_targets = _render_target_meshes(scene, views, config, gray=False) if region is None else None
+                                 cull_backfaces=scene.cull_backfaces, material=material, lights=lights)
+        coloured_targets = _render_target_meshes(scene, views, config, False, lights) if region is None else None
         displ_views = sample_views(anchor, n_views, spread, generator) if use_displ else None
         gray = (_render_views(displaced, scene.faces, displ_views, config=config, size=scene.render_size, colors=None,
                               cull_backfaces=scene.cull_backfaces) if use_displ else None)
