@@ -164,7 +164,25 @@ def _umask() -> int:
     return mask
 
 
-def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> None:
+def _material(roughness, metallic, count: int, target: Path) -> dict[str, np.ndarray] | None:
+    """``{"roughness": [V], "metallic": [V]}`` float32 in [0, 1] checked against ``count`` vertices, or None."""
+    if roughness is None and metallic is None:
+        return None
+    if roughness is None or metallic is None:
+        raise MeshError(f"{target}: roughness and metallic go together; pass both [V] arrays or neither")
+    material = {}
+    for name, values in (("roughness", roughness), ("metallic", metallic)):
+        array = as_numpy(values, name).astype(np.float64)
+        if array.shape != (count,):
+            raise MeshError(f"{target}: {name} must have shape [{count}] (one value per vertex), "
+                            f"got {list(array.shape)}")
+        if not np.isfinite(array).all() or array.min(initial=0) < 0 or array.max(initial=0) > 1:
+            raise MeshError(f"{target}: {name} must be finite values in [0, 1]; nothing was written")
+        material[name] = array.astype(np.float32)
+    return material
+
+
+def save_mesh(mesh: Mesh, path, colors=None, *, roughness=None, metallic=None, normalized: bool = False) -> None:
     """Write a mesh as PLY (binary), OBJ or GLB, chosen by the extension; atomically.
 
     Args:
@@ -173,11 +191,16 @@ def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> Non
         path: the output file; missing parent directories are created.
         colors: [V, 3] float in [0, 1] or uint8 vertex colours (numpy or tensor); by default
             ``mesh.colors`` (which may be None: no colours written).
+        roughness, metallic: [V] float in [0, 1] (numpy or tensor), both or neither: the
+            material of ``--material pbr``. PLY keeps them as float vertex properties
+            ``roughness`` and ``metallic``; GLB as its material's factors (their means); OBJ
+            not at all (it keeps vertex colours only). None: no material, the files as before.
         normalized: write the normalized vertices as they are instead of mapping them back to
             the input file's frame.
 
     Raises:
-        MeshError: unknown extension, shapes that do not match, NaN vertices or a failed write.
+        MeshError: unknown extension, shapes that do not match, NaN vertices, a material given
+            half or out of [0, 1], or a failed write.
             Nothing is written then.
     """
     if not isinstance(mesh, Mesh):
@@ -198,11 +221,15 @@ def save_mesh(mesh: Mesh, path, colors=None, *, normalized: bool = False) -> Non
         raise MeshError(f"{target}: the vertices contain NaN or infinite values; nothing was written")
     chosen = mesh.colors if colors is None else colors
     color_array = None if chosen is None else colors_as_float(chosen, len(vertices))
+    material = _material(roughness, metallic, len(vertices), target)
     if not normalized:
         vertices = mesh.normalization.to_original(vertices)
     weld = mesh.weld if mesh.weld is not None and len(mesh.weld) == len(vertices) else None
     normals, _ = _normals_and_fallbacks(vertices, faces, weld)
-    data = FORMATS[suffix].write(vertices, faces, color_array, normals)
+    # without a material, the writers are called exactly as before it existed (the same bytes)
+    write = FORMATS[suffix].write
+    data = write(vertices, faces, color_array, normals) if material is None else write(
+        vertices, faces, color_array, normals, material)
     try:
         with atomic_write(target) as stream:
             stream.write(data)

@@ -42,7 +42,9 @@ class MeshFormat:
         read: ``(data: bytes, source: str, resolver) -> RawMesh``; ``resolver`` finds the files
             a file refers to (a trimesh resolver, or None for a stream).
         write: ``(vertices [V, 3] float, faces [F, 3] int64, colors [V, 3] float or None,
-            normals [V, 3] float32) -> bytes``, or None when the format is read-only.
+            normals [V, 3] float32, material=None) -> bytes``, or None when the format is
+            read-only; ``material`` is ``{"roughness": [V], "metallic": [V]}`` float or None
+            (what the format keeps of it is the writer's: OBJ has no place for it).
         archive: the file holds other mesh files.
         up: the axis the format calls up by convention or by its specification (glTF: +y by
             its specification, 3MF: +z by its specification, STL: +z by the convention of the
@@ -51,13 +53,16 @@ class MeshFormat:
 
     name: str
     read: Callable[..., RawMesh]
-    write: Callable[[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray], bytes] | None = None
+    write: Callable[..., bytes] | None = None
     archive: bool = False
     up: str = "+y"
 
 
-def _without_normals(write):
-    return lambda vertices, faces, colors, normals: write(vertices, faces, colors)
+def _without_normals(write, material: bool = True):
+    """``write(vertices, faces, colors[, material])`` as a :attr:`MeshFormat.write`; ``material`` False drops it."""
+    if not material:
+        return lambda vertices, faces, colors, normals, material=None: write(vertices, faces, colors)
+    return lambda vertices, faces, colors, normals, material=None: write(vertices, faces, colors, material)
 
 
 def _archive_members(data: bytes, kind: str, name: str, source: str) -> tuple[dict, list[tuple[str, str]]]:
@@ -95,7 +100,7 @@ def _archive_reader(kind: str, name: str):
 
 
 FORMATS: dict[str, MeshFormat] = {
-    ".obj": MeshFormat("OBJ", read_obj, _without_normals(write_obj)),
+    ".obj": MeshFormat("OBJ", read_obj, _without_normals(write_obj, material=False)),
     ".ply": MeshFormat("PLY", read_ply, _without_normals(write_ply)),
     ".glb": MeshFormat("GLB", read_gltf, write_glb),
     ".gltf": MeshFormat("glTF", read_gltf),

@@ -20,7 +20,7 @@ from trimesh.exchange.ply import load_ply
 from text2mesh.errors import MeshError
 from text2mesh.io.raw import RawMesh, parts_of_labels
 
-__all__ = ["read_ply"]
+__all__ = ["read_ply", "read_vertex_properties"]
 
 _TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
@@ -207,6 +207,21 @@ def read_ply(data: bytes, source: str, resolver=None) -> RawMesh:
     corners = corners.astype(np.int64)
     return RawMesh(vertices, sizes, corners, colors, texture_coordinates=uvs, strips=strips,
                    parts=_label_parts(vertex, face, sizes, corners))
+
+
+def read_vertex_properties(data: bytes, source: str, names) -> dict[str, np.ndarray]:
+    """Scalar vertex properties of PLY bytes by name, e.g. the ``roughness`` and ``metallic`` of a
+    ``--material pbr`` run's mesh.ply: ``{name: [V] float64}`` for each of ``names`` the file has.
+
+    Raises:
+        MeshError: not a PLY file, or one that cannot be read.
+    """
+    if not data.startswith(b"ply"):
+        raise MeshError(f"{source}: not a PLY file (it does not start with 'ply'); check the file or its extension")
+    binary = b"format ascii" not in data[:data.find(b"end_header")]
+    tables = (_trimesh_tables(data) if binary else None) or _walked_tables(data, source)
+    _, vertex = tables.get("vertex", (0, {}))
+    return {name: _scalar(vertex, name).astype(np.float64) for name in names if name in _names(vertex)}
 
 
 def _integer_labels(table) -> np.ndarray | None:

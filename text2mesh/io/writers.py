@@ -22,11 +22,21 @@ _GLB_MAGIC = b"glTF"
 _JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
 
 
-def write_ply(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -> bytes:
-    """Binary little-endian PLY bytes: float32 positions, uchar colours, int32 triangles."""
+def write_ply(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None,
+              material: dict[str, np.ndarray] | None = None) -> bytes:
+    """Binary little-endian PLY bytes: float32 positions, uchar colours, int32 triangles.
+
+    Args:
+        vertices: ``[V, 3]``; faces: ``[F, 3]``; colors: ``[V, 3]`` float in [0, 1], or None.
+        material: ``{"roughness": [V], "metallic": [V]}`` float in [0, 1], written as float
+            vertex properties of those names after the colours (kept exact: no 8-bit rounding,
+            since a roughness step of 1/255 shows in a highlight); None writes none.
+    """
+    material = material or {}
     vertex_fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if colors is not None:
         vertex_fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    vertex_fields += [(name, "<f4") for name in material]
     table = np.zeros(len(vertices), dtype=vertex_fields)
     for axis, name in enumerate("xyz"):
         table[name] = vertices[:, axis]
@@ -34,6 +44,8 @@ def write_ply(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
         rgb = colors_as_uint8(colors)
         for channel, name in enumerate(("red", "green", "blue")):
             table[name] = rgb[:, channel]
+    for name, values in material.items():
+        table[name] = values
     triangles = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     triangles["n"] = 3
     triangles["i"] = faces
@@ -41,6 +53,7 @@ def write_ply(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None
               f"element vertex {len(vertices)}", "property float x", "property float y", "property float z"]
     if colors is not None:
         header += ["property uchar red", "property uchar green", "property uchar blue"]
+    header += [f"property float {name}" for name in material]
     header += [f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
     return ("\n".join(header) + "\n").encode("ascii") + table.tobytes() + triangles.tobytes()
 
@@ -106,46 +119,75 @@ def _one_mesh(attributes: dict, indices: int, material: dict) -> dict:
 _MATTE = {"metallicFactor": 0.0, "roughnessFactor": 1.0}
 
 
-def write_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, normals: np.ndarray) -> bytes:
-    """GLB bytes: one mesh with POSITION, NORMAL, COLOR_0 (linear, float) and uint32 indices."""
+def write_glb(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, normals: np.ndarray,
+              material: dict[str, np.ndarray] | None = None) -> bytes:
+    """GLB bytes: one mesh with POSITION, NORMAL, COLOR_0 (linear, float) and uint32 indices.
+
+    Args:
+        vertices, normals: ``[V, 3]``; faces: ``[F, 3]``; colors: ``[V, 3]`` float in [0, 1], or None.
+        material: ``{"roughness": [V], "metallic": [V]}`` float in [0, 1]: the material's factors
+            are their means (glTF has no per-vertex roughness or metallic attribute that viewers
+            read; the textured copy carries them per texel). None: matte (metallic 0, roughness 1).
+    """
     arrays = [(vertices.astype("<f4"), 34962, "VEC3"), (normals.astype("<f4"), 34962, "VEC3")]
     attributes = {"POSITION": 0, "NORMAL": 1}
     if colors is not None:
         arrays.append((srgb_to_linear(colors).astype("<f4"), 34962, "VEC3"))
         attributes["COLOR_0"] = 2
     arrays.append((faces.astype("<u4").reshape(-1), 34963, "SCALAR"))
-    material = {"pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1], **_MATTE}, "doubleSided": True}
-    return _glb(_one_mesh(attributes, len(arrays) - 1, material), arrays)
+    factors = _MATTE if not material else _mean_factors(material["roughness"], material["metallic"])
+    document = {"pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1], **factors}, "doubleSided": True}
+    return _glb(_one_mesh(attributes, len(arrays) - 1, document), arrays)
+
+
+def _mean_factors(roughness: np.ndarray, metallic: np.ndarray) -> dict[str, float]:
+    """glTF's ``metallicFactor`` and ``roughnessFactor``: the means of ``[N]`` values, in [0, 1]."""
+    def mean(values) -> float:
+        return float(np.clip(np.mean(np.asarray(values, np.float64)), 0, 1)) if np.size(values) else 0.0
+
+    return {"metallicFactor": mean(metallic), "roughnessFactor": mean(roughness)}
 
 
 def write_textured_glb(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, *, normals: np.ndarray,
-                       tangents: np.ndarray, color_png: bytes, normal_png: bytes) -> bytes:
+                       tangents: np.ndarray, color_png: bytes, normal_png: bytes,
+                       metallic_roughness_png: bytes | None = None) -> bytes:
     """GLB bytes of a textured mesh: base colour and normal textures embedded (metallic 0, roughness 1).
 
     Args:
         vertices, normals: ``[V, 3]``; tangents: ``[V, 4]`` (xyz unit, w = +-1); uvs: ``[V, 2]``
             glTF texture coordinates; faces: ``[F, 3]``; the two textures as PNG files.
+        metallic_roughness_png: glTF's packed ``metallicRoughnessTexture`` (G roughness, B
+            metallic, linear), or None for the matte material. With it both factors are 1: the
+            texture holds the values themselves (glTF multiplies the two).
     """
     arrays = [(vertices.astype("<f4"), 34962, "VEC3"), (normals.astype("<f4"), 34962, "VEC3"),
               (tangents.astype("<f4"), 34962, "VEC4"), (uvs.astype("<f4"), 34962, "VEC2"),
               (faces.astype("<u4").reshape(-1), 34963, "SCALAR")]
     attributes = {"POSITION": 0, "NORMAL": 1, "TANGENT": 2, "TEXCOORD_0": 3}
-    material = {"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, **_MATTE},
-                "normalTexture": {"index": 1}, "doubleSided": True}
+    pbr = {"baseColorTexture": {"index": 0}, **_MATTE}
+    images = [color_png, normal_png]
+    if metallic_roughness_png is not None:
+        pbr = {"baseColorTexture": {"index": 0}, "metallicFactor": 1.0, "roughnessFactor": 1.0,
+               "metallicRoughnessTexture": {"index": 2}}
+        images.append(metallic_roughness_png)
+    material = {"pbrMetallicRoughness": pbr, "normalTexture": {"index": 1}, "doubleSided": True}
     document = _one_mesh(attributes, 4, material)
     # Linear filtering with mipmaps, clamped at the edges (the charts are dilated for it).
     document["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]
-    document["textures"] = [{"sampler": 0, "source": 0}, {"sampler": 0, "source": 1}]
-    return _glb(document, arrays, [color_png, normal_png])
+    document["textures"] = [{"sampler": 0, "source": k} for k in range(len(images))]
+    return _glb(document, arrays, images)
 
 
 def write_textured_obj(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, normals: np.ndarray,
-                       material_file: str, maps: dict[str, str]) -> tuple[bytes, bytes]:
+                       material_file: str, maps: dict[str, str],
+                       values: dict[str, float] | None = None) -> tuple[bytes, bytes]:
     """OBJ and MTL bytes of a textured mesh (``vt`` flipped to OBJ's bottom-up ``v``).
 
     Args:
         material_file: the MTL file's name, as the OBJ refers to it.
         maps: MTL statements to file names, e.g. ``{"map_Kd": "texture.png", "norm": "normal.png"}``.
+        values: MTL statements to numbers, written before the maps, e.g. the PBR extension's
+            ``{"Pr": 0.6, "Pm": 0.1}`` (roughness and metallic).
     """
     flipped = np.column_stack([uvs[:, 0], 1 - uvs[:, 1]])
     corners = faces + 1
@@ -155,5 +197,6 @@ def write_textured_obj(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray,
             + "usemtl styled\n" + "".join(f"f {a}/{b}/{c} {d}/{e}/{f} {g}/{h}/{i}\n" for a, b, c, d, e, f, g, h, i
                                          in face_rows.tolist()))
     material = "# written by text2mesh\nnewmtl styled\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nillum 1\n"
+    material += "".join(f"{statement} {value:.6g}\n" for statement, value in (values or {}).items())
     material += "".join(f"{statement} {name}\n" for statement, name in maps.items())
     return text.encode("ascii"), material.encode("ascii")
