@@ -137,7 +137,8 @@ def test_the_readme_layout_names_every_module():
 
 FOLDERS_MODULE = PACKAGE / "pipeline" / "run" / "folders.py"
 _FOLDER_FILE_NAME = re.compile(r"(mesh|field|render|turntable|log|loss|config|preview|metrics|job|apply|summary|batch"
-                               r"|report|morph|texture|normal|displacement|mesh_textured|render_textured|morph_sheet)"
+                               r"|report|morph|texture|normal|displacement|mesh_textured|render_textured|morph_sheet"
+                               r"|metallic_roughness|roughness|metallic)"
                                r"(_\d+)?\.(ply|obj|glb|pt|png|gif|jsonl|json|csv|log|html|mtl)")
 _NOT_FOLDER_FILES = {("text2mesh/pipeline/viewer/web.py", "texture.png")}
 """Names that are no folder's file: the web viewer's address of the texture it serves."""

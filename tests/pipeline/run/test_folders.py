@@ -9,8 +9,10 @@ from text2mesh.pipeline.run.folders import ApplyFolder, BatchFolder, MorphFolder
 
 RUN_FILES = ["mesh.ply", "mesh.obj", "mesh.glb", "field.pt", "render.png", "turntable.gif", "log.jsonl", "loss.png",
              "config.json", "preview.ply", "preview.json"]
-TEXTURED = ["mesh_textured.glb", "mesh_textured.obj", "mesh_textured.mtl", "texture.png", "normal.png",
-            "displacement.png", "render_textured.png"]
+DIFFUSE_TEXTURED = ["mesh_textured.glb", "mesh_textured.obj", "mesh_textured.mtl", "texture.png", "normal.png",
+                    "displacement.png", "render_textured.png"]
+MATERIAL_MAPS = ["metallic_roughness.png", "roughness.png", "metallic.png"]
+TEXTURED = [*DIFFUSE_TEXTURED, *MATERIAL_MAPS]
 
 
 def _earlier_run(folder, names):
@@ -32,6 +34,24 @@ def test_replacing_a_run_removes_every_file_it_left_its_scores_included(tmp_path
     # the new run's file; a batch's job.json and batch.log (the batch's record of the job) and the user's own file stay
     assert sorted(p.name for p in run.path.iterdir()) == sorted(["mesh.ply", "job.json", "batch.log", "notes.txt"])
     assert sorted(p.name for p in run.files) == sorted([*RUN_FILES, *TEXTURED, "metrics.json"])
+
+
+def test_a_textured_copy_is_complete_with_the_files_of_its_kind(tmp_path):
+    """A diffuse copy has no material maps and is whole without them; a copy with a material needs all three."""
+    copy = RunFolder(tmp_path).textured
+    assert [p.name for p in copy.written(material=False)] == DIFFUSE_TEXTURED
+    assert [p.name for p in copy.written(material=True)] == TEXTURED
+    assert [p.name for p in copy.material_maps] == MATERIAL_MAPS and sorted(p.name for p in copy.files) == sorted(TEXTURED)
+    for name in DIFFUSE_TEXTURED:
+        (tmp_path / name).write_text("")
+    assert copy.complete(material=False) and not copy.complete(material=True)
+    for name in MATERIAL_MAPS[:2]:
+        (tmp_path / name).write_text("")
+    assert not copy.complete(material=True)
+    (tmp_path / MATERIAL_MAPS[2]).write_text("")
+    assert copy.complete(material=True) and copy.complete(material=False)
+    copy.render.unlink()
+    assert not copy.complete(material=True) and not copy.complete(material=False)
 
 
 def test_a_folder_holding_only_scores_of_a_run_is_an_earlier_run(tmp_path):

@@ -72,7 +72,7 @@ def made_outputs(run: RunFolder, made: Collection[str], texture: dict | None) ->
 
     def present(name: str) -> bool:
         if name == TEXTURED_COPY:
-            return texture is not None and run.textured.complete()
+            return texture is not None and run.textured.complete(material="material" in texture)
         return name in files and files[name].is_file()
 
     return [name for name in made if present(name)]

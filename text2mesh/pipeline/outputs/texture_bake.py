@@ -1,8 +1,9 @@
-"""Bake a style into texture maps: base colour, displacement and a tangent-space normal map.
+"""Bake a style into texture maps: base colour, displacement and a tangent-space normal map (and,
+for a ``--material pbr`` style, roughness and metallic maps).
 
 Every texel inside a chart of a :class:`~text2mesh.io.uv.UVLayout` is a point on the undisplaced
 surface (found by rasterizing the layout's triangles in UV space,
-:func:`~text2mesh.pipeline.render.uv_rasterizer.uv_rasterize`). Its colour and displacement are
+:func:`~text2mesh.pipeline.render.uv_rasterizer.uv_rasterize`). Its colour, material and displacement are
 either interpolated from the vertices' (``interpolate``: exactly what training rendered) or the
 style field's at that point (``field``: a smooth extension between the vertices the field was
 trained at). The normal map holds the displaced surface's normal in the undisplaced surface's
@@ -46,6 +47,9 @@ class TextureBake:
             bitangent is ``w * cross(normal, tangent)``.
         mode: the bake mode.
         seconds: wall time per stage (rasterize, evaluate, dilate).
+        roughness, metallic: ``[S, S]`` float32 in [0, 1], baked and dilated as the colour is
+            (texels no chart reaches: roughness 1, metallic 0, the diffuse copy's matte
+            material); None for a style without a material.
     """
 
     layout: UVLayout
@@ -57,6 +61,12 @@ class TextureBake:
     tangents: np.ndarray
     mode: str
     seconds: dict = field(default_factory=dict)
+    roughness: np.ndarray | None = None
+    metallic: np.ndarray | None = None
+
+    @property
+    def has_material(self) -> bool:
+        return self.roughness is not None
 
 
 def _tangent_frames(positions: np.ndarray, normals: np.ndarray, layout: UVLayout) -> np.ndarray:
@@ -111,9 +121,10 @@ def _dilate(values: torch.Tensor, valid: torch.Tensor, texels: int) -> tuple[tor
 
 def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, layout: UVLayout, *, size: int,
               colors: np.ndarray, displacement: np.ndarray,
-              field_style: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]] | None = None,
-              padding: int = DEFAULT_PADDING, progress: bool = False) -> TextureBake:
-    """Bake colour, displacement and normal maps of a styled mesh.
+              field_style: Callable[[torch.Tensor], tuple[torch.Tensor, ...]] | None = None,
+              padding: int = DEFAULT_PADDING, progress: bool = False, roughness: np.ndarray | None = None,
+              metallic: np.ndarray | None = None) -> TextureBake:
+    """Bake colour, displacement and normal maps of a styled mesh (and its material's, with one).
 
     Args:
         positions: ``[V, 3]`` float undisplaced positions in the frame the style lives in.
@@ -124,15 +135,26 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
         colors: ``[V, 3]`` float per-vertex colours in [0, 1]; displacement: ``[V]`` float along
             the normals (the ``interpolate`` bake).
         field_style: for the ``field`` bake, a function of ``[N, 3]`` float32 points (requires_grad
-            set by the caller as needed) returning ``(colours [N, 3], displacement [N])``; None
+            set by the caller as needed) returning ``(colours [N, 3], displacement [N])``, and
+            with a material ``(colours, displacement, roughness [N], metallic [N])``; None
             interpolates the vertex values.
         padding: texels of dilation beyond each chart.
         progress: show the field bake's progress over its chunks of texels (it takes minutes at 2048).
+        roughness, metallic: ``[V]`` float in [0, 1], both or neither: the material at the
+            vertices (the ``interpolate`` bake), which makes the bake's roughness and metallic
+            maps; None bakes no material (the diffuse bake, as before there was one).
 
     Returns:
         :class:`TextureBake`.
+
+    Raises:
+        ValueError: a material given half, or a field that does not return one exactly when
+            the vertices have one.
     """
     check_texture_size(size)
+    if (roughness is None) != (metallic is None):
+        raise ValueError("bake_maps takes roughness and metallic together: pass both [V] arrays or neither")
+    material = roughness is not None
     seconds = {}
     start = time.perf_counter()
     uvs, copy_faces = torch.from_numpy(layout.uvs), torch.from_numpy(layout.faces)
@@ -143,6 +165,8 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
     tangents = _tangent_frames(positions, normals, layout)
     vmap = layout.vertex_map
     copy = {"p": positions[vmap], "n": normals[vmap], "c": colors[vmap], "d": displacement[vmap], "t": tangents}
+    if material:
+        copy["r"], copy["m"] = np.asarray(roughness)[vmap], np.asarray(metallic)[vmap]
     hit = face_ids.index_select(0, texels)
     weights = bary.index_select(0, texels)
     corner_ids = [copy_faces[:, k].index_select(0, hit) for k in range(3)]
@@ -163,44 +187,58 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
     if field_style is None:
         color, height = mix("c"), mix("d")[:, 0]
         gradient = _face_gradients(copy["p"], copy["d"], layout.faces).index_select(0, hit)
+        surface = torch.cat([mix("r"), mix("m")], 1) if material else None
     else:
-        color, height, gradient = _evaluate_field(field_style, mix("p").to(torch.float32), progress)
+        color, height, gradient, surface = _evaluate_field(field_style, mix("p").to(torch.float32), progress)
+        if (surface is not None) != material:
+            raise ValueError(f"the field bake's style returned {'a' if surface is not None else 'no'} roughness and "
+                             f"metallic, the vertices have {'one' if material else 'none'}: they must agree")
     # Bump mapping: the height field's slope along the tangent frame tilts the normal against it.
     slope_t, slope_b = (gradient * tangent).sum(1), (gradient * bitangent).sum(1)
     normal = torch.nn.functional.normalize(torch.stack([-slope_t, -slope_b, torch.ones_like(slope_t)], 1), dim=1)
     seconds["evaluate"] = time.perf_counter() - start
     start = time.perf_counter()
-    maps = torch.zeros(size * size, 7).index_copy_(0, texels, torch.cat([color.clamp(0, 1), height[:, None], normal],
-                                                                       1).float()).T.contiguous()
+    # The material's two channels go after the seven of the diffuse bake, which the dilation copies
+    # channel by channel: the diffuse maps come out the same with or without them.
+    channels = [color.clamp(0, 1), height[:, None], normal] + ([surface.clamp(0, 1)] if material else [])
+    count = 9 if material else 7
+    maps = torch.zeros(size * size, count).index_copy_(0, texels, torch.cat(channels, 1).float()).T.contiguous()
     valid = torch.zeros(size * size, dtype=torch.bool)
     valid[texels] = True
-    grown, reached = _dilate(maps.view(7, size, size), valid.view(size, size), padding)
-    # Texels no chart reaches: black, no displacement, flat.
-    grown = torch.where(reached, grown, torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])[:, None, None])
+    grown, reached = _dilate(maps.view(count, size, size), valid.view(size, size), padding)
+    # Texels no chart reaches: black, no displacement, flat (and matte: roughness 1, metallic 0).
+    empty = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] + ([1.0, 0.0] if material else [])
+    grown = torch.where(reached, grown, torch.tensor(empty)[:, None, None])
     grown = grown.permute(1, 2, 0)
     normal_map = torch.nn.functional.normalize(grown[..., 4:7], dim=-1)
     seconds["dilate"] = time.perf_counter() - start
+    maps_of_material = ({"roughness": grown[..., 7].contiguous().numpy(), "metallic": grown[..., 8].contiguous().numpy()}
+                        if material else {})
     return TextureBake(layout, grown[..., :3].contiguous().numpy(), grown[..., 3].contiguous().numpy(),
                        normal_map.numpy(), valid.view(size, size).numpy(), copy["n"].astype(np.float32), tangents,
-                       "interpolate" if field_style is None else "field", seconds)
+                       "interpolate" if field_style is None else "field", seconds, **maps_of_material)
 
 
 def _evaluate_field(field_style, points: torch.Tensor, progress: bool = False):
-    """Colours ``[N, 3]``, displacement ``[N]`` and its gradient ``[N, 3]`` (float64), in chunks that
-    bound the memory of the field's autograd graph."""
-    colors, heights, gradients = [], [], []
+    """Colours ``[N, 3]``, displacement ``[N]``, its gradient ``[N, 3]`` and the material ``[N, 2]``
+    (roughness, metallic; None when the style returns none), float64, in chunks that bound the
+    memory of the field's autograd graph."""
+    colors, heights, gradients, surfaces = [], [], [], []
     chunks = points.split(_FIELD_CHUNK)
     with progress_bar(len(chunks), description="bake: the field at every texel", units="chunks",
                       enabled=progress and len(chunks) > 1) as bar:
         for chunk in chunks:
             chunk = chunk.detach().requires_grad_()
-            chunk_colors, chunk_height = field_style(chunk)
+            chunk_colors, chunk_height, *surface = field_style(chunk)
             (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
             colors.append(chunk_colors.detach().double())
             heights.append(chunk_height.detach().double())
             gradients.append(torch.zeros_like(chunk, dtype=torch.float64) if gradient is None else gradient.double())
+            if surface:
+                surfaces.append(torch.stack([value.detach().double().reshape(-1) for value in surface], 1))
             bar.update(1)
-    return torch.cat(colors), torch.cat(heights), torch.cat(gradients)
+    surface = torch.cat(surfaces) if surfaces else None
+    return torch.cat(colors), torch.cat(heights), torch.cat(gradients), surface
 
 
 def _face_gradients(positions: np.ndarray, values: np.ndarray, faces: np.ndarray) -> torch.Tensor:

@@ -3,7 +3,10 @@
 The textured copy is the *undisplaced* mesh (the input, or ``apply``'s target) in the input file's
 frame, with UVs: its base colour texture holds the style's colours, its normal map the relief the
 displacement makes (so the plain mesh with the normal map looks like the stylized one), and the
-16-bit displacement map, with a displacement modifier, moves it into the stylized shape.
+16-bit displacement map, with a displacement modifier, moves it into the stylized shape. A style
+with a material (``--material pbr``) also bakes roughness and metallic maps: the GLB's
+``metallicRoughnessTexture`` (glTF's packing, G roughness and B metallic) and, for the OBJ, the
+MTL PBR extension's ``map_Pr`` and ``map_Pm`` (one grayscale map each).
 """
 
 from __future__ import annotations
@@ -43,7 +46,9 @@ class TexturedResult:
         files: the written paths.
         record: size, bake mode, charts, the displacement map's ``midlevel`` and ``strength``
             (file units: ``displacement = (value - midlevel) * strength`` along the normal, with
-            ``value`` in [0, 1]), and the seconds each stage took.
+            ``value`` in [0, 1]), with a material its mean ``{"roughness", "metallic"}`` over the
+            charts (the MTL's ``Pr`` and ``Pm``; no ``"material"`` key without one), and the
+            seconds each stage took.
     """
 
     files: list[Path]
@@ -58,15 +63,18 @@ for procedural tori of 5k-80k faces, 0.74 ms for a 50k-face vase, 0.97 ms for a 
 
 def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, *, colors: np.ndarray,
                 displacement: np.ndarray, size: int, mode: str, field_style=None,
-                progress: bool = False) -> TextureBake:
+                progress: bool = False, roughness: np.ndarray | None = None,
+                metallic: np.ndarray | None = None) -> TextureBake:
     """Unwrap the undisplaced mesh and bake its style (see :func:`~text2mesh.pipeline.outputs.texture_bake.bake_maps`).
 
     Args:
         positions: ``[V, 3]`` undisplaced positions in the style field's frame; normals ``[V, 3]``.
         faces: ``[F, 3]``; colors ``[V, 3]`` and displacement ``[V]``: the style at the vertices.
         size: side of the maps; mode: one of :data:`BAKE_MODES`.
-        field_style: ``points [N, 3] -> (colours, displacement)``, needed for ``mode="field"``.
+        field_style: ``points [N, 3] -> (colours, displacement)``, with a material
+            ``(colours, displacement, roughness, metallic)``, needed for ``mode="field"``.
         progress: show the field bake's progress.
+        roughness, metallic: ``[V]`` in [0, 1], both or neither: the material at the vertices.
     """
     check_texture_size(size)
     if mode not in BAKE_MODES:
@@ -77,7 +85,8 @@ def bake_styled(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, *
     layout = unwrap(positions, faces, size, DEFAULT_PADDING)
     _log.info(f"unwrapped into {layout.charts} charts in {layout.seconds:.1f} s; baking the maps ({mode})")
     return bake_maps(positions, normals, faces, layout, size=size, colors=colors, displacement=displacement,
-                     field_style=field_style if mode == "field" else None, progress=progress)
+                     field_style=field_style if mode == "field" else None, progress=progress,
+                     roughness=roughness, metallic=metallic)
 
 
 def _png(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
@@ -109,24 +118,52 @@ def write_textured(copy: TexturedCopy, bake: TextureBake, positions: np.ndarray,
                 "text2mesh:units": "input file units along the vertex normal"}
     maps = {"color": _png(to_uint8(bake.color)), "normal": _png(to_uint8(bake.normal * 0.5 + 0.5)),
             "displacement": _png(height, metadata)}
+    written = [(copy.color, maps["color"]), (copy.normal, maps["normal"]), (copy.displacement, maps["displacement"])]
+    statements = {"map_Kd": copy.color.name, "norm": copy.normal.name, "map_Bump": copy.normal.name,
+                  "disp": copy.displacement.name}
+    values, material = None, None
+    if bake.has_material:
+        material = _material_maps(bake)
+        written += [(copy.metallic_roughness, material["packed"]), (copy.roughness, material["roughness"]),
+                    (copy.metallic, material["metallic"])]
+        statements.update({"map_Pr": copy.roughness.name, "map_Pm": copy.metallic.name})
+        values = {"Pr": material["means"]["roughness"], "Pm": material["means"]["metallic"]}
     glb = write_textured_glb(vertices, layout.faces, layout.uvs,
                              normals=bake.normals, tangents=bake.tangents, color_png=maps["color"],
-                             normal_png=maps["normal"])
+                             normal_png=maps["normal"], metallic_roughness_png=material and material["packed"])
     # the OBJ names its library and maps by their file names: they lie beside it
-    obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, copy.mtl.name,
-                                  {"map_Kd": copy.color.name, "norm": copy.normal.name,
-                                   "map_Bump": copy.normal.name, "disp": copy.displacement.name})
+    obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, copy.mtl.name, statements, values)
     files = []
-    for path, data in ((copy.color, maps["color"]), (copy.normal, maps["normal"]),
-                       (copy.displacement, maps["displacement"]), (copy.glb, glb), (copy.obj, obj), (copy.mtl, mtl)):
+    for path, data in (*written, (copy.glb, glb), (copy.obj, obj), (copy.mtl, mtl)):
         with atomic_write(path) as stream:
             stream.write(data)
         files.append(path)
+    if material is None:  # a diffuse copy over one with a material: no stale material maps beside it
+        for path in copy.material_maps:
+            path.unlink(missing_ok=True)
     record = {"size": int(bake.color.shape[0]), "bake": bake.mode, "charts": layout.charts,
               "uv_source": layout.source, "vertices": int(len(layout.vertex_map)),
               "displacement": {"midlevel": 0.5, "strength": strength},
+              **({} if material is None else {"material": material["means"]}),
               "seconds": {"unwrap": round(layout.seconds, 3), **{k: round(v, 3) for k, v in bake.seconds.items()}}}
     return TexturedResult(files, record)
+
+
+def _material_maps(bake: TextureBake) -> dict:
+    """The material's PNG files and its means over the charts' texels.
+
+    Returns:
+        ``{"packed": bytes, "roughness": bytes, "metallic": bytes, "means": {"roughness", "metallic"}}``:
+        the glTF packing (R unused, 255; G roughness; B metallic: linear values, which glTF says
+        these channels hold, so no sRGB curve), and each map alone as 8-bit grayscale for the MTL.
+    """
+    roughness, metallic = to_uint8(bake.roughness), to_uint8(bake.metallic)
+    packed = np.stack([np.full_like(roughness, 255), roughness, metallic], -1)
+    # the gutter's dilated copies and the empty texels are no surface: the means are over the charts
+    inside = bake.coverage if bake.coverage.any() else np.ones_like(bake.coverage)
+    means = {name: float(np.mean(values[inside], dtype=np.float64))
+             for name, values in (("roughness", bake.roughness), ("metallic", bake.metallic))}
+    return {"packed": _png(packed), "roughness": _png(roughness), "metallic": _png(metallic), "means": means}
 
 
 def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[float, float], size: int,
@@ -172,15 +209,18 @@ def texture_style(copy: TexturedCopy, mesh: Mesh, normalization: Normalization, 
     def field_style(points: torch.Tensor):
         style = model(points.to(device), iteration)
         moved = torch.zeros(len(points), device=device) if color_only else style.displacement
-        return style.colors.cpu(), moved.cpu()
+        material = (style.roughness.cpu(), style.metallic.cpu()) if style.has_material else ()
+        return style.colors.cpu(), moved.cpu(), *material
 
     with torch.no_grad():
         groups = mesh.shading_groups()  # split seam copies: exactly their group's style, as in training
-        colors, displacement = (value.numpy().astype(np.float32)[groups]
-                                for value in field_style(torch.from_numpy(positions)))
+        colors, displacement, *material = (value.numpy().astype(np.float32)[groups]
+                                           for value in field_style(torch.from_numpy(positions)))
+    roughness, metallic = material or (None, None)
     with torch.enable_grad():
         bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors=colors,
-                           displacement=displacement, size=size, mode=mode, field_style=field_style, progress=progress)
+                           displacement=displacement, size=size, mode=mode, field_style=field_style, progress=progress,
+                           roughness=roughness, metallic=metallic)
     result = write_textured(copy, bake, positions, normalization)
     result.files.append(save_png(copy.render,
                                  render_textured(bake, positions, anchor, preview_size, background)))

@@ -46,7 +46,8 @@ __all__ = ["TexturedCopy", "RunFolder", "ApplyFolder", "MorphFolder", "ReportFol
 
 _TEXTURED = {"glb": "mesh_textured.glb", "obj": "mesh_textured.obj", "mtl": "mesh_textured.mtl",
              "color": "texture.png", "normal": "normal.png", "displacement": "displacement.png",
-             "render": "render_textured.png"}
+             "render": "render_textured.png", "metallic_roughness": "metallic_roughness.png",
+             "roughness": "roughness.png", "metallic": "metallic.png"}
 _MORPH_FILE = re.compile(r"morph(_\d{3,}\.(ply|glb)|\.gif|_sheet\.png|\.json)")
 
 
@@ -76,10 +77,16 @@ class _Folder:
 class TexturedCopy:
     """The textured copy's files (``--texture``, ``bake``): they are made, and removed, together.
 
+    A copy of a style with a material (``--material pbr``) has three maps more; a diffuse copy has
+    none of them, so what a complete copy is depends on which it is (:meth:`written`).
+
     Attributes:
         glb, obj, mtl: the textured meshes (the OBJ's material library beside it).
         color, normal, displacement: the maps (PNG), named in the MTL by their file names.
         render: the textured copy rendered from the anchor.
+        metallic_roughness: the material's map as glTF packs it (G roughness, B metallic), the
+            GLB's ``metallicRoughnessTexture`` (the GLB embeds it; the file is for other tools).
+        roughness, metallic: the material's maps as 8-bit grayscale, the MTL's ``map_Pr`` and ``map_Pm``.
     """
 
     glb: Path
@@ -89,19 +96,33 @@ class TexturedCopy:
     normal: Path
     displacement: Path
     render: Path
+    metallic_roughness: Path
+    roughness: Path
+    metallic: Path
 
     @classmethod
     def in_folder(cls, folder: Path) -> TexturedCopy:
         return cls(**{kind: folder / name for kind, name in _TEXTURED.items()})
 
     @property
-    def files(self) -> tuple[Path, ...]:
-        """Every file of the copy."""
-        return (self.glb, self.obj, self.mtl, self.color, self.normal, self.displacement, self.render)
+    def material_maps(self) -> tuple[Path, ...]:
+        """The maps only a copy with a material has."""
+        return (self.metallic_roughness, self.roughness, self.metallic)
 
-    def complete(self) -> bool:
-        """Whether every file of the copy is there."""
-        return all(path.is_file() for path in self.files)
+    @property
+    def files(self) -> tuple[Path, ...]:
+        """Every file a copy may have, the material's maps included: what replacing or removing one removes."""
+        return (*self.written(material=False), *self.material_maps)
+
+    def written(self, *, material: bool) -> tuple[Path, ...]:
+        """The files a copy with (``material``) or without a material is made of."""
+        diffuse = (self.glb, self.obj, self.mtl, self.color, self.normal, self.displacement, self.render)
+        return (*diffuse, *self.material_maps) if material else diffuse
+
+    def complete(self, *, material: bool) -> bool:
+        """Whether every file of a copy with (``material``, see the record's ``"material"``) or without
+        a material is there."""
+        return all(path.is_file() for path in self.written(material=material))
 
 
 class _MeshFiles(_Folder):
