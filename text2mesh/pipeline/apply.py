@@ -52,12 +52,15 @@ class StyledMesh:
             stylize frame (zero for ``--color-only`` runs).
         anchor: (azimuth, elevation) in degrees of the run's anchor view.
         background: the run's background colour.
+        roughness, metallic: [V] float32 in [0, 1], the material of a ``--material pbr`` run; None without one.
     """
 
     mesh: Mesh
     displacement: np.ndarray
     anchor: tuple[float, float]
     background: tuple[float, float, float]
+    roughness: np.ndarray | None = None
+    metallic: np.ndarray | None = None
 
 
 @dataclasses.dataclass
@@ -131,8 +134,10 @@ def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
         raise ConfigError(f"{run}: the saved style produced non-finite values on this mesh")
     styled = dataclasses.replace(mesh, vertices=moved.numpy().astype(np.float32), normalization=source,
                                  colors=style.colors.numpy().astype(np.float32))
+    material = ([] if not style.has_material
+                else [style.roughness.numpy().astype(np.float32), style.metallic.numpy().astype(np.float32)])
     return StyledMesh(styled, displacement.numpy().astype(np.float32), tuple(saved.anchor),
-                      tuple(settings.views.background))
+                      tuple(settings.views.background), *material)
 
 
 def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, preview_size: int = 512,
@@ -168,7 +173,8 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
                              torch.from_numpy(styled.mesh.colors), styled.anchor, preview_size, styled.background)
 
     with folder.writing(owned=applied_folder.files):  # an earlier result goes whole: no stale texture beside it
-        files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, applied_folder.meshes)
+        files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, applied_folder.meshes,
+                            styled.roughness, styled.metallic)
         save_png(applied_folder.render, preview)
         applied = {"run": str(Path(run).absolute()), "mesh": str(Path(mesh_path).absolute()),
                    "vertices": int(len(target.vertices)), "faces": int(len(target.faces)),

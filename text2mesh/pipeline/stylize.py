@@ -35,7 +35,7 @@ from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
 from text2mesh.pipeline.field.displacement import displace
-from text2mesh.pipeline.field.network import build_field, region_branches
+from text2mesh.pipeline.field.network import FieldOutput, build_field, region_branches
 from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outputs, make_outputs
 from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.outputs.score import FinalScore, multiview_score
@@ -210,8 +210,9 @@ def _save_state(state: _RunState, iteration: int, run: RunFolder, *, meshes: boo
     return files + [run.checkpoint, run.log, run.write_record(state.record)]
 
 
-def _exported_geometry(state: _RunState, iteration: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(colours [V, 3], vertices [V, 3])`` of the style after ``iteration`` as the run exports it.
+def _exported_geometry(state: _RunState, iteration: int) -> tuple[FieldOutput, torch.Tensor]:
+    """``(style, vertices [V, 3])`` after ``iteration`` as the run exports them: the field's output
+    (colours [V, 3], the material's roughness and metallic [V] with one) and the displaced vertices.
 
     The reference exports ``v + n d`` in the input's own normalization, not the re-normalized mesh the
     cameras see: undisplaced areas then coincide with the input file, so the result overlays it.
@@ -220,19 +221,21 @@ def _exported_geometry(state: _RunState, iteration: int) -> tuple[torch.Tensor, 
     with torch.no_grad():
         style = field_output(state.model, scene, iteration)
         if color_only:
-            return style.colors, scene.vertices
-        return style.colors, displace(scene.vertices, scene.normals, style.displacement)
+            return style, scene.vertices
+        return style, displace(scene.vertices, scene.normals, style.displacement)
 
 
 def _save_meshes(state: _RunState, iteration: int, run: RunFolder) -> list[Path]:
-    """mesh.ply/.obj/.glb of the current style, in the input file's frame."""
-    colors, vertices = _exported_geometry(state, iteration)
-    return save_meshes(state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(), run.meshes)
+    """mesh.ply/.obj/.glb of the current style (and its material, with one), in the input file's frame."""
+    style, vertices = _exported_geometry(state, iteration)
+    material = [] if not style.has_material else [style.roughness.cpu().numpy(), style.metallic.cpu().numpy()]
+    return save_meshes(state.scene.mesh, vertices.cpu().numpy(), style.colors.cpu().numpy(), run.meshes, *material)
 
 
 def _write_preview(state: _RunState, iteration: int, total: int, run: RunFolder) -> None:
     """preview.ply and preview.json of the style after ``iteration`` (the live preview of view --follow)."""
-    colors, vertices = _exported_geometry(state, iteration)
+    style, vertices = _exported_geometry(state, iteration)
+    colors = style.colors
     if not (torch.isfinite(vertices).all() and torch.isfinite(colors).all()):
         return  # a diverged step: the next iteration stops the run and says so; the preview keeps the last good one
     write_preview(run.preview, state.scene.mesh, vertices.cpu().numpy(), colors.cpu().numpy(),
