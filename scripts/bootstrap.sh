@@ -41,6 +41,24 @@ if ! command -v chromium >/dev/null; then
   fi
 fi
 
+# Blender, for the tests that import a textured copy with its glTF and OBJ importers. Its glTF importer
+# needs numpy in Blender's Python, which is Debian's system Python: python3-numpy (Debian's blender
+# package does not depend on it).
+missing=()
+for pkg in blender python3-numpy; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+    echo "installing ${missing[*]} for the Blender import tests"
+    apt-get install -y -q "${missing[@]}" >/dev/null 2>&1 || {
+      apt-get update -q >/dev/null && apt-get install -y -q "${missing[@]}" >/dev/null; }
+  else
+    echo "note: ${missing[*]} not found: the Blender import tests will fail; install them" \
+      "(apt-get install -y ${missing[*]})" >&2
+  fi
+fi
+
 # Khronos' glTF validator, for the tests that check every GLB written (project-local, no global npm).
 if [ ! -d .tools/node/node_modules/gltf-validator ]; then
   if ! command -v npm >/dev/null && [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
