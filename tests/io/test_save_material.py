@@ -40,7 +40,8 @@ def test_the_ply_keeps_roughness_and_metallic_as_exact_float_vertex_properties(t
     path = tmp_path / "mesh.ply"
     save_mesh(mesh, path, colors, roughness=roughness, metallic=metallic)
     header = path.read_bytes().split(b"end_header")[0].decode().splitlines()
-    assert header[header.index("property uchar blue") + 1:][:2] == ["property float roughness", "property float metallic"]
+    after_colours = header[header.index("property uchar blue") + 1:]
+    assert after_colours[:2] == ["property float roughness", "property float metallic"]
     ours = read_vertex_properties(path.read_bytes(), str(path), ("roughness", "metallic", "gloss"))
     assert set(ours) == {"roughness", "metallic"}
     np.testing.assert_array_equal(ours["roughness"], roughness)  # float32 in, float32 out: exact

@@ -69,7 +69,7 @@ def test_the_baked_maps_sample_back_to_the_vertex_roughness_and_metallic(sphere,
 
 
 def test_a_linear_field_bakes_the_same_material_maps_as_its_vertex_values(sphere):
-    """On flat triangles a linear function at a texel equals the barycentric mix of its corner values: both bakes agree."""
+    """On flat triangles a linear function at a texel is the barycentric mix of its corners' values: the bakes agree."""
     by_vertices, by_field = _bake(sphere), _bake(sphere, field_style=_field)
     np.testing.assert_allclose(by_field.roughness, by_vertices.roughness, atol=2e-6)
     np.testing.assert_allclose(by_field.metallic, by_vertices.metallic, atol=2e-6)

@@ -85,7 +85,8 @@ def blender_import(path, kind: str, tmp_path) -> dict:
     done = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(script),
                            "--", str(path), kind], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     lines = [line for line in done.stdout.splitlines() if line.startswith("PROBE ")]
-    assert done.returncode == 0 and lines, f"blender failed on {path.name}:\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
+    assert done.returncode == 0 and lines, (f"blender failed on {path.name}:\n{done.stdout[-2000:]}\n"
+                                            f"{done.stderr[-2000:]}")
     return json.loads(lines[-1][len("PROBE "):])
 
 

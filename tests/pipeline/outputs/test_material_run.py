@@ -1,4 +1,4 @@
-"""A ``--material pbr`` run end to end: its mesh files and textured copy carry the material, and so do apply and bake."""
+"""A ``--material pbr`` run end to end: its mesh files and textured copy carry the material, as apply's and bake's do."""
 
 import dataclasses
 import json

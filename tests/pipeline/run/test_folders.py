@@ -41,7 +41,8 @@ def test_a_textured_copy_is_complete_with_the_files_of_its_kind(tmp_path):
     copy = RunFolder(tmp_path).textured
     assert [p.name for p in copy.written(material=False)] == DIFFUSE_TEXTURED
     assert [p.name for p in copy.written(material=True)] == TEXTURED
-    assert [p.name for p in copy.material_maps] == MATERIAL_MAPS and sorted(p.name for p in copy.files) == sorted(TEXTURED)
+    assert [p.name for p in copy.material_maps] == MATERIAL_MAPS
+    assert sorted(p.name for p in copy.files) == sorted(TEXTURED)
     for name in DIFFUSE_TEXTURED:
         (tmp_path / name).write_text("")
     assert copy.complete(material=False) and not copy.complete(material=True)

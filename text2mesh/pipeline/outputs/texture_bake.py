@@ -212,8 +212,10 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
     grown = grown.permute(1, 2, 0)
     normal_map = torch.nn.functional.normalize(grown[..., 4:7], dim=-1)
     seconds["dilate"] = time.perf_counter() - start
-    maps_of_material = ({"roughness": grown[..., 7].contiguous().numpy(), "metallic": grown[..., 8].contiguous().numpy()}
-                        if material else {})
+    maps_of_material = {}
+    if material:
+        maps_of_material = {"roughness": grown[..., 7].contiguous().numpy(),
+                            "metallic": grown[..., 8].contiguous().numpy()}
     return TextureBake(layout, grown[..., :3].contiguous().numpy(), grown[..., 3].contiguous().numpy(),
                        normal_map.numpy(), valid.view(size, size).numpy(), copy["n"].astype(np.float32), tangents,
                        "interpolate" if field_style is None else "field", seconds, **maps_of_material)

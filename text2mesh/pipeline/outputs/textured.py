@@ -102,6 +102,11 @@ def write_textured(copy: TexturedCopy, bake: TextureBake, positions: np.ndarray,
                    normalization: Normalization) -> TexturedResult:
     """Write the textured copy and its maps (atomically, file by file).
 
+    With a material (``bake.has_material``) it also writes the glTF-packed metallic-roughness map,
+    which the GLB embeds as its ``metallicRoughnessTexture`` (both factors 1), and the roughness and
+    metallic maps the MTL names (``map_Pr``, ``map_Pm``, with ``Pr``/``Pm`` the means). Without one,
+    every file is exactly the diffuse copy's, and material maps an earlier copy left are removed.
+
     Args:
         copy: the folder's textured copy (:attr:`~text2mesh.pipeline.run.folders.RunFolder.textured`).
         bake: from :func:`bake_styled`.
@@ -130,7 +135,8 @@ def write_textured(copy: TexturedCopy, bake: TextureBake, positions: np.ndarray,
         values = {"Pr": material["means"]["roughness"], "Pm": material["means"]["metallic"]}
     glb = write_textured_glb(vertices, layout.faces, layout.uvs,
                              normals=bake.normals, tangents=bake.tangents, color_png=maps["color"],
-                             normal_png=maps["normal"], metallic_roughness_png=material and material["packed"])
+                             normal_png=maps["normal"],
+                             metallic_roughness_png=None if material is None else material["packed"])
     # the OBJ names its library and maps by their file names: they lie beside it
     obj, mtl = write_textured_obj(vertices, layout.faces, layout.uvs, bake.normals, copy.mtl.name, statements, values)
     files = []
