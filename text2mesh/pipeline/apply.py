@@ -26,6 +26,7 @@ from text2mesh.io.mesh import Mesh
 from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.outputs.textured import texture_style
 from text2mesh.pipeline.render.preview import anchor_preview
+from text2mesh.pipeline.render.shading import Material
 from text2mesh.pipeline.run.claim import OutputFolder, existing_files
 from text2mesh.pipeline.run.folders import ApplyFolder, load_field
 from text2mesh.pipeline.run.logs import write_json
@@ -61,6 +62,13 @@ class StyledMesh:
     background: tuple[float, float, float]
     roughness: np.ndarray | None = None
     metallic: np.ndarray | None = None
+
+    @property
+    def material(self) -> Material | None:
+        """The renderer's material of the styled mesh (shaded under the studio rig), or None."""
+        if self.roughness is None:
+            return None
+        return Material(torch.from_numpy(self.roughness), torch.from_numpy(self.metallic))
 
 
 @dataclasses.dataclass
@@ -170,7 +178,8 @@ def apply_run(run, mesh_path, out, *, max_faces: int, overwrite: bool = False, p
     folder.check(overwrite)
     styled = _apply_loaded(run, loaded, target, up)
     preview = anchor_preview(torch.from_numpy(styled.mesh.vertices), torch.as_tensor(target.faces),
-                             torch.from_numpy(styled.mesh.colors), styled.anchor, preview_size, styled.background)
+                             torch.from_numpy(styled.mesh.colors), styled.anchor, preview_size, styled.background,
+                             material=styled.material)
 
     with folder.writing(owned=applied_folder.files):  # an earlier result goes whole: no stale texture beside it
         files = save_meshes(styled.mesh, styled.mesh.vertices, styled.mesh.colors, applied_folder.meshes,

@@ -40,6 +40,7 @@ from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outp
 from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.outputs.score import FinalScore, multiview_score
 from text2mesh.pipeline.progress import progress_bar
+from text2mesh.pipeline.render.lights import studio_rig
 from text2mesh.pipeline.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from text2mesh.pipeline.run.claim import OutputFolder, existing_files
 from text2mesh.pipeline.run.folders import RunFolder, checkpoint_file
@@ -181,7 +182,8 @@ def _new_record(config: StylizeConfig, scene: Scene, device: torch.device) -> Ru
                         encoder={**scene.encoder.describe(), "identity": scene.encoder.identity},
                         targets=list(scene.target_names) + [target.name for target in scene.target_meshes], mesh=mesh,
                         regions=[region.describe() for region in scene.regions] or None,
-                        inputs=input_digests(config))
+                        inputs=input_digests(config),
+                        lights=studio_rig().to_json() if config.network.material == "pbr" else None)
     if not config.network.color_only:  # the export is fitted by the identity (see apply)
         resolved.export_fit = dict(EXPORT_UNFITTED)
     return RunRecord(dataclasses.replace(config, views=views), resolved)
@@ -192,7 +194,7 @@ def _eval_similarity(model, scene: Scene, config: StylizeConfig, judge, step: in
     with torch.no_grad():
         style, displaced = stylized_geometry(model, scene, step, config.network.color_only)
         colors = None if config.network.geometry_only else style.colors
-        mes, _ = multiview_score(displaced, scene.faces, colors, judge, config.prompt,
+        mes, _ = multiview_score(displaced, scene.faces, colors, judge, config.prompt, material=style.material,
                                  camera_distance=config.views.camera_distance, background=config.views.background)
     return mes / 100
 

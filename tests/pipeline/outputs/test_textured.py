@@ -97,3 +97,34 @@ def test_the_bake_is_silent_unless_asked_and_a_white_texture_renders_at_most_whi
                        look_at_cameras([math.radians(30.0)], [math.radians(20.0)]), 96, torch.as_tensor(white))
     foreground = plain.mask[0]
     assert float((image[foreground] - plain.image[0][foreground]).abs().mean()) < 0.01
+
+
+def test_a_material_copy_renders_as_the_renderer_shades_its_material():
+    """The check render of a pbr copy samples its base colour, roughness and metallic maps per pixel and
+    shades them under the studio rig: it matches the renderer's own shading of the per-vertex material."""
+    from text2mesh.pipeline.outputs.textured import bake_styled, render_textured
+    from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+    from text2mesh.pipeline.render.shading import Material, render
+
+    mesh = mesh_from_arrays(*procedural.icosphere(3), frame="sphere")
+    count = len(mesh.vertices)
+    height = (mesh.vertices[:, 1] - mesh.vertices[:, 1].min()) / np.ptp(mesh.vertices[:, 1])
+    colors = np.stack([0.8 * np.ones(count), 0.3 + 0.4 * height, 0.2 * np.ones(count)], 1).astype(np.float32)
+    roughness = (0.2 + 0.6 * height).astype(np.float32)
+    metallic = (1 - height).astype(np.float32)
+    bake = bake_styled(mesh.vertices, mesh.normals, mesh.faces, colors=colors,
+                       displacement=np.zeros(count, np.float32), size=256, mode="interpolate",
+                       roughness=roughness, metallic=metallic)
+    image = render_textured(bake, mesh.vertices, (30.0, 20.0), 96)
+    with torch.no_grad():
+        material = Material(torch.from_numpy(roughness), torch.from_numpy(metallic))
+        shaded = render(fit_in_view(torch.as_tensor(mesh.vertices)), torch.as_tensor(mesh.faces),
+                        look_at_cameras([math.radians(30.0)], [math.radians(20.0)]), 96, torch.from_numpy(colors),
+                        material=material)
+        diffuse = render(fit_in_view(torch.as_tensor(mesh.vertices)), torch.as_tensor(mesh.faces),
+                         look_at_cameras([math.radians(30.0)], [math.radians(20.0)]), 96, torch.from_numpy(colors))
+    foreground = shaded.mask[0]
+    error = float((image[foreground] - shaded.image[0][foreground]).abs().mean())
+    assert error < 0.01, error  # the maps' 8-bit-free float bake, sampled bilinearly: only texel interpolation differs
+    # and it is the material's shading, not the diffuse light: the two differ by far more
+    assert float((image[foreground] - diffuse.image[0][foreground]).abs().mean()) > 5 * error + 0.02

@@ -28,6 +28,8 @@ from text2mesh.io.uv import DEFAULT_PADDING, unwrap
 from text2mesh.io.writers import write_textured_glb, write_textured_obj
 from text2mesh.pipeline.outputs.texture_bake import TextureBake, bake_maps
 from text2mesh.pipeline.render.cameras import fit_in_view
+from text2mesh.pipeline.render.lights import studio_rig
+from text2mesh.pipeline.render.pbr import linear_to_srgb, radiance, srgb_to_linear
 from text2mesh.pipeline.render.preview import anchor_cameras
 from text2mesh.pipeline.render.rasterizer import interpolate, rasterize
 from text2mesh.pipeline.render.shading import render
@@ -172,12 +174,37 @@ def _material_maps(bake: TextureBake) -> dict:
     return {"packed": _png(packed), "roughness": _png(roughness), "metallic": _png(metallic), "means": means}
 
 
+def _sampled(maps: list[np.ndarray], uv: torch.Tensor) -> torch.Tensor:
+    """``[S, S, C]`` the maps (each ``[T, T]`` or ``[T, T, c]``) bilinearly sampled at the pixels' UVs ``[1, S, S, 2]``."""
+    stacked = np.concatenate([m[..., None] if m.ndim == 2 else m for m in maps], axis=-1)
+    texture = torch.from_numpy(np.ascontiguousarray(stacked, dtype=np.float32)).permute(2, 0, 1)[None]
+    return torch.nn.functional.grid_sample(texture, uv * 2 - 1, mode="bilinear", align_corners=False)[0].permute(1, 2, 0)
+
+
+def _material_shading(values: torch.Tensor, vertices: torch.Tensor, faces: torch.Tensor, cameras,
+                      fragments) -> torch.Tensor:
+    """``[S, S, 3]`` sRGB of base colour, roughness, metallic ``values`` [S, S, 5] per pixel, shaded under the
+    studio rig with the faces' flat normals turned to the camera, as the renderer shades a material."""
+    rotation, shift = cameras.world_to_view[0, :3, :3], cameras.world_to_view[0, :3, 3]
+    view_vertices = vertices @ rotation.T + shift
+    corners = view_vertices[faces]
+    face_normals = torch.linalg.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    ids = fragments.face_ids[0].clamp(min=0)
+    points = interpolate(view_vertices, faces, fragments)[0]  # [S, S, 3]; the camera is the origin
+    normals = face_normals[ids]
+    normals = torch.where(((normals * points).sum(-1, keepdim=True) > 0), -normals, normals)
+    linear = radiance(srgb_to_linear(values[..., :3]), values[..., 3], values[..., 4], normals, -points, studio_rig())
+    return linear_to_srgb(linear.clamp(0, 1))
+
+
 def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[float, float], size: int,
                     background=(1.0, 1.0, 1.0)) -> torch.Tensor:
     """``[S, S, 3]`` render of the textured copy from the anchor, the texture sampled per pixel.
 
     The renderer's own shading: its light over the plain gray mesh, divided by the gray albedo,
-    times the texture's colour bilinearly sampled at each pixel's interpolated UV.
+    times the texture's colour bilinearly sampled at each pixel's interpolated UV. With material
+    maps, the sampled base colour, roughness and metallic are shaded as the renderer shades a
+    material, under the studio rig.
     """
     layout = bake.layout
     vertices = fit_in_view(torch.from_numpy(positions[layout.vertex_map].astype(np.float32)))
@@ -185,13 +212,15 @@ def render_textured(bake: TextureBake, positions: np.ndarray, anchor: tuple[floa
     cameras = anchor_cameras(anchor)
     with torch.no_grad():
         fragments = rasterize(vertices, faces, cameras, size)
-        light = render(vertices, faces, cameras, size, None, background).image / GRAY
         uv = interpolate(torch.from_numpy(layout.uvs), faces, fragments)  # [1, S, S, 2]
-        texture = torch.from_numpy(bake.color).permute(2, 0, 1)[None]
-        albedo = torch.nn.functional.grid_sample(texture, uv * 2 - 1, mode="bilinear", align_corners=False)
-        albedo = albedo[0].permute(1, 2, 0)
         mask = fragments.mask[0, ..., None]
-        image = torch.where(mask, (light[0] * albedo).clamp(0, 1), torch.tensor(background, dtype=torch.float32))
+        if bake.has_material:
+            values = _sampled([bake.color, bake.roughness, bake.metallic], uv)
+            shaded = _material_shading(values, vertices, faces, cameras, fragments)
+        else:
+            light = render(vertices, faces, cameras, size, None, background).image / GRAY
+            shaded = (light[0] * _sampled([bake.color], uv)).clamp(0, 1)
+        image = torch.where(mask, shaded, torch.tensor(background, dtype=torch.float32))
     return image
 
 
