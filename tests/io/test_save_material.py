@@ -1,5 +1,6 @@
 """A ``--material pbr`` mesh saved by save_mesh, read back by our reader, trimesh, Open3D and the glTF validator."""
 
+import dataclasses
 import json
 import struct
 
@@ -106,3 +107,30 @@ def test_a_bad_material_is_refused_in_one_line_and_nothing_is_written(tmp_path, 
         save_mesh(mesh, path, roughness=arrays[roughness], metallic=arrays[metallic])
     assert says in str(caught.value) and "\n" not in str(caught.value) and str(path) in str(caught.value)
     assert not path.exists()
+
+
+def test_load_vertex_material_follows_the_files_vertex_order_and_refuses_half_a_material(tmp_path, mesh):
+    from text2mesh.io.files import load_vertex_material
+
+    roughness, metallic = _material(len(mesh.vertices))
+    path = tmp_path / "mesh.ply"
+    save_mesh(mesh, path, roughness=roughness, metallic=metallic)
+    loaded = load_mesh(path)
+    read = load_vertex_material(path, loaded)
+    np.testing.assert_array_equal(read[0], roughness[loaded.vertex_map])
+    np.testing.assert_array_equal(read[1], metallic[loaded.vertex_map])
+    # a mesh whose vertices the reader reordered: a reversed copy of the file's vertex list
+    reversed_map = loaded.vertex_map[::-1].copy()
+    np.testing.assert_array_equal(load_vertex_material(path, dataclasses.replace(loaded, vertex_map=reversed_map))[0],
+                                  roughness[reversed_map])
+    save_mesh(mesh, tmp_path / "plain.ply")
+    assert load_vertex_material(tmp_path / "plain.ply", load_mesh(tmp_path / "plain.ply")) is None
+    save_mesh(mesh, tmp_path / "mesh.obj", roughness=roughness, metallic=metallic)
+    assert load_vertex_material(tmp_path / "mesh.obj", load_mesh(tmp_path / "mesh.obj")) is None
+    text = "\n".join(["ply", "format ascii 1.0", "element vertex 3", "property float x", "property float y",
+                      "property float z", "property float roughness", "element face 1",
+                      "property list uchar int vertex_indices", "end_header",
+                      "0 0 0 0.5", "1 0 0 0.5", "0 1 0 0.5", "3 0 1 2", ""])
+    (tmp_path / "half.ply").write_text(text)
+    with pytest.raises(MeshError, match="not both roughness and metallic"):
+        load_vertex_material(tmp_path / "half.ply", load_mesh(tmp_path / "half.ply"))

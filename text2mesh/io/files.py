@@ -17,8 +17,9 @@ from text2mesh.io.colors import colors_as_float
 from text2mesh.io.formats import (COMPRESSIONS, FORMATS, MESHES_DISAGREE, READABLE, WRITABLE, decompressed, format_of,
                                   up_of)
 from text2mesh.io.mesh import DEFAULT_MAX_FACES, Mesh, _normals_and_fallbacks, as_numpy, build_mesh
+from text2mesh.io.ply import read_vertex_properties
 
-__all__ = ["atomic_write", "write_if_changed", "load_mesh", "save_mesh", "write_probe_error"]
+__all__ = ["atomic_write", "write_if_changed", "load_mesh", "save_mesh", "load_vertex_material", "write_probe_error"]
 
 def write_probe_error(folder) -> OSError | None:
     """Why a file cannot be created in ``folder`` (a real probe file, removed at once), or None.
@@ -235,3 +236,32 @@ def save_mesh(mesh: Mesh, path, colors=None, *, roughness=None, metallic=None, n
             stream.write(data)
     except OSError as error:
         raise MeshError(f"{target}: cannot be written ({error.strerror}); check the directory and its permissions") from None
+
+
+def load_vertex_material(path, mesh: Mesh) -> tuple[np.ndarray, np.ndarray] | None:
+    """The per-vertex material a ``--material pbr`` run wrote into the PLY file ``path``, for ``mesh``
+    loaded from that file: ``(roughness [V], metallic [V])`` float32, or None when the file has none
+    (a diffuse run, or a format without per-vertex material).
+
+    The values are read by the file's own vertex index (``mesh.vertex_map``), so the repair's
+    reordering and dropped vertices are followed.
+
+    Raises:
+        MeshError: the file is unreadable, or has one of the two properties without the other.
+    """
+    source = Path(path)
+    if source.suffix.lower() != ".ply":
+        return None
+    try:
+        data = source.read_bytes()
+    except OSError as error:
+        raise MeshError(f"{source}: cannot be read ({error.strerror})") from None
+    found = read_vertex_properties(data, str(source), ("roughness", "metallic"))
+    if not found:
+        return None
+    if len(found) != 2:
+        raise MeshError(f"{source}: has {', '.join(found)} but not both roughness and metallic; write both")
+    index = np.asarray(mesh.vertex_map, dtype=np.int64)
+    if index.min(initial=0) < 0 or index.max(initial=-1) >= len(found["roughness"]):
+        raise MeshError(f"{source}: its material does not cover the mesh's vertices (was the mesh subdivided?)")
+    return tuple(np.clip(found[name][index], 0, 1).astype(np.float32) for name in ("roughness", "metallic"))

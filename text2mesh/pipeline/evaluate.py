@@ -30,8 +30,10 @@ import torch
 from text2mesh.encoders.clip import DEMO_NAME
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.io import load_mesh
-from text2mesh.io.files import atomic_write
+from text2mesh.io.files import atomic_write, load_vertex_material
 from text2mesh.pipeline.outputs.score import multiview_score
+from text2mesh.pipeline.render.lights import LightRig
+from text2mesh.pipeline.render.shading import Material
 from text2mesh.pipeline.report import write_report
 from text2mesh.pipeline.run.folders import ReportFolder, RunFolder, run_folders_in
 from text2mesh.pipeline.run.inputs import check_inputs
@@ -108,6 +110,17 @@ def _run_prompt(record: RunRecord, run: Path) -> str:
     return prompt
 
 
+def _run_shading(mesh_file, mesh, record) -> dict:
+    """``{"material", "lights"}`` for :func:`multiview_score`: a pbr run's material from its mesh.ply under
+    the light rig it recorded (empty for a diffuse run: the reference's shading)."""
+    material = load_vertex_material(mesh_file, mesh)
+    if material is None:
+        return {}
+    lights = record.resolved.lights
+    return {"material": Material(*(torch.from_numpy(values) for values in material)),
+            "lights": LightRig.from_json(lights) if lights else None}
+
+
 def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str | None = None) -> RunMetrics:
     """Score a finished run (its exported ``mesh.ply``) and write ``RUN/metrics.json``.
 
@@ -127,17 +140,18 @@ def evaluate_run(run, encoder, *, its_threshold: float = ITS_THRESHOLD, up: str 
     check_its_threshold(its_threshold)
     mesh = load_mesh(mesh_file, frame=record.config.frame, up=up or record.up)  # the run's camera up
     colors = None if mesh.colors is None else torch.as_tensor(mesh.colors, dtype=torch.float32)
+    shading = _run_shading(mesh_file, mesh, record)
     vertices = torch.as_tensor(mesh.vertices, dtype=torch.float32)
     faces = torch.as_tensor(mesh.faces, dtype=torch.int64)
     views = {"camera_distance": float(record.config.views.camera_distance), "background": record.background}
     mes, per_view = None, []
     if record.config.prompt is not None:
-        mes, per_view = multiview_score(vertices, faces, colors, encoder, record.config.prompt, **views)
+        mes, per_view = multiview_score(vertices, faces, colors, encoder, record.config.prompt, **views, **shading)
     regions = {}
     for name, text, selected in _region_faces(record, mesh, folder):
         center, radius = region_frame(mesh.vertices, mesh.faces[selected])
         framed = (vertices - torch.as_tensor(center, dtype=torch.float32)) / radius
-        regions[name], _ = multiview_score(framed, faces, colors, encoder, text, **views)
+        regions[name], _ = multiview_score(framed, faces, colors, encoder, text, **views, **shading)
     if regions:
         scores = [*([mes] if mes is not None else []), *regions.values()]
         mes = sum(scores) / len(scores)

@@ -77,3 +77,31 @@ def test_apply_and_bake_carry_the_material(pbr_run, mesh_file, tmp_path, bake):
     result = bake_run(pbr_run.path, 32, bake)
     assert result.record["bake"] == bake and set(result.record["material"]) == {"roughness", "metallic"}
     assert pbr_run.textured.complete(material=True)
+
+
+def test_a_pbr_run_records_its_fixed_rig_and_evaluate_scores_its_material_under_it(pbr_run):
+    import torch
+
+    from text2mesh.io import load_mesh
+    from text2mesh.io.files import load_vertex_material
+    from text2mesh.pipeline.evaluate import evaluate_run
+    from text2mesh.pipeline.outputs.score import multiview_score
+    from text2mesh.pipeline.render.lights import LightRig, studio_rig
+    from text2mesh.pipeline.render.shading import Material
+
+    record = pbr_run.read_record()
+    recorded, studio = LightRig.from_json(record.resolved.lights), studio_rig()
+    assert torch.equal(recorded.directions, studio.directions) and torch.equal(recorded.colors, studio.colors)
+    encoder = make_tiny_encoder()
+    metrics = evaluate_run(pbr_run.path, encoder)
+    mesh = load_mesh(pbr_run.mesh_ply, frame=record.config.frame, up=record.up)
+    roughness, metallic = load_vertex_material(pbr_run.mesh_ply, mesh)
+    np.testing.assert_array_equal(roughness, _material_of(pbr_run)["roughness"][mesh.vertex_map].astype(np.float32))
+    vertices, faces = torch.as_tensor(mesh.vertices), torch.as_tensor(mesh.faces)
+    colors = torch.as_tensor(mesh.colors)
+    views = {"camera_distance": record.config.views.camera_distance, "background": record.background}
+    shaded, _ = multiview_score(vertices, faces, colors, encoder, record.config.prompt, **views,
+                                material=Material(torch.from_numpy(roughness), torch.from_numpy(metallic)))
+    diffuse, _ = multiview_score(vertices, faces, colors, encoder, record.config.prompt, **views)
+    assert metrics.mes == pytest.approx(shaded, abs=1e-6)
+    assert abs(shaded - diffuse) > 1e-4  # the material's shading is what was scored, not the diffuse light

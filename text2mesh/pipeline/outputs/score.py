@@ -19,6 +19,7 @@ import torch
 
 from text2mesh.pipeline.render.cameras import Cameras, look_at_cameras
 from text2mesh.pipeline.field.network import uniform_material
+from text2mesh.pipeline.render.lights import LightRig
 from text2mesh.pipeline.render.shading import Material, render
 from text2mesh.pipeline.render.views import turntable_views
 from text2mesh.pipeline.train.losses import view_averaged_similarity
@@ -59,9 +60,11 @@ class FinalScore:
 
 
 def _view_embeddings(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, *,
-                     cameras: Cameras, size: int, background, material: Material | None = None) -> torch.Tensor:
+                     cameras: Cameras, size: int, background, material: Material | None = None,
+                     lights: LightRig | None = None) -> torch.Tensor:
     """``[N, D]`` the encoder's embeddings of the mesh's renders through ``cameras`` (no gradient)."""
-    images = render(vertices, faces, cameras, size, colors, background, material=material).image.permute(0, 3, 1, 2)
+    images = render(vertices, faces, cameras, size, colors, background, material=material,
+                    lights=lights).image.permute(0, 3, 1, 2)
     return encoder.encode_image(images.to(encoder.device))
 
 
@@ -138,14 +141,14 @@ def evaluation_views() -> tuple[torch.Tensor, torch.Tensor]:
 
 def multiview_score(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor | None, encoder, prompt: str, *,
                     camera_distance: float = 2.0, background=(1.0, 1.0, 1.0),
-                    material: Material | None = None) -> tuple[float, list[float]]:
+                    material: Material | None = None, lights: LightRig | None = None) -> tuple[float, list[float]]:
     """MES and the per-view cosines of a mesh (in its stylize frame) against ``prompt`` (``material``: as
-    :func:`final_score`)."""
+    :func:`final_score`, shaded under ``lights``, by default the studio rig)."""
     azimuth, elevation = evaluation_views()
     cameras = look_at_cameras(azimuth, elevation, camera_distance, device=vertices.device)
     with torch.no_grad():
         embeddings = _view_embeddings(vertices, faces, colors, encoder, cameras=cameras, size=encoder.image_size,
-                                      background=background, material=material)
+                                      background=background, material=material, lights=lights)
         image = torch.nn.functional.normalize(embeddings, dim=-1)
         text = torch.nn.functional.normalize(encoder.encode_text([prompt]), dim=-1)
     cosines = (image @ text.T)[:, 0].cpu()
