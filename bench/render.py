@@ -3,7 +3,7 @@ rasterizer, forward and forward+backward, against Open3D ray casting of the same
 JSON object per line.
 
     python bench/render.py [--max-faces N] [--views 5] [--size 224] [--repeats 5] [--threads T]
-                           [--device cpu|cuda] [--mesh FILE ...]
+                           [--device cpu|cuda] [--material diffuse|pbr] [--mesh FILE ...]
 
 One line per procedural sphere of about 1k, 10k, 50k, 200k and 1M faces (up to ``--max-faces``),
 then one line per ``--mesh`` file, each with the agreement of the two renderers (face ids on the
@@ -12,7 +12,9 @@ split into visibility (the z-buffer), interpolation (the rest of rasterizing), s
 backward. Back faces are culled where the stylize loop culls them (closed meshes wound
 outwards: ``cull_backfaces``). Times are medians over ``--repeats`` in
 milliseconds of wall clock (``forward_backward_cpu_ms``: process CPU time of one iteration, less
-sensitive to a busy machine). Each size runs in its own process so that ``peak_mib`` (the highest
+sensitive to a busy machine). ``--material pbr`` shades both passes physically (per-vertex
+roughness and metallic leaves that receive gradients, a light rig turned per iteration, as
+``--material pbr`` training renders) instead of with the diffuse spherical-harmonic light. Each size runs in its own process so that ``peak_mib`` (the highest
 resident memory above the level before the first render, sampled every millisecond) belongs to
 that size alone.
 """
@@ -85,8 +87,9 @@ def _agreement(ours, oracle, distance: float) -> dict:
             "foreground_fraction": round(foreground.float().mean().item(), 4)}
 
 
-def measure(vertices, faces, views: int, size: int, repeats: int, device: str = "cpu") -> dict:
-    """Time the torch render (colour + gray shading) and Open3D's for one mesh."""
+def measure(vertices, faces, views: int, size: int, repeats: int, device: str = "cpu",
+            material: str = "diffuse") -> dict:
+    """Time the torch render (colour + gray shading, diffuse or PBR) and Open3D's for one mesh."""
     import numpy as np
     import torch
 
@@ -95,7 +98,8 @@ def measure(vertices, faces, views: int, size: int, repeats: int, device: str = 
     from text2mesh.pipeline.render.cameras import look_at_cameras
     from text2mesh.pipeline.render.rasterizer import rasterize
     from text2mesh.pipeline.render.raycast import raycast_render
-    from text2mesh.pipeline.render.shading import shade
+    from text2mesh.pipeline.render.lights import studio_rig, turned_rig
+    from text2mesh.pipeline.render.shading import Material, shade
 
     cameras = look_at_cameras(torch.arange(views) * (2 * math.pi / views), torch.full((views,), 0.4), device=device)
     vertex_tensor, face_tensor = torch.tensor(vertices, device=device), torch.tensor(faces, device=device)
@@ -105,12 +109,17 @@ def measure(vertices, faces, views: int, size: int, repeats: int, device: str = 
     color_leaf = colors.clone().requires_grad_()
     normals = torch.nn.functional.normalize(vertex_tensor, dim=1)
     cull = outward_closed(vertices, faces)  # as the stylize loop decides it
+    pbr = material == "pbr"
+    roughness = torch.full((len(vertices),), 0.6, device=device, requires_grad=True)
+    metallic = torch.full((len(vertices),), 0.2, device=device, requires_grad=True)
+    rig, generator = studio_rig().to(device), torch.Generator().manual_seed(0)
 
     def forward():
         displaced = vertex_tensor + displacement * normals
         fragments = rasterize(displaced, face_tensor, cameras, size, cull)
-        coloured = shade(fragments, displaced, face_tensor, cameras, color_leaf)
-        gray = shade(fragments, displaced, face_tensor, cameras, None)
+        options = {"material": Material(roughness, metallic), "lights": turned_rig(rig, generator)} if pbr else {}
+        coloured = shade(fragments, displaced, face_tensor, cameras, color_leaf, **options)
+        gray = shade(fragments, displaced, face_tensor, cameras, None, **options)
         return coloured, gray
 
     def forward_backward():
@@ -143,7 +152,7 @@ def measure(vertices, faces, views: int, size: int, repeats: int, device: str = 
         ours = forward()[1]
         ours = type(ours)(*(tensor.cpu() for tensor in (ours.image, ours.mask, ours.face_ids, ours.depth)))
     return {
-        "faces": len(faces), "views": views, "size": size, "device": device,
+        "faces": len(faces), "views": views, "size": size, "device": device, "material": material,
         "forward_ms": round(float(np.median(forward_times)), 1),
         "forward_backward_ms": round(float(np.median(backward_times)), 1),
         "open3d_ms": round(float(np.median(open3d_times)), 1),
@@ -168,10 +177,11 @@ def _one(args) -> None:
 
         mesh = load_mesh(args.mesh_file, frame="sphere")  # framed as the stylize loop renders it
         result = {"mesh": Path(args.mesh_file).name, **measure(mesh.vertices, mesh.faces, args.views, args.size,
-                                                                  args.repeats, args.device)}
+                                                                  args.repeats, args.device, args.material)}
     else:
         vertices, faces = _sphere(args.faces)
-        result = {"mesh": "uv_sphere", **measure(vertices, faces, args.views, args.size, args.repeats, args.device)}
+        result = {"mesh": "uv_sphere", **measure(vertices, faces, args.views, args.size, args.repeats, args.device,
+                                                 args.material)}
     print(json.dumps(result), flush=True)
 
 
@@ -184,6 +194,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (on a busy 2-core machine a second OpenMP thread spins and is slower)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where the torch renderer runs")
+    parser.add_argument("--material", default="diffuse", choices=("diffuse", "pbr"),
+                        help="shade with the diffuse spherical-harmonic light or the PBR material")
     parser.add_argument("--mesh", nargs="*", default=[], help="mesh files to time and cross-check as well")
     parser.add_argument("--faces", type=int, help=argparse.SUPPRESS)  # one size, in this process
     parser.add_argument("--mesh-file", help=argparse.SUPPRESS)  # one file, in this process
@@ -194,7 +206,7 @@ def main() -> None:
         _one(args)
         return
     common = ["--device", args.device, "--views", str(args.views), "--size", str(args.size), "--repeats", str(args.repeats),
-              "--threads", str(args.threads)]
+              "--threads", str(args.threads), "--material", args.material]
     jobs = [["--faces", str(n)] for n in SIZES if n <= args.max_faces] + [["--mesh-file", m] for m in args.mesh]
     for job in jobs:
         done = subprocess.run([sys.executable, __file__, *job, *common])

@@ -23,7 +23,7 @@ import torch
 from text2mesh.pipeline.render.lights import LightRig
 
 __all__ = ["MIN_ROUGHNESS", "DIELECTRIC_F0", "ggx_distribution", "smith_visibility", "schlick_fresnel",
-           "environment_brdf", "radiance", "srgb_to_linear", "linear_to_srgb"]
+           "environment_brdf", "radiance", "planar_radiance", "srgb_to_linear", "linear_to_srgb"]
 
 MIN_ROUGHNESS = 0.04
 """Roughness is clamped to at least this (alpha >= 0.0016): the GGX peak ``1 / (pi alpha^2)`` stays
@@ -32,11 +32,7 @@ DIELECTRIC_F0 = 0.04
 """Normal-incidence reflectance of non-metals (an index of refraction of 1.5)."""
 _COSINE_EPSILON = 1e-4  # NL and NV below this are raised to it where they divide
 _LENGTH_EPSILON = 1e-30  # squared length below which a vector is not scaled up further
-
-
-def _normalized(vector: torch.Tensor) -> torch.Tensor:
-    """``vector / |vector|`` over the last dimension; a clamped squared length keeps the gradient finite at 0."""
-    return vector * vector.square().sum(-1, keepdim=True).clamp(min=_LENGTH_EPSILON).rsqrt()
+_FEW_LIGHTS = 8  # up to this many lights are shaded one at a time
 
 
 def ggx_distribution(n_dot_h: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
@@ -77,7 +73,9 @@ def smith_visibility(n_dot_l: torch.Tensor, n_dot_v: torch.Tensor, alpha: torch.
 
 def _schlick_weight(v_dot_h: torch.Tensor) -> torch.Tensor:
     """``(1 - VH)^5``, the share of the way from F0 to 1 that Schlick's Fresnel goes."""
-    return (1 - v_dot_h.clamp(0, 1)).pow(5)
+    x = 1 - v_dot_h.clamp(0, 1)
+    x2 = x * x
+    return x2 * x2 * x  # three products: pow(5) takes the slow general path on CPU
 
 
 def schlick_fresnel(f0: torch.Tensor, v_dot_h: torch.Tensor) -> torch.Tensor:
@@ -134,8 +132,7 @@ def radiance(base_linear: torch.Tensor, roughness: torch.Tensor, metallic: torch
     not modelled. As in the glTF model, the diffuse lobe is weighted by ``1 - F`` of each light's
     own half vector, which does not conserve energy at grazing views: the directional albedo of a
     white smooth dielectric is 1.00 at normal incidence but 1.19 at 74 degrees and 1.64 at 86
-    degrees (roughness 0.04; 1.02 at 57 degrees). Metals stay at or below 1. The half vector never materializes: with ``LV = l . v``, ``|l + v| = sqrt(2 + 2 LV)``,
-    ``NH = (NL + NV) / |l + v|`` and ``VH = |l + v| / 2``, so per light only scalars are computed.
+    degrees (roughness 0.04; 1.02 at 57 degrees). Metals stay at or below 1.
 
     Args:
         base_linear: ``[..., 3]`` float base colour, linear (decode sRGB with :func:`srgb_to_linear`).
@@ -149,30 +146,102 @@ def radiance(base_linear: torch.Tensor, roughness: torch.Tensor, metallic: torch
     Returns:
         ``[..., 3]`` linear radiance (not clamped: bright highlights exceed 1).
     """
-    dtype = base_linear.dtype
-    directions = _normalized(rig.directions.to(dtype))  # [K, 3]
+    shape = torch.broadcast_shapes(base_linear.shape, normal.shape, view_dir.shape, roughness.shape + (1,),
+                                   metallic.shape + (1,))
+    planar = [t.expand(shape).unbind(-1) for t in (base_linear, normal, view_dir)]
+    rgb = planar_radiance(planar[0], roughness.expand(shape[:-1]), metallic.expand(shape[:-1]), planar[1], planar[2],
+                          rig)
+    return torch.stack(rgb, -1)
+
+
+def planar_radiance(base_linear, roughness: torch.Tensor, metallic: torch.Tensor, normal, view_dir,
+                    rig: LightRig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`radiance` on planar vectors: the renderer's per-pixel layout.
+
+    Every vector (base colour, normal, view direction, the result) is a tuple of three ``[...]``
+    tensors, one per channel or coordinate. On the CPU this is several times faster than the
+    channel-last form: every operation is on contiguous same-shape tensors, with no broadcasting
+    over a trailing dimension of 3 and no skinny matrix products. The half vector never
+    materializes either: with ``LV = l . v``, ``|l + v| = sqrt(2 + 2 LV)``, ``NH = (NL + NV) / |l + v|``
+    and ``VH = |l + v| / 2``, so each light costs a handful of scalar operations per point.
+
+    Args:
+        base_linear: three ``[...]`` float, the linear base colour.
+        roughness, metallic: ``[...]`` float in [0, 1] (broadcastable to the others).
+        normal, view_dir: three ``[...]`` float each (normalized here).
+        rig: ``K`` lights.
+
+    Returns:
+        Three ``[...]`` tensors, the linear radiance per channel.
+    """
+    dtype = base_linear[0].dtype
+    directions = rig.directions.to(dtype)
+    directions = directions * directions.square().sum(-1, keepdim=True).clamp(min=_LENGTH_EPSILON).rsqrt()
     colors, ambient = rig.colors.to(dtype), rig.ambient.to(dtype)
-    n, v = _normalized(normal), _normalized(view_dir)
-    rough = roughness.clamp(MIN_ROUGHNESS, 1)[..., None]  # [..., 1], pairs with the K lights / 3 channels
+    # Light colours that need no gradient enter as Python numbers (fused into additions), and gray
+    # lights (every rig here) as one channel: the sums below are then the same for R, G and B.
+    fixed = not colors.requires_grad
+    values = colors.tolist() if fixed else None
+    channels = 1 if fixed and all(r == g == b for r, g, b in values) else 3
+    n, v = _planar_normalized(normal), _planar_normalized(view_dir)
+    rough = roughness.clamp(MIN_ROUGHNESS, 1)
     alpha = rough * rough
-    metal = metallic[..., None]
-    f0 = DIELECTRIC_F0 + (base_linear - DIELECTRIC_F0) * metal  # [..., 3]
-    diffuse = base_linear * (1 - metal)
-    n_dot_v = (n * v).sum(-1, keepdim=True)  # [..., 1]
-    n_dot_l = n @ directions.T  # [..., K]
-    l_dot_v = v @ directions.T
-    half_length = (2 + 2 * l_dot_v).clamp(min=_COSINE_EPSILON).sqrt()  # |l + v|; 0 only for a light straight behind
-    n_dot_h = (n_dot_l + n_dot_v) / half_length
-    lit = n_dot_l.clamp(min=0)
-    specular = ggx_distribution(n_dot_h, alpha) * smith_visibility(n_dot_l, n_dot_v, alpha) * lit  # [..., K]
-    weight = _schlick_weight(half_length / 2)  # (1 - VH)^5, [..., K]
-    # With F = F0 + (1 - F0) w per light, sum_k [(1 - F) c_diff / pi NL + F D V NL] E_k factors into
-    # three products with the [K, 3] light colours, so nothing of size [..., K, 3] is made.
-    out = (diffuse * (1 - f0) / math.pi) * (((1 - weight) * lit) @ colors)
-    out = out + f0 * (specular @ colors) + (1 - f0) * ((weight * specular) @ colors)
+    a2 = alpha * alpha
+    one_minus_a2 = 1 - a2
+    n_dot_v = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+    nv = n_dot_v.clamp(_COSINE_EPSILON, 1)
+    view_term = (nv * nv * one_minus_a2 + a2).sqrt()  # the light-independent half of smith_visibility
+    # Per channel: sum_k E_k (1 - w_k) NL_k, sum_k E_k D V NL and sum_k E_k w_k D V NL, w = (1 - VH)^5.
+    # With F = F0 + (1 - F0) w, the diffuse (1 - F) c / pi and specular F D V of all lights factor
+    # into these three sums, so no per-light RGB values are made.
+    sums = [[None] * channels for _ in range(3)]
+    # A few lights (the rigs) go one by one on [...] tensors; many (a quadrature of the sphere) at
+    # once along a trailing light dimension, whose sum then collapses it.
+    many = directions.shape[0] > _FEW_LIGHTS
+    groups = [(directions.T, slice(None))] if many else [(directions[k], k) for k in range(directions.shape[0])]
+    if many:
+        n, v = tuple(x[..., None] for x in n), tuple(x[..., None] for x in v)
+        n_dot_v_k, nv_k, view_term_k, a2_k, one_minus_a2_k = (x[..., None] for x in (n_dot_v, nv, view_term, a2,
+                                                                                     one_minus_a2))
+    else:
+        n_dot_v_k, nv_k, view_term_k, a2_k, one_minus_a2_k = n_dot_v, nv, view_term, a2, one_minus_a2
+    for d, k in groups:
+        n_dot_l = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
+        l_dot_v = v[0] * d[0] + v[1] * d[1] + v[2] * d[2]
+        half_length = (2 + 2 * l_dot_v).clamp(min=_COSINE_EPSILON).sqrt()  # |l + v|; 0 for a light straight behind
+        n_dot_h = ((n_dot_l + n_dot_v_k) / half_length).clamp(max=1)
+        lit = n_dot_l.clamp(min=0)
+        nl = n_dot_l.clamp(_COSINE_EPSILON, 1)
+        # D V NL, written out as ggx_distribution and smith_visibility compute them (sharing view_term).
+        ggx = a2_k / (math.pi * (n_dot_h * n_dot_h * -one_minus_a2_k + 1).square())
+        lobe = ggx * lit * 0.5 / (nl * view_term_k + nv_k * (nl * nl * one_minus_a2_k + a2_k).sqrt())
+        x = 1 - half_length * 0.5  # 1 - VH, VH = |l + v| / 2 in [0, 1]
+        x2 = x * x
+        weight = x2 * x2 * x
+        for total, term in zip(sums, (lit - weight * lit, lobe, weight * lobe)):
+            for c in range(channels):
+                if many:
+                    total[c] = term @ colors[:, c]
+                elif fixed:
+                    total[c] = term * values[k][c] if total[c] is None else torch.add(total[c], term, alpha=values[k][c])
+                else:
+                    total[c] = term * colors[k, c] if total[c] is None else total[c] + term * colors[k, c]
+    lambert, specular, grazing = ([total[c % channels] for c in range(3)] for total in sums)
     a, b = environment_brdf(rough, n_dot_v)
-    # The fit's B dips to -0.0024 at roughness 1: a black metal (F0 = 0) would reflect negative light.
-    return out + ambient * (diffuse + (f0 * a + b).clamp(min=0))
+    out = []
+    for c in range(3):
+        f0 = DIELECTRIC_F0 + (base_linear[c] - DIELECTRIC_F0) * metallic
+        diffuse = base_linear[c] * (1 - metallic)
+        value = (1 - f0) * (diffuse * (1 / math.pi) * lambert[c] + grazing[c]) + f0 * specular[c]
+        # The fit's B dips to -0.0024 at roughness 1: a black metal (F0 = 0) would reflect negative light.
+        out.append(value + ambient[c] * (diffuse + (f0 * a + b).clamp(min=0)))
+    return tuple(out)
+
+
+def _planar_normalized(vector):
+    """A planar vector scaled to unit length; a clamped squared length keeps the gradient finite at 0."""
+    inverse = (vector[0] * vector[0] + vector[1] * vector[1] + vector[2] * vector[2]).clamp(min=_LENGTH_EPSILON).rsqrt()
+    return tuple(x * inverse for x in vector)
 
 
 def srgb_to_linear(value: torch.Tensor) -> torch.Tensor:

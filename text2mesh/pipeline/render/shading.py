@@ -35,7 +35,7 @@ from text2mesh.pipeline.render.fragments import (
     visible_triangles,
 )
 from text2mesh.pipeline.render.lights import LightRig, check_rig, studio_rig
-from text2mesh.pipeline.render.pbr import linear_to_srgb, radiance, srgb_to_linear
+from text2mesh.pipeline.render.pbr import linear_to_srgb, planar_radiance, srgb_to_linear
 from text2mesh.pipeline.render.rasterizer import check_mesh, rasterize
 
 __all__ = ["Render", "Material", "shade", "render", "light", "GRAY"]
@@ -191,19 +191,22 @@ def _pbr_rgb(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tenso
         normal, towards = _view_normals(geometry, vertices, faces, cameras, fragments, smooth)
         corner, (edge1, edge2), (_, b1, b2) = geometry.corner, geometry.edges, geometry.bary
         # The pixel's view-space point; the camera sits at the origin, so the viewer is at -point.
-        point: Vector = tuple(c + b1 * e1 + b2 * e2 for c, e1, e2 in zip(corner, edge1, edge2))
-        directions = (torch.stack([n * towards for n in normal], 1).to(dtype), torch.stack(point, 1).neg().to(dtype))
+        viewer: Vector = tuple((-(c + b1 * e1 + b2 * e2)).to(dtype) for c, e1, e2 in zip(corner, edge1, edge2))
+        directions = tuple((n * towards).to(dtype) for n in normal), viewer
         if shared:  # the colour and the gray shading of one render share them
             fragments.shading_cache[key] = directions
     normal, view_dir = directions
     tables = [material.roughness.to(dtype)[..., None], material.metallic.to(dtype)[..., None]]
     if colors is not None:
         tables.append(colors.to(dtype))
-    values = _planar_values(tables, fragments, faces, geometry)  # [2 or 5, N]
-    base = values[2:].T if colors is not None else torch.full((1, 3), GRAY, dtype=dtype, device=vertices.device)
-    # Interpolation keeps convex combinations in [0, 1] only up to rounding: clamp before the power curve.
-    shaded = radiance(srgb_to_linear(base.clamp(0, 1)), values[0], values[1], normal, view_dir, lights)
-    return linear_to_srgb(shaded.clamp(0, 1)).T
+    values = _planar_values(tables, fragments, faces, geometry)  # [2 or 5, N], rows contiguous
+    if colors is None:
+        base = (torch.full_like(values[0], srgb_to_linear(torch.tensor(GRAY, dtype=torch.float64)).item()),) * 3
+    else:
+        # Interpolation keeps convex combinations in [0, 1] only up to rounding: clamp before the power curve.
+        base = tuple(srgb_to_linear(values[2:].clamp(0, 1)).unbind(0))
+    shaded = planar_radiance(base, values[0], values[1], normal, view_dir, lights)
+    return linear_to_srgb(torch.stack(shaded, 0).clamp(0, 1))
 
 
 def _geometry(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> PixelGeometry:
