@@ -16,7 +16,7 @@ import torch
 
 from text2mesh.errors import ConfigError
 
-__all__ = ["LightRig", "studio_rig", "turned_rig", "STUDIO_SCALE", "TURN_YAW_DEGREES", "TURN_PITCH_DEGREES",
+__all__ = ["LightRig", "check_rig", "studio_rig", "turned_rig", "STUDIO_SCALE", "TURN_YAW_DEGREES", "TURN_PITCH_DEGREES",
            "KEY_MIN_FACING"]
 
 
