@@ -24,10 +24,12 @@ import torch
 
 from text2mesh.errors import ConfigError
 from text2mesh.io import Mesh, load_mesh, save_mesh
+from text2mesh.io.files import load_vertex_material
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import save_gif, save_png, tile_sheet
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.preview import anchor_preview
+from text2mesh.pipeline.render.shading import Material
 from text2mesh.pipeline.run.claim import OutputFolder
 from text2mesh.pipeline.run.folders import MorphFolder, RunFolder
 from text2mesh.pipeline.run.logs import write_json
@@ -61,6 +63,7 @@ class _Run:
     folder: Path
     mesh: Mesh  # the exported mesh.ply, in the source file's frame (not normalized)
     record: RunRecord
+    material: tuple[np.ndarray, np.ndarray] | None = None  # a pbr run's (roughness [V], metallic [V])
 
 
 def _read_run(run, label: str) -> _Run:
@@ -73,7 +76,8 @@ def _read_run(run, label: str) -> _Run:
     if not record.finished:
         raise ConfigError(f"{label} {run} is not finished; complete it with: stylize --resume {run}")
     # rendered upright, saved as the file
-    return _Run(folder.path, load_mesh(mesh_file, frame=None, up=record.up), record)
+    mesh = load_mesh(mesh_file, frame=None, up=record.up)
+    return _Run(folder.path, mesh, record, load_vertex_material(mesh_file, mesh))
 
 
 def _check_same_source(a: _Run, b: _Run) -> None:
@@ -89,17 +93,30 @@ def _check_same_source(a: _Run, b: _Run) -> None:
     if (None not in fingerprints and fingerprints[0] != fingerprints[1]) or not same_frame:
         raise ConfigError(f"{a.folder} and {b.folder} were stylized on meshes whose vertex positions differ; morph "
                           f"needs two runs of the same mesh")
+    if (a.material is None) != (b.material is None):
+        pbr, diffuse = (a, b) if a.material is not None else (b, a)
+        raise ConfigError(f"{pbr.folder} learnt a material (--material pbr) and {diffuse.folder} did not: morph "
+                          f"blends two runs of the same material kind")
 
 
 def _render_frames(positions: list[np.ndarray], colors: list[np.ndarray], faces: np.ndarray, anchor, size: int,
-                   background) -> np.ndarray:
-    """[K, S, S, 3] float renders of the frames from ``anchor``, all framed alike (no jumps)."""
+                   background, materials: list | None = None) -> np.ndarray:
+    """[K, S, S, 3] float renders of the frames from ``anchor``, all framed alike (no jumps); ``materials``:
+    each frame's (roughness, metallic), shaded under the studio rig."""
     stacked = fit_in_view(torch.as_tensor(np.concatenate(positions), dtype=torch.float32))
     faces_t = torch.as_tensor(faces, dtype=torch.int64)
+    shading = [None] * len(positions) if materials is None else [
+        Material(*(torch.as_tensor(values, dtype=torch.float32) for values in material)) for material in materials]
     images = [anchor_preview(vertices, faces_t, torch.as_tensor(color, dtype=torch.float32), anchor, size, background,
-                             fit=False).numpy()
-              for vertices, color in zip(stacked.split([len(p) for p in positions]), colors)]
+                             fit=False, material=material).numpy()
+              for vertices, color, material in zip(stacked.split([len(p) for p in positions]), colors, shading)]
     return np.stack(images)
+
+
+def _blend(start, end, times: list[float]) -> list:
+    """``(1 - t) start + t end`` at each of ``times``; the ends are the arrays themselves, not the formula's
+    (which would turn a -0.0 into 0.0)."""
+    return [start] + [(1 - t) * start + t * end for t in times[1:-1]] + [end]
 
 
 def _contact_sheet(images: np.ndarray, times: list[float]) -> np.ndarray:
@@ -138,18 +155,21 @@ def morph_runs(run_a, run_b, out, *, steps: int, overwrite: bool = False, frame_
     positions_a, positions_b = (np.asarray(run.mesh.vertices, np.float64) for run in (a, b))
     colors_a, colors_b = (np.full((len(run.mesh.vertices), 3), GRAY) if run.mesh.colors is None
                           else np.asarray(run.mesh.colors, np.float64) for run in (a, b))
-    # the ends are the runs' own arrays, not (1 - t) A + t B, which would turn a -0.0 into 0.0
-    positions = [positions_a] + [(1 - t) * positions_a + t * positions_b for t in times[1:-1]] + [positions_b]
-    colors = [colors_a] + [(1 - t) * colors_a + t * colors_b for t in times[1:-1]] + [colors_b]
+    positions, colors = _blend(positions_a, positions_b, times), _blend(colors_a, colors_b, times)
+    materials = None
+    if a.material is not None:  # both have one (checked): roughness and metallic blend like the colours
+        materials = list(zip(*(_blend(np.asarray(x, np.float64), np.asarray(y, np.float64), times)
+                               for x, y in zip(a.material, b.material))))
     anchor, background = a.record.anchor, a.record.background
-    images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background)
+    images = _render_frames(positions, colors, a.mesh.faces, anchor, frame_size, background, materials)
 
     written = morph.files(steps)
     with folder.writing(owned=written):
         for index, (vertices, color) in enumerate(zip(positions, colors)):
             frame = replace(a.mesh, vertices=vertices.astype(np.float32), colors=None)
+            roughness, metallic = (None, None) if materials is None else materials[index]
             for suffix in (".ply", ".glb"):
-                save_mesh(frame, morph.frame(index, suffix), colors=color)
+                save_mesh(frame, morph.frame(index, suffix), colors=color, roughness=roughness, metallic=metallic)
         there_and_back = np.concatenate([images, images[-2:0:-1]])
         save_gif(morph.gif, there_and_back, seconds_per_frame=0.12)
         save_png(morph.sheet, _contact_sheet(images, times))
