@@ -15,7 +15,8 @@ import torch
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.pipeline.render.cameras import Cameras
 from text2mesh.pipeline.render.rasterizer import Fragments
-from text2mesh.pipeline.render.shading import Render, shade
+from text2mesh.pipeline.render.lights import LightRig
+from text2mesh.pipeline.render.shading import Material, Render, shade
 
 __all__ = ["raycast_render", "raycast_fragments"]
 
@@ -80,7 +81,8 @@ def raycast_fragments(vertices, faces, cameras: Cameras, image_size: int) -> Fra
 
 
 def raycast_render(vertices, faces, cameras: Cameras, image_size: int, colors=None, background=(1.0, 1.0, 1.0),
-                   *, smooth_normals: bool = False) -> Render:
+                   *, smooth_normals: bool = False, material: Material | None = None,
+                   lights: LightRig | None = None) -> Render:
     """Render like :func:`~text2mesh.pipeline.render.shading.render`, finding visibility by ray casting.
 
     Args:
@@ -91,6 +93,8 @@ def raycast_render(vertices, faces, cameras: Cameras, image_size: int, colors=No
         colors: ``[V, 3]`` float albedo in [0, 1] (array or tensor), or None for plain gray.
         background: three floats in [0, 1].
         smooth_normals: interpolated vertex normals instead of flat face normals.
+        material, lights: a material's per-vertex roughness and metallic (CPU tensors) and the rig it
+            is shaded under (None: the studio rig), as :func:`~text2mesh.pipeline.render.shading.shade`.
 
     Returns:
         :class:`Render` of CPU float32 tensors without gradients.
@@ -104,4 +108,4 @@ def raycast_render(vertices, faces, cameras: Cameras, image_size: int, colors=No
                                  dtype=torch.float32)
     with torch.no_grad():
         return shade(fragments, vertex_tensor, face_tensor, cameras.to("cpu"), colors, background,
-                     smooth_normals=smooth_normals)
+                     smooth_normals=smooth_normals, material=material, lights=lights)

@@ -182,7 +182,7 @@ def _planar_values(tables: list[torch.Tensor], fragments: Fragments, faces: torc
 
 
 def _pbr_rgb(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
-             fragments: Fragments, colors: torch.Tensor | None, material: Material, lights: LightRig,
+             fragments: Fragments, colors: torch.Tensor | None, *, material: Material, lights: LightRig,
              smooth: bool, dtype, shared: bool) -> torch.Tensor:
     """The physically shaded sRGB values ``[3, N]`` of the foreground pixels."""
     key = ("pbr-geometry", smooth, dtype)
@@ -261,8 +261,8 @@ def shade(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cam
         check_rig(lights, vertices.device)
     if material is not None:
         _check_material(material, vertices, len(cameras))
-        return _shade_material(fragments, vertices, faces, cameras, colors, background, smooth_normals, material,
-                               studio_rig().to(vertices.device) if lights is None else lights)
+        return _shade_material(fragments, vertices, faces, cameras, colors, background, smooth=smooth_normals,
+                               material=material, lights=studio_rig().to(vertices.device) if lights is None else lights)
     dtype = vertices.dtype if colors is None else torch.promote_types(vertices.dtype, colors.dtype)
     colour_bg = _background(background, dtype, vertices.device)
     geometry = _geometry(fragments, vertices, faces, cameras)
@@ -295,7 +295,7 @@ def _composite(fragments: Fragments, rgb: torch.Tensor, colour_bg: torch.Tensor)
 
 
 def _shade_material(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
-                    colors: torch.Tensor | None, background, smooth: bool, material: Material,
+                    colors: torch.Tensor | None, background, *, smooth: bool, material: Material,
                     lights: LightRig) -> Render:
     """:func:`shade` with a material (inputs already checked)."""
     dtype = vertices.dtype
@@ -304,7 +304,8 @@ def _shade_material(fragments: Fragments, vertices: torch.Tensor, faces: torch.T
             dtype = torch.promote_types(dtype, value.dtype)
     geometry = _geometry(fragments, vertices, faces, cameras)
     shared = geometry is fragments.geometry_of(vertices)
-    rgb = _pbr_rgb(geometry, vertices, faces, cameras, fragments, colors, material, lights, smooth, dtype, shared)
+    rgb = _pbr_rgb(geometry, vertices, faces, cameras, fragments, colors, material=material, lights=lights,
+                   smooth=smooth, dtype=dtype, shared=shared)
     return _composite(fragments, rgb, _background(background, dtype, vertices.device))
 
 

@@ -14,7 +14,7 @@ from text2mesh.pipeline.anchor.report import check_output_path
 from text2mesh.pipeline.anchor.search import candidate_cameras
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.raycast import raycast_fragments, raycast_render
-from text2mesh.pipeline.viewer.scene import load_scene, paint, read_textured, sample_texture
+from text2mesh.pipeline.viewer.scene import load_scene, paint, read_textured, sample_texture, shown_material
 from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget
 
 __all__ = ["offscreen_screenshot"]
@@ -62,6 +62,7 @@ def offscreen_screenshot(target: ViewTarget, options: ViewOptions, path, *, azim
         cameras,
         max(width, height),
         colors=np.concatenate(colors).astype(np.float32),
+        material=None if options.gray else shown_material(scene, len(parts) > 1),
     )
     image = rendered.image[0].numpy()
     top, left = (image.shape[0] - height) // 2, (image.shape[1] - width) // 2

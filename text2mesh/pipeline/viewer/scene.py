@@ -1,5 +1,10 @@
 """The meshes the viewer shows, read into Open3D (the result, the original beside it, the textured
-copy), the camera that frames them and the renderer's light baked into their colours."""
+copy), the camera that frames them and the renderer's light baked into their colours.
+
+A ``--material pbr`` result keeps its per-vertex roughness and metallic (from its mesh.ply) and is lit
+as the renderer lights a material: the glTF BRDF under the studio rig, per vertex, which the window
+can turn about the view's vertical (key L). Open3D's own lit shader is not used: its lights and tone
+mapping are not the renderer's, so the window would not look like render.png or ``--screenshot``."""
 
 from __future__ import annotations
 
@@ -12,17 +17,22 @@ import torch
 
 from text2mesh.errors import MeshError
 from text2mesh.io import load_mesh
+from text2mesh.io.files import load_vertex_material
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import to_uint8
 from text2mesh.io.mesh import up_rotation
 from text2mesh.pipeline.render.cameras import PREVIEW_MARGIN, cameras_from_degrees
-from text2mesh.pipeline.render.shading import light
+from text2mesh.pipeline.render.lights import LightRig, studio_rig
+from text2mesh.pipeline.render.pbr import linear_to_srgb, radiance, srgb_to_linear
+from text2mesh.pipeline.field.network import uniform_material
+from text2mesh.pipeline.render.shading import Material, light
 
 if TYPE_CHECKING:
     from text2mesh.pipeline.viewer.target import ViewTarget
 
 __all__ = ["ShownScene", "TexturedMesh", "ViewPose", "load_scene", "paint", "read_o3d_mesh", "read_textured",
-           "textured_o3d", "sample_texture", "view_pose", "lit_colors"]
+           "textured_o3d", "sample_texture", "view_pose", "lit_colors", "turned_light", "o3d_mesh",
+           "shown_material"]
 
 
 @dataclasses.dataclass
@@ -32,15 +42,20 @@ class ShownScene:
     result: object  # open3d.geometry.TriangleMesh
     colors: np.ndarray  # [V, 3] float64, the result's own vertex colours (gray when it has none)
     original: object | None  # open3d.geometry.TriangleMesh placed to the right of the result
+    material: tuple[np.ndarray, np.ndarray] | None = None  # a pbr result's (roughness [V], metallic [V])
 
 
 def read_o3d_mesh(path: Path, up: str):
     """The file through the project's reader (same formats, repairs and errors), in its own frame
     turned so that ``up`` points along +y."""
+    return o3d_mesh(load_mesh(path, frame=None, up=up))
+
+
+def o3d_mesh(mesh):
+    """The Open3D triangle mesh of a loaded :class:`~text2mesh.io.Mesh` (normals and colours kept)."""
     # deferred: Open3D takes about 2 s to import; only FBX files and the viewer need it
     import open3d as o3d
 
-    mesh = load_mesh(path, frame=None, up=up)
     shown = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(np.asarray(mesh.vertices, np.float64)),
         o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
@@ -102,7 +117,8 @@ def sample_texture(texture: np.ndarray, uvs: np.ndarray) -> np.ndarray:
 
 
 def load_scene(target: ViewTarget) -> ShownScene:
-    result = read_o3d_mesh(target.mesh_path, target.up)
+    loaded = load_mesh(target.mesh_path, frame=None, up=target.up)
+    result, material = o3d_mesh(loaded), load_vertex_material(target.mesh_path, loaded)
     if result.has_vertex_colors():
         colors = np.asarray(result.vertex_colors).copy()
     else:
@@ -115,7 +131,7 @@ def load_scene(target: ViewTarget) -> ShownScene:
         gap = 0.15 * float(np.max(high - low))
         shift = high[0] + gap - original.get_min_bound()[0]
         original.translate([shift, low[1] - original.get_min_bound()[1], 0.0])
-    return ShownScene(result, colors, original)
+    return ShownScene(result, colors, original, material)
 
 
 def paint(scene: ShownScene, gray: bool) -> None:
@@ -159,17 +175,49 @@ def view_pose(points: np.ndarray, angles: tuple[float, float]) -> ViewPose:
     return ViewPose(center, center + camera.eye[0].double().numpy() / scale, rotation, float(camera.fov[0]))
 
 
-def lit_colors(mesh, albedo, rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+def shown_material(scene: ShownScene, with_original: bool) -> Material | None:
+    """The renderer's material of a pbr result (None for a diffuse one), followed, ``with_original``, by the
+    original's: the field's starting dielectric, so both are shaded alike."""
+    if scene.material is None:
+        return None
+    roughness, metallic = (torch.from_numpy(np.asarray(values, np.float32)) for values in scene.material)
+    if with_original:
+        start = uniform_material(len(scene.original.vertices))
+        roughness, metallic = torch.cat([roughness, start.roughness]), torch.cat([metallic, start.metallic])
+    return Material(roughness, metallic)
+
+
+def turned_light(degrees: float):
+    """The studio rig turned by ``degrees`` about the view's vertical axis (the window's key L)."""
+    rig = studio_rig()
+    angle = np.radians(degrees)
+    turn = torch.tensor([[np.cos(angle), 0.0, np.sin(angle)], [0.0, 1.0, 0.0], [-np.sin(angle), 0.0, np.cos(angle)]],
+                        dtype=torch.float32)
+    return LightRig(rig.directions @ turn.T, rig.colors, rig.ambient)
+
+
+def lit_colors(mesh, albedo, rotation: np.ndarray, translation: np.ndarray, material=None,
+               light_turn: float = 0.0) -> np.ndarray:
     """``[V, 3]`` vertex colours of ``mesh`` lit as the stylize renderer lights it, for a camera of
     OpenGL world-to-view ``rotation`` [3, 3] and ``translation`` [3] (its light moves with the view).
 
     Args:
         mesh: an Open3D triangle mesh with vertex normals.
-        albedo: [V, 3] or [3] colours in [0, 1].
+        albedo: [V, 3] or [3] colours in [0, 1] (the base colour with a material).
+        material: ``(roughness [V], metallic [V])`` of a pbr result, shaded by the BRDF under the studio
+            rig turned by ``light_turn`` degrees; None: the reference's diffuse light.
     """
     normals = np.asarray(mesh.vertex_normals) @ rotation.T
     points = np.asarray(mesh.vertices) @ rotation.T + translation
     towards = np.where(np.einsum("ij,ij->i", points, normals) > 0, -1.0, 1.0)  # turned to the camera
-    shade = light(towards * normals.sum(axis=1))
-    colours = np.broadcast_to(np.asarray(albedo, np.float64), normals.shape) * shade[:, None]
+    base = np.broadcast_to(np.asarray(albedo, np.float64), normals.shape)
+    if material is not None:
+        with torch.no_grad():
+            linear = radiance(srgb_to_linear(torch.from_numpy(np.ascontiguousarray(base))),
+                              *(torch.from_numpy(np.asarray(values, np.float64)) for values in material),
+                              torch.from_numpy(normals * towards[:, None]), torch.from_numpy(-points),
+                              turned_light(light_turn))
+            colours = linear_to_srgb(linear.clamp(0, 1)).numpy()
+    else:
+        colours = base * light(towards * normals.sum(axis=1))[:, None]
     return np.ascontiguousarray(np.clip(colours, 0, 1))

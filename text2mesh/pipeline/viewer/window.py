@@ -12,23 +12,22 @@ from pathlib import Path
 import numpy as np
 
 from text2mesh.errors import ConfigError, Text2MeshError
+from text2mesh.io import load_mesh
+from text2mesh.io.files import load_vertex_material
 from text2mesh.io.colors import GRAY
 from text2mesh.io.images import save_png
 from text2mesh.pipeline.anchor.report import check_output_path
+from text2mesh.pipeline.field.network import uniform_material
 from text2mesh.pipeline.viewer.follow import POLL_S, PreviewFollower
-from text2mesh.pipeline.viewer.scene import (
-                                              lit_colors,
-                                              load_scene,
-                                              read_o3d_mesh,
-                                              read_textured,
-                                              textured_o3d,
-                                              view_pose,
-)
+from text2mesh.pipeline.viewer.scene import lit_colors, load_scene, o3d_mesh, read_textured, textured_o3d, view_pose
 from text2mesh.pipeline.viewer.target import DEFAULT_VIEW, ViewOptions, ViewTarget, display_available
 
 __all__ = ["ViewerWindow", "show", "window_screenshot"]
 
-_KEY_HELP = "keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, Q or Esc quit"
+_KEY_HELP = ("keys: C colour/gray geometry, O original mesh side by side, T texture/vertex colours, "
+             "L turn the light (a pbr result), Q or Esc quit")
+LIGHT_STEP = 30.0
+"""Degrees key L turns a pbr result's light rig about the view's vertical axis."""
 _FRAME_KEY_HELP = "keys: N next frame, B previous frame, C colour/gray geometry, Q or Esc quit"
 
 
@@ -57,6 +56,7 @@ class ViewerWindow:
         self._frames, self._up = target.frames, target.up
         self.frame = target.frames.index(target.mesh_path) if target.frames else 0
         self.gray = options.gray
+        self.light_turn = 0.0
         self.original_shown = False
         self.textured = False
         self._textured_path, self._textured_mesh = target.textured_path, None
@@ -84,6 +84,7 @@ class ViewerWindow:
         self._window.register_key_callback(ord("N"), lambda _: self.step_frame(1))
         self._window.register_key_callback(ord("B"), lambda _: self.step_frame(-1))
         self._window.register_key_callback(ord("T"), lambda _: self.toggle_texture())
+        self._window.register_key_callback(ord("L"), lambda _: self.turn_light(LIGHT_STEP))
         if options.follow:
             self._follower = PreviewFollower(target.run_folder)
 
@@ -98,12 +99,26 @@ class ViewerWindow:
         self._lit_from = extrinsic
         flip = np.diag([1.0, -1.0, -1.0])  # Open3D's pinhole view axes (y down, looking down +z) to OpenGL's
         rotation, translation = flip @ extrinsic[:3, :3], flip @ extrinsic[:3, 3]
-        parts = [(self._scene.result, GRAY if self.gray else self._scene.colors)]
-        if self._scene.original is not None:
-            parts.append((self._scene.original, GRAY))
-        for mesh, albedo in parts:
-            mesh.vertex_colors = o3d.utility.Vector3dVector(lit_colors(mesh, albedo, rotation, translation))
+        shown = (GRAY, None) if self.gray else (self._scene.colors, self._scene.material)
+        parts = [(self._scene.result, *shown)]
+        if self._scene.original is not None:  # beside a material, the original in the field's starting one
+            start = None if shown[1] is None else uniform_material(len(self._scene.original.vertices))
+            parts.append((self._scene.original, GRAY, None if start is None else (start.roughness, start.metallic)))
+        for mesh, albedo, material in parts:
+            mesh.vertex_colors = o3d.utility.Vector3dVector(
+                lit_colors(mesh, albedo, rotation, translation, material, self.light_turn))
             self._window.update_geometry(mesh)
+        return True
+
+    def turn_light(self, degrees: float) -> bool:
+        """Turn a pbr result's lights about the view's vertical axis (key L); False for a diffuse result,
+        whose light is the reference's, fixed to the view."""
+        if self._scene.material is None:
+            print("the light turns for a --material pbr result only; this one has the reference's fixed light")
+            return False
+        self.light_turn = (self.light_turn + degrees) % 360
+        print(f"light turned {self.light_turn:.0f} degrees about the view's vertical", flush=True)
+        self._relight(force=True)
         return True
 
     def _place_camera(self) -> None:
@@ -177,7 +192,8 @@ class ViewerWindow:
 
     def _show_mesh(self, path: Path) -> None:
         """Put the mesh of ``path`` in place of the result (a morph frame, a new preview); the camera stays."""
-        shown = read_o3d_mesh(path, self._up)
+        loaded = load_mesh(path, frame=None, up=self._up)
+        shown, self._scene.material = o3d_mesh(loaded), load_vertex_material(path, loaded)
         result = self._scene.result
         result.vertices, result.vertex_normals = shown.vertices, shown.vertex_normals
         result.triangles, result.triangle_normals = shown.triangles, shown.triangle_normals
