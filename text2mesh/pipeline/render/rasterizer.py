@@ -343,8 +343,9 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
         zbuf = _zbuffer(view, faces, tan_half, size, cull_backfaces)
         pixels = (zbuf != _EMPTY).nonzero().squeeze(1)
         visible = zbuf.index_select(0, pixels) & _ID_MASK
+        # scatter_ rather than an indexed assignment (index_put_): the same copy, several times faster on CPU.
         face_ids = torch.full((views * size * size,), -1, dtype=torch.int64, device=vertices.device)
-        face_ids[pixels] = visible
+        face_ids.scatter_(0, pixels, visible)
         mask = face_ids >= 0
         batch = pixel_views(pixels, size, views)
         corner_ids = pixel_corner_ids(faces, visible)

@@ -206,6 +206,26 @@ def _pbr_rgb(geometry: PixelGeometry, vertices: torch.Tensor, faces: torch.Tenso
     return linear_to_srgb(shaded.clamp(0, 1)).T
 
 
+class _Paint(torch.autograd.Function):
+    """``canvas.scatter_(0, index, values)`` for a canvas that takes no gradient, distinct ``index``.
+
+    Autograd's scatter sends the gradient back through ``gather``, which on CPU is about three
+    times slower than ``index_select`` of the same elements (3.2 against 0.9 ms for a 224 px render
+    of 5 views); with distinct indices the two are the same copy.
+    """
+
+    @staticmethod
+    def forward(ctx, canvas: torch.Tensor, index: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(index)
+        ctx.mark_dirty(canvas)
+        return canvas.scatter_(0, index, values)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (index,) = ctx.saved_tensors
+        return None, None, grad.index_select(0, index)
+
+
 def _geometry(fragments: Fragments, vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> PixelGeometry:
     """The fragments' own per-pixel geometry when shading the tensor they were rasterized from."""
     own = fragments.geometry_of(vertices)
@@ -287,7 +307,10 @@ def _composite(fragments: Fragments, rgb: torch.Tensor, colour_bg: torch.Tensor)
     if channels is None:
         channels = (pixels[None] * 3 + torch.arange(3, device=pixels.device)[:, None]).view(-1)
         fragments.shading_cache["channels"] = channels
-    image = colour_bg.repeat(views * size * size).scatter(0, channels, rgb.reshape(-1))
+    # The background a row at a time, then the rows: repeating a 3-vector B * S * S times in one
+    # go is a strided copy about 15 times slower on CPU (1.6 ms a 224 px render of 5 views).
+    canvas = colour_bg.repeat(size).repeat(views * size)
+    image = _Paint.apply(canvas, channels, rgb.reshape(-1))
     return Render(image.view(views, size, size, 3), fragments.mask, fragments.face_ids, fragments.depth)
 
 
