@@ -15,7 +15,8 @@ import torch
 from text2mesh.pipeline.render.cameras import Cameras
 
 __all__ = ["Fragments", "PixelGeometry", "Vector", "cross", "dot", "mix", "pixel_views", "pixel_directions",
-           "pixel_corner_ids", "visible_triangles", "ray_hits", "fragment_corner_ids", "pixel_bary", "corner_values"]
+           "planar_faces", "pixel_corner_ids", "visible_triangles", "ray_hits", "fragment_corner_ids", "pixel_bary",
+           "corner_values"]
 
 Vector = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
@@ -62,7 +63,7 @@ class Fragments:
     def __init__(self, face_ids: torch.Tensor, mask: torch.Tensor, foreground_pixels: torch.Tensor, *,
                  depth: torch.Tensor | None = None, bary: torch.Tensor | None = None,
                  foreground_bary: torch.Tensor | None = None, geometry: PixelGeometry | None = None,
-                 source: torch.Tensor | None = None):
+                 source: torch.Tensor | None = None, source_faces: torch.Tensor | None = None):
         if geometry is None and (depth is None or bary is None or foreground_bary is None):
             raise ValueError("Fragments need either the dense depth and barycentrics or the pixel geometry")
         self.face_ids, self.mask, self.foreground_pixels = face_ids, mask, foreground_pixels
@@ -71,6 +72,9 @@ class Fragments:
         # the same tensor reuses them and their autograd graph instead of gathering them again;
         # ``_shading`` keeps what a first shading computed for a second one of the same render.
         self._geometry, self._source, self._shading = geometry, source, {}
+        # What rasterize checked (the tensors and the vertices' version), so that shading them
+        # again skips check_mesh: its min, max and isfinite scans cost ~1.6 ms at 200k faces.
+        self._checked = None if source is None or source_faces is None else (source, source_faces, source._version)
 
     @property
     def image_size(self) -> int:
@@ -79,6 +83,11 @@ class Fragments:
     def geometry_of(self, vertices: torch.Tensor) -> PixelGeometry | None:
         """The per-pixel geometry made while rasterizing this very ``vertices`` tensor (None for another)."""
         return self._geometry if self._source is vertices else None
+
+    def checked(self, vertices: torch.Tensor, faces: torch.Tensor) -> bool:
+        """Whether rasterize already checked these very tensors, the vertices unchanged since."""
+        return (self._checked is not None and self._checked[0] is vertices and self._checked[1] is faces
+                and self._checked[2] == vertices._version)
 
     @property
     def shading_cache(self) -> dict:
@@ -171,9 +180,23 @@ def visible_triangles(vertices: torch.Tensor, faces: torch.Tensor, cameras: Came
     return tuple(table.index_select(1, ids + offset).unbind(0) for ids in corner_ids)
 
 
-def pixel_corner_ids(faces: torch.Tensor, face_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The three vertex indices ``[N]`` each of the faces ``face_ids`` ``[N]`` (planar gathers are fast)."""
-    return tuple(column.index_select(0, face_ids) for column in faces.T.contiguous())
+def planar_faces(faces: torch.Tensor) -> torch.Tensor:
+    """``faces.T`` ``[3, F]``, contiguous: a row of vertex indices per corner.
+
+    Stacking the unbound columns is the same copy as ``faces.T.contiguous()``, about 5 times faster
+    on CPU (0.5 against 2.8 ms for 200k faces).
+    """
+    return torch.stack(faces.unbind(1))
+
+
+def pixel_corner_ids(faces: torch.Tensor, face_ids: torch.Tensor, planar: torch.Tensor | None = None,
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The three vertex indices ``[N]`` each of the faces ``face_ids`` ``[N]`` (planar gathers are fast).
+
+    ``planar``: :func:`planar_faces` of ``faces`` where the caller has it already.
+    """
+    planar = planar_faces(faces) if planar is None else planar
+    return tuple(column.index_select(0, face_ids) for column in planar)
 
 
 def ray_hits(corners, direction: Vector) -> tuple[Vector, Vector, Vector, torch.Tensor]:

@@ -36,6 +36,7 @@ from text2mesh.pipeline.render.fragments import (
     pixel_corner_ids,
     pixel_directions,
     pixel_views,
+    planar_faces,
     ray_hits,
     visible_triangles,
 )
@@ -168,13 +169,16 @@ def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tens
 
 
 def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, size: int,
-             cull_backfaces: bool) -> torch.Tensor:
-    """Nearest (depth, face) key per pixel: ``[B * S * S]`` int64, ``_EMPTY`` for background."""
+             cull_backfaces: bool, corners: torch.Tensor | None = None) -> torch.Tensor:
+    """Nearest (depth, face) key per pixel: ``[B * S * S]`` int64, ``_EMPTY`` for background.
+
+    ``corners``: :func:`planar_faces` of ``faces`` where the caller has it already.
+    """
     views, pixels = view.shape[0], size * size
     zbuf = torch.full((views * pixels,), _EMPTY, dtype=torch.int64, device=view.device)
     screen, spans, in_front = _project_vertices(view, tan_half, size)
     clipped = not bool(in_front.all())
-    corners = faces.T.contiguous()
+    corners = planar_faces(faces) if corners is None else corners
     for b in range(views):
         for start in range(0, faces.shape[0], FACE_BUDGET):
             kept, coefficients, box = _setup_faces(screen[b], spans[b], in_front[b] if clipped else None,
@@ -340,7 +344,8 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
     tan_half = torch.tan(cameras.fov.float() / 2)
     with torch.no_grad():
         view = cameras.world_to_view_points(vertices.detach().float())  # [B, V, 3]
-        zbuf = _zbuffer(view, faces, tan_half, size, cull_backfaces)
+        planar = planar_faces(faces)  # for the z-buffer and the visible faces' corners alike
+        zbuf = _zbuffer(view, faces, tan_half, size, cull_backfaces, planar)
         pixels = (zbuf != _EMPTY).nonzero().squeeze(1)
         visible = zbuf.index_select(0, pixels) & _ID_MASK
         # scatter_ rather than an indexed assignment (index_put_): the same copy, several times faster on CPU.
@@ -348,13 +353,14 @@ def rasterize(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, ima
         face_ids.scatter_(0, pixels, visible)
         mask = face_ids >= 0
         batch = pixel_views(pixels, size, views)
-        corner_ids = pixel_corner_ids(faces, visible)
+        corner_ids = pixel_corner_ids(faces, visible, planar)
     corners = visible_triangles(vertices, faces, cameras, corner_ids, batch)
     direction = pixel_directions(pixels, batch, size, tan_half, vertices.dtype)
     corner, edge1, edge2, bary, depth = ray_hits(corners, direction)
     shape = (views, size, size)
     geometry = PixelGeometry(corner, (edge1, edge2), bary, depth, corner_ids, batch)
-    return Fragments(face_ids.view(shape), mask.view(shape), pixels, geometry=geometry, source=vertices)
+    return Fragments(face_ids.view(shape), mask.view(shape), pixels, geometry=geometry, source=vertices,
+                     source_faces=faces)
 
 
 def interpolate(attributes: torch.Tensor, faces: torch.Tensor, fragments: Fragments) -> torch.Tensor:
