@@ -61,7 +61,8 @@ def test_both_rasterizers_chunk_through_the_shared_routine_with_identical_result
     for chunked, whole in zip(small[:5], huge[:5]):
         assert torch.equal(chunked, whole)
     assert (small[3] >= 0).sum() > 1000 and small[0].ge(0).sum() > 400  # there was something to chunk
-    assert len(huge[5]) == 2 and len(huge[6]) == 1  # one run per view, one for the map
+    # one run per pass (both views of this small mesh are set up in one), one for the map
+    assert len(huge[5]) == 1 and len(huge[6]) == 1
     assert len(small[5]) > 20 and len(small[6]) > 20
     assert sum(small[5]) == sum(huge[5]) and sum(small[6]) == sum(huge[6])
 

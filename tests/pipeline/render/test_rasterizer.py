@@ -138,6 +138,24 @@ def test_chunking_gives_identical_results(monkeypatch, name):
     assert torch.equal(whole.depth, chunked.depth)
 
 
+@pytest.mark.parametrize("cull", [False, True])
+@pytest.mark.parametrize("group", [2, 3])  # views 0-1 then 2-3; views 0-2 then 3 alone
+def test_views_set_up_together_give_identical_results(monkeypatch, cull, group):
+    # Grouped views (one pass over (view, face) pairs) against a pass per view, with per-view
+    # vertices and a view whose near plane clips the mesh.
+    vertices, faces = mesh("torus", rings=16, segments=10)
+    moved = torch.stack([vertices, vertices + torch.tensor([0.0, 0.2, 0.0]), vertices * 7, vertices * 0.8])
+    cameras = look_at_cameras([0.0, 1.5, 3.0, 4.0], [0.5, -0.2, 0.1, 0.9])
+    assert (cameras.world_to_view_points(moved)[2, :, 2] > -rasterizer.NEAR_PLANE).any()  # clipped
+    monkeypatch.setattr(rasterizer, "VIEW_GROUP_BUDGET", group * len(faces))
+    together = rasterize(moved, faces, cameras, 40, cull)
+    monkeypatch.setattr(rasterizer, "VIEW_GROUP_BUDGET", 1)
+    alone = rasterize(moved, faces, cameras, 40, cull)
+    assert together.mask.flatten(1).any(1).all()
+    for name in ("face_ids", "depth", "bary"):
+        assert torch.equal(getattr(together, name), getattr(alone, name)), name
+
+
 def test_batched_vertices_match_shared():
     vertices, faces = mesh("torus", rings=12, segments=8)
     cameras = look_at_cameras([0.0, 1.0], [0.3, 0.3])

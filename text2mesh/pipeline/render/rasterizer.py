@@ -51,6 +51,11 @@ NEAR_PLANE = 1e-3
 CANDIDATE_BUDGET = 1 << 22
 # Upper bound on faces set up at once (per view); bounds memory for big meshes.
 FACE_BUDGET = 1 << 20
+# Whole views of a small mesh are set up together, up to this many (view, face) pairs at once: a
+# pass costs ~300 small operations whatever its size, most of the z-buffer's time at 1k faces
+# when each view had its own. Bigger meshes keep a pass per view (cache-sized tables, no
+# offset vertex indices).
+VIEW_GROUP_BUDGET = 1 << 17
 # Rows of a face's box up to this many pixels wide are tested pixel by pixel; wider ones have
 # the ends of their covered run searched for.
 NARROW_ROW = 4
@@ -93,7 +98,7 @@ def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
     so pixel ``(row, col)`` has its centre at ``(col + 0.5 - S / 2, row + 0.5 - S / 2)``.
 
     Returns:
-        ``screen [B, 3, V]`` float32 (rows x, y, inverse depth), ``spans [B, V, 4]`` int16 (first
+        ``screen [3, B, V]`` float32 (rows x, y, inverse depth), ``spans [B, V, 4]`` int16 (first
         column, first row, minus last column, minus last row whose pixel centre a face with this
         corner could reach, clipped to the image: the lane-wise minimum over a face's corners is
         its pixel box), ``in_front [B, V]`` bool (beyond the near plane).
@@ -109,7 +114,7 @@ def _project_vertices(view: torch.Tensor, tan_half: torch.Tensor, size: int):
                          torch.ceil(y + (half - slack)).clamp_(0, size).to(torch.int16),
                          torch.ceil(x.neg() - (half + slack)).clamp_(1 - size, 1).to(torch.int16),
                          torch.ceil(y.neg() - (half + slack)).clamp_(1 - size, 1).to(torch.int16)], -1)
-    return torch.stack([x, y, inverse], 1), spans, in_front
+    return torch.stack([x, y, inverse]), spans, in_front
 
 
 def _setup_faces(screen: torch.Tensor, spans: torch.Tensor, in_front: torch.Tensor | None, corners: torch.Tensor,
@@ -174,30 +179,57 @@ def _zbuffer(view: torch.Tensor, faces: torch.Tensor, tan_half: torch.Tensor, si
 
     ``corners``: :func:`planar_faces` of ``faces`` where the caller has it already.
     """
-    views, pixels = view.shape[0], size * size
+    views, count, pixels = view.shape[0], view.shape[1], size * size
     zbuf = torch.full((views * pixels,), _EMPTY, dtype=torch.int64, device=view.device)
     screen, spans, in_front = _project_vertices(view, tan_half, size)
     clipped = not bool(in_front.all())
     corners = planar_faces(faces) if corners is None else corners
-    for b in range(views):
-        for start in range(0, faces.shape[0], FACE_BUDGET):
-            kept, coefficients, box = _setup_faces(screen[b], spans[b], in_front[b] if clipped else None,
-                                                   corners[:, start:start + FACE_BUDGET], cull_backfaces)
+    faces_count = faces.shape[0]
+    group = max(1, min(views, min(VIEW_GROUP_BUDGET, FACE_BUDGET) // max(1, faces_count)))
+    ends = torch.arange(1, group + 1, device=view.device) * faces_count  # one past each view's pairs
+    for b in range(0, views, group):
+        together = min(group, views - b)
+        # The group's views side by side: vertex v of view b + j is row j * V + v of its tables,
+        # and pair j * F + f is face f seen from that view (views alone take the faces as they are).
+        tables = (screen[:, b:b + together].reshape(3, -1), spans[b:b + together].reshape(-1, 4),
+                  in_front[b:b + together].reshape(-1) if clipped else None)
+        if together == 1:
+            passes = [(start, corners[:, start:start + FACE_BUDGET]) for start in range(0, faces_count, FACE_BUDGET)]
+        else:
+            shift = torch.arange(together, device=view.device)[:, None] * count
+            passes = [(0, (corners[:, None, :] + shift).view(3, -1))]
+        for start, pairs in passes:
+            kept, coefficients, box = _setup_faces(*tables, pairs, cull_backfaces)
             if kept.numel() == 0:
                 continue
-            face, row, first, counts = _row_spans(coefficients, box, size)
-            # Per (face, row) span: its first pixel, the inverse depth at column 0 of the row and
-            # its slope along the row, the face id.
-            centre = 0.5 - size / 2
-            depth_row = torch.addcmul(coefficients[11].index_select(0, face), coefficients[10].index_select(0, face),
-                                      row.to(coefficients.dtype) + centre)
-            slope = coefficients[9].index_select(0, face)
-            depth_row = torch.addcmul(depth_row, slope, first + centre)
-            base = (row * size).long() + first.long() + b * pixels
-            ids = kept.index_select(0, face) + start
-            for owner, local in candidate_chunks(counts, CANDIDATE_BUDGET):  # a budget of pixels at a time
-                _scatter_pixels(zbuf, owner, local, base, depth_row, slope, ids)
+            if together == 1:
+                face_id, offset = kept + start, b * pixels
+            else:  # the view of each (sorted) pair by search, not integer division (slow on CPU)
+                seen_from = torch.searchsorted(ends[:together], kept, right=True)
+                face_id, offset = kept - seen_from * faces_count, (seen_from + b) * pixels
+            _scatter_spans(zbuf, coefficients, box, size, face_id, offset)
     return zbuf
+
+
+def _scatter_spans(zbuf, coefficients, box, size: int, face_id, offset) -> None:
+    """Scatter the covered pixels of a pass's faces into ``zbuf``.
+
+    ``face_id`` ``[K]``: each kept face's id; ``offset``: the index in ``zbuf`` of its view's first
+    pixel, ``[K]`` or one int for a pass of a single view.
+    """
+    face, row, first, counts = _row_spans(coefficients, box, size)
+    # Per (face, row) span: its first pixel, the inverse depth at column 0 of the row and its
+    # slope along the row, the face id.
+    centre = 0.5 - size / 2
+    depth_row = torch.addcmul(coefficients[11].index_select(0, face), coefficients[10].index_select(0, face),
+                              row.to(coefficients.dtype) + centre)
+    slope = coefficients[9].index_select(0, face)
+    depth_row = torch.addcmul(depth_row, slope, first + centre)
+    base = (row * size).long() + first.long()
+    base = base + (offset.index_select(0, face) if isinstance(offset, torch.Tensor) else offset)
+    ids = face_id.index_select(0, face)
+    for owner, local in candidate_chunks(counts, CANDIDATE_BUDGET):  # a budget of pixels at a time
+        _scatter_pixels(zbuf, owner, local, base, depth_row, slope, ids)
 
 
 def _row_spans(coefficients: torch.Tensor, box: torch.Tensor, size: int):
