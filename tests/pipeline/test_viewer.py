@@ -11,6 +11,7 @@ from tests.pipeline.viewer_fixtures import (
     gray_fraction,
     gray_pixels,
     load_rgb,
+    make_material_folder,
     make_output_folder,
     make_textured_folder,
     red_columns,
@@ -245,3 +246,37 @@ def test_live_without_a_display_is_one_line_and_writes_nothing(no_display, tmp_p
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--live" in err[0] and "--web" in err[0]
     assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_a_pbr_result_is_screenshot_with_its_material_as_the_renderer_shades_it(no_display, tmp_path):
+    import math
+
+    import torch
+
+    from text2mesh.io import load_mesh
+    from text2mesh.io.files import load_vertex_material
+    from text2mesh.pipeline.render.cameras import fit_in_view, look_at_cameras
+    from text2mesh.pipeline.render.shading import Material, render
+
+    folder = make_material_folder(tmp_path)
+    shot = load_rgb(viewer.offscreen_screenshot(viewer.resolve_target(folder), viewer.ViewOptions(size=(128, 128)),
+                                                tmp_path / "pbr.png", azimuth=30.0, elevation=20.0))
+    mesh = load_mesh(folder / "mesh.ply", frame=None)
+    roughness, metallic = load_vertex_material(folder / "mesh.ply", mesh)
+    with torch.no_grad():
+        camera = look_at_cameras([math.radians(30.0)], [math.radians(20.0)])
+        arrays = (fit_in_view(torch.as_tensor(mesh.vertices)), torch.as_tensor(mesh.faces), camera, 128,
+                  torch.as_tensor(mesh.colors))
+        shaded = render(*arrays, material=Material(torch.from_numpy(roughness), torch.from_numpy(metallic)))
+        diffuse = render(*arrays)
+    inside = shaded.mask[0].numpy()
+    error = np.abs(shot[inside] - shaded.image[0].numpy()[inside]).mean()
+    assert error < 0.01, error  # ray casting against the rasterizer: only edge pixels and the PNG's 8 bits differ
+    assert np.abs(shot[inside] - diffuse.image[0].numpy()[inside]).mean() > 5 * error + 0.02
+    gray = load_rgb(viewer.offscreen_screenshot(viewer.resolve_target(folder), viewer.ViewOptions(size=(128, 128), gray=True),
+                                                tmp_path / "gray.png", azimuth=30.0, elevation=20.0))
+    assert gray_fraction(gray) > 0.9  # gray geometry keeps the reference's light: no gold, no highlight
+    with_original = load_rgb(viewer.offscreen_screenshot(viewer.resolve_target(folder),
+                                                         viewer.ViewOptions(size=(200, 120), show_original=True),
+                                                         tmp_path / "beside.png"))
+    assert foreground(with_original).mean() > 0.1

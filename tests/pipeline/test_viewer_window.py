@@ -18,6 +18,7 @@ from tests.pipeline.viewer_fixtures import (
     gray_fraction,
     gray_pixels,
     load_rgb,
+    make_material_folder,
     make_output_folder,
     make_textured_folder,
     red_columns,
@@ -143,6 +144,30 @@ def test_keys_toggle_gray_geometry_and_original(window_env, output_folder):
     finally:
         keyboard.close()
         window.close()
+
+
+def test_key_l_turns_a_pbr_results_light_and_leaves_a_diffuse_ones(window_env, tmp_path, output_folder):
+    window = viewer.ViewerWindow(viewer.resolve_target(make_material_folder(tmp_path)),
+                                 viewer.ViewOptions(size=(320, 240)))
+    keyboard = _Keyboard()
+    try:
+        before = window.capture()
+        turned = keyboard.press(window, "l", 160, 120)
+        assert window.light_turn == 30.0
+        both = foreground(before) & foreground(turned)
+        assert both.sum() > 0.2 * both.size and np.abs(before - turned)[both].mean() > 0.01  # the highlights moved
+        assert np.array_equal(foreground(before), foreground(turned))  # the mesh did not
+        for _ in range(11):
+            back = keyboard.press(window, "l", 160, 120)
+        assert window.light_turn == 0.0 and np.abs(back - before).max() <= 1 / 255 + 1e-6
+    finally:
+        keyboard.close()
+        window.close()
+    plain = viewer.ViewerWindow(viewer.resolve_target(output_folder), viewer.ViewOptions(size=(320, 240)))
+    try:
+        assert plain.turn_light(30.0) is False and plain.light_turn == 0.0
+    finally:
+        plain.close()
 
 
 @pytest.mark.slow

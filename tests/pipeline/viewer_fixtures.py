@@ -23,6 +23,17 @@ def make_output_folder(root):
     return folder
 
 
+def make_material_folder(root):
+    """``root/pbr`` like :func:`make_output_folder`, its sphere a golden metal whose roughness rises with height."""
+    folder = make_output_folder(root)
+    sphere = mesh_from_arrays(*procedural.icosphere(3))
+    height = (sphere.vertices[:, 1] - sphere.vertices[:, 1].min()) / np.ptp(sphere.vertices[:, 1])
+    gold = np.tile(np.float32([0.95, 0.75, 0.3]), (len(sphere.vertices), 1))
+    save_mesh(sphere, folder / "mesh.ply", gold, roughness=(0.15 + 0.6 * height).astype(np.float32),
+              metallic=np.full(len(sphere.vertices), 0.9, np.float32))
+    return folder
+
+
 def load_rgb(path) -> np.ndarray:
     with Image.open(path) as image:
         return np.asarray(image.convert("RGB")).astype(np.float32) / 255
