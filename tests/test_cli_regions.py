@@ -186,3 +186,24 @@ def test_an_index_file_is_recorded_absolutely_and_checked_on_resume_and_evaluate
     assert cli.main(["evaluate", str(out), "--encoder", "demo"]) == 1
     assert f"--region @{faces} ({faces}) changed since the run read it" in capsys.readouterr().err
     assert not (out / "metrics.json").exists()
+
+
+def test_each_region_of_a_pbr_run_learns_its_own_material(tmp_path, bands):
+    import torch
+
+    from text2mesh.io.files import load_vertex_material
+    from text2mesh.pipeline.run.folders import load_field
+
+    path, _ = bands
+    out = tmp_path / "pbr"
+    done = _stylize(path, "a green sphere", *REGIONS, *FAST, "--iterations", 3, "--material", "pbr", "--out", out)
+    assert done.returncode == 0, done.stderr
+    _, record, model = load_field(out)
+    assert record.config.network.material == "pbr" and len(model.region_color_branches) == 2
+    for branch in [model.color_branch, *model.region_color_branches]:
+        last = branch[-1]
+        assert last.out_features == 5
+        assert torch.count_nonzero(last.weight[3:]) > 0, "a region's roughness and metallic never trained"
+    mesh = load_mesh(out / "mesh.ply", frame=None)
+    roughness, metallic = load_vertex_material(out / "mesh.ply", mesh)
+    assert 0 < roughness.min() and roughness.max() < 1 and 0 < metallic.min() and metallic.max() < 1

@@ -214,3 +214,15 @@ def test_a_bad_region_cell_names_the_row(tmp_path, cell, message):
     path = write(tmp_path, "jobs.csv", f"mesh,region,encoder\nm.obj,{cell},demo\n")
     with pytest.raises(ConfigError, match=message):
         read_jobs(path, StylizeConfig(), set())
+
+
+def test_a_material_column_sets_each_jobs_material_and_its_id(tmp_path):
+    path = write(tmp_path, "jobs.csv", "mesh,prompt,material\nm.obj,a gold vase,pbr\nm.obj,a gold vase,\n")
+    pbr, default = read_jobs(path, StylizeConfig(), set())
+    assert pbr.config.network.material == "pbr" and default.config.network.material == "diffuse"
+    assert pbr.id != default.id
+    spelt = write(tmp_path, "spelt.csv", "mesh,prompt,material\nm.obj,a gold vase,diffuse\n")
+    assert read_jobs(spelt, StylizeConfig(), set())[0].id == default.id  # the default spelt out: the same job
+    bad = write(tmp_path, "bad.csv", "mesh,prompt,material\nm.obj,a gold vase,glossy\n")
+    with pytest.raises(ConfigError, match=r"line 2.*--material must be one of diffuse, pbr"):
+        read_jobs(bad, StylizeConfig(), set())
