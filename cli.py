@@ -9,6 +9,7 @@
     python cli.py batch JOBS --out DIR   many stylize runs on Ray (a local instance or a cluster)
     python cli.py morph RUN_A RUN_B --steps N --out DIR   interpolate two runs on one mesh
     python cli.py view PATH              show a stylized result in an Open3D window
+    python cli.py blender-addon --out FILE.zip   write the Blender add-on (stylize from Blender's sidebar)
 
 User mistakes print one line (``error: ...``) and exit 1; nothing is written on failure.
 """
@@ -20,6 +21,7 @@ import logging
 import os
 import sys
 
+from text2mesh.apps.addon_zip import add_command as add_blender_addon
 from text2mesh.errors import ConfigError, Text2MeshError
 
 
@@ -90,8 +92,7 @@ def _add_anchor(sub) -> None:
     from text2mesh.pipeline.settings.stylize import AnchorConfig, EncoderConfig
 
     parser = sub.add_parser(
-        "anchor",
-        help="find the best view of a mesh for a prompt",
+        "anchor", help="find the best view of a mesh for a prompt",
         description="Render the mesh from views spread over a sphere (Open3D), score each against the "
         "prompt (ONNX encoder) and print the best as 'azimuth elevation score' (degrees), then the top views.",
     )
@@ -445,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_batch, _add_morph,
-                _add_view):
+                _add_view, add_blender_addon):
         add(sub)
     return parser
 

@@ -184,3 +184,20 @@ def test_no_function_takes_more_positional_parameters_than_the_limit():
                 if len(names) > MAX_POSITIONAL:
                     found[f"{path.relative_to(ROOT)}::{getattr(node, 'name', 'lambda')}"] = len(names)
     assert found == {}
+
+
+ADDON = PACKAGE / "apps" / "blender_addon"
+"""The Blender add-on's sources: files of the package that run only inside Blender (they import bpy) and import
+nothing of text2mesh (Blender's Python has no torch). So it names the run folder's files itself, by the
+names the CLI writes: the folder-names test above scans the pipeline and cli.py only, and
+tests/apps/test_blender_addon_runner.py checks that the add-on's names are the folders module's."""
+
+
+def test_nothing_of_the_package_imports_the_blender_addon():
+    importers = sorted(source for source, targets in _graph().items()
+                       if any(t.startswith("text2mesh.apps.blender_addon") for t in targets)
+                       and not source.startswith("text2mesh.apps.blender_addon"))
+    assert importers == []
+    bpy_users = sorted(str(path.relative_to(ROOT)) for path in _sources() if "import bpy" in path.read_text()
+                       and ADDON not in path.parents)
+    assert bpy_users == []
