@@ -18,6 +18,7 @@ class VIEW3D_PT_text2mesh(bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False  # labels in a column: the sidebar is narrow
         settings = context.scene.text2mesh
         layout.prop(settings, "prompt")
         column = layout.column(align=True)
