@@ -9,6 +9,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 import bpy
 
@@ -79,6 +80,23 @@ if result is not None:
         "box": world_box(result), "vertices": len(result.data.vertices), "material": material.name,
         "base_color_from": upstream(principled.inputs["Base Color"]), "normal_from": upstream(principled.inputs["Normal"]),
         "images": sorted(i.name for i in bpy.data.images if i.size[0])}
+
+# the live preview of that run (the modal operator's, drawn here directly): the preview.ply in Blender's frame
+from text2mesh_blender import scene_io  # noqa: E402  (the installed add-on's module)
+
+preview = scene_io.show_preview(Path(settings.run_dir), sphere, "Sphere (text2mesh preview)")
+report["preview"] = {"box": world_box(preview), "colors": len(preview.data.color_attributes),
+                     "collections": [c.name for c in preview.users_collection],
+                     "original_collections": [c.name for c in sphere.users_collection]}
+scene_io.remove_preview(preview.name)
+report["preview"]["removed"] = "Sphere (text2mesh preview)" not in bpy.data.objects
+
+# Resume of a finished run: nothing to resume, said in one report
+try:
+    bpy.ops.text2mesh.stylize(wait=True, resume=True)
+    report["resume_finished"] = None
+except RuntimeError as error:
+    report["resume_finished"] = str(error)
 
 # the empty prompt: the CLI refuses it, and the operator says so in one report
 settings.prompt = ""

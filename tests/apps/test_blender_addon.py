@@ -102,3 +102,16 @@ def test_an_error_of_the_cli_becomes_one_report(session):
     assert empty["returned"] == ["CANCELLED"] and empty["new_objects"] == 0
     assert empty["status"] == line
     assert empty["raised"].strip() == f"Error: {line}"  # bpy.ops raises an operator's ERROR report as it is
+
+
+def test_the_live_preview_stands_where_the_original_does(session):
+    report, _ = session
+    preview, original = report["preview"], np.array(report["before"]["box"])
+    radius = np.linalg.norm(original[1] - original[0]) / 2
+    np.testing.assert_allclose(preview["box"], original, atol=0.1 * radius)
+    assert preview["colors"] == 1 and preview["collections"] == preview["original_collections"] and preview["removed"]
+
+
+def test_resume_of_a_finished_run_is_refused_in_one_report(session):
+    report, _ = session
+    assert report["resume_finished"].strip() == f"Error: text2mesh: no interrupted run to resume in {report['run_dir']}"
