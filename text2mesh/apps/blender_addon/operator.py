@@ -212,16 +212,26 @@ class TEXT2MESH_OT_region_add(bpy.types.Operator):
         return {"FINISHED"}
 
 
+@bpy.app.handlers.persistent
+def _stop_on_load(*_) -> None:
+    """Opening another file drops the modal operator: stop its run (checkpointed, resumable) and forget it,
+    or no run could start again in this session."""
+    cancel_active()
+    _ACTIVE.clear()
+
+
 CLASSES = (TEXT2MESH_OT_stylize, TEXT2MESH_OT_cancel, TEXT2MESH_OT_region_add)
 
 
 def register() -> None:
     for cls in CLASSES:
         bpy.utils.register_class(cls)
+    bpy.app.handlers.load_pre.append(_stop_on_load)
 
 
 def unregister() -> None:
-    cancel_active()  # a run left behind would write into a folder no one imports from
-    _ACTIVE.clear()
+    if _stop_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_stop_on_load)
+    _stop_on_load()  # a run left behind would write into a folder no one imports from
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -19,7 +19,8 @@ class Text2MeshPreferences(bpy.types.AddonPreferences):
         description="The text2mesh console script (pip install text2mesh); empty: the text2mesh on PATH")
     data_folder: StringProperty(
         name="Runs folder", subtype="DIR_PATH", default="",
-        description="Where each run gets its folder; empty: text2mesh-runs in Blender's temporary folder")
+        description="Where each run gets its folder; empty: text2mesh-runs in Blender's user data folder "
+        "(a temporary folder would be gone before a Resume)")
 
     def draw(self, context):
         self.layout.prop(self, "executable")
