@@ -43,10 +43,13 @@ def test_the_command_line_of_a_request():
     assert "--iterations" not in _command(prompt="x")  # 0: the CLI's own count, or the preset's
 
 
-def test_an_empty_prompt_goes_to_the_cli_unless_a_preset_or_the_regions_stand_in_for_it():
+def test_the_prompt_goes_to_the_cli_unless_a_preset_or_the_regions_stand_in_for_it():
     assert _command(prompt="")[3] == ""  # so that the CLI says what is missing, in its own words
     assert _command(prompt="", preset="candle")[3] == "--out"
     assert _command(prompt=" ", regions=[("A", "red")], regions_cover_all=True)[3] == "--out"
+    # every face in a region: the prompt would style nothing, and the CLI refuses it, so it stays out
+    assert _command(prompt="a vase", regions=[("A", "red")], regions_cover_all=True)[3] == "--out"
+    assert _command(prompt="a vase", preset="candle")[3] == "a vase"
     assert _command(prompt="", regions=[("A", "red")])[3] == ""
     assert runner.resume_command("t", Path("/r")) == ["t", "stylize", "--resume", "/r"]
 

@@ -78,12 +78,13 @@ def find_executable(preferred: str) -> str:
 def stylize_command(executable: str, request: Request, run_dir: Path) -> list[str]:
     """The ``text2mesh stylize`` command line of ``request`` on ``run_dir``'s exported mesh.
 
-    The exported OBJ is Y-up (see scene_io), so ``--up y`` makes the camera's up Blender's +Z. An empty
-    prompt is passed as it is unless a preset or the regions stand in for it, so that the CLI, not the
-    add-on, says what is missing.
+    The exported OBJ is Y-up (see scene_io), so ``--up y`` makes the camera's up Blender's +Z. The prompt
+    is left out when the regions hold every face (it would style none, and the CLI refuses it) and when
+    it is empty with a preset (the preset's prompt is the default); otherwise it is passed as it is, an
+    empty one included, so that the CLI, not the add-on, says what is missing.
     """
     command = [executable, "stylize", str(run_dir / INPUT)]
-    if request.prompt.strip() or not (request.preset or request.regions_cover_all):
+    if not request.regions_cover_all and (request.prompt.strip() or not request.preset):
         command.append(request.prompt)
     command += ["--out", str(run_dir), "--up", "y", "--encoder", request.encoder, "--seed", str(request.seed),
                 "--texture", str(request.texture), "--material", request.material]
