@@ -9,6 +9,7 @@
     python cli.py batch JOBS --out DIR   many stylize runs on Ray (a local instance or a cluster)
     python cli.py morph RUN_A RUN_B --steps N --out DIR   interpolate two runs on one mesh
     python cli.py view PATH              show a stylized result in an Open3D window
+    python cli.py app [--port 7860]      the web app (Gradio) and its /stylize API
 
 User mistakes print one line (``error: ...``) and exit 1; nothing is written on failure.
 """
@@ -21,6 +22,7 @@ import os
 import sys
 
 from text2mesh.errors import ConfigError, Text2MeshError
+from text2mesh.pipeline.app.command import add_app_command  # its flags only: Gradio is imported when it runs
 
 
 def _invoked() -> str:
@@ -216,8 +218,7 @@ def _open_live_view(config):
         raise Text2MeshError("--live shows the run's preview, which --preview-every 0 turns off; drop one of them")
     folder = run_folder(config)
     # the folder appears only once the run has loaded its mesh and encoder: the view waits for it
-    child = subprocess.Popen([sys.executable, os.path.abspath(__file__), "view", folder, "--follow",
-                              "--wait-for-run"])
+    child = subprocess.Popen([sys.executable, os.path.abspath(__file__), "view", folder, "--follow", "--wait-for-run"])
     print(f"live view of {folder} opened (pid {child.pid}); closing it does not stop the run", flush=True)
     return child
 
@@ -445,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_batch, _add_morph,
-                _add_view):
+                _add_view, add_app_command):
         add(sub)
     return parser
 

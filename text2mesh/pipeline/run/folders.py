@@ -18,7 +18,8 @@ run folder (:class:`RunFolder`)::
 
 ``apply`` writes an :class:`ApplyFolder`, ``morph`` a :class:`MorphFolder`; a :class:`BatchFolder`
 holds one run folder per job, its summary and log; ``evaluate --out`` and batches write the
-:class:`ReportFolder` files (the metrics table and the report page).
+:class:`ReportFolder` files (the metrics table and the report page); each job of the web app
+(``app``) is an :class:`AppJobFolder` holding its run folder.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ if TYPE_CHECKING:
     from text2mesh.pipeline.field.network import StyleField, VertexStyle
     from text2mesh.pipeline.run.checkpoint import Checkpoint
 
-__all__ = ["TexturedCopy", "RunFolder", "ApplyFolder", "MorphFolder", "ReportFolder", "BatchFolder",
+__all__ = ["TexturedCopy", "RunFolder", "ApplyFolder", "MorphFolder", "ReportFolder", "BatchFolder", "AppJobFolder",
            "checkpoint_file", "load_field", "run_folders_in"]
 
 _TEXTURED = {"glb": "mesh_textured.glb", "obj": "mesh_textured.obj", "mtl": "mesh_textured.mtl",
@@ -399,6 +400,61 @@ class BatchFolder(ReportFolder):
         with open(self.summary, newline="", encoding="utf-8") as stream:
             rows = list(csv.DictReader(stream))
         return [self.job(row["id"]) for row in rows if row.get("status") == "done" and row.get("id")]
+
+
+class AppJobFolder(_Folder):
+    """One job of the web app: the uploaded mesh under a name of ours, what was asked, the anchor search's sheet,
+    the CLI's console, the run folder, the live view's meshes and the downloads made from the run."""
+
+    def upload(self, suffix: str) -> Path:
+        """The uploaded mesh: ``upload`` and its format's suffix, never the name it was uploaded under."""
+        return self.path / f"upload{suffix}"
+
+    def uploaded(self) -> Path | None:
+        """The uploaded mesh, or None when there is none."""
+        return next(iter(sorted(self.path.glob("upload.*"))), None)
+
+    @property
+    def request(self) -> Path:
+        """request.json: the settings the job was asked for and the upload's original name (shown, never opened)."""
+        return self.path / "request.json"
+
+    @property
+    def sheet(self) -> Path:
+        """The anchor search's contact sheet of every candidate view."""
+        return self.path / "anchor_sheet.png"
+
+    @property
+    def console(self) -> Path:
+        """What the CLI printed on stderr (progress lines, warnings, the one-line error)."""
+        return self.path / "console.log"
+
+    @property
+    def answer(self) -> Path:
+        """What the CLI printed on stdout (``anchor --json``'s object, stylize's summary)."""
+        return self.path / "answer.txt"
+
+    @property
+    def run(self) -> RunFolder:
+        return RunFolder(self.path / "run")
+
+    def live_mesh(self, iteration: int) -> Path:
+        """The live preview after ``iteration`` as GLB, for the browser's 3D view (a new name each time: the
+        browser and Gradio's cache key files by name)."""
+        return self.path / f"live_{iteration:06d}.glb"
+
+    def live_meshes(self) -> list[Path]:
+        return sorted(self.path.glob("live_*.glb"))
+
+    @property
+    def textured_zip(self) -> Path:
+        """The textured OBJ, its MTL and maps, as one download."""
+        return self.path / "textured_obj.zip"
+
+    @property
+    def run_zip(self) -> Path:
+        """The whole run folder as one download."""
+        return self.path / "run.zip"
 
 
 def run_folders_in(paths: Iterable[str | os.PathLike]) -> list[RunFolder]:
