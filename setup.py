@@ -35,6 +35,10 @@ setup(
         "ray",  # batch: many runs across processes and machines
         "pyyaml",  # batch: YAML jobs files
     ],
-    extras_require={"dev": ["pytest", "hypothesis", "pytest-timeout", "pytest-xdist"]},
+    extras_require={
+        "dev": ["pytest", "hypothesis", "pytest-timeout", "pytest-xdist"],
+        # `app`, the web app (cli.py app): kept out of the plain install, which it would double in size
+        "app": ["gradio==6.34.0", "gradio_client==2.7.2"],
+    },
     entry_points={"console_scripts": ["text2mesh=cli:main"]},
 )

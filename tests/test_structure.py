@@ -61,7 +61,7 @@ PIPELINE_LAYERS = {
     "train": 4,  # the scene, augmentations, targets, losses, one step
     "outputs": 5,  # what a finished run makes: score, renders, turntable, meshes, textured copy
     "stylize": 6,  # the loop
-    "apply": 7, "bake": 7, "evaluate": 7, "morph": 7, "report": 7, "viewer": 7, "batch": 7,  # the other commands
+    "apply": 7, "bake": 7, "evaluate": 7, "morph": 7, "report": 7, "viewer": 7, "batch": 7, "app": 7,  # the other commands
 }
 """Inside the pipeline, a concept imports only from concepts of its rank or below."""
 

@@ -121,6 +121,7 @@ class Update:
         text: one line for the user (iteration, similarity, time left, or the outcome).
         fraction: of the whole job done, in [0, 1].
         live: the latest preview as GLB; sheet: the anchor search's contact sheet (None until there is one).
+        fresh: False for a heartbeat that repeats the last update (nothing to redraw).
     """
 
     stage: str
@@ -128,6 +129,7 @@ class Update:
     fraction: float = 0.0
     live: Path | None = None
     sheet: Path | None = None
+    fresh: bool = True
 
 
 def cli_program() -> list[str]:
@@ -165,6 +167,12 @@ class Job:
         self._lock = threading.Lock()
 
     @property
+    def active(self) -> bool:
+        """Whether a subprocess of the job is running."""
+        with self._lock:
+            return self._process is not None and self._process.poll() is None
+
+    @property
     def cancelled(self) -> bool:
         return self._cancelled.is_set()
 
@@ -197,7 +205,7 @@ class Job:
             anchor_args = settings.anchor_args(mesh, self.folder.sheet, self.max_faces)
             if anchor_args is not None:
                 yield Update("anchor", "searching the anchor view (the sheet shows every candidate)", 0.02)
-                anchor = self._anchor(anchor_args)
+                anchor = yield from self._anchor(anchor_args)
                 yield Update("anchor", f"anchor: azimuth {anchor[0]:.1f}, elevation {anchor[1]:.1f}", 0.05,
                              sheet=self.folder.sheet if self.folder.sheet.is_file() else None)
                 settings = replace(settings, anchor=anchor)  # the search stylize would repeat, given to it
@@ -208,15 +216,27 @@ class Job:
     def resume(self, iterations: int | None = None) -> Iterator[Update]:
         """Continue the job's stopped run (``stylize --resume``), or extend it to ``iterations``."""
         args = ["stylize", "--resume", str(self.folder.run.path)]
+        yield Update("training", "resuming the run", 0.05)
         try:
             yield from self._stylize(args + ([] if iterations is None else ["--iterations", str(iterations)]))
         except _Cancelled:
             yield Update("stopped", "cancelled before the run resumed", 0.0)
 
-    def _anchor(self, args: list[str]) -> tuple[float, float]:
+    def _heartbeats(self, process: subprocess.Popen, last: Update) -> Iterator[Update]:
+        """Repeat ``last`` now and then while ``process`` runs: a caller that goes away (a closed page, a cancelled
+        API call) closes this generator only at a yield, and the ``finally`` of the caller then stops the run."""
+        try:
+            while process.poll() is None:
+                time.sleep(_POLL_S)
+                yield replace(last, fresh=False)
+        finally:
+            if process.poll() is None:
+                self.cancel()
+                process.wait()
+
+    def _anchor(self, args: list[str]) -> Iterator[Update]:
         process = self._start(args)
-        while process.poll() is None:
-            time.sleep(_POLL_S)
+        yield from self._heartbeats(process, Update("anchor", "searching the anchor view", 0.02))
         if self._cancelled.is_set():
             raise _Cancelled
         if process.returncode != 0:
@@ -228,11 +248,12 @@ class Job:
         process = self._start(args)
         watch = _Watch(self.folder)
         sheet = self.folder.sheet if self.folder.sheet.is_file() else None
+        last = Update("training", "loading the mesh and the encoder", 0.05, sheet=sheet)
         try:
             while process.poll() is None:
                 update = watch.poll(sheet)
-                if update is not None:
-                    yield update
+                last = update or last
+                yield update or replace(last, fresh=False)  # a yield each poll: see _heartbeats
                 time.sleep(_POLL_S)
         finally:
             if process.poll() is None:  # the caller went away (a closed page, a cancelled API call): checkpoint
@@ -243,8 +264,9 @@ class Job:
         elif process.returncode == 130 or self._cancelled.is_set():
             state = self.folder.run.read_preview_state() or {}
             resumable = self.folder.run.checkpoint.is_file()
-            shown = (f"stopped after iteration {state.get('iteration')} of {state.get('iterations')}; "
-                     "resume it from 'Your runs'") if resumable else "stopped before its first checkpoint"
+            shown = (f"stopped after iteration {state.get('iteration')} of {state.get('iterations')}; its checkpoint "
+                     "is kept: Resume it under 'Your runs' (or stylize --resume the run's zip)") if resumable \
+                else "stopped before its first checkpoint"
             yield Update("stopped", shown, watch.fraction, live=watch.live, sheet=sheet)
         else:
             raise JobError(last_error(self.folder.console, process.returncode))

@@ -41,6 +41,18 @@ class Running:
             owners = list(self._jobs)
         return sum(self.cancel(owner) for owner in owners)
 
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for every job to end (each cancelled one saves its checkpoint first)."""
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if not any(job.active for jobs in self._jobs.values() for job in jobs):
+                    return True
+            time.sleep(0.2)
+        return False
+
     def folders(self) -> set[Path]:
         """The folders of the running jobs, which the cleanup leaves alone however old."""
         with self._lock:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import signal
 import threading
 import warnings
 from dataclasses import dataclass
@@ -86,13 +87,23 @@ def serve(options: AppOptions) -> int:
     root = options.root_path.rstrip("/")
     print(f"serving text2mesh at http://{options.host}:{options.port}{root}/ ({concurrency} run(s) at once, "
           f"{threads} thread(s) each; data in {store.root})", flush=True)
+    # SIGTERM (a service manager, a container's stop) shuts down as Ctrl-C does: the running jobs checkpoint
+    previous = signal.signal(signal.SIGTERM, _interrupt) if threading.current_thread() is threading.main_thread() else None
     try:
         demo.launch(server_name=options.host, server_port=options.port, root_path=root or None,
                     max_file_size=int(options.max_upload_mb * 2**20), allowed_paths=[str(store.root)],
-                    show_error=False, ssr_mode=False, quiet=True)
+                    show_error=True, ssr_mode=False, quiet=True)
     finally:
         stop.set()
         stopped = running.cancel_all()
         if stopped:
-            print(f"stopped {stopped} running job(s); each saved its checkpoint (Resume on the page)", flush=True)
+            saved = running.wait(120)
+            print(f"stopped {stopped} running job(s); " + ("each saved its checkpoint (Resume on the page)" if saved
+                  else "some were still saving after 120 s"), flush=True)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt

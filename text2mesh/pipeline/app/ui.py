@@ -29,6 +29,10 @@ _ENCODERS = ["ViT-B-32", "demo"]
 _TEXTURES = [0, 256, 512, 1024, 2048]
 
 
+_OUTPUT_NAMES = ("result", "turntable", "plot", "downloads", "status", "live", "sheet", "runs")
+"""What the page's job events update, in order."""
+
+
 class _App:
     """The handlers of one app: its store, its running jobs and the torch threads each job gets."""
 
@@ -57,17 +61,22 @@ class _App:
         return choices
 
     def outputs(self, owner: str, job: Job, updates, progress) -> tuple:
-        """Run ``updates`` of ``job`` for ``owner``: yields the page's outputs (:data:`_OUTPUTS` order)."""
+        """Run ``updates`` of ``job`` for ``owner``: yields the page's outputs (:data:`_OUTPUT_NAMES` order)."""
         self.running.add(owner, job)
         try:
             for update in updates:
                 progress(update.fraction, desc=update.text)
+                if not update.fresh:
+                    yield (gr.skip(),) * len(_OUTPUT_NAMES)
+                    continue
                 done = update.stage == "done"
-                files = make_downloads(job.folder) if done else None
+                files = make_downloads(job.folder) if done or _resumable(update, job) else None
                 run = job.folder.run
-                result = (str(run.meshes[2]), str(run.turntable) if run.turntable.is_file() else None,
-                          str(run.plot) if run.plot.is_file() else None, [str(f) for f in files]) if done \
-                    else (gr.skip(),) * 4
+                if files is None:
+                    result = (gr.skip(),) * 4
+                else:  # finished, or stopped with a checkpoint: what there is, the run's zip to resume elsewhere
+                    result = tuple(str(path) if path.is_file() else None
+                                   for path in (run.meshes[2], run.turntable, run.plot)) + ([str(f) for f in files],)
                 yield (*result, f"**{update.text}**", str(update.live) if update.live else gr.skip(),
                        str(update.sheet) if update.sheet else gr.skip(),
                        gr.update(choices=self.run_choices(owner)) if update.stage in ("done", "stopped") else gr.skip())
@@ -75,6 +84,10 @@ class _App:
             raise gr.Error(str(error), print_exception=False) from None
         finally:
             self.running.remove(owner, job)
+
+
+def _resumable(update, job: Job) -> bool:
+    return update.stage == "stopped" and job.folder.run.checkpoint.is_file() and job.folder.run.meshes[2].is_file()
 
 
 def _read_settings(folder: AppJobFolder) -> dict:
@@ -135,8 +148,9 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
                     stop = gr.Button("Cancel", variant="stop", elem_id="cancel")
             with gr.Column(scale=2):
                 status = gr.Markdown("", elem_id="status")
-                live = gr.Model3D(label="Live preview", elem_id="live", height=360)
-                sheet = gr.Image(label="Anchor search: every candidate view", type="filepath")
+                with gr.Row():
+                    live = gr.Model3D(label="Live preview", elem_id="live", height=360)
+                    sheet = gr.Image(label="Anchor search: every candidate view", type="filepath", height=360)
                 result = gr.Model3D(label="Result", elem_id="result", height=360)
                 with gr.Row():
                     turntable = gr.Image(label="Turntable", type="filepath")
@@ -192,11 +206,11 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
                  inputs_kwargs={"preset_": preset, "iterations_": iterations, "encoder_": encoder, "seed_": seed,
                                 "texture_": texture, "material_": material, "browser": browser_id}, **runs)
 
-        def cancel(browser, request: gr.Request):
+        def cancel_from_page(browser, request: gr.Request):
             stopped = running.cancel(app.owner(browser, request))
             return "**cancelling: the run saves its checkpoint**" if stopped else "**no run of yours is running**"
 
-        stop.click(cancel, [browser_id], [status], api_visibility="private", queue=False)
+        stop.click(cancel_from_page, [browser_id], [status], api_visibility="private", queue=False)
 
         def resume_run(job_id, browser, request: gr.Request, progress=gr.Progress()):
             owner = app.owner(browser, request)
@@ -254,6 +268,9 @@ def _api_endpoint(app: _App, defaults: dict, runs: dict) -> None:
         job = app.job(folder)
         for values in app.outputs(owner, job, job.run(settings), lambda *args, **kwargs: None):
             glb, turntable, plot, files, text = values[:5]
+            if not isinstance(text, str):  # a heartbeat: nothing new, but a yield (where a cancel can close the run)
+                yield (gr.skip(),) * 6
+                continue
             if isinstance(files, list):
                 zips = {Path(file).name: file for file in files}
                 yield (glb, zips.get(folder.textured_zip.name), zips.get(folder.run_zip.name), turntable, plot,
@@ -262,3 +279,11 @@ def _api_endpoint(app: _App, defaults: dict, runs: dict) -> None:
                 yield (None, None, None, None, None, text.strip("*"))
 
     trigger.click(stylize, inputs, outputs, api_name="stylize", inputs_kwargs=optional, **runs)
+
+    def cancel(request: gr.Request) -> str:
+        """Cancel this client's running /stylize calls as the page's button does: each run keeps its checkpoint."""
+        stopped = app.running.cancel(app.owner(None, request))
+        return f"cancelled {stopped} run(s); each keeps its checkpoint" if stopped else "no run of yours is running"
+
+    stopper = gr.Button(visible=False)
+    stopper.click(cancel, [], [gr.Textbox(visible=False)], api_name="cancel", queue=False)
