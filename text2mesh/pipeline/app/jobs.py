@@ -146,6 +146,11 @@ def last_error(console: Path, returncode: int) -> str:
     for line in reversed(lines):
         if line.startswith("error: "):
             return line[len("error: "):]
+        if line.startswith('{"error": '):  # a --json command's error (anchor --json)
+            try:
+                return str(json.loads(line)["error"])
+            except (ValueError, KeyError):
+                continue
     return f"the run failed (exit status {returncode}) without a message; its console.log is in the run's zip"
 
 
@@ -158,8 +163,9 @@ class Job:
         threads: torch threads of the run (the machine's cores shared by the concurrent jobs).
     """
 
-    def __init__(self, folder: AppJobFolder, *, max_faces: int, threads: int):
+    def __init__(self, folder: AppJobFolder, *, max_faces: int, threads: int, shown_name: str = "the mesh"):
         self.folder = folder
+        self.shown_name = shown_name
         self.max_faces = max_faces
         self._env = {**os.environ, "OMP_NUM_THREADS": str(threads), "PYTHONUNBUFFERED": "1"}
         self._process: subprocess.Popen | None = None
@@ -193,6 +199,14 @@ class Job:
                                                  stdin=subprocess.DEVNULL, env=self._env, start_new_session=True)
             return self._process
 
+    def _error(self, returncode: int) -> JobError:
+        """The CLI's message, with the upload's name for our copy's path and the job's id for its folder."""
+        message = last_error(self.folder.console, returncode)
+        upload = self.folder.uploaded()
+        if upload is not None:
+            message = message.replace(str(upload), self.shown_name)
+        return JobError(message.replace(str(self.folder.path), self.folder.path.name))
+
     def run(self, settings: JobSettings) -> Iterator[Update]:
         """Search the anchor (with its sheet) and stylize the upload.
 
@@ -200,7 +214,8 @@ class Job:
             JobError: the CLI refused the input or the run failed (its one-line message).
         """
         mesh = self.folder.uploaded()
-        self.folder.request.write_text(json.dumps({"settings": asdict(settings)}, indent=2), encoding="utf-8")
+        self.folder.request.write_text(json.dumps({"settings": asdict(settings), "upload_name": self.shown_name},
+                                                  indent=2), encoding="utf-8")
         try:
             anchor_args = settings.anchor_args(mesh, self.folder.sheet, self.max_faces)
             if anchor_args is not None:
@@ -240,7 +255,7 @@ class Job:
         if self._cancelled.is_set():
             raise _Cancelled
         if process.returncode != 0:
-            raise JobError(last_error(self.folder.console, process.returncode))
+            raise self._error(process.returncode)
         found = json.loads(self.folder.answer.read_text(encoding="utf-8"))
         return float(found["azimuth"]), float(found["elevation"])
 
@@ -269,7 +284,7 @@ class Job:
                 else "stopped before its first checkpoint"
             yield Update("stopped", shown, watch.fraction, live=watch.live, sheet=sheet)
         else:
-            raise JobError(last_error(self.folder.console, process.returncode))
+            raise self._error(process.returncode)
 
 
 class _Cancelled(Exception):

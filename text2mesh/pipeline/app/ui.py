@@ -47,8 +47,9 @@ class _App:
             return f"browser:{browser_id}"
         return f"session:{getattr(request, 'session_hash', None) or secrets.token_hex(8)}"
 
-    def job(self, folder: AppJobFolder) -> Job:
-        return Job(folder, max_faces=self.store.limits.max_faces, threads=self.threads)
+    def job(self, folder: AppJobFolder, shown_name: str | None = None) -> Job:
+        shown = shown_name or _read_request(folder).get("upload_name") or "the mesh"
+        return Job(folder, max_faces=self.store.limits.max_faces, threads=self.threads, shown_name=shown)
 
     def run_choices(self, owner: str) -> list[tuple[str, str]]:
         choices = []
@@ -90,13 +91,19 @@ def _resumable(update, job: Job) -> bool:
     return update.stage == "stopped" and job.folder.run.checkpoint.is_file() and job.folder.run.meshes[2].is_file()
 
 
-def _read_settings(folder: AppJobFolder) -> dict:
+def _read_request(folder: AppJobFolder) -> dict:
     import json
 
     try:
-        return json.loads(folder.request.read_text(encoding="utf-8"))["settings"]
-    except (OSError, ValueError, KeyError, TypeError):
+        request = json.loads(folder.request.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
         return {}
+    return request if isinstance(request, dict) else {}
+
+
+def _read_settings(folder: AppJobFolder) -> dict:
+    settings = _read_request(folder).get("settings")
+    return settings if isinstance(settings, dict) else {}
 
 
 def _regions_of(table) -> tuple[tuple[str, str], ...]:
@@ -119,7 +126,7 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
     runs = {"concurrency_limit": concurrency, "concurrency_id": "runs"}
     with gr.Blocks(title="text2mesh", analytics_enabled=False) as demo:
         browser_id = gr.BrowserState("", storage_key="text2mesh-user")
-        staged = gr.State("")
+        staged, staged_name = gr.State(""), gr.State("")
         gr.Markdown("# text2mesh\nStylize a mesh from a text prompt. Upload a mesh or pick an example, write a "
                     "prompt, press Stylize.")
         with gr.Row():
@@ -170,23 +177,24 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
 
         def take(path, browser, request: gr.Request):
             if not path:
-                return "", "", []
+                return "", "", "", []
             try:
                 owner = app.owner(browser, request)
                 copy = store.stage(owner, path, Path(path).name)
                 text, parts = store.mesh_info(copy, Path(path).name)
             except Text2MeshError as error:
                 raise gr.Error(str(error), print_exception=False) from None
-            return str(copy), text, [[part, ""] for part in parts]
+            return str(copy), Path(path).name, text, [[part, ""] for part in parts]
 
-        upload.upload(take, [upload, browser_id], [staged, info, regions], api_visibility="private")
+        upload.upload(take, [upload, browser_id], [staged, staged_name, info, regions], api_visibility="private")
         def take_example(name, browser, request: gr.Request):
             return take(str(examples[name]) if name else None, browser, request)
 
-        example.change(take_example, [example, browser_id], [staged, info, regions], api_visibility="private")
+        example.change(take_example, [example, browser_id], [staged, staged_name, info, regions],
+                       api_visibility="private")
 
         def stylize_from_page(staged_path, prompt_, table, request: gr.Request, progress=gr.Progress(), *, preset_,
-                              iterations_, encoder_, seed_, texture_, material_, browser):
+                              iterations_, encoder_, seed_, texture_, material_, browser, shown):
             owner = app.owner(browser, request)
             try:
                 source = store.staged(owner, staged_path) if staged_path else None
@@ -199,12 +207,13 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
                 store.take_upload(source, source.name, folder)
             except (Text2MeshError, ValueError, TypeError) as error:
                 raise gr.Error(str(error), print_exception=False) from None
-            job = app.job(folder)
+            job = app.job(folder, shown)
             yield from app.outputs(owner, job, job.run(settings), progress)
 
         go.click(stylize_from_page, [staged, prompt, regions], outputs, api_visibility="private",
                  inputs_kwargs={"preset_": preset, "iterations_": iterations, "encoder_": encoder, "seed_": seed,
-                                "texture_": texture, "material_": material, "browser": browser_id}, **runs)
+                                "texture_": texture, "material_": material, "browser": browser_id,
+                                "shown": staged_name}, **runs)
 
         def cancel_from_page(browser, request: gr.Request):
             stopped = running.cancel(app.owner(browser, request))
@@ -265,7 +274,7 @@ def _api_endpoint(app: _App, defaults: dict, runs: dict) -> None:
             app.store.take_upload(mesh, Path(mesh).name, folder)
         except (Text2MeshError, ValueError, TypeError) as error:
             raise gr.Error(str(error), print_exception=False) from None
-        job = app.job(folder)
+        job = app.job(folder, Path(mesh).name)
         for values in app.outputs(owner, job, job.run(settings), lambda *args, **kwargs: None):
             glb, turntable, plot, files, text = values[:5]
             if not isinstance(text, str):  # a heartbeat: nothing new, but a yield (where a cancel can close the run)
