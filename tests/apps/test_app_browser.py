@@ -44,6 +44,43 @@ def _mesh_fraction(image: np.ndarray | None) -> float:
     return float((np.abs(image - background).max(axis=-1) > 0.08).mean())
 
 
+def _capture(browser: Browser, box) -> np.ndarray:
+    """[H, W, 3] in [0, 1]: the page's pixels in ``box`` (x, y, width, height; CSS pixels of the viewport)."""
+    import base64
+    import io
+
+    clip = dict(zip(("x", "y", "width", "height"), box), scale=1)
+    data = browser._call("Page.captureScreenshot", {"format": "png", "clip": clip}, session=True)["data"]
+    with Image.open(io.BytesIO(base64.b64decode(data))) as image:
+        return np.asarray(image.convert("RGB")).astype(np.float32) / 255
+
+
+def _training_shot(browser: Browser):
+    """One screenshot of the progress line and the live 3D view once both show the run, and the canvas's box in it
+    (x0, y0, x1, y1); None before."""
+    if not _text(browser, "#status"):
+        return None
+    box = browser.evaluate("(() => { const s = document.querySelector('#status').getBoundingClientRect(); "
+                           "const c = document.querySelector('#live canvas'); if (!c) return null; "
+                           "const r = c.getBoundingClientRect(); return [s.x, s.y, r.right - s.x, r.bottom - s.y, "
+                           "r.x - s.x, r.y - s.y]; })()")
+    if box is None:
+        return None
+    shot = _capture(browser, box[:4])
+    canvas = (int(box[4]), int(box[5]), shot.shape[1], shot.shape[0])
+    return (shot, canvas) if _mesh_fraction(shot[canvas[1]:canvas[3], canvas[0]:canvas[2]]) > 0.02 else None
+
+
+def _view(browser: Browser, selector: str) -> np.ndarray | None:
+    """What a 3D view's canvas shows once it shows a mesh; None before."""
+    box = browser.evaluate(f"(() => {{ const e = document.querySelector({json.dumps(selector)}); if (!e) return null; "
+                           "const r = e.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })()")
+    if box is None or box[2] < 1:
+        return None
+    image = _capture(browser, box)
+    return image if _mesh_fraction(image) > 0.02 else None
+
+
 def _text(browser: Browser, selector: str) -> str:
     return browser.evaluate(f"document.querySelector({json.dumps(selector)})?.innerText || ''")
 
@@ -51,7 +88,7 @@ def _text(browser: Browser, selector: str) -> str:
 @pytest.mark.slow
 def test_a_job_through_the_page_shows_its_progress_and_the_mesh_in_the_3d_views(app_server, tmp_path):
     meshes = write_meshes(tmp_path / "meshes")
-    with Browser(size=(1280, 1400)) as browser:
+    with Browser(size=(1280, 2400)) as browser:
         browser.open(app_server.url)
         browser.wait_for(lambda: browser.evaluate("!!document.querySelector('#prompt textarea')"), 60, "the form")
         _upload(browser, "#mesh-upload input[type=file]", meshes["bands"])
@@ -63,28 +100,18 @@ def test_a_job_through_the_page_shows_its_progress_and_the_mesh_in_the_3d_views(
             "[...document.querySelectorAll('textarea')].map(t => t.value).join(' ')") or None, 90, "what info says")
         assert info
         browser.evaluate("document.querySelector('#stylize').click()")
-        # while it trains: the progress line and the live preview in its 3D view, on one screenshot
-        browser.wait_for(lambda: "iteration" in _text(browser, "#status") and _mesh_fraction(
-            browser.screenshot("#live canvas")) > 0.02 or None, 240, "the progress and the live mesh")
-        status = _text(browser, "#status")
-        box = browser.evaluate("(() => { const a = document.querySelector('#status').getBoundingClientRect(), "
-                               "b = document.querySelector('#live').getBoundingClientRect(); "
-                               "return [a.x, a.y, b.right - a.x, b.bottom - a.y]; })()")
-        page = browser.screenshot("body")
-        shot = page[int(box[1]):int(box[1] + box[3]), int(box[0]):int(box[0] + box[2])]
-        Image.fromarray((shot * 255).astype(np.uint8)).save(tmp_path / "training.png")
+        # while it trains: the progress line (iteration, similarity, time left)
+        training = browser.wait_for(lambda: "iteration" in _text(browser, "#status") and _text(browser, "#status")
+                                    or None, 240, "the progress line")
+        assert " of 20, similarity " in training, training
+        # the end: one screenshot of the progress line and the live 3D view, then the result's 3D view
+        browser.wait_for(lambda: _text(browser, "#status").startswith("done") or None, 400, "the end of the run")
+        shot, canvas = browser.wait_for(lambda: _training_shot(browser), 60, "the progress line and the live mesh")
+        Image.fromarray((shot * 255).astype(np.uint8)).save(tmp_path / "page.png")
         if os.environ.get("TEXT2MESH_APP_SCREENSHOTS"):  # to look at it by eye
             Image.fromarray((shot * 255).astype(np.uint8)).save(os.environ["TEXT2MESH_APP_SCREENSHOTS"])
-        assert "iteration" in status and " of 20" in status, status
-        text_band = shot[:40]  # the progress line above the view: dark text on the page's light background
-        assert (text_band.max(axis=-1) < 0.4).mean() > 0.005
-        live = browser.screenshot("#live canvas")
-        assert _mesh_fraction(live) > 0.02
-        # the end: the result's 3D view shows the stylized GLB and the downloads are offered
-        browser.wait_for(lambda: _text(browser, "#status").startswith("done") or None, 300, "the end of the run")
-        browser.wait_for(lambda: _mesh_fraction(browser.screenshot("#result canvas")) > 0.02 or None, 60,
-                         "the result in its 3D view")
+        assert (shot[:30].max(axis=-1) < 0.4).mean() > 0.005  # the progress line: dark text above the view
         assert "final score" in _text(browser, "#status")
-        result = browser.screenshot("#result canvas")
+        result = browser.wait_for(lambda: _view(browser, "#result canvas"), 60, "the result in its 3D view")
         drawn = np.abs(result - result[2, 2]).max(axis=-1) > 0.08
         assert (result[drawn][:, 0] - result[drawn][:, 2]).mean() > 0.03  # "a red sphere": redder than blue

@@ -30,7 +30,7 @@ from text2mesh.pipeline.settings.stylize import StylizeConfig
 __all__ = ["JobError", "JobSettings", "Update", "Job", "cli_defaults", "parse_regions", "make_downloads"]
 
 _POLL_S = 0.4
-_LIVE_EVERY_S = 1.5  # a new GLB for the browser at most this often: each is a trimesh export and a download
+_LIVE_EVERY_S = 4.0  # a new GLB for the browser at most this often: the 3D view shows nothing while it loads one
 
 
 class JobError(Text2MeshError):

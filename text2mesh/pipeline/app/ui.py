@@ -76,8 +76,11 @@ class _App:
                 if files is None:
                     result = (gr.skip(),) * 4
                 else:  # finished, or stopped with a checkpoint: what there is, the run's zip to resume elsewhere
+                    # the view shows the final preview's GLB (trimesh's export of mesh.ply): Gradio's viewer draws
+                    # nothing of the writer's mesh.glb, which is the download (and the API's first result)
+                    shown = update.live if update.live is not None else run.meshes[2]
                     result = tuple(str(path) if path.is_file() else None
-                                   for path in (run.meshes[2], run.turntable, run.plot)) + ([str(f) for f in files],)
+                                   for path in (shown, run.turntable, run.plot)) + ([str(f) for f in files],)
                 yield (*result, f"**{update.text}**", str(update.live) if update.live else gr.skip(),
                        str(update.sheet) if update.sheet else gr.skip(),
                        gr.update(choices=self.run_choices(owner)) if update.stage in ("done", "stopped") else gr.skip())
@@ -210,7 +213,9 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
             job = app.job(folder, shown)
             yield from app.outputs(owner, job, job.run(settings), progress)
 
-        go.click(stylize_from_page, [staged, prompt, regions], outputs, api_visibility="private",
+        # the bar on the progress line only: over the 3D views it would hide the live preview for the whole run
+        progress_on = {"show_progress": "full", "show_progress_on": [status]}
+        go.click(stylize_from_page, [staged, prompt, regions], outputs, api_visibility="private", **progress_on,
                  inputs_kwargs={"preset_": preset, "iterations_": iterations, "encoder_": encoder, "seed_": seed,
                                 "texture_": texture, "material_": material, "browser": browser_id,
                                 "shown": staged_name}, **runs)
@@ -230,7 +235,7 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
             job = app.job(folder)
             yield from app.outputs(owner, job, job.resume(), progress)
 
-        resume.click(resume_run, [mine, browser_id], outputs, api_visibility="private", **runs)
+        resume.click(resume_run, [mine, browser_id], outputs, api_visibility="private", **progress_on, **runs)
         def list_runs(browser, request: gr.Request):
             return gr.update(choices=app.run_choices(app.owner(browser, request)))
 
