@@ -48,9 +48,10 @@ def test_each_user_has_a_folder_and_sees_only_their_runs(tmp_path):
         with pytest.raises(JobError, match="among your runs"):
             store.job("browser:a", job_id)
     staged = store.stage("browser:a", _obj(tmp_path), "m.obj")
-    assert store.staged("browser:a", str(staged)) == staged
-    with pytest.raises(JobError, match="upload the mesh again"):
-        store.staged("browser:b", str(staged))
+    assert store.staged(str(staged)) == staged and staged.parent.parent == mine.path.parent
+    for elsewhere in (_obj(tmp_path), mine.path / "x.obj", staged.with_name("gone.obj")):
+        with pytest.raises(JobError, match="upload the mesh again"):
+            store.staged(str(elsewhere))
 
 
 def _obj(tmp_path):

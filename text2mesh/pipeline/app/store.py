@@ -132,15 +132,18 @@ class Store:
         """Take an upload in for ``owner`` before any job uses it (:meth:`take_upload`)."""
         return self.take_upload(source, name, self.user_dir(owner) / _STAGED)
 
-    def staged(self, owner: str, path: str | Path) -> Path:
-        """A staged upload of ``owner``, checked to be one (a browser sends its path back).
+    def staged(self, path: str | Path) -> Path:
+        """A staged upload, checked to be one (a browser sends its path back).
+
+        Any user's staged folder is accepted: a page can upload before its first load has given it its own id,
+        and a staged name is 16 random hex digits that only the uploading page was told.
 
         Raises:
-            JobError: not a staged upload of this user.
+            JobError: not a staged upload (any more).
         """
-        folder = (self.user_dir(owner) / _STAGED).resolve()
         candidate = Path(path).resolve()
-        if candidate.parent != folder or not candidate.is_file():
+        users = (self.root / "users").resolve()
+        if candidate.parent.name != _STAGED or candidate.parent.parent.parent != users or not candidate.is_file():
             raise JobError("upload the mesh again: this app no longer has it")
         return candidate
 

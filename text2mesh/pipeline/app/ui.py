@@ -200,7 +200,7 @@ def build_app(store: Store, running: Running, *, threads: int, concurrency: int)
                               iterations_, encoder_, seed_, texture_, material_, browser, shown):
             owner = app.owner(browser, request)
             try:
-                source = store.staged(owner, staged_path) if staged_path else None
+                source = store.staged(staged_path) if staged_path else None
                 if source is None:
                     raise JobError("upload a mesh or pick an example first")
                 settings = JobSettings(prompt=prompt_ or "", iterations=int(iterations_), encoder=encoder_,
