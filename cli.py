@@ -119,8 +119,6 @@ def _add_anchor(sub) -> None:
             raise ConfigError(f"--top must be >= 0, got {args.top}")
         if not args.prompt.strip():
             raise ConfigError('PROMPT is empty: give a text such as "a red vase"')
-        import json
-
         from text2mesh.pipeline.anchor.command import anchor_command
         from text2mesh.pipeline.anchor.search import flat_warning
 
