@@ -46,7 +46,7 @@ from text2mesh.errors import Text2MeshError  # noqa: E402
 from text2mesh.io import mesh_from_arrays  # noqa: E402
 from text2mesh.io.procedural import vase  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
-from text2mesh.pipeline.field.network import build_field  # noqa: E402
+from text2mesh.pipeline.field.build import build_field  # noqa: E402
 from text2mesh.pipeline.render.cameras import look_at_cameras  # noqa: E402
 from text2mesh.pipeline.render.lights import studio_rig, turned_rig  # noqa: E402
 from text2mesh.pipeline.render.shading import render  # noqa: E402

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.iteration import bench_mesh  # noqa: E402
 from text2mesh.encoders import load_encoder  # noqa: E402
 from text2mesh.io.statistics import outward_closed  # noqa: E402
-from text2mesh.pipeline.field.network import build_field  # noqa: E402
+from text2mesh.pipeline.field.build import build_field  # noqa: E402
 from text2mesh.pipeline.run.folders import RunFolder  # noqa: E402
 from text2mesh.pipeline.run.watch import preview_interval, write_preview  # noqa: E402
 from text2mesh.pipeline.settings.stylize import StylizeConfig, ViewConfig  # noqa: E402

@@ -23,7 +23,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from text2mesh.io.uv import unwrap  # noqa: E402
-from text2mesh.pipeline.field.network import build_field  # noqa: E402
+from text2mesh.pipeline.field.build import build_field  # noqa: E402
 from text2mesh.pipeline.outputs.texture_bake import bake_maps  # noqa: E402
 from text2mesh.pipeline.outputs.textured import write_textured  # noqa: E402
 from text2mesh.pipeline.run.folders import RunFolder  # noqa: E402

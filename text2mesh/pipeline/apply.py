@@ -28,6 +28,7 @@ from text2mesh.pipeline.outputs.textured import texture_style
 from text2mesh.pipeline.render.preview import anchor_preview
 from text2mesh.pipeline.render.shading import Material
 from text2mesh.pipeline.run.claim import OutputFolder, existing_files
+from text2mesh.pipeline.field.displacement import displace, normal_component
 from text2mesh.pipeline.run.folders import ApplyFolder, load_field
 from text2mesh.pipeline.run.logs import write_json
 from text2mesh.pipeline.settings.stylize import check_texture_size
@@ -116,6 +117,9 @@ def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
     if settings.regions and settings.region_heads:
         raise ConfigError(f"{run} styled its regions with one branch each, tied to its mesh's faces; apply takes "
                           f"runs without --region (or made with --no-region-heads)")
+    if settings.regions and settings.network.architecture == "xmesh":
+        raise ConfigError(f"{run} conditioned each region's vertices on its own prompt (--field xmesh), tied to its "
+                          f"mesh's faces; apply takes xmesh runs without --region")
     source = record.source_normalization(run, up)
     positions = source.to_normalized(mesh.normalization.to_original(mesh.vertices)).astype(np.float32)
     offset = float(np.linalg.norm(positions.mean(axis=0)))
@@ -132,11 +136,11 @@ def _apply_loaded(run, loaded, mesh: Mesh, up: str | None = None) -> StyledMesh:
             if fit is None:
                 raise ConfigError(f"{run} does not record how its result was re-fitted (an earlier version made "
                                   f"it); stylize it again to apply it")
-            displacement = style.displacement
             # the normals as the run's frame sees them (mesh may have been loaded with another up)
             turn = mesh.normalization.rotation @ source.rotation.T
             normals = torch.from_numpy((np.asarray(mesh.normals, np.float64) @ turn).astype(np.float32))
-            moved = vertices + displacement[:, None] * normals
+            moved = displace(vertices, normals, style.displacement)  # along the normals, or a free offset
+            displacement = normal_component(normals, style.displacement)  # what a height map can carry
             moved = (moved - torch.tensor(fit["center"])) / fit["scale"]
     if not math.isfinite(float(style.colors.sum() + moved.sum())):
         raise ConfigError(f"{run}: the saved style produced non-finite values on this mesh")

@@ -23,6 +23,9 @@ def bake_run(run, size: int, mode: str) -> TexturedResult:
     check_texture_size(size)
     saved, record, model = load_field(run, per_vertex_ok=mode == "interpolate")
     config = record.config
+    if mode == "field" and config.regions and config.network.architecture == "xmesh":
+        raise ConfigError(f"{run} conditioned each region's vertices on its own prompt (--field xmesh), defined at its "
+                          f"vertices only: --bake field cannot sample it between them; use --bake interpolate")
     if mode == "field" and region_branches(config) > 1:
         raise ConfigError(f"{run} styled its regions with one branch each, defined at its vertices only: --bake field "
                           f"cannot sample it between them; use --bake interpolate")

@@ -35,7 +35,8 @@ from text2mesh.io.formats import file_up
 from text2mesh.io.mesh import check_up
 from text2mesh.io.regions import REST
 from text2mesh.pipeline.field.displacement import displace
-from text2mesh.pipeline.field.network import FieldOutput, build_field, region_branches
+from text2mesh.pipeline.field.build import build_field
+from text2mesh.pipeline.field.network import FieldOutput, region_branches
 from text2mesh.pipeline.outputs.finishing import FinishingInterrupted, made_outputs, make_outputs
 from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.outputs.score import FinalScore, multiview_score
@@ -355,8 +356,12 @@ def _start(config: StylizeConfig, device: torch.device, encoder, judge,
     scene = prepare_scene(config, device, encoder, recorded_regions=recorded)
     if saved is None:  # once the inputs are accepted; a resumed run keeps the ramp it began with
         _warn_short_ramp(config)
+    conditioning = scene.conditioning
     model = build_field(config.network, scene.vertices.cpu(), config.optimizer.seed, config.optimizer.iterations,
-                        branches=region_branches(config), heads=scene.heads).to(device)
+                        branches=region_branches(config), heads=scene.heads,
+                        conditioning=None if conditioning is None else conditioning.embeddings,
+                        conditions=None if conditioning is None or conditioning.rows is None
+                        else conditioning.rows.cpu()).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, config.optimizer.lr_step, config.optimizer.lr_decay)
     generator = torch.Generator().manual_seed(config.optimizer.seed)

@@ -7,7 +7,8 @@ import torch
 from tests.common import DEVICES, procedural
 from text2mesh.errors import ConfigError
 from text2mesh.pipeline.field.displacement import displace, renormalize
-from text2mesh.pipeline.field.network import FourierFeatures, StyleField, VertexStyle, build_field, progressive_weights
+from text2mesh.pipeline.field.build import build_field
+from text2mesh.pipeline.field.network import FourierFeatures, StyleField, VertexStyle, progressive_weights
 from text2mesh.pipeline.settings.stylize import FieldConfig
 
 

@@ -11,9 +11,9 @@ from text2mesh.pipeline.field.network import (
     START_ROUGHNESS,
     FieldOutput,
     StyleField,
-    build_field,
     material_from_raw,
 )
+from text2mesh.pipeline.field.build import build_field
 from text2mesh.pipeline.settings.stylize import FieldConfig
 
 PBR = dataclasses.replace(FieldConfig(), material="pbr")

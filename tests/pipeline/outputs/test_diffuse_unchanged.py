@@ -19,7 +19,7 @@ from PIL import Image
 from tests.common import procedural
 from text2mesh.io import mesh_from_arrays, save_mesh
 from text2mesh.io.mesh import Normalization
-from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.field.build import build_field
 from text2mesh.pipeline.outputs.meshes import save_meshes
 from text2mesh.pipeline.outputs.textured import texture_style
 from text2mesh.pipeline.run.folders import RunFolder

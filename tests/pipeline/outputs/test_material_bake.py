@@ -10,7 +10,7 @@ from tests.common import procedural
 from tests.pipeline.outputs.test_texture_bake import _bilinear, _stencil_covered
 from text2mesh.io import mesh_from_arrays
 from text2mesh.io.uv import unwrap
-from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.field.build import build_field
 from text2mesh.pipeline.outputs import textured
 from text2mesh.pipeline.outputs.texture_bake import bake_maps
 from text2mesh.pipeline.run.folders import RunFolder

@@ -88,8 +88,23 @@ def _resolved(name, given=frozenset(), **changes):
     return apply_preset(config, set(given))
 
 
-def test_the_presets_are_the_demos_and_nothing_else():
-    assert sorted(PRESETS) == sorted(DEMOS)
+def test_the_presets_are_the_demos_and_x_mesh_s_and_nothing_else():
+    assert sorted(PRESETS) == sorted([*DEMOS, "xmesh"])
+
+
+def test_the_xmesh_preset_is_x_mesh_s_training_script():
+    """script/train.sh of xmu-xiaoma666/X-Mesh: --sigma 12 --n_normaugs 4 --n_augs 1 --normmincrop 0.1
+    --normmaxcrop 0.4 --geoloss --frontview_std 4 --lr_decay 0.9 --seed 23 --n_iter 1200
+    --learning_rate 0.0005 --standardize --no_pe --symmetry --background 1 1 1, its network."""
+    config = _resolved("xmesh", prompt="a vase made of wicker")
+    validate_config(config)
+    net, aug, optim = config.network, config.augmentation, config.optimizer
+    assert (net.sigma, net.progressive, net.standardize, net.symmetry) == (12.0, False, True, "z")
+    assert (net.architecture, net.displacement, net.max_displacement, net.branch_depth) == ("xmesh", "free", 0.1, 2)
+    assert (aug.n_augs, aug.local_augs, aug.displ_augs, aug.crop_scale, aug.displ_crop_scale) == (1, 4, 4, 0.4, 0.1)
+    assert (optim.iterations, optim.seed, optim.lr, optim.lr_decay, optim.lr_step) == (1200, 23, 5e-4, 0.9, 100)
+    assert config.views.view_sigma == (45.0, 90.0) and config.views.background == (1.0, 1.0, 1.0)
+    assert config.prompt == "a vase made of wicker" and PRESETS["xmesh"].source == "xmu-xiaoma666/X-Mesh script/train.sh"
 
 
 @pytest.mark.parametrize("name", sorted(DEMOS))
@@ -134,8 +149,10 @@ def test_the_listing_s_flags_given_back_to_stylize_make_the_preset(tmp_path):
     lines = describe_presets().splitlines()
     assert len(lines) == 2 * len(PRESETS)
     for name_line, flags_line in zip(lines[::2], lines[1::2]):
-        name, prompt = name_line.split(": ", 1)
-        assert prompt == f'"{PRESETS[name].prompt}"' and flags_line.startswith("    ")
+        name, described = name_line.split(": ", 1)
+        prompt, source = described.rsplit("  [", 1)
+        shown = "no prompt (give one)" if PRESETS[name].prompt is None else f'"{PRESETS[name].prompt}"'
+        assert prompt == shown and source == f"{PRESETS[name].source}]" and flags_line.startswith("    ")
         arguments = cli.build_parser().parse_args(["stylize", "m.obj", *flags_line.split()])
         typed = config_from_flags(StylizeConfig, arguments, {"mesh": "m.obj"})
         values = {key: value for key, (_, value) in leaf_values(typed).items()}

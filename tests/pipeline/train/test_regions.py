@@ -10,7 +10,8 @@ from PIL import Image
 from tests.common import make_tiny_encoder, procedural
 from text2mesh.errors import ConfigError, MeshError
 from text2mesh.io import load_mesh, subdivide_midpoint
-from text2mesh.pipeline.field.network import FieldOutput, build_field
+from text2mesh.pipeline.field.build import build_field
+from text2mesh.pipeline.field.network import FieldOutput
 from text2mesh.pipeline.outputs.score import RING_VIEWS, region_scores
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.render.shading import render

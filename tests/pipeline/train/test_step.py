@@ -8,7 +8,7 @@ import torch
 
 from tests.common import DEVICES, make_tiny_encoder, procedural
 from text2mesh.io import mesh_from_arrays
-from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.field.build import build_field
 from text2mesh.pipeline.render import rasterizer, shading
 from text2mesh.pipeline.render.cameras import look_at_cameras
 from text2mesh.pipeline.settings.stylize import AugmentConfig, FieldConfig, StylizeConfig, ViewConfig

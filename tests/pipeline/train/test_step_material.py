@@ -3,7 +3,7 @@
 import torch
 
 from tests.pipeline.train.test_step import small_config, tiny_scene
-from text2mesh.pipeline.field.network import build_field
+from text2mesh.pipeline.field.build import build_field
 from text2mesh.pipeline.render import lights as light_rigs
 from text2mesh.pipeline.render import shading
 from text2mesh.pipeline.settings.stylize import FieldConfig

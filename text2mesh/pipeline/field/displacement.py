@@ -10,26 +10,33 @@ import torch
 
 from text2mesh.errors import ConfigError
 
-__all__ = ["displace", "frame_fit", "renormalize"]
+__all__ = ["displace", "normal_component", "frame_fit", "renormalize"]
 
 
 def displace(vertices: torch.Tensor, normals: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
-    """Move each vertex along its normal.
+    """Move each vertex along its normal, or by its own offset (``--displacement free``).
 
     Args:
         vertices: [V, 3] float.
         normals: [V, 3] float, unit length.
-        displacement: [V] float.
+        displacement: [V] float along the normals, or [V, 3] a free offset (the normals unused).
 
     Returns:
-        [V, 3] ``vertices + displacement[:, None] * normals``.
+        [V, 3] ``vertices + displacement[:, None] * normals``, or ``vertices + displacement``.
     """
-    if vertices.shape != normals.shape or vertices.ndim != 2 or displacement.shape != vertices.shape[:1]:
+    free = displacement.shape == vertices.shape
+    if vertices.shape != normals.shape or vertices.ndim != 2 or not (free or displacement.shape == vertices.shape[:1]):
         raise ConfigError(
-            f"displace takes vertices [V, 3], normals [V, 3] and displacement [V], got "
+            f"displace takes vertices [V, 3], normals [V, 3] and displacement [V] or [V, 3], got "
             f"{tuple(vertices.shape)}, {tuple(normals.shape)}, {tuple(displacement.shape)}"
         )
-    return vertices + displacement[:, None] * normals
+    return vertices + displacement if free else vertices + displacement[:, None] * normals
+
+
+def normal_component(normals: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
+    """[V] the part of ``displacement`` ([V] or a free [V, 3]) along the unit ``normals`` [V, 3]: what a
+    height map along the normal (a textured copy's displacement map) can carry."""
+    return displacement if displacement.dim() == 1 else (displacement * normals).sum(dim=1)
 
 
 def frame_fit(vertices: torch.Tensor, frame: str = "sphere") -> tuple[torch.Tensor, torch.Tensor]:

@@ -6,6 +6,7 @@
         -> colour branch (branch_depth x Linear(width) + ReLU, Linear(3), tanh)  -> 0.5 + tanh / 2
            (``--material pbr``: Linear(5), the base colour so, then roughness and metallic by a sigmoid)
         -> displacement branch (same, Linear(1), tanh)                            -> max_d * tanh
+           (``--displacement free``: Linear(3), a free 3-vector, ``max_d / sqrt(3) * tanh`` per axis)
 
 Both final linear layers start at zero, so at initialisation every colour is exactly 0.5 (gray)
 and every displacement exactly 0: the field reproduces the input mesh. With ``--material pbr`` the
@@ -14,7 +15,9 @@ same zero start gives every vertex roughness :data:`START_ROUGHNESS` and metalli
 its last layer): it is part of the appearance the colour term shapes, and costs the iteration nothing. Positions are those of the
 mesh in the stylize frame (the unit sphere about its vertex mean by default), before any
 displacement. ``--no-field`` replaces the network by free per-vertex parameters with the same
-output transforms (:class:`VertexStyle`).
+output transforms (:class:`VertexStyle`). ``--field xmesh`` is X-Mesh's text-conditioned variant of
+this network (:mod:`text2mesh.pipeline.field.xmesh`); :func:`~text2mesh.pipeline.field.build.build_field`
+makes the one a run asks for.
 
 Progressive encoding (the reference implementation's, on by default): at step ``t`` (0 at the
 first iteration) of a run of ``T`` iterations, frequency ``k`` of ``K`` is scaled by
@@ -37,8 +40,8 @@ from text2mesh.io.colors import GRAY
 from text2mesh.pipeline.render.shading import Material
 from text2mesh.pipeline.settings.stylize import FieldConfig, StylizeConfig
 
-__all__ = ["FieldOutput", "START_ROUGHNESS", "START_METALLIC", "material_from_raw", "uniform_material", "FourierFeatures", "StyleField", "VertexStyle", "build_field", "progressive_weights",
-           "region_branches"]
+__all__ = ["FieldOutput", "START_ROUGHNESS", "START_METALLIC", "material_from_raw", "uniform_material", "FourierFeatures", "StyleField", "VertexStyle", "progressive_weights",
+           "region_branches", "displacement_outputs", "displacement_from_raw"]
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -56,7 +59,8 @@ class FieldOutput:
 
     Attributes:
         colors: [V, 3] float in [0, 1] (the base colour with a material).
-        displacement: [V] float in [-max_displacement, max_displacement], along the vertex normal.
+        displacement: [V] float in [-max_displacement, max_displacement], along the vertex normal;
+            with ``--displacement free`` [V, 3], a free offset of length at most max_displacement.
         roughness: [V] float in (0, 1), or None without a material (``--material diffuse``).
         metallic: [V] float in (0, 1), or None without a material.
     """
@@ -98,6 +102,28 @@ def uniform_material(count: int, device=None) -> Material:
 def material_from_raw(raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Roughness and metallic [V] from the colour branch's two material outputs ``raw`` [V, 2] (0: the start values)."""
     return torch.sigmoid(raw[:, 0] + _ROUGHNESS_SHIFT), torch.sigmoid(raw[:, 1] + _METALLIC_SHIFT)
+
+
+def displacement_outputs(config: FieldConfig) -> int:
+    """Outputs of the displacement branch's last layer: 1 along the normal, 3 for a free offset."""
+    return 3 if config.displacement == "free" else 1
+
+
+def displacement_from_raw(raw: torch.Tensor, config: FieldConfig) -> torch.Tensor:
+    """The displacement of the branch's raw output ``raw`` [V, 1] or [V, 3] (0 gives 0).
+
+    Returns:
+        [V] ``max_d * tanh`` along the normal, or [V, 3] ``max_d / sqrt(3) * tanh`` per axis (X-Mesh's
+        bound: the offset is at most max_d long, as far as the normal one can go).
+    """
+    if config.displacement == "free":
+        return (config.max_displacement / math.sqrt(3)) * torch.tanh(raw)
+    return config.max_displacement * torch.tanh(raw[:, 0])
+
+
+def zero_displacement(count: int, config: FieldConfig, like: torch.Tensor) -> torch.Tensor:
+    """The displacement of ``count`` unmoved vertices: [count] or, free, [count, 3] zeros."""
+    return like.new_zeros((count, 3) if config.displacement == "free" else (count,))
 
 
 def _check_positions(positions: torch.Tensor) -> None:
@@ -206,10 +232,11 @@ class StyleField(nn.Module):
         self.register_buffer("input_scale", torch.ones(3))
         fan_in = self.encoding.out_features if self.encoding is not None else 3
         # the input layer plus ``depth`` hidden layers, as the reference's shared trunk
-        self.shared = _mlp(fan_in, config.width, config.depth + 1, generator)
+        self.shared = self._trunk(fan_in, generator)
         self.color_outputs = 5 if config.material == "pbr" else 3  # pbr: base colour, roughness, metallic
+        moves = displacement_outputs(config)
         self.color_branch = None if config.geometry_only else self._branch(self.color_outputs, generator)
-        self.displacement_branch = None if config.color_only else self._branch(1, generator)
+        self.displacement_branch = None if config.color_only else self._branch(moves, generator)
         extra = range(max(int(branches), 1) - 1)
         if len(extra):
             self.register_buffer("vertex_heads", torch.zeros(0, dtype=torch.int64) if heads is None
@@ -217,7 +244,7 @@ class StyleField(nn.Module):
         self.region_color_branches = nn.ModuleList(
             [] if self.color_branch is None else [self._branch(self.color_outputs, generator) for _ in extra])
         self.region_displacement_branches = nn.ModuleList(
-            [] if self.displacement_branch is None else [self._branch(1, generator) for _ in extra])
+            [] if self.displacement_branch is None else [self._branch(moves, generator) for _ in extra])
 
     @staticmethod
     def _by_head(branch: nn.Module, others: nn.ModuleList, hidden: torch.Tensor,
@@ -231,6 +258,9 @@ class StyleField(nn.Module):
             rows = heads == k
             out[rows] = other(hidden[rows])
         return out
+
+    def _trunk(self, fan_in: int, generator: torch.Generator) -> nn.Sequential:
+        return _mlp(fan_in, self.config.width, self.config.depth + 1, generator)
 
     def _branch(self, outputs: int, generator: torch.Generator) -> nn.Sequential:
         hidden = _mlp(self.config.width, self.config.width, self.config.branch_depth, generator)
@@ -269,18 +299,30 @@ class StyleField(nn.Module):
             FieldOutput (colors [V, 3], displacement [V]; roughness, metallic [V] with a material).
         """
         _check_positions(positions)
+        heads = self._heads(positions, heads)
+        return self._outputs(self.hidden(positions, step), heads)
+
+    def _heads(self, positions: torch.Tensor, heads: torch.Tensor | None) -> torch.Tensor | None:
+        """``heads``, or the field's own ``vertex_heads`` for its mesh's vertices (see :meth:`forward`)."""
         if heads is None and hasattr(self, "vertex_heads"):
             if positions.shape[0] != len(self.vertex_heads):
                 raise ConfigError(f"this style field has one branch per region of its mesh's {len(self.vertex_heads)} "
                                   f"vertices; it styles those vertices only, not {positions.shape[0]} other points")
             heads = self.vertex_heads.to(positions.device)
+        return heads
+
+    def hidden(self, positions: torch.Tensor, step: float | None = None) -> torch.Tensor:
+        """[V, width] the shared trunk's output at ``positions`` [V, 3] (mirrored, standardized, encoded)."""
         positions = self.field_input(positions)
         weights = None
         if self.encoding is not None and self.config.progressive and step is not None:
             weights = progressive_weights(step, self.config.n_frequencies, int(self.ramp_iterations))
         features = self.encoding(positions, weights) if self.encoding is not None else positions
-        hidden = self.shared(features)
-        count = positions.shape[0]
+        return self.shared(features)
+
+    def _outputs(self, hidden: torch.Tensor, heads: torch.Tensor | None) -> FieldOutput:
+        """The branches' FieldOutput of the trunk's ``hidden`` [V, width] (``heads`` [V] or None)."""
+        count = hidden.shape[0]
         roughness = metallic = None
         if self.color_branch is not None:
             raw = self._by_head(self.color_branch, self.region_color_branches, hidden, heads)
@@ -288,12 +330,12 @@ class StyleField(nn.Module):
             if self.color_outputs > 3:
                 roughness, metallic = material_from_raw(raw[:, 3:])
         else:
-            colors = positions.new_full((count, 3), GRAY)
+            colors = hidden.new_full((count, 3), GRAY)
         if self.displacement_branch is not None:
             raw = self._by_head(self.displacement_branch, self.region_displacement_branches, hidden, heads)
-            displacement = self.config.max_displacement * torch.tanh(raw[:, 0])
+            displacement = displacement_from_raw(raw, self.config)
         else:
-            displacement = positions.new_zeros(count)
+            displacement = zero_displacement(count, self.config, hidden)
         return FieldOutput(colors, displacement, roughness, metallic)
 
 
@@ -306,7 +348,9 @@ class VertexStyle(nn.Module):
             raise ConfigError(f"a per-vertex style needs at least one vertex, got {n_vertices}")
         self.config = config
         self.color_logits = None if config.geometry_only else nn.Parameter(torch.zeros(n_vertices, 3))
-        self.displacement_logits = None if config.color_only else nn.Parameter(torch.zeros(n_vertices))
+        # [V] along the normal (the layout earlier runs saved), [V, 3] free
+        shape = (n_vertices, 3) if config.displacement == "free" else (n_vertices,)
+        self.displacement_logits = None if config.color_only else nn.Parameter(torch.zeros(shape))
         self.material_logits = (nn.Parameter(torch.zeros(n_vertices, 2)) if config.material == "pbr"
                                 and self.color_logits is not None else None)
 
@@ -324,9 +368,10 @@ class VertexStyle(nn.Module):
         else:
             colors = positions.new_full((count, 3), GRAY)
         if self.displacement_logits is not None:
-            displacement = self.config.max_displacement * torch.tanh(self.displacement_logits)
+            logits = self.displacement_logits
+            displacement = displacement_from_raw(logits if logits.dim() == 2 else logits[:, None], self.config)
         else:
-            displacement = positions.new_zeros(count)
+            displacement = zero_displacement(count, self.config, positions)
         roughness, metallic = (None, None) if self.material_logits is None else material_from_raw(self.material_logits)
         return FieldOutput(colors, displacement, roughness, metallic)
 
@@ -334,25 +379,3 @@ class VertexStyle(nn.Module):
 def region_branches(config: StylizeConfig) -> int:
     """How many colour and displacement branches the run's style field has (one per region and the rest)."""
     return len(config.regions) + 1 if config.regions and config.region_heads else 1
-
-
-def build_field(config: FieldConfig, vertices: torch.Tensor, seed: int, iterations: int = 1500,
-                branches: int = 1, heads: torch.Tensor | None = None) -> nn.Module:
-    """The style model a run optimises: :class:`StyleField`, or :class:`VertexStyle` with ``field=False``.
-
-    Args:
-        config: the field settings.
-        vertices: [V, 3] float, the mesh in the stylize frame (its count sizes the per-vertex
-            ablation; ``standardize`` takes its statistics).
-        seed: seed of the initialisation (CPU generator, so every device starts the same).
-        iterations: the run's iteration count, T of the progressive encoding.
-        branches, heads: the field's branches and each vertex's (see :class:`StyleField`).
-    """
-    if not config.field:
-        return VertexStyle(len(vertices), config)
-    model = StyleField(config, torch.Generator().manual_seed(seed), iterations, branches, heads)
-    if config.standardize:
-        model.standardize_on(torch.as_tensor(vertices))
-    return model
-
-

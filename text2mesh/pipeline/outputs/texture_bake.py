@@ -189,7 +189,8 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
         gradient = _face_gradients(copy["p"], copy["d"], layout.faces).index_select(0, hit)
         surface = torch.cat([mix("r"), mix("m")], 1) if material else None
     else:
-        color, height, gradient, surface = _evaluate_field(field_style, mix("p").to(torch.float32), progress)
+        color, height, gradient, surface = _evaluate_field(field_style, mix("p").to(torch.float32), progress,
+                                                           surface_normal.to(torch.float32))
         if (surface is not None) != material:
             raise ValueError(f"the field bake's style returned {'a' if surface is not None else 'no'} roughness and "
                              f"metallic, the vertices have {'one' if material else 'none'}: they must agree")
@@ -221,17 +222,21 @@ def bake_maps(positions: np.ndarray, normals: np.ndarray, faces: np.ndarray, lay
                        "interpolate" if field_style is None else "field", seconds, **maps_of_material)
 
 
-def _evaluate_field(field_style, points: torch.Tensor, progress: bool = False):
+def _evaluate_field(field_style, points: torch.Tensor, progress: bool = False, normals: torch.Tensor | None = None):
     """Colours ``[N, 3]``, displacement ``[N]``, its gradient ``[N, 3]`` and the material ``[N, 2]``
     (roughness, metallic; None when the style returns none), float64, in chunks that bound the
-    memory of the field's autograd graph."""
+    memory of the field's autograd graph. A style whose displacement is a free offset ``[N, 3]``
+    gives its part along the texels' ``normals`` ``[N, 3]`` (what the height map can carry)."""
     colors, heights, gradients, surfaces = [], [], [], []
     chunks = points.split(_FIELD_CHUNK)
+    normal_chunks = [None] * len(chunks) if normals is None else normals.split(_FIELD_CHUNK)
     with progress_bar(len(chunks), description="bake: the field at every texel", units="chunks",
                       enabled=progress and len(chunks) > 1) as bar:
-        for chunk in chunks:
+        for chunk, chunk_normals in zip(chunks, normal_chunks):
             chunk = chunk.detach().requires_grad_()
             chunk_colors, chunk_height, *surface = field_style(chunk)
+            if chunk_height.dim() == 2:
+                chunk_height = (chunk_height * chunk_normals.to(chunk_height)).sum(dim=1)
             (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
             colors.append(chunk_colors.detach().double())
             heights.append(chunk_height.detach().double())

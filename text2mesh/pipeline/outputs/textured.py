@@ -26,6 +26,7 @@ from text2mesh.io.images import save_png, to_uint8
 from text2mesh.io.mesh import Mesh, Normalization
 from text2mesh.io.uv import DEFAULT_PADDING, unwrap
 from text2mesh.io.writers import write_textured_glb, write_textured_obj
+from text2mesh.pipeline.field.displacement import normal_component
 from text2mesh.pipeline.outputs.texture_bake import TextureBake, bake_maps
 from text2mesh.pipeline.render.cameras import fit_in_view
 from text2mesh.pipeline.render.lights import studio_rig
@@ -251,9 +252,12 @@ def texture_style(copy: TexturedCopy, mesh: Mesh, normalization: Normalization, 
         groups = mesh.shading_groups()  # split seam copies: exactly their group's style, as in training
         colors, displacement, *material = (value.numpy().astype(np.float32)[groups]
                                            for value in field_style(torch.from_numpy(positions)))
+    normals = np.asarray(mesh.normals, np.float32)
+    if displacement.ndim == 2:  # a free offset (--displacement free): the height map carries its normal part
+        displacement = normal_component(torch.from_numpy(normals), torch.from_numpy(displacement)).numpy()
     roughness, metallic = material or (None, None)
     with torch.enable_grad():
-        bake = bake_styled(positions, np.asarray(mesh.normals, np.float32), np.asarray(mesh.faces), colors=colors,
+        bake = bake_styled(positions, normals, np.asarray(mesh.faces), colors=colors,
                            displacement=displacement, size=size, mode=mode, field_style=field_style, progress=progress,
                            roughness=roughness, metallic=metallic)
     result = write_textured(copy, bake, positions, normalization)

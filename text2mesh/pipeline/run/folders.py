@@ -296,7 +296,8 @@ def load_field(run: str | os.PathLike, per_vertex_ok: bool = False) -> tuple[Che
     # deferred: torch, which the folders' other readers (a viewer's checks) need not load
     import torch
 
-    from text2mesh.pipeline.field.network import build_field, region_branches
+    from text2mesh.pipeline.field.build import build_field
+    from text2mesh.pipeline.field.network import region_branches
     from text2mesh.pipeline.run.checkpoint import load_checkpoint
 
     saved = load_checkpoint(checkpoint_file(run), "give the folder of a stylize run (its --out), or its field.pt")
@@ -307,8 +308,11 @@ def load_field(run: str | os.PathLike, per_vertex_ok: bool = False) -> tuple[Che
                           f"cannot be applied to another mesh or baked with --bake field")
     branches = region_branches(settings)
     heads = torch.zeros(saved.n_vertices, dtype=torch.int64) if branches > 1 else None  # the saved ones replace them
+    # an xmesh field's conditioning and gate points are buffers of the checkpoint: these shapes, their values
+    conditioning = saved.model.get("conditioning")
+    conditions = saved.model.get("vertex_conditions")
     model = build_field(settings.network, torch.zeros(saved.n_vertices, 3), settings.optimizer.seed,
-                        branches=branches, heads=heads)
+                        branches=branches, heads=heads, conditioning=conditioning, conditions=conditions)
     model.load_state_dict(saved.model)
     return saved, record, model
 

@@ -1,4 +1,4 @@
-"""The reference implementation's demo settings, by name (``stylize --preset NAME``).
+"""The reference implementation's demo settings, and X-Mesh's, by name (``stylize --preset NAME``).
 
 Each preset holds every setting its demo script gives (``demo/run_*.sh`` of threedle/text2mesh,
 sigma 5, 1 + 4 + 4 augmentation draws, 10% crops, branch depth 2, lr 5e-4 x0.9 every 100 steps,
@@ -27,12 +27,14 @@ class Preset:
     """One demo's settings.
 
     Attributes:
-        prompt: the demo's prompt (used when no PROMPT is given).
+        prompt: the demo's prompt (used when no PROMPT is given); None: the user gives one.
         settings: leaf setting name -> value (the names of :class:`StylizeConfig`'s fields).
+        source: the script the settings come from (``--list-presets`` shows it).
     """
 
-    prompt: str
+    prompt: str | None
     settings: dict
+    source: str = "threedle/text2mesh demo/run_*.sh"
 
 
 def _anchor(azimuth_rad: float, elevation_rad: float) -> tuple[float, float]:
@@ -58,6 +60,19 @@ def _preset(prompt: str, anchor, background, seed: int, **changes) -> Preset:
     return Preset(prompt, {**_COMMON, "anchor": anchor, "background": background, "seed": seed, **changes})
 
 
+# X-Mesh's script/train.sh (xmu-xiaoma666/X-Mesh), run on each MIT-30 mesh and prompt: the person demos'
+# input (sigma 12, standardized, z-folded, no ramp), 1 full and 4 + 4 cropped draws (--n_normaugs 4
+# --geoloss), local crops 0.4 (--normmaxcrop) and displacement crops 0.1 (--normmincrop), view std 4,
+# seed 23, 1200 iterations, its field with free displacements. Its views centre on (0, 0)
+# (--frontview_center's default), the +x side here as the ninja's; no prompt (it has one per mesh).
+_XMESH = Preset(None, {
+    **_COMMON, "sigma": 12.0, "iterations": 1200, "seed": 23, "progressive": False, "standardize": True,
+    "symmetry": "z", "n_augs": 1, "local_augs": 4, "displ_augs": 4, "crop_scale": 0.4, "displ_crop_scale": 0.1,
+    "view_sigma": (45.0, 90.0), "lr": 5e-4, "lr_decay": 0.9, "lr_step": 100, "anchor": (0.0, 0.0),
+    "background": _WHITE, "architecture": "xmesh", "displacement": "free",
+}, "xmu-xiaoma666/X-Mesh script/train.sh")
+
+
 PRESETS: dict[str, Preset] = {
     "alien_cobble": _preset("an image of an alien made of cobblestone", _FRONT, _WHITE, 41),
     "alien_wood": _preset("an image of an alien made of wood", _FRONT, _WHITE, 44),
@@ -68,8 +83,10 @@ PRESETS: dict[str, Preset] = {
     "shoe": _preset("an image of a shoe made of cactus", _anchor(0.5, 0.6283), _WHITE, 11),
     "ninja": _preset("a 3D rendering of a ninja in unreal engine", (0.0, 0.0), _WHITE, 29, **_PERSON),
     "hulk": _preset("a 3D rendering of the Hulk in unreal engine", (0.0, 0.0), _WHITE, 23, **_PERSON),
+    "xmesh": _XMESH,
 }
-"""The demos of the reference implementation (the shoe and alien meshes are not in its repository)."""
+"""The demos of the reference implementation (the shoe and alien meshes are not in its repository), and
+X-Mesh's training script (``xmesh``, which brings no prompt)."""
 
 
 def _replace_leaves(config, values: dict):
@@ -127,5 +144,6 @@ def describe_presets() -> str:
                 # every digit the preset holds, so that the listing typed back gives the same run
                 shown = " ".join(f"{v:.10g}" for v in value) if isinstance(value, tuple) else str(value)
                 flags.append(f"{flag} {shown}")
-        blocks.append(f"{name}: \"{preset.prompt}\"\n    {' '.join(flags)}")
+        prompt = "no prompt (give one)" if preset.prompt is None else f"\"{preset.prompt}\""
+        blocks.append(f"{name}: {prompt}  [{preset.source}]\n    {' '.join(flags)}")
     return "\n".join(blocks)

@@ -19,7 +19,7 @@ from text2mesh.io.mesh import UP_AXES
 from text2mesh.pipeline.settings.checks import check_choice, check_count, check_fraction, check_positive, flag
 
 __all__ = [
-    "SYMMETRY_AXES", "MATERIALS", "UP_CHOICES", "ANCHOR_ELEVATION_BAND", "BAKE_MODES", "FieldConfig", "ViewConfig",
+    "SYMMETRY_AXES", "MATERIALS", "ARCHITECTURES", "DISPLACEMENTS", "UP_CHOICES", "ANCHOR_ELEVATION_BAND", "BAKE_MODES", "FieldConfig", "ViewConfig",
     "AugmentConfig", "OptimConfig", "EncoderConfig", "OutputConfig", "check_texture_size", "check_elevation_band",
     "view_spread",
 ]
@@ -27,6 +27,10 @@ __all__ = [
 SYMMETRY_AXES = ("x", "y", "z")
 MATERIALS = ("diffuse", "pbr")
 """What ``--material`` accepts: the reference's diffuse shading, or glTF's metallic-roughness material."""
+ARCHITECTURES = ("nsf", "xmesh")
+"""What ``--field`` accepts: the reference's neural style field, or X-Mesh's text-conditioned one."""
+DISPLACEMENTS = ("normal", "free")
+"""What ``--displacement`` accepts: a distance along the vertex normal (the reference), or a free 3-vector (X-Mesh)."""
 UP_CHOICES = (*UP_AXES, "x", "y", "z")
 """What ``--up`` accepts: a signed axis, or an axis name for its positive direction."""
 ANCHOR_ELEVATION_BAND = (-10.0, 60.0)
@@ -52,7 +56,7 @@ class FieldConfig:
     branch_depth: int = 2
     """Number of Linear+ReLU layers of the colour and of the displacement branch."""
     max_displacement: float = 0.1
-    """Largest displacement along the vertex normal, in units of the stylize frame (the unit sphere by default)."""
+    """Largest displacement along the vertex normal, in units of the stylize frame (the unit sphere by default); with --displacement free, the largest length of the 3-vector (each axis at most this / sqrt(3))."""
     symmetry: str | None = setting(None, choices=SYMMETRY_AXES)
     """Symmetry prior: feed |coordinate| of this axis to the field, mirroring the style across it."""
     fourier: bool = setting(True, off="Feed the raw positions to the MLP instead of random Fourier features (ablation).")
@@ -65,6 +69,10 @@ class FieldConfig:
     """Z-score each input coordinate over the vertices before the encoding (the ninja demo)."""
     field: bool = setting(True, off="Optimise a free colour and displacement per vertex instead of the neural field (ablation).")
     """The neural style field gives the colours and displacements (a function of position)."""
+    architecture: str = setting("nsf", flag="--field", choices=ARCHITECTURES)
+    """The style field's network: nsf (the reference's) or xmesh (X-Mesh's: LayerNorms, and a channel and a spatial gate made from the target's embedding between the trunk and the branches)."""
+    displacement: str = setting("normal", choices=DISPLACEMENTS)
+    """How a vertex moves: along its normal by one number (the reference), or by a free 3-vector (X-Mesh)."""
     color_only: bool = False
     """Stylize colours only; the geometry stays the input's."""
     geometry_only: bool = False
@@ -88,6 +96,11 @@ class FieldConfig:
             raise ConfigError(f"{flag(self, 'color_only')} and {flag(self, 'geometry_only')} exclude each other: "
                               "pick one")
         check_choice(self, "material", MATERIALS)
+        check_choice(self, "architecture", ARCHITECTURES)
+        check_choice(self, "displacement", DISPLACEMENTS)
+        if self.architecture != "nsf" and not self.field:
+            raise ConfigError(f"{flag(self, 'architecture')} {self.architecture} is a network; "
+                              f"{flag(self, 'field')} has none (a free colour per vertex): drop one of them")
         if self.material == "pbr" and self.geometry_only:
             raise ConfigError(f"{flag(self, 'material')} pbr learns a material, which {flag(self, 'geometry_only')} "
                               "leaves gray: drop one of them")

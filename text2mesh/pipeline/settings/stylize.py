@@ -132,6 +132,10 @@ class StylizeConfig:
             raise ConfigError(f"{bake} field samples the style field between vertices, where a {region} run's "
                               f"branches are not defined; use {bake} interpolate (the default) or "
                               f"{flag(self, 'region_heads')}")
+        if self.output.bake == "field" and self.regions and self.network.architecture == "xmesh":
+            raise ConfigError(f"{bake} field samples the style field between vertices, where a {region} run of "
+                              f"{flag(self.network, 'architecture')} xmesh has no conditioning (each region's "
+                              f"vertices take their own prompt's); use {bake} interpolate (the default)")
         if self.output.bake == "field" and not self.network.field:
             raise ConfigError(f"{bake} field needs the style field; a {flag(self.network, 'field')} run has colours at "
                               f"its vertices only (use {bake} interpolate)")

@@ -18,6 +18,7 @@ from text2mesh.io.repair import TEXTURE_COORDINATES_DROPPED
 from text2mesh.io.statistics import coarse_hint, outward_closed
 from text2mesh.pipeline.anchor.search import AnchorConfig, flat_warning, search_anchor
 from text2mesh.pipeline.settings.stylize import StylizeConfig
+from text2mesh.pipeline.train.conditioning import Conditioning, field_conditioning
 from text2mesh.pipeline.train.regions import Region, check_recorded_faces, prepare_regions, select_regions
 from text2mesh.pipeline.train.targets import TargetMesh, check_target_files, embed_targets, read_target_meshes
 
@@ -57,6 +58,8 @@ class Scene:
             corners of the faces outside them); None: every vertex.
         heads: [V] int64, each vertex's branch of the style field (see
             :class:`~text2mesh.pipeline.train.regions.RegionSetup`); None: one branch.
+        conditioning: the embeddings that condition a ``--field xmesh`` run's gates and each
+            vertex's row (:mod:`~text2mesh.pipeline.train.conditioning`); None for ``nsf``.
     """
 
     mesh: object
@@ -76,6 +79,7 @@ class Scene:
     regions: tuple[Region, ...] = ()
     rest: torch.Tensor | None = None
     heads: torch.Tensor | None = None
+    conditioning: Conditioning | None = None
 
     @property
     def has_global_target(self) -> bool:
@@ -162,6 +166,12 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
                   else DEFAULT_IMAGE_ANCHOR)
     geometry = None if targets.geometry is None else targets.geometry.to(device)
     regions = prepare_regions(mesh, owner, config, encoder, device, anchors=anchors)
+    render_size = config.views.render_size or encoder.image_size
+    conditioning = None
+    if config.network.field and config.network.architecture == "xmesh":
+        conditioning = field_conditioning(config, encoder, targets.embeddings, targets.names, target_meshes,
+                                          regions=regions.regions, owners=regions.owners, anchor=anchor,
+                                          size=render_size)
     weld = mesh.shading_groups()
     # once everything the user gave has been accepted: judged after the user's own subdivision, and
     # the advice (flags to use instead) fits within --max-faces
@@ -177,7 +187,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
         encoder=encoder,
         targets=targets.embeddings.to(device),
         anchor=(float(anchor[0]), float(anchor[1])),
-        render_size=config.views.render_size or encoder.image_size,
+        render_size=render_size,
         geometry_targets=geometry,
         target_names=targets.names,
         frame=config.frame,
@@ -187,6 +197,7 @@ def prepare_scene(config: StylizeConfig, device: torch.device, encoder=None, *,
         regions=regions.regions,
         rest=regions.rest,
         heads=regions.heads,
+        conditioning=conditioning,
     )
 
 

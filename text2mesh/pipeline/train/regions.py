@@ -179,14 +179,13 @@ def prepare_regions(mesh, owner: np.ndarray | None, config: StylizeConfig, encod
                                       f"{r.anchor[1]:.0f}): {r.prompt!r}" for r in regions))
     own = config.region_gradient == "own"
     rest = _driven(mesh, owner < 0, weld, device) if _has_global_target(config) and own else None
-    heads = None
-    if config.region_heads:  # a vertex on a border takes the later region's branch, as its faces do
-        corner_head = np.zeros(len(mesh.vertices), dtype=np.int64)
-        np.maximum.at(corner_head, mesh.faces.reshape(-1), np.repeat(owner + 1, 3))
-        group_head = np.zeros(len(mesh.vertices), dtype=np.int64)
-        np.maximum.at(group_head, weld, corner_head)  # welded copies share one output: one branch
-        heads = torch.as_tensor(group_head[weld], device=device)
-    return RegionSetup(tuple(regions), rest, heads)
+    # a vertex on a border takes the later region's branch (and conditioning), as its faces do
+    corner_head = np.zeros(len(mesh.vertices), dtype=np.int64)
+    np.maximum.at(corner_head, mesh.faces.reshape(-1), np.repeat(owner + 1, 3))
+    group_head = np.zeros(len(mesh.vertices), dtype=np.int64)
+    np.maximum.at(group_head, weld, corner_head)  # welded copies share one output: one branch
+    owners = torch.as_tensor(group_head[weld], device=device)
+    return RegionSetup(tuple(regions), rest, owners if config.region_heads else None, owners)
 
 
 @dataclass
@@ -199,11 +198,15 @@ class RegionSetup:
             every region); None: every vertex (no regions, or ``--region-gradient all``).
         heads: [V] int64, each vertex's branch of the style field (0 the rest, k region k); None:
             one branch for all (no regions, or ``--no-region-heads``).
+        owners: [V] int64, each vertex's region (0 the rest, k region k), with or without
+            per-region branches (``--field xmesh`` conditions each on its region's prompt); None:
+            no regions.
     """
 
     regions: tuple[Region, ...] = ()
     rest: torch.Tensor | None = None
     heads: torch.Tensor | None = None
+    owners: torch.Tensor | None = None
 
 
 def _driven(mesh, faces: np.ndarray, weld: np.ndarray, device) -> torch.Tensor:
