@@ -2,10 +2,10 @@
 
     python bench/iteration.py [--faces 30000] [--iterations 5] [--encoders ViT-B-32 demo] [--device auto]
                               [--threads N] [--draws FULL LOCAL DISPL] [--precision auto fp32 bf16 fp16]
-                              [--profile N] [--material diffuse pbr]
+                              [--profile N] [--material diffuse pbr] [--field nsf xmesh]
 
-Prints one JSON object per encoder, precision and material:
-    encoder, precision (as resolved on the device), material, faces, vertices, views, draws, images, image_size,
+Prints one JSON object per encoder, precision, material and field:
+    encoder, precision (as resolved on the device), material, field, faces, vertices, views, draws, images, image_size,
     device, threads,
     iteration_s         median wall time of a whole iteration (field, render, augment, encoder,
                         backward, Adam step) with the default recipe (5 views; 1 full, 4 local and
@@ -22,7 +22,9 @@ Prints one JSON object per encoder, precision and material:
     profile             the N operators of one profiled iteration (torch profiler, CPU) with the most
                         time of their own: op, self_s, calls (--profile 0: none)
 ``--material pbr`` times the same iteration with the style field's material, the coloured renders
-shaded by the BRDF under a turned rig (the gray ones keep the diffuse light).
+shaded by the BRDF under a turned rig (the gray ones keep the diffuse light). ``--field xmesh`` times
+X-Mesh's text-gated field (LayerNorms, the gates' generated layers, free offsets) in place of the
+reference's, conditioned on the prompt's embedding.
 ViT-B-32 uses random weights (pretrained=None): the cost does not depend on the weights.
 """
 
@@ -53,6 +55,7 @@ from text2mesh.pipeline.render.shading import render  # noqa: E402
 from text2mesh.pipeline.render.views import sample_views  # noqa: E402
 from text2mesh.pipeline.settings.stylize import (  # noqa: E402
     MATERIALS,
+    ARCHITECTURES,
     AugmentConfig,
     EncoderConfig,
     FieldConfig,
@@ -140,12 +143,13 @@ def profile_top(iteration, count: int) -> list[dict]:
 
 
 def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws: tuple[int, int, int],
-                  precision: str = "fp32", profile: int = 0, material: str = "diffuse") -> dict:
+                  precision: str = "fp32", profile: int = 0, material: str = "diffuse", *, field: str = "nsf") -> dict:
     encoder = load_encoder(name, None, device=device, precision=precision)
     augmentation = AugmentConfig(n_augs=draws[0], local_augs=draws[1], displ_augs=draws[2])
     config = StylizeConfig(mesh="bench", prompt="a vase made of wicker", views=ViewConfig(anchor=(90.0, 15.0)),
                            augmentation=augmentation, clip=EncoderConfig(precision=encoder.precision),
-                           network=FieldConfig(material=material))
+                           network=FieldConfig(material=material, architecture=field,
+                                               displacement="free" if field == "xmesh" else "normal"))
     scene = Scene(
         mesh=mesh,
         vertices=torch.as_tensor(mesh.vertices, device=device),
@@ -157,7 +161,8 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
         render_size=encoder.image_size,
         cull_backfaces=outward_closed(mesh.vertices, mesh.faces),  # as the stylize loop decides it
     )
-    model = build_field(config.network, scene.vertices.cpu(), seed=0, iterations=config.optimizer.iterations).to(device)
+    model = build_field(config.network, scene.vertices.cpu(), seed=0, iterations=config.optimizer.iterations,
+                        conditioning=scene.targets.cpu() if field == "xmesh" else None).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.optimizer.lr)
     generator = torch.Generator().manual_seed(0)
 
@@ -198,6 +203,8 @@ def bench_encoder(name: str, mesh, iterations: int, device: torch.device, draws:
         "encoder": name,
         "precision": encoder.precision,
         "material": material,
+        "field": field,
+        "parameters": sum(p.numel() for p in model.parameters()),
         "faces": int(len(mesh.faces)),
         "vertices": int(len(mesh.vertices)),
         "views": config.views.n_views,
@@ -236,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="report the N operators of one profiled iteration with the most time of their own (0: none)")
     parser.add_argument("--material", nargs="+", default=["diffuse"], choices=MATERIALS,
                         help="the style field's material, each timed in turn (default: diffuse, the reference's)")
+    parser.add_argument("--field", nargs="+", default=["nsf"], choices=ARCHITECTURES,
+                        help="the style field's network, each timed in turn (default: nsf, the reference's)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -244,13 +253,14 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.encoders:
         for precision in args.precision:
             for material in args.material:
-                try:
-                    result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision,
-                                           args.profile, material)
-                except Text2MeshError as error:
-                    result = {"encoder": name, "precision": precision, "material": material,
-                              "faces": int(len(mesh.faces)), "error": str(error)}
-                print(json.dumps(result), flush=True)
+                for field in args.field:
+                    try:
+                        result = bench_encoder(name, mesh, args.iterations, device, tuple(args.draws), precision,
+                                               args.profile, material, field=field)
+                    except Text2MeshError as error:
+                        result = {"encoder": name, "precision": precision, "material": material, "field": field,
+                                  "faces": int(len(mesh.faces)), "error": str(error)}
+                    print(json.dumps(result), flush=True)
     return 0
 
 

@@ -13,6 +13,8 @@ from text2mesh.errors import ConfigError
 from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
 from text2mesh.pipeline.apply import apply_run
 from text2mesh.pipeline.bake import bake_run
+from text2mesh.pipeline.batch.jobs import read_jobs
+from text2mesh.pipeline.morph import morph_runs
 from text2mesh.pipeline.field.xmesh import XMeshField
 from text2mesh.pipeline.run.folders import RunFolder, load_field
 from text2mesh.pipeline.settings.stylize import FieldConfig, OutputConfig, StylizeConfig
@@ -65,6 +67,18 @@ def test_stylize_resume_apply_and_bake(tmp_path, mesh_file, encoder):
 
     result = bake_run(whole, 32, "field")  # the field at the texels: the free offset's normal part as the height
     assert result.record["bake"] == "field" and (whole / "texture.png").exists()
+
+    morphed = morph_runs(whole, first, tmp_path / "morph", steps=2, frame_size=32)  # two xmesh runs, one mesh
+    assert (morphed.out_dir / "morph_000.ply").read_bytes() == (whole / "mesh.ply").read_bytes()
+
+
+def test_a_jobs_file_sets_the_field_and_the_displacement(tmp_path, mesh_file):
+    jobs = tmp_path / "jobs.csv"
+    jobs.write_text(f"mesh,prompt,architecture,displacement\n{mesh_file},a red sphere,xmesh,free\n"
+                    f"{mesh_file},a red sphere,nsf,normal\n")
+    xmesh, nsf = read_jobs(jobs, StylizeConfig(), set())
+    assert (xmesh.config.network.architecture, xmesh.config.network.displacement) == ("xmesh", "free")
+    assert nsf.config.network.architecture == "nsf" and xmesh.id != nsf.id
 
 
 def test_regions_condition_each_region_on_its_prompt(tmp_path, encoder):

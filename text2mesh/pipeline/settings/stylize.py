@@ -20,6 +20,8 @@ from text2mesh.io.regions import REST
 from text2mesh.pipeline.settings.checks import check_choice, check_count, check_positive, flag
 from text2mesh.pipeline.settings.sections import (
     ANCHOR_ELEVATION_BAND,
+    ARCHITECTURES,
+    DISPLACEMENTS,
     BAKE_MODES,
     MATERIALS,
     UP_CHOICES,
@@ -37,6 +39,8 @@ from text2mesh.pipeline.settings.sections import (
 __all__ = [
     "BAKE_MODES",
     "MATERIALS",
+    "ARCHITECTURES",
+    "DISPLACEMENTS",
     "check_texture_size",
     "check_elevation_band",
     "UP_CHOICES",
