@@ -51,7 +51,7 @@ class StyledMesh:
             its ``normalization`` the run's source's (``save_mesh`` writes it in the source file's
             frame), its ``colors`` [V, 3] float32 in [0, 1] the field's.
         displacement: [V] float32 displacement along each vertex normal, in units of the run's
-            stylize frame (zero for ``--color-only`` runs).
+            stylize frame (zero for ``--color-only`` runs; a free offset's part along the normal).
         anchor: (azimuth, elevation) in degrees of the run's anchor view.
         background: the run's background colour.
         roughness, metallic: [V] float32 in [0, 1], the material of a ``--material pbr`` run; None without one.

@@ -191,3 +191,9 @@ def test_the_nsf_field_is_unchanged_by_the_new_settings():
     shared = {k: v for k, v in free.state_dict().items() if not k.startswith("displacement_branch.4")}
     assert all(torch.equal(v, plain.state_dict()[k]) for k, v in shared.items())
     assert free(points).displacement.shape == (30, 3)
+
+
+def test_a_per_vertex_style_takes_free_offsets_too():
+    model = build_field(FieldConfig(field=False, displacement="free"), torch.zeros(7, 3), 0)
+    assert model.displacement_logits.shape == (7, 3) and model(torch.zeros(7, 3)).displacement.shape == (7, 3)
+    assert build_field(FieldConfig(field=False), torch.zeros(7, 3), 0).displacement_logits.shape == (7,)
