@@ -11,7 +11,7 @@ The reference's network (:class:`~text2mesh.pipeline.field.network.StyleField`) 
     ``P = reshape(U t + u, [a + 1, R]) @ V`` [a + 1, b] (rank R = 30; ``U``, ``u`` a Linear(D -> (a + 1) R),
     ``V`` a [R, b] parameter), its first ``a`` rows the weight, its last row the bias:
     ``y = x @ P[:a] + P[a]``. ``V`` starts at zero, so every generated layer is zero at the
-    start, g is 0 and both gates are sigmoid(0) = 0.5: the branches first see half the trunk's
+    start, g is 0 and both gates are sigmoid(0) = 0.5: the branches first see a quarter of the trunk's
     features (the zero-initialised last layers still make the mesh gray and unmoved).
 
 The channel gate's mean runs over the points of the run's own mesh (``gate_points``, a buffer),
