@@ -20,6 +20,8 @@ from text2mesh.io.regions import REST
 from text2mesh.pipeline.settings.checks import check_choice, check_count, check_positive, flag
 from text2mesh.pipeline.settings.sections import (
     ANCHOR_ELEVATION_BAND,
+    ARCHITECTURES,
+    DISPLACEMENTS,
     BAKE_MODES,
     MATERIALS,
     UP_CHOICES,
@@ -37,6 +39,8 @@ from text2mesh.pipeline.settings.sections import (
 __all__ = [
     "BAKE_MODES",
     "MATERIALS",
+    "ARCHITECTURES",
+    "DISPLACEMENTS",
     "check_texture_size",
     "check_elevation_band",
     "UP_CHOICES",
@@ -132,6 +136,10 @@ class StylizeConfig:
             raise ConfigError(f"{bake} field samples the style field between vertices, where a {region} run's "
                               f"branches are not defined; use {bake} interpolate (the default) or "
                               f"{flag(self, 'region_heads')}")
+        if self.output.bake == "field" and self.regions and self.network.architecture == "xmesh":
+            raise ConfigError(f"{bake} field samples the style field between vertices, where a {region} run of "
+                              f"{flag(self.network, 'architecture')} xmesh has no conditioning (each region's "
+                              f"vertices take their own prompt's); use {bake} interpolate (the default)")
         if self.output.bake == "field" and not self.network.field:
             raise ConfigError(f"{bake} field needs the style field; a {flag(self.network, 'field')} run has colours at "
                               f"its vertices only (use {bake} interpolate)")
