@@ -226,3 +226,17 @@ def test_a_material_column_sets_each_jobs_material_and_its_id(tmp_path):
     bad = write(tmp_path, "bad.csv", "mesh,prompt,material\nm.obj,a gold vase,glossy\n")
     with pytest.raises(ConfigError, match=r"line 2.*--material must be one of diffuse, pbr"):
         read_jobs(bad, StylizeConfig(), set())
+
+
+def test_settings_added_later_keep_the_ids_of_earlier_batches_at_their_defaults(tmp_path):
+    """``m-a-red-vase-912acc0492`` is the id this row had before --material, --field and --displacement existed
+    (computed by that version): a batch folder made then keeps its finished jobs; a job that changes one of them
+    is another job."""
+    path = write(tmp_path, "jobs.csv", "mesh,prompt,seed\n/data/m.obj,a red vase,3\n")
+    assert read_jobs(path, StylizeConfig(), set())[0].id == "m-a-red-vase-912acc0492"
+    others = write(tmp_path, "others.csv", "mesh,prompt,seed,material,field,displacement\n"
+                                           "/data/m.obj,a red vase,3,pbr,nsf,normal\n"
+                                           "/data/m.obj,a red vase,3,diffuse,xmesh,normal\n"
+                                           "/data/m.obj,a red vase,3,diffuse,nsf,free\n")
+    ids = {job.id for job in read_jobs(others, StylizeConfig(), set())}
+    assert len(ids) == 3 and "m-a-red-vase-912acc0492" not in ids

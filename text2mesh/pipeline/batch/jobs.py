@@ -78,11 +78,19 @@ def _slug(text: str, limit: int = 32) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:limit].strip("-") or "job"
 
 
+LATER_SETTINGS = {"material": "diffuse", "architecture": "nsf", "displacement": "normal"}
+"""Settings added after job ids were first given, left out of a job's digest while at these defaults: a batch
+folder made before them keeps its jobs' ids (and its finished jobs), and a job that uses one gets an id of its own."""
+
+
 def _digest(config: StylizeConfig) -> str:
     settings = config_to_dict(config)
-    for name in BATCH_OWNED | NOT_IN_JOB_ID:  # what the batch decides, how a run is shown
-        for section in (settings, *(v for v in settings.values() if isinstance(v, dict))):
+    for section in (settings, *(v for v in settings.values() if isinstance(v, dict))):
+        for name in BATCH_OWNED | NOT_IN_JOB_ID:  # what the batch decides, how a run is shown
             section.pop(name, None)
+        for name, default in LATER_SETTINGS.items():
+            if name in section and section[name] == default:
+                del section[name]
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]
 
 
