@@ -36,10 +36,14 @@ APPLY = {"--preview-size": (1, ()), "--max-faces": (1, ()), "--texture": (1, ("0
 BAKE = {"--texture": (1, ())}
 EVALUATE = {"--its-threshold": (1, ("-1", "0"))}
 MORPH = {"--steps": (1, ()), "--frame-size": (1, ())}
+APP = {"--port": (1, ()), "--concurrency": (1, ()), "--queue-size": (1, ()), "--max-faces": (1, ()),
+       "--keep-hours": (1, ("1.5",)), "--max-upload-mb": (1, ("1.5",))}
+BLENDER_ADDON = {}
 # a batch takes every stylize setting for its jobs and refuses a bad one before it starts anything
 BATCH = {**STYLIZE, "--seeds": (1, ("0",)), "--cpus-per-job": (1, ("1.5",)), "--gpus-per-job": (1, ("0",))}
 COMMANDS = (("stylize", STYLIZE), ("anchor", ANCHOR), ("info", INFO), ("view", VIEW), ("apply", APPLY),
-            ("bake", BAKE), ("evaluate", EVALUATE), ("batch", BATCH), ("morph", MORPH))
+            ("bake", BAKE), ("evaluate", EVALUATE), ("batch", BATCH), ("morph", MORPH), ("app", APP),
+            ("blender-addon", BLENDER_ADDON))
 
 
 def names(flag: str, line: str) -> bool:
@@ -67,7 +71,8 @@ def test_the_tables_cover_every_numeric_flag():
     for command, table in COMMANDS:
         numeric = {action.option_strings[-1] for action in sub[command]._actions
                    if action.option_strings and action.type in (int, float) or
-                   (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "tcp_port", "texture_size", "cosine"))}
+                   (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "tcp_port", "texture_size", "cosine",
+                                                                            "_positive_float"))}
         assert numeric == set(table), command
 
 
@@ -86,6 +91,7 @@ def test_bad_number_is_one_line_and_nothing_is_written(tmp_path, monkeypatch, ca
             "bake": ["bake", str(tmp_path / "run")],
             "evaluate": ["evaluate", str(tmp_path / "run"), "--encoder", "demo"],
             "morph": ["morph", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "out")],
+            "app": ["app", "--data-dir", str(tmp_path / "data")],
             "batch": ["batch", "--from-folder", str(tmp_path), "--prompts", str(tmp_path / "prompts.txt"), "--encoder",
                       "demo", "--out", str(tmp_path / "out")]}[command]
     try:
@@ -152,6 +158,7 @@ def test_the_values_listed_as_accepted_are_accepted(tmp_path, monkeypatch, capsy
             "view": ["view", str(mesh)],
             "apply": ["apply", str(tmp_path / "run"), str(mesh), "--out", str(tmp_path / "out")],
             "evaluate": ["evaluate", str(tmp_path / "run"), "--encoder", "demo"],
+            "app": ["app", "--data-dir", str(tmp_path / "data")],
             "batch": ["batch", "--from-folder", str(tmp_path), "--prompts", str(tmp_path / "prompts.txt"), "--encoder",
                       "demo", "--out", str(tmp_path / "out"), *anchor]}[command]
     arguments = cli.build_parser().parse_args([*argv, flag, *values])  # argparse's own types take it

@@ -74,7 +74,7 @@ def test_the_material_receives_gradients_through_the_colour_branch():
     (out.roughness.sum() + 2 * out.metallic.sum()).backward()
     last = model.color_branch[-1]
     assert torch.count_nonzero(last.weight.grad[3:]) > 0 and torch.count_nonzero(last.weight.grad[:3]) == 0
-    assert last.bias.grad[3] == pytest.approx(float((out.roughness * (1 - out.roughness)).sum()), rel=1e-5)
+    assert last.bias.grad[3] == pytest.approx(float((out.roughness * (1 - out.roughness)).detach().sum()), rel=1e-5)
 
 
 def test_the_per_vertex_ablation_has_a_free_material():
