@@ -72,7 +72,7 @@ def test_the_tables_cover_every_numeric_flag():
         numeric = {action.option_strings[-1] for action in sub[command]._actions
                    if action.option_strings and action.type in (int, float) or
                    (action.option_strings and getattr(action.type, "__name__", "") in ("positive_int", "tcp_port", "texture_size", "cosine",
-                                                                            "_positive_float"))}
+                                                                            "positive_float"))}
         assert numeric == set(table), command
 
 

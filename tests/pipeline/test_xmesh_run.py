@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from tests.common import make_tiny_encoder, procedural
-from tests.pipeline.test_stylize_run import run_config
+from tests.common import procedural
+from tests.pipeline.test_stylize_run import encoder, mesh_file, run_config  # noqa: F401 - its fixtures
 from text2mesh.errors import ConfigError
-from text2mesh.io import load_mesh, mesh_from_arrays, save_mesh
+from text2mesh.io import load_mesh
 from text2mesh.pipeline.apply import apply_run
 from text2mesh.pipeline.bake import bake_run
 from text2mesh.pipeline.batch.jobs import read_jobs
@@ -21,19 +21,6 @@ from text2mesh.pipeline.settings.stylize import FieldConfig, OutputConfig, Styli
 from text2mesh.pipeline.stylize import stylize
 
 XMESH = FieldConfig(width=32, n_frequencies=16, architecture="xmesh", displacement="free", progressive=False)
-
-
-@pytest.fixture(scope="module")
-def encoder():
-    return make_tiny_encoder()
-
-
-@pytest.fixture(scope="module")
-def mesh_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("mesh") / "sphere.ply"
-    vertices, faces = procedural.icosphere(2)
-    save_mesh(mesh_from_arrays(vertices * 3 + 1, faces), path)
-    return path
 
 
 def xmesh_config(mesh_file, out, iterations=3, **changes):

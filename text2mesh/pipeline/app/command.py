@@ -11,20 +11,9 @@ DEFAULT_APP_MAX_FACES = 500_000
 """Tighter than the CLI's 2,000,000: a web app's users share its machine."""
 
 
-def _positive_float(text: str) -> float:
-    """argparse reader of a positive number."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):  # nan fails the comparison
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
-    return value
-
-
 def add_app_command(sub) -> None:
     """Add ``app`` to the CLI's subparsers ``sub``."""
-    from text2mesh.pipeline.settings.commands import positive_int, tcp_port
+    from text2mesh.pipeline.settings.commands import positive_float, positive_int, tcp_port
 
     parser = sub.add_parser(
         "app",
@@ -45,9 +34,9 @@ def add_app_command(sub) -> None:
                         "cores); the cores are shared among them")
     parser.add_argument("--queue-size", type=positive_int, default=64, metavar="N",
                         help="runs that may wait in the queue; more are refused (default: 64)")
-    parser.add_argument("--keep-hours", type=_positive_float, default=24.0, metavar="H",
+    parser.add_argument("--keep-hours", type=positive_float, default=24.0, metavar="H",
                         help="remove a run untouched for this long (default: 24)")
-    parser.add_argument("--max-upload-mb", type=_positive_float, default=DEFAULT_MAX_UPLOAD_MB, metavar="MB",
+    parser.add_argument("--max-upload-mb", type=positive_float, default=DEFAULT_MAX_UPLOAD_MB, metavar="MB",
                         help=f"largest upload in megabytes (default: {DEFAULT_MAX_UPLOAD_MB:g})")
     parser.add_argument("--max-faces", type=positive_int, default=DEFAULT_APP_MAX_FACES, metavar="N",
                         help=f"refuse meshes with more triangles (default: {DEFAULT_APP_MAX_FACES})")

@@ -17,7 +17,7 @@ from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
 from text2mesh.pipeline.settings.sections import BAKE_MODES, UP_CHOICES, check_texture_size
 
-__all__ = ["positive_int", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig",
+__all__ = ["positive_int", "positive_float", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig",
            "BatchConfig"]
 
 
@@ -40,6 +40,7 @@ def _number_reader(name: str, convert, accepted, expected: str):
 positive_int = _number_reader("positive_int", int, lambda value: value >= 1, "a positive integer")
 tcp_port = _number_reader("tcp_port", int, lambda value: 1 <= value <= 65535, "a TCP port in 1..65535")
 cosine = _number_reader("cosine", float, lambda value: -1 <= value <= 1, "a cosine in [-1, 1]")
+positive_float = _number_reader("positive_float", float, lambda value: 0 < value < float("inf"), "a positive number")
 
 
 def texture_size(text: str) -> int:
