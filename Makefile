@@ -2,7 +2,7 @@
 PYTHON ?= python3.11
 VENV_PY := .venv/bin/python
 
-.PHONY: setup test test-fast demo bench mutate mutate-sample clean
+.PHONY: setup test test-fast demo docs bench mutate mutate-sample clean
 
 setup:
 	@PYTHON=$(PYTHON) bash scripts/bootstrap.sh
@@ -31,7 +31,7 @@ demo: setup
 
 # Mutation testing of the modules whose output a user sees (setup.cfg [mutmut] lists them and their
 # tests); not in CI. mutate: every mutant, hours on 2 cores. mutate-sample: 40 mutants of each module
-# drawn with a fixed seed (about half an hour), the figures the README quotes.
+# drawn with a fixed seed (about half an hour), the figures docs/testing.md quotes.
 MUTMUT := $(VENV_PY) -m mutmut
 MUTATION := $(VENV_PY) scripts/mutation.py
 
@@ -49,10 +49,16 @@ mutate-sample: setup
 	$(MUTMUT) run $$(cat mutants/sample.txt) || true
 	$(MUTATION) report --names mutants/sample.txt
 
+# The docs site (Sphinx, Markdown pages in docs/) into docs/_build/html, every warning an error; the
+# command-line reference pages are written again from the config dataclasses first (docs/conf.py).
+docs: setup
+	$(VENV_PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
+	@echo "site: docs/_build/html/index.html"
+
 bench: setup
 	$(VENV_PY) bench/render.py
 	$(VENV_PY) bench/encoder.py
 	$(VENV_PY) bench/iteration.py
 
 clean:
-	rm -rf outputs .pytest_cache
+	rm -rf outputs .pytest_cache docs/_build

@@ -24,8 +24,11 @@ import os
 import sys
 
 from text2mesh.apps.addon_zip import add_command as add_blender_addon
+from text2mesh.docs_links import docs_link
 from text2mesh.errors import ConfigError, Text2MeshError
 from text2mesh.pipeline.app.command import add_app_command  # its flags only: Gradio is imported when it runs
+from text2mesh.pipeline.settings.commands import add_up_flag
+from text2mesh.pipeline.viewer.command import add_view_command
 
 
 def _invoked() -> str:
@@ -64,13 +67,6 @@ def _add_max_faces(parser) -> None:
                         help=f"refuse meshes with more triangles than this (default: {DEFAULT_MAX_FACES})")
 
 
-def _add_up(parser, default: str) -> None:
-    from text2mesh.pipeline.settings.stylize import UP_CHOICES
-
-    parser.add_argument("--up", choices=UP_CHOICES, metavar="AXIS",
-                        help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
-
-
 # Each _add_<command> adds its subparser and flags, and sets the function that runs it as the parser's
 # default ``run`` (main calls ``args.run(args)``); heavy imports happen in it, so `--help` stays fast.
 
@@ -80,7 +76,7 @@ def _add_info(sub) -> None:
     parser.add_argument("mesh", metavar="MESH", help=f"mesh file ({_MESH_FORMATS})")
     _add_max_faces(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    _add_up(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
+    add_up_flag(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
 
     def run(args: argparse.Namespace) -> int:
         from text2mesh.io.statistics import run_info
@@ -104,7 +100,7 @@ def _add_anchor(sub) -> None:
     add_config_flags(parser, AnchorConfig)
     add_config_flags(parser, EncoderConfig)
     _add_max_faces(parser)
-    _add_up(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
+    add_up_flag(parser, "the format's convention (+z for STL and 3MF, +y otherwise)")
     parser.add_argument("--top", type=int, default=5, metavar="K", help="also list the K best views (default: 5)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     parser.add_argument("--sheet", metavar="FILE.png", help="write a contact sheet of all candidate views")
@@ -381,73 +377,15 @@ def _add_morph(sub) -> None:
     parser.set_defaults(run=run)
 
 
-def _add_view(sub) -> None:
-    from text2mesh.pipeline.settings.commands import tcp_port
-
-    parser = sub.add_parser(
-        "view",
-        help="open a stylized result in an Open3D window",
-        description="Show a stylize output folder (its mesh.ply, or while it trains its live preview.ply, and the "
-        "input mesh its config.json names), "
-        "a morph folder (its frames) or any mesh file. Keys: C colour/gray geometry, O original mesh side by "
-        "side, T textured copy/vertex colours, N/B next/previous morph frame, Q quit.",
-    )
-    parser.add_argument("path", metavar="PATH", help="stylize output folder, morph folder or mesh file")
-    parser.add_argument("--frame", type=int, default=0, metavar="K",
-                        help="with a morph folder: start at frame K (default: 0, run A)")
-    parser.add_argument("--screenshot", metavar="FILE.png", help="save one frame as PNG and exit (offscreen without a display)")
-    parser.add_argument("--gray", action="store_true", help="start with plain gray geometry")
-    parser.add_argument("--original", action="store_true", help="start with the original mesh beside the result")
-    parser.add_argument("--textured", action="store_true",
-                        help="start with the run's textured copy (mesh_textured.obj) instead of its vertex colours")
-    parser.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
-    parser.add_argument("--web", type=tcp_port, nargs="?", const=8888, default=None, metavar="PORT",
-                        help="serve the viewer to a browser at http://localhost:PORT (default 8888), a WebGL page "
-                        "that needs no display or GPU on the server (with --follow: live)")
-    parser.add_argument("--follow", action="store_true",
-                        help="with a run folder: reload its live preview (stylize --preview-every) whenever it "
-                        "changes, keeping the camera, and print the iteration, similarity and state; opened before "
-                        "the run's first preview, it says so and waits (Ctrl-C stops waiting)")
-    parser.add_argument("--wait-for-run", action="store_true",
-                        help="with --follow: a folder that does not exist yet is one a run is about to make; wait "
-                        "for it instead of refusing the path")
-    _add_up(parser, "a run's own, or a mesh file's format convention (+z for STL and 3MF, +y otherwise)")
-
-    def run(args: argparse.Namespace) -> int:
-        from text2mesh.pipeline import viewer
-
-        if args.wait_for_run and not args.follow:
-            raise Text2MeshError("--wait-for-run waits for the run that --follow follows; add --follow")
-        if args.follow:
-            viewer.check_follow(args.path, wait_for_run=args.wait_for_run)  # nothing that would wait forever
-            if args.screenshot is None and args.frame == 0:  # --frame is refused below without a wait
-                viewer.wait_for_first_preview(args.path)  # opened as the run starts: its first preview is to come
-        target = viewer.resolve_target(args.path, frame=args.frame, up=args.up)
-        options = viewer.ViewOptions(gray=args.gray, show_original=args.original, textured=args.textured,
-                                     size=tuple(args.size), follow=args.follow and args.screenshot is None)
-        if args.web is not None:
-            if args.screenshot is not None:
-                raise Text2MeshError("--web serves the view to a browser; --screenshot saves one frame: give one of them")
-            viewer.serve_web(target, options, args.web)
-        elif args.screenshot is None:
-            viewer.show(target, options)
-        elif viewer.display_available():
-            viewer.window_screenshot(target, options, args.screenshot)
-        else:
-            viewer.offscreen_screenshot(target, options, args.screenshot)
-            print(f"no display available: rendered {args.screenshot} offscreen")
-        return 0
-
-    parser.set_defaults(run=run)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand; a parsed namespace's ``run`` runs the command it names."""
-    parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.")
+    parser = _Parser(prog=_invoked(), description="Text-driven neural stylization of meshes.", epilog=docs_link("index"))
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_info, _add_anchor, _add_stylize, _add_apply, _add_bake, _add_evaluate, _add_batch, _add_morph,
-                _add_view, add_app_command, add_blender_addon):
+                add_view_command, add_app_command, add_blender_addon):
         add(sub)
+    for name, command in sub.choices.items():
+        command.epilog = docs_link(f"reference/cli/{name}")
     return parser
 
 

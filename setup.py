@@ -39,6 +39,8 @@ setup(
         "dev": ["pytest", "hypothesis", "pytest-timeout", "pytest-xdist"],
         # `app`, the web app (cli.py app): kept out of the plain install, which it would double in size
         "app": ["gradio==6.34.0", "gradio_client==2.7.2"],
+        # `docs`, the site (make docs): Sphinx with Markdown pages (MyST) and the Furo theme
+        "docs": ["sphinx==9.0.4", "myst-parser==5.2.1", "furo==2025.12.19"],
     },
     entry_points={"console_scripts": ["text2mesh=cli:main"]},
 )

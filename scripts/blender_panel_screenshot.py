@@ -1,11 +1,11 @@
-"""The README's screenshot of the add-on's panel: Blender with a window, on a virtual screen.
+"""The docs' screenshot of the add-on's panel: Blender with a window, on a virtual screen.
 
     python cli.py blender-addon --out /tmp/t2m.zip
     blender -b --factory-startup --python-expr "import bpy; bpy.ops.wm.save_as_mainfile(filepath='/tmp/t2m.blend')"
     BLENDER_USER_SCRIPTS=/tmp/t2m-scripts xvfb-run -a -s "-screen 0 1400x900x24" \
         blender --factory-startup /tmp/t2m.blend --python scripts/blender_panel_screenshot.py -- /tmp/t2m.zip OUT.png
 
-The README's image is the sidebar's corner of OUT.png: cropped to (560, 0, 1156, 500) and quantized to 96
+The docs' image is the sidebar's corner of OUT.png: cropped to (560, 0, 1156, 500) and quantized to 96
 colours with Pillow. Opening a saved .blend keeps the splash screen away. Blender 3.4 has no API that picks a sidebar tab, so
 the script clicks the tab with X's XTest extension (libxtst6), as a user would.
 """

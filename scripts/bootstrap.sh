@@ -27,7 +27,7 @@ fi
 stamp=.venv/.installed
 if [ ! -f "$stamp" ] || [ setup.py -nt "$stamp" ]; then
   .venv/bin/pip install -q --upgrade pip
-  .venv/bin/pip install -q -e ".[dev,app]"
+  .venv/bin/pip install -q -e ".[dev,app,docs]"
   touch "$stamp"
 fi
 

@@ -1,4 +1,4 @@
-"""The public API: its names, and the README's Python example run as written."""
+"""The public API: its names, and the Python API page's example run as written."""
 
 import re
 import subprocess
@@ -24,9 +24,9 @@ def test_the_public_names_resolve_and_are_documented():
 
 
 @pytest.mark.slow
-def test_the_readme_python_example_runs(tmp_path):
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("## Python API", 1)[1].split("\n## ", 1)[0]
+def test_the_python_api_page_example_runs(tmp_path):
+    page = (ROOT / "docs" / "reference" / "python.md").read_text()
+    section = page.split("# Python API", 1)[1].split("\n## ", 1)[0]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     code = code.replace('"outputs/api', f'"{tmp_path}/api')  # the example's output folder, here a temporary one
     script = tmp_path / "example.py"

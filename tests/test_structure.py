@@ -126,9 +126,9 @@ def test_the_training_tooling_is_not_part_of_the_runtime_package():
     assert (ROOT / "tools" / "demo_encoder" / "train.py").is_file()
 
 
-def test_the_readme_layout_names_every_module():
-    readme = (ROOT / "README.md").read_text()
-    layout = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+def test_the_design_page_layout_names_every_module():
+    design = (ROOT / "docs" / "design.md").read_text()
+    layout = design.split("## Layout", 1)[1].split("\n## ", 1)[0]
     named = set(re.findall(r"[\w.]+\.py", layout))
     missing = [str(path.relative_to(ROOT)) for path in sorted(PACKAGE.rglob("*.py"))
                if path.name != "__init__.py" and not path.name.startswith("_") and path.name not in named]

@@ -32,7 +32,7 @@ from collections.abc import Mapping
 from text2mesh.config_dicts import config_from_leaves
 from text2mesh.config_fields import field_default, flag_name, leaf_fields, setting_of, strip_optional, walk_leaves
 
-__all__ = ["field_docs", "add_config_flags", "config_from_flags", "flags_given", "leaf_values"]
+__all__ = ["field_docs", "add_config_flags", "section_title", "config_from_flags", "flags_given", "leaf_values"]
 
 
 @functools.cache
@@ -134,22 +134,41 @@ def add_config_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str
     for f, kind, owner in walk_leaves(cls):
         if f.name in skip:
             continue
+        parser_of_field = _section_group(parser, owner)
         spec = setting_of(f)
         help_text = field_docs(owner).get(f.name, "").replace("%", "%%")  # argparse formats help with %
         default = field_default(f)
         if spec.positional:
-            parser.add_argument(f.name, metavar=spec.metavar or f.name.upper(), nargs=spec.nargs, help=help_text)
+            parser_of_field.add_argument(f.name, metavar=spec.metavar or f.name.upper(), nargs=spec.nargs, help=help_text)
             continue
         flag = flag_name(f, kind)
         kind = strip_optional(kind)
         if kind is bool:
             if default and spec.off is not None:  # the --no-X flag's help says what turning it off does
                 help_text = spec.off.replace("%", "%%")
-            parser.add_argument(flag, dest=f.name, action=_StoreConstGiven, const=not default, default=default,
+            parser_of_field.add_argument(flag, dest=f.name, action=_StoreConstGiven, const=not default, default=default,
                                 help=help_text)
             continue
-        parser.add_argument(flag, help=help_text + _shown_default(default),
+        parser_of_field.add_argument(flag, help=help_text + _shown_default(default),
                             **_value_options(f.name, kind, default, spec))
+
+
+def section_title(owner: type) -> str:
+    """The heading of a config section's flags in ``--help`` and the reference: its docstring's first line."""
+    line = (owner.__doc__ or owner.__name__).strip().splitlines()[0].replace("``", "").rstrip(".")
+    first_word = line.split()[0]
+    return line if first_word.isupper() and len(first_word) > 1 else line[:1].lower() + line[1:]  # CLIP stays CLIP
+
+
+def _section_group(parser, owner: type):
+    """The argument group of ``owner``'s flags on ``parser``, made on first use (a group is given as it is)."""
+    if not isinstance(parser, argparse.ArgumentParser):
+        return parser
+    title = section_title(owner)
+    for group in parser._action_groups:
+        if group.title == title:
+            return group
+    return parser.add_argument_group(title)
 
 
 def _value_options(name: str, kind, default, spec) -> dict:

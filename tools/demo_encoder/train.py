@@ -65,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--steps", type=int, default=8000, help="optimisation steps")
     parser.add_argument("--stop-after", type=int, default=DEFAULT_STOP_AFTER,
                         help="stop after this many steps of the --steps schedule; the shipped weights stop at "
-                             f"{DEFAULT_STOP_AFTER} of 8000, where two-colour stylizations are balanced (see the README)")
+                             f"{DEFAULT_STOP_AFTER} of 8000, where two-colour stylizations are balanced (see docs/guide/weights.md)")
     parser.add_argument("--batch", type=int, default=96, help="image-caption pairs per step")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak AdamW learning rate")
     parser.add_argument("--pattern-head", type=float, default=0.5, metavar="WEIGHT",
@@ -164,7 +164,7 @@ class _TrunkFeatures:
 
     The head reads the trunk rather than the joint embedding after the attention pool: trained on
     the embedding, it made the embedding favour pattern over colour balance, and blue and yellow
-    stripe stylizations came out mostly one colour (see the README). A forward hook on the last
+    stripe stylizations came out mostly one colour (see docs/guide/weights.md). A forward hook on the last
     stage keeps its output of the latest forward pass.
 
     Args:

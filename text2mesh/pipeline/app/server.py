@@ -47,7 +47,7 @@ def exposure_warning(host: str) -> str | None:
     if local:
         return None
     return (f"serving on {host}: anyone who can reach this machine can upload meshes and run jobs on it, with no "
-            "login; keep it on 127.0.0.1 behind a reverse proxy that authenticates (README: Web app)")
+            "login; keep it on 127.0.0.1 behind a reverse proxy that authenticates (docs: tutorials/web-app.md)")
 
 
 def _cleanup_loop(store, running, stop: threading.Event) -> None:

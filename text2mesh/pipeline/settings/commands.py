@@ -17,8 +17,14 @@ from text2mesh.errors import Text2MeshError
 from text2mesh.io.mesh import DEFAULT_MAX_FACES
 from text2mesh.pipeline.settings.sections import BAKE_MODES, UP_CHOICES, check_texture_size
 
-__all__ = ["positive_int", "positive_float", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig",
+__all__ = ["add_up_flag", "positive_int", "positive_float", "tcp_port", "cosine", "texture_size", "ApplyConfig", "BakeConfig", "EvaluateConfig", "MorphConfig",
            "BatchConfig"]
+
+
+def add_up_flag(parser, default: str) -> None:
+    """Add ``--up AXIS`` (the mesh file's up axis) to ``parser``; ``default`` words what is used without it."""
+    parser.add_argument("--up", choices=UP_CHOICES, metavar="AXIS",
+                        help=f"the mesh file's up axis (+x -x +y -y +z -z, or y, z), shown upwards; default: {default}")
 
 
 def _number_reader(name: str, convert, accepted, expected: str):

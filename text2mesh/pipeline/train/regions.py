@@ -6,7 +6,7 @@ every region's current style, but the gradient of a region's term reaches only t
 displacements of its own vertices (:func:`driven_style`): the others are detached. One style
 field serves the whole mesh: its trunk learns from every term, and each region (and the rest)
 has its own colour and displacement branch, so that no region's prompt pulls another's colours
-through shared last layers. ``bench/regions.py`` measured the choice (README: Several prompts,
+through shared last layers. ``bench/regions.py`` measured the choice (docs/tutorials/regions.md: Several prompts,
 one mesh).
 """
 

@@ -1,0 +1,1 @@
+"""The docs site: its generated pages and the checks of its examples."""
