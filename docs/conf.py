@@ -32,3 +32,4 @@ autodoc_typehints = "description"
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 nitpicky = False  # type hints name torch and numpy types that have no page here
+smartquotes = False  # "--image" in prose stays two hyphens (a dash would not paste into a shell)

@@ -44,7 +44,8 @@ def test_the_site_builds_with_no_warning(tmp_path):
     assert 'id="the-jobs-file"' in batch  # the README's one-click link to the CSV format
     api = (tmp_path / "html" / "reference" / "python.html").read_text()
     assert "Raises" in api and "load_mesh" in api  # the API page is the code's docstrings
-    assert (tmp_path / "html" / "reference" / "cli" / "stylize.html").is_file()
+    stylize = (tmp_path / "html" / "reference" / "cli" / "stylize.html").read_text()
+    assert "--image and/or --target-mesh" in stylize  # flags in prose stay pasteable: no dash for "--"
 
 
 def test_the_readme_is_short_and_opens_with_pictures():
