@@ -2,7 +2,7 @@
 PYTHON ?= python3.11
 VENV_PY := .venv/bin/python
 
-.PHONY: setup test test-fast demo bench mutate mutate-sample clean
+.PHONY: setup test test-fast demo gallery bench mutate mutate-sample clean
 
 setup:
 	@PYTHON=$(PYTHON) bash scripts/bootstrap.sh
@@ -28,6 +28,12 @@ demo: setup
 		--encoder demo --iterations 300 --no-progressive --out outputs/demo --overwrite
 	@echo "outputs: outputs/demo (mesh.ply, mesh.obj, mesh.glb, mesh_textured.glb/.obj with texture.png, normal.png and displacement.png, render.png, render_textured.png, turntable.gif, loss.png, log.jsonl, config.json, field.pt, preview.ply/.json)"
 	@echo "view it: $(VENV_PY) cli.py view outputs/demo"
+
+# The pictures of docs/gallery.md (docs/images/gallery/, gallery.json and the page itself): the demo run
+# above and a few more on procedural meshes, each the CLI with the demo encoder, two at a time (one
+# thread each); about six minutes on a 2-core CPU. The run folders stay in outputs/gallery.
+gallery: setup
+	$(VENV_PY) tools/gallery.py --out-images docs/images/gallery --page docs/gallery.md --work outputs/gallery
 
 # Mutation testing of the modules whose output a user sees (setup.cfg [mutmut] lists them and their
 # tests); not in CI. mutate: every mutant, hours on 2 cores. mutate-sample: 40 mutants of each module
