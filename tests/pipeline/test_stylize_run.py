@@ -34,7 +34,10 @@ from text2mesh.pipeline.train.prepare import DEFAULT_IMAGE_ANCHOR
 
 @pytest.fixture(scope="module")
 def encoder():
-    return make_tiny_encoder()
+    # At the precision a run resolves (auto: bf16 on a CPU with bf16 instructions), so that a run uses
+    # this very object: a copy at another precision would carry a test's patched encode_image along,
+    # bound to this one's arithmetic.
+    return make_tiny_encoder().at_precision("auto")
 
 
 @pytest.fixture(scope="module")

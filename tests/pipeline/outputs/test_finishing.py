@@ -23,7 +23,10 @@ MESHES = ("mesh.ply", "mesh.obj", "mesh.glb")
 
 @pytest.fixture(scope="module")
 def encoder():
-    return make_tiny_encoder()
+    # At the precision a run resolves (auto: bf16 on a CPU with bf16 instructions), so that a run uses
+    # this very object: a copy at another precision would carry a test's patched encode_image along,
+    # bound to this one's arithmetic.
+    return make_tiny_encoder().at_precision("auto")
 
 
 def textured_config(mesh_file, out, iterations=3):
