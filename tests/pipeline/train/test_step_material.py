@@ -1,7 +1,9 @@
 """One iteration of a ``--material pbr`` run: the material's renders, its gradients and its lights."""
 
+import pytest
 import torch
 
+from tests.common import DEVICES
 from tests.pipeline.train.test_step import small_config, tiny_scene
 from text2mesh.pipeline.field.build import build_field
 from text2mesh.pipeline.render import lights as light_rigs
@@ -70,3 +72,13 @@ def test_a_pbr_iteration_differs_from_a_diffuse_one_only_where_the_material_show
     # the same coloured views; the material changes the coloured embeddings
     assert torch.equal(results["diffuse"].views.azimuth, results["pbr"].views.azimuth)
     assert not torch.allclose(results["diffuse"].full, results["pbr"].full)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_material_iteration_runs_on_the_fields_device(device):
+    # the studio rig is built on the CPU: the step's turned rig must be on the mesh's device
+    scene, config = tiny_scene(device), small_config(network=PBR)
+    model = build_field(config.network, scene.vertices, seed=0).to(device)
+    result = iteration_step(model, scene, config, torch.Generator().manual_seed(0))
+    assert result.terms.full.device.type == device and torch.isfinite(torch.as_tensor(result.similarities.loss))
+    assert torch.count_nonzero(_material_rows(model)[3:]) > 0

@@ -166,7 +166,7 @@ def embed_terms(model, scene: Scene, config: StylizeConfig, generator: torch.Gen
     with watch("render"):
         views = sample_views(anchor, n_views, spread, generator)
         material = style.material
-        lights = None if material is None else turned_rig(studio_rig(), generator)
+        lights = None if material is None else turned_rig(studio_rig().to(displaced.device), generator)
         coloured = _render_views(displaced, scene.faces, views, config=config, size=scene.render_size,
                                  colors=None if net.geometry_only else style.colors,
                                  cull_backfaces=scene.cull_backfaces, material=material, lights=lights)
