@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "text2mesh"
 LAYERS = {"io": 0, "encoders": 1, "pipeline": 2}
@@ -201,3 +203,18 @@ def test_nothing_of_the_package_imports_the_blender_addon():
     bpy_users = sorted(str(path.relative_to(ROOT)) for path in _sources() if "import bpy" in path.read_text()
                        and ADDON not in path.parents)
     assert bpy_users == []
+
+
+def test_a_new_file_in_any_folder_of_the_source_would_be_committed():
+    # an ignore pattern such as "outputs/" also matches text2mesh/pipeline/outputs/: the files already
+    # tracked there stay, but a new module or test beside them never reaches a clone
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout: there is no .gitignore to read")
+    folders = [ROOT, *(path for top in ("text2mesh", "tests", "tools", "docs", "bench", "scripts", "examples")
+                       for path in [ROOT / top, *(ROOT / top).rglob("*")]
+                       if path.is_dir() and "__pycache__" not in path.parts and "_build" not in path.parts)]
+    candidates = "\n".join(str((folder / "a_new_file.py").relative_to(ROOT)) for folder in folders)
+    done = subprocess.run(["git", "check-ignore", "--no-index", "--stdin"], input=candidates, cwd=ROOT,
+                          capture_output=True, text=True)
+    assert done.returncode in (0, 1), done.stderr
+    assert done.stdout.split() == [], f"new files here would be ignored by .gitignore: {done.stdout.split()}"

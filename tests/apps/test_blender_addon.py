@@ -7,7 +7,6 @@ One Blender session (blender_session.py) does both and writes what it saw to a J
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.blender import run_blender
 from text2mesh.apps.addon_zip import write_addon_zip
 
 HERE = Path(__file__).resolve().parent
@@ -32,19 +32,15 @@ def _text2mesh_script() -> str:
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    blender = shutil.which("blender")
-    if blender is None:
-        pytest.fail("blender is missing: make setup installs it (apt-get install -y blender python3-numpy)")
     tmp = tmp_path_factory.mktemp("blender_addon")
     addon = write_addon_zip(tmp / "text2mesh_blender.zip")
     out = tmp / "session.json"
     # the add-on installs into these folders, not the user's own Blender configuration
     env = {**os.environ, "TEXT2MESH_EXECUTABLE": _text2mesh_script(), "PYTHONPATH": str(ROOT),
            "BLENDER_USER_SCRIPTS": str(tmp / "scripts"), "BLENDER_USER_CONFIG": str(tmp / "config")}
-    done = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1",
-                           "--python", str(HERE / "blender_session.py"), "--", str(addon), str(tmp / "runs"), str(out)],
-                          capture_output=True, text=True, timeout=300, cwd=tmp, env=env)
-    assert done.returncode == 0 and out.is_file(), f"blender failed:\n{done.stdout[-4000:]}\n{done.stderr[-3000:]}"
+    done = run_blender(HERE / "blender_session.py", str(addon), str(tmp / "runs"), str(out), cwd=tmp, env=env,
+                       timeout=300)
+    assert out.is_file(), f"blender wrote no report:\n{done.stdout[-4000:]}\n{done.stderr[-3000:]}"
     return json.loads(out.read_text()), done.stdout
 
 

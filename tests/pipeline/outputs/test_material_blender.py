@@ -11,13 +11,12 @@ reads them darker than they are until their colour space is set to Non-Color).
 """
 
 import json
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from tests.blender import run_blender
 from tests.pipeline.outputs.test_material_files import bake_pbr_sphere
 from text2mesh.io.mesh import Normalization
 from text2mesh.pipeline.outputs.textured import write_textured
@@ -77,16 +76,11 @@ print("PROBE " + json.dumps(report))
 
 def blender_import(path, kind: str, tmp_path) -> dict:
     """What Blender's importer of ``kind`` ("glb" or "obj") makes of ``path`` (see the probe script)."""
-    blender = shutil.which("blender")
-    if blender is None:
-        pytest.fail("blender is missing: make setup installs it (apt-get install -y blender python3-numpy)")
     script = tmp_path / "probe.py"
     script.write_text(PROBE)
-    done = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(script),
-                           "--", str(path), kind], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    done = run_blender(script, str(path), kind, cwd=tmp_path)
     lines = [line for line in done.stdout.splitlines() if line.startswith("PROBE ")]
-    assert done.returncode == 0 and lines, (f"blender failed on {path.name}:\n{done.stdout[-2000:]}\n"
-                                            f"{done.stderr[-2000:]}")
+    assert lines, f"blender printed no report on {path.name}:\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
     return json.loads(lines[-1][len("PROBE "):])
 
 
