@@ -22,6 +22,7 @@ import json
 import logging
 import os
 import sys
+import textwrap
 
 from text2mesh.apps.addon_zip import add_command as add_blender_addon
 from text2mesh.docs_links import docs_link
@@ -36,12 +37,24 @@ def _invoked() -> str:
     return "python cli.py" if os.path.basename(sys.argv[0]) == "cli.py" else "text2mesh"
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """argparse's help, wrapped only at spaces: a flag (``--max-edge-length``) or the docs page's address
+    stays in one piece, to be copied as it is."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False, break_long_words=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return textwrap.fill(" ".join(text.split()), width, initial_indent=indent, subsequent_indent=indent,
+                             break_on_hyphens=False, break_long_words=False)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with its errors as one line (no usage block), like every other error of the CLI, and no
     prefix matching of flags (``--iteration 20`` is an error, not ``--iterations``); subparsers are made of it."""
 
     def __init__(self, *args, **kwargs):
-        super().__init__(*args, **{**kwargs, "allow_abbrev": False})
+        super().__init__(*args, **{"formatter_class": _HelpFormatter, **kwargs, "allow_abbrev": False})
 
     def error(self, message: str):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
