@@ -56,8 +56,10 @@ mutate-sample: setup
 	$(MUTATION) report --names mutants/sample.txt
 
 # The docs site (Sphinx, Markdown pages in docs/) into docs/_build/html, every warning an error; the
-# command-line reference pages are written again from the config dataclasses first (docs/conf.py).
+# command-line reference pages are written again from the config dataclasses first. The build itself
+# writes nothing into docs/, so the suite's build cannot hide committed pages that went stale.
 docs: setup
+	$(VENV_PY) tools/docs/cli_reference.py
 	$(VENV_PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
 	@echo "site: docs/_build/html/index.html"
 

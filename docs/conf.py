@@ -3,7 +3,8 @@
 Sphinx rather than MkDocs: its autodoc reads the package's Google-style docstrings (napoleon) for
 the API pages with no plugin of a third party, and its ``-W`` turns every broken reference, missing
 image and unknown directive into an error. The pages are Markdown (MyST), so they read on any Git
-host as well. The command-line reference is generated from the config dataclasses before each build.
+host as well. The command-line reference pages are generated from the config dataclasses by
+``tools/docs/cli_reference.py``, which ``make docs`` runs before this build (the build only reads them).
 """
 
 import sys
@@ -11,10 +12,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-
-from tools.docs.cli_reference import write_reference  # noqa: E402  (the checkout on the path first)
-
-write_reference()  # the pages of docs/reference/cli, from the parser the dataclasses build
 
 project = "text2mesh"
 author = "the text2mesh authors"

@@ -1,6 +1,5 @@
 """The public API: its names, and the Python API page's example run as written."""
 
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +8,7 @@ import numpy as np
 import pytest
 
 import text2mesh
+from tools.docs.examples import block_texts
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,7 +27,7 @@ def test_the_public_names_resolve_and_are_documented():
 def test_the_python_api_page_example_runs(tmp_path):
     page = (ROOT / "docs" / "reference" / "python.md").read_text()
     section = page.split("# Python API", 1)[1].split("\n## ", 1)[0]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = block_texts(section, "python")[0]
     code = code.replace('"outputs/api', f'"{tmp_path}/api')  # the example's output folder, here a temporary one
     script = tmp_path / "example.py"
     script.write_text(code)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import shlex
 import subprocess
 import sys
@@ -16,6 +15,7 @@ import cli
 from text2mesh.io import load_mesh
 from text2mesh.io.regions import part_face_counts
 from tools import gallery
+from tools.docs.examples import block_texts
 
 ROOT = Path(__file__).resolve().parents[2]
 IMAGES = ROOT / "docs" / "images" / "gallery"
@@ -30,7 +30,7 @@ def _manifest() -> list[dict]:
 
 
 def _console_blocks(text: str) -> list[str]:
-    return re.findall(r"```console\n(.*?)\n```", text, flags=re.DOTALL)
+    return [block.rstrip("\n") for block in block_texts(text, "console")]
 
 
 def test_the_manifest_lists_exactly_the_pictures_in_the_folder():

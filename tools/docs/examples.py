@@ -48,6 +48,11 @@ def code_blocks(page: Path, language: str | None = None) -> list[CodeBlock]:
     return [block for block in blocks if language is None or block.language == language]
 
 
+def block_texts(text: str, language: str) -> list[str]:
+    """The bodies of the fenced blocks tagged ``language`` in Markdown ``text`` (a page or a part of one)."""
+    return [match.group(2) for match in _FENCE.finditer(text) if match.group(1) == language]
+
+
 def example_files(page: Path) -> dict[str, str]:
     """The files a page shows whole: each ```` ```{code-block} ```` with a ``:caption:``, by its caption."""
     files = {}

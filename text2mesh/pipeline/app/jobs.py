@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from text2mesh.errors import Text2MeshError
+from text2mesh.io.files import atomic_write
 from text2mesh.pipeline.run.folders import AppJobFolder
 from text2mesh.pipeline.settings.stylize import StylizeConfig
 
@@ -141,9 +142,13 @@ def cli_program() -> list[str]:
 
 
 def last_error(console: Path, returncode: int) -> str:
-    """The CLI's one-line error from its stderr; never a traceback."""
-    lines = console.read_text(encoding="utf-8", errors="replace").splitlines() if console.is_file() else []
-    for line in reversed(lines):
+    """The CLI's one-line error from its console file (its stderr); never a traceback."""
+    return error_line(console.read_text(encoding="utf-8", errors="replace") if console.is_file() else "", returncode)
+
+
+def error_line(stderr: str, returncode: int) -> str:
+    """The CLI's one-line error from the text of its stderr; never a traceback."""
+    for line in reversed(stderr.splitlines()):
         if line.startswith("error: "):
             return line[len("error: "):]
         if line.startswith('{"error": '):  # a --json command's error (anchor --json)
@@ -369,8 +374,7 @@ def make_downloads(folder: AppJobFolder) -> list[Path]:
 
 
 def _zip(target: Path, members: list[tuple[Path, str]]) -> None:
-    partial = target.with_name(target.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+    # written aside and moved into place: a download never sees half a zip
+    with atomic_write(target) as stream, zipfile.ZipFile(stream, "w", zipfile.ZIP_DEFLATED) as archive:
         for path, name in members:
             archive.write(path, name)
-    os.replace(partial, target)  # a download never sees half a zip

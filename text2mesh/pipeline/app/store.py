@@ -21,7 +21,7 @@ import subprocess
 import time
 from pathlib import Path, PurePosixPath
 
-from text2mesh.pipeline.app.jobs import JobError, cli_program, last_error
+from text2mesh.pipeline.app.jobs import JobError, cli_program, error_line
 from text2mesh.pipeline.run.folders import AppJobFolder
 
 __all__ = ["Store", "UploadLimits"]
@@ -156,11 +156,7 @@ class Store:
         done = subprocess.run([*cli_program(), "info", str(path), "--max-faces", str(self.limits.max_faces)],
                               capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
         if done.returncode != 0:
-            console = path.with_name(path.name + ".err")
-            console.write_text(done.stderr, encoding="utf-8")
-            message = last_error(console, done.returncode)
-            console.unlink()
-            raise JobError(message.replace(str(path), shown_name))
+            raise JobError(error_line(done.stderr, done.returncode).replace(str(path), shown_name))
         text = done.stdout.replace(str(path), shown_name)
         return text, _parts(text)
 

@@ -95,13 +95,9 @@ def _resumable(update, job: Job) -> bool:
 
 
 def _read_request(folder: AppJobFolder) -> dict:
-    import json
+    from text2mesh.pipeline.run.logs import read_json_object
 
-    try:
-        request = json.loads(folder.request.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return request if isinstance(request, dict) else {}
+    return read_json_object(folder.request) or {}
 
 
 def _read_settings(folder: AppJobFolder) -> dict:

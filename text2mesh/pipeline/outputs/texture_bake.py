@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from text2mesh.io.uv import DEFAULT_PADDING, UVLayout
+from text2mesh.pipeline.field.displacement import normal_component
 from text2mesh.pipeline.progress import progress_bar
 from text2mesh.pipeline.render.uv_rasterizer import uv_rasterize
 from text2mesh.pipeline.settings.stylize import check_texture_size
@@ -236,7 +237,7 @@ def _evaluate_field(field_style, points: torch.Tensor, progress: bool = False, n
             chunk = chunk.detach().requires_grad_()
             chunk_colors, chunk_height, *surface = field_style(chunk)
             if chunk_height.dim() == 2:
-                chunk_height = (chunk_height * chunk_normals.to(chunk_height)).sum(dim=1)
+                chunk_height = normal_component(chunk_normals.to(chunk_height), chunk_height)
             (gradient,) = torch.autograd.grad(chunk_height.sum(), chunk, allow_unused=True)
             colors.append(chunk_colors.detach().double())
             heights.append(chunk_height.detach().double())
