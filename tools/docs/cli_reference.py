@@ -145,7 +145,12 @@ def write_reference(out: Path = DEFAULT_OUT) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     arguments = argparse.ArgumentParser(description="Write the command-line reference pages of the docs.")
     arguments.add_argument("--out", type=Path, default=DEFAULT_OUT, help="folder of the pages (docs/reference/cli)")
-    written = write_reference(arguments.parse_args(argv).out)
+    out = arguments.parse_args(argv).out
+    try:
+        written = write_reference(out)
+    except OSError as error:  # --out names a file, or a folder that cannot be written
+        print(f"error: cannot write the reference pages into {out}: {error.strerror or error}", file=sys.stderr)
+        return 2
     print(f"{len(written)} pages in {written[0].parent}")
     return 0
 

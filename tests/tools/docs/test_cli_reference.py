@@ -7,7 +7,7 @@ import pytest
 
 import cli
 from tools.docs import cli_reference
-from tools.docs.cli_reference import DEFAULT_OUT, command_page, reference_pages, subcommands, write_reference
+from tools.docs.cli_reference import DEFAULT_OUT, command_page, main, reference_pages, subcommands, write_reference
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +79,12 @@ def test_every_help_ends_with_its_docs_page():
         last = " ".join(sub.format_help().rstrip().split("\n\n")[-1].split())
         assert last.startswith("documentation: ") and f"reference/cli/{name}." in last, (name, last)
         assert (DEFAULT_OUT / f"{name}.md").is_file()
+
+
+def test_an_out_that_is_a_file_is_one_error_line_and_exit_2(tmp_path, capsys):
+    taken = tmp_path / "pages"
+    taken.write_text("not a folder")
+    assert main(["--out", str(taken)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"error: cannot write the reference pages into {taken}")
+    assert taken.read_text() == "not a folder"
